@@ -1,0 +1,447 @@
+//! Experiment configuration for tpgp-rs.
+//!
+//! One [`Config`] holds every hyper-parameter the paper states (and the protocol choices
+//! DESIGN.md adds), grouped by the crate that uses it. Parsing is strict: an unknown key
+//! is an error, not a silently ignored typo, and every value is range-checked with an
+//! error that names its key (`planner.lr`). Missing keys take the paper's values, so an
+//! ablation config only writes what it changes.
+//!
+//! All lengths are metres, angles degrees where the name says `_deg`, otherwise radians.
+//!
+//! ```
+//! let cfg = tpgp_config::Config::from_toml_str("[planner]\nframes = 20\n", "inline").unwrap();
+//! assert_eq!(cfg.planner.frames, 20);
+//! assert_eq!(cfg.planner.sigma, 10.0); // the paper's value
+//! assert!(tpgp_config::Config::from_toml_str("[planner]\nframes = 1\n", "inline").is_err());
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// A configuration error, naming the file and (for bad values) the key.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config {path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("config {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("config {path}: `{key}` {message}")]
+    Invalid {
+        path: PathBuf,
+        key: String,
+        message: String,
+    },
+}
+
+/// Everything an experiment needs to be reproduced.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Seed of every random draw (noise, sampling, initialisation, shuffling).
+    pub seed: u64,
+    /// `cpu`, `cuda` or `cuda:N`.
+    pub device: String,
+    pub planner: PlannerConfig,
+    pub jto: JtoConfig,
+    pub hposer: HposerConfig,
+    pub metrics: MetricsConfig,
+    pub sim: SimConfig,
+    pub data: DataConfig,
+}
+
+/// TPGP trajectory optimisation (paper Sec. III-B, IV-A).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlannerConfig {
+    /// T: the trajectory has T + 1 poses, x_i = i / T.
+    pub frames: usize,
+    /// σ of the mapping function F (Eq. 1).
+    pub sigma: f64,
+    /// (γ0, γ1): weights of the penetration and palm-direction costs (Eq. 6).
+    pub gamma: [f64; 2],
+    /// C_dir penalises palm normals further than this from the target's; ε = cos(angle).
+    pub palm_max_angle_deg: f64,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Maximum optimisation steps.
+    pub max_iters: usize,
+    /// Stop when the cost decreases by less than this in one step.
+    pub early_stop: f64,
+    /// Interpolate in HPoser's latent space (true) or in θp directly (the "w/o HPoser" ablation).
+    pub use_hposer: bool,
+}
+
+/// Joint target optimisation (Eq. 7).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct JtoConfig {
+    pub enabled: bool,
+    /// (ω0, ω1, ω2): penetration, attraction, stay-close weights.
+    pub omega: [f64; 3],
+    /// N: the target is refined in the first N iterations only.
+    pub iters: usize,
+}
+
+/// HPoser, the VAE hand-pose prior (VPoser v2 style).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HposerConfig {
+    /// Dimension of the latent code Z.
+    pub dim_z: usize,
+    pub hidden: usize,
+    pub dropout: f64,
+    pub lr: f64,
+    pub batch_size: usize,
+    pub epochs: usize,
+    pub kl_weight: f64,
+    /// Weight of the L1 error of hand vertices (metres) through the hand layer.
+    pub vertex_l1_weight: f64,
+    pub geodesic_weight: f64,
+    pub joint_l1_weight: f64,
+    /// The geodesic and joint terms are used for epochs `< extra_terms_until_epoch`.
+    pub extra_terms_until_epoch: usize,
+    /// Fraction of the pose corpus held out for validation.
+    pub val_fraction: f64,
+}
+
+/// Metrics (paper Sec. IV-C).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MetricsConfig {
+    /// Voxel edge for TPV / GPV, metres.
+    pub voxel_size: f64,
+    /// A hand vertex this close to the object (or inside) counts as contact, metres.
+    pub contact_tolerance: f64,
+    /// Frame rate used for the smooth error when the data does not give one.
+    pub fps: f64,
+}
+
+/// Physics evaluation (GSR lift test, SD hold test).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Physics step, seconds.
+    pub dt: f64,
+    /// GraspTTA's simulation-displacement setting: this many steps.
+    pub sd_steps: usize,
+    /// The longer SD hold we report beside it, seconds.
+    pub sd_hold_s: f64,
+    /// Object mass, kg.
+    pub object_mass: f64,
+    pub friction: f64,
+    pub restitution: f64,
+    /// The lift after closing, metres.
+    pub lift_height: f64,
+    /// Success: the object ends at least this far above its rest pose, metres.
+    pub success_height: f64,
+    /// How long the lifted object must be held, seconds.
+    pub hold_s: f64,
+}
+
+/// Benchmark construction (start poses, noise on targets).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DataConfig {
+    pub fps: f64,
+    /// Start pose: this far back from the target palm, along object centre → palm centre.
+    pub start_offset: f64,
+    /// Standard deviation of noise on the target's global orientation, radians.
+    pub noise_global_orient: f64,
+    /// Standard deviation of noise on the target's translation, metres.
+    pub noise_transl: f64,
+    /// Standard deviation of noise per finger-pose dof, radians.
+    pub noise_hand_pose: f64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            device: "cpu".into(),
+            planner: PlannerConfig::default(),
+            jto: JtoConfig::default(),
+            hposer: HposerConfig::default(),
+            metrics: MetricsConfig::default(),
+            sim: SimConfig::default(),
+            data: DataConfig::default(),
+        }
+    }
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        Self {
+            frames: 40,
+            sigma: 10.0,
+            gamma: [15.0, 1.0],
+            palm_max_angle_deg: 30.0,
+            lr: 2e-2,
+            max_iters: 200,
+            early_stop: 1e-3,
+            use_hposer: true,
+        }
+    }
+}
+
+impl Default for JtoConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            omega: [100.0, 20.0, 0.2],
+            iters: 50,
+        }
+    }
+}
+
+impl Default for HposerConfig {
+    fn default() -> Self {
+        Self {
+            dim_z: 5,
+            hidden: 512,
+            dropout: 0.1,
+            lr: 1e-4,
+            batch_size: 128,
+            epochs: 6,
+            kl_weight: 0.005,
+            vertex_l1_weight: 4.0,
+            geodesic_weight: 2.0,
+            joint_l1_weight: 2.0,
+            extra_terms_until_epoch: 3,
+            val_fraction: 0.1,
+        }
+    }
+}
+
+impl Default for MetricsConfig {
+    fn default() -> Self {
+        Self {
+            voxel_size: 0.005,
+            contact_tolerance: 0.005,
+            fps: 30.0,
+        }
+    }
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            dt: 1.0 / 240.0,
+            sd_steps: 35,
+            sd_hold_s: 2.0,
+            object_mass: 1.0,
+            friction: 3.0,
+            restitution: 0.0,
+            lift_height: 0.20,
+            success_height: 0.15,
+            hold_s: 1.0,
+        }
+    }
+}
+
+impl Default for DataConfig {
+    fn default() -> Self {
+        Self {
+            fps: 30.0,
+            start_offset: 0.10,
+            noise_global_orient: 0.05,
+            noise_transl: 0.01,
+            noise_hand_pose: 0.1,
+        }
+    }
+}
+
+impl PlannerConfig {
+    /// ε of C_dir: the cosine of [`Self::palm_max_angle_deg`] (√3/2 for the paper's 30°).
+    pub fn palm_cos_threshold(&self) -> f64 {
+        self.palm_max_angle_deg.to_radians().cos()
+    }
+}
+
+impl Config {
+    /// Reads and validates a TOML file.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Parses and validates TOML text; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = origin.as_ref();
+        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })?;
+        cfg.validate()
+            .map_err(|(key, message)| ConfigError::Invalid {
+                path: path.to_owned(),
+                key,
+                message,
+            })?;
+        Ok(cfg)
+    }
+
+    /// The configuration as TOML (every key written out).
+    pub fn to_toml_string(&self) -> String {
+        // Serialising plain structs of numbers, bools and strings cannot fail.
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Checks every value; the error is (key, what is wrong with it).
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let mut c = Checker::default();
+        let d = self.device.as_str();
+        let device_ok = d == "cpu"
+            || d == "cuda"
+            || d.strip_prefix("cuda:")
+                .is_some_and(|n| n.parse::<u32>().is_ok());
+        c.check("device", device_ok, || {
+            format!("must be \"cpu\", \"cuda\" or \"cuda:N\", got {d:?}")
+        });
+
+        let p = &self.planner;
+        c.check("planner.frames", p.frames >= 2, || {
+            format!(
+                "must be at least 2 (T + 1 poses from start to target), got {}",
+                p.frames
+            )
+        });
+        c.positive("planner.sigma", p.sigma);
+        c.non_negative("planner.gamma[0]", p.gamma[0]);
+        c.non_negative("planner.gamma[1]", p.gamma[1]);
+        c.range_open(
+            "planner.palm_max_angle_deg",
+            p.palm_max_angle_deg,
+            0.0,
+            180.0,
+        );
+        c.positive("planner.lr", p.lr);
+        c.check("planner.max_iters", p.max_iters >= 1, || {
+            "must be at least 1".into()
+        });
+        c.non_negative("planner.early_stop", p.early_stop);
+
+        let j = &self.jto;
+        for (i, w) in j.omega.iter().enumerate() {
+            c.non_negative(&format!("jto.omega[{i}]"), *w);
+        }
+
+        let h = &self.hposer;
+        c.check("hposer.dim_z", (1..=45).contains(&h.dim_z), || {
+            format!("must be in 1..=45 (θp has 45 values), got {}", h.dim_z)
+        });
+        c.check("hposer.hidden", h.hidden >= 1, || {
+            "must be at least 1".into()
+        });
+        c.check("hposer.dropout", (0.0..1.0).contains(&h.dropout), || {
+            format!("must be in [0, 1), got {}", h.dropout)
+        });
+        c.positive("hposer.lr", h.lr);
+        c.check("hposer.batch_size", h.batch_size >= 2, || {
+            "must be at least 2 (BatchNorm needs two samples)".into()
+        });
+        c.check("hposer.epochs", h.epochs >= 1, || {
+            "must be at least 1".into()
+        });
+        c.non_negative("hposer.kl_weight", h.kl_weight);
+        c.non_negative("hposer.vertex_l1_weight", h.vertex_l1_weight);
+        c.non_negative("hposer.geodesic_weight", h.geodesic_weight);
+        c.non_negative("hposer.joint_l1_weight", h.joint_l1_weight);
+        c.range_open("hposer.val_fraction", h.val_fraction, 0.0, 1.0);
+
+        let m = &self.metrics;
+        c.length("metrics.voxel_size", m.voxel_size, 0.05);
+        c.length("metrics.contact_tolerance", m.contact_tolerance, 0.05);
+        c.positive("metrics.fps", m.fps);
+
+        let s = &self.sim;
+        c.check("sim.dt", s.dt.is_finite() && s.dt > 0.0 && s.dt <= 1.0 / 120.0, || {
+            format!(
+                "must be in (0, 1/120] seconds (rapier grasps need small steps; the paper uses 1/240), got {}",
+                s.dt
+            )
+        });
+        c.check("sim.sd_steps", s.sd_steps >= 1, || {
+            "must be at least 1".into()
+        });
+        c.positive("sim.sd_hold_s", s.sd_hold_s);
+        c.positive("sim.object_mass", s.object_mass);
+        c.non_negative("sim.friction", s.friction);
+        c.check(
+            "sim.restitution",
+            (0.0..=1.0).contains(&s.restitution),
+            || format!("must be in [0, 1], got {}", s.restitution),
+        );
+        c.length("sim.lift_height", s.lift_height, 2.0);
+        c.length("sim.success_height", s.success_height, 2.0);
+        c.check(
+            "sim.success_height",
+            s.success_height <= s.lift_height,
+            || {
+                format!(
+                    "({}) must not exceed sim.lift_height ({})",
+                    s.success_height, s.lift_height
+                )
+            },
+        );
+        c.positive("sim.hold_s", s.hold_s);
+
+        let dd = &self.data;
+        c.positive("data.fps", dd.fps);
+        c.length("data.start_offset", dd.start_offset, 2.0);
+        c.non_negative("data.noise_global_orient", dd.noise_global_orient);
+        c.non_negative("data.noise_transl", dd.noise_transl);
+        c.non_negative("data.noise_hand_pose", dd.noise_hand_pose);
+        c.finish()
+    }
+}
+
+/// Collects the first failed check.
+#[derive(Default)]
+struct Checker {
+    err: Option<(String, String)>,
+}
+
+impl Checker {
+    fn check(&mut self, key: &str, ok: bool, msg: impl FnOnce() -> String) {
+        if !ok && self.err.is_none() {
+            self.err = Some((key.to_owned(), msg()));
+        }
+    }
+    fn positive(&mut self, key: &str, v: f64) {
+        self.check(key, v.is_finite() && v > 0.0, || {
+            format!("must be a finite number > 0, got {v}")
+        });
+    }
+    fn non_negative(&mut self, key: &str, v: f64) {
+        self.check(key, v.is_finite() && v >= 0.0, || {
+            format!("must be a finite number >= 0, got {v}")
+        });
+    }
+    fn range_open(&mut self, key: &str, v: f64, lo: f64, hi: f64) {
+        self.check(key, v.is_finite() && v > lo && v < hi, || {
+            format!("must be in ({lo}, {hi}), got {v}")
+        });
+    }
+    /// A length in metres; values above `max` are most likely centimetres or millimetres.
+    fn length(&mut self, key: &str, v: f64, max: f64) {
+        self.positive(key, v);
+        self.check(key, v <= max, || {
+            format!("is {v} m, more than {max} m: lengths are in metres (not cm or mm)")
+        });
+    }
+    fn finish(self) -> Result<(), (String, String)> {
+        match self.err {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+}

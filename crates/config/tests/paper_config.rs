@@ -1,0 +1,102 @@
+use std::path::PathBuf;
+
+use tpgp_config::{Config, ConfigError};
+
+fn paper_toml() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper.toml")
+}
+
+#[test]
+fn paper_toml_states_the_papers_values() {
+    let cfg = Config::from_file(paper_toml()).unwrap();
+    // The file writes every key out; it must agree with the built-in defaults.
+    assert_eq!(cfg, Config::default());
+    assert_eq!(cfg.planner.frames, 40);
+    assert_eq!(cfg.planner.sigma, 10.0);
+    assert_eq!(cfg.planner.gamma, [15.0, 1.0]);
+    assert_eq!(cfg.jto.omega, [100.0, 20.0, 0.2]);
+    assert_eq!(cfg.jto.iters, 50);
+    assert_eq!(cfg.planner.lr, 2e-2);
+    assert_eq!(cfg.planner.max_iters, 200);
+    assert_eq!(cfg.planner.early_stop, 1e-3);
+    assert_eq!(cfg.hposer.dim_z, 5);
+    assert_eq!(cfg.hposer.lr, 1e-4);
+    assert_eq!(cfg.hposer.batch_size, 128);
+    assert_eq!(cfg.hposer.epochs, 6);
+    assert_eq!(cfg.metrics.voxel_size, 0.005);
+    assert!((cfg.planner.palm_cos_threshold() - 3f64.sqrt() / 2.0).abs() < 1e-12);
+    assert!((cfg.sim.dt - 1.0 / 240.0).abs() < 1e-15);
+}
+
+#[test]
+fn every_key_of_paper_toml_is_known() {
+    // Round trip: writing the defaults out and reading them back is lossless.
+    let text = Config::default().to_toml_string();
+    let back = Config::from_toml_str(&text, "roundtrip").unwrap();
+    assert_eq!(back, Config::default());
+}
+
+fn err(text: &str) -> String {
+    Config::from_toml_str(text, "bad.toml")
+        .unwrap_err()
+        .to_string()
+}
+
+#[test]
+fn unknown_key_is_rejected_by_name() {
+    let e = err("[planner]\nlearning_rate = 0.1\n");
+    assert!(e.contains("bad.toml"), "{e}");
+    assert!(e.contains("learning_rate"), "{e}");
+    let e = err("sede = 3\n");
+    assert!(e.contains("sede"), "{e}");
+    let e = err("[plannr]\nframes = 3\n");
+    assert!(e.contains("plannr"), "{e}");
+}
+
+#[test]
+fn out_of_range_values_name_their_key() {
+    let cases = [
+        ("[planner]\nlr = -0.1\n", "planner.lr"),
+        ("[planner]\nframes = 1\n", "planner.frames"),
+        ("[planner]\nsigma = 0.0\n", "planner.sigma"),
+        ("[hposer]\nlr = 0.0\n", "hposer.lr"),
+        ("[hposer]\ndim_z = 0\n", "hposer.dim_z"),
+        ("[hposer]\ndropout = 1.0\n", "hposer.dropout"),
+        ("[jto]\nomega = [100.0, -1.0, 0.2]\n", "jto.omega[1]"),
+        ("[metrics]\nvoxel_size = 0.5\n", "metrics.voxel_size"),
+        ("[sim]\ndt = 0.0166\n", "sim.dt"),
+        ("[sim]\nsuccess_height = 0.3\n", "sim.success_height"),
+        ("device = \"gpu\"\n", "device"),
+        ("[planner]\nlr = nan\n", "planner.lr"),
+    ];
+    for (text, key) in cases {
+        match Config::from_toml_str(text, "bad.toml") {
+            Err(ConfigError::Invalid { key: k, .. }) => assert_eq!(k, key, "{text}"),
+            other => panic!("{text}: expected an Invalid error for {key}, got {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn wrong_type_is_a_parse_error_naming_the_key() {
+    let e = err("[planner]\nframes = \"forty\"\n");
+    assert!(e.contains("frames"), "{e}");
+    let e = err("[planner]\ngamma = [15.0]\n");
+    assert!(e.contains("gamma"), "{e}");
+}
+
+#[test]
+fn missing_file_names_the_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("nope.toml");
+    let e = Config::from_file(&p).unwrap_err().to_string();
+    assert!(e.contains("nope.toml"), "{e}");
+}
+
+#[test]
+fn partial_config_keeps_the_papers_other_values() {
+    let cfg = Config::from_toml_str("[jto]\nenabled = false\n", "ablation.toml").unwrap();
+    assert!(!cfg.jto.enabled);
+    assert_eq!(cfg.jto.omega, [100.0, 20.0, 0.2]);
+    assert_eq!(cfg.planner, Config::default().planner);
+}

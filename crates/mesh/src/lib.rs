@@ -1,0 +1,191 @@
+//! Triangle meshes, the common currency of the hand model, the objects and the metrics.
+//!
+//! - [`TriMesh`]: vertices (metres) and counter-clockwise triangles (outward normals).
+//! - [`topology`]: is the surface closed, manifold and consistently oriented?
+//! - [`write`]: OBJ and binary PLY writers (atomic: temp file, then rename).
+//!
+//! This crate deliberately knows nothing about hands, objects or distance fields.
+
+pub mod topology;
+pub mod write;
+
+pub use topology::Topology;
+
+/// An indexed triangle mesh. Faces are counter-clockwise seen from outside, so a closed,
+/// correctly oriented mesh has positive [`TriMesh::signed_volume`].
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TriMesh {
+    pub vertices: Vec<[f64; 3]>,
+    pub faces: Vec<[u32; 3]>,
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+impl TriMesh {
+    pub fn new(vertices: Vec<[f64; 3]>, faces: Vec<[u32; 3]>) -> Self {
+        Self { vertices, faces }
+    }
+
+    fn tri(&self, f: &[u32; 3]) -> [[f64; 3]; 3] {
+        [
+            self.vertices[f[0] as usize],
+            self.vertices[f[1] as usize],
+            self.vertices[f[2] as usize],
+        ]
+    }
+
+    /// Every face index is below the vertex count.
+    pub fn indices_in_range(&self) -> bool {
+        let n = self.vertices.len() as u64;
+        self.faces.iter().flatten().all(|&i| u64::from(i) < n)
+    }
+
+    /// Volume enclosed (divergence theorem); positive for a closed outward-oriented mesh.
+    /// Meaningless (but finite) for an open mesh. Panics if an index is out of range.
+    pub fn signed_volume(&self) -> f64 {
+        self.faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = self.tri(f);
+                dot(a, cross(b, c)) / 6.0
+            })
+            .sum()
+    }
+
+    /// Total triangle area.
+    pub fn area(&self) -> f64 {
+        self.faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = self.tri(f);
+                let n = cross(sub(b, a), sub(c, a));
+                0.5 * dot(n, n).sqrt()
+            })
+            .sum()
+    }
+
+    /// Axis-aligned bounds (min, max); `None` for a mesh without vertices.
+    pub fn bounds(&self) -> Option<([f64; 3], [f64; 3])> {
+        let first = *self.vertices.first()?;
+        Some(self.vertices.iter().fold((first, first), |(lo, hi), v| {
+            (
+                [lo[0].min(v[0]), lo[1].min(v[1]), lo[2].min(v[2])],
+                [hi[0].max(v[0]), hi[1].max(v[1]), hi[2].max(v[2])],
+            )
+        }))
+    }
+
+    /// Reverses every face (turns an inside-out mesh the right way round).
+    pub fn flip_orientation(&mut self) {
+        for f in &mut self.faces {
+            f.swap(1, 2);
+        }
+    }
+
+    /// Unit normal of each face (zero for a degenerate face).
+    pub fn face_normals(&self) -> Vec<[f64; 3]> {
+        self.faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = self.tri(f);
+                let n = cross(sub(b, a), sub(c, a));
+                let l = dot(n, n).sqrt();
+                if l > 0.0 {
+                    [n[0] / l, n[1] / l, n[2] / l]
+                } else {
+                    [0.0; 3]
+                }
+            })
+            .collect()
+    }
+
+    /// Drops vertices no face uses and renumbers faces; returns old → new index (or `None`).
+    pub fn remove_unused_vertices(&mut self) -> Vec<Option<u32>> {
+        let mut map = vec![None; self.vertices.len()];
+        let mut kept = Vec::new();
+        for f in &mut self.faces {
+            for i in f.iter_mut() {
+                let old = *i as usize;
+                let new = *map[old].get_or_insert_with(|| {
+                    kept.push(self.vertices[old]);
+                    (kept.len() - 1) as u32
+                });
+                *i = new;
+            }
+        }
+        self.vertices = kept;
+        map
+    }
+
+    /// Topology report (closedness, manifoldness, orientation, components).
+    pub fn topology(&self) -> Topology {
+        topology::analyse(self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Unit cube [0,1]³ with outward counter-clockwise faces.
+    pub(crate) fn cube() -> TriMesh {
+        let v = (0..8)
+            .map(|i| [(i & 1) as f64, ((i >> 1) & 1) as f64, ((i >> 2) & 1) as f64])
+            .collect();
+        let f = vec![
+            [0, 2, 1],
+            [1, 2, 3], // z = 0
+            [4, 5, 6],
+            [5, 7, 6], // z = 1
+            [0, 1, 4],
+            [1, 5, 4], // y = 0
+            [2, 6, 3],
+            [3, 6, 7], // y = 1
+            [0, 4, 2],
+            [2, 4, 6], // x = 0
+            [1, 3, 5],
+            [3, 7, 5], // x = 1
+        ];
+        TriMesh::new(v, f)
+    }
+
+    #[test]
+    fn cube_volume_area_and_bounds() {
+        let mut m = cube();
+        assert!((m.signed_volume() - 1.0).abs() < 1e-15);
+        assert!((m.area() - 6.0).abs() < 1e-15);
+        assert_eq!(m.bounds(), Some(([0.0; 3], [1.0; 3])));
+        m.flip_orientation();
+        assert!((m.signed_volume() + 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn unused_vertices_are_dropped_and_faces_renumbered() {
+        let mut m = cube();
+        m.vertices.insert(0, [9.0, 9.0, 9.0]);
+        for f in &mut m.faces {
+            for i in f.iter_mut() {
+                *i += 1;
+            }
+        }
+        let map = m.remove_unused_vertices();
+        assert_eq!(map[0], None);
+        assert_eq!(m.vertices.len(), 8);
+        assert!((m.signed_volume() - 1.0).abs() < 1e-15);
+        assert!(m.topology().is_closed_manifold());
+    }
+}

@@ -1,0 +1,147 @@
+//! The tensor runtime every differentiable crate shares.
+//!
+//! - [`parse_device`]: `cpu` / `cuda` / `cuda:N` from a config or flag, with an error when
+//!   CUDA is asked for but this libtorch has none (instead of a crash deep inside a kernel).
+//! - [`save`] / [`load`]: safetensors files (readable from PyTorch and numpy) whose
+//!   tensor names and shapes are checked on load, so a wrong or truncated checkpoint gives
+//!   an error naming the file and the tensor.
+//!
+//! Convention for all crates above this one: tensors are `f32` unless a doc says
+//! otherwise, batch dims first (`[B, T, …]`), lengths in metres.
+
+use std::path::{Path, PathBuf};
+
+use tch::{Device, Kind, Tensor};
+
+/// A tensor-runtime error, naming the file or setting at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum TensorError {
+    #[error("unknown device {0:?}: use \"cpu\", \"cuda\" or \"cuda:N\"")]
+    BadDevice(String),
+    #[error(
+        "device {requested:?} was asked for, but {reason}; use --device cpu or a CUDA build of \
+         libtorch (set LIBTORCH to it)"
+    )]
+    NoCuda { requested: String, reason: String },
+    #[error("cannot write {path}: {message}")]
+    Write { path: PathBuf, message: String },
+    #[error("cannot read {path}: {message}")]
+    Read { path: PathBuf, message: String },
+    #[error("{path}: tensor `{name}` is missing (the file has: {have})")]
+    Missing {
+        path: PathBuf,
+        name: String,
+        have: String,
+    },
+    #[error("{path}: tensor `{name}` has shape {got:?}, expected {expected:?}")]
+    Shape {
+        path: PathBuf,
+        name: String,
+        got: Vec<i64>,
+        expected: Vec<i64>,
+    },
+    #[error("{path}: tensor `{name}` contains NaN or infinite values")]
+    NonFinite { path: PathBuf, name: String },
+}
+
+/// Parses a device name and checks that it is usable here.
+pub fn parse_device(name: &str) -> Result<Device, TensorError> {
+    let dev = match name {
+        "cpu" => return Ok(Device::Cpu),
+        "cuda" => 0,
+        other => other
+            .strip_prefix("cuda:")
+            .and_then(|n| n.parse::<usize>().ok())
+            .ok_or_else(|| TensorError::BadDevice(name.to_owned()))?,
+    };
+    if !tch::Cuda::is_available() {
+        return Err(TensorError::NoCuda {
+            requested: name.to_owned(),
+            reason: "this libtorch sees no CUDA device".into(),
+        });
+    }
+    let count = tch::Cuda::device_count();
+    if dev as i64 >= count {
+        return Err(TensorError::NoCuda {
+            requested: name.to_owned(),
+            reason: format!("only {count} CUDA device(s) exist"),
+        });
+    }
+    Ok(Device::Cuda(dev))
+}
+
+/// Writes named tensors as a safetensors file (moved to CPU, contiguous), atomically: the
+/// data goes to a temporary file beside `path` that is renamed over it when complete.
+pub fn save(path: &Path, tensors: &[(&str, &Tensor)]) -> Result<(), TensorError> {
+    let werr = |message: String| TensorError::Write {
+        path: path.to_owned(),
+        message,
+    };
+    let cpu: Vec<(&str, Tensor)> = tensors
+        .iter()
+        .map(|(n, t)| (*n, t.detach().to_device(Device::Cpu).contiguous()))
+        .collect();
+    let file_name = path
+        .file_name()
+        .ok_or_else(|| werr("not a file path".into()))?
+        .to_string_lossy();
+    let tmp = path.with_file_name(format!(".{file_name}.tmp-{}", std::process::id()));
+    Tensor::write_safetensors(&cpu, &tmp).map_err(|e| werr(e.to_string()))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        werr(e.to_string())
+    })
+}
+
+/// What [`load`] expects of one tensor: its name and shape (`-1` = any size on that axis).
+#[derive(Debug, Clone)]
+pub struct Expect<'a> {
+    pub name: &'a str,
+    pub shape: &'a [i64],
+}
+
+/// Reads a safetensors file and returns the expected tensors, in order, as `f32` on
+/// `device`. Every expected tensor must exist with a matching shape and finite values.
+/// Extra tensors in the file are ignored.
+pub fn load(
+    path: &Path,
+    expect: &[Expect<'_>],
+    device: Device,
+) -> Result<Vec<Tensor>, TensorError> {
+    let found = Tensor::read_safetensors(path).map_err(|e| TensorError::Read {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    let mut out = Vec::with_capacity(expect.len());
+    for ex in expect {
+        let Some((_, t)) = found.iter().find(|(n, _)| n == ex.name) else {
+            let mut have: Vec<&str> = found.iter().map(|(n, _)| n.as_str()).collect();
+            have.sort_unstable();
+            return Err(TensorError::Missing {
+                path: path.to_owned(),
+                name: ex.name.to_owned(),
+                have: have.join(", "),
+            });
+        };
+        let got = t.size();
+        let fits =
+            got.len() == ex.shape.len() && got.iter().zip(ex.shape).all(|(g, e)| *e < 0 || g == e);
+        if !fits {
+            return Err(TensorError::Shape {
+                path: path.to_owned(),
+                name: ex.name.to_owned(),
+                got,
+                expected: ex.shape.to_vec(),
+            });
+        }
+        let t = t.to_kind(Kind::Float);
+        if t.numel() > 0 && !bool::try_from(t.isfinite().all()).unwrap_or(false) {
+            return Err(TensorError::NonFinite {
+                path: path.to_owned(),
+                name: ex.name.to_owned(),
+            });
+        }
+        out.push(t.to_device(device));
+    }
+    Ok(out)
+}

@@ -1,0 +1,76 @@
+//! `tpgp` — grasp-motion planning for MANO-style hands. A thin binary: each subcommand
+//! parses its arguments and calls one library crate.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "tpgp",
+    version,
+    about = "Temporal-parametric grasp-motion planning (TPGP) for MANO-style hands."
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Experiment configuration files.
+    #[command(subcommand)]
+    Config(ConfigCmd),
+}
+
+#[derive(Subcommand)]
+enum ConfigCmd {
+    /// Parse and validate a config; non-zero exit and the offending key on error.
+    Check {
+        /// TOML file, e.g. configs/paper.toml.
+        file: PathBuf,
+    },
+    /// Print a config with every key resolved (defaults filled in).
+    Show {
+        /// TOML file; without it, the built-in paper defaults.
+        file: Option<PathBuf>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.cmd {
+        Cmd::Config(ConfigCmd::Check { file }) => {
+            let cfg = tpgp_config::Config::from_file(&file)?;
+            println!(
+                "{}: ok (T = {}, dz = {}, seed = {}, device = {})",
+                file.display(),
+                cfg.planner.frames,
+                cfg.hposer.dim_z,
+                cfg.seed,
+                cfg.device
+            );
+        }
+        Cmd::Config(ConfigCmd::Show { file }) => {
+            let cfg = match &file {
+                Some(f) => tpgp_config::Config::from_file(f)
+                    .with_context(|| format!("loading {}", f.display()))?,
+                None => tpgp_config::Config::default(),
+            };
+            print!("{}", cfg.to_toml_string());
+        }
+    }
+    Ok(())
+}

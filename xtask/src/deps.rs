@@ -1,0 +1,280 @@
+//! Native dependencies: find them, install what is missing, describe the environment.
+//!
+//! Installs are idempotent and safe to interrupt: libtorch goes into a temporary folder
+//! that is renamed into place only once complete, so a half-finished download is never
+//! mistaken for a usable libtorch.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The libtorch version tch 0.26 is built against.
+pub const TORCH_VERSION: &str = "2.13.0";
+/// PyPI has no CPU-only torch wheel; the CUDA wheel runs on CPU with these two beside it
+/// (torch finds them through its RPATH, so they must share the `--target` folder).
+const PIP_PACKAGES: [&str; 3] = [
+    "torch==2.13.0",
+    "nvidia-cuda-runtime==13.0.96",
+    "nvidia-cuda-cupti==13.0.85",
+];
+const COMPLETE_MARKER: &str = ".tpgp-complete";
+
+/// The environment the real commands need.
+pub struct Env {
+    libtorch: PathBuf,
+}
+
+impl Env {
+    /// Variables to set, in a stable order.
+    pub fn vars(&self) -> Vec<(&'static str, String)> {
+        let lib = self.libtorch.join("lib");
+        let ld = match std::env::var("LD_LIBRARY_PATH") {
+            Ok(old) if !old.is_empty() => {
+                if old.split(':').any(|p| Path::new(p) == lib) {
+                    old
+                } else {
+                    format!("{}:{old}", lib.display())
+                }
+            }
+            _ => lib.display().to_string(),
+        };
+        vec![
+            ("LIBTORCH", self.libtorch.display().to_string()),
+            // torch-sys gives our binaries no rpath; the loader needs this (tests included).
+            ("LD_LIBRARY_PATH", ld),
+        ]
+    }
+
+    pub fn apply(&self, c: &mut Command) {
+        for (k, v) in self.vars() {
+            c.env(k, v);
+        }
+    }
+}
+
+/// Ensures libtorch, libhdf5 and a C++ compiler. With `verbose`, says what it does.
+pub fn ensure_all(verbose: bool) -> Result<Env, String> {
+    ensure_cxx(verbose)?;
+    ensure_hdf5(verbose)?;
+    let libtorch = ensure_libtorch(verbose)?;
+    Ok(Env { libtorch })
+}
+
+fn say(verbose: bool, msg: &str) {
+    if verbose {
+        eprintln!("xtask: {msg}");
+    }
+}
+
+fn cache_dir() -> Result<PathBuf, String> {
+    if let Some(d) = std::env::var_os("TPGP_CACHE_DIR") {
+        return Ok(PathBuf::from(d));
+    }
+    if let Some(d) = std::env::var_os("XDG_CACHE_HOME").filter(|d| !d.is_empty()) {
+        return Ok(PathBuf::from(d).join("tpgp-rs"));
+    }
+    match std::env::var_os("HOME") {
+        Some(h) => Ok(PathBuf::from(h).join(".cache").join("tpgp-rs")),
+        None => Err("neither TPGP_CACHE_DIR, XDG_CACHE_HOME nor HOME is set; \
+                     set TPGP_CACHE_DIR to a writable folder"
+            .into()),
+    }
+}
+
+fn looks_like_libtorch(dir: &Path) -> bool {
+    dir.join("lib").join("libtorch_cpu.so").is_file() && dir.join("include").join("torch").is_dir()
+}
+
+fn ensure_libtorch(verbose: bool) -> Result<PathBuf, String> {
+    if let Some(user) = std::env::var_os("LIBTORCH") {
+        let p = PathBuf::from(user);
+        if !looks_like_libtorch(&p) {
+            return Err(format!(
+                "LIBTORCH={} has no lib/libtorch_cpu.so or include/torch; \
+                 point it at a libtorch {TORCH_VERSION} folder, or unset it to let xtask install one",
+                p.display()
+            ));
+        }
+        say(
+            verbose,
+            &format!("using LIBTORCH={} (from the environment)", p.display()),
+        );
+        return Ok(p);
+    }
+    let cache = cache_dir()?;
+    let dest = cache.join(format!("libtorch-{TORCH_VERSION}-pypi"));
+    let torch = dest.join("torch");
+    if dest.join(COMPLETE_MARKER).is_file() && looks_like_libtorch(&torch) {
+        say(
+            verbose,
+            &format!("libtorch {TORCH_VERSION}: {}", torch.display()),
+        );
+        return Ok(torch);
+    }
+    fs::create_dir_all(&cache).map_err(|e| format!("cannot create {}: {e}", cache.display()))?;
+    let tmp = cache.join(format!(
+        ".libtorch-{TORCH_VERSION}-pypi.partial-{}",
+        std::process::id()
+    ));
+    remove_stale_partials(&cache);
+    let python = std::env::var("TPGP_PYTHON").unwrap_or_else(|_| "python3".into());
+    say(
+        verbose,
+        &format!(
+            "installing libtorch {TORCH_VERSION} from PyPI into {} (about 530 MB; once per machine)",
+            dest.display()
+        ),
+    );
+    let mut pip = Command::new(&python);
+    pip.args([
+        "-m",
+        "pip",
+        "install",
+        "--no-cache-dir",
+        "--no-deps",
+        "--disable-pip-version-check",
+        "--quiet",
+        "--target",
+    ])
+    .arg(&tmp)
+    .args(PIP_PACKAGES);
+    let st = pip.status().map_err(|e| {
+        format!(
+            "cannot run `{python} -m pip` ({e}); install Python 3 with pip, or set \
+             LIBTORCH to an existing libtorch {TORCH_VERSION}"
+        )
+    })?;
+    if !st.success() {
+        let _ = fs::remove_dir_all(&tmp);
+        return Err(format!(
+            "`{python} -m pip install {}` failed ({st}); check your network access to PyPI, \
+             or set LIBTORCH to an existing libtorch {TORCH_VERSION}",
+            PIP_PACKAGES.join(" ")
+        ));
+    }
+    if !looks_like_libtorch(&tmp.join("torch")) {
+        let _ = fs::remove_dir_all(&tmp);
+        return Err("the torch wheel did not contain lib/libtorch_cpu.so and include/torch".into());
+    }
+    fs::write(tmp.join(COMPLETE_MARKER), TORCH_VERSION)
+        .map_err(|e| format!("cannot write to {}: {e}", tmp.display()))?;
+    if dest.exists() {
+        // An older incomplete install (or a concurrent one that finished first).
+        if dest.join(COMPLETE_MARKER).is_file() && looks_like_libtorch(&torch) {
+            let _ = fs::remove_dir_all(&tmp);
+            return Ok(torch);
+        }
+        fs::remove_dir_all(&dest)
+            .map_err(|e| format!("cannot remove incomplete {}: {e}", dest.display()))?;
+    }
+    fs::rename(&tmp, &dest)
+        .map_err(|e| format!("cannot move {} to {}: {e}", tmp.display(), dest.display()))?;
+    say(
+        verbose,
+        &format!("libtorch {TORCH_VERSION}: {}", torch.display()),
+    );
+    Ok(torch)
+}
+
+/// Partial installs left by interrupted runs whose process is gone.
+fn remove_stale_partials(cache: &Path) {
+    let Ok(entries) = fs::read_dir(cache) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some((_, pid)) = name.split_once(".partial-") else {
+            continue;
+        };
+        let alive = Path::new("/proc").join(pid).exists();
+        if !alive {
+            let _ = fs::remove_dir_all(e.path());
+        }
+    }
+}
+
+fn have(cmd: &str, args: &[&str]) -> bool {
+    Command::new(cmd)
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+fn is_root() -> bool {
+    Command::new("id")
+        .arg("-u")
+        .output()
+        .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
+}
+
+/// Installs Debian packages when we are root and have apt; otherwise says what to run.
+fn apt_install(verbose: bool, what: &str, packages: &[&str]) -> Result<(), String> {
+    let cmd = format!("apt-get install -y {}", packages.join(" "));
+    if !(is_root() && have("apt-get", &["--version"])) {
+        return Err(format!(
+            "{what} is missing. Install it, then rerun:\n    sudo {cmd}\n\
+             (or the equivalent for your system)"
+        ));
+    }
+    say(
+        verbose,
+        &format!("{what} is missing; running `apt-get update && {cmd}`"),
+    );
+    let update = Command::new("apt-get")
+        .args(["update", "-qq"])
+        .env("DEBIAN_FRONTEND", "noninteractive")
+        .status()
+        .map_err(|e| format!("apt-get update: {e}"))?;
+    if !update.success() {
+        return Err(format!("apt-get update failed ({update}); then run: {cmd}"));
+    }
+    let st = Command::new("apt-get")
+        .args(["install", "-y", "-qq", "--no-install-recommends"])
+        .args(packages)
+        .env("DEBIAN_FRONTEND", "noninteractive")
+        .status()
+        .map_err(|e| format!("apt-get install: {e}"))?;
+    if !st.success() {
+        return Err(format!("`{cmd}` failed ({st})"));
+    }
+    Ok(())
+}
+
+fn hdf5_present() -> bool {
+    std::env::var_os("HDF5_DIR").is_some() || have("pkg-config", &["--exists", "hdf5"])
+}
+
+fn ensure_hdf5(verbose: bool) -> Result<(), String> {
+    if hdf5_present() {
+        return Ok(());
+    }
+    apt_install(
+        verbose,
+        "libhdf5 (headers and pkg-config file)",
+        &["libhdf5-dev", "pkg-config"],
+    )?;
+    if !hdf5_present() {
+        return Err(
+            "libhdf5-dev is installed but `pkg-config --exists hdf5` still fails; \
+                    set HDF5_DIR to your HDF5 installation"
+                .into(),
+        );
+    }
+    Ok(())
+}
+
+fn ensure_cxx(verbose: bool) -> Result<(), String> {
+    if std::env::var_os("CXX").is_some()
+        || have("c++", &["--version"])
+        || have("g++", &["--version"])
+    {
+        return Ok(());
+    }
+    apt_install(
+        verbose,
+        "a C++ compiler (torch-sys builds a small C++ shim)",
+        &["g++"],
+    )
+}

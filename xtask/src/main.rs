@@ -1,0 +1,161 @@
+//! `cargo xtask` — the project's bootstrapper.
+//!
+//! It links no native library, so it builds on a bare machine. Every command first makes
+//! sure the native dependencies exist (libtorch 2.13.0 for tch 0.26, libhdf5, a C++
+//! compiler), installing what is missing, then runs the real work with the right
+//! environment: the test suite, lints, or the `tpgp` binary in release mode.
+
+mod deps;
+
+use std::ffi::OsString;
+use std::process::{Command, ExitCode};
+
+use clap::{Parser, Subcommand};
+
+const AFTER_HELP: &str = "\
+Any other command is passed to the `tpgp` binary (built in release mode), e.g.
+  cargo xtask config check configs/paper.toml
+  cargo xtask hand info
+  cargo xtask tpgp --help          (the binary's own help: every command it has)
+
+Environment:
+  LIBTORCH         use this libtorch instead of installing one (e.g. a CUDA build)
+  TPGP_CACHE_DIR   where libtorch is installed (default: $XDG_CACHE_HOME/tpgp-rs or ~/.cache/tpgp-rs)
+  TPGP_PYTHON      the Python used to fetch libtorch from PyPI (default: python3)
+  HDF5_DIR         use this HDF5 installation instead of the system one";
+
+#[derive(Parser)]
+#[command(
+    name = "cargo xtask",
+    bin_name = "cargo xtask",
+    about = "Set up native dependencies, then build, test or run tpgp-rs.",
+    after_help = AFTER_HELP
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Install what is missing (libtorch into the cache dir, libhdf5 through apt) and report.
+    Setup,
+    /// Print shell `export` lines for using cargo directly: `eval "$(cargo xtask env)"`.
+    Env,
+    /// Run the whole test suite (`cargo test --workspace`: unit, integration and doc tests).
+    Test {
+        /// Extra arguments passed to the test binaries (after `--`), e.g. a name filter.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<OsString>,
+    },
+    /// `cargo fmt --check` and `cargo clippy --workspace --all-targets -- -D warnings`.
+    Lint,
+    /// Build the workspace in release mode (what the other commands run).
+    Build,
+    /// Pass everything after it to the `tpgp` binary (`cargo xtask tpgp --help`).
+    #[command(disable_help_flag = true)]
+    Tpgp {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<OsString>,
+    },
+    #[command(external_subcommand)]
+    External(Vec<OsString>),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli.cmd) {
+        Ok(code) => code,
+        Err(msg) => {
+            eprintln!("xtask: error: {msg}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cmd: Cmd) -> Result<ExitCode, String> {
+    if let Cmd::Env = cmd {
+        let env = deps::ensure_all(false)?;
+        for (k, v) in env.vars() {
+            println!("export {k}={}", shell_quote(&v));
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    let env = deps::ensure_all(true)?;
+    match cmd {
+        Cmd::Setup => {
+            println!("xtask: ready.");
+            for (k, v) in env.vars() {
+                println!("  {k}={v}");
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Env => unreachable!("handled above"),
+        Cmd::Test { args } => {
+            let mut unit = cargo(&env, ["test", "--workspace", "--all-targets"]);
+            if !args.is_empty() {
+                unit.arg("--").args(&args);
+            }
+            let code = status(unit)?;
+            if code != 0 {
+                return Ok(exit(code));
+            }
+            let mut doc = cargo(&env, ["test", "--workspace", "--doc"]);
+            if !args.is_empty() {
+                doc.arg("--").args(&args);
+            }
+            Ok(exit(status(doc)?))
+        }
+        Cmd::Lint => {
+            let code = status(cargo(&env, ["fmt", "--all", "--", "--check"]))?;
+            if code != 0 {
+                eprintln!("xtask: formatting differs; run `cargo fmt --all`.");
+                return Ok(exit(code));
+            }
+            let clippy = cargo(
+                &env,
+                [
+                    "clippy",
+                    "--workspace",
+                    "--all-targets",
+                    "--",
+                    "-D",
+                    "warnings",
+                ],
+            );
+            Ok(exit(status(clippy)?))
+        }
+        Cmd::Build => Ok(exit(status(cargo(
+            &env,
+            ["build", "--release", "--workspace"],
+        ))?)),
+        Cmd::Tpgp { args } | Cmd::External(args) => {
+            let mut c = cargo(&env, ["run", "--quiet", "--release", "-p", "tpgp", "--"]);
+            c.args(args);
+            Ok(exit(status(c)?))
+        }
+    }
+}
+
+fn cargo<const N: usize>(env: &deps::Env, args: [&str; N]) -> Command {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let mut c = Command::new(cargo);
+    c.args(args);
+    env.apply(&mut c);
+    c
+}
+
+fn status(mut c: Command) -> Result<i32, String> {
+    let st = c
+        .status()
+        .map_err(|e| format!("could not start {:?}: {e}", c.get_program()))?;
+    Ok(st.code().unwrap_or(1))
+}
+
+fn exit(code: i32) -> ExitCode {
+    ExitCode::from(u8::try_from(code.clamp(0, 255)).unwrap_or(1))
+}
+
+fn shell_quote(s: &str) -> String {
+    format!("'{}'", s.replace('\'', r"'\''"))
+}
