@@ -1,0 +1,369 @@
+//! MANO's forward pass on tch tensors, line by line as in smplx's `lbs`.
+
+use tch::{Device, Kind, Tensor};
+
+use crate::{HAND_POSE_DIM, HandModel, KEYPOINT_ORDER, ManoError, NUM_JOINTS, PARENTS};
+
+/// Inputs of one forward pass. All tensors share leading dims `[...]` (e.g. `[B, T]`).
+pub struct HandParams<'a> {
+    /// `[..., 3]` translation, metres, added after skinning.
+    pub transl: &'a Tensor,
+    /// `[..., 3]` axis-angle of the wrist; the hand rotates about its rest wrist joint J0(β).
+    pub global_orient: &'a Tensor,
+    /// `[..., 45]` finger axis-angles θp (relative to `hands_mean` unless the layer is flat).
+    pub hand_pose: &'a Tensor,
+    /// `[..., K]` shape coefficients, K ≤ the model's `num_betas`; `None` = mean shape.
+    pub betas: Option<&'a Tensor>,
+}
+
+/// Outputs, with the input's leading dims.
+pub struct HandOutput {
+    /// `[..., V, 3]` posed vertices, metres.
+    pub vertices: Tensor,
+    /// `[..., 16, 3]` posed joints in MANO order.
+    pub joints: Tensor,
+    /// `[..., 21, 3]` manopth's keypoints: joints plus fingertip vertices.
+    pub keypoints: Tensor,
+}
+
+/// A [`HandModel`] resident on one device, ready for batched forward passes.
+///
+/// The pass is MANO's exactly: v_shaped = T + S·β; J = 𝒥·v_shaped; R = Rodrigues(θ) with
+/// ‖θ + 1e-8‖; v_posed = v_shaped + P·vec(R₁…₁₅ − I); world transforms along the
+/// kinematic chain; linear blend skinning; then + transl.
+#[derive(Debug)]
+pub struct HandLayer {
+    device: Device,
+    kind: Kind,
+    num_vertices: i64,
+    v_template: Tensor,        // [V, 3]
+    shapedirs: Option<Tensor>, // [V*3, NB]
+    num_betas: i64,
+    posedirs: Option<Tensor>,         // [135, V*3]
+    j_regressor: Tensor,              // [16, V]
+    j_rest: Tensor,                   // [16, 3]
+    weights: Tensor,                  // [V, 16]
+    hands_mean: Tensor,               // [45]
+    hands_components: Option<Tensor>, // [K, 45]
+    flat_hand_mean: bool,
+    faces: Tensor,          // [F, 3] int64
+    tip_ids: Tensor,        // [5] int64
+    keypoint_order: Tensor, // [21] int64
+    /// Joints grouped by depth in the tree: (joints, position of each one's parent in
+    /// the previous group). The chain is composed one depth at a time (3 matmuls for
+    /// MANO instead of 15).
+    levels: Vec<(Tensor, Tensor)>,
+    level_order_inverse: Tensor, // permutation from level-concatenated order to joint order
+}
+
+fn tensor_f64(data: &[f64], shape: &[i64], device: Device, kind: Kind) -> Tensor {
+    Tensor::from_slice(data)
+        .reshape(shape)
+        .to_kind(kind)
+        .to_device(device)
+}
+
+impl HandLayer {
+    /// Uploads `model` to `device` in precision `kind` (`Float`, or `Double` for
+    /// gradient checks). `flat_hand_mean = true` means θp = 0 is the flat rest hand
+    /// (GRAB, TOCH); `false` adds the model's `hands_mean` (ContactPose fits).
+    pub fn new(
+        model: &HandModel,
+        device: Device,
+        kind: Kind,
+        flat_hand_mean: bool,
+    ) -> Result<Self, ManoError> {
+        model.validate()?;
+        let v = model.num_vertices() as i64;
+        let vt: Vec<f64> = model.v_template.iter().flatten().copied().collect();
+        let v_template = tensor_f64(&vt, &[v, 3], device, kind);
+        let j_regressor = tensor_f64(&model.j_regressor, &[16, v], device, kind);
+        let j_rest = j_regressor.matmul(&v_template);
+        let weights = tensor_f64(&model.weights, &[v, 16], device, kind);
+        let nb = model.num_betas as i64;
+        let shapedirs = (nb > 0).then(|| tensor_f64(&model.shapedirs, &[v * 3, nb], device, kind));
+        let posedirs = model.posedirs.as_ref().map(|p| {
+            // MANO stores V × 3 × 135; smplx multiplies features [N,135] by its transpose.
+            tensor_f64(p, &[v * 3, 135], device, kind)
+                .transpose(0, 1)
+                .contiguous()
+        });
+        let hands_components = model.hands_components.as_ref().map(|c| {
+            let k = (c.len() / HAND_POSE_DIM) as i64;
+            tensor_f64(c, &[k, 45], device, kind)
+        });
+        let faces: Vec<i64> = model
+            .faces
+            .iter()
+            .flatten()
+            .map(|&i| i64::from(i))
+            .collect();
+        let faces = Tensor::from_slice(&faces)
+            .reshape([-1, 3])
+            .to_device(device);
+        let tips: Vec<i64> = model.tip_ids.iter().map(|&i| i64::from(i)).collect();
+
+        let mut depth = [0usize; NUM_JOINTS];
+        for j in 1..NUM_JOINTS {
+            depth[j] = depth[PARENTS[j] as usize] + 1;
+        }
+        let max_depth = depth.iter().copied().max().unwrap_or(0);
+        let mut groups: Vec<Vec<usize>> = vec![Vec::new(); max_depth + 1];
+        for j in 0..NUM_JOINTS {
+            groups[depth[j]].push(j);
+        }
+        let mut levels = Vec::with_capacity(max_depth);
+        for d in 1..=max_depth {
+            let idx: Vec<i64> = groups[d].iter().map(|&j| j as i64).collect();
+            let pos: Vec<i64> = groups[d]
+                .iter()
+                .map(|&j| {
+                    let p = PARENTS[j] as usize;
+                    groups[d - 1].iter().position(|&q| q == p).unwrap_or(0) as i64
+                })
+                .collect();
+            levels.push((
+                Tensor::from_slice(&idx).to_device(device),
+                Tensor::from_slice(&pos).to_device(device),
+            ));
+        }
+        let order: Vec<usize> = groups.iter().flatten().copied().collect();
+        let mut inverse = vec![0i64; NUM_JOINTS];
+        for (k, &j) in order.iter().enumerate() {
+            inverse[j] = k as i64;
+        }
+        Ok(Self {
+            device,
+            kind,
+            num_vertices: v,
+            v_template,
+            shapedirs,
+            num_betas: nb,
+            posedirs,
+            j_regressor,
+            j_rest,
+            weights,
+            hands_mean: tensor_f64(&model.hands_mean, &[45], device, kind),
+            hands_components,
+            flat_hand_mean,
+            faces,
+            tip_ids: Tensor::from_slice(&tips).to_device(device),
+            keypoint_order: Tensor::from_slice(&KEYPOINT_ORDER).to_device(device),
+            levels,
+            level_order_inverse: Tensor::from_slice(&inverse).to_device(device),
+        })
+    }
+
+    pub fn device(&self) -> Device {
+        self.device
+    }
+    pub fn kind(&self) -> Kind {
+        self.kind
+    }
+    pub fn num_vertices(&self) -> i64 {
+        self.num_vertices
+    }
+    /// `[F, 3]` int64 triangles.
+    pub fn faces(&self) -> &Tensor {
+        &self.faces
+    }
+    /// `[16, 3]` rest joints of the mean shape.
+    pub fn rest_joints(&self) -> &Tensor {
+        &self.j_rest
+    }
+
+    /// θp from PCA coefficients `[..., K']` (K' ≤ the model's K): `coeffs · components[:K']`.
+    /// The mean is not added here; the forward pass adds it when the layer is not flat.
+    pub fn pca_to_hand_pose(&self, coeffs: &Tensor) -> Result<Tensor, ManoError> {
+        let comps = self
+            .hands_components
+            .as_ref()
+            .ok_or_else(|| ManoError::InvalidInput {
+                what: "PCA hand pose".into(),
+                message: "this hand model has no hands_components".into(),
+            })?;
+        let k = *coeffs.size().last().unwrap_or(&0);
+        let kmax = comps.size()[0];
+        if k < 1 || k > kmax {
+            return Err(ManoError::Shape {
+                what: "PCA coefficients",
+                expected: format!("[..., K] with 1 ≤ K ≤ {kmax}"),
+                got: coeffs.size(),
+            });
+        }
+        Ok(coeffs.to_kind(self.kind).matmul(&comps.narrow(0, 0, k)))
+    }
+
+    fn check(
+        &self,
+        what: &'static str,
+        t: &Tensor,
+        last: i64,
+        lead: Option<&[i64]>,
+    ) -> Result<(), ManoError> {
+        let s = t.size();
+        let ok = s.last() == Some(&last) && lead.is_none_or(|l| s[..s.len() - 1] == *l);
+        if ok {
+            Ok(())
+        } else {
+            Err(ManoError::Shape {
+                what,
+                expected: match lead {
+                    Some(l) => format!("{:?}", [l, &[last]].concat()),
+                    None => format!("[..., {last}]"),
+                },
+                got: s,
+            })
+        }
+    }
+
+    /// The forward pass. Shapes are checked (an error, never a panic); values are not
+    /// (NaN in → NaN out: callers that take user input check finiteness first).
+    pub fn forward(&self, p: &HandParams<'_>) -> Result<HandOutput, ManoError> {
+        self.check("global_orient", p.global_orient, 3, None)?;
+        let gs = p.global_orient.size();
+        let lead = &gs[..gs.len() - 1];
+        self.check("transl", p.transl, 3, Some(lead))?;
+        self.check("hand_pose", p.hand_pose, 45, Some(lead))?;
+        let n: i64 = lead.iter().product();
+        let k = self.kind;
+        let v = self.num_vertices;
+
+        // Shape blend and rest joints.
+        let (v_shaped, joints_rest) = match p.betas {
+            Some(b) => {
+                let nb = *b.size().last().unwrap_or(&0);
+                let bs = b.size();
+                if bs[..bs.len() - 1] != *lead || nb > self.num_betas || nb < 1 {
+                    return Err(ManoError::Shape {
+                        what: "betas",
+                        expected: format!("{:?} + [K], 1 ≤ K ≤ {}", lead, self.num_betas),
+                        got: bs,
+                    });
+                }
+                let sd = self
+                    .shapedirs
+                    .as_ref()
+                    .ok_or_else(|| ManoError::InvalidInput {
+                        what: "betas".into(),
+                        message: "this hand model has no shape space".into(),
+                    })?;
+                let b = b.reshape([n, nb]).to_kind(k);
+                let v_shaped = &self.v_template
+                    + b.matmul(&sd.narrow(1, 0, nb).transpose(0, 1))
+                        .reshape([n, v, 3]); // [N,V,3]
+                let j = self.j_regressor.matmul(&v_shaped); // [N,16,3]
+                (v_shaped, j)
+            }
+            None => (self.v_template.unsqueeze(0), self.j_rest.unsqueeze(0)),
+        };
+
+        // Pose: [N, 16, 3] axis-angles → rotations [N, 16, 3, 3].
+        let mut hand_pose = p.hand_pose.reshape([n, 45]).to_kind(k);
+        if !self.flat_hand_mean {
+            hand_pose = hand_pose + &self.hands_mean;
+        }
+        let full = Tensor::cat(&[p.global_orient.reshape([n, 3]).to_kind(k), hand_pose], 1);
+        let rot = rodrigues(&full.reshape([n * 16, 3])).reshape([n, 16, 3, 3]);
+
+        // Pose blend shapes from (R_j − I), j = 1..15.
+        let v_posed = match &self.posedirs {
+            Some(pd) => {
+                let eye = Tensor::eye(3, (k, self.device));
+                let feat = (rot.narrow(1, 1, 15) - eye).reshape([n, 135]);
+                &v_shaped + feat.matmul(pd).reshape([n, v, 3])
+            }
+            None => v_shaped.expand([n, v, 3], false),
+        };
+
+        // Kinematic chain, one tree depth at a time.
+        let joints_rest = joints_rest.expand([n, 16, 3], false);
+        let parents_of: Vec<i64> = PARENTS.iter().map(|&p| p.max(0)).collect();
+        let parent_idx = Tensor::from_slice(&parents_of).to_device(self.device);
+        let rel = &joints_rest - joints_rest.index_select(1, &parent_idx); // [N,16,3]
+        let rel = Tensor::cat(&[joints_rest.narrow(1, 0, 1), rel.narrow(1, 1, 15)], 1);
+        let mut g_rot = vec![rot.narrow(1, 0, 1)]; // world rotations per level [N,L,3,3]
+        let mut g_t = vec![joints_rest.narrow(1, 0, 1)]; // world translations [N,L,3]
+        for (idx, pos) in &self.levels {
+            let pr = g_rot
+                .last()
+                .map(|t| t.index_select(1, pos))
+                .unwrap_or_else(|| rot.narrow(1, 0, 1));
+            let pt = g_t
+                .last()
+                .map(|t| t.index_select(1, pos))
+                .unwrap_or_else(|| joints_rest.narrow(1, 0, 1));
+            let r_local = rot.index_select(1, idx);
+            let t_local = rel.index_select(1, idx).unsqueeze(-1);
+            g_t.push(pr.matmul(&t_local).squeeze_dim(-1) + pt);
+            g_rot.push(pr.matmul(&r_local));
+        }
+        let g_rot = Tensor::cat(&g_rot, 1).index_select(1, &self.level_order_inverse); // [N,16,3,3]
+        let g_t = Tensor::cat(&g_t, 1).index_select(1, &self.level_order_inverse); // [N,16,3]
+        let joints = g_t.shallow_clone();
+        // Relative transforms: move rest joints to the origin first.
+        let a_t = &g_t - g_rot.matmul(&joints_rest.unsqueeze(-1)).squeeze_dim(-1); // [N,16,3]
+
+        // Linear blend skinning.
+        let t_rot = Tensor::einsum("vj,njab->nvab", &[&self.weights, &g_rot], None::<&[i64]>); // [N,V,3,3]
+        let t_t = self.weights.matmul(&a_t); // [N,V,3]
+        let verts = t_rot.matmul(&v_posed.unsqueeze(-1)).squeeze_dim(-1) + t_t;
+
+        let transl = p.transl.reshape([n, 1, 3]).to_kind(k);
+        let verts = verts + &transl;
+        let joints = joints + &transl;
+        let tips = verts.index_select(1, &self.tip_ids);
+        let keypoints = Tensor::cat(&[&joints, &tips], 1).index_select(1, &self.keypoint_order);
+
+        let shape = |tail: &[i64]| [lead, tail].concat();
+        Ok(HandOutput {
+            vertices: verts.reshape(shape(&[v, 3])),
+            joints: joints.reshape(shape(&[16, 3])),
+            keypoints: keypoints.reshape(shape(&[21, 3])),
+        })
+    }
+
+    /// Palm centre and unit palm normal from joints `[..., 16, 3]` → (`[..., 3]`, `[..., 3]`).
+    /// Same formula as [`HandModel::palm_of`]; differentiable.
+    pub fn palm(joints: &Tensor) -> (Tensor, Tensor) {
+        let dev = joints.device();
+        let idx = Tensor::from_slice(&[0i64, 1, 4, 7, 10]).to_device(dev);
+        let centre = joints
+            .index_select(-2, &idx)
+            .mean_dim(-2, false, joints.kind());
+        let w = joints.select(-2, 0);
+        let a = joints.select(-2, 1) - &w;
+        let b = joints.select(-2, 7) - &w;
+        let n = a.cross(&b, -1);
+        let norm = n.norm_scalaropt_dim(2, [-1], true).clamp_min(1e-12);
+        (centre, n / norm)
+    }
+}
+
+/// Axis-angle `[M, 3]` → rotation matrices `[M, 3, 3]`, as smplx's `batch_rodrigues`
+/// (the 1e-8 inside the norm keeps the gradient finite at zero).
+pub fn rodrigues(aa: &Tensor) -> Tensor {
+    let angle = (aa + 1e-8).norm_scalaropt_dim(2, [1], true); // [M,1]
+    let dir = aa / &angle;
+    let cos = angle.cos().unsqueeze(-1); // [M,1,1]
+    let sin = angle.sin().unsqueeze(-1);
+    let (rx, ry, rz) = (dir.select(1, 0), dir.select(1, 1), dir.select(1, 2));
+    let zeros = rx.zeros_like();
+    let kmat = Tensor::stack(
+        &[
+            &zeros,
+            &(-&rz),
+            &ry,
+            &rz,
+            &zeros,
+            &(-&rx),
+            &(-&ry),
+            &rx,
+            &zeros,
+        ],
+        1,
+    )
+    .reshape([-1, 3, 3]);
+    let eye = Tensor::eye(3, (aa.kind(), aa.device())).unsqueeze(0);
+    eye + &sin * &kmat + (1.0 - cos) * kmat.matmul(&kmat)
+}

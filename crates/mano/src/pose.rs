@@ -1,0 +1,154 @@
+//! Hand poses as JSON, the format `tpgp hand pose|export` read:
+//!
+//! ```json
+//! [{"transl": [0, 0, 0], "global_orient": [0, 0, 0], "hand_pose": [45 values], "betas": [optional]}]
+//! ```
+//! A single object is accepted too. Every value must be finite.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::{HAND_POSE_DIM, ManoError};
+
+/// One hand pose: MANO parameters, axis-angles in radians, translation in metres.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pose {
+    #[serde(default)]
+    pub transl: [f64; 3],
+    #[serde(default)]
+    pub global_orient: [f64; 3],
+    pub hand_pose: Vec<f64>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub betas: Vec<f64>,
+}
+
+impl Pose {
+    /// The flat rest hand at the origin.
+    pub fn zero() -> Self {
+        Self {
+            transl: [0.0; 3],
+            global_orient: [0.0; 3],
+            hand_pose: vec![0.0; HAND_POSE_DIM],
+            betas: Vec::new(),
+        }
+    }
+
+    /// Checks lengths and finiteness; `what` names the pose in errors.
+    pub fn validate(&self, what: &str) -> Result<(), String> {
+        if self.hand_pose.len() != HAND_POSE_DIM {
+            return Err(format!(
+                "{what}: hand_pose has {} values, expected 45",
+                self.hand_pose.len()
+            ));
+        }
+        let fields: [(&str, &[f64]); 4] = [
+            ("transl", &self.transl),
+            ("global_orient", &self.global_orient),
+            ("hand_pose", &self.hand_pose),
+            ("betas", &self.betas),
+        ];
+        for (name, vals) in fields {
+            if let Some(i) = vals.iter().position(|v| !v.is_finite()) {
+                return Err(format!(
+                    "{what}: {name}[{i}] is {} (NaN or infinite)",
+                    vals[i]
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum OneOrMany {
+    Many(Vec<Pose>),
+    One(Pose),
+}
+
+/// Reads a pose file (a list of poses, or one pose).
+pub fn load(path: &Path) -> Result<Vec<Pose>, ManoError> {
+    let err = |message: String| ManoError::PoseFile {
+        path: path.to_owned(),
+        message,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+    let poses = match serde_json::from_str::<OneOrMany>(&text) {
+        Ok(OneOrMany::Many(v)) => v,
+        Ok(OneOrMany::One(p)) => vec![p],
+        // Re-parse as a list to get serde's precise message (line, column, field).
+        Err(_) => serde_json::from_str::<Vec<Pose>>(&text).map_err(|e| err(e.to_string()))?,
+    };
+    if poses.is_empty() {
+        return Err(err("the file holds no pose".into()));
+    }
+    for (i, p) in poses.iter().enumerate() {
+        p.validate(&format!("pose {i}")).map_err(err)?;
+    }
+    Ok(poses)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(text: &str) -> (tempfile::TempDir, std::path::PathBuf) {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("pose.json");
+        std::fs::write(&p, text).unwrap();
+        (d, p)
+    }
+
+    #[test]
+    fn list_and_single_object_both_load() {
+        let one = serde_json::to_string(&Pose::zero()).unwrap();
+        let (_d, p) = write(&one);
+        assert_eq!(load(&p).unwrap(), vec![Pose::zero()]);
+        let (_d, p) = write(&format!("[{one},{one}]"));
+        assert_eq!(load(&p).unwrap().len(), 2);
+    }
+
+    #[test]
+    fn bad_poses_are_named() {
+        let (_d, p) = write(r#"[{"hand_pose": [0.0, 1.0]}]"#);
+        let e = load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("pose.json") && e.contains("pose 0") && e.contains("45"),
+            "{e}"
+        );
+        let (_d, p) = write(
+            r#"[{"hand_pose": [0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0], "transl": [0, 1e999, 0]}]"#,
+        );
+        let e = load(&p).unwrap_err().to_string();
+        assert!(e.contains("transl[1]"), "{e}");
+        let (_d, p) = write(r#"[{"hand_pose": [], "wrong": 1}]"#);
+        let e = load(&p).unwrap_err().to_string();
+        assert!(e.contains("wrong"), "{e}");
+        let (_d, p) = write("[]");
+        assert!(load(&p).is_err());
+    }
+}
+
+/// A closed fist for any model, built from anatomical angles in its rest frames
+/// (fingers: MCP 80°, PIP 95°, DIP 55°; the thumb folds over them).
+pub fn fist(model: &crate::HandModel) -> [f64; HAND_POSE_DIM] {
+    let mut flex = [0.0; 15];
+    let abd = [0.0; 15];
+    for f in [
+        crate::Finger::Index,
+        crate::Finger::Middle,
+        crate::Finger::Ring,
+        crate::Finger::Little,
+    ] {
+        let [a, b, c] = f.joints();
+        flex[a - 1] = 80f64.to_radians();
+        flex[b - 1] = 95f64.to_radians();
+        flex[c - 1] = 55f64.to_radians();
+    }
+    flex[12] = 20f64.to_radians();
+    flex[13] = 45f64.to_radians();
+    flex[14] = 55f64.to_radians();
+    model.anatomical_pose(&flex, &abd)
+}
