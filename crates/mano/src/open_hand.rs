@@ -11,7 +11,7 @@
 //!    the palm parts are joined with a smooth minimum, each finger is blended into the
 //!    palm on its own (so neighbouring fingers never web together), fingers are unioned.
 //! 3. Polygonised with surface nets on a 1.25 mm grid and simplified with meshoptimizer
-//!    to ~1100 vertices: a closed, manifold, outward-oriented genus-0 surface.
+//!    to ~1100 vertices (skinning weights steer where detail stays): a closed, manifold, outward-oriented genus-0 surface.
 //! 4. Skinning weights blend smoothly across each joint (a smoothstep over a band around
 //!    the joint plane, wider at the knuckles), with each vertex softly assigned to the
 //!    finger whose surface it lies on. The joint regressor reproduces the skeleton's
@@ -32,7 +32,9 @@ pub const NUM_BETAS: usize = 10;
 /// Grid cell of the polygonisation, cm.
 const CELL: f64 = 0.125;
 /// Target vertex count after simplification.
-const TARGET_VERTICES: usize = 1100;
+const TARGET_VERTICES: usize = 1300;
+/// Importance of skinning weights against geometry in the simplification.
+const ATTRIBUTE_WEIGHT: f32 = 3.0;
 
 type V3 = [f64; 3];
 
@@ -339,18 +341,26 @@ fn polygonise(imp: &Implicit) -> TriMesh {
     m
 }
 
-/// Reduces `m` to about `target` vertices with meshoptimizer, keeping it closed.
-fn simplify(m: &TriMesh, target: usize) -> TriMesh {
+/// Reduces `m` to about `target` vertices with meshoptimizer, keeping it closed. The
+/// skinning weights ride along as attributes, so edges stay short where weights change
+/// (across the joints) and long where they do not (along a phalanx, over the palm).
+fn simplify(m: &TriMesh, weights: &[f64], target: usize) -> TriMesh {
     let pos: Vec<[f32; 3]> = m.vertices.iter().map(|v| v.map(|x| x as f32)).collect();
+    let attrs: Vec<f32> = weights.iter().map(|&w| w as f32).collect();
     let indices: Vec<u32> = m.faces.iter().flatten().copied().collect();
     let bytes = meshopt::typed_to_bytes(&pos);
     let Ok(adapter) = meshopt::VertexDataAdapter::new(bytes, 12, 0) else {
         return m.clone();
     };
+    let locks = vec![false; pos.len()];
     // A closed genus-0 surface has F = 2V − 4 triangles.
-    let out = meshopt::simplify(
+    let out = meshopt::simplify_with_attributes_and_locks(
         &indices,
         &adapter,
+        &attrs,
+        &[ATTRIBUTE_WEIGHT; NUM_JOINTS],
+        NUM_JOINTS * 4,
+        &locks,
         (2 * target - 4) * 3,
         1.0,
         meshopt::SimplifyOptions::Regularize,
@@ -411,8 +421,9 @@ fn skin(vertices: &[V3], s: &Skeleton, imp: &Implicit) -> Vec<f64> {
                 let axis = normalize(add(in_dir, out_dir));
                 let w = match (k, *f) {
                     (0, Finger::Thumb) => 1.6,
-                    (0, _) => 1.0,
-                    _ => 0.45,
+                    (0, _) => 1.1,
+                    // At least one ring of the ~6 mm mesh falls inside every band.
+                    _ => 0.75,
                 };
                 past[k] = smoothstep((dot(sub(p, pts[k]), axis) + w) / (2.0 * w));
             }
@@ -529,11 +540,12 @@ fn tip_ids(vertices: &[V3], weights: &[f64], s: &Skeleton) -> [u32; 5] {
     })
 }
 
-fn build() -> HandModel {
+/// Builds the open hand afresh (what [`open_hand`] caches).
+pub fn build() -> HandModel {
     let s = skeleton();
     let imp = Implicit::new(&s);
     let dense = polygonise(&imp);
-    let mesh = simplify(&dense, TARGET_VERTICES);
+    let mesh = simplify(&dense, &skin(&dense.vertices, &s, &imp), TARGET_VERTICES);
     let weights = skin(&mesh.vertices, &s, &imp);
     let j_regressor = regressor(&mesh.vertices, &weights, &s);
     let tip_ids = tip_ids(&mesh.vertices, &weights, &s);

@@ -121,8 +121,13 @@ mod tests {
         let (_d, p) = write(
             r#"[{"hand_pose": [0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0], "transl": [0, 1e999, 0]}]"#,
         );
+        // JSON cannot hold inf: serde rejects the number, naming the file.
         let e = load(&p).unwrap_err().to_string();
-        assert!(e.contains("transl[1]"), "{e}");
+        assert!(e.contains("pose.json"), "{e}");
+        let mut nan = Pose::zero();
+        nan.transl[1] = f64::NAN;
+        let e = nan.validate("pose 3").unwrap_err();
+        assert!(e.contains("pose 3") && e.contains("transl[1]"), "{e}");
         let (_d, p) = write(r#"[{"hand_pose": [], "wrong": 1}]"#);
         let e = load(&p).unwrap_err().to_string();
         assert!(e.contains("wrong"), "{e}");

@@ -1,0 +1,197 @@
+//! The open hand is a believable, closed, well-rigged adult right hand.
+
+use mano::{Finger, HandLayer, HandModel, HandParams, Part, open_hand};
+use tch::{Device, Kind, Tensor};
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()
+}
+
+#[test]
+fn rest_mesh_is_a_closed_oriented_genus_zero_manifold_of_mano_resolution() {
+    let h = open_hand();
+    h.validate().unwrap();
+    let m = h.rest_mesh();
+    let t = m.topology();
+    assert!(t.is_closed_manifold(), "{t:?}");
+    assert_eq!((t.components, t.euler_characteristic), (1, 2), "{t:?}");
+    assert!(
+        (800..=1500).contains(&m.vertices.len()),
+        "{} vertices",
+        m.vertices.len()
+    );
+    assert!(m.signed_volume() > 0.0, "faces must point outward");
+    // An adult hand's volume is roughly 250–500 cm³.
+    let cm3 = m.signed_volume() * 1e6;
+    assert!((250.0..500.0).contains(&cm3), "{cm3} cm³");
+}
+
+#[test]
+fn proportions_are_those_of_an_adult_hand() {
+    let h = open_hand();
+    let j = h.rest_joints();
+    let middle_tip = h.v_template[h.tip_ids[Finger::Middle.tip_slot()] as usize];
+    let length = dist(j[0], middle_tip);
+    assert!(
+        (0.18..=0.19).contains(&length),
+        "wrist to middle tip {length} m"
+    );
+    // Palm breadth across the knuckles (MANO-frame-free: along index MCP → little MCP).
+    let across = [0, 1, 2].map(|c| j[7][c] - j[1][c]);
+    let l = dist(j[7], j[1]);
+    let u = across.map(|x| x / l);
+    let palm: Vec<f64> = h
+        .part_labels()
+        .iter()
+        .zip(&h.v_template)
+        .filter(|(p, _)| **p == Part::Palm)
+        .map(|(_, v)| (0..3).map(|c| (v[c] - j[4][c]) * u[c]).sum())
+        .collect();
+    let width = palm.iter().copied().fold(f64::MIN, f64::max)
+        - palm.iter().copied().fold(f64::MAX, f64::min);
+    assert!((0.075..=0.10).contains(&width), "palm width {width} m");
+    // Finger lengths (MCP to tip) in the usual order: middle > ring ≥ index > little.
+    let len = |f: Finger| {
+        dist(
+            j[f.joints()[0]],
+            h.v_template[h.tip_ids[f.tip_slot()] as usize],
+        )
+    };
+    assert!(len(Finger::Middle) > len(Finger::Ring));
+    assert!(len(Finger::Ring) >= len(Finger::Index) - 0.003);
+    assert!(len(Finger::Index) > len(Finger::Little));
+}
+
+#[test]
+fn regressor_reproduces_the_skeleton() {
+    let h = open_hand();
+    let j = h.rest_joints();
+    for (a, b) in j.iter().zip(mano::open_hand::skeleton_joints()) {
+        assert!(dist(*a, b) < 1e-12, "{a:?} vs {b:?}");
+    }
+}
+
+#[test]
+fn skinning_is_normalised_sparse_and_smooth_along_each_finger() {
+    let h = open_hand();
+    for row in h.weights.chunks(16) {
+        assert!(row.iter().all(|w| *w >= 0.0));
+        assert!((row.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    }
+    // Across every edge inside one finger, weights change by less than a hard switch.
+    let labels = h.part_labels();
+    let mut worst: f64 = 0.0;
+    for f in &h.faces {
+        for k in 0..3 {
+            let (a, b) = (f[k] as usize, f[(k + 1) % 3] as usize);
+            if labels[a] == labels[b] && labels[a] != Part::Palm {
+                let d: f64 = (0..16)
+                    .map(|j| (h.weights[a * 16 + j] - h.weights[b * 16 + j]).abs())
+                    .sum();
+                worst = worst.max(d);
+            }
+        }
+    }
+    // The longest finger edges (~1 cm) span most of a joint band: measured 1.66. A hard
+    // switch (one vertex fully on one bone, its neighbour on the next) would be 2.
+    assert!(
+        worst < 1.75,
+        "largest weight jump across a finger edge: {worst} (L1; 2 = hard switch)"
+    );
+    // Every finger joint drives a good number of vertices; the wrist drives the palm.
+    for j in 0..16 {
+        let n = h.weights.chunks(16).filter(|w| w[j] > 0.5).count();
+        assert!(n >= 15, "joint {j} dominates only {n} vertices");
+    }
+}
+
+#[test]
+fn fingertip_ids_lie_at_the_far_end_of_each_finger() {
+    let h = open_hand();
+    let j = h.rest_joints();
+    let labels = h.part_labels();
+    for f in Finger::ALL {
+        let tip = h.tip_ids[f.tip_slot()] as usize;
+        assert_eq!(labels[tip], Part::Finger(f));
+        let dj = j[f.joints()[2]];
+        let bone = h.rest_frames()[f.joints()[2] - 1].bone;
+        let along = |i: usize| {
+            (0..3)
+                .map(|c| (h.v_template[i][c] - dj[c]) * bone[c])
+                .sum::<f64>()
+        };
+        let far = (0..h.num_vertices())
+            .filter(|&i| labels[i] == Part::Finger(f))
+            .map(along)
+            .fold(0.0, f64::max);
+        assert!(
+            along(tip) > far - 1e-12,
+            "{f:?}: tip at {} of {far}",
+            along(tip)
+        );
+    }
+    let sets = h.finger_vertices(&[Finger::Thumb, Finger::Index, Finger::Middle]);
+    let tips = h.fingertip_vertices(&[Finger::Thumb, Finger::Index, Finger::Middle]);
+    assert!(
+        tips.len() > 20 && tips.len() < sets.len(),
+        "{} tips of {}",
+        tips.len(),
+        sets.len()
+    );
+    assert!(tips.iter().all(|t| sets.binary_search(t).is_ok()));
+}
+
+#[test]
+fn a_fist_closes_the_fingertips_onto_the_palm_and_stays_watertight() {
+    let h = open_hand();
+    let l = HandLayer::new(h, Device::Cpu, Kind::Double, true).unwrap();
+    let z = Tensor::zeros([3], (Kind::Double, Device::Cpu));
+    let hp = Tensor::from_slice(&mano::pose::fist(h));
+    let out = l
+        .forward(&HandParams {
+            transl: &z,
+            global_orient: &z,
+            hand_pose: &hp,
+            betas: None,
+        })
+        .unwrap();
+    let v: Vec<f64> = Vec::try_from(out.vertices.flatten(0, -1)).unwrap();
+    let posed: Vec<[f64; 3]> = v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let (centre, normal) = HandModel::palm_of(&h.rest_joints());
+    for f in [Finger::Index, Finger::Middle, Finger::Ring, Finger::Little] {
+        let tip = h.tip_ids[f.tip_slot()] as usize;
+        let before = dist(h.v_template[tip], centre);
+        let after = dist(posed[tip], centre);
+        assert!(after < 0.6 * before, "{f:?}: {before} → {after}");
+        // The tip ends on the palm side.
+        let side: f64 = (0..3)
+            .map(|c| (posed[tip][c] - centre[c]) * normal[c])
+            .sum();
+        assert!(side > 0.0, "{f:?} tip is on the back of the hand");
+    }
+    // Written out and read back as an OBJ, the fist is still a closed surface.
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("fist.obj");
+    let m = mesh::TriMesh::new(posed, h.faces.clone());
+    mesh::write::obj(&m, &p).unwrap();
+    let text = std::fs::read_to_string(&p).unwrap();
+    let faces: Vec<[u32; 3]> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("f "))
+        .map(|l| {
+            let i: Vec<u32> = l
+                .split_whitespace()
+                .map(|x| x.parse::<u32>().unwrap() - 1)
+                .collect();
+            [i[0], i[1], i[2]]
+        })
+        .collect();
+    let nv = text.lines().filter(|l| l.starts_with("v ")).count();
+    let back = mesh::TriMesh::new(vec![[0.0; 3]; nv], faces);
+    assert!(back.topology().is_closed_manifold());
+}
+
+#[test]
+fn building_twice_gives_identical_models() {
+    assert_eq!(&mano::open_hand::build(), open_hand());
+}
