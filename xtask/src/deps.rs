@@ -19,9 +19,16 @@ const PIP_PACKAGES: [&str; 3] = [
 ];
 const COMPLETE_MARKER: &str = ".tpgp-complete";
 
+/// Python packages for the test suite's cross-checks (h5py as an independent reader of
+/// our HDF5 files) and for `scripts/mano_pkl.py`.
+const PY_PACKAGES: [&str; 2] = ["numpy==2.4.6", "h5py==3.16.0"];
+const PY_DEPS_DIR: &str = "pydeps-numpy2.4.6-h5py3.16.0";
+
 /// The environment the real commands need.
 pub struct Env {
     libtorch: PathBuf,
+    /// Folder holding numpy and h5py, once [`ensure_python_deps`] ran.
+    pub python_path: Option<PathBuf>,
 }
 
 impl Env {
@@ -38,11 +45,18 @@ impl Env {
             }
             _ => lib.display().to_string(),
         };
-        vec![
+        let mut v = vec![
             ("LIBTORCH", self.libtorch.display().to_string()),
             // torch-sys gives our binaries no rpath; the loader needs this (tests included).
             ("LD_LIBRARY_PATH", ld),
-        ]
+            ("TPGP_PYTHON", python()),
+        ];
+        if let Some(p) = &self.python_path {
+            v.push(("PYTHONPATH", p.display().to_string()));
+            // Tests that cross-check against h5py / numpy must run here, not skip.
+            v.push(("TPGP_REQUIRE_PYTHON_CHECKS", "1".into()));
+        }
+        v
     }
 
     pub fn apply(&self, c: &mut Command) {
@@ -57,7 +71,10 @@ pub fn ensure_all(verbose: bool) -> Result<Env, String> {
     ensure_cxx(verbose)?;
     ensure_hdf5(verbose)?;
     let libtorch = ensure_libtorch(verbose)?;
-    Ok(Env { libtorch })
+    Ok(Env {
+        libtorch,
+        python_path: None,
+    })
 }
 
 fn say(verbose: bool, msg: &str) {
@@ -111,13 +128,6 @@ fn ensure_libtorch(verbose: bool) -> Result<PathBuf, String> {
         );
         return Ok(torch);
     }
-    fs::create_dir_all(&cache).map_err(|e| format!("cannot create {}: {e}", cache.display()))?;
-    let tmp = cache.join(format!(
-        ".libtorch-{TORCH_VERSION}-pypi.partial-{}",
-        std::process::id()
-    ));
-    remove_stale_partials(&cache);
-    let python = std::env::var("TPGP_PYTHON").unwrap_or_else(|_| "python3".into());
     say(
         verbose,
         &format!(
@@ -125,55 +135,87 @@ fn ensure_libtorch(verbose: bool) -> Result<PathBuf, String> {
             dest.display()
         ),
     );
-    let mut pip = Command::new(&python);
-    pip.args([
-        "-m",
-        "pip",
-        "install",
-        "--no-cache-dir",
-        "--no-deps",
-        "--disable-pip-version-check",
-        "--quiet",
-        "--target",
-    ])
-    .arg(&tmp)
-    .args(PIP_PACKAGES);
-    let st = pip.status().map_err(|e| {
+    pip_install_atomic(&PIP_PACKAGES, &dest, true).map_err(|e| {
         format!(
-            "cannot run `{python} -m pip` ({e}); install Python 3 with pip, or set \
-             LIBTORCH to an existing libtorch {TORCH_VERSION}"
+            "{e}; check your network access to PyPI, or set LIBTORCH to an existing \
+             libtorch {TORCH_VERSION}"
         )
     })?;
-    if !st.success() {
-        let _ = fs::remove_dir_all(&tmp);
-        return Err(format!(
-            "`{python} -m pip install {}` failed ({st}); check your network access to PyPI, \
-             or set LIBTORCH to an existing libtorch {TORCH_VERSION}",
-            PIP_PACKAGES.join(" ")
-        ));
-    }
-    if !looks_like_libtorch(&tmp.join("torch")) {
-        let _ = fs::remove_dir_all(&tmp);
+    if !looks_like_libtorch(&torch) {
+        let _ = fs::remove_dir_all(&dest);
         return Err("the torch wheel did not contain lib/libtorch_cpu.so and include/torch".into());
     }
-    fs::write(tmp.join(COMPLETE_MARKER), TORCH_VERSION)
-        .map_err(|e| format!("cannot write to {}: {e}", tmp.display()))?;
-    if dest.exists() {
-        // An older incomplete install (or a concurrent one that finished first).
-        if dest.join(COMPLETE_MARKER).is_file() && looks_like_libtorch(&torch) {
-            let _ = fs::remove_dir_all(&tmp);
-            return Ok(torch);
-        }
-        fs::remove_dir_all(&dest)
-            .map_err(|e| format!("cannot remove incomplete {}: {e}", dest.display()))?;
-    }
-    fs::rename(&tmp, &dest)
-        .map_err(|e| format!("cannot move {} to {}: {e}", tmp.display(), dest.display()))?;
     say(
         verbose,
         &format!("libtorch {TORCH_VERSION}: {}", torch.display()),
     );
     Ok(torch)
+}
+
+fn python() -> String {
+    std::env::var("TPGP_PYTHON").unwrap_or_else(|_| "python3".into())
+}
+
+/// Installs numpy and h5py into the cache (once) for the Python cross-checks and scripts.
+pub fn ensure_python_deps(env: &mut Env, verbose: bool) -> Result<(), String> {
+    let dest = cache_dir()?.join(PY_DEPS_DIR);
+    if !dest.join(COMPLETE_MARKER).is_file() {
+        say(
+            verbose,
+            &format!(
+                "installing {} into {}",
+                PY_PACKAGES.join(" "),
+                dest.display()
+            ),
+        );
+        pip_install_atomic(&PY_PACKAGES, &dest, false)?;
+    }
+    env.python_path = Some(dest);
+    Ok(())
+}
+
+/// `pip install --target` into a temporary folder beside `dest`, renamed into place
+/// only when complete (so an interrupted install is never mistaken for a finished one).
+pub fn pip_install_atomic(packages: &[&str], dest: &Path, no_deps: bool) -> Result<(), String> {
+    let parent = dest.parent().ok_or("install folder has no parent")?;
+    fs::create_dir_all(parent).map_err(|e| format!("cannot create {}: {e}", parent.display()))?;
+    remove_stale_partials(parent);
+    let name = dest
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
+    let py = python();
+    let mut pip = Command::new(&py);
+    pip.args([
+        "-m",
+        "pip",
+        "install",
+        "--no-cache-dir",
+        "--disable-pip-version-check",
+        "--quiet",
+    ]);
+    if no_deps {
+        pip.arg("--no-deps");
+    }
+    pip.arg("--target").arg(&tmp).args(packages);
+    let st = pip
+        .status()
+        .map_err(|e| format!("cannot run `{py} -m pip` ({e}); install Python 3 with pip"))?;
+    if !st.success() {
+        let _ = fs::remove_dir_all(&tmp);
+        return Err(format!(
+            "`{py} -m pip install {}` failed ({st})",
+            packages.join(" ")
+        ));
+    }
+    fs::write(tmp.join(COMPLETE_MARKER), packages.join("\n"))
+        .map_err(|e| format!("cannot write to {}: {e}", tmp.display()))?;
+    if dest.exists() {
+        fs::remove_dir_all(dest).map_err(|e| format!("cannot remove {}: {e}", dest.display()))?;
+    }
+    fs::rename(&tmp, dest)
+        .map_err(|e| format!("cannot move {} to {}: {e}", tmp.display(), dest.display()))
 }
 
 /// Partial installs left by interrupted runs whose process is gone.

@@ -8,6 +8,7 @@
 mod deps;
 
 use std::ffi::OsString;
+use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 
 use clap::{Parser, Subcommand};
@@ -52,6 +53,22 @@ enum Cmd {
     Lint,
     /// Build the workspace in release mode (what the other commands run).
     Build,
+    /// Import the licensed MANO_RIGHT.pkl into the project's HDF5 model file.
+    ImportMano {
+        /// Path to MANO_RIGHT.pkl (from the MANO website; never committed).
+        pkl: PathBuf,
+        /// Output model file.
+        #[arg(long, default_value = "data/models/mano_right.h5")]
+        out: PathBuf,
+    },
+    /// Write a hand model as a MANO-format pickle that smplx / manopth can load.
+    ExportManoPkl {
+        /// `open` (the built-in open hand) or a hand-model .h5 file.
+        #[arg(long, default_value = "open")]
+        model: String,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Pass everything after it to the `tpgp` binary (`cargo xtask tpgp --help`).
     #[command(disable_help_flag = true)]
     Tpgp {
@@ -81,7 +98,13 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
         }
         return Ok(ExitCode::SUCCESS);
     }
-    let env = deps::ensure_all(true)?;
+    let mut env = deps::ensure_all(true)?;
+    if matches!(
+        cmd,
+        Cmd::Test { .. } | Cmd::ImportMano { .. } | Cmd::ExportManoPkl { .. }
+    ) {
+        deps::ensure_python_deps(&mut env, true)?;
+    }
     match cmd {
         Cmd::Setup => {
             println!("xtask: ready.");
@@ -129,8 +152,37 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             &env,
             ["build", "--release", "--workspace"],
         ))?)),
+        Cmd::ImportMano { pkl, out } => {
+            if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+            }
+            let code = status(script(&env, "import", &pkl, &out))?;
+            if code != 0 {
+                return Ok(exit(code));
+            }
+            let model = out.display().to_string();
+            Ok(exit(status(tpgp(
+                &env,
+                ["hand", "info", "--model", &model],
+            ))?))
+        }
+        Cmd::ExportManoPkl { model, out } => {
+            let tmp = std::env::temp_dir().join(format!("tpgp-export-{}.h5", std::process::id()));
+            let tmp_s = tmp.display().to_string();
+            let code = status(tpgp(
+                &env,
+                ["hand", "save", "--model", &model, "--out", &tmp_s],
+            ))?;
+            if code != 0 {
+                return Ok(exit(code));
+            }
+            let code = status(script(&env, "export", &tmp, &out))?;
+            let _ = std::fs::remove_file(&tmp);
+            Ok(exit(code))
+        }
         Cmd::Tpgp { args } | Cmd::External(args) => {
-            let mut c = cargo(&env, ["run", "--quiet", "--release", "-p", "tpgp", "--"]);
+            let mut c = tpgp(&env, []);
             c.args(args);
             Ok(exit(status(c)?))
         }
@@ -141,6 +193,26 @@ fn cargo<const N: usize>(env: &deps::Env, args: [&str; N]) -> Command {
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let mut c = Command::new(cargo);
     c.args(args);
+    env.apply(&mut c);
+    c
+}
+
+/// The `tpgp` binary in release mode.
+fn tpgp<const N: usize>(env: &deps::Env, args: [&str; N]) -> Command {
+    let mut c = cargo(env, ["run", "--quiet", "--release", "-p", "tpgp", "--"]);
+    c.args(args);
+    c
+}
+
+/// `scripts/mano_pkl.py CMD SRC DST` with the cached numpy / h5py.
+fn script(env: &deps::Env, cmd: &str, src: &Path, dst: &Path) -> Command {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let py = std::env::var("TPGP_PYTHON").unwrap_or_else(|_| "python3".into());
+    let mut c = Command::new(py);
+    c.arg(root.join("scripts").join("mano_pkl.py"))
+        .arg(cmd)
+        .arg(src)
+        .arg(dst);
     env.apply(&mut c);
     c
 }

@@ -50,6 +50,28 @@ pub const MANO_WRIST_RING: [u32; 16] = [
     108, 79, 78, 121, 214, 215, 279, 239, 234, 92, 38, 122, 118, 117, 119, 120,
 ];
 
+/// Resolves a `--model` argument: `open` (the built-in open hand) or a path to a
+/// hand-model file. A MANO `.pkl` is refused with the command that imports it.
+pub fn load_model(spec: &str) -> Result<HandModel, ManoError> {
+    if spec == "open" || spec == "open-hand" {
+        return Ok(open_hand().clone());
+    }
+    let path = std::path::Path::new(spec);
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("pkl"))
+    {
+        return Err(ManoError::File {
+            path: path.to_owned(),
+            message:
+                "this is a MANO pickle; import it once with `cargo xtask import-mano FILE.pkl` \
+                      and pass the .h5 it writes"
+                    .into(),
+        });
+    }
+    file::load(path)
+}
+
 /// Errors of this crate, each naming the file or argument at fault.
 #[derive(Debug, thiserror::Error)]
 pub enum ManoError {

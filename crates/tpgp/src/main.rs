@@ -7,6 +7,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 
+mod hand;
+
 #[derive(Parser)]
 #[command(
     name = "tpgp",
@@ -23,6 +25,9 @@ enum Cmd {
     /// Experiment configuration files.
     #[command(subcommand)]
     Config(ConfigCmd),
+    /// Hand models: inspect, pose, export meshes, write model files.
+    #[command(subcommand)]
+    Hand(hand::HandCmd),
 }
 
 #[derive(Subcommand)]
@@ -71,6 +76,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             print!("{}", cfg.to_toml_string());
         }
+        Cmd::Hand(cmd) => hand::run(cmd)?,
     }
     Ok(())
 }

@@ -1,0 +1,204 @@
+//! `tpgp hand …`: inspect, pose and export hand models.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::{Args, Subcommand};
+use mano::{HandLayer, HandModel, HandParams, pose::Pose};
+use tch::{Device, Kind, Tensor};
+
+#[derive(Subcommand)]
+pub enum HandCmd {
+    /// Counts, closedness and dimensions of a hand model.
+    Info(ModelArg),
+    /// Write posed hand meshes (closed at the wrist) as OBJ or PLY.
+    Export {
+        #[command(flatten)]
+        model: ModelArg,
+        /// `rest`, `fist`, or a pose JSON file (a list of {transl, global_orient, hand_pose, betas}).
+        #[arg(long, default_value = "rest")]
+        pose: String,
+        /// Output .obj or .ply; with several poses, files are numbered (X_000.obj, …).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Vertices, joints and the 21 keypoints of every pose in a file, as JSON.
+    Pose {
+        #[command(flatten)]
+        model: ModelArg,
+        /// `rest`, `fist`, or a pose JSON file.
+        #[arg(long)]
+        pose: String,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write a hand model in the project's HDF5 schema (e.g. the open hand, for h5py).
+    Save {
+        #[command(flatten)]
+        model: ModelArg,
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Args)]
+pub struct ModelArg {
+    /// `open` (the built-in open hand) or a hand-model .h5 file.
+    #[arg(long, default_value = "open")]
+    model: String,
+    /// Add the model's hands_mean to θp (ContactPose fits); default: flat hand (GRAB, TOCH).
+    #[arg(long)]
+    mean_pose: bool,
+}
+
+impl ModelArg {
+    fn load(&self) -> anyhow::Result<HandModel> {
+        mano::load_model(&self.model)
+            .with_context(|| format!("loading hand model `{}`", self.model))
+    }
+}
+
+fn poses(spec: &str, model: &HandModel) -> anyhow::Result<Vec<Pose>> {
+    Ok(match spec {
+        "rest" => vec![Pose::zero()],
+        "fist" => vec![Pose {
+            hand_pose: mano::pose::fist(model).to_vec(),
+            ..Pose::zero()
+        }],
+        file => mano::pose::load(Path::new(file))?,
+    })
+}
+
+struct Posed {
+    vertices: Vec<[f64; 3]>,
+    joints: Vec<[f64; 3]>,
+    keypoints: Vec<[f64; 3]>,
+}
+
+fn rows(t: &Tensor) -> anyhow::Result<Vec<[f64; 3]>> {
+    let v: Vec<f64> = Vec::try_from(t.to_kind(Kind::Double).flatten(0, -1))?;
+    Ok(v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+}
+
+fn forward(model: &HandModel, arg: &ModelArg, poses: &[Pose]) -> anyhow::Result<Vec<Posed>> {
+    let layer = HandLayer::new(model, Device::Cpu, Kind::Double, !arg.mean_pose)?;
+    let mut out = Vec::with_capacity(poses.len());
+    for (i, p) in poses.iter().enumerate() {
+        if p.betas.len() > model.num_betas {
+            bail!(
+                "pose {i}: {} betas, but model `{}` has {}",
+                p.betas.len(),
+                model.name,
+                model.num_betas
+            );
+        }
+        let tr = Tensor::from_slice(&p.transl);
+        let go = Tensor::from_slice(&p.global_orient);
+        let hp = Tensor::from_slice(&p.hand_pose);
+        let betas = (!p.betas.is_empty()).then(|| Tensor::from_slice(&p.betas));
+        let o = layer.forward(&HandParams {
+            transl: &tr,
+            global_orient: &go,
+            hand_pose: &hp,
+            betas: betas.as_ref(),
+        })?;
+        out.push(Posed {
+            vertices: rows(&o.vertices)?,
+            joints: rows(&o.joints)?,
+            keypoints: rows(&o.keypoints)?,
+        });
+    }
+    Ok(out)
+}
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()
+}
+
+pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
+    match cmd {
+        HandCmd::Info(arg) => {
+            let m = arg.load()?;
+            let mesh = m.rest_mesh();
+            let t = mesh.topology();
+            let j = m.rest_joints();
+            let tip = m.v_template[m.tip_ids[mano::Finger::Middle.tip_slot()] as usize];
+            println!("model            {}", m.name);
+            println!("vertices, faces  {}, {}", m.num_vertices(), m.faces.len());
+            println!(
+                "surface          {}{}",
+                if t.is_closed_manifold() {
+                    "closed, manifold, consistently oriented"
+                } else {
+                    "NOT a closed manifold"
+                },
+                if m.wrist_ring.is_empty() {
+                    ""
+                } else {
+                    " (after closing the open wrist)"
+                }
+            );
+            println!("                 {t:?}");
+            println!("volume           {:.1} cm³", mesh.signed_volume() * 1e6);
+            println!("wrist→middle tip {:.1} cm", dist(j[0], tip) * 100.0);
+            println!(
+                "shape / pose     {} betas, posedirs {}, PCA components {}",
+                m.num_betas,
+                if m.posedirs.is_some() { "yes" } else { "no" },
+                m.hands_components.as_ref().map_or(0, |c| c.len() / 45)
+            );
+            println!(
+                "fingertip ids    {:?} (thumb, index, middle, ring, little)",
+                m.tip_ids
+            );
+        }
+        HandCmd::Export { model, pose, out } => {
+            let m = model.load()?;
+            let ps = poses(&pose, &m)?;
+            let posed = forward(&m, &model, &ps)?;
+            let many = posed.len() > 1;
+            for (i, p) in posed.into_iter().enumerate() {
+                let mut mesh = mesh::TriMesh::new(p.vertices, m.faces.clone());
+                m.close_wrist(&mut mesh);
+                let path = if many { numbered(&out, i) } else { out.clone() };
+                mesh::write::by_extension(&mesh, &path)?;
+                println!("wrote {}", path.display());
+            }
+        }
+        HandCmd::Pose { model, pose, out } => {
+            let m = model.load()?;
+            let ps = poses(&pose, &m)?;
+            let posed = forward(&m, &model, &ps)?;
+            let json: Vec<serde_json::Value> = posed
+                .iter()
+                .map(|p| serde_json::json!({"vertices": p.vertices, "joints": p.joints, "keypoints": p.keypoints}))
+                .collect();
+            let text = serde_json::to_string(&json)?;
+            std::fs::write(&out, text).with_context(|| format!("writing {}", out.display()))?;
+            println!(
+                "wrote {} poses ({} vertices, 21 keypoints each) to {}",
+                posed.len(),
+                m.num_vertices(),
+                out.display()
+            );
+        }
+        HandCmd::Save { model, out } => {
+            let m = model.load()?;
+            mano::file::save(&m, &out)?;
+            println!("wrote {} ({})", out.display(), m.name);
+        }
+    }
+    Ok(())
+}
+
+fn numbered(out: &Path, i: usize) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = out
+        .extension()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    out.with_file_name(format!("{stem}_{i:03}.{ext}"))
+}
