@@ -27,8 +27,8 @@ const PY_DEPS_DIR: &str = "pydeps-numpy2.4.6-h5py3.16.0";
 /// The environment the real commands need.
 pub struct Env {
     libtorch: PathBuf,
-    /// Folder holding numpy and h5py, once [`ensure_python_deps`] ran.
-    pub python_path: Option<PathBuf>,
+    /// Folders of Python packages (numpy, h5py; torch and smplx for parity), if set up.
+    pub python_path: Vec<PathBuf>,
 }
 
 impl Env {
@@ -51,8 +51,13 @@ impl Env {
             ("LD_LIBRARY_PATH", ld),
             ("TPGP_PYTHON", python()),
         ];
-        if let Some(p) = &self.python_path {
-            v.push(("PYTHONPATH", p.display().to_string()));
+        if !self.python_path.is_empty() {
+            let joined: Vec<String> = self
+                .python_path
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect();
+            v.push(("PYTHONPATH", joined.join(":")));
             // Tests that cross-check against h5py / numpy must run here, not skip.
             v.push(("TPGP_REQUIRE_PYTHON_CHECKS", "1".into()));
         }
@@ -73,7 +78,7 @@ pub fn ensure_all(verbose: bool) -> Result<Env, String> {
     let libtorch = ensure_libtorch(verbose)?;
     Ok(Env {
         libtorch,
-        python_path: None,
+        python_path: Vec::new(),
     })
 }
 
@@ -170,7 +175,27 @@ pub fn ensure_python_deps(env: &mut Env, verbose: bool) -> Result<(), String> {
         );
         pip_install_atomic(&PY_PACKAGES, &dest, false)?;
     }
-    env.python_path = Some(dest);
+    env.python_path.push(dest);
+    Ok(())
+}
+
+/// torch and smplx for the parity check against smplx's MANO layer (≈ 4.7 GB: torch
+/// brings its CUDA libraries), installed once into the cache.
+pub fn ensure_parity_deps(env: &mut Env, verbose: bool) -> Result<(), String> {
+    const PACKAGES: [&str; 2] = ["torch==2.13.0", "smplx==0.1.28"];
+    let dest = cache_dir()?.join("parity-torch2.13.0-smplx0.1.28");
+    if !dest.join(COMPLETE_MARKER).is_file() {
+        say(
+            verbose,
+            &format!(
+                "installing {} into {} (≈ 4.7 GB, once)",
+                PACKAGES.join(" "),
+                dest.display()
+            ),
+        );
+        pip_install_atomic(&PACKAGES, &dest, false)?;
+    }
+    env.python_path.push(dest);
     Ok(())
 }
 

@@ -61,6 +61,8 @@ enum Cmd {
         #[arg(long, default_value = "data/models/mano_right.h5")]
         out: PathBuf,
     },
+    /// Check our hand layer against smplx's MANO layer (installs torch + smplx, ≈ 4.7 GB).
+    Parity,
     /// Write a hand model as a MANO-format pickle that smplx / manopth can load.
     ExportManoPkl {
         /// `open` (the built-in open hand) or a hand-model .h5 file.
@@ -101,9 +103,12 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
     let mut env = deps::ensure_all(true)?;
     if matches!(
         cmd,
-        Cmd::Test { .. } | Cmd::ImportMano { .. } | Cmd::ExportManoPkl { .. }
+        Cmd::Test { .. } | Cmd::ImportMano { .. } | Cmd::ExportManoPkl { .. } | Cmd::Parity
     ) {
         deps::ensure_python_deps(&mut env, true)?;
+    }
+    if matches!(cmd, Cmd::Parity) {
+        deps::ensure_parity_deps(&mut env, true)?;
     }
     match cmd {
         Cmd::Setup => {
@@ -152,6 +157,22 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             &env,
             ["build", "--release", "--workspace"],
         ))?)),
+        Cmd::Parity => {
+            let mut c = cargo(
+                &env,
+                [
+                    "test",
+                    "-p",
+                    "mano",
+                    "--test",
+                    "smplx_parity",
+                    "--",
+                    "--nocapture",
+                ],
+            );
+            c.env("TPGP_REQUIRE_SMPLX", "1");
+            Ok(exit(status(c)?))
+        }
         Cmd::ImportMano { pkl, out } => {
             if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir)
