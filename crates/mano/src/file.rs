@@ -113,7 +113,9 @@ fn write_file(m: &HandModel, path: &Path) -> hdf5::Result<()> {
         .shape(())
         .create("units")?
         .write_scalar(&text("m")?)?;
-    f.flush()
+    f.flush()?;
+    // An explicit close: a dropped handle may keep the file open (and locked) for a while.
+    f.close()
 }
 
 /// Reads and validates a model file; every missing or ill-shaped array is an error
@@ -246,6 +248,7 @@ pub fn load(path: &Path) -> Result<HandModel, ManoError> {
         tip_ids: [tips[0], tips[1], tips[2], tips[3], tips[4]],
         wrist_ring,
     };
+    f.close().map_err(|e| ferr(path, e.to_string()))?;
     model.validate().map_err(|e| ferr(path, e.to_string()))?;
     Ok(model)
 }

@@ -261,7 +261,7 @@ impl HandLayer {
         // Pose: [N, 16, 3] axis-angles → rotations [N, 16, 3, 3].
         let mut hand_pose = p.hand_pose.reshape([n, 45]).to_kind(k);
         if !self.flat_hand_mean {
-            hand_pose = hand_pose + &self.hands_mean;
+            hand_pose += &self.hands_mean;
         }
         let full = Tensor::cat(&[p.global_orient.reshape([n, 3]).to_kind(k), hand_pose], 1);
         let rot = rodrigues(&full.reshape([n * 16, 3])).reshape([n, 16, 3, 3]);

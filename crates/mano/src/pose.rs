@@ -90,6 +90,28 @@ pub fn load(path: &Path) -> Result<Vec<Pose>, ManoError> {
     Ok(poses)
 }
 
+/// A closed fist for any model, built from anatomical angles in its rest frames
+/// (fingers: MCP 80°, PIP 95°, DIP 55°; the thumb folds over them).
+pub fn fist(model: &crate::HandModel) -> [f64; HAND_POSE_DIM] {
+    let mut flex = [0.0; 15];
+    let abd = [0.0; 15];
+    for f in [
+        crate::Finger::Index,
+        crate::Finger::Middle,
+        crate::Finger::Ring,
+        crate::Finger::Little,
+    ] {
+        let [a, b, c] = f.joints();
+        flex[a - 1] = 80f64.to_radians();
+        flex[b - 1] = 95f64.to_radians();
+        flex[c - 1] = 55f64.to_radians();
+    }
+    flex[12] = 20f64.to_radians();
+    flex[13] = 45f64.to_radians();
+    flex[14] = 55f64.to_radians();
+    model.anatomical_pose(&flex, &abd)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -134,26 +156,4 @@ mod tests {
         let (_d, p) = write("[]");
         assert!(load(&p).is_err());
     }
-}
-
-/// A closed fist for any model, built from anatomical angles in its rest frames
-/// (fingers: MCP 80°, PIP 95°, DIP 55°; the thumb folds over them).
-pub fn fist(model: &crate::HandModel) -> [f64; HAND_POSE_DIM] {
-    let mut flex = [0.0; 15];
-    let abd = [0.0; 15];
-    for f in [
-        crate::Finger::Index,
-        crate::Finger::Middle,
-        crate::Finger::Ring,
-        crate::Finger::Little,
-    ] {
-        let [a, b, c] = f.joints();
-        flex[a - 1] = 80f64.to_radians();
-        flex[b - 1] = 95f64.to_radians();
-        flex[c - 1] = 55f64.to_radians();
-    }
-    flex[12] = 20f64.to_radians();
-    flex[13] = 45f64.to_radians();
-    flex[14] = 55f64.to_radians();
-    model.anatomical_pose(&flex, &abd)
 }

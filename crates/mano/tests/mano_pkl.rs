@@ -8,6 +8,14 @@ use std::process::Command;
 
 use mano::{file, open_hand};
 
+/// Serialises these tests: a Python child spawned by one test inherits (and keeps) the
+/// descriptor, and so HDF5's file lock, of a file another test thread has open.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn python() -> Option<String> {
     let py = std::env::var("TPGP_PYTHON").unwrap_or_else(|_| "python3".into());
     let ok = Command::new(&py)
@@ -38,6 +46,7 @@ fn run_py(py: &str, args: &[&std::ffi::OsStr]) -> (bool, String) {
 
 #[test]
 fn model_file_round_trips_and_h5py_reads_the_same_numbers() {
+    let _guard = serial();
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("open.h5");
     file::save(open_hand(), &p).unwrap();
@@ -71,6 +80,7 @@ fn model_file_round_trips_and_h5py_reads_the_same_numbers() {
 
 #[test]
 fn open_hand_survives_export_to_mano_pickle_and_import_back() {
+    let _guard = serial();
     let Some(py) = python() else { return };
     let dir = tempfile::tempdir().unwrap();
     let h5 = dir.path().join("open.h5");
@@ -109,6 +119,7 @@ fn open_hand_survives_export_to_mano_pickle_and_import_back() {
 
 #[test]
 fn chumpy_objects_and_sparse_regressors_are_read_without_chumpy_or_scipy() {
+    let _guard = serial();
     let Some(py) = python() else { return };
     let dir = tempfile::tempdir().unwrap();
     let h5 = dir.path().join("open.h5");
@@ -165,6 +176,7 @@ pickle.dump(d, open({pkl:?}, 'wb'), protocol=2)
 
 #[test]
 fn malformed_pickles_are_refused_naming_the_key() {
+    let _guard = serial();
     let Some(py) = python() else { return };
     let dir = tempfile::tempdir().unwrap();
     let h5 = dir.path().join("open.h5");
@@ -235,6 +247,7 @@ fn malformed_pickles_are_refused_naming_the_key() {
 
 #[test]
 fn bad_model_files_name_the_dataset() {
+    let _guard = serial();
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("nope.h5");
     assert!(
