@@ -11,7 +11,7 @@
 //!    the palm parts are joined with a smooth minimum, each finger is blended into the
 //!    palm on its own (so neighbouring fingers never web together), fingers are unioned.
 //! 3. Polygonised with surface nets on a 1.25 mm grid and simplified with meshoptimizer
-//!    to ~1100 vertices (skinning weights steer where detail stays): a closed, manifold, outward-oriented genus-0 surface.
+//!    to ~1300 vertices (skinning weights steer where detail stays): a closed, manifold, outward-oriented genus-0 surface.
 //! 4. Skinning weights blend smoothly across each joint (a smoothstep over a band around
 //!    the joint plane, wider at the knuckles), with each vertex softly assigned to the
 //!    finger whose surface it lies on. The joint regressor reproduces the skeleton's
