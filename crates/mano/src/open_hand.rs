@@ -296,82 +296,6 @@ impl Implicit {
     }
 }
 
-/// Polygonises the implicit surface (cm) into a closed, outward-oriented mesh.
-fn polygonise(imp: &Implicit) -> TriMesh {
-    use fast_surface_nets::ndshape::{RuntimeShape, Shape};
-    use fast_surface_nets::{SurfaceNetsBuffer, surface_nets};
-
-    let (lo, hi) = imp.bounds();
-    let pad = 3.0 * CELL;
-    let origin = sub(lo, [pad; 3]);
-    let n = [0, 1, 2].map(|k| (((hi[k] - lo[k]) + 2.0 * pad) / CELL).ceil() as u32 + 1);
-    let shape = RuntimeShape::<u32, 3>::new(n);
-    let mut field = vec![0f32; shape.usize()];
-    for (i, f) in field.iter_mut().enumerate() {
-        let [x, y, z] = shape.delinearize(i as u32);
-        let p = [
-            origin[0] + f64::from(x) * CELL,
-            origin[1] + f64::from(y) * CELL,
-            origin[2] + f64::from(z) * CELL,
-        ];
-        *f = imp.sdf(p) as f32;
-    }
-    let mut buf = SurfaceNetsBuffer::default();
-    surface_nets(
-        &field,
-        &shape,
-        [0; 3],
-        [n[0] - 1, n[1] - 1, n[2] - 1],
-        &mut buf,
-    );
-    let vertices = buf
-        .positions
-        .iter()
-        .map(|p| [0, 1, 2].map(|k| origin[k] + f64::from(p[k]) * CELL))
-        .collect();
-    let faces = buf
-        .indices
-        .chunks_exact(3)
-        .map(|t| [t[0], t[1], t[2]])
-        .collect();
-    let mut m = TriMesh::new(vertices, faces);
-    if m.signed_volume() < 0.0 {
-        m.flip_orientation();
-    }
-    m
-}
-
-/// Reduces `m` to about `target` vertices with meshoptimizer, keeping it closed. The
-/// skinning weights ride along as attributes, so edges stay short where weights change
-/// (across the joints) and long where they do not (along a phalanx, over the palm).
-fn simplify(m: &TriMesh, weights: &[f64], target: usize) -> TriMesh {
-    let pos: Vec<[f32; 3]> = m.vertices.iter().map(|v| v.map(|x| x as f32)).collect();
-    let attrs: Vec<f32> = weights.iter().map(|&w| w as f32).collect();
-    let indices: Vec<u32> = m.faces.iter().flatten().copied().collect();
-    let bytes = meshopt::typed_to_bytes(&pos);
-    let Ok(adapter) = meshopt::VertexDataAdapter::new(bytes, 12, 0) else {
-        return m.clone();
-    };
-    let locks = vec![false; pos.len()];
-    // A closed genus-0 surface has F = 2V − 4 triangles.
-    let out = meshopt::simplify_with_attributes_and_locks(
-        &indices,
-        &adapter,
-        &attrs,
-        &[ATTRIBUTE_WEIGHT; NUM_JOINTS],
-        NUM_JOINTS * 4,
-        &locks,
-        (2 * target - 4) * 3,
-        1.0,
-        meshopt::SimplifyOptions::Regularize,
-        None,
-    );
-    let faces = out.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();
-    let mut s = TriMesh::new(m.vertices.clone(), faces);
-    s.remove_unused_vertices();
-    s
-}
-
 fn smoothstep(x: f64) -> f64 {
     let x = x.clamp(0.0, 1.0);
     x * x * (3.0 - 2.0 * x)
@@ -544,8 +468,20 @@ fn tip_ids(vertices: &[V3], weights: &[f64], s: &Skeleton) -> [u32; 5] {
 pub fn build() -> HandModel {
     let s = skeleton();
     let imp = Implicit::new(&s);
-    let dense = polygonise(&imp);
-    let mesh = simplify(&dense, &skin(&dense.vertices, &s, &imp), TARGET_VERTICES);
+    let (lo, hi) = imp.bounds();
+    let dense = mesh::implicit::polygonise(|p| imp.sdf(p), lo, hi, CELL);
+    let dense_weights: Vec<f32> = skin(&dense.vertices, &s, &imp)
+        .iter()
+        .map(|&w| w as f32)
+        .collect();
+    // Skinning weights ride along as attributes, so edges stay short where weights
+    // change (across the joints) and long where they do not.
+    let attrs = mesh::implicit::Attributes {
+        values: &dense_weights,
+        stride: NUM_JOINTS,
+        weight: ATTRIBUTE_WEIGHT,
+    };
+    let mesh = mesh::implicit::simplify(&dense, TARGET_VERTICES, Some(attrs));
     let weights = skin(&mesh.vertices, &s, &imp);
     let j_regressor = regressor(&mesh.vertices, &weights, &s);
     let tip_ids = tip_ids(&mesh.vertices, &weights, &s);

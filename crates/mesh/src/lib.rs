@@ -2,13 +2,24 @@
 //!
 //! - [`TriMesh`]: vertices (metres) and counter-clockwise triangles (outward normals).
 //! - [`topology`]: is the surface closed, manifold and consistently oriented?
+//! - [`read`]: OBJ, PLY (ascii / binary) and STL readers that merge duplicate vertices.
+//! - [`validate`]: is it a closed, outward, sensibly scaled solid? (errors vs warnings).
 //! - [`write`]: OBJ and binary PLY writers (atomic: temp file, then rename).
+//! - [`implicit`]: surfaces from implicit functions (surface nets) and simplification.
+//! - [`voxel`]: solid voxelisation on a shared grid (scanline parity) and overlap volume.
 //!
 //! This crate deliberately knows nothing about hands, objects or distance fields.
 
+pub mod implicit;
+pub mod intersect;
+pub mod primitives;
+pub mod read;
 pub mod topology;
+pub mod validate;
+pub mod voxel;
 pub mod write;
 
+pub use read::read;
 pub use topology::Topology;
 
 /// An indexed triangle mesh. Faces are counter-clockwise seen from outside, so a closed,
