@@ -124,18 +124,24 @@ impl TriMesh {
             .collect()
     }
 
-    /// Drops vertices no face uses and renumbers faces; returns old → new index (or `None`).
+    /// Drops vertices no face uses (keeping the others in their order) and renumbers
+    /// faces; returns old → new index (or `None` for a dropped vertex).
     pub fn remove_unused_vertices(&mut self) -> Vec<Option<u32>> {
+        let mut used = vec![false; self.vertices.len()];
+        for &i in self.faces.iter().flatten() {
+            used[i as usize] = true;
+        }
         let mut map = vec![None; self.vertices.len()];
-        let mut kept = Vec::new();
+        let mut kept = Vec::with_capacity(self.vertices.len());
+        for (i, v) in self.vertices.iter().enumerate() {
+            if used[i] {
+                map[i] = Some(kept.len() as u32);
+                kept.push(*v);
+            }
+        }
         for f in &mut self.faces {
             for i in f.iter_mut() {
-                let old = *i as usize;
-                let new = *map[old].get_or_insert_with(|| {
-                    kept.push(self.vertices[old]);
-                    (kept.len() - 1) as u32
-                });
-                *i = new;
+                *i = map[*i as usize].unwrap_or(0);
             }
         }
         self.vertices = kept;

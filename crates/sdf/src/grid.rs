@@ -11,6 +11,9 @@ use mesh::TriMesh;
 
 const FORMAT: &str = "tpgp-grid-sdf";
 const VERSION: i64 = 1;
+/// Outside the grid box the distance to the box is sqrt(|d|² + ε²) − ε: zero inside the
+/// box with a zero (not NaN) gradient, and within 1 µm of |d| everywhere.
+const OUTSIDE_EPS: f64 = 1e-6;
 
 /// One object's grid on the CPU: values at the lattice points `lo + (i, j, k)·h`.
 #[derive(Debug, Clone, PartialEq)]
@@ -93,7 +96,9 @@ impl GridData {
     pub fn value_at(&self, p: [f64; 3]) -> f64 {
         let hi = self.hi();
         let pc = [0, 1, 2].map(|k| p[k].clamp(self.lo[k], hi[k]));
-        let out = (0..3).map(|k| (p[k] - pc[k]).powi(2)).sum::<f64>().sqrt();
+        let out = ((0..3).map(|k| (p[k] - pc[k]).powi(2)).sum::<f64>() + OUTSIDE_EPS * OUTSIDE_EPS)
+            .sqrt()
+            - OUTSIDE_EPS;
         let f = [0, 1, 2].map(|k| (pc[k] - self.lo[k]) / self.h);
         let i0 = [0, 1, 2].map(|k| (f[k].floor() as usize).min(self.dims[k] - 2));
         let t = [0, 1, 2].map(|k| f[k] - i0[k] as f64);

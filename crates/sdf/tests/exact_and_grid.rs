@@ -1,0 +1,312 @@
+//! Exact and grid SDFs against analytic shapes, winding numbers on real YCB scans, and
+//! finite differences.
+
+use std::path::{Path, PathBuf};
+
+use mesh::primitives::{cuboid, cylinder, icosphere, icosphere_sagitta};
+use sdf::grid::{CacheOutcome, GridData, cached};
+use sdf::{ExactSdf, GridSdf, SplitMix, winding::winding_number};
+use tch::{Device, Kind, Tensor};
+
+fn box_sdf(p: [f64; 3], lo: [f64; 3], hi: [f64; 3]) -> f64 {
+    let c = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+    let h = [0, 1, 2].map(|k| 0.5 * (hi[k] - lo[k]));
+    let q = [0, 1, 2].map(|k| (p[k] - c[k]).abs() - h[k]);
+    let out = q.map(|x| x.max(0.0));
+    (out[0] * out[0] + out[1] * out[1] + out[2] * out[2]).sqrt() + q[0].max(q[1]).max(q[2]).min(0.0)
+}
+
+#[test]
+fn box_distances_are_exact() {
+    let (lo, hi) = ([-0.04, -0.02, 0.0], [0.05, 0.03, 0.12]);
+    let s = ExactSdf::new(&cuboid(lo, hi), "box").unwrap();
+    let mut rng = SplitMix(1);
+    let mut worst: f64 = 0.0;
+    for _ in 0..5000 {
+        let p = rng.in_box([-0.1, -0.1, -0.1], [0.1, 0.1, 0.2]);
+        let q = s.query(p);
+        worst = worst.max((q.distance - box_sdf(p, lo, hi)).abs());
+        // The closest point lies on the box surface, at |distance| from p.
+        let dc = (0..3)
+            .map(|k| (q.closest[k] - p[k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!((dc - q.distance.abs()).abs() < 1e-6);
+        assert!(box_sdf(q.closest, lo, hi).abs() < 1e-6);
+    }
+    // parry works in f32: ~1e-8 m at these sizes.
+    assert!(worst < 1e-6, "max |error| {worst} m");
+}
+
+#[test]
+fn sphere_and_cylinder_agree_within_their_tessellation_bound() {
+    let (c, r) = ([0.01, -0.02, 0.05], 0.04);
+    let m = icosphere(c, r, 5);
+    let sag = icosphere_sagitta(&m, c, r);
+    let s = ExactSdf::new(&m, "sphere").unwrap();
+    let mut rng = SplitMix(2);
+    for _ in 0..3000 {
+        let p = rng.in_box([-0.08, -0.1, -0.05], [0.1, 0.08, 0.15]);
+        let exact =
+            ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt() - r;
+        let d = s.distance(p);
+        // The polyhedron lies between the sphere and the sphere shrunk by the sagitta.
+        assert!(
+            d >= exact - 1e-6 && d <= exact + sag + 1e-6,
+            "{p:?}: {d} vs {exact} (sagitta {sag})"
+        );
+    }
+    assert!(sag < 2e-5, "sagitta {sag}");
+
+    let (r, h, n) = (0.03, 0.1, 256);
+    let s = ExactSdf::new(&cylinder(r, h, n), "cylinder").unwrap();
+    let bound = r * (1.0 - (std::f64::consts::PI / n as f64).cos());
+    for _ in 0..3000 {
+        let p = rng.in_box([-0.06, -0.06, -0.04], [0.06, 0.06, 0.14]);
+        let rad = (p[0] * p[0] + p[1] * p[1]).sqrt() - r;
+        let ax = (p[2] - h / 2.0).abs() - h / 2.0;
+        let exact = (rad.max(0.0).powi(2) + ax.max(0.0).powi(2)).sqrt() + rad.max(ax).min(0.0);
+        let d = s.distance(p);
+        assert!(
+            d >= exact - 1e-6 && d <= exact + bound + 1e-6,
+            "{p:?}: {d} vs {exact}"
+        );
+    }
+}
+
+#[test]
+fn open_or_inverted_meshes_are_refused() {
+    let mut open = cuboid([0.0; 3], [0.1; 3]);
+    open.faces.pop();
+    let e = ExactSdf::new(&open, "open.obj").err().unwrap().to_string();
+    assert!(e.contains("open.obj") && e.contains("boundary"), "{e}");
+    let mut inv = cuboid([0.0; 3], [0.1; 3]);
+    inv.flip_orientation();
+    let e = ExactSdf::new(&inv, "inv.obj").err().unwrap().to_string();
+    assert!(e.contains("inside out"), "{e}");
+}
+
+fn ycb_dir() -> Option<PathBuf> {
+    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/ycb");
+    if d.is_dir() {
+        Some(d)
+    } else {
+        eprintln!("skipped: {} not found", d.display());
+        None
+    }
+}
+
+#[test]
+fn ycb_signs_agree_with_winding_numbers() {
+    let Some(dir) = ycb_dir() else { return };
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir.join("lowpoly"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "obj"))
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), 16);
+    let (mut agree, mut total) = (0usize, 0usize);
+    for f in &files {
+        let m = mesh::read(f).unwrap();
+        let s = ExactSdf::new(&m, &f.display().to_string()).unwrap();
+        let (lo, hi) = s.bounds();
+        let mut rng = SplitMix(7);
+        let pts: Vec<[f64; 3]> = (0..400).map(|_| rng.in_box(lo, hi)).collect();
+        let d = s.distance_many(&pts);
+        for (p, di) in pts.iter().zip(&d) {
+            let inside = winding_number(&m, *p) > 0.5;
+            agree += usize::from(inside == (*di < 0.0));
+            total += 1;
+        }
+    }
+    let rate = agree as f64 / total as f64;
+    println!(
+        "YCB lowpoly: SDF sign = winding-number sign on {agree}/{total} points ({:.3} %)",
+        100.0 * rate
+    );
+    assert!(rate >= 0.999, "{rate}");
+}
+
+#[test]
+fn ycb_volumes_and_self_intersections_match_the_manifest() {
+    let Some(dir) = ycb_dir() else { return };
+    let text = std::fs::read_to_string(dir.join("manifest.tsv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split('\t').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
+    let (fcol, vcol, scol) = (
+        col("lowpoly_file"),
+        col("volume_cm3"),
+        col("lowpoly_self_intersecting_faces"),
+    );
+    let ratio_col = col("lowpoly_volume_ratio");
+    for line in lines.filter(|l| !l.trim().is_empty()) {
+        let c: Vec<&str> = line.split('\t').collect();
+        let m = mesh::read(&dir.join(c[fcol])).unwrap();
+        let r = mesh::validate::check(&m, &Default::default());
+        let expect = c[vcol].parse::<f64>().unwrap() * c[ratio_col].parse::<f64>().unwrap();
+        assert!(
+            (r.volume * 1e6 / expect - 1.0).abs() < 2e-3,
+            "{}: {} vs {expect} cm³",
+            c[fcol],
+            r.volume * 1e6
+        );
+        let theirs = c[scol].parse::<usize>().unwrap();
+        let ours = r.defects.iter().find_map(|d| match d {
+            mesh::validate::Defect::SelfIntersections { pairs } => Some(*pairs),
+            _ => None,
+        });
+        assert_eq!(
+            theirs > 0,
+            ours.is_some(),
+            "{}: manifest {theirs} faces, ours {ours:?} pairs",
+            c[fcol]
+        );
+        assert!(r.is_valid(), "{}: {}", c[fcol], r.error_summary());
+    }
+}
+
+#[test]
+fn grid_lookup_matches_cpu_interpolation_and_errors_shrink_with_resolution() {
+    let o = &sdf::objects::default_set(0)[6]; // the mug
+    let exact = ExactSdf::new(&o.mesh, &o.name).unwrap();
+    let mut last = f64::MAX;
+    for h in [0.004, 0.002, 0.001] {
+        let g = GridData::sample(&exact, h, 0.02, None).unwrap();
+        let (max, mean) = g.error_against(&exact, 0.01, 2000, 3);
+        println!(
+            "mug grid SDF, cell {:.1} mm: max error {:.3} mm, mean {:.4} mm",
+            h * 1e3,
+            max * 1e3,
+            mean * 1e3
+        );
+        assert!(mean < last, "mean error must fall with the cell size");
+        assert!(max < 0.6 * h + 2e-4, "max error {max} at cell {h}");
+        last = mean;
+        if h == 0.002 {
+            let t = GridSdf::new(&[&g], Device::Cpu, Kind::Double).unwrap();
+            let mut rng = SplitMix(5);
+            let (lo, hi) = exact.bounds();
+            let pts: Vec<[f64; 3]> = (0..500)
+                .map(|_| rng.in_box(lo.map(|x| x - 0.05), hi.map(|x| x + 0.05)))
+                .collect();
+            let flat: Vec<f64> = pts.iter().flatten().copied().collect();
+            let v: Vec<f64> = Vec::try_from(
+                t.lookup(&Tensor::from_slice(&flat).reshape([1, -1, 3]))
+                    .unwrap()
+                    .flatten(0, -1),
+            )
+            .unwrap();
+            for (p, vi) in pts.iter().zip(v) {
+                assert!((vi - g.value_at(*p)).abs() < 1e-9, "{p:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn grid_gradient_matches_finite_differences_inside_and_outside_the_box() {
+    let o = &sdf::objects::default_set(0)[0]; // the can
+    let exact = ExactSdf::new(&o.mesh, &o.name).unwrap();
+    let g = GridData::sample(&exact, 0.003, 0.015, None).unwrap();
+    let t = GridSdf::new(&[&g], Device::Cpu, Kind::Double).unwrap();
+    let mut rng = SplitMix(9);
+    let (lo, hi) = exact.bounds();
+    // Points away from cell faces (where trilinear interpolation has kinks).
+    let mut pts = Vec::new();
+    while pts.len() < 40 {
+        let p = rng.in_box(lo.map(|x| x - 0.04), hi.map(|x| x + 0.04));
+        let f = [0, 1, 2].map(|k| ((p[k] - g.lo[k]) / g.h).fract());
+        if f.iter().all(|x| (0.05..0.95).contains(x)) {
+            pts.push(p);
+        }
+    }
+    let flat: Vec<f64> = pts.iter().flatten().copied().collect();
+    let x = Tensor::from_slice(&flat)
+        .reshape([1, -1, 3])
+        .set_requires_grad(true);
+    t.lookup(&x).unwrap().sum(Kind::Double).backward();
+    let grad: Vec<f64> = Vec::try_from(x.grad().flatten(0, -1)).unwrap();
+    let eps = 1e-6;
+    for (i, p) in pts.iter().enumerate() {
+        for k in 0..3 {
+            let (mut a, mut b) = (*p, *p);
+            a[k] += eps;
+            b[k] -= eps;
+            let fd = (g.value_at(a) - g.value_at(b)) / (2.0 * eps);
+            assert!(
+                (fd - grad[3 * i + k]).abs() < 1e-5,
+                "{p:?} axis {k}: fd {fd}, autograd {}",
+                grad[3 * i + k]
+            );
+        }
+    }
+    // Far outside the grid the value grows like the distance and the gradient points out.
+    let far = Tensor::from_slice(&[0.5f64, 0.0, 0.05]).reshape([1, 1, 3]);
+    let v = f64::try_from(t.lookup(&far).unwrap().flatten(0, -1).get(0)).unwrap();
+    let d = exact.distance([0.5, 0.0, 0.05]);
+    assert!(v >= d - 1e-3 && v < d + 0.02, "{v} vs exact {d}");
+}
+
+#[test]
+fn batched_grids_answer_their_own_points_and_reject_mixed_dims() {
+    let set = sdf::objects::default_set(0);
+    let e: Vec<ExactSdf> = set[..3]
+        .iter()
+        .map(|o| ExactSdf::new(&o.mesh, &o.name).unwrap())
+        .collect();
+    let alone: Vec<GridData> = e
+        .iter()
+        .map(|x| GridData::sample(x, 0.004, 0.01, None).unwrap())
+        .collect();
+    let dims = [0, 1, 2].map(|k| alone.iter().map(|g| g.dims[k]).max().unwrap());
+    let shared: Vec<GridData> = e
+        .iter()
+        .map(|x| GridData::sample(x, 0.004, 0.01, Some(dims)).unwrap())
+        .collect();
+    assert!(GridSdf::new(&alone.iter().collect::<Vec<_>>(), Device::Cpu, Kind::Float).is_err());
+    let t = GridSdf::new(
+        &shared.iter().collect::<Vec<_>>(),
+        Device::Cpu,
+        Kind::Double,
+    )
+    .unwrap();
+    let p = [0.0, 0.0, 0.03];
+    let pts = Tensor::from_slice(&[p, p, p].concat()).reshape([3, 1, 3]);
+    let v: Vec<f64> = Vec::try_from(t.lookup(&pts).unwrap().flatten(0, -1)).unwrap();
+    for (i, vi) in v.iter().enumerate() {
+        assert!(
+            (vi - alone[i].value_at(p)).abs() < 1e-6,
+            "object {i}: {vi} vs {}",
+            alone[i].value_at(p)
+        );
+    }
+    assert!(
+        t.lookup(&Tensor::zeros([2, 1, 3], (Kind::Double, Device::Cpu)))
+            .is_err()
+    );
+}
+
+#[test]
+fn cache_hits_rebuilds_when_corrupt_and_never_mixes_meshes() {
+    let dir = tempfile::tempdir().unwrap();
+    let set = sdf::objects::default_set(0);
+    let (a, b) = (&set[3].mesh, &set[4].mesh);
+    let (g1, o1) = cached(a, "ball", 0.004, 0.01, None, dir.path()).unwrap();
+    assert!(matches!(o1, CacheOutcome::Built(_)));
+    let (g2, o2) = cached(a, "ball", 0.004, 0.01, None, dir.path()).unwrap();
+    assert!(matches!(o2, CacheOutcome::Hit(_)));
+    assert_eq!(g1, g2);
+    let (g3, _) = cached(b, "apple", 0.004, 0.01, None, dir.path()).unwrap();
+    assert_ne!(g1.values, g3.values);
+    // Corrupt the ball's entry: it is rebuilt, not trusted.
+    let CacheOutcome::Hit(path) = o2 else {
+        unreachable!()
+    };
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 3]).unwrap();
+    let (g4, o4) = cached(a, "ball", 0.004, 0.01, None, dir.path()).unwrap();
+    assert!(matches!(o4, CacheOutcome::Rebuilt { .. }), "{o4:?}");
+    assert_eq!(g4, g1);
+}
