@@ -25,7 +25,6 @@ use std::sync::OnceLock;
 
 use crate::model::normalize;
 use crate::{Finger, HAND_POSE_DIM, HandModel, NUM_JOINTS};
-use mesh::TriMesh;
 
 /// Number of shape coefficients (β) of the open hand; only β₀ (scale) is non-zero.
 pub const NUM_BETAS: usize = 10;

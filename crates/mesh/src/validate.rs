@@ -90,7 +90,7 @@ impl fmt::Display for Defect {
             ),
             Defect::SelfIntersections { pairs } => write!(
                 f,
-                "warning: {pairs} pairs of faces intersect (tolerated; signs come from winding numbers)"
+                "warning: {pairs} pairs of faces intersect (tolerated: inside tests stay right away from the crossings)"
             ),
         }
     }
@@ -120,6 +120,35 @@ impl Report {
             .map(ToString::to_string)
             .collect::<Vec<_>>()
             .join("; ")
+    }
+}
+
+/// A mesh file that could not be read, or was read and refused.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    #[error(transparent)]
+    Read(#[from] crate::read::ReadError),
+    #[error("{path}: {summary}")]
+    Invalid {
+        path: std::path::PathBuf,
+        summary: String,
+        report: Box<Report>,
+    },
+}
+
+/// Reads a mesh file and checks it; an invalid mesh is an error naming the file and
+/// every defect. Warnings stay in the returned report.
+pub fn load(path: &std::path::Path, opts: &Options) -> Result<Report, LoadError> {
+    let m = crate::read(path)?;
+    let r = check(&m, opts);
+    if r.is_valid() {
+        Ok(r)
+    } else {
+        Err(LoadError::Invalid {
+            path: path.to_owned(),
+            summary: r.error_summary(),
+            report: Box::new(r),
+        })
     }
 }
 

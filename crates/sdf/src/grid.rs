@@ -235,7 +235,7 @@ impl GridData {
             .attr("h")
             .and_then(|a| a.read_scalar())
             .map_err(|e| err(e.to_string()))?;
-        if lo_v.len() != 3 || !(h > 0.0) {
+        if lo_v.len() != 3 || !h.is_finite() || h <= 0.0 {
             return Err(err("lo / h malformed".into()));
         }
         f.close().map_err(|e| err(e.to_string()))?;

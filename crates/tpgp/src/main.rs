@@ -8,6 +8,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 
 mod hand;
+mod mesh_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -28,6 +29,9 @@ enum Cmd {
     /// Hand models: inspect, pose, export meshes, write model files.
     #[command(subcommand)]
     Hand(hand::HandCmd),
+    /// Object meshes: validate, signed distances, overlap volumes, the procedural set.
+    #[command(subcommand)]
+    Mesh(mesh_cmd::MeshCmd),
 }
 
 #[derive(Subcommand)]
@@ -77,6 +81,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             print!("{}", cfg.to_toml_string());
         }
         Cmd::Hand(cmd) => hand::run(cmd)?,
+        Cmd::Mesh(cmd) => mesh_cmd::run(cmd)?,
     }
     Ok(())
 }

@@ -1,0 +1,97 @@
+//! The binary end to end: exit codes and messages a user sees.
+
+use std::process::Command;
+
+fn tpgp(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_tpgp"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr),
+    )
+}
+
+#[test]
+fn config_check_accepts_the_paper_and_names_bad_keys() {
+    let paper = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/paper.toml");
+    let (ok, text) = tpgp(&["config", "check", paper]);
+    assert!(ok, "{text}");
+    let d = tempfile::tempdir().unwrap();
+    for (body, key) in [
+        ("[planner]\nlr = -0.5\n", "planner.lr"),
+        ("[planner]\nframes = 1\n", "planner.frames"),
+        ("[planner]\nlearning_rate = 0.1\n", "learning_rate"),
+    ] {
+        let p = d.path().join("bad.toml");
+        std::fs::write(&p, body).unwrap();
+        let (ok, text) = tpgp(&["config", "check", p.to_str().unwrap()]);
+        assert!(!ok, "{body} accepted");
+        assert!(text.contains(key) && text.contains("bad.toml"), "{text}");
+    }
+}
+
+#[test]
+fn hand_export_writes_a_closed_fist_and_bad_pose_files_fail_cleanly() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("fist.ply");
+    let (ok, text) = tpgp(&[
+        "hand",
+        "export",
+        "--pose",
+        "fist",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{text}");
+    let m = mesh::read(&out).unwrap();
+    assert!(m.topology().is_closed_manifold());
+    let bad = d.path().join("pose.json");
+    std::fs::write(&bad, r#"[{"hand_pose": [1, 2]}]"#).unwrap();
+    let (ok, text) = tpgp(&[
+        "hand",
+        "pose",
+        "--pose",
+        bad.to_str().unwrap(),
+        "--out",
+        "/dev/null",
+    ]);
+    assert!(
+        !ok && text.contains("pose.json") && text.contains("45"),
+        "{text}"
+    );
+    assert!(!text.contains("panicked"), "{text}");
+}
+
+#[test]
+fn mesh_check_fails_on_an_inverted_mesh_and_objects_are_written() {
+    let d = tempfile::tempdir().unwrap();
+    let (ok, text) = tpgp(&["mesh", "objects", "--out", d.path().to_str().unwrap()]);
+    assert!(ok, "{text}");
+    let can = d.path().join("can.obj");
+    let mut m = mesh::read(&can).unwrap();
+    m.flip_orientation();
+    let inv = d.path().join("inverted.obj");
+    mesh::write::obj(&m, &inv).unwrap();
+    let (ok, text) = tpgp(&[
+        "mesh",
+        "check",
+        can.to_str().unwrap(),
+        inv.to_str().unwrap(),
+    ]);
+    assert!(!ok, "{text}");
+    assert!(
+        text.contains("inverted.obj") && text.contains("inside out") && text.contains("1 of 2"),
+        "{text}"
+    );
+    let (ok, text) = tpgp(&["mesh", "check", "--fix-orientation", inv.to_str().unwrap()]);
+    assert!(ok, "{text}");
+    let (ok, text) = tpgp(&[
+        "mesh",
+        "overlap",
+        can.to_str().unwrap(),
+        can.to_str().unwrap(),
+    ]);
+    assert!(ok && text.contains("overlap"), "{text}");
+}
