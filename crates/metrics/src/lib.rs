@@ -1,0 +1,177 @@
+//! The paper's metrics (Sec. IV-C), computed the same way for every method.
+//!
+//! All inputs are metres and seconds; results carry their reporting units in their names
+//! (`_cm3`, `_cm`, `_cm_s3`). **Invariant:** metrics judge trajectories and never plan.
+//!
+//! - **TPV / GPV** ([`penetration_volumes`]): per frame, hand and object are voxelised
+//!   solid on one global lattice (voxel edge 0.5 cm in the paper) and the voxels inside
+//!   both are counted × voxel volume; TPV is the mean over the frames, GPV the last
+//!   frame's. Solid, not GraspTTA's surface voxels. The hand mesh must be closed: use
+//!   [`closed_hand`] (it closes MANO's open wrist).
+//! - **SE** ([`smooth_error`]): the third derivative of the 21 keypoints by finite
+//!   differences, `x'''_i ≈ (x_{i+3} − 3x_{i+2} + 3x_{i+1} − x_i)·fps³`, its Euclidean
+//!   norm averaged over keypoints and over the `T + 1 − 3` windows, in cm/s³.
+//! - **CR** ([`contact`]): the last frame is in contact when any hand vertex is inside
+//!   the object or within `tolerance` (5 mm, GraspTTA's) of its surface.
+//! - **Penetration depth**: the deepest hand vertex inside the object, per frame.
+
+use mesh::TriMesh;
+use mesh::voxel::{Grid, voxelise};
+use rayon::prelude::*;
+use sdf::ExactSdf;
+
+/// A metric could not be computed from what it was given.
+#[derive(Debug, thiserror::Error)]
+pub enum MetricsError {
+    #[error("{0}")]
+    Input(String),
+}
+
+/// A posed hand mesh ready for volume metrics: the model's faces, closed at the wrist
+/// when the model is open there (real MANO).
+pub fn closed_hand(model: &mano::HandModel, vertices: &[[f64; 3]]) -> TriMesh {
+    let mut m = TriMesh::new(vertices.to_vec(), model.faces.clone());
+    model.close_wrist(&mut m);
+    m
+}
+
+/// Penetration volumes of a trajectory.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct PenetrationVolumes {
+    /// Hand–object intersection volume of each frame, cm³.
+    pub per_frame_cm3: Vec<f64>,
+    /// Mean over frames (TPV), cm³.
+    pub tpv_cm3: f64,
+    /// Last frame (GPV), cm³.
+    pub gpv_cm3: f64,
+    pub voxel_m: f64,
+}
+
+/// The object's voxels, computed once and shared by every frame and method.
+pub struct VoxelisedObject {
+    grid: Grid,
+    occupied: Vec<bool>,
+}
+
+impl VoxelisedObject {
+    pub fn new(object: &TriMesh, voxel: f64) -> Result<Self, MetricsError> {
+        if !(voxel.is_finite() && voxel > 0.0) {
+            return Err(MetricsError::Input(format!(
+                "voxel size {voxel} must be positive"
+            )));
+        }
+        let grid = mesh::voxel::grid_of(object, voxel)
+            .ok_or_else(|| MetricsError::Input("empty object mesh".into()))?;
+        let occupied = voxelise(object, &grid);
+        Ok(Self { grid, occupied })
+    }
+
+    /// Intersection volume with one closed hand mesh, m³.
+    pub fn overlap(&self, hand: &TriMesh) -> f64 {
+        let Some(gh) = mesh::voxel::grid_of(hand, self.grid.h) else {
+            return 0.0;
+        };
+        let Some(g) = gh.intersect(&self.grid) else {
+            return 0.0;
+        };
+        let inside = voxelise(hand, &g);
+        let off = [0, 1, 2].map(|k| (g.first[k] - self.grid.first[k]) as usize);
+        let mut n = 0usize;
+        for k in 0..g.dims[2] {
+            for j in 0..g.dims[1] {
+                for i in 0..g.dims[0] {
+                    if inside[g.index(i, j, k)]
+                        && self.occupied[self.grid.index(i + off[0], j + off[1], k + off[2])]
+                    {
+                        n += 1;
+                    }
+                }
+            }
+        }
+        n as f64 * self.grid.h.powi(3)
+    }
+
+    pub fn voxel(&self) -> f64 {
+        self.grid.h
+    }
+}
+
+/// TPV and GPV of a trajectory of closed hand meshes against one object (frames in
+/// parallel).
+pub fn penetration_volumes(
+    frames: &[TriMesh],
+    object: &VoxelisedObject,
+) -> Result<PenetrationVolumes, MetricsError> {
+    if frames.is_empty() {
+        return Err(MetricsError::Input(
+            "a trajectory needs at least one frame".into(),
+        ));
+    }
+    let per_frame_cm3: Vec<f64> = frames.par_iter().map(|f| object.overlap(f) * 1e6).collect();
+    let tpv_cm3 = per_frame_cm3.iter().sum::<f64>() / per_frame_cm3.len() as f64;
+    let gpv_cm3 = *per_frame_cm3.last().unwrap_or(&0.0);
+    Ok(PenetrationVolumes {
+        per_frame_cm3,
+        tpv_cm3,
+        gpv_cm3,
+        voxel_m: object.voxel(),
+    })
+}
+
+/// Smooth error (cm/s³) of keypoints `[frames][21 or any K][3]` sampled at `fps`.
+pub fn smooth_error(keypoints: &[Vec<[f64; 3]>], fps: f64) -> Result<f64, MetricsError> {
+    if keypoints.len() < 4 {
+        return Err(MetricsError::Input(format!(
+            "the smooth error needs at least 4 frames (a third difference), got {}",
+            keypoints.len()
+        )));
+    }
+    if !(fps.is_finite() && fps > 0.0) {
+        return Err(MetricsError::Input(format!(
+            "frame rate {fps} must be positive"
+        )));
+    }
+    let k = keypoints[0].len();
+    if k == 0 || keypoints.iter().any(|f| f.len() != k) {
+        return Err(MetricsError::Input(
+            "every frame must have the same, non-zero number of keypoints".into(),
+        ));
+    }
+    let f3 = fps.powi(3);
+    let mut sum = 0.0;
+    let windows = keypoints.len() - 3;
+    for i in 0..windows {
+        for j in 0..k {
+            let d = [0, 1, 2].map(|c| {
+                (keypoints[i + 3][j][c] - 3.0 * keypoints[i + 2][j][c]
+                    + 3.0 * keypoints[i + 1][j][c]
+                    - keypoints[i][j][c])
+                    * f3
+            });
+            sum += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        }
+    }
+    Ok(sum / (windows * k) as f64 * 100.0)
+}
+
+/// Contact and penetration of one hand pose against an object.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Contact {
+    /// Any vertex inside or within the tolerance of the surface.
+    pub in_contact: bool,
+    /// Smallest signed distance of any hand vertex, cm (negative = inside).
+    pub min_distance_cm: f64,
+    /// Deepest penetration, cm (0 when nothing is inside).
+    pub max_depth_cm: f64,
+}
+
+/// CR's test for one frame (usually the last), and its penetration depth.
+pub fn contact(hand_vertices: &[[f64; 3]], object: &ExactSdf, tolerance: f64) -> Contact {
+    let d = object.distance_many(hand_vertices);
+    let min = d.iter().copied().fold(f64::INFINITY, f64::min);
+    Contact {
+        in_contact: min <= tolerance,
+        min_distance_cm: min * 100.0,
+        max_depth_cm: (-min).max(0.0) * 100.0,
+    }
+}

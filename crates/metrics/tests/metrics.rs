@@ -1,0 +1,105 @@
+//! Metrics against analytic answers.
+
+use mesh::primitives::{cuboid, icosphere};
+use metrics::{VoxelisedObject, contact, penetration_volumes, smooth_error};
+use sdf::ExactSdf;
+
+#[test]
+fn smooth_error_of_a_cubic_is_its_third_derivative() {
+    // x(t) = a t³ + b t² + c t + d per coordinate: x''' = 6a exactly, and the third
+    // finite difference of a cubic is exact too.
+    let fps = 30.0;
+    let a = [0.2, -0.1, 0.05];
+    let frames: Vec<Vec<[f64; 3]>> = (0..41)
+        .map(|i| {
+            let t = i as f64 / fps;
+            (0..21)
+                .map(|j| {
+                    [0, 1, 2].map(|c| a[c] * t.powi(3) + 0.3 * t * t - 0.7 * t + j as f64 * 0.01)
+                })
+                .collect()
+        })
+        .collect();
+    let se = smooth_error(&frames, fps).unwrap();
+    let expect = 6.0 * (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt() * 100.0;
+    assert!(
+        (se - expect).abs() < 1e-6 * expect,
+        "{se} vs {expect} cm/s³"
+    );
+    // A linear trajectory is perfectly smooth.
+    let lin: Vec<Vec<[f64; 3]>> = (0..10)
+        .map(|i| vec![[i as f64 * 0.01, 0.0, 0.0]; 21])
+        .collect();
+    assert!(smooth_error(&lin, fps).unwrap().abs() < 1e-9);
+    assert!(smooth_error(&lin[..3], fps).is_err());
+}
+
+#[test]
+fn penetration_volumes_of_a_ball_passing_through_a_box() {
+    // A 2 cm-radius ball moving along x through a 10 cm box: inside frames overlap by
+    // the ball's volume, outside frames by nothing.
+    let boxm = cuboid([0.0; 3], [0.1, 0.1, 0.1]);
+    let obj = VoxelisedObject::new(&boxm, 0.005).unwrap();
+    let xs = [-0.05, 0.05, 0.2];
+    let frames: Vec<_> = xs
+        .iter()
+        .map(|x| icosphere([*x, 0.05, 0.05], 0.02, 4))
+        .collect();
+    let pv = penetration_volumes(&frames, &obj).unwrap();
+    let ball = 4.0 / 3.0 * std::f64::consts::PI * 0.02f64.powi(3) * 1e6;
+    assert_eq!(pv.per_frame_cm3[0], 0.0);
+    assert_eq!(pv.per_frame_cm3[2], 0.0);
+    // Voxel-centre counting: error ≲ surface area × h / 2.
+    let bound = 4.0 * std::f64::consts::PI * 0.02f64.powi(2) * 0.005 / 2.0 * 1e6;
+    assert!(
+        (pv.per_frame_cm3[1] - ball).abs() < bound,
+        "{} vs {ball}",
+        pv.per_frame_cm3[1]
+    );
+    assert!((pv.tpv_cm3 - pv.per_frame_cm3[1] / 3.0).abs() < 1e-12);
+    assert_eq!(pv.gpv_cm3, 0.0);
+    // Same as the mesh crate's pairwise overlap.
+    let direct = mesh::voxel::overlap_volume(&frames[1], &boxm, 0.005) * 1e6;
+    assert_eq!(direct, pv.per_frame_cm3[1]);
+}
+
+#[test]
+fn contact_uses_the_five_millimetre_tolerance() {
+    let boxm = cuboid([0.0; 3], [0.1, 0.1, 0.1]);
+    let s = ExactSdf::new(&boxm, "box").unwrap();
+    let near = contact(&[[0.104, 0.05, 0.05], [0.2, 0.2, 0.2]], &s, 0.005);
+    assert!(near.in_contact && near.max_depth_cm == 0.0);
+    assert!((near.min_distance_cm - 0.4).abs() < 1e-4);
+    let far = contact(&[[0.106, 0.05, 0.05]], &s, 0.005);
+    assert!(!far.in_contact);
+    let deep = contact(&[[0.09, 0.05, 0.05]], &s, 0.005);
+    assert!(deep.in_contact && (deep.max_depth_cm - 1.0).abs() < 1e-4);
+}
+
+#[test]
+fn the_open_hand_penetrates_an_object_it_is_pushed_into() {
+    let h = mano::open_hand();
+    let ball = sdf::objects::default_set(0).remove(3).mesh; // 3.3 cm ball on z = 0
+    let obj = VoxelisedObject::new(&ball, 0.005).unwrap();
+    let (c, _) = mano::HandModel::palm_of(&h.rest_joints());
+    // Move the hand so that its palm centre sits at the ball's centre: deep overlap.
+    let (lo, hi) = ball.bounds().unwrap();
+    let bc = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+    let moved: Vec<[f64; 3]> = h
+        .v_template
+        .iter()
+        .map(|v| [0, 1, 2].map(|k| v[k] - c[k] + bc[k]))
+        .collect();
+    let far: Vec<[f64; 3]> = h
+        .v_template
+        .iter()
+        .map(|v| [v[0] + 1.0, v[1], v[2]])
+        .collect();
+    let frames = vec![
+        metrics::closed_hand(h, &far),
+        metrics::closed_hand(h, &moved),
+    ];
+    let pv = penetration_volumes(&frames, &obj).unwrap();
+    assert_eq!(pv.per_frame_cm3[0], 0.0);
+    assert!(pv.gpv_cm3 > 20.0, "{} cm³", pv.gpv_cm3);
+}
