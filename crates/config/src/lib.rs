@@ -141,6 +141,15 @@ pub struct SimConfig {
     pub success_height: f64,
     /// How long the lifted object must be held, seconds.
     pub hold_s: f64,
+    /// The hand closes past its target by this fraction of its finger pose θp.
+    pub squeeze: f64,
+    /// Duration of the closing motion, seconds.
+    pub close_s: f64,
+    /// Duration of the lift, seconds.
+    pub lift_s: f64,
+    /// The object settles on the table for this long before the approach, seconds.
+    pub settle_s: f64,
+    pub table_friction: f64,
 }
 
 /// Benchmark construction (start poses, noise on targets).
@@ -239,6 +248,11 @@ impl Default for SimConfig {
             lift_height: 0.20,
             success_height: 0.15,
             hold_s: 1.0,
+            squeeze: 0.1,
+            close_s: 0.3,
+            lift_s: 1.0,
+            settle_s: 0.2,
+            table_friction: 0.8,
         }
     }
 }
@@ -393,6 +407,20 @@ impl Config {
             },
         );
         c.positive("sim.hold_s", s.hold_s);
+        c.check(
+            "sim.squeeze",
+            s.squeeze.is_finite() && (0.0..=0.5).contains(&s.squeeze),
+            || {
+                format!(
+                    "must be in [0, 0.5] (a fraction of the finger pose), got {}",
+                    s.squeeze
+                )
+            },
+        );
+        c.positive("sim.close_s", s.close_s);
+        c.positive("sim.lift_s", s.lift_s);
+        c.non_negative("sim.settle_s", s.settle_s);
+        c.non_negative("sim.table_friction", s.table_friction);
 
         let dd = &self.data;
         c.positive("data.fps", dd.fps);

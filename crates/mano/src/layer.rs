@@ -24,6 +24,11 @@ pub struct HandOutput {
     pub joints: Tensor,
     /// `[..., 21, 3]` manopth's keypoints: joints plus fingertip vertices.
     pub keypoints: Tensor,
+    /// `[..., 16, 3, 3]` and `[..., 16, 3]`: the rigid motion of each joint's frame,
+    /// `x_posed = R_j · x_rest + t_j` (translation included) — what a rigid link bound
+    /// to joint j does (physics, exports).
+    pub joint_rotations: Tensor,
+    pub joint_translations: Tensor,
 }
 
 /// A [`HandModel`] resident on one device, ready for batched forward passes.
@@ -312,6 +317,7 @@ impl HandLayer {
         let transl = p.transl.reshape([n, 1, 3]).to_kind(k);
         let verts = verts + &transl;
         let joints = joints + &transl;
+        let link_t = a_t + &transl;
         let tips = verts.index_select(1, &self.tip_ids);
         let keypoints = Tensor::cat(&[&joints, &tips], 1).index_select(1, &self.keypoint_order);
 
@@ -320,6 +326,8 @@ impl HandLayer {
             vertices: verts.reshape(shape(&[v, 3])),
             joints: joints.reshape(shape(&[16, 3])),
             keypoints: keypoints.reshape(shape(&[21, 3])),
+            joint_rotations: g_rot.reshape(shape(&[16, 3, 3])),
+            joint_translations: link_t.reshape(shape(&[16, 3])),
         })
     }
 

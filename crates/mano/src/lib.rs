@@ -27,7 +27,7 @@ pub mod open_hand;
 pub mod pose;
 
 pub use layer::{HandLayer, HandOutput, HandParams};
-pub use model::{Finger, HandModel, Part, RestFrame};
+pub use model::{Finger, HandModel, Mat3, Part, RestFrame, axis_angle, rotation_matrix};
 pub use open_hand::open_hand;
 
 use std::path::PathBuf;

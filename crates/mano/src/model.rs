@@ -119,9 +119,11 @@ fn scale3(a: [f64; 3], s: f64) -> [f64; 3] {
     [a[0] * s, a[1] * s, a[2] * s]
 }
 
-type Mat3 = [[f64; 3]; 3];
+/// A row-major 3 × 3 matrix.
+pub type Mat3 = [[f64; 3]; 3];
 
-fn rot_of(aa: [f64; 3]) -> Mat3 {
+/// Rotation matrix (row-major) of an axis-angle vector.
+pub fn rotation_matrix(aa: [f64; 3]) -> Mat3 {
     let th = dot(aa, aa).sqrt();
     if th < 1e-15 {
         return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
@@ -138,7 +140,8 @@ fn rot_of(aa: [f64; 3]) -> Mat3 {
     r
 }
 
-fn axis_angle_of(r: Mat3) -> [f64; 3] {
+/// Axis-angle vector of a rotation matrix (row-major).
+pub fn axis_angle(r: Mat3) -> [f64; 3] {
     let tr = r[0][0] + r[1][1] + r[2][2];
     let c = ((tr - 1.0) / 2.0).clamp(-1.0, 1.0);
     let th = c.acos();
@@ -157,14 +160,14 @@ fn axis_angle_of(r: Mat3) -> [f64; 3] {
 
 /// Axis-angle of R(first)·R(second) (apply `second`, then `first`).
 fn compose_axis_angle(first: [f64; 3], second: [f64; 3]) -> [f64; 3] {
-    let (a, b) = (rot_of(first), rot_of(second));
+    let (a, b) = (rotation_matrix(first), rotation_matrix(second));
     let mut m = [[0.0; 3]; 3];
     for i in 0..3 {
         for j in 0..3 {
             m[i][j] = (0..3).map(|k| a[i][k] * b[k][j]).sum();
         }
     }
-    axis_angle_of(m)
+    axis_angle(m)
 }
 
 pub(crate) fn normalize(a: [f64; 3]) -> [f64; 3] {

@@ -368,3 +368,34 @@ fn palm_normal_tensor_matches_the_cpu_formula() {
     assert!(max_abs_diff(&ct, &t(&c, &[3])) < 1e-12);
     assert!(max_abs_diff(&nt, &t(&n, &[3])) < 1e-12);
 }
+
+#[test]
+fn joint_transforms_move_each_link_rigidly() {
+    // A vertex carried only by joint j moves exactly by joint j's rigid motion.
+    let h = open_hand();
+    let l = layer(Kind::Double);
+    tch::manual_seed(5);
+    let o = (Kind::Double, Device::Cpu);
+    let out = run(
+        &l,
+        &(Tensor::randn([3], o) * 0.1),
+        &Tensor::randn([3], o),
+        &(Tensor::randn([45], o) * 0.4),
+    );
+    let r = to_vec(&out.joint_rotations);
+    let t = to_vec(&out.joint_translations);
+    let v = to_vec(&out.vertices);
+    let mut checked = 0;
+    for (i, w) in h.weights.chunks(16).enumerate() {
+        let Some(j) = (0..16).find(|&j| w[j] == 1.0) else {
+            continue;
+        };
+        let x = h.v_template[i];
+        for a in 0..3 {
+            let p = (0..3).map(|b| r[j * 9 + a * 3 + b] * x[b]).sum::<f64>() + t[j * 3 + a];
+            assert!((p - v[3 * i + a]).abs() < 1e-12);
+        }
+        checked += 1;
+    }
+    assert!(checked > 300, "{checked}");
+}

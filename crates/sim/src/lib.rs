@@ -3,7 +3,8 @@
 //! - [`simulation_displacement`] — GraspTTA's SD protocol: the hand is fixed, the object
 //!   is dynamic (1 kg, friction 3) under gravity with 1/240 s steps; SD is how far the
 //!   object's centre of mass moves, after GraspTTA's 35 steps and after a longer hold.
-//! - The lift test (GSR) arrives next: it needs the articulated, PD-driven hand.
+//! - [`lift_test`] — the lift test behind GSR: table, approach along the planned
+//!   trajectory, a squeeze past the target, a 20 cm lift and a hold; per-episode outcome.
 //!
 //! World convention: z is up (objects stand on z = 0), gravity −9.81 m/s² along z.
 //! Rapier lessons applied (DESIGN.md §9): contact recycling off (it rocks convex objects
@@ -13,6 +14,7 @@
 //!
 //! **Invariant:** `sim` judges grasps and trajectories; it never plans.
 
+pub mod lift;
 pub mod shapes;
 
 use rapier3d::prelude::*;
@@ -20,6 +22,7 @@ use serde::Serialize;
 
 use tpgp_config::SimConfig;
 
+pub use lift::{HandFrame, HandRig, LiftResult, LinkPose, Outcome, lift_test};
 pub use shapes::{ObjectShape, hand_link_hulls};
 
 /// Gravity, m/s², along −z.
