@@ -1,175 +1,17 @@
-//! The lift test with the open hand: a power grasp of a standing cylinder lifts it; the
-//! same hand 3 cm short of it, or a palm driven through it, fails.
+//! The physics tests with the open hand: a power grasp of a standing cylinder lifts it
+//! and holds it in SD; the same hand 3 cm short of it, or a palm driven through it, fails.
 
-use mano::{Finger, HandLayer, HandModel, HandParams, open_hand};
-use sim::{HandFrame, HandRig, LinkPose, ObjectShape, Outcome, lift_test};
-use tch::{Device, Kind, Tensor};
+mod common;
+
+use common::{episode, forward, grasp, palm_target, setup};
+use sim::Outcome;
 use tpgp_config::SimConfig;
-
-const R: f64 = 0.025; // cylinder radius
-const H: f64 = 0.12;
-
-fn cyl_sdf(p: [f64; 3]) -> f64 {
-    let rad = (p[0] * p[0] + p[1] * p[1]).sqrt() - R;
-    let ax = (p[2] - H / 2.0).abs() - H / 2.0;
-    (rad.max(0.0).powi(2) + ax.max(0.0).powi(2)).sqrt() + rad.max(ax).min(0.0)
-}
-
-struct Setup {
-    layer: HandLayer,
-    orient: [f64; 3],
-    /// Translation that puts the rest palm centre at the origin of the palm target.
-    base: [f64; 3],
-    palm_offset: f64,
-}
-
-fn mul(r: &mano::Mat3, v: [f64; 3]) -> [f64; 3] {
-    [0, 1, 2].map(|i| (0..3).map(|k| r[i][k] * v[k]).sum())
-}
-
-fn setup() -> Setup {
-    let h = open_hand();
-    let j = h.rest_joints();
-    let (c, n) = HandModel::palm_of(&j);
-    // Anatomical rest basis (no assumption about the model's axes): fingers, palm normal.
-    let a0 = [0, 1, 2].map(|k| j[4][k] - j[0][k]);
-    let d = (0..3).map(|k| a0[k] * n[k]).sum::<f64>();
-    let a = {
-        let v = [0, 1, 2].map(|k| a0[k] - d * n[k]);
-        let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        v.map(|x| x / l)
-    };
-    let b = [
-        a[1] * n[2] - a[2] * n[1],
-        a[2] * n[0] - a[0] * n[2],
-        a[0] * n[1] - a[1] * n[0],
-    ];
-    // World: palm faces −x (toward the cylinder at the origin), fingers along +y, thumb up.
-    let (wa, wn, wb) = ([0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]);
-    let mut rot = [[0.0; 3]; 3];
-    for r in 0..3 {
-        for col in 0..3 {
-            rot[r][col] = wa[r] * a[col] + wn[r] * n[col] + wb[r] * b[col];
-        }
-    }
-    let orient = mano::axis_angle(rot);
-    // x_world = R (x − J0) + J0 + transl; with transl = base + P the palm centre lands on P.
-    let rc = mul(&rot, [0, 1, 2].map(|k| c[k] - j[0][k]));
-    let base = [0, 1, 2].map(|k| -j[0][k] - rc[k]);
-    // Palm surface: how far palm vertices near the centre stand out along the normal.
-    let palm_offset = h
-        .v_template
-        .iter()
-        .zip(h.part_labels())
-        .filter(|(v, p)| {
-            *p == mano::Part::Palm
-                && (0..3).map(|k| (v[k] - c[k]).powi(2)).sum::<f64>().sqrt() < 0.03
-        })
-        .map(|(v, _)| (0..3).map(|k| (v[k] - c[k]) * n[k]).sum::<f64>())
-        .fold(0.0, f64::max);
-    Setup {
-        layer: HandLayer::new(h, Device::Cpu, Kind::Double, true).unwrap(),
-        orient,
-        base,
-        palm_offset,
-    }
-}
-
-fn forward(s: &Setup, transl: [f64; 3], hp: &[f64; 45]) -> (Vec<[f64; 3]>, HandFrame) {
-    let t = Tensor::from_slice(&[0, 1, 2].map(|k| s.base[k] + transl[k]));
-    let o = s
-        .layer
-        .forward(&HandParams {
-            transl: &t,
-            global_orient: &Tensor::from_slice(&s.orient),
-            hand_pose: &Tensor::from_slice(hp),
-            betas: None,
-        })
-        .unwrap();
-    let v: Vec<f64> = Vec::try_from(o.vertices.flatten(0, -1)).unwrap();
-    let r: Vec<f64> = Vec::try_from(o.joint_rotations.flatten(0, -1)).unwrap();
-    let tr: Vec<f64> = Vec::try_from(o.joint_translations.flatten(0, -1)).unwrap();
-    let frame = std::array::from_fn(|j| LinkPose {
-        rotation: [0, 1, 2].map(|a| [0, 1, 2].map(|b| r[j * 9 + a * 3 + b])),
-        translation: [tr[j * 3], tr[j * 3 + 1], tr[j * 3 + 2]],
-    });
-    (v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(), frame)
-}
-
-/// Closes each finger along the fist until it presses 2 mm into the cylinder.
-fn grasp(s: &Setup, palm: [f64; 3]) -> [f64; 45] {
-    let h = open_hand();
-    let fist = mano::pose::fist(h);
-    let labels = h.part_labels();
-    let mut hp = [0.0; 45];
-    for f in Finger::ALL {
-        let idx: Vec<usize> = f
-            .joints()
-            .iter()
-            .flat_map(|&j| (3 * (j - 1))..(3 * j))
-            .collect();
-        let verts: Vec<usize> = (0..h.num_vertices())
-            .filter(|&i| labels[i] == mano::Part::Finger(f))
-            .collect();
-        let depth = |scale: f64| {
-            let mut p = hp;
-            for &i in &idx {
-                p[i] = fist[i] * scale;
-            }
-            let (v, _) = forward(s, palm, &p);
-            -verts
-                .iter()
-                .map(|&i| cyl_sdf(v[i]))
-                .fold(f64::INFINITY, f64::min)
-        };
-        let (mut lo, mut hi) = (0.0, 1.3);
-        if depth(hi) < 0.002 {
-            lo = hi;
-        } else {
-            for _ in 0..30 {
-                let m = 0.5 * (lo + hi);
-                if depth(m) < 0.002 { lo = m } else { hi = m }
-            }
-        }
-        for &i in &idx {
-            hp[i] = fist[i] * lo;
-        }
-    }
-    hp
-}
-
-fn episode(s: &Setup, palm: [f64; 3], hp: &[f64; 45], cfg: &SimConfig) -> sim::LiftResult {
-    let frames = 30;
-    let start = [palm[0] + 0.10, palm[1], palm[2]];
-    // Reach with an open hand in 20 frames, then close the fingers in 10.
-    let approach: Vec<HandFrame> = (0..=frames)
-        .map(|i| {
-            let t = (i as f64 / 20.0).min(1.0);
-            let c = ((i as f64 - 20.0) / 10.0).clamp(0.0, 1.0);
-            let p = [0, 1, 2].map(|k| start[k] + (palm[k] - start[k]) * t);
-            let q: [f64; 45] = std::array::from_fn(|k| hp[k] * c);
-            forward(s, p, &q).1
-        })
-        .collect();
-    let tight: [f64; 45] = std::array::from_fn(|k| hp[k] * (1.0 + cfg.squeeze));
-    let (_, squeezed) = forward(s, palm, &tight);
-    let obj = ObjectShape::new(&mesh::primitives::cylinder(R, H, 48), "cylinder").unwrap();
-    lift_test(
-        &HandRig::new(open_hand()),
-        &approach,
-        &squeezed,
-        &obj,
-        30.0,
-        cfg,
-    )
-    .unwrap()
-}
 
 #[test]
 fn a_power_grasp_lifts_the_cylinder_and_near_misses_fail() {
     let s = setup();
     let cfg = SimConfig::default();
-    let palm = [R + s.palm_offset - 0.002, -0.01, 0.06];
+    let palm = palm_target(&s);
     let hp = grasp(&s, palm);
     let good = episode(&s, palm, &hp, &cfg);
     println!("power grasp: {good:?}");
@@ -196,4 +38,23 @@ fn a_power_grasp_lifts_the_cylinder_and_near_misses_fail() {
     let hit = episode(&s, through, &[0.0; 45], &cfg);
     println!("palm through: {hit:?}");
     assert_eq!(hit.outcome, Outcome::KnockedOver, "{hit:?}");
+}
+
+#[test]
+fn the_power_grasp_holds_the_cylinder_in_sd_and_a_hand_3_cm_away_does_not() {
+    let s = setup();
+    let cfg = SimConfig::default();
+    let palm = palm_target(&s);
+    let hp = grasp(&s, palm);
+    let h = mano::open_hand();
+    let obj = common::cylinder();
+    let (v, _) = forward(&s, palm, &hp);
+    let held = sim::simulation_displacement(&sim::hand_link_hulls(h, &v), &obj, &cfg).unwrap();
+    println!("power grasp SD: {held:?}");
+    assert!(held.sd_cm < 2.0 && held.sd_hold_cm < 2.0, "{held:?}");
+    let away = [palm[0] + 0.03, palm[1], palm[2]];
+    let (v, _) = forward(&s, away, &[0.0; 45]);
+    let fell = sim::simulation_displacement(&sim::hand_link_hulls(h, &v), &obj, &cfg).unwrap();
+    println!("open hand 3 cm away SD: {fell:?}");
+    assert!(fell.sd_cm > 10.0, "free fall: {fell:?}");
 }
