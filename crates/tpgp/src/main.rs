@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 
 mod hand;
 mod mesh_cmd;
+mod sim_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -32,6 +33,9 @@ enum Cmd {
     /// Object meshes: validate, signed distances, overlap volumes, the procedural set.
     #[command(subcommand)]
     Mesh(mesh_cmd::MeshCmd),
+    /// Physics evaluation: the lift test (GSR) and simulation displacement (SD).
+    #[command(subcommand)]
+    Sim(sim_cmd::SimCmd),
 }
 
 #[derive(Subcommand)]
@@ -82,6 +86,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Cmd::Hand(cmd) => hand::run(cmd)?,
         Cmd::Mesh(cmd) => mesh_cmd::run(cmd)?,
+        Cmd::Sim(cmd) => sim_cmd::run(cmd)?,
     }
     Ok(())
 }

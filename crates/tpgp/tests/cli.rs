@@ -95,3 +95,53 @@ fn mesh_check_fails_on_an_inverted_mesh_and_objects_are_written() {
     ]);
     assert!(ok && text.contains("overlap"), "{text}");
 }
+
+#[test]
+fn sim_hold_reports_free_fall_for_a_distant_hand_and_refuses_floating_objects() {
+    let d = tempfile::tempdir().unwrap();
+    let (ok, text) = tpgp(&["mesh", "objects", "--out", d.path().to_str().unwrap()]);
+    assert!(ok, "{text}");
+    let can = d.path().join("can.obj");
+    let pose = d.path().join("far.json");
+    let zeros = vec!["0"; 45].join(",");
+    std::fs::write(
+        &pose,
+        format!(r#"[{{"transl": [1.0, 0.0, 0.05], "hand_pose": [{zeros}]}}]"#),
+    )
+    .unwrap();
+    let report = d.path().join("sd.json");
+    let (ok, text) = tpgp(&[
+        "sim",
+        "hold",
+        "--object",
+        can.to_str().unwrap(),
+        "--trajectory",
+        pose.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert!(ok, "{text}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let sd = r["sd_cm"].as_f64().unwrap();
+    assert!((sd - 10.5).abs() < 0.1, "free fall over 35 steps: {sd} cm");
+    // An object that does not stand on z = 0 is refused with the reason.
+    let mut m = mesh::read(&can).unwrap();
+    for v in &mut m.vertices {
+        v[2] += 0.1;
+    }
+    let up = d.path().join("floating.obj");
+    mesh::write::obj(&m, &up).unwrap();
+    let (ok, text) = tpgp(&[
+        "sim",
+        "lift",
+        "--object",
+        up.to_str().unwrap(),
+        "--trajectory",
+        pose.to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && text.contains("floating.obj") && text.contains("z = 0"),
+        "{text}"
+    );
+}

@@ -1,0 +1,156 @@
+//! `tpgp sim …`: physics evaluation of a hand trajectory or grasp on an object.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::{Args, Subcommand};
+use mano::{HandLayer, HandModel, HandParams, pose::Pose};
+use sim::{HandFrame, LinkPose};
+use tch::{Device, Kind, Tensor};
+
+#[derive(Subcommand)]
+pub enum SimCmd {
+    /// The lift test behind GSR: follow the trajectory, close past its last pose, lift, hold.
+    Lift {
+        #[command(flatten)]
+        common: SimArgs,
+        /// Frame rate of the trajectory.
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
+    },
+    /// Simulation displacement (GraspTTA): the last pose of the file, hand fixed.
+    Hold {
+        #[command(flatten)]
+        common: SimArgs,
+    },
+}
+
+#[derive(Args)]
+pub struct SimArgs {
+    /// Object mesh, metres, z up, standing on the table plane z = 0.
+    #[arg(long)]
+    object: PathBuf,
+    /// Pose JSON (a list of {transl, global_orient, hand_pose, betas}) in the object's frame.
+    #[arg(long)]
+    trajectory: PathBuf,
+    /// `open` or a hand-model .h5 file.
+    #[arg(long, default_value = "open")]
+    model: String,
+    /// Experiment config (the [sim] section is used); default: the paper's.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Write the result as JSON here.
+    #[arg(long)]
+    report: Option<PathBuf>,
+}
+
+struct Loaded {
+    model: HandModel,
+    poses: Vec<Pose>,
+    object: sim::ObjectShape,
+    cfg: tpgp_config::Config,
+}
+
+fn load(a: &SimArgs) -> anyhow::Result<Loaded> {
+    let cfg = match &a.config {
+        Some(p) => tpgp_config::Config::from_file(p)?,
+        None => tpgp_config::Config::default(),
+    };
+    let model =
+        mano::load_model(&a.model).with_context(|| format!("loading hand model `{}`", a.model))?;
+    let poses = mano::pose::load(&a.trajectory)?;
+    let r = mesh::validate::load(&a.object, &Default::default())?;
+    let (lo, _) = r.mesh.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
+    if lo[2].abs() > 0.002 {
+        bail!(
+            "{}: its lowest point is at z = {:.4} m; objects must stand on the table plane z = 0 (z up)",
+            a.object.display(),
+            lo[2]
+        );
+    }
+    let object = sim::ObjectShape::new(&r.mesh, &a.object.display().to_string())?;
+    Ok(Loaded {
+        model,
+        poses,
+        object,
+        cfg,
+    })
+}
+
+fn frames(
+    layer: &HandLayer,
+    poses: &[Pose],
+    squeeze: f64,
+) -> anyhow::Result<Vec<(Vec<[f64; 3]>, HandFrame)>> {
+    poses
+        .iter()
+        .map(|p| {
+            let hp: Vec<f64> = p.hand_pose.iter().map(|x| x * (1.0 + squeeze)).collect();
+            let betas = (!p.betas.is_empty()).then(|| Tensor::from_slice(&p.betas));
+            let o = layer.forward(&HandParams {
+                transl: &Tensor::from_slice(&p.transl),
+                global_orient: &Tensor::from_slice(&p.global_orient),
+                hand_pose: &Tensor::from_slice(&hp),
+                betas: betas.as_ref(),
+            })?;
+            let v: Vec<f64> = Vec::try_from(o.vertices.flatten(0, -1))?;
+            let r: Vec<f64> = Vec::try_from(o.joint_rotations.flatten(0, -1))?;
+            let t: Vec<f64> = Vec::try_from(o.joint_translations.flatten(0, -1))?;
+            let frame = std::array::from_fn(|j| LinkPose {
+                rotation: [0, 1, 2].map(|a| [0, 1, 2].map(|b| r[j * 9 + a * 3 + b])),
+                translation: [t[j * 3], t[j * 3 + 1], t[j * 3 + 2]],
+            });
+            Ok((v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(), frame))
+        })
+        .collect()
+}
+
+fn report(path: &Option<PathBuf>, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    println!("{text}");
+    if let Some(p) = path {
+        write(p, &text)?;
+    }
+    Ok(())
+}
+
+fn write(p: &Path, text: &str) -> anyhow::Result<()> {
+    std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))
+}
+
+pub fn run(cmd: SimCmd) -> anyhow::Result<()> {
+    match cmd {
+        SimCmd::Lift { common, fps } => {
+            let l = load(&common)?;
+            let layer = HandLayer::new(&l.model, Device::Cpu, Kind::Double, true)?;
+            let approach: Vec<HandFrame> = frames(&layer, &l.poses, 0.0)?
+                .into_iter()
+                .map(|f| f.1)
+                .collect();
+            let last = l.poses.last().cloned().into_iter().collect::<Vec<_>>();
+            let squeezed = frames(&layer, &last, l.cfg.sim.squeeze)?.remove(0).1;
+            let r = sim::lift_test(
+                &sim::HandRig::new(&l.model),
+                &approach,
+                &squeezed,
+                &l.object,
+                fps,
+                &l.cfg.sim,
+            )?;
+            report(&common.report, &r)?;
+        }
+        SimCmd::Hold { common } => {
+            let l = load(&common)?;
+            let layer = HandLayer::new(&l.model, Device::Cpu, Kind::Double, true)?;
+            let last = l.poses.last().cloned().into_iter().collect::<Vec<_>>();
+            let (v, _) = frames(&layer, &last, 0.0)?.remove(0);
+            let d = sim::simulation_displacement(
+                &sim::hand_link_hulls(&l.model, &v),
+                &l.object,
+                &l.cfg.sim,
+            )?;
+            report(&common.report, &d)?;
+        }
+    }
+    Ok(())
+}
