@@ -52,6 +52,35 @@ fn v(p: [f64; 3]) -> Vector {
     Vector::new(p[0] as f32, p[1] as f32, p[2] as f32)
 }
 
+/// An empty world with this crate's conventions: gravity along −z, the config's step,
+/// contact recycling off.
+pub(crate) fn new_world(cfg: &SimConfig) -> PhysicsWorld {
+    PhysicsWorld {
+        gravity: Vector::new(0.0, 0.0, -GRAVITY as f32),
+        integration_parameters: IntegrationParameters {
+            dt: cfg.dt as f32,
+            contact_recycling: false,
+            ..IntegrationParameters::default()
+        },
+        ..PhysicsWorld::default()
+    }
+}
+
+/// The object as one dynamic body at its mesh's pose, mass set explicitly.
+pub(crate) fn insert_object(
+    w: &mut PhysicsWorld,
+    object: &ObjectShape,
+    cfg: &SimConfig,
+) -> (RigidBodyHandle, ColliderHandle) {
+    let body = w.insert_body(RigidBodyBuilder::dynamic().ccd_enabled(true));
+    let c = ColliderBuilder::new(object.shape.clone())
+        .mass(cfg.object_mass as f32)
+        .friction(cfg.friction as f32)
+        .restitution(cfg.restitution as f32);
+    let collider = w.insert_collider(c, Some(body));
+    (body, collider)
+}
+
 /// A world with the hand's links as fixed convex colliders and the object as one dynamic
 /// body at its mesh's pose.
 fn world(
@@ -59,10 +88,7 @@ fn world(
     object: &ObjectShape,
     cfg: &SimConfig,
 ) -> Result<(PhysicsWorld, RigidBodyHandle), SimError> {
-    let mut w = PhysicsWorld::default();
-    w.gravity = Vector::new(0.0, 0.0, -GRAVITY as f32);
-    w.integration_parameters.dt = cfg.dt as f32;
-    w.integration_parameters.contact_recycling = false;
+    let mut w = new_world(cfg);
     let hand = w.insert_body(RigidBodyBuilder::fixed());
     let mut links = 0;
     for pts in hand_links {
@@ -81,12 +107,7 @@ fn world(
             "the hand has no link with a usable convex hull".into(),
         ));
     }
-    let body = w.insert_body(RigidBodyBuilder::dynamic().ccd_enabled(true));
-    let c = ColliderBuilder::new(object.shape.clone())
-        .mass(cfg.object_mass as f32)
-        .friction(cfg.friction as f32)
-        .restitution(cfg.restitution as f32);
-    w.insert_collider(c, Some(body));
+    let (body, _) = insert_object(&mut w, object, cfg);
     Ok((w, body))
 }
 

@@ -13,7 +13,7 @@ use rapier3d::glamx::Quat;
 use rapier3d::prelude::*;
 use serde::Serialize;
 
-use crate::{GRAVITY, ObjectShape, SimError};
+use crate::{ObjectShape, SimError};
 use tpgp_config::SimConfig;
 
 /// The rigid motion of one link: `x_world = rotation · x_rest + translation`.
@@ -182,24 +182,14 @@ pub fn lift_test(
     if bad {
         return Err(SimError::Input("a link pose is NaN or infinite".into()));
     }
-    let mut w = PhysicsWorld::default();
-    w.gravity = Vector::new(0.0, 0.0, -GRAVITY as f32);
-    w.integration_parameters.dt = cfg.dt as f32;
-    w.integration_parameters.contact_recycling = false;
+    let mut w = crate::new_world(cfg);
     let table_body =
         w.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.05)));
     let table = w.insert_collider(
         ColliderBuilder::cuboid(1.0, 1.0, 0.05).friction(cfg.table_friction as f32),
         Some(table_body),
     );
-    let obj = w.insert_body(RigidBodyBuilder::dynamic().ccd_enabled(true));
-    let object_collider = w.insert_collider(
-        ColliderBuilder::new(object.shape.clone())
-            .mass(cfg.object_mass as f32)
-            .friction(cfg.friction as f32)
-            .restitution(cfg.restitution as f32),
-        Some(obj),
-    );
+    let (obj, object_collider) = crate::insert_object(&mut w, object, cfg);
     let first: Vec<Pose> = approach[0].iter().map(pose_of).collect();
     let mut links = Vec::new();
     for (j, pts) in &rig.links {
