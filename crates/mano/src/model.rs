@@ -99,25 +99,10 @@ pub struct HandModel {
     pub wrist_ring: Vec<u32>,
 }
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
+pub(crate) use mesh::vec3::normalize;
+use mesh::vec3::{cross, dot, sub};
 
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn scale3(a: [f64; 3], s: f64) -> [f64; 3] {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
+use mesh::vec3::scale as scale3;
 
 /// A row-major 3 × 3 matrix.
 pub type Mat3 = [[f64; 3]; 3];
@@ -168,15 +153,6 @@ fn compose_axis_angle(first: [f64; 3], second: [f64; 3]) -> [f64; 3] {
         }
     }
     axis_angle(m)
-}
-
-pub(crate) fn normalize(a: [f64; 3]) -> [f64; 3] {
-    let l = dot(a, a).sqrt();
-    if l > 0.0 {
-        [a[0] / l, a[1] / l, a[2] / l]
-    } else {
-        a
-    }
 }
 
 impl HandModel {

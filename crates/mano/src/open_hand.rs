@@ -23,8 +23,8 @@
 
 use std::sync::OnceLock;
 
-use crate::model::normalize;
 use crate::{Finger, HAND_POSE_DIM, HandModel, NUM_JOINTS};
+use mesh::vec3::normalize;
 
 /// Number of shape coefficients (β) of the open hand; only β₀ (scale) is non-zero.
 pub const NUM_BETAS: usize = 10;
@@ -35,31 +35,9 @@ const TARGET_VERTICES: usize = 1300;
 /// Importance of skinning weights against geometry in the simplification.
 const ATTRIBUTE_WEIGHT: f32 = 3.0;
 
-type V3 = [f64; 3];
-
-fn add(a: V3, b: V3) -> V3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-fn sub(a: V3, b: V3) -> V3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn scale(a: V3, s: f64) -> V3 {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-fn dot(a: V3, b: V3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
 #[cfg(test)]
-fn cross(a: V3, b: V3) -> V3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-fn norm(a: V3) -> f64 {
-    dot(a, a).sqrt()
-}
+use mesh::vec3::cross;
+use mesh::vec3::{V3, add, dot, norm, scale, sub};
 
 /// Direction from yaw (toward +z, the little-finger side) and pitch (toward +y, the back
 /// of the hand), degrees.

@@ -37,6 +37,24 @@ fn script() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/mano_pkl.py")
 }
 
+/// The open hand saved as our HDF5 file and exported as a MANO-format pickle in `dir`.
+fn exported(py: &str, dir: &Path) -> (PathBuf, PathBuf) {
+    let h5 = dir.join("open.h5");
+    let pkl = dir.join("open.pkl");
+    file::save(open_hand(), &h5).unwrap();
+    let (ok, text) = run_py(
+        py,
+        &[
+            script().as_ref(),
+            "export".as_ref(),
+            h5.as_ref(),
+            pkl.as_ref(),
+        ],
+    );
+    assert!(ok, "{text}");
+    (h5, pkl)
+}
+
 fn run_py(py: &str, args: &[&std::ffi::OsStr]) -> (bool, String) {
     let out = Command::new(py).args(args).output().unwrap();
     let text =
@@ -83,20 +101,8 @@ fn open_hand_survives_export_to_mano_pickle_and_import_back() {
     let _guard = serial();
     let Some(py) = python() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let h5 = dir.path().join("open.h5");
-    let pkl = dir.path().join("open.pkl");
+    let (_, pkl) = exported(&py, dir.path());
     let back = dir.path().join("back.h5");
-    file::save(open_hand(), &h5).unwrap();
-    let (ok, text) = run_py(
-        &py,
-        &[
-            script().as_ref(),
-            "export".as_ref(),
-            h5.as_ref(),
-            pkl.as_ref(),
-        ],
-    );
-    assert!(ok, "{text}");
     let (ok, text) = run_py(
         &py,
         &[
@@ -179,19 +185,7 @@ fn malformed_pickles_are_refused_naming_the_key() {
     let _guard = serial();
     let Some(py) = python() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let h5 = dir.path().join("open.h5");
-    let pkl = dir.path().join("open.pkl");
-    file::save(open_hand(), &h5).unwrap();
-    let (ok, text) = run_py(
-        &py,
-        &[
-            script().as_ref(),
-            "export".as_ref(),
-            h5.as_ref(),
-            pkl.as_ref(),
-        ],
-    );
-    assert!(ok, "{text}");
+    let (_, pkl) = exported(&py, dir.path());
     let cases = [
         ("del d['weights']", "`weights` is missing"),
         (

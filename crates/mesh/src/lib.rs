@@ -16,6 +16,7 @@ pub mod primitives;
 pub mod read;
 pub mod topology;
 pub mod validate;
+pub mod vec3;
 pub mod voxel;
 pub mod write;
 
@@ -30,21 +31,7 @@ pub struct TriMesh {
     pub faces: Vec<[u32; 3]>,
 }
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
+use vec3::{cross, dot, sub};
 
 impl TriMesh {
     pub fn new(vertices: Vec<[f64; 3]>, faces: Vec<[u32; 3]>) -> Self {
