@@ -17,7 +17,7 @@ use crate::{ObjectShape, SimError};
 use tpgp_config::SimConfig;
 
 /// The rigid motion of one link: `x_world = rotation · x_rest + translation`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct LinkPose {
     /// Row-major rotation matrix.
     pub rotation: [[f64; 3]; 3],
@@ -67,6 +67,17 @@ pub enum Outcome {
     SlippedDuringHold,
 }
 
+/// A snapshot of the simulated scene, for inspection and export.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SimState {
+    /// Simulated time, seconds.
+    pub time: f64,
+    /// The object's rigid motion from its mesh coordinates (`x = R·x_mesh + t`).
+    pub object: LinkPose,
+    /// Each simulated hand link: (joint, pose).
+    pub links: Vec<(usize, LinkPose)>,
+}
+
 /// One lift episode's record.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LiftResult {
@@ -79,6 +90,9 @@ pub struct LiftResult {
     /// Tilt of the object during the approach, degrees.
     pub approach_tilt_deg: f64,
     pub steps: usize,
+    /// Snapshots at the trajectory's frame rate, when asked for.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub states: Vec<SimState>,
 }
 
 fn quat(r: &[[f64; 3]; 3]) -> Quat {
@@ -109,8 +123,20 @@ fn lifted(p: &Pose, dz: f32) -> Pose {
     Pose::from_parts(p.translation + Vector::new(0.0, 0.0, dz), p.rotation)
 }
 
+fn link_pose_of(p: &Pose) -> LinkPose {
+    let m = rapier3d::glamx::Mat3::from_quat(p.rotation);
+    let c = [m.x_axis, m.y_axis, m.z_axis];
+    LinkPose {
+        rotation: [0, 1, 2].map(|r| [0, 1, 2].map(|col| f64::from(c[col][r]))),
+        translation: [p.translation.x, p.translation.y, p.translation.z].map(f64::from),
+    }
+}
+
 struct Episode {
     w: PhysicsWorld,
+    /// Record a [`SimState`] every this many steps (0: never).
+    record_every: usize,
+    states: Vec<SimState>,
     object: RigidBodyHandle,
     object_collider: ColliderHandle,
     table: ColliderHandle,
@@ -125,6 +151,18 @@ impl Episode {
         }
         self.w.step();
         self.steps += 1;
+        if self.record_every > 0 && self.steps % self.record_every == 0 {
+            let state = SimState {
+                time: self.steps as f64 * f64::from(self.w.integration_parameters.dt),
+                object: link_pose_of(self.w.bodies[self.object].position()),
+                links: self
+                    .links
+                    .iter()
+                    .map(|(j, b, _)| (*j, link_pose_of(self.w.bodies[*b].position())))
+                    .collect(),
+            };
+            self.states.push(state);
+        }
     }
 
     fn touching(&self, a: ColliderHandle, b: ColliderHandle) -> bool {
@@ -152,7 +190,8 @@ impl Episode {
 /// Runs one lift episode. `approach` holds the trajectory's frames (the last is the
 /// target grasp) at `fps`; `squeezed` is the target closed a little further (what the
 /// hand closes to before lifting). Object geometry is in world coordinates, resting on
-/// the table top z = 0.
+/// the table top z = 0. With `record`, the result carries a [`SimState`] per frame.
+/// Episodes share nothing: run many in parallel (rayon) for a benchmark.
 pub fn lift_test(
     rig: &HandRig,
     approach: &[HandFrame],
@@ -160,6 +199,7 @@ pub fn lift_test(
     object: &ObjectShape,
     fps: f64,
     cfg: &SimConfig,
+    record: bool,
 ) -> Result<LiftResult, SimError> {
     if approach.is_empty() {
         return Err(SimError::Input("the trajectory has no frames".into()));
@@ -205,8 +245,12 @@ pub fn lift_test(
         );
         links.push((*j, b, ch));
     }
+    let steps_of = |s: f64| ((s / cfg.dt).round() as usize).max(1);
+    let per_frame = steps_of(1.0 / fps);
     let mut ep = Episode {
         w,
+        record_every: if record { per_frame } else { 0 },
+        states: Vec::new(),
         object: obj,
         object_collider,
         table,
@@ -214,7 +258,6 @@ pub fn lift_test(
         steps: 0,
     };
 
-    let steps_of = |s: f64| ((s / cfg.dt).round() as usize).max(1);
     // Settle the object on the table with the hand at its start pose.
     for _ in 0..steps_of(cfg.settle_s) {
         ep.drive(&first);
@@ -223,7 +266,6 @@ pub fn lift_test(
     let rest_up = ep.up();
 
     // Approach: follow the trajectory at `fps`.
-    let per_frame = steps_of(1.0 / fps);
     let frames: Vec<Vec<Pose>> = approach
         .iter()
         .map(|f| f.iter().map(pose_of).collect())
@@ -242,7 +284,7 @@ pub fn lift_test(
     let after = ep.com();
     let push = ((after.x - rest.x).powi(2) + (after.y - rest.y).powi(2)).sqrt();
     let tilt = rest_up.dot(ep.up()).clamp(-1.0, 1.0).acos().to_degrees();
-    let finish = |ep: &Episode, outcome: Outcome| {
+    let finish = |ep: Episode, outcome: Outcome| {
         let gain = f64::from(ep.com().z - rest.z) * 100.0;
         Ok(LiftResult {
             outcome,
@@ -251,10 +293,11 @@ pub fn lift_test(
             approach_push_cm: f64::from(push) * 100.0,
             approach_tilt_deg: f64::from(tilt),
             steps: ep.steps,
+            states: ep.states,
         })
     };
     if push > 0.03 || tilt > 30.0 {
-        return finish(&ep, Outcome::KnockedOver);
+        return finish(ep, Outcome::KnockedOver);
     }
 
     // Close past the target.
@@ -271,7 +314,7 @@ pub fn lift_test(
         ep.drive(&p);
     }
     if !ep.hand_contact() {
-        return finish(&ep, Outcome::NeverContacted);
+        return finish(ep, Outcome::NeverContacted);
     }
 
     // Lift along +z with a smooth ramp, then hold.
@@ -286,7 +329,7 @@ pub fn lift_test(
     let up_pose: Vec<Pose> = squeeze.iter().map(|a| lifted(a, dz)).collect();
     let gain_after_lift = f64::from(ep.com().z - rest.z);
     if gain_after_lift < cfg.success_height {
-        return finish(&ep, Outcome::DroppedDuringLift);
+        return finish(ep, Outcome::DroppedDuringLift);
     }
     for _ in 0..steps_of(cfg.hold_s) {
         ep.drive(&up_pose);
@@ -299,7 +342,7 @@ pub fn lift_test(
         && ep.hand_contact()
         && !ep.touching(ep.object_collider, ep.table);
     finish(
-        &ep,
+        ep,
         if held {
             Outcome::Success
         } else {

@@ -17,6 +17,9 @@ pub enum SimCmd {
         /// Frame rate of the trajectory.
         #[arg(long, default_value_t = 30.0)]
         fps: f64,
+        /// Write the simulated scene (hand and object) as one OBJ per frame into this folder.
+        #[arg(long)]
+        states: Option<PathBuf>,
     },
     /// Simulation displacement (GraspTTA): the last pose of the file, hand fixed.
     Hold {
@@ -47,6 +50,7 @@ pub struct SimArgs {
 struct Loaded {
     model: HandModel,
     poses: Vec<Pose>,
+    mesh: mesh::TriMesh,
     object: sim::ObjectShape,
     cfg: tpgp_config::Config,
 }
@@ -72,6 +76,7 @@ fn load(a: &SimArgs) -> anyhow::Result<Loaded> {
     Ok(Loaded {
         model,
         poses,
+        mesh: r.mesh,
         object,
         cfg,
     })
@@ -105,6 +110,54 @@ fn frames(
         .collect()
 }
 
+fn apply(p: &LinkPose, x: [f64; 3]) -> [f64; 3] {
+    [0, 1, 2].map(|i| (0..3).map(|k| p.rotation[i][k] * x[k]).sum::<f64>() + p.translation[i])
+}
+
+/// One OBJ per state: the object mesh where it is, and the hand mesh with every vertex
+/// carried rigidly by the link that simulates it.
+fn export_states(dir: &Path, l: &Loaded, states: &[sim::SimState]) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let owner: Vec<usize> = l
+        .model
+        .weights
+        .chunks(mano::NUM_JOINTS)
+        .map(|w| {
+            (0..mano::NUM_JOINTS)
+                .max_by(|&a, &b| w[a].total_cmp(&w[b]))
+                .unwrap_or(0)
+        })
+        .collect();
+    for (i, s) in states.iter().enumerate() {
+        let mut poses = [None; mano::NUM_JOINTS];
+        for (j, p) in &s.links {
+            poses[*j] = Some(*p);
+        }
+        let mut scene = mesh::TriMesh::new(
+            l.mesh
+                .vertices
+                .iter()
+                .map(|v| apply(&s.object, *v))
+                .collect(),
+            l.mesh.faces.clone(),
+        );
+        let off = scene.vertices.len() as u32;
+        scene.vertices.extend(
+            l.model
+                .v_template
+                .iter()
+                .zip(&owner)
+                .map(|(v, j)| poses[*j].map_or(*v, |p| apply(&p, *v))),
+        );
+        scene
+            .faces
+            .extend(l.model.faces.iter().map(|f| f.map(|x| x + off)));
+        mesh::write::obj(&scene, &dir.join(format!("frame_{i:04}.obj")))?;
+    }
+    eprintln!("wrote {} frames to {}", states.len(), dir.display());
+    Ok(())
+}
+
 fn report(path: &Option<PathBuf>, value: &impl serde::Serialize) -> anyhow::Result<()> {
     let text = serde_json::to_string_pretty(value)?;
     println!("{text}");
@@ -120,7 +173,11 @@ fn write(p: &Path, text: &str) -> anyhow::Result<()> {
 
 pub fn run(cmd: SimCmd) -> anyhow::Result<()> {
     match cmd {
-        SimCmd::Lift { common, fps } => {
+        SimCmd::Lift {
+            common,
+            fps,
+            states,
+        } => {
             let l = load(&common)?;
             let layer = HandLayer::new(&l.model, Device::Cpu, Kind::Double, true)?;
             let approach: Vec<HandFrame> = frames(&layer, &l.poses, 0.0)?
@@ -129,14 +186,19 @@ pub fn run(cmd: SimCmd) -> anyhow::Result<()> {
                 .collect();
             let last = l.poses.last().cloned().into_iter().collect::<Vec<_>>();
             let squeezed = frames(&layer, &last, l.cfg.sim.squeeze)?.remove(0).1;
-            let r = sim::lift_test(
+            let mut r = sim::lift_test(
                 &sim::HandRig::new(&l.model),
                 &approach,
                 &squeezed,
                 &l.object,
                 fps,
                 &l.cfg.sim,
+                states.is_some(),
             )?;
+            if let Some(dir) = &states {
+                export_states(dir, &l, &r.states)?;
+                r.states.clear();
+            }
             report(&common.report, &r)?;
         }
         SimCmd::Hold { common } => {

@@ -145,3 +145,38 @@ fn sim_hold_reports_free_fall_for_a_distant_hand_and_refuses_floating_objects() 
         "{text}"
     );
 }
+
+#[test]
+fn sim_lift_reports_the_outcome_and_writes_scene_frames() {
+    let d = tempfile::tempdir().unwrap();
+    let (ok, text) = tpgp(&["mesh", "objects", "--out", d.path().to_str().unwrap()]);
+    assert!(ok, "{text}");
+    let can = d.path().join("can.obj");
+    let zeros = vec!["0"; 45].join(",");
+    let far = format!(r#"{{"transl": [0.5, 0.0, 0.05], "hand_pose": [{zeros}]}}"#);
+    let traj = d.path().join("traj.json");
+    std::fs::write(&traj, format!("[{far},{far},{far}]")).unwrap();
+    let frames = d.path().join("frames");
+    let report = d.path().join("lift.json");
+    let (ok, text) = tpgp(&[
+        "sim",
+        "lift",
+        "--object",
+        can.to_str().unwrap(),
+        "--trajectory",
+        traj.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+        "--states",
+        frames.to_str().unwrap(),
+    ]);
+    assert!(ok, "{text}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["outcome"], "NeverContacted", "{r}");
+    assert_eq!(r["success"], false);
+    let n = std::fs::read_dir(&frames).unwrap().count();
+    assert!(n >= 10, "{n} frames");
+    let scene = mesh::read(&frames.join("frame_0000.obj")).unwrap();
+    assert_eq!(scene.topology().components, 2, "object and hand");
+}

@@ -141,6 +141,16 @@ pub fn grasp(s: &Setup, palm: [f64; 3]) -> [f64; 45] {
 }
 
 pub fn episode(s: &Setup, palm: [f64; 3], hp: &[f64; 45], cfg: &SimConfig) -> sim::LiftResult {
+    episode_recorded(s, palm, hp, cfg, false)
+}
+
+pub fn episode_recorded(
+    s: &Setup,
+    palm: [f64; 3],
+    hp: &[f64; 45],
+    cfg: &SimConfig,
+    record: bool,
+) -> sim::LiftResult {
     let frames = 30;
     let start = [palm[0] + 0.10, palm[1], palm[2]];
     // Reach with an open hand in 20 frames, then close the fingers in 10.
@@ -163,6 +173,7 @@ pub fn episode(s: &Setup, palm: [f64; 3], hp: &[f64; 45], cfg: &SimConfig) -> si
         &obj,
         30.0,
         cfg,
+        record,
     )
     .unwrap()
 }
