@@ -1,0 +1,62 @@
+//! The paper's costs, per sample (`[B]`), written as the paper means them (DESIGN.md §7).
+
+use tch::{Kind, Tensor};
+
+/// C_ptr = Σ_v max(−sdf(v), 0): the depth of every hand vertex inside the object, summed.
+/// `sdf`: `[B, ..., V]` signed distances of the vertices → `[B, ...]`.
+pub fn penetration(sdf: &Tensor) -> Tensor {
+    (-sdf)
+        .relu()
+        .sum_dim_intlist(&[-1i64][..], false, sdf.kind())
+}
+
+/// C_dir = max(ε − cos(nⁱ, nᵀ), 0): penalises palm normals turned further than
+/// arccos ε from the target's. The paper prints `max(cos, ε)`, which would reward turning
+/// the palm away; this is its evident intent. `normals`: `[B, T + 1, 3]` unit vectors,
+/// `target`: `[B, 3]` → `[B, T + 1]`.
+pub fn direction(normals: &Tensor, target: &Tensor, eps: f64) -> Tensor {
+    let cos = (normals * target.unsqueeze(1)).sum_dim_intlist(&[-1i64][..], false, normals.kind());
+    (eps - cos).relu()
+}
+
+/// C_reg = Σ_d max(S(a_d) + S(l_d) − 1, 0): keeps the linear weight 1 − S(a) − S(l)
+/// non-negative (same gradient as the printed max(·, 1)). `a`, `l`: `[B, D]` → `[B]`.
+pub fn regulariser(a: &Tensor, l: &Tensor) -> Tensor {
+    (a.sigmoid() + l.sigmoid() - 1.0)
+        .relu()
+        .sum_dim_intlist(&[-1i64][..], false, a.kind())
+}
+
+/// C_traj (Eq. 6) = γ0·mean_i C_ptr^i + γ1·mean_i C_dir^i + C_reg, the means over the
+/// frames the trajectory step moves (0..T−1; the target frame T is left to JTO).
+/// `ptr`, `dir`: `[B, T + 1]`; `reg`: `[B]` → `[B]`.
+pub fn trajectory_cost(ptr: &Tensor, dir: &Tensor, reg: &Tensor, gamma: [f64; 2]) -> Tensor {
+    let t = ptr.size()[1] - 1;
+    let mean = |c: &Tensor| c.narrow(1, 0, t).mean_dim(&[1i64][..], false, c.kind());
+    mean(ptr) * gamma[0] + mean(dir) * gamma[1] + reg
+}
+
+/// C_att = Σ_v |sdf(v)| over the attraction vertices (thumb, index and middle finger
+/// tips): `sdf_att`: `[B, K]` → `[B]`.
+pub fn attraction(sdf_att: &Tensor) -> Tensor {
+    sdf_att
+        .abs()
+        .sum_dim_intlist(&[-1i64][..], false, sdf_att.kind())
+}
+
+/// C_grasp (Eq. 7) = ω0·C_ptr + ω1·C_att + ω2·‖P − P̂‖ for the target pose.
+/// `ptr`, `att`: `[B]`; `refined`, `original`: `[B, D]` → `[B]`.
+pub fn grasp_cost(
+    ptr: &Tensor,
+    att: &Tensor,
+    refined: &Tensor,
+    original: &Tensor,
+    omega: [f64; 3],
+) -> Tensor {
+    let stay = (refined - original)
+        .square()
+        .sum_dim_intlist(&[-1i64][..], false, Kind::Double)
+        .to_kind(refined.kind());
+    // ‖·‖ with a floor inside the root so the gradient at P̂ = P is zero, not NaN.
+    ptr * omega[0] + att * omega[1] + (stay + 1e-12).sqrt() * omega[2]
+}

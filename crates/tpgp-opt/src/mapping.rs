@@ -1,0 +1,36 @@
+//! The mapping function (Eq. 1) and the trajectory it parameterises (Eq. 2–4).
+
+use tch::{Kind, Tensor};
+
+/// F(x, a, l) = S(a)·x^(1/σ) + S(l)·x^σ + (1 − S(a) − S(l))·x, S the sigmoid.
+///
+/// `x`: `[T + 1]` normalised times in [0, 1]; `a`, `l`: `[B, D]`. Returns `[B, T + 1, D]`.
+/// F(0) = 0 and F(1) = 1 for any (a, l): the trajectory always starts at the start and
+/// ends at the target; the first term accelerates early, the second decelerates.
+pub fn mapping(x: &Tensor, a: &Tensor, l: &Tensor, sigma: f64) -> Tensor {
+    let sa = a.sigmoid().unsqueeze(1); // [B, 1, D]
+    let sl = l.sigmoid().unsqueeze(1);
+    let x = x.to_kind(a.kind()).view([1, -1, 1]); // [1, T+1, 1]
+    let fast = x.pow_tensor_scalar(1.0 / sigma);
+    let slow = x.pow_tensor_scalar(sigma);
+    &sa * fast + &sl * slow + (1.0 - &sa - &sl) * &x
+}
+
+/// x_i = i / T for i = 0..=T, `[T + 1]`.
+pub fn times(frames: usize, kind: Kind, device: tch::Device) -> Tensor {
+    Tensor::arange(frames as i64 + 1, (kind, device)) / frames as f64
+}
+
+/// f̂ⁱ = Δf · F(x_i, a, l) + f⁰ for every frame: `start`, `target`, `a`, `l` are `[B, D]`,
+/// the result `[B, T + 1, D]`.
+pub fn trajectory(
+    start: &Tensor,
+    target: &Tensor,
+    a: &Tensor,
+    l: &Tensor,
+    x: &Tensor,
+    sigma: f64,
+) -> Tensor {
+    let delta = (target - start).unsqueeze(1);
+    delta * mapping(x, a, l, sigma) + start.unsqueeze(1)
+}

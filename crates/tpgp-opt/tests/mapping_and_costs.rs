@@ -1,0 +1,181 @@
+//! The mapping function's properties and every cost's gradient against finite
+//! differences, up to the full chain (a, l) → poses → hand → grid SDF → C_traj.
+
+use mano::{HandLayer, HandParams, open_hand};
+use sdf::grid::GridData;
+use sdf::{ExactSdf, GridSdf};
+use tch::{Device, Kind, Tensor};
+use tpgp_opt::{costs, mapping};
+
+const O: (Kind, Device) = (Kind::Double, Device::Cpu);
+
+fn vals(t: &Tensor) -> Vec<f64> {
+    Vec::<f64>::try_from(t.to_kind(Kind::Double).flatten(0, -1)).unwrap()
+}
+
+#[test]
+fn mapping_starts_at_zero_ends_at_one_and_reduces_to_linear() {
+    tch::manual_seed(1);
+    let x = mapping::times(40, Kind::Double, Device::Cpu);
+    let a = Tensor::randn([4, 7], O) * 3.0;
+    let l = Tensor::randn([4, 7], O) * 3.0;
+    let f = mapping::mapping(&x, &a, &l, 10.0);
+    assert_eq!(f.size(), vec![4, 41, 7]);
+    let first = vals(&f.select(1, 0));
+    let last = vals(&f.select(1, 40));
+    assert!(first.iter().all(|v| v.abs() < 1e-12));
+    assert!(last.iter().all(|v| (v - 1.0).abs() < 1e-12));
+    // σ = 1, or S(a) = S(l) = 0: F(x) = x.
+    let xs = vals(&x);
+    for (f, _) in [
+        (mapping::mapping(&x, &a, &l, 1.0), "σ = 1"),
+        (
+            mapping::mapping(&x, &(a.ones_like() * -60.0), &(l.ones_like() * -60.0), 10.0),
+            "S = 0",
+        ),
+    ] {
+        let v = vals(&f);
+        for (k, fv) in v.iter().enumerate() {
+            let i = (k / 7) % 41;
+            assert!((fv - xs[i]).abs() < 1e-12);
+        }
+    }
+}
+
+#[test]
+fn mapping_is_monotone_while_the_linear_weight_is_non_negative() {
+    tch::manual_seed(2);
+    let x = mapping::times(200, Kind::Double, Device::Cpu);
+    // Random weights with S(a) + S(l) ≤ 1.
+    let sa = Tensor::rand([64, 3], O) * 0.999;
+    let sl = (1.0 - &sa) * Tensor::rand([64, 3], O);
+    let logit = |s: &Tensor| -> Tensor { (s / (s.ones_like() - s)).log() };
+    let f = mapping::mapping(&x, &logit(&sa), &logit(&sl), 10.0);
+    let steps = f.narrow(1, 1, 200) - f.narrow(1, 0, 200);
+    assert!(f64::try_from(steps.min()).unwrap() >= -1e-12);
+}
+
+#[test]
+fn trajectory_hits_both_endpoints() {
+    tch::manual_seed(3);
+    let (s, t) = (Tensor::randn([2, 51], O), Tensor::randn([2, 51], O));
+    let (a, l) = (Tensor::randn([2, 51], O), Tensor::randn([2, 51], O));
+    let x = mapping::times(40, Kind::Double, Device::Cpu);
+    let f = mapping::trajectory(&s, &t, &a, &l, &x, 10.0);
+    assert!(f64::try_from((f.select(1, 0) - &s).abs().max()).unwrap() < 1e-12);
+    assert!(f64::try_from((f.select(1, 40) - &t).abs().max()).unwrap() < 1e-12);
+}
+
+/// Max relative difference between autograd and central differences of `f` at `x`.
+fn gradcheck(x: &Tensor, f: impl Fn(&Tensor) -> Tensor) -> f64 {
+    let xg = x.detach().set_requires_grad(true);
+    f(&xg).sum(Kind::Double).backward();
+    let g = vals(&xg.grad());
+    let base = vals(x);
+    let eps = 1e-6;
+    let mut worst: f64 = 0.0;
+    for k in (0..base.len()).step_by((base.len() / 30).max(1)) {
+        let bump = |d: f64| {
+            let mut v = base.clone();
+            v[k] += d;
+            f64::try_from(f(&Tensor::from_slice(&v).reshape(x.size())).sum(Kind::Double)).unwrap()
+        };
+        let fd = (bump(eps) - bump(-eps)) / (2.0 * eps);
+        worst = worst.max((fd - g[k]).abs() / (1.0 + fd.abs()));
+    }
+    worst
+}
+
+#[test]
+fn each_cost_has_the_gradient_of_its_formula() {
+    tch::manual_seed(4);
+    // Keep values off the kinks of relu / abs.
+    let sdf = (Tensor::rand([3, 5, 40], O) - 0.5) * 0.02;
+    let sdf = &sdf + sdf.sign() * 1e-3;
+    assert!(gradcheck(&sdf, costs::penetration) < 1e-7);
+    let n = Tensor::randn([3, 41, 3], O);
+    let target = Tensor::randn([3, 3], O);
+    let target = &target / target.norm_scalaropt_dim(2, [-1], true);
+    assert!(gradcheck(&n, |n| costs::direction(n, &target, 0.5)) < 1e-7);
+    let a = Tensor::randn([3, 11], O);
+    let l = Tensor::randn([3, 11], O) + 1.0;
+    assert!(gradcheck(&a, |a| costs::regulariser(a, &l)) < 1e-7);
+    let ptr = Tensor::rand([3, 41], O);
+    let dir = Tensor::rand([3, 41], O);
+    let reg = Tensor::rand([3], O);
+    assert!(gradcheck(&ptr, |p| costs::trajectory_cost(p, &dir, &reg, [15.0, 1.0])) < 1e-7);
+    let att = (Tensor::rand([3, 30], O) - 0.5) * 0.02;
+    let att = &att + att.sign() * 1e-3;
+    assert!(gradcheck(&att, costs::attraction) < 1e-7);
+    let orig = Tensor::randn([3, 51], O);
+    let refined = &orig + Tensor::randn([3, 51], O) * 0.1;
+    let p0 = Tensor::rand([3], O);
+    let c0 = Tensor::rand([3], O);
+    assert!(
+        gradcheck(&refined, |r| costs::grasp_cost(
+            &p0,
+            &c0,
+            r,
+            &orig,
+            [100.0, 20.0, 0.2]
+        )) < 1e-7
+    );
+    // C_dir vanishes within the cone, C_reg while the linear weight is non-negative.
+    let same = costs::direction(&target.unsqueeze(1), &target, 3f64.sqrt() / 2.0);
+    assert_eq!(f64::try_from(same.max()).unwrap(), 0.0);
+    let zero = costs::regulariser(&Tensor::zeros([1, 4], O), &Tensor::full([1, 4], -1.0, O));
+    assert_eq!(f64::try_from(zero.max()).unwrap(), 0.0);
+}
+
+#[test]
+fn trajectory_cost_gradient_flows_from_the_object_to_the_timing_parameters() {
+    // The whole chain of the w/o-HPoser variant: (a, l) → θ per frame → hand layer →
+    // grid SDF → C_traj, checked by finite differences on the timing parameters.
+    let h = open_hand();
+    let layer = HandLayer::new(h, Device::Cpu, Kind::Double, true).unwrap();
+    let ball = &sdf::objects::default_set(0)[3];
+    let exact = ExactSdf::new(&ball.mesh, &ball.name).unwrap();
+    let grid = GridData::sample(&exact, 0.004, 0.03, None).unwrap();
+    let field = GridSdf::new(&[&grid], Device::Cpu, Kind::Double).unwrap();
+    // Start 12 cm to the side, target with the palm centre 1 cm into the ball: the
+    // linear path sweeps the hand through it.
+    let (c, _) = mano::HandModel::palm_of(&h.rest_joints());
+    let (lo, hi) = ball.mesh.bounds().unwrap();
+    let centre = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+    let tgt_t = [0, 1, 2].map(|k| centre[k] - c[k] + if k == 1 { 0.045 } else { 0.0 });
+    let mut start = vec![0.0; 51];
+    let mut target = vec![0.0; 51];
+    for k in 0..3 {
+        target[k] = tgt_t[k];
+        start[k] = tgt_t[k] + if k == 0 { 0.12 } else { 0.0 };
+    }
+    target[3..6].copy_from_slice(&[0.1, 0.2, -0.1]);
+    target[6..].copy_from_slice(&mano::pose::fist(h).map(|x| 0.5 * x));
+    let s = Tensor::from_slice(&start).view([1, 51]);
+    let t = Tensor::from_slice(&target).view([1, 51]);
+    let x = mapping::times(10, Kind::Double, Device::Cpu);
+    tch::manual_seed(6);
+    let l = Tensor::randn([1, 51], O) * 0.5 - 1.0;
+    let cost = |a: &Tensor| {
+        let f = mapping::trajectory(&s, &t, a, &l, &x, 10.0); // [1, 11, 51]
+        let out = layer
+            .forward(&HandParams {
+                transl: &f.narrow(2, 0, 3),
+                global_orient: &f.narrow(2, 3, 3),
+                hand_pose: &f.narrow(2, 6, 45),
+                betas: None,
+            })
+            .unwrap();
+        let v = out.vertices.reshape([1, -1, 3]);
+        let d = field.lookup(&v).unwrap().reshape([1, 11, -1]);
+        let ptr = costs::penetration(&d);
+        let (_, n) = HandLayer::palm(&out.joints);
+        let dir = costs::direction(&n, &n.select(1, 10), 3f64.sqrt() / 2.0);
+        costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, &l), [15.0, 1.0])
+    };
+    let a = Tensor::randn([1, 51], O) * 0.5 - 1.0;
+    let c0 = f64::try_from(cost(&a).sum(Kind::Double)).unwrap();
+    assert!(c0 > 0.0, "the linear-ish path must penetrate the ball");
+    let worst = gradcheck(&a, cost);
+    assert!(worst < 1e-4, "relative gradient error {worst}");
+}
