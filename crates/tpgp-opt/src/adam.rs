@@ -1,0 +1,95 @@
+//! Adam on plain tensors, with a per-sample mask: a sample that has stopped keeps its
+//! parameters exactly (its moments freeze too), so each sample's optimisation is the
+//! same whatever else shares its batch.
+
+use tch::Tensor;
+
+/// Adam state for one parameter tensor of shape `[B, …]`.
+pub struct Adam {
+    lr: f64,
+    beta1: f64,
+    beta2: f64,
+    eps: f64,
+    m: Tensor,
+    v: Tensor,
+    /// Steps taken, per sample `[B]` (bias correction counts only a sample's own steps).
+    t: Tensor,
+}
+
+impl Adam {
+    /// PyTorch's defaults (β = 0.9, 0.999; ε = 1e-8) with learning rate `lr`.
+    pub fn new(param: &Tensor, lr: f64) -> Self {
+        let b = param.size()[0];
+        Self {
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            m: param.zeros_like(),
+            v: param.zeros_like(),
+            t: Tensor::zeros([b], (param.kind(), param.device())),
+        }
+    }
+
+    /// One step on `param` (a leaf without grad tracking) given `grad`, for the samples
+    /// where `active` (`[B]` bool) is set; returns the new parameter.
+    pub fn step(&mut self, param: &Tensor, grad: &Tensor, active: &Tensor) -> Tensor {
+        let shape: Vec<i64> = std::iter::once(param.size()[0])
+            .chain(std::iter::repeat_n(1, param.dim() - 1))
+            .collect();
+        let on = active.view(shape.as_slice()).expand_as(param);
+        let m = &self.m * self.beta1 + grad * (1.0 - self.beta1);
+        let v = &self.v * self.beta2 + grad.square() * (1.0 - self.beta2);
+        let t = &self.t + active.to_kind(param.kind());
+        // Bias correction with each sample's own step count (≥ 1 where it matters).
+        let tb = t.clamp_min(1.0).view(shape.as_slice());
+        let c1: Tensor = 1.0 - Tensor::full_like(&tb, self.beta1).pow(&tb);
+        let c2: Tensor = 1.0 - Tensor::full_like(&tb, self.beta2).pow(&tb);
+        let mhat = &m / c1;
+        let vhat = &v / c2;
+        let stepped = param - mhat / (vhat.sqrt() + self.eps) * self.lr;
+        self.m = m.where_self(&on, &self.m);
+        self.v = v.where_self(&on, &self.v);
+        self.t = t;
+        stepped.where_self(&on, param)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    #[test]
+    fn matches_torch_adam_and_freezes_inactive_samples() {
+        // A quadratic per sample; only sample 0 is active.
+        let o = (Kind::Double, Device::Cpu);
+        let target = Tensor::from_slice(&[1.0f64, -2.0, 0.5, 3.0]).view([2, 2]);
+        let mut p = Tensor::zeros([2, 2], o);
+        let mut opt = Adam::new(&p, 0.1);
+        let active = Tensor::from_slice(&[true, false]);
+        for _ in 0..50 {
+            let g = (&p - &target) * 2.0;
+            p = opt.step(&p, &g, &active);
+        }
+        let row1: Vec<f64> = Vec::try_from(p.get(1)).unwrap();
+        assert_eq!(row1, vec![0.0, 0.0], "inactive sample untouched");
+        // Reference: the same 50 Adam steps written out by hand for row 0.
+        let (mut x, mut m, mut v) = ([0.0f64; 2], [0.0f64; 2], [0.0f64; 2]);
+        let tg = [1.0, -2.0];
+        for t in 1..=50 {
+            for k in 0..2 {
+                let g = 2.0 * (x[k] - tg[k]);
+                m[k] = 0.9 * m[k] + 0.1 * g;
+                v[k] = 0.999 * v[k] + 0.001 * g * g;
+                let mh = m[k] / (1.0 - 0.9f64.powi(t));
+                let vh = v[k] / (1.0 - 0.999f64.powi(t));
+                x[k] -= 0.1 * mh / (vh.sqrt() + 1e-8);
+            }
+        }
+        let row0: Vec<f64> = Vec::try_from(p.get(0)).unwrap();
+        for k in 0..2 {
+            assert!((row0[k] - x[k]).abs() < 1e-12, "{row0:?} vs {x:?}");
+        }
+    }
+}
