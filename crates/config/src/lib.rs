@@ -74,6 +74,9 @@ pub struct PlannerConfig {
     pub early_stop: f64,
     /// Interpolate in HPoser's latent space (true) or in θp directly (the "w/o HPoser" ablation).
     pub use_hposer: bool,
+    /// Initial value of every a and l (the paper does not say): −2 gives S ≈ 0.12, a
+    /// near-linear start whose sigmoids are not saturated.
+    pub init_logit: f64,
 }
 
 /// Joint target optimisation (Eq. 7).
@@ -193,6 +196,7 @@ impl Default for PlannerConfig {
             max_iters: 200,
             early_stop: 1e-3,
             use_hposer: true,
+            init_logit: -2.0,
         }
     }
 }
@@ -342,6 +346,11 @@ impl Config {
             "must be at least 1".into()
         });
         c.non_negative("planner.early_stop", p.early_stop);
+        c.check(
+            "planner.init_logit",
+            p.init_logit.is_finite() && p.init_logit.abs() <= 20.0,
+            || format!("must be a finite number in [-20, 20], got {}", p.init_logit),
+        );
 
         let j = &self.jto;
         for (i, w) in j.omega.iter().enumerate() {

@@ -12,3 +12,6 @@
 pub mod adam;
 pub mod costs;
 pub mod mapping;
+pub mod planner;
+
+pub use planner::{Plan, PlanError, Planner, Status};

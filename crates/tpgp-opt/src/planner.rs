@@ -1,0 +1,246 @@
+//! The TPGP planner: Adam over the timing parameters (a, l) of every pose dimension, with
+//! joint target optimisation (JTO) alternating in the first N iterations (Sec. III-B/C).
+//!
+//! This is the "w/o HPoser" parameterisation: the trajectory interpolates the 51 hand
+//! parameters (translation 3, global orient 3, θp 45) directly. The latent-space variant
+//! plugs in once HPoser lands; everything else is shared.
+
+use std::time::Instant;
+
+use tch::{Kind, Tensor};
+
+use crate::adam::Adam;
+use crate::{costs, mapping};
+use mano::{HandLayer, HandParams};
+use sdf::GridSdf;
+use tpgp_config::{JtoConfig, PlannerConfig};
+
+/// Hand parameters per frame: translation, global orient, θp.
+pub const DIM: i64 = 51;
+
+/// Errors of the planner.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error("{0}")]
+    Input(String),
+    #[error(transparent)]
+    Hand(#[from] mano::ManoError),
+    #[error(transparent)]
+    Sdf(#[from] sdf::SdfError),
+    #[error("libtorch: {0}")]
+    Torch(#[from] tch::TchError),
+}
+
+/// Why a sample stopped.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Status {
+    /// The cost decreased by less than the early-stop threshold.
+    Converged,
+    /// The iteration budget ran out.
+    MaxIterations,
+    /// The cost or its gradient became NaN / infinite; the sample was frozen.
+    Failed(String),
+}
+
+/// The result for a batch.
+#[derive(Debug)]
+pub struct Plan {
+    /// `[B, T + 1, 51]`: the trajectory, ending at the refined target.
+    pub frames: Tensor,
+    /// `[B, 51]`: the target after JTO (the input target without it).
+    pub target: Tensor,
+    /// C_traj per iteration, per sample.
+    pub history: Vec<Vec<f64>>,
+    pub status: Vec<Status>,
+    pub seconds: f64,
+}
+
+/// Plans `B` problems as one tensor program. `start`, `target`: `[B, 51]`; `field`
+/// holds one grid per sample; `attraction`: vertex ids for C_att (thumb, index and
+/// middle fingertips).
+pub struct Planner<'a> {
+    pub layer: &'a HandLayer,
+    pub planner: &'a PlannerConfig,
+    pub jto: &'a JtoConfig,
+    pub attraction: Tensor,
+}
+
+impl Planner<'_> {
+    fn hand(&self, f: &Tensor) -> Result<mano::HandOutput, PlanError> {
+        Ok(self.layer.forward(&HandParams {
+            transl: &f.narrow(-1, 0, 3),
+            global_orient: &f.narrow(-1, 3, 3),
+            hand_pose: &f.narrow(-1, 6, 45),
+            betas: None,
+        })?)
+    }
+
+    /// Signed distances of all vertices of `[B, F, 51]` poses → `[B, F, V]`, and joints.
+    fn distances(&self, field: &GridSdf, f: &Tensor) -> Result<(Tensor, Tensor), PlanError> {
+        let out = self.hand(f)?;
+        let (b, fr) = (f.size()[0], f.size()[1]);
+        let d = field
+            .lookup(&out.vertices.reshape([b, -1, 3]))?
+            .reshape([b, fr, -1]);
+        Ok((d, out.joints))
+    }
+
+    /// C_traj of the trajectory given by (a, l) — also what the tests and benchmarks use.
+    pub fn trajectory_cost(
+        &self,
+        field: &GridSdf,
+        start: &Tensor,
+        target: &Tensor,
+        a: &Tensor,
+        l: &Tensor,
+    ) -> Result<Tensor, PlanError> {
+        let x = mapping::times(self.planner.frames, a.kind(), a.device());
+        let f = mapping::trajectory(start, target, a, l, &x, self.planner.sigma);
+        let (d, joints) = self.distances(field, &f)?;
+        let ptr = costs::penetration(&d);
+        let (_, normals) = HandLayer::palm(&joints);
+        let t = self.planner.frames as i64;
+        let dir = costs::direction(
+            &normals,
+            &normals.select(1, t).detach(),
+            self.planner.palm_cos_threshold(),
+        );
+        Ok(costs::trajectory_cost(
+            &ptr,
+            &dir,
+            &costs::regulariser(a, l),
+            self.planner.gamma,
+        ))
+    }
+
+    fn grasp_cost(
+        &self,
+        field: &GridSdf,
+        refined: &Tensor,
+        original: &Tensor,
+    ) -> Result<Tensor, PlanError> {
+        let (d, _) = self.distances(field, &refined.unsqueeze(1))?;
+        let d = d.squeeze_dim(1);
+        let att = d.index_select(1, &self.attraction);
+        Ok(costs::grasp_cost(
+            &costs::penetration(&d),
+            &costs::attraction(&att),
+            refined,
+            original,
+            self.jto.omega,
+        ))
+    }
+
+    pub fn plan(
+        &self,
+        field: &GridSdf,
+        start: &Tensor,
+        target: &Tensor,
+    ) -> Result<Plan, PlanError> {
+        let s = start.size();
+        if s.len() != 2 || s[1] != DIM || target.size() != s || field.batch() != s[0] {
+            return Err(PlanError::Input(format!(
+                "start and target must be [B, 51] with one grid per sample; got {s:?}, {:?} and {} grids",
+                target.size(),
+                field.batch()
+            )));
+        }
+        let clock = Instant::now();
+        let b = s[0];
+        let kind = self.layer.kind();
+        let start = start.to_kind(kind).detach();
+        let original = target.to_kind(kind).detach();
+        let init = self.planner.init_logit;
+        let mut al = Tensor::full([b, 2 * DIM], init, (kind, start.device()));
+        let mut refined = original.shallow_clone();
+        let mut opt_al = Adam::new(&al, self.planner.lr);
+        let mut opt_t = Adam::new(&refined, self.planner.lr);
+        let mut active = vec![true; b as usize];
+        let mut status = vec![Status::MaxIterations; b as usize];
+        let mut history = vec![Vec::new(); b as usize];
+        let mut prev = vec![f64::INFINITY; b as usize];
+        for it in 0..self.planner.max_iters {
+            if !active.iter().any(|a| *a) {
+                break;
+            }
+            let mask = Tensor::from_slice(&active).to_device(start.device());
+            // Trajectory step: the target frame is held fixed (F(1) = 1).
+            let p = al.detach().set_requires_grad(true);
+            let (a, l) = (p.narrow(1, 0, DIM), p.narrow(1, DIM, DIM));
+            let c = self.trajectory_cost(field, &start, &refined.detach(), &a, &l)?;
+            c.sum(kind).backward();
+            let grad = p.grad();
+            let costs: Vec<f64> = Vec::try_from(c.detach().to_kind(Kind::Double))?;
+            let bad_grad: Vec<bool> =
+                Vec::try_from(grad.isfinite().logical_not().any_dim(1, false))?;
+            for i in 0..b as usize {
+                if !active[i] {
+                    continue;
+                }
+                if !costs[i].is_finite() || bad_grad[i] {
+                    active[i] = false;
+                    status[i] =
+                        Status::Failed(format!("non-finite cost or gradient at iteration {it}"));
+                    continue;
+                }
+                history[i].push(costs[i]);
+            }
+            let mask = mask.logical_and(&Tensor::from_slice(&active).to_device(start.device()));
+            al = opt_al.step(&al, &grad.nan_to_num(0.0, 0.0, 0.0), &mask);
+
+            // Joint target optimisation in the first N iterations.
+            let jto_on = self.jto.enabled && it < self.jto.iters;
+            if jto_on {
+                let r = refined.detach().set_requires_grad(true);
+                let g = self.grasp_cost(field, &r, &original)?;
+                g.sum(kind).backward();
+                let grad = r.grad();
+                let bad: Vec<bool> =
+                    Vec::try_from(grad.isfinite().logical_not().any_dim(1, false))?;
+                let gv: Vec<f64> = Vec::try_from(g.detach().to_kind(Kind::Double))?;
+                for i in 0..b as usize {
+                    if active[i] && (bad[i] || !gv[i].is_finite()) {
+                        active[i] = false;
+                        status[i] = Status::Failed(format!(
+                            "non-finite grasp cost or gradient at iteration {it}"
+                        ));
+                    }
+                }
+                let mask = Tensor::from_slice(&active).to_device(start.device());
+                refined = opt_t.step(&refined, &grad.nan_to_num(0.0, 0.0, 0.0), &mask);
+            }
+            // Early stop per sample, once the target is no longer being refined.
+            for i in 0..b as usize {
+                if active[i] && !jto_on && prev[i] - costs[i] < self.planner.early_stop {
+                    active[i] = false;
+                    status[i] = Status::Converged;
+                }
+                prev[i] = costs[i];
+            }
+        }
+        let x = mapping::times(self.planner.frames, kind, start.device());
+        let frames = mapping::trajectory(
+            &start,
+            &refined,
+            &al.narrow(1, 0, DIM),
+            &al.narrow(1, DIM, DIM),
+            &x,
+            self.planner.sigma,
+        )
+        .detach();
+        Ok(Plan {
+            frames,
+            target: refined.detach(),
+            history,
+            status,
+            seconds: clock.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// The linear-interpolation trajectory between the same endpoints (F(x) = x), for
+    /// comparison: `[B, T + 1, 51]`.
+    pub fn linear(&self, start: &Tensor, target: &Tensor) -> Tensor {
+        let x = mapping::times(self.planner.frames, start.kind(), start.device()).view([1, -1, 1]);
+        (target - start).unsqueeze(1) * x + start.unsqueeze(1)
+    }
+}

@@ -1,0 +1,247 @@
+//! TPGP bends a trajectory whose straight line runs through an object around it, keeps
+//! the end on the target, is independent of its batch, and JTO improves the target.
+
+use mano::{Finger, HandLayer, HandModel, HandParams, open_hand};
+use sdf::grid::GridData;
+use sdf::{ExactSdf, GridSdf};
+use tch::{Device, Kind, Tensor};
+use tpgp_config::Config;
+use tpgp_opt::{Planner, Status};
+
+struct Case {
+    layer: HandLayer,
+    grid: GridData,
+    ball: mesh::TriMesh,
+    start: Vec<f64>,
+    target: Vec<f64>,
+}
+
+/// A ball on the table; the hand starts low on one side and ends, palm down, just above
+/// it: the straight line sweeps the fingers through the ball.
+fn case() -> Case {
+    let h = open_hand();
+    let ball = sdf::objects::default_set(0).remove(3).mesh;
+    let exact = ExactSdf::new(&ball, "ball").unwrap();
+    let grid = GridData::sample(&exact, 0.003, 0.15, None).unwrap();
+    let j = h.rest_joints();
+    let (c, n) = HandModel::palm_of(&j);
+    let a0 = [0, 1, 2].map(|k| j[4][k] - j[0][k]);
+    let d = (0..3).map(|k| a0[k] * n[k]).sum::<f64>();
+    let a = mesh::vec3::normalize([0, 1, 2].map(|k| a0[k] - d * n[k]));
+    let b = mesh::vec3::cross(a, n);
+    // World: fingers +x, palm facing −z (down), a × n → +y.
+    let (wa, wn, wb) = ([1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]);
+    let mut rot = [[0.0; 3]; 3];
+    for r in 0..3 {
+        for col in 0..3 {
+            rot[r][col] = wa[r] * a[col] + wn[r] * n[col] + wb[r] * b[col];
+        }
+    }
+    let orient = mano::axis_angle(rot);
+    let place = |p: [f64; 3]| {
+        let rc = [0, 1, 2].map(|i| (0..3).map(|k| rot[i][k] * (c[k] - j[0][k])).sum::<f64>());
+        [0, 1, 2].map(|k| p[k] - j[0][k] - rc[k])
+    };
+    let (lo, hi) = ball.bounds().unwrap();
+    let top = hi[2];
+    let cx = 0.5 * (lo[0] + hi[0]);
+    // Palm centre 2.5 cm above the ball's top, 4 cm behind its centre (fingers over it).
+    let tgt = place([cx - 0.04, 0.0, top + 0.025]);
+    let st = place([cx - 0.16, 0.0, 0.0]);
+    let mut target = vec![0.0; 51];
+    let mut start = vec![0.0; 51];
+    target[..3].copy_from_slice(&tgt);
+    start[..3].copy_from_slice(&st);
+    target[3..6].copy_from_slice(&orient);
+    start[3..6].copy_from_slice(&orient);
+    Case {
+        layer: HandLayer::new(h, Device::Cpu, Kind::Float, true).unwrap(),
+        grid,
+        ball,
+        start,
+        target,
+    }
+}
+
+fn attraction() -> Tensor {
+    let ids: Vec<i64> = open_hand()
+        .fingertip_vertices(&[Finger::Thumb, Finger::Index, Finger::Middle])
+        .into_iter()
+        .map(i64::from)
+        .collect();
+    Tensor::from_slice(&ids)
+}
+
+/// (TPV, the worst frame's overlap), cm³.
+fn tpv(case: &Case, frames: &Tensor) -> (f64, f64) {
+    let h = open_hand();
+    let out = case
+        .layer
+        .forward(&HandParams {
+            transl: &frames.narrow(-1, 0, 3),
+            global_orient: &frames.narrow(-1, 3, 3),
+            hand_pose: &frames.narrow(-1, 6, 45),
+            betas: None,
+        })
+        .unwrap();
+    let v: Vec<f64> = Vec::try_from(out.vertices.to_kind(Kind::Double).flatten(0, -1)).unwrap();
+    let nv = h.num_vertices() * 3;
+    let meshes: Vec<mesh::TriMesh> = v
+        .chunks(nv)
+        .map(|f| {
+            metrics::closed_hand(
+                h,
+                &f.chunks(3).map(|c| [c[0], c[1], c[2]]).collect::<Vec<_>>(),
+            )
+        })
+        .collect();
+    let obj = metrics::VoxelisedObject::new(&case.ball, 0.005).unwrap();
+    let pv = metrics::penetration_volumes(&meshes, &obj).unwrap();
+    (
+        pv.tpv_cm3,
+        pv.per_frame_cm3.iter().copied().fold(0.0, f64::max),
+    )
+}
+
+#[test]
+fn tpgp_bends_the_trajectory_around_the_object_and_ends_on_the_target() {
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.jto.enabled = false;
+    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
+    let planner = Planner {
+        layer: &c.layer,
+        planner: &cfg.planner,
+        jto: &cfg.jto,
+        attraction: attraction(),
+    };
+    let s = Tensor::from_slice(&c.start)
+        .view([1, 51])
+        .to_kind(Kind::Float);
+    let t = Tensor::from_slice(&c.target)
+        .view([1, 51])
+        .to_kind(Kind::Float);
+    let plan = planner.plan(&field, &s, &t).unwrap();
+    let linear = planner.linear(&s, &t);
+    let ((tl, worst), (to, _)) = (tpv(&c, &linear.get(0)), tpv(&c, &plan.frames.get(0)));
+    println!(
+        "TPV linear {tl:.2} cm³ (worst frame {worst:.1}) → TPGP {to:.2} cm³ after {} iterations ({:?}, {:.2} s); C_traj {:.3} → {:.3}",
+        plan.history[0].len(),
+        plan.status[0],
+        plan.seconds,
+        plan.history[0][0],
+        plan.history[0].last().unwrap()
+    );
+    assert!(
+        worst > 5.0,
+        "the straight line must go through the ball (worst frame {worst} cm³)"
+    );
+    assert!(to <= 0.5 * tl, "TPV {tl} → {to}: not halved");
+    // Without JTO the end pose is the target, exactly.
+    let end = plan.frames.get(0).get(cfg.planner.frames as i64);
+    assert!(f64::try_from((end - t.get(0)).abs().max()).unwrap() < 1e-6);
+}
+
+#[test]
+fn a_sample_plans_the_same_alone_and_inside_a_batch() {
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.planner.max_iters = 30;
+    cfg.jto.iters = 10;
+    let planner = Planner {
+        layer: &c.layer,
+        planner: &cfg.planner,
+        jto: &cfg.jto,
+        attraction: attraction(),
+    };
+    let s = Tensor::from_slice(&c.start)
+        .view([1, 51])
+        .to_kind(Kind::Float);
+    let t = Tensor::from_slice(&c.target)
+        .view([1, 51])
+        .to_kind(Kind::Float);
+    let one = planner
+        .plan(
+            &GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap(),
+            &s,
+            &t,
+        )
+        .unwrap();
+    // A batch of 8: the same problem in slot 5, others shifted.
+    let b = 8;
+    let shifts = Tensor::arange(b, (Kind::Float, Device::Cpu)).view([b, 1]) * 0.004;
+    let mut sb = s.repeat([b, 1]);
+    let mut tb = t.repeat([b, 1]);
+    let off = Tensor::zeros([b, 51], (Kind::Float, Device::Cpu));
+    let _ = off.narrow(1, 1, 1).copy_(&(&shifts - 0.02));
+    let keep = Tensor::from_slice(&[1f32, 1., 1., 1., 1., 0., 1., 1.]).view([b, 1]);
+    sb = sb + &off * &keep;
+    tb = tb + &off * &keep;
+    let grids: Vec<&GridData> = (0..b).map(|_| &c.grid).collect();
+    let many = planner
+        .plan(
+            &GridSdf::new(&grids, Device::Cpu, Kind::Float).unwrap(),
+            &sb,
+            &tb,
+        )
+        .unwrap();
+    let diff = f64::try_from((many.frames.get(5) - one.frames.get(0)).abs().max()).unwrap();
+    assert!(diff < 1e-4, "slot 5 differs from the lone run by {diff}");
+    assert_eq!(many.history[5].len(), one.history[0].len());
+}
+
+#[test]
+fn jto_reduces_the_targets_penetration_and_nan_samples_fail_alone() {
+    let c = case();
+    let h = open_hand();
+    // A target pushed 1.5 cm down into the ball, fingers half closed.
+    let mut target = c.target.clone();
+    target[2] -= 0.035;
+    target[6..].copy_from_slice(&mano::pose::fist(h).map(|x| 0.3 * x));
+    let mut cfg = Config::default();
+    cfg.planner.max_iters = 60;
+    let planner = Planner {
+        layer: &c.layer,
+        planner: &cfg.planner,
+        jto: &cfg.jto,
+        attraction: attraction(),
+    };
+    let s = Tensor::from_slice(&[c.start.clone(), c.start.clone()].concat())
+        .view([2, 51])
+        .to_kind(Kind::Float);
+    let mut t2 = [target.clone(), target.clone()].concat();
+    t2[51 + 10] = f64::NAN;
+    let t = Tensor::from_slice(&t2).view([2, 51]).to_kind(Kind::Float);
+    let field = GridSdf::new(&[&c.grid, &c.grid], Device::Cpu, Kind::Float).unwrap();
+    let plan = planner.plan(&field, &s, &t).unwrap();
+    assert!(
+        matches!(plan.status[1], Status::Failed(_)),
+        "{:?}",
+        plan.status[1]
+    );
+    assert!(
+        !matches!(plan.status[0], Status::Failed(_)),
+        "{:?}",
+        plan.status[0]
+    );
+    let depth = |pose: &Tensor| {
+        let out = c
+            .layer
+            .forward(&HandParams {
+                transl: &pose.narrow(-1, 0, 3),
+                global_orient: &pose.narrow(-1, 3, 3),
+                hand_pose: &pose.narrow(-1, 6, 45),
+                betas: None,
+            })
+            .unwrap();
+        let d = field
+            .lookup(&out.vertices.view([1, -1, 3]).repeat([2, 1, 1]))
+            .unwrap()
+            .get(0);
+        f64::try_from((-d).relu().sum(Kind::Float)).unwrap()
+    };
+    let before = depth(&t.get(0));
+    let after = depth(&plan.target.get(0));
+    println!("JTO: summed penetration {before:.4} → {after:.4} m");
+    assert!(after < 0.5 * before, "{before} → {after}");
+}
