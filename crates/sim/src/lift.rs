@@ -151,7 +151,7 @@ impl Episode {
         }
         self.w.step();
         self.steps += 1;
-        if self.record_every > 0 && self.steps % self.record_every == 0 {
+        if self.record_every > 0 && self.steps.is_multiple_of(self.record_every) {
             let state = SimState {
                 time: self.steps as f64 * f64::from(self.w.integration_parameters.dt),
                 object: link_pose_of(self.w.bodies[self.object].position()),

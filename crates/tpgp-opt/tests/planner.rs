@@ -170,13 +170,13 @@ fn a_sample_plans_the_same_alone_and_inside_a_batch() {
     // A batch of 8: the same problem in slot 5, others shifted.
     let b = 8;
     let shifts = Tensor::arange(b, (Kind::Float, Device::Cpu)).view([b, 1]) * 0.004;
-    let mut sb = s.repeat([b, 1]);
-    let mut tb = t.repeat([b, 1]);
-    let off = Tensor::zeros([b, 51], (Kind::Float, Device::Cpu));
-    let _ = off.narrow(1, 1, 1).copy_(&(&shifts - 0.02));
+    // Shift the others sideways (y) by a few millimetres each; slot 5 stays as is.
     let keep = Tensor::from_slice(&[1f32, 1., 1., 1., 1., 0., 1., 1.]).view([b, 1]);
-    sb = sb + &off * &keep;
-    tb = tb + &off * &keep;
+    let dy = (&shifts - 0.02) * &keep;
+    let zeros = Tensor::zeros([b, 1], (Kind::Float, Device::Cpu));
+    let off = Tensor::cat(&[&zeros, &dy, &zeros.repeat([1, 49])], 1);
+    let sb = s.repeat([b, 1]) + &off;
+    let tb = t.repeat([b, 1]) + &off;
     let grids: Vec<&GridData> = (0..b).map(|_| &c.grid).collect();
     let many = planner
         .plan(
