@@ -14,7 +14,12 @@ use std::process::{Command, ExitCode};
 use clap::{Parser, Subcommand};
 
 const AFTER_HELP: &str = "\
-Any other command is passed to the `tpgp` binary (built in release mode), e.g.
+Any other command is passed to the `tpgp` binary (built in release mode):
+  config   check / show experiment configs
+  hand     hand models: info, export meshes, pose, save model files
+  mesh     object meshes: check, signed distances, overlap volumes, the procedural set
+  sim      physics: the lift test (GSR) and simulation displacement (SD)
+e.g.
   cargo xtask config check configs/paper.toml
   cargo xtask hand info
   cargo xtask tpgp --help          (the binary's own help: every command it has)
