@@ -6,8 +6,14 @@
 //!   tensor names and shapes are checked on load, so a wrong or truncated checkpoint gives
 //!   an error naming the file and the tensor.
 //!
+//! - [`Adam`]: Adam on plain tensors with a per-sample mask and savable state.
+//!
 //! Convention for all crates above this one: tensors are `f32` unless a doc says
 //! otherwise, batch dims first (`[B, T, …]`), lengths in metres.
+
+pub mod adam;
+
+pub use adam::Adam;
 
 use std::path::{Path, PathBuf};
 

@@ -9,7 +9,6 @@
 //!
 //! Shapes: `B` samples, `T + 1` frames, `D` parameters per frame, `V` hand vertices.
 
-pub mod adam;
 pub mod costs;
 pub mod mapping;
 pub mod planner;

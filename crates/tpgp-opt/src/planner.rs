@@ -9,10 +9,10 @@ use std::time::Instant;
 
 use tch::{Kind, Tensor};
 
-use crate::adam::Adam;
 use crate::{costs, mapping};
 use mano::{HandLayer, HandParams};
 use sdf::GridSdf;
+use tensors::Adam;
 use tpgp_config::{JtoConfig, PlannerConfig};
 
 /// Hand parameters per frame: translation, global orient, θp.

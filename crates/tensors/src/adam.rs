@@ -31,6 +31,35 @@ impl Adam {
         }
     }
 
+    /// The state as named tensors (`{prefix}.m`, `.v`, `.t`), for checkpoints.
+    pub fn state(&self, prefix: &str) -> Vec<(String, Tensor)> {
+        vec![
+            (format!("{prefix}.m"), self.m.shallow_clone()),
+            (format!("{prefix}.v"), self.v.shallow_clone()),
+            (format!("{prefix}.t"), self.t.shallow_clone()),
+        ]
+    }
+
+    /// Restores a state written by [`Self::state`] (shapes must match the parameter's).
+    pub fn set_state(&mut self, m: Tensor, v: Tensor, t: Tensor) -> Result<(), String> {
+        if m.size() != self.m.size() || v.size() != self.v.size() || t.size() != self.t.size() {
+            return Err(format!(
+                "optimiser state has shapes {:?}, {:?}, {:?}; expected {:?}, {:?}, {:?}",
+                m.size(),
+                v.size(),
+                t.size(),
+                self.m.size(),
+                self.v.size(),
+                self.t.size()
+            ));
+        }
+        let (k, d) = (self.m.kind(), self.m.device());
+        self.m = m.to_kind(k).to_device(d);
+        self.v = v.to_kind(k).to_device(d);
+        self.t = t.to_kind(k).to_device(d);
+        Ok(())
+    }
+
     /// One step on `param` (a leaf without grad tracking) given `grad`, for the samples
     /// where `active` (`[B]` bool) is set; returns the new parameter.
     pub fn step(&mut self, param: &Tensor, grad: &Tensor, active: &Tensor) -> Tensor {

@@ -1,0 +1,343 @@
+//! Training, checkpoints and resumption.
+//!
+//! A checkpoint is `hposer.safetensors` (every network variable under its VarStore name,
+//! plus the optimiser's moments under `adam.<name>.{m,v,t}`) and `hposer.json` (the
+//! architecture, data, seed, epochs done and per-epoch losses). Both are written
+//! atomically after every epoch; [`train`] continues from them when they exist. Every
+//! random draw of epoch e comes from the seed and e alone, so an interrupted run resumed
+//! from its checkpoint ends with the same weights as an uninterrupted one. libtorch's
+//! generator is global to the process: train one model at a time per process.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use tch::{Device, Kind, Tensor};
+
+use crate::HposerError;
+use crate::model::Hposer;
+use crate::rotation::geodesic;
+use mano::layer::rodrigues;
+use mano::{HandLayer, HandParams};
+use tensors::Adam;
+use tpgp_config::HposerConfig;
+
+pub const WEIGHTS: &str = "hposer.safetensors";
+pub const SIDECAR: &str = "hposer.json";
+
+/// Losses of one epoch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochStats {
+    pub epoch: usize,
+    pub train_loss: f64,
+    /// Mean per-vertex reconstruction error on the held-out split, millimetres.
+    pub val_vertex_mm: f64,
+}
+
+/// The checkpoint's sidecar.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sidecar {
+    pub format: String,
+    pub dim_z: i64,
+    pub hidden: i64,
+    pub dropout: f64,
+    pub seed: u64,
+    pub data: String,
+    pub epochs_done: usize,
+    pub stats: Vec<EpochStats>,
+    pub config: HposerConfig,
+}
+
+/// Hand vertices of θp `[N, 45]` with the wrist at rest: `[N, V, 3]`.
+fn vertices(layer: &HandLayer, theta: &Tensor) -> Result<(Tensor, Tensor), HposerError> {
+    let z = Tensor::zeros([theta.size()[0], 3], (theta.kind(), theta.device()));
+    let o = layer.forward(&HandParams {
+        transl: &z,
+        global_orient: &z,
+        hand_pose: theta,
+        betas: None,
+    })?;
+    Ok((o.vertices, o.joints))
+}
+
+/// Mean per-vertex Euclidean reconstruction error (mm) of `theta` through the model.
+pub fn reconstruction_mm(
+    model: &Hposer,
+    layer: &HandLayer,
+    theta: &Tensor,
+) -> Result<f64, HposerError> {
+    let _guard = tch::no_grad_guard();
+    let (a, _) = vertices(layer, theta)?;
+    let (b, _) = vertices(layer, &model.reconstruct(theta))?;
+    let e = (a - b)
+        .square()
+        .sum_dim_intlist(&[-1i64][..], false, Kind::Float)
+        .sqrt()
+        .mean(Kind::Float);
+    Ok(f64::try_from(e)? * 1000.0)
+}
+
+/// VPoser's loss for one batch.
+fn loss(
+    model: &Hposer,
+    layer: &HandLayer,
+    theta: &Tensor,
+    cfg: &HposerConfig,
+    early: bool,
+) -> Result<Tensor, HposerError> {
+    let (mu, sigma) = model.encode(theta, true);
+    let z = &mu + &sigma * mu.randn_like();
+    let rot = model.decode_matrices(&z, true);
+    let rec = crate::rotation::matrix_to_axis_angle(&rot.reshape([-1, 3, 3])).reshape([-1, 45]);
+    let kl = ((-sigma.log()) + (sigma.square() + mu.square()) / 2.0 - 0.5)
+        .sum_dim_intlist(&[-1i64][..], false, Kind::Float)
+        .mean(Kind::Float);
+    let (v_in, j_in) = vertices(layer, theta)?;
+    let (v_rec, j_rec) = vertices(layer, &rec)?;
+    let mut total =
+        kl * cfg.kl_weight + (&v_in - &v_rec).abs().mean(Kind::Float) * cfg.vertex_l1_weight;
+    if early {
+        let r_in = rodrigues(&theta.reshape([-1, 3])).reshape([-1, 15, 3, 3]);
+        total = total
+            + geodesic(&r_in.reshape([-1, 3, 3]), &rot.reshape([-1, 3, 3])) * cfg.geodesic_weight
+            + (j_in - j_rec).abs().mean(Kind::Float) * cfg.joint_l1_weight;
+    }
+    Ok(total)
+}
+
+/// Writes the checkpoint (weights + optimiser state, then the sidecar).
+fn save(
+    dir: &Path,
+    model: &Hposer,
+    adams: &[(String, Adam)],
+    side: &Sidecar,
+) -> Result<(), HposerError> {
+    let mut named: Vec<(String, Tensor)> = model.named_tensors();
+    for (name, a) in adams {
+        named.extend(a.state(&format!("adam.{name}")));
+    }
+    let refs: Vec<(&str, &Tensor)> = named.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    tensors::save(&dir.join(WEIGHTS), &refs)?;
+    let text = serde_json::to_string_pretty(side).map_err(|e| HposerError::Input(e.to_string()))?;
+    let tmp = dir.join(format!(".{SIDECAR}.tmp"));
+    let cerr = |e: std::io::Error| HposerError::Checkpoint {
+        path: dir.join(SIDECAR),
+        message: e.to_string(),
+    };
+    std::fs::write(&tmp, text).map_err(cerr)?;
+    std::fs::rename(&tmp, dir.join(SIDECAR)).map_err(cerr)
+}
+
+/// Reads a checkpoint's sidecar.
+pub fn read_sidecar(dir: &Path) -> Result<Sidecar, HposerError> {
+    let p = dir.join(SIDECAR);
+    let text = std::fs::read_to_string(&p).map_err(|e| HposerError::Checkpoint {
+        path: p.clone(),
+        message: e.to_string(),
+    })?;
+    serde_json::from_str(&text).map_err(|e| HposerError::Checkpoint {
+        path: p,
+        message: e.to_string(),
+    })
+}
+
+/// Loads a trained model (eval use) from a checkpoint folder.
+pub fn load(dir: &Path, device: Device) -> Result<(Hposer, Sidecar), HposerError> {
+    let side = read_sidecar(dir)?;
+    let model = Hposer::new(side.dim_z, side.hidden, side.dropout, device);
+    restore(dir, &model, &mut [])?;
+    Ok((model, side))
+}
+
+fn restore(dir: &Path, model: &Hposer, adams: &mut [(String, Adam)]) -> Result<(), HposerError> {
+    let path = dir.join(WEIGHTS);
+    let vars = model.named_tensors();
+    let shapes: Vec<Vec<i64>> = vars.iter().map(|(_, t)| t.size()).collect();
+    let expect: Vec<tensors::Expect<'_>> = vars
+        .iter()
+        .zip(&shapes)
+        .map(|((n, _), s)| tensors::Expect {
+            name: n.as_str(),
+            shape: s.as_slice(),
+        })
+        .collect();
+    let adam_names: Vec<(String, String, String)> = adams
+        .iter()
+        .map(|(n, _)| {
+            (
+                format!("adam.{n}.m"),
+                format!("adam.{n}.v"),
+                format!("adam.{n}.t"),
+            )
+        })
+        .collect();
+    let loaded = tensors::load(&path, &expect, model.vs.device())?;
+    let _guard = tch::no_grad_guard();
+    for ((_, var), val) in vars.iter().zip(loaded) {
+        var.shallow_clone().copy_(&val);
+    }
+    if !adams.is_empty() {
+        let all = Tensor::read_safetensors(&path).map_err(|e| HposerError::Checkpoint {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        for ((_, a), (m, v, t)) in adams.iter_mut().zip(&adam_names) {
+            let get = |k: &str| {
+                all.iter()
+                    .find(|(n, _)| n == k)
+                    .map(|(_, t)| t.shallow_clone())
+                    .ok_or_else(|| HposerError::Checkpoint {
+                        path: path.clone(),
+                        message: format!("optimiser tensor `{k}` is missing"),
+                    })
+            };
+            a.set_state(get(m)?, get(v)?, get(t)?)
+                .map_err(|message| HposerError::Checkpoint {
+                    path: path.clone(),
+                    message,
+                })?;
+        }
+    }
+    Ok(())
+}
+
+/// What to train on and where to keep checkpoints.
+pub struct TrainSpec<'a> {
+    pub cfg: &'a HposerConfig,
+    pub seed: u64,
+    /// `[N, 45]` finger poses.
+    pub corpus: &'a Tensor,
+    /// One line saying what the corpus is (recorded in the sidecar).
+    pub data: String,
+    pub out_dir: PathBuf,
+    /// Stop after this many epochs in this call (None: all); for interruption tests.
+    pub stop_after: Option<usize>,
+}
+
+/// Trains (or resumes training of) an HPoser; `progress(epoch, batch, batches, loss)`
+/// is called after every batch. Returns the model and the sidecar written last.
+pub fn train(
+    spec: &TrainSpec<'_>,
+    layer: &HandLayer,
+    mut progress: impl FnMut(usize, usize, usize, f64),
+) -> Result<(Hposer, Sidecar), HposerError> {
+    let cfg = spec.cfg;
+    let n = spec.corpus.size()[0];
+    if spec.corpus.size() != [n, 45] || n < 10 {
+        return Err(HposerError::Input(format!(
+            "the corpus must be [N ≥ 10, 45], got {:?}",
+            spec.corpus.size()
+        )));
+    }
+    if !bool::try_from(spec.corpus.isfinite().all())? {
+        return Err(HposerError::Input(
+            "the corpus contains NaN or infinite poses".into(),
+        ));
+    }
+    std::fs::create_dir_all(&spec.out_dir).map_err(|e| HposerError::Checkpoint {
+        path: spec.out_dir.clone(),
+        message: e.to_string(),
+    })?;
+    let device = layer.device();
+    let data = spec.corpus.to_kind(Kind::Float).to_device(device);
+    // The split depends on the seed only.
+    tch::manual_seed(spec.seed as i64);
+    let perm = Tensor::randperm(n, (Kind::Int64, device));
+    let n_val = ((n as f64 * cfg.val_fraction).round() as i64).clamp(1, n - 2);
+    let val = data.index_select(0, &perm.narrow(0, 0, n_val));
+    let tr = data.index_select(0, &perm.narrow(0, n_val, n - n_val));
+    tch::manual_seed(spec.seed as i64 ^ 0x5eed);
+    let model = Hposer::new(cfg.dim_z as i64, cfg.hidden as i64, cfg.dropout, device);
+    let vars: Vec<(String, Tensor)> = model
+        .named_tensors()
+        .into_iter()
+        .filter(|(_, t)| t.requires_grad())
+        .collect();
+    let mut adams: Vec<(String, Adam)> = vars
+        .iter()
+        .map(|(name, t)| (name.clone(), Adam::new(t, cfg.lr)))
+        .collect();
+    let mut side = Sidecar {
+        format: "tpgp-hposer".into(),
+        dim_z: cfg.dim_z as i64,
+        hidden: cfg.hidden as i64,
+        dropout: cfg.dropout,
+        seed: spec.seed,
+        data: spec.data.clone(),
+        epochs_done: 0,
+        stats: Vec::new(),
+        config: cfg.clone(),
+    };
+    if spec.out_dir.join(SIDECAR).is_file() {
+        let prev = read_sidecar(&spec.out_dir)?;
+        if prev.dim_z != side.dim_z || prev.hidden != side.hidden || prev.seed != side.seed {
+            return Err(HposerError::Checkpoint {
+                path: spec.out_dir.join(SIDECAR),
+                message: format!(
+                    "holds dz {} / hidden {} / seed {}; this run asks for {} / {} / {}: use another --out",
+                    prev.dim_z, prev.hidden, prev.seed, side.dim_z, side.hidden, side.seed
+                ),
+            });
+        }
+        restore(&spec.out_dir, &model, &mut adams)?;
+        side.epochs_done = prev.epochs_done;
+        side.stats = prev.stats;
+    }
+    let bs = cfg.batch_size as i64;
+    let n_tr = tr.size()[0];
+    let batches = (n_tr / bs).max(1);
+    let mut ran = 0;
+    for epoch in side.epochs_done..cfg.epochs {
+        if spec.stop_after.is_some_and(|s| ran >= s) {
+            break;
+        }
+        tch::manual_seed(
+            (spec.seed as i64)
+                .wrapping_mul(1_000_003)
+                .wrapping_add(epoch as i64),
+        );
+        let order = Tensor::randperm(n_tr, (Kind::Int64, device));
+        let mut sum = 0.0;
+        for b in 0..batches {
+            let idx = order.narrow(0, b * bs, bs.min(n_tr - b * bs));
+            if idx.size()[0] < 2 {
+                continue;
+            }
+            let l = loss(
+                &model,
+                layer,
+                &tr.index_select(0, &idx),
+                cfg,
+                epoch < cfg.extra_terms_until_epoch,
+            )?;
+            for (_, v) in &vars {
+                v.shallow_clone().zero_grad();
+            }
+            l.backward();
+            let lv = f64::try_from(&l)?;
+            if !lv.is_finite() {
+                return Err(HposerError::Input(format!(
+                    "the loss became {lv} at epoch {epoch}, batch {b}: training diverged (lower hposer.lr)"
+                )));
+            }
+            let _guard = tch::no_grad_guard();
+            for ((_, v), (_, a)) in vars.iter().zip(adams.iter_mut()) {
+                let g = v.grad();
+                let on = Tensor::ones([v.size()[0]], (Kind::Bool, device));
+                let new = a.step(&v.detach(), &g, &on);
+                v.shallow_clone().copy_(&new);
+            }
+            sum += lv;
+            progress(epoch, b as usize, batches as usize, lv);
+        }
+        let val_mm = reconstruction_mm(&model, layer, &val)?;
+        side.stats.push(EpochStats {
+            epoch,
+            train_loss: sum / batches as f64,
+            val_vertex_mm: val_mm,
+        });
+        side.epochs_done = epoch + 1;
+        save(&spec.out_dir, &model, &adams, &side)?;
+        ran += 1;
+    }
+    Ok((model, side))
+}

@@ -1,0 +1,209 @@
+//! HPoser: rotations, gradient flow, training that learns, exact checkpoints and resumes.
+
+use std::process::Command;
+
+use hposer::Hposer;
+use hposer::rotation::{matrix_to_axis_angle, rot6d_to_matrix};
+use hposer::train::{TrainSpec, load, train};
+use mano::{Finger, HandLayer, open_hand};
+use tch::{Device, Kind, Tensor};
+use tpgp_config::HposerConfig;
+
+/// Grasp-like finger poses: per finger one curl in [0, 1] of the fist's angles, plus
+/// a few degrees of independent noise per joint (an anatomical, correlated corpus).
+fn corpus(n: usize, seed: i64) -> Tensor {
+    tch::manual_seed(seed);
+    let h = open_hand();
+    let curls = Tensor::rand([n as i64, 5], (Kind::Double, Device::Cpu));
+    let noise = (Tensor::rand([n as i64, 30], (Kind::Double, Device::Cpu)) - 0.5) * 0.15;
+    let c: Vec<f64> = Vec::try_from(curls.flatten(0, -1)).unwrap();
+    let e: Vec<f64> = Vec::try_from(noise.flatten(0, -1)).unwrap();
+    let full = [80f64, 95.0, 55.0].map(f64::to_radians);
+    let thumb = [20f64, 45.0, 55.0].map(f64::to_radians);
+    let mut out = Vec::with_capacity(n * 45);
+    for i in 0..n {
+        let mut flex = [0.0; 15];
+        let mut abd = [0.0; 15];
+        for (fi, f) in Finger::ALL.iter().enumerate() {
+            let base = if *f == Finger::Thumb { thumb } else { full };
+            for (k, j) in f.joints().iter().enumerate() {
+                flex[j - 1] = c[i * 5 + fi] * base[k] + e[i * 30 + (j - 1)];
+                abd[j - 1] = e[i * 30 + 15 + (j - 1)] * 0.5;
+            }
+        }
+        out.extend(h.anatomical_pose(&flex, &abd));
+    }
+    Tensor::from_slice(&out)
+        .view([n as i64, 45])
+        .to_kind(Kind::Float)
+}
+
+/// libtorch's random generator is global to the process: tests that seed it and draw
+/// from it must not interleave.
+static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn rng() -> std::sync::MutexGuard<'static, ()> {
+    RNG.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn cfg() -> HposerConfig {
+    // The paper's architecture and loss, narrower and faster for a test.
+    HposerConfig {
+        hidden: 128,
+        lr: 1e-3,
+        epochs: 3,
+        extra_terms_until_epoch: 1,
+        ..HposerConfig::default()
+    }
+}
+
+#[test]
+fn rotations_round_trip() {
+    let _rng = rng();
+    tch::manual_seed(1);
+    // Below half a turn (|aa| ≤ 2.6 rad), where axis-angle is unique.
+    let aa = (Tensor::rand([500, 3], (Kind::Double, Device::Cpu)) - 0.5) * 3.0;
+    let r = mano::layer::rodrigues(&aa);
+    let back = matrix_to_axis_angle(&r);
+    assert!(f64::try_from((&back - &aa).abs().max()).unwrap() < 1e-6);
+    let m = rot6d_to_matrix(&Tensor::randn([100, 6], (Kind::Double, Device::Cpu)));
+    let eye = m.transpose(-1, -2).matmul(&m) - Tensor::eye(3, (Kind::Double, Device::Cpu));
+    assert!(f64::try_from(eye.abs().max()).unwrap() < 1e-6);
+    assert!(f64::try_from((m.det() - 1.0).abs().max()).unwrap() < 1e-6);
+}
+
+#[test]
+fn gradients_flow_from_the_decoded_pose_to_the_latent_code() {
+    let _rng = rng();
+    tch::manual_seed(2);
+    let m = Hposer::new(5, 64, 0.1, Device::Cpu);
+    let z = Tensor::randn([4, 5], (Kind::Float, Device::Cpu)).set_requires_grad(true);
+    let theta = m.decode(&z, false);
+    assert_eq!(theta.size(), vec![4, 45]);
+    theta.square().sum(Kind::Float).backward();
+    let g = z.grad();
+    assert!(bool::try_from(g.isfinite().all()).unwrap());
+    assert!(f64::try_from(g.abs().sum(Kind::Float)).unwrap() > 0.0);
+}
+
+#[test]
+fn training_learns_and_checkpoints_reload_exactly() {
+    let _rng = rng();
+    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Float, true).unwrap();
+    let data = corpus(1200, 3);
+    let dir = tempfile::tempdir().unwrap();
+    let c = cfg();
+    let spec = TrainSpec {
+        cfg: &c,
+        seed: 7,
+        corpus: &data,
+        data: "test corpus".into(),
+        out_dir: dir.path().into(),
+        stop_after: None,
+    };
+    let (model, side) = train(&spec, &layer, |_, _, _, _| {}).unwrap();
+    let errs: Vec<f64> = side.stats.iter().map(|s| s.val_vertex_mm).collect();
+    println!("held-out reconstruction error per epoch (mm): {errs:?}");
+    assert_eq!(side.epochs_done, 3);
+    assert!(errs[2] < errs[0], "{errs:?}");
+    assert!(errs[2] < 15.0, "{errs:?}");
+    let (back, side2) = load(dir.path(), Device::Cpu).unwrap();
+    assert_eq!(side2, side);
+    let probe = corpus(16, 99);
+    assert!(
+        model.reconstruct(&probe).equal(&back.reconstruct(&probe)),
+        "reloaded model differs"
+    );
+
+    // The weights file is standard safetensors: parse it with plain Python + numpy.
+    let py = std::env::var("TPGP_PYTHON").unwrap_or_else(|_| "python3".into());
+    let have = Command::new(&py)
+        .args(["-c", "import numpy"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !have {
+        assert!(
+            std::env::var("TPGP_REQUIRE_PYTHON_CHECKS").is_err(),
+            "numpy is required here"
+        );
+        return;
+    }
+    let code = format!(
+        "import json, struct, numpy as np\nb = open({:?}, 'rb').read()\nn = struct.unpack('<Q', b[:8])[0]\nh = json.loads(b[8:8+n])\n\
+         t = h['decoder.out.weight']; a = np.frombuffer(b[8+n+t['data_offsets'][0]:8+n+t['data_offsets'][1]], dtype=np.float32).reshape(t['shape'])\n\
+         print(t['dtype'], a.shape, repr(float(a.sum())))",
+        dir.path().join("hposer.safetensors").display().to_string()
+    );
+    let out = Command::new(&py).args(["-c", &code]).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let w = model
+        .named_tensors()
+        .into_iter()
+        .find(|(n, _)| n == "decoder.out.weight")
+        .unwrap()
+        .1;
+    let sum = f64::try_from(w.sum(Kind::Double)).unwrap();
+    let parts: Vec<&str> = text.split_whitespace().collect();
+    assert_eq!(parts[0], "F32");
+    assert!(text.contains("(90, 128)"), "{text}");
+    assert!(
+        (parts.last().unwrap().parse::<f64>().unwrap() - sum).abs() < 1e-3,
+        "{text} vs {sum}"
+    );
+}
+
+#[test]
+fn an_interrupted_run_resumes_to_the_same_weights() {
+    let _rng = rng();
+    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Float, true).unwrap();
+    let data = corpus(600, 4);
+    let c = HposerConfig { epochs: 2, ..cfg() };
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let straight = TrainSpec {
+        cfg: &c,
+        seed: 11,
+        corpus: &data,
+        data: "t".into(),
+        out_dir: a.path().into(),
+        stop_after: None,
+    };
+    let (ma, _) = train(&straight, &layer, |_, _, _, _| {}).unwrap();
+    let c2 = tempfile::tempdir().unwrap();
+    let again = TrainSpec {
+        out_dir: c2.path().into(),
+        ..TrainSpec {
+            cfg: &c,
+            seed: 11,
+            corpus: &data,
+            data: "t".into(),
+            out_dir: a.path().into(),
+            stop_after: None,
+        }
+    };
+    let (mc, _) = train(&again, &layer, |_, _, _, _| {}).unwrap();
+    for ((na, ta), (_, tc)) in ma.named_tensors().iter().zip(mc.named_tensors().iter()) {
+        assert!(ta.equal(tc), "{na} differs between two identical runs");
+    }
+    let first = TrainSpec {
+        out_dir: b.path().into(),
+        stop_after: Some(1),
+        ..straight
+    };
+    let (_, s1) = train(&first, &layer, |_, _, _, _| {}).unwrap();
+    assert_eq!(s1.epochs_done, 1);
+    let rest = TrainSpec {
+        stop_after: None,
+        ..first
+    };
+    let (mb, s2) = train(&rest, &layer, |_, _, _, _| {}).unwrap();
+    assert_eq!(s2.epochs_done, 2);
+    for ((na, ta), (nb, tb)) in ma.named_tensors().iter().zip(mb.named_tensors().iter()) {
+        assert_eq!(na, nb);
+        assert!(ta.equal(tb), "{na} differs after resuming");
+    }
+}
