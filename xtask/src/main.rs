@@ -19,6 +19,7 @@ Any other command is passed to the `tpgp` binary (built in release mode):
   hand     hand models: info, export meshes, pose, save model files
   mesh     object meshes: check, signed distances, overlap volumes, the procedural set
   sim      physics: the lift test (GSR) and simulation displacement (SD)
+  train-hposer   train the pose prior (resumes from its --out folder)
 e.g.
   cargo xtask config check configs/paper.toml
   cargo xtask hand info

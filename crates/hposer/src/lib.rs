@@ -11,6 +11,7 @@
 //! plus geodesic and joint terms in the early epochs) and writes a safetensors checkpoint
 //! with a JSON sidecar every epoch; training resumes from the last one bit for bit.
 
+pub mod corpus;
 pub mod model;
 pub mod rotation;
 pub mod train;

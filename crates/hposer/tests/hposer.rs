@@ -5,37 +5,12 @@ use std::process::Command;
 use hposer::Hposer;
 use hposer::rotation::{matrix_to_axis_angle, rot6d_to_matrix};
 use hposer::train::{TrainSpec, load, train};
-use mano::{Finger, HandLayer, open_hand};
+use mano::{HandLayer, open_hand};
 use tch::{Device, Kind, Tensor};
 use tpgp_config::HposerConfig;
 
-/// Grasp-like finger poses: per finger one curl in [0, 1] of the fist's angles, plus
-/// a few degrees of independent noise per joint (an anatomical, correlated corpus).
 fn corpus(n: usize, seed: i64) -> Tensor {
-    tch::manual_seed(seed);
-    let h = open_hand();
-    let curls = Tensor::rand([n as i64, 5], (Kind::Double, Device::Cpu));
-    let noise = (Tensor::rand([n as i64, 30], (Kind::Double, Device::Cpu)) - 0.5) * 0.15;
-    let c: Vec<f64> = Vec::try_from(curls.flatten(0, -1)).unwrap();
-    let e: Vec<f64> = Vec::try_from(noise.flatten(0, -1)).unwrap();
-    let full = [80f64, 95.0, 55.0].map(f64::to_radians);
-    let thumb = [20f64, 45.0, 55.0].map(f64::to_radians);
-    let mut out = Vec::with_capacity(n * 45);
-    for i in 0..n {
-        let mut flex = [0.0; 15];
-        let mut abd = [0.0; 15];
-        for (fi, f) in Finger::ALL.iter().enumerate() {
-            let base = if *f == Finger::Thumb { thumb } else { full };
-            for (k, j) in f.joints().iter().enumerate() {
-                flex[j - 1] = c[i * 5 + fi] * base[k] + e[i * 30 + (j - 1)];
-                abd[j - 1] = e[i * 30 + 15 + (j - 1)] * 0.5;
-            }
-        }
-        out.extend(h.anatomical_pose(&flex, &abd));
-    }
-    Tensor::from_slice(&out)
-        .view([n as i64, 45])
-        .to_kind(Kind::Float)
+    hposer::corpus::anatomical(open_hand(), n, seed as u64)
 }
 
 /// libtorch's random generator is global to the process: tests that seed it and draw

@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 mod hand;
 mod mesh_cmd;
 mod sim_cmd;
+mod train_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -36,6 +37,8 @@ enum Cmd {
     /// Physics evaluation: the lift test (GSR) and simulation displacement (SD).
     #[command(subcommand)]
     Sim(sim_cmd::SimCmd),
+    /// Train the HPoser pose prior (checkpoints every epoch; resumes from --out).
+    TrainHposer(train_cmd::TrainArgs),
 }
 
 #[derive(Subcommand)]
@@ -87,6 +90,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Cmd::Hand(cmd) => hand::run(cmd)?,
         Cmd::Mesh(cmd) => mesh_cmd::run(cmd)?,
         Cmd::Sim(cmd) => sim_cmd::run(cmd)?,
+        Cmd::TrainHposer(a) => train_cmd::run(a)?,
     }
     Ok(())
 }

@@ -180,3 +180,50 @@ fn sim_lift_reports_the_outcome_and_writes_scene_frames() {
     let scene = mesh::read(&frames.join("frame_0000.obj")).unwrap();
     assert_eq!(scene.topology().components, 2, "object and hand");
 }
+
+#[test]
+fn train_hposer_checkpoints_and_resumes() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("hp");
+    let o = out.to_str().unwrap();
+    let (ok, text) = tpgp(&[
+        "train-hposer",
+        "--epochs",
+        "1",
+        "--samples",
+        "400",
+        "--out",
+        o,
+    ]);
+    assert!(ok, "{text}");
+    let side = |p: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p.join("hposer.json")).unwrap()).unwrap()
+    };
+    assert_eq!(side(&out)["epochs_done"], 1);
+    // Asking for two epochs continues from the first.
+    let (ok, text) = tpgp(&[
+        "train-hposer",
+        "--epochs",
+        "2",
+        "--samples",
+        "400",
+        "--out",
+        o,
+    ]);
+    assert!(ok, "{text}");
+    assert_eq!(side(&out)["epochs_done"], 2);
+    assert!(text.contains("epoch 2"), "{text}");
+    // A different latent size in the same folder is refused, not silently mixed.
+    let (ok, text) = tpgp(&[
+        "train-hposer",
+        "--dim-z",
+        "8",
+        "--epochs",
+        "3",
+        "--samples",
+        "400",
+        "--out",
+        o,
+    ]);
+    assert!(!ok && text.contains("dz 5"), "{text}");
+}
