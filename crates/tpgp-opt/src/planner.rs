@@ -66,7 +66,8 @@ pub struct Planner<'a> {
 }
 
 impl Planner<'_> {
-    fn hand(&self, f: &Tensor) -> Result<mano::HandOutput, PlanError> {
+    /// The hand layer on poses `[..., 51]` (translation, global orient, θp).
+    pub fn hand(&self, f: &Tensor) -> Result<mano::HandOutput, PlanError> {
         Ok(self.layer.forward(&HandParams {
             transl: &f.narrow(-1, 0, 3),
             global_orient: &f.narrow(-1, 3, 3),

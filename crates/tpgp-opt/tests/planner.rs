@@ -1,7 +1,7 @@
 //! TPGP bends a trajectory whose straight line runs through an object around it, keeps
 //! the end on the target, is independent of its batch, and JTO improves the target.
 
-use mano::{Finger, HandLayer, HandModel, HandParams, open_hand};
+use mano::{Finger, HandLayer, HandModel, open_hand};
 use sdf::grid::GridData;
 use sdf::{ExactSdf, GridSdf};
 use tch::{Device, Kind, Tensor};
@@ -63,6 +63,19 @@ fn case() -> Case {
     }
 }
 
+fn row(v: &[f64]) -> Tensor {
+    Tensor::from_slice(v).view([1, 51]).to_kind(Kind::Float)
+}
+
+fn planner<'a>(c: &'a Case, cfg: &'a Config) -> Planner<'a> {
+    Planner {
+        layer: &c.layer,
+        planner: &cfg.planner,
+        jto: &cfg.jto,
+        attraction: attraction(),
+    }
+}
+
 fn attraction() -> Tensor {
     let ids: Vec<i64> = open_hand()
         .fingertip_vertices(&[Finger::Thumb, Finger::Index, Finger::Middle])
@@ -75,15 +88,8 @@ fn attraction() -> Tensor {
 /// (TPV, the worst frame's overlap), cm³.
 fn tpv(case: &Case, frames: &Tensor) -> (f64, f64) {
     let h = open_hand();
-    let out = case
-        .layer
-        .forward(&HandParams {
-            transl: &frames.narrow(-1, 0, 3),
-            global_orient: &frames.narrow(-1, 3, 3),
-            hand_pose: &frames.narrow(-1, 6, 45),
-            betas: None,
-        })
-        .unwrap();
+    let cfg = Config::default();
+    let out = planner(case, &cfg).hand(frames).unwrap();
     let v: Vec<f64> = Vec::try_from(out.vertices.to_kind(Kind::Double).flatten(0, -1)).unwrap();
     let nv = h.num_vertices() * 3;
     let meshes: Vec<mesh::TriMesh> = v
@@ -109,18 +115,8 @@ fn tpgp_bends_the_trajectory_around_the_object_and_ends_on_the_target() {
     let mut cfg = Config::default();
     cfg.jto.enabled = false;
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
-    let planner = Planner {
-        layer: &c.layer,
-        planner: &cfg.planner,
-        jto: &cfg.jto,
-        attraction: attraction(),
-    };
-    let s = Tensor::from_slice(&c.start)
-        .view([1, 51])
-        .to_kind(Kind::Float);
-    let t = Tensor::from_slice(&c.target)
-        .view([1, 51])
-        .to_kind(Kind::Float);
+    let planner = planner(&c, &cfg);
+    let (s, t) = (row(&c.start), row(&c.target));
     let plan = planner.plan(&field, &s, &t).unwrap();
     let linear = planner.linear(&s, &t);
     let ((tl, worst), (to, _)) = (tpv(&c, &linear.get(0)), tpv(&c, &plan.frames.get(0)));
@@ -148,18 +144,8 @@ fn a_sample_plans_the_same_alone_and_inside_a_batch() {
     let mut cfg = Config::default();
     cfg.planner.max_iters = 30;
     cfg.jto.iters = 10;
-    let planner = Planner {
-        layer: &c.layer,
-        planner: &cfg.planner,
-        jto: &cfg.jto,
-        attraction: attraction(),
-    };
-    let s = Tensor::from_slice(&c.start)
-        .view([1, 51])
-        .to_kind(Kind::Float);
-    let t = Tensor::from_slice(&c.target)
-        .view([1, 51])
-        .to_kind(Kind::Float);
+    let planner = planner(&c, &cfg);
+    let (s, t) = (row(&c.start), row(&c.target));
     let one = planner
         .plan(
             &GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap(),
@@ -200,12 +186,7 @@ fn jto_reduces_the_targets_penetration_and_nan_samples_fail_alone() {
     target[6..].copy_from_slice(&mano::pose::fist(h).map(|x| 0.3 * x));
     let mut cfg = Config::default();
     cfg.planner.max_iters = 60;
-    let planner = Planner {
-        layer: &c.layer,
-        planner: &cfg.planner,
-        jto: &cfg.jto,
-        attraction: attraction(),
-    };
+    let planner = planner(&c, &cfg);
     let s = Tensor::from_slice(&[c.start.clone(), c.start.clone()].concat())
         .view([2, 51])
         .to_kind(Kind::Float);
@@ -225,15 +206,7 @@ fn jto_reduces_the_targets_penetration_and_nan_samples_fail_alone() {
         plan.status[0]
     );
     let depth = |pose: &Tensor| {
-        let out = c
-            .layer
-            .forward(&HandParams {
-                transl: &pose.narrow(-1, 0, 3),
-                global_orient: &pose.narrow(-1, 3, 3),
-                hand_pose: &pose.narrow(-1, 6, 45),
-                betas: None,
-            })
-            .unwrap();
+        let out = planner.hand(pose).unwrap();
         let d = field
             .lookup(&out.vertices.view([1, -1, 3]).repeat([2, 1, 1]))
             .unwrap()
