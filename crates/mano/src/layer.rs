@@ -59,6 +59,7 @@ pub struct HandLayer {
     /// MANO instead of 15).
     levels: Vec<(Tensor, Tensor)>,
     level_order_inverse: Tensor, // permutation from level-concatenated order to joint order
+    parent_idx: Tensor,          // [16] each joint's parent (the wrist its own)
 }
 
 fn tensor_f64(data: &[f64], shape: &[i64], device: Device, kind: Kind) -> Tensor {
@@ -156,6 +157,7 @@ impl HandLayer {
             keypoint_order: Tensor::from_slice(&KEYPOINT_ORDER).to_device(device),
             levels,
             level_order_inverse: Tensor::from_slice(&inverse).to_device(device),
+            parent_idx: Tensor::from_slice(&PARENTS.map(|p| p.max(0))).to_device(device),
         })
     }
 
@@ -283,9 +285,7 @@ impl HandLayer {
 
         // Kinematic chain, one tree depth at a time.
         let joints_rest = joints_rest.expand([n, 16, 3], false);
-        let parents_of: Vec<i64> = PARENTS.iter().map(|&p| p.max(0)).collect();
-        let parent_idx = Tensor::from_slice(&parents_of).to_device(self.device);
-        let rel = &joints_rest - joints_rest.index_select(1, &parent_idx); // [N,16,3]
+        let rel = &joints_rest - joints_rest.index_select(1, &self.parent_idx); // [N,16,3]
         let rel = Tensor::cat(&[joints_rest.narrow(1, 0, 1), rel.narrow(1, 1, 15)], 1);
         let mut g_rot = vec![rot.narrow(1, 0, 1)]; // world rotations per level [N,L,3,3]
         let mut g_t = vec![joints_rest.narrow(1, 0, 1)]; // world translations [N,L,3]

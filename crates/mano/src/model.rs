@@ -352,19 +352,43 @@ impl HandModel {
             .collect()
     }
 
+    /// Palm breadth, metres: the extent of the palm's vertices along the line from the
+    /// index to the little finger's knuckle (model-agnostic; includes the thenar pad).
+    pub fn palm_width(&self) -> f64 {
+        let j = self.rest_joints();
+        let u = normalize(sub(j[7], j[1]));
+        let along: Vec<f64> = self
+            .part_labels()
+            .iter()
+            .zip(&self.v_template)
+            .filter(|(p, _)| **p == Part::Palm)
+            .map(|(_, v)| dot(sub(*v, j[4]), u))
+            .collect();
+        along.iter().copied().fold(f64::MIN, f64::max)
+            - along.iter().copied().fold(f64::MAX, f64::min)
+    }
+
+    /// For each vertex, the joint carrying its largest skinning weight: the rigid link a
+    /// vertex belongs to (physics hulls, rigid exports, fingertip regions).
+    pub fn dominant_joints(&self) -> Vec<usize> {
+        self.weights
+            .chunks(NUM_JOINTS)
+            .map(|w| {
+                (0..NUM_JOINTS)
+                    .max_by(|&a, &b| w[a].total_cmp(&w[b]))
+                    .unwrap_or(0)
+            })
+            .collect()
+    }
+
     /// Fingertip regions: vertices of the last phalanx of each given finger (those
     /// whose largest skinning weight is the finger's distal joint), sorted.
     pub fn fingertip_vertices(&self, fingers: &[Finger]) -> Vec<u32> {
         let distal: Vec<usize> = fingers.iter().map(|f| f.joints()[2]).collect();
-        self.weights
-            .chunks(NUM_JOINTS)
+        self.dominant_joints()
+            .iter()
             .enumerate()
-            .filter(|(_, w)| {
-                let arg = (0..NUM_JOINTS)
-                    .max_by(|&a, &b| w[a].total_cmp(&w[b]))
-                    .unwrap_or(0);
-                distal.contains(&arg)
-            })
+            .filter(|(_, j)| distal.contains(j))
             .map(|(i, _)| i as u32)
             .collect()
     }

@@ -5,7 +5,7 @@
 //! How it is made (deterministic, no randomness, no downloaded asset):
 //! 1. A skeleton in centimetres (converted to metres at the end): wrist at the origin,
 //!    fingers along +x, the palm facing −y, the thumb on the −z side. Bone lengths and
-//!    radii follow adult anthropometry (wrist to middle tip ≈ 18.5 cm, palm ≈ 8.3 cm wide).
+//!    radii follow adult anthropometry (wrist to middle tip 18.5 cm, palm 8.4 cm wide, as `tpgp hand info` reports).
 //! 2. An implicit surface: tapered capsules with a flattened (elliptic) cross-section
 //!    for every phalanx, the four metacarpals, the wrist, the thenar and hypothenar pads;
 //!    the palm parts are joined with a smooth minimum, each finger is blended into the

@@ -36,19 +36,7 @@ fn proportions_are_those_of_an_adult_hand() {
         (0.18..=0.19).contains(&length),
         "wrist to middle tip {length} m"
     );
-    // Palm breadth across the knuckles (MANO-frame-free: along index MCP → little MCP).
-    let across = [0, 1, 2].map(|c| j[7][c] - j[1][c]);
-    let l = dist(j[7], j[1]);
-    let u = across.map(|x| x / l);
-    let palm: Vec<f64> = h
-        .part_labels()
-        .iter()
-        .zip(&h.v_template)
-        .filter(|(p, _)| **p == Part::Palm)
-        .map(|(_, v)| (0..3).map(|c| (v[c] - j[4][c]) * u[c]).sum())
-        .collect();
-    let width = palm.iter().copied().fold(f64::MIN, f64::max)
-        - palm.iter().copied().fold(f64::MAX, f64::min);
+    let width = h.palm_width();
     assert!((0.075..=0.10).contains(&width), "palm width {width} m");
     // Finger lengths (MCP to tip) in the usual order: middle > ring ≥ index > little.
     let len = |f: Finger| {

@@ -6,21 +6,7 @@ use std::collections::HashMap;
 
 use crate::TriMesh;
 
-type V = [f64; 3];
-
-fn sub(a: V, b: V) -> V {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn cross(a: V, b: V) -> V {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-fn dot(a: V, b: V) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
+use crate::vec3::{V3 as V, cross, dot, sub};
 
 /// Do two triangles overlap with positive depth along every axis? Touching is not crossing.
 pub fn triangles_intersect(t: [V; 3], u: [V; 3]) -> bool {

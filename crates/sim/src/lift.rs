@@ -28,7 +28,7 @@ pub struct LinkPose {
 pub type HandFrame = [LinkPose; mano::NUM_JOINTS];
 
 /// The hand's collision geometry in its rest pose: per joint, the rest vertices it
-/// carries most (the same partition as [`crate::hand_link_hulls`]).
+/// carries most ([`crate::shapes::link_points`]).
 #[derive(Debug, Clone)]
 pub struct HandRig {
     pub links: Vec<(usize, Vec<[f64; 3]>)>,
@@ -36,19 +36,8 @@ pub struct HandRig {
 
 impl HandRig {
     pub fn new(model: &mano::HandModel) -> Self {
-        let mut links = vec![Vec::new(); mano::NUM_JOINTS];
-        for (i, w) in model.weights.chunks(mano::NUM_JOINTS).enumerate() {
-            let j = (0..mano::NUM_JOINTS)
-                .max_by(|&a, &b| w[a].total_cmp(&w[b]))
-                .unwrap_or(0);
-            links[j].push(model.v_template[i]);
-        }
         Self {
-            links: links
-                .into_iter()
-                .enumerate()
-                .filter(|(_, l)| l.len() >= 4)
-                .collect(),
+            links: crate::shapes::link_points(model, &model.v_template),
         }
     }
 }

@@ -49,17 +49,25 @@ impl ObjectShape {
     }
 }
 
-/// Point sets of the hand's rigid links for a posed hand: vertex i belongs to the joint
-/// carrying its largest skinning weight. Links with fewer than 4 points are dropped.
-pub fn hand_link_hulls(model: &mano::HandModel, posed: &[[f64; 3]]) -> Vec<Vec<[f64; 3]>> {
+/// Point sets of the hand's rigid links, with their joint: vertex i belongs to the joint
+/// carrying its largest skinning weight ([`mano::HandModel::dominant_joints`]). Links
+/// with fewer than 4 points (no hull) are dropped.
+pub fn link_points(model: &mano::HandModel, vertices: &[[f64; 3]]) -> Vec<(usize, Vec<[f64; 3]>)> {
     let mut links = vec![Vec::new(); mano::NUM_JOINTS];
-    for (i, w) in model.weights.chunks(mano::NUM_JOINTS).enumerate() {
-        let j = (0..mano::NUM_JOINTS)
-            .max_by(|&a, &b| w[a].total_cmp(&w[b]))
-            .unwrap_or(0);
-        if let Some(p) = posed.get(i) {
-            links[j].push(*p);
-        }
+    for (j, p) in model.dominant_joints().into_iter().zip(vertices) {
+        links[j].push(*p);
     }
-    links.into_iter().filter(|l| l.len() >= 4).collect()
+    links
+        .into_iter()
+        .enumerate()
+        .filter(|(_, l)| l.len() >= 4)
+        .collect()
+}
+
+/// Point sets of the hand's rigid links for a posed hand (see [`link_points`]).
+pub fn hand_link_hulls(model: &mano::HandModel, posed: &[[f64; 3]]) -> Vec<Vec<[f64; 3]>> {
+    link_points(model, posed)
+        .into_iter()
+        .map(|(_, l)| l)
+        .collect()
 }

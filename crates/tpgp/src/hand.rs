@@ -142,6 +142,10 @@ pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
             println!("volume           {:.1} cm³", mesh.signed_volume() * 1e6);
             println!("wrist→middle tip {:.1} cm", dist(j[0], tip) * 100.0);
             println!(
+                "palm width       {:.1} cm (across the knuckles)",
+                m.palm_width() * 100.0
+            );
+            println!(
                 "shape / pose     {} betas, posedirs {}, PCA components {}",
                 m.num_betas,
                 if m.posedirs.is_some() { "yes" } else { "no" },

@@ -118,16 +118,7 @@ fn apply(p: &LinkPose, x: [f64; 3]) -> [f64; 3] {
 /// carried rigidly by the link that simulates it.
 fn export_states(dir: &Path, l: &Loaded, states: &[sim::SimState]) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let owner: Vec<usize> = l
-        .model
-        .weights
-        .chunks(mano::NUM_JOINTS)
-        .map(|w| {
-            (0..mano::NUM_JOINTS)
-                .max_by(|&a, &b| w[a].total_cmp(&w[b]))
-                .unwrap_or(0)
-        })
-        .collect();
+    let owner = l.model.dominant_joints();
     for (i, s) in states.iter().enumerate() {
         let mut poses = [None; mano::NUM_JOINTS];
         for (j, p) in &s.links {
