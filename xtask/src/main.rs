@@ -18,6 +18,7 @@ Any other command is passed to the `tpgp` binary (built in release mode):
   config   check / show experiment configs
   hand     hand models: info, export meshes, pose, save model files
   mesh     object meshes: check, signed distances, overlap volumes, the procedural set
+  data     benchmarks: synthesise grasps and problems (synth), inspect files (info)
   sim      physics: the lift test (GSR) and simulation displacement (SD)
   train-hposer   train the pose prior (resumes from its --out folder)
 e.g.

@@ -52,6 +52,7 @@ pub struct Config {
     pub metrics: MetricsConfig,
     pub sim: SimConfig,
     pub data: DataConfig,
+    pub synth: SynthConfig,
 }
 
 /// TPGP trajectory optimisation (paper Sec. III-B, IV-A).
@@ -181,6 +182,7 @@ impl Default for Config {
             metrics: MetricsConfig::default(),
             sim: SimConfig::default(),
             data: DataConfig::default(),
+            synth: SynthConfig::default(),
         }
     }
 }
@@ -269,6 +271,57 @@ impl Default for DataConfig {
             noise_global_orient: 0.05,
             noise_transl: 0.01,
             noise_hand_pose: 0.1,
+        }
+    }
+}
+
+/// The grasp synthesiser behind the synthetic benchmark (DESIGN.md §10).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SynthConfig {
+    /// Candidate grasps optimised per object (one batch); half power, half precision.
+    pub candidates_per_object: usize,
+    /// Adam iterations of the grasp optimisation.
+    pub iterations: usize,
+    pub lr: f64,
+    /// Grid SDF cell and margin around the object, metres.
+    pub grid_cell: f64,
+    pub grid_margin: f64,
+    /// Approach elevations sampled from this range, degrees above the horizon.
+    pub elevation_deg: [f64; 2],
+    /// Initial gap between palm and surface: power and precision grasps, metres.
+    pub palm_gap: [f64; 2],
+    /// Cost weights: penetration, attraction, table clearance, abduction prior,
+    /// thumb–finger opposition (precision grasps).
+    pub weights: [f64; 5],
+    /// Hand vertices must stay this far above the table top, metres.
+    pub table_clearance: f64,
+    /// Acceptance: deepest vertex inside the object (exact SDF), metres.
+    pub max_depth: f64,
+    /// Acceptance: grasp penetration volume, cm³.
+    pub max_gpv_cm3: f64,
+    /// Acceptance: each contact region (palm, fingertips) within this of the surface, metres.
+    pub contact_distance: f64,
+    /// Frames of the ground-truth approach after the start pose (at `data.fps`).
+    pub approach_frames: usize,
+}
+
+impl Default for SynthConfig {
+    fn default() -> Self {
+        Self {
+            candidates_per_object: 48,
+            iterations: 150,
+            lr: 0.05,
+            grid_cell: 0.002,
+            grid_margin: 0.03,
+            elevation_deg: [0.0, 75.0],
+            palm_gap: [0.005, 0.03],
+            weights: [10.0, 1.0, 10.0, 0.1, 5.0],
+            table_clearance: 0.003,
+            max_depth: 0.005,
+            max_gpv_cm3: 1.0,
+            contact_distance: 0.005,
+            approach_frames: 30,
         }
     }
 }
@@ -437,6 +490,42 @@ impl Config {
         c.non_negative("data.noise_global_orient", dd.noise_global_orient);
         c.non_negative("data.noise_transl", dd.noise_transl);
         c.non_negative("data.noise_hand_pose", dd.noise_hand_pose);
+
+        let y = &self.synth;
+        c.check(
+            "synth.candidates_per_object",
+            y.candidates_per_object >= 1,
+            || "must be at least 1".into(),
+        );
+        c.check("synth.iterations", y.iterations >= 1, || {
+            "must be at least 1".into()
+        });
+        c.positive("synth.lr", y.lr);
+        c.length("synth.grid_cell", y.grid_cell, 0.02);
+        c.length("synth.grid_margin", y.grid_margin, 0.5);
+        c.check(
+            "synth.elevation_deg",
+            y.elevation_deg.iter().all(|e| (0.0..=90.0).contains(e))
+                && y.elevation_deg[0] <= y.elevation_deg[1],
+            || {
+                format!(
+                    "must be [lo, hi] with 0 <= lo <= hi <= 90 (the upper hemisphere), got {:?}",
+                    y.elevation_deg
+                )
+            },
+        );
+        c.length("synth.palm_gap[0]", y.palm_gap[0], 0.2);
+        c.length("synth.palm_gap[1]", y.palm_gap[1], 0.2);
+        for (i, w) in y.weights.iter().enumerate() {
+            c.non_negative(&format!("synth.weights[{i}]"), *w);
+        }
+        c.non_negative("synth.table_clearance", y.table_clearance);
+        c.length("synth.max_depth", y.max_depth, 0.05);
+        c.non_negative("synth.max_gpv_cm3", y.max_gpv_cm3);
+        c.length("synth.contact_distance", y.contact_distance, 0.05);
+        c.check("synth.approach_frames", y.approach_frames >= 3, || {
+            "must be at least 3".into()
+        });
         c.finish()
     }
 }

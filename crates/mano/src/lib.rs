@@ -22,11 +22,13 @@
 
 pub mod file;
 pub mod layer;
+pub mod limits;
 mod model;
 pub mod open_hand;
 pub mod pose;
 
 pub use layer::{HandLayer, HandOutput, HandParams};
+pub use limits::{JointRange, joint_ranges};
 pub use model::{Finger, HandModel, Mat3, Part, RestFrame, axis_angle, rotation_matrix};
 pub use open_hand::open_hand;
 

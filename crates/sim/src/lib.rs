@@ -22,7 +22,9 @@ use serde::Serialize;
 
 use tpgp_config::SimConfig;
 
-pub use lift::{HandFrame, HandRig, LiftResult, LinkPose, Outcome, SimState, lift_test};
+pub use lift::{
+    HandFrame, HandRig, LiftResult, LinkPose, Outcome, SimState, hand_frames, lift_test,
+};
 pub use shapes::{ObjectShape, hand_link_hulls};
 
 /// Gravity, m/s², along −z.

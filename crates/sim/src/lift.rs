@@ -27,6 +27,34 @@ pub struct LinkPose {
 /// All 16 link poses of one hand pose.
 pub type HandFrame = [LinkPose; mano::NUM_JOINTS];
 
+/// Link poses from the hand layer's `joint_rotations` and `joint_translations`, flattened
+/// row-major (`[N, 16, 3, 3]` and `[N, 16, 3]` for N hand poses).
+pub fn hand_frames(rotations: &[f64], translations: &[f64]) -> Result<Vec<HandFrame>, SimError> {
+    let j = mano::NUM_JOINTS;
+    let n = translations.len() / (3 * j);
+    if rotations.len() != n * j * 9 || translations.len() != n * j * 3 {
+        return Err(SimError::Input(format!(
+            "link poses: {} rotation and {} translation values do not make whole [N, 16] frames",
+            rotations.len(),
+            translations.len()
+        )));
+    }
+    Ok((0..n)
+        .map(|i| {
+            std::array::from_fn(|k| {
+                let (r, t) = (
+                    &rotations[(i * j + k) * 9..],
+                    &translations[(i * j + k) * 3..],
+                );
+                LinkPose {
+                    rotation: [0, 1, 2].map(|a| [0, 1, 2].map(|b| r[a * 3 + b])),
+                    translation: [t[0], t[1], t[2]],
+                }
+            })
+        })
+        .collect())
+}
+
 /// The hand's collision geometry in its rest pose: per joint, the rest vertices it
 /// carries most ([`crate::shapes::link_points`]).
 #[derive(Debug, Clone)]

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 
+mod data_cmd;
 mod hand;
 mod mesh_cmd;
 mod sim_cmd;
@@ -34,6 +35,9 @@ enum Cmd {
     /// Object meshes: validate, signed distances, overlap volumes, the procedural set.
     #[command(subcommand)]
     Mesh(mesh_cmd::MeshCmd),
+    /// Benchmarks: synthesise grasps and problems, inspect benchmark files.
+    #[command(subcommand)]
+    Data(data_cmd::DataCmd),
     /// Physics evaluation: the lift test (GSR) and simulation displacement (SD).
     #[command(subcommand)]
     Sim(sim_cmd::SimCmd),
@@ -90,6 +94,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Cmd::Hand(cmd) => hand::run(cmd)?,
         Cmd::Mesh(cmd) => mesh_cmd::run(cmd)?,
         Cmd::Sim(cmd) => sim_cmd::run(cmd)?,
+        Cmd::Data(cmd) => data_cmd::run(cmd)?,
         Cmd::TrainHposer(a) => train_cmd::run(a)?,
     }
     Ok(())

@@ -101,10 +101,7 @@ fn frames(
             let v: Vec<f64> = Vec::try_from(o.vertices.flatten(0, -1))?;
             let r: Vec<f64> = Vec::try_from(o.joint_rotations.flatten(0, -1))?;
             let t: Vec<f64> = Vec::try_from(o.joint_translations.flatten(0, -1))?;
-            let frame = std::array::from_fn(|j| LinkPose {
-                rotation: [0, 1, 2].map(|a| [0, 1, 2].map(|b| r[j * 9 + a * 3 + b])),
-                translation: [t[j * 3], t[j * 3 + 1], t[j * 3 + 2]],
-            });
+            let frame = sim::hand_frames(&r, &t)?.remove(0);
             Ok((v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(), frame))
         })
         .collect()

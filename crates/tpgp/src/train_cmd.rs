@@ -15,10 +15,13 @@ pub struct TrainArgs {
     /// Epochs (default: the config's, 6 in the paper).
     #[arg(long)]
     epochs: Option<usize>,
-    /// The pose corpus: `anatomical` (synthetic, see hposer::corpus). GRAB and the grasp
-    /// synthesiser's corpus arrive with the datasets crate.
-    #[arg(long, default_value = "anatomical")]
+    /// The pose corpus: `synthetic` (the grasp synthesiser's poses in --corpus, made by
+    /// `tpgp data synth`) or `anatomical` (random anatomical poses, see hposer::corpus).
+    #[arg(long, default_value = "synthetic")]
     dataset: String,
+    /// The benchmark file whose corpus `--dataset synthetic` trains on.
+    #[arg(long, default_value = "data/synthetic.h5")]
+    corpus: PathBuf,
     /// Number of poses drawn for the anatomical corpus.
     #[arg(long, default_value_t = 20000)]
     samples: usize,
@@ -48,10 +51,46 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         .map_err(|(k, m)| anyhow::anyhow!("`{k}` {m}"))?;
     let model =
         mano::load_model(&a.model).with_context(|| format!("loading hand model `{}`", a.model))?;
-    let corpus = match a.dataset.as_str() {
-        "anatomical" => hposer::corpus::anatomical(&model, a.samples, cfg.seed),
+    let (corpus, data) = match a.dataset.as_str() {
+        "anatomical" => (
+            hposer::corpus::anatomical(&model, a.samples, cfg.seed),
+            format!(
+                "anatomical corpus: {} poses of {}, seed {}",
+                a.samples, model.name, cfg.seed
+            ),
+        ),
+        "synthetic" => {
+            if !a.corpus.is_file() {
+                bail!(
+                    "{}: no such benchmark file; make it first with `tpgp data synth --out {}`",
+                    a.corpus.display(),
+                    a.corpus.display()
+                );
+            }
+            let b = datasets::Benchmark::load(&a.corpus)?;
+            if b.hand_model != model.name {
+                bail!(
+                    "{}: its corpus was made with hand `{}`, not `{}`",
+                    a.corpus.display(),
+                    b.hand_model,
+                    model.name
+                );
+            }
+            let flat: Vec<f64> = b.corpus.iter().flatten().copied().collect();
+            let t = tch::Tensor::from_slice(&flat).view([b.corpus.len() as i64, 45]);
+            (
+                t,
+                format!(
+                    "synthetic corpus: {} poses of {} from {} (seed {})",
+                    b.corpus.len(),
+                    model.name,
+                    a.corpus.display(),
+                    b.seed
+                ),
+            )
+        }
         other => bail!(
-            "unknown --dataset {other:?}: only `anatomical` exists so far (GRAB and the synthesised grasp corpus come with the datasets crate)"
+            "unknown --dataset {other:?}: `synthetic` or `anatomical` (GRAB comes with its loader)"
         ),
     };
     let layer = mano::HandLayer::new(&model, Device::Cpu, Kind::Float, true)?;
@@ -59,10 +98,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         cfg: &cfg.hposer,
         seed: cfg.seed,
         corpus: &corpus,
-        data: format!(
-            "anatomical corpus: {} poses of {}, seed {}",
-            a.samples, model.name, cfg.seed
-        ),
+        data,
         out_dir: a.out.clone(),
         stop_after: None,
     };

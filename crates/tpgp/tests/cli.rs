@@ -188,6 +188,8 @@ fn train_hposer_checkpoints_and_resumes() {
     let o = out.to_str().unwrap();
     let (ok, text) = tpgp(&[
         "train-hposer",
+        "--dataset",
+        "anatomical",
         "--epochs",
         "1",
         "--samples",
@@ -203,6 +205,8 @@ fn train_hposer_checkpoints_and_resumes() {
     // Asking for two epochs continues from the first.
     let (ok, text) = tpgp(&[
         "train-hposer",
+        "--dataset",
+        "anatomical",
         "--epochs",
         "2",
         "--samples",
@@ -216,6 +220,8 @@ fn train_hposer_checkpoints_and_resumes() {
     // A different latent size in the same folder is refused, not silently mixed.
     let (ok, text) = tpgp(&[
         "train-hposer",
+        "--dataset",
+        "anatomical",
         "--dim-z",
         "8",
         "--epochs",
@@ -226,4 +232,53 @@ fn train_hposer_checkpoints_and_resumes() {
         o,
     ]);
     assert!(!ok && text.contains("dz 5"), "{text}");
+}
+
+#[test]
+fn data_synth_writes_a_benchmark_from_a_mesh_folder_that_info_reads() {
+    let d = tempfile::tempdir().unwrap();
+    let objs = d.path().join("objects");
+    std::fs::create_dir(&objs).unwrap();
+    // A ball in its own coordinates, 5 cm above the origin: synth places it on the table.
+    let ball = mesh::primitives::icosphere([0.01, -0.02, 0.05], 0.033, 3);
+    mesh::write::obj(&ball, &objs.join("ball.obj")).unwrap();
+    let cfg = d.path().join("small.toml");
+    std::fs::write(&cfg, "[synth]\ncandidates_per_object = 8\n").unwrap();
+    let out = d.path().join("b.h5");
+    let args = |o: &str| {
+        vec![
+            "data".to_owned(),
+            "synth".into(),
+            "--objects".into(),
+            o.into(),
+            "--grasps-per-object".into(),
+            "2".into(),
+            "--config".into(),
+            cfg.display().to_string(),
+            "--cache".into(),
+            d.path().join("cache").display().to_string(),
+            "--out".into(),
+            out.display().to_string(),
+        ]
+    };
+    let run = |a: Vec<String>| tpgp(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let (ok, text) = run(args(objs.to_str().unwrap()));
+    assert!(ok, "{text}");
+    assert!(
+        text.contains("1 objects") && text.contains("ball"),
+        "{text}"
+    );
+    let (ok, info) = tpgp(&["data", "info", out.to_str().unwrap()]);
+    assert!(ok, "{info}");
+    assert!(info.contains("acceptance"), "{info}");
+    // A folder without meshes, and a file that is not a benchmark.
+    let empty = d.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let (ok, text) = run(args(empty.to_str().unwrap()));
+    assert!(
+        !ok && text.contains("no .obj, .ply or .stl") && text.contains("empty"),
+        "{text}"
+    );
+    let (ok, text) = tpgp(&["data", "info", cfg.to_str().unwrap()]);
+    assert!(!ok && text.contains("small.toml"), "{text}");
 }

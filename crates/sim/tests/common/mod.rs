@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use mano::{Finger, HandLayer, HandModel, HandParams, open_hand};
-use sim::{HandFrame, HandRig, LinkPose, ObjectShape, lift_test};
+use sim::{HandFrame, HandRig, ObjectShape, lift_test};
 use tch::{Device, Kind, Tensor};
 use tpgp_config::SimConfig;
 
@@ -91,10 +91,7 @@ pub fn forward(s: &Setup, transl: [f64; 3], hp: &[f64; 45]) -> (Vec<[f64; 3]>, H
     let v: Vec<f64> = Vec::try_from(o.vertices.flatten(0, -1)).unwrap();
     let r: Vec<f64> = Vec::try_from(o.joint_rotations.flatten(0, -1)).unwrap();
     let tr: Vec<f64> = Vec::try_from(o.joint_translations.flatten(0, -1)).unwrap();
-    let frame = std::array::from_fn(|j| LinkPose {
-        rotation: [0, 1, 2].map(|a| [0, 1, 2].map(|b| r[j * 9 + a * 3 + b])),
-        translation: [tr[j * 3], tr[j * 3 + 1], tr[j * 3 + 2]],
-    });
+    let frame = sim::hand_frames(&r, &tr).unwrap().remove(0);
     (v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(), frame)
 }
 

@@ -1,0 +1,553 @@
+//! The synthetic benchmark: objects, accepted grasps turned into problems (noisy target,
+//! start pose, ground-truth approach), splits by object, and the HPoser pose corpus.
+//!
+//! # HDF5 schema (`format = "tpgp-benchmark"`, `version = 1`)
+//!
+//! Poses are 51 values — translation (m), global orient (axis-angle), θp (45, flat-hand
+//! convention) — of the hand model named in `hand_model`, in object coordinates (z up,
+//! the object standing on the table top z = 0).
+//!
+//! | dataset | type | shape | meaning |
+//! | --- | --- | --- | --- |
+//! | `objects/name` | str | `[O]` | object names |
+//! | `objects/source` | str | `[O]` | `procedural:{name}` or the mesh file read |
+//! | `objects/split` | str | `[O]` | `train`, `val` or `test` |
+//! | `objects/offset` | f64 | `[O, 3]` | translation added to the source's vertices |
+//! | `objects/candidates` | u32 | `[O]` | candidates the synthesiser optimised |
+//! | `objects/accepted` | u32 | `[O]` | candidates that passed every check |
+//! | `meshes/{name}/vertices` | f64 | `[V, 3]` | the placed mesh, metres |
+//! | `meshes/{name}/faces` | u32 | `[F, 3]` | counter-clockwise outside |
+//! | `samples/object` | u32 | `[N]` | index into `objects` |
+//! | `samples/grasp_type` | str | `[N]` | `power` or `precision` |
+//! | `samples/gt` | f64 | `[N, 51]` | the physically valid grasp |
+//! | `samples/target` | f64 | `[N, 51]` | the noisy input target |
+//! | `samples/start` | f64 | `[N, 51]` | the start pose |
+//! | `samples/approach` | f64 | `[N, F + 1, 51]` | ground-truth approach at `fps` |
+//! | `samples/gpv_cm3`, `samples/max_depth_mm`, `samples/lift_cm` | f64 | `[N]` | measured on `gt` |
+//! | `corpus/hand_pose` | f64 | `[M, 45]` | HPoser training poses (train/val objects) |
+//! | `corpus/object` | u32 | `[M]` | their object |
+//!
+//! Root attributes: `format`, `version`, `hand_model`, `seed`, `fps`, `config` (the
+//! TOML it was made with).
+//!
+//! ```python
+//! import h5py; f = h5py.File("synthetic.h5"); f["samples/target"].shape  # (N, 51)
+//! ```
+
+use std::path::Path;
+
+use mesh::TriMesh;
+use tpgp_config::Config;
+
+use crate::h5::{Reader, err, write_atomic};
+use crate::motion::{self, DIM, Pose51};
+use crate::objects::Object;
+use crate::synth::{GraspType, ObjectReport, Synthesiser};
+use crate::{DataError, name_hash};
+
+pub const FORMAT: &str = "tpgp-benchmark";
+pub const VERSION: u64 = 1;
+
+/// Which part of the benchmark an object belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Split {
+    Train,
+    Val,
+    Test,
+}
+
+impl Split {
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Val => "val",
+            Split::Test => "test",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "train" => Some(Split::Train),
+            "val" => Some(Split::Val),
+            "test" => Some(Split::Test),
+            _ => None,
+        }
+    }
+}
+
+/// Splits by object: objects ordered by a hash of their name (not the seed, so a split
+/// is the same for every seed), then the first 60 % train, the next 20 % val, the rest
+/// test — at least one test object once there are three.
+pub fn splits(names: &[String]) -> Vec<Split> {
+    let mut order: Vec<usize> = (0..names.len()).collect();
+    order.sort_by_key(|&i| (name_hash(&names[i]), i));
+    let n = names.len();
+    let test = if n >= 3 {
+        (n as f64 * 0.2).round().max(1.0) as usize
+    } else {
+        0
+    };
+    let val = if n >= 3 {
+        (n as f64 * 0.2).round().max(1.0) as usize
+    } else {
+        0
+    };
+    let mut out = vec![Split::Train; n];
+    for (rank, &i) in order.iter().enumerate() {
+        out[i] = if rank >= n - test {
+            Split::Test
+        } else if rank >= n - test - val {
+            Split::Val
+        } else {
+            Split::Train
+        };
+    }
+    out
+}
+
+/// One object of the benchmark.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchObject {
+    pub name: String,
+    pub source: String,
+    pub split: Split,
+    pub offset: [f64; 3],
+    pub mesh: TriMesh,
+    pub candidates: usize,
+    pub accepted: usize,
+}
+
+/// One problem: reach the target grasp from the start pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    pub object: usize,
+    pub kind: GraspType,
+    pub gt: Pose51,
+    pub target: Pose51,
+    pub start: Pose51,
+    pub approach: Vec<Pose51>,
+    pub gpv_cm3: f64,
+    pub max_depth_mm: f64,
+    pub lift_cm: f64,
+}
+
+/// The whole benchmark, in memory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Benchmark {
+    pub hand_model: String,
+    pub seed: u64,
+    pub fps: f64,
+    pub config: String,
+    pub objects: Vec<BenchObject>,
+    pub samples: Vec<Sample>,
+    pub corpus: Vec<[f64; 45]>,
+    pub corpus_object: Vec<u32>,
+}
+
+/// Greedy farthest-point choice of `k` grasps: distance = difference of approach
+/// directions plus 1 when the grasp types differ; starts from the first accepted.
+fn diverse(report: &ObjectReport, k: usize) -> Vec<usize> {
+    let g = &report.accepted;
+    let mut chosen: Vec<usize> = Vec::new();
+    if g.is_empty() || k == 0 {
+        return chosen;
+    }
+    chosen.push(0);
+    let dist = |a: usize, b: usize| {
+        let d: f64 = (0..3)
+            .map(|i| (g[a].approach_dir[i] - g[b].approach_dir[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        d + f64::from(u8::from(g[a].kind != g[b].kind))
+    };
+    while chosen.len() < k.min(g.len()) {
+        let next = (0..g.len())
+            .filter(|i| !chosen.contains(i))
+            .max_by(|&a, &b| {
+                let da = chosen
+                    .iter()
+                    .map(|&c| dist(a, c))
+                    .fold(f64::INFINITY, f64::min);
+                let db = chosen
+                    .iter()
+                    .map(|&c| dist(b, c))
+                    .fold(f64::INFINITY, f64::min);
+                // Ties go to the earlier candidate.
+                da.total_cmp(&db).then(b.cmp(&a))
+            });
+        match next {
+            Some(n) => chosen.push(n),
+            None => break,
+        }
+    }
+    chosen
+}
+
+/// Runs the synthesiser on every object and assembles the benchmark: up to `k` diverse
+/// grasps per object become samples; all accepted grasps of train and val objects feed
+/// the corpus (the finger poses of their approaches from the pre-shape on). `progress`
+/// is called after each object.
+pub fn synthesise(
+    syn: &Synthesiser<'_>,
+    objects: Vec<Object>,
+    k: usize,
+    cfg: &Config,
+    hand_model: &str,
+    mut progress: impl FnMut(usize, &ObjectReport),
+) -> Result<(Benchmark, Vec<ObjectReport>), DataError> {
+    let names: Vec<String> = objects.iter().map(|o| o.name.clone()).collect();
+    if let Some(d) = names
+        .iter()
+        .enumerate()
+        .find_map(|(i, n)| names[..i].contains(n).then_some(n))
+    {
+        return Err(DataError::Input(format!(
+            "two objects are named `{d}`: object names must be unique"
+        )));
+    }
+    let split = splits(&names);
+    let mut reports = Vec::new();
+    for (i, o) in objects.iter().enumerate() {
+        let r = syn.object(o, cfg.seed)?;
+        progress(i, &r);
+        reports.push(r);
+    }
+    let mut samples = Vec::new();
+    let (mut corpus, mut corpus_object) = (Vec::new(), Vec::new());
+    for (oi, (o, r)) in objects.iter().zip(&reports).enumerate() {
+        let mut rng = sdf::SplitMix(cfg.seed ^ name_hash(&o.name).rotate_left(7));
+        for gi in diverse(r, k) {
+            let g = &r.accepted[gi];
+            samples.push(Sample {
+                object: oi,
+                kind: g.kind,
+                gt: g.pose,
+                target: motion::noisy(&g.pose, &cfg.data, &mut rng),
+                start: g.start,
+                approach: g.approach.clone(),
+                gpv_cm3: g.gpv_cm3,
+                max_depth_mm: g.max_depth_mm,
+                lift_cm: g.lift_cm,
+            });
+        }
+        if split[oi] != Split::Test {
+            for g in &r.accepted {
+                let half = g.approach.len() / 2;
+                for p in &g.approach[half..] {
+                    corpus.push(std::array::from_fn(|k| p[6 + k]));
+                    corpus_object.push(oi as u32);
+                }
+            }
+        }
+    }
+    let bench = Benchmark {
+        hand_model: hand_model.to_owned(),
+        seed: cfg.seed,
+        fps: cfg.data.fps,
+        config: cfg.to_toml_string(),
+        objects: objects
+            .into_iter()
+            .zip(&reports)
+            .zip(split)
+            .map(|((o, r), split)| BenchObject {
+                name: o.name,
+                source: o.source,
+                split,
+                offset: o.offset,
+                mesh: o.mesh,
+                candidates: r.candidates,
+                accepted: r.accepted.len(),
+            })
+            .collect(),
+        samples,
+        corpus,
+        corpus_object,
+    };
+    Ok((bench, reports))
+}
+
+impl Benchmark {
+    /// Indices of the samples whose object is in `split`.
+    pub fn samples_in(&self, split: Split) -> Vec<usize> {
+        (0..self.samples.len())
+            .filter(|&i| self.objects[self.samples[i].object].split == split)
+            .collect()
+    }
+
+    /// Writes the benchmark (atomically).
+    pub fn save(&self, path: &Path) -> Result<(), DataError> {
+        let n = self.samples.len();
+        let frames = self.samples.first().map_or(0, |s| s.approach.len());
+        if self.samples.iter().any(|s| s.approach.len() != frames) {
+            return Err(err(path, "samples have approaches of different lengths"));
+        }
+        write_atomic(path, |w| {
+            let f = w.file;
+            f.create_group("objects")?;
+            f.create_group("meshes")?;
+            f.create_group("samples")?;
+            f.create_group("corpus")?;
+            let o = &self.objects;
+            w.strings(
+                "objects/name",
+                &o.iter().map(|x| x.name.clone()).collect::<Vec<_>>(),
+            )?;
+            w.strings(
+                "objects/source",
+                &o.iter().map(|x| x.source.clone()).collect::<Vec<_>>(),
+            )?;
+            w.strings(
+                "objects/split",
+                &o.iter()
+                    .map(|x| x.split.name().to_owned())
+                    .collect::<Vec<_>>(),
+            )?;
+            w.f64s(
+                "objects/offset",
+                &[o.len(), 3],
+                &o.iter().flat_map(|x| x.offset).collect::<Vec<_>>(),
+            )?;
+            w.u32s(
+                "objects/candidates",
+                &[o.len()],
+                &o.iter().map(|x| x.candidates as u32).collect::<Vec<_>>(),
+            )?;
+            w.u32s(
+                "objects/accepted",
+                &[o.len()],
+                &o.iter().map(|x| x.accepted as u32).collect::<Vec<_>>(),
+            )?;
+            for x in o {
+                f.create_group(&format!("meshes/{}", x.name))?;
+                let v: Vec<f64> = x.mesh.vertices.iter().flatten().copied().collect();
+                w.f64s(
+                    &format!("meshes/{}/vertices", x.name),
+                    &[x.mesh.vertices.len(), 3],
+                    &v,
+                )?;
+                let fc: Vec<u32> = x.mesh.faces.iter().flatten().copied().collect();
+                w.u32s(
+                    &format!("meshes/{}/faces", x.name),
+                    &[x.mesh.faces.len(), 3],
+                    &fc,
+                )?;
+            }
+            let s = &self.samples;
+            w.u32s(
+                "samples/object",
+                &[n],
+                &s.iter().map(|x| x.object as u32).collect::<Vec<_>>(),
+            )?;
+            w.strings(
+                "samples/grasp_type",
+                &s.iter()
+                    .map(|x| x.kind.name().to_owned())
+                    .collect::<Vec<_>>(),
+            )?;
+            let poses = |get: fn(&Sample) -> &Pose51| -> Vec<f64> {
+                s.iter().flat_map(|x| *get(x)).collect()
+            };
+            w.f64s("samples/gt", &[n, DIM], &poses(|x| &x.gt))?;
+            w.f64s("samples/target", &[n, DIM], &poses(|x| &x.target))?;
+            w.f64s("samples/start", &[n, DIM], &poses(|x| &x.start))?;
+            let app: Vec<f64> = s
+                .iter()
+                .flat_map(|x| x.approach.iter().flatten().copied())
+                .collect();
+            w.f64s("samples/approach", &[n, frames, DIM], &app)?;
+            w.f64s(
+                "samples/gpv_cm3",
+                &[n],
+                &s.iter().map(|x| x.gpv_cm3).collect::<Vec<_>>(),
+            )?;
+            w.f64s(
+                "samples/max_depth_mm",
+                &[n],
+                &s.iter().map(|x| x.max_depth_mm).collect::<Vec<_>>(),
+            )?;
+            w.f64s(
+                "samples/lift_cm",
+                &[n],
+                &s.iter().map(|x| x.lift_cm).collect::<Vec<_>>(),
+            )?;
+            let m = self.corpus.len();
+            w.f64s(
+                "corpus/hand_pose",
+                &[m, 45],
+                &self.corpus.iter().flatten().copied().collect::<Vec<_>>(),
+            )?;
+            w.u32s("corpus/object", &[m], &self.corpus_object)?;
+            w.attr_str("format", FORMAT)?;
+            w.attr_u64("version", VERSION)?;
+            w.attr_str("hand_model", &self.hand_model)?;
+            w.attr_u64("seed", self.seed)?;
+            w.attr_f64("fps", self.fps)?;
+            w.attr_str("config", &self.config)
+        })
+    }
+
+    /// Reads and checks a benchmark file; every missing, ill-shaped or inconsistent
+    /// array is an error naming the file and the dataset.
+    pub fn load(path: &Path) -> Result<Self, DataError> {
+        let r = Reader::open(path)?;
+        let format = r.attr_str("format").unwrap_or_default();
+        if format != FORMAT {
+            return Err(err(
+                path,
+                format!(
+                    "attribute `format` is {format:?}, expected {FORMAT:?}: not a tpgp-rs benchmark (make one with `tpgp data synth`)"
+                ),
+            ));
+        }
+        let version = r.attr_u64("version")?;
+        if version != VERSION {
+            return Err(err(
+                path,
+                format!("benchmark version {version}; this build reads {VERSION}"),
+            ));
+        }
+        let names = r.strings("objects/name", None)?;
+        let no = names.len();
+        let sources = r.strings("objects/source", Some(no))?;
+        let split_names = r.strings("objects/split", Some(no))?;
+        let (offsets, _) = r.f64s("objects/offset", &[Some(no), Some(3)])?;
+        let (cands, _) = r.u32s("objects/candidates", &[Some(no)])?;
+        let (acc, _) = r.u32s("objects/accepted", &[Some(no)])?;
+        let mut objects = Vec::with_capacity(no);
+        for i in 0..no {
+            let split = Split::parse(&split_names[i]).ok_or_else(|| {
+                err(
+                    path,
+                    format!(
+                        "objects/split[{i}] is {:?}, expected train, val or test",
+                        split_names[i]
+                    ),
+                )
+            })?;
+            let (v, vs) = r.f64s(&format!("meshes/{}/vertices", names[i]), &[None, Some(3)])?;
+            let (f, _) = r.u32s(&format!("meshes/{}/faces", names[i]), &[None, Some(3)])?;
+            if let Some(bad) = f.iter().find(|&&x| x as usize >= vs[0]) {
+                return Err(err(
+                    path,
+                    format!(
+                        "meshes/{}/faces refers to vertex {bad} of {}",
+                        names[i], vs[0]
+                    ),
+                ));
+            }
+            objects.push(BenchObject {
+                name: names[i].clone(),
+                source: sources[i].clone(),
+                split,
+                offset: [offsets[3 * i], offsets[3 * i + 1], offsets[3 * i + 2]],
+                mesh: TriMesh::new(
+                    v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(),
+                    f.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(),
+                ),
+                candidates: cands[i] as usize,
+                accepted: acc[i] as usize,
+            });
+        }
+        let (obj, _) = r.u32s("samples/object", &[None])?;
+        let n = obj.len();
+        if let Some(bad) = obj.iter().find(|&&o| o as usize >= no) {
+            return Err(err(
+                path,
+                format!("samples/object refers to object {bad} of {no}"),
+            ));
+        }
+        let kinds = r.strings("samples/grasp_type", Some(n))?;
+        let pose = |name: &str| -> Result<Vec<Pose51>, DataError> {
+            let (v, _) = r.f64s(name, &[Some(n), Some(DIM)])?;
+            Ok(v.chunks(DIM)
+                .map(|c| std::array::from_fn(|k| c[k]))
+                .collect())
+        };
+        let (gt, target, start) = (
+            pose("samples/gt")?,
+            pose("samples/target")?,
+            pose("samples/start")?,
+        );
+        let (app, ashape) = r.f64s("samples/approach", &[Some(n), None, Some(DIM)])?;
+        let frames = ashape[1];
+        let scalar = |name: &str| r.f64s(name, &[Some(n)]).map(|x| x.0);
+        let (gpv, depth, lift) = (
+            scalar("samples/gpv_cm3")?,
+            scalar("samples/max_depth_mm")?,
+            scalar("samples/lift_cm")?,
+        );
+        let mut samples = Vec::with_capacity(n);
+        for i in 0..n {
+            let kind = GraspType::parse(&kinds[i]).ok_or_else(|| {
+                err(
+                    path,
+                    format!(
+                        "samples/grasp_type[{i}] is {:?}, expected power or precision",
+                        kinds[i]
+                    ),
+                )
+            })?;
+            samples.push(Sample {
+                object: obj[i] as usize,
+                kind,
+                gt: gt[i],
+                target: target[i],
+                start: start[i],
+                approach: (0..frames)
+                    .map(|f| std::array::from_fn(|k| app[(i * frames + f) * DIM + k]))
+                    .collect(),
+                gpv_cm3: gpv[i],
+                max_depth_mm: depth[i],
+                lift_cm: lift[i],
+            });
+        }
+        let (c, _) = r.f64s("corpus/hand_pose", &[None, Some(45)])?;
+        let corpus: Vec<[f64; 45]> = c
+            .chunks(45)
+            .map(|x| std::array::from_fn(|k| x[k]))
+            .collect();
+        let (corpus_object, _) = r.u32s("corpus/object", &[Some(corpus.len())])?;
+        Ok(Self {
+            hand_model: r.attr_str("hand_model")?,
+            seed: r.attr_u64("seed")?,
+            fps: r.attr_f64("fps")?,
+            config: r.attr_str("config")?,
+            objects,
+            samples,
+            corpus,
+            corpus_object,
+        })
+    }
+}
+
+/// Quality of the ground-truth grasps and of the noisy input targets of `samples`
+/// (indices), per sample: `(gt, target)`.
+pub fn target_quality(
+    bench: &Benchmark,
+    syn: &Synthesiser<'_>,
+    samples: &[usize],
+) -> Result<Vec<(crate::GraspQuality, crate::GraspQuality)>, DataError> {
+    let mut out = vec![None; bench.samples.len()];
+    for (oi, o) in bench.objects.iter().enumerate() {
+        let mine: Vec<usize> = samples
+            .iter()
+            .copied()
+            .filter(|&i| bench.samples[i].object == oi)
+            .collect();
+        if mine.is_empty() {
+            continue;
+        }
+        let cases: Vec<(Pose51, Pose51)> = mine
+            .iter()
+            .flat_map(|&i| {
+                let s = &bench.samples[i];
+                [(s.start, s.gt), (s.start, s.target)]
+            })
+            .collect();
+        let q = syn.evaluate(&o.mesh, &o.name, &cases)?;
+        for (k, &i) in mine.iter().enumerate() {
+            out[i] = Some((q[2 * k], q[2 * k + 1]));
+        }
+    }
+    Ok(samples.iter().filter_map(|&i| out[i]).collect())
+}

@@ -1,0 +1,742 @@
+//! The grasp synthesiser (DESIGN.md §10).
+//!
+//! Per object, a batch of candidates is built from approach directions in the upper
+//! hemisphere (a table lies under the object), a roll about the approach and a grasp
+//! type, each pre-shaped and placed with its palm a small gap off the surface. The batch
+//! is optimised together (Adam through the differentiable hand layer and the object's
+//! grid SDF) on wrist translation, wrist rotation and the finger joints' anatomical
+//! flexion and abduction, bounded by [`mano::joint_ranges`]:
+//!
+//! E = w₀·Σ_v max(−d(v), 0) + w₁·Σ_r |min_{v∈r} d(v)| + w₂·Σ_v max(c − z(v), 0) + w₃·Σ abd²
+//!
+//! (distances in mm): penetration of every vertex, attraction of each contact region
+//! r (palm and the five fingertips for a power grasp; thumb, index and middle tips for a
+//! precision grasp) to the surface, clearance c above the table, and a small pull of
+//! abduction toward zero. A candidate is accepted only when, checked exactly in f64
+//! (exact SDF, voxels, physics), its deepest vertex is within `max_depth`, its GPV within
+//! `max_gpv_cm3`, every contact region touches the surface, no vertex is below the
+//! table, and the lift test succeeds after the ground-truth approach from the start pose.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+use mano::{Finger, HandLayer, HandModel, HandParams, Part};
+use rayon::prelude::*;
+use tch::{Device, Kind, Tensor};
+use tpgp_config::Config;
+
+use crate::DataError;
+use crate::motion::{self, DIM, Pose51};
+use crate::objects::Object;
+
+/// The kind of grasp a candidate aims for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
+pub enum GraspType {
+    /// Palm and all five fingers on the object.
+    Power,
+    /// Thumb, index and middle fingertips; the palm off the object.
+    Precision,
+}
+
+impl GraspType {
+    pub fn name(self) -> &'static str {
+        match self {
+            GraspType::Power => "power",
+            GraspType::Precision => "precision",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "power" => Some(GraspType::Power),
+            "precision" => Some(GraspType::Precision),
+            _ => None,
+        }
+    }
+}
+
+/// An accepted grasp with what was measured on it.
+#[derive(Debug, Clone)]
+pub struct Grasp {
+    pub kind: GraspType,
+    /// The grasp, object coordinates: translation, global orient, θp (flat-hand).
+    pub pose: Pose51,
+    /// Unit direction from the object centre toward the hand it was sampled from.
+    pub approach_dir: [f64; 3],
+    pub start: Pose51,
+    /// The ground-truth approach, `approach_frames + 1` poses from start to grasp.
+    pub approach: Vec<Pose51>,
+    pub gpv_cm3: f64,
+    pub max_depth_mm: f64,
+    /// The lift test's height gain, cm.
+    pub lift_cm: f64,
+}
+
+/// The outcome of one object.
+#[derive(Debug, Clone)]
+pub struct ObjectReport {
+    pub object: String,
+    pub candidates: usize,
+    pub accepted: Vec<Grasp>,
+    /// Why candidates were rejected, with counts.
+    pub rejected: BTreeMap<String, usize>,
+    pub seconds: f64,
+}
+
+/// What [`Synthesiser::evaluate`] measures on one grasp.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct GraspQuality {
+    pub gpv_cm3: f64,
+    pub in_contact: bool,
+    pub max_depth_mm: f64,
+    pub lift: sim::Outcome,
+}
+
+/// Posed vertices of one hand.
+type Vertices = Vec<[f64; 3]>;
+
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    kind: GraspType,
+    dir: [f64; 3],
+    rot: mano::Mat3,
+    transl: [f64; 3],
+    flex: [f64; 15],
+    abd: [f64; 15],
+}
+
+/// The synthesiser for one hand model and configuration.
+pub struct Synthesiser<'a> {
+    model: &'a HandModel,
+    cfg: &'a Config,
+    fast: HandLayer,
+    exact: HandLayer,
+    rig: sim::HandRig,
+    j0: [f64; 3],
+    palm_c: [f64; 3],
+    /// Rest basis: finger direction, palm normal, their cross product.
+    basis: [[f64; 3]; 3],
+    flex_axes: Tensor,
+    abd_axes: Tensor,
+    lo: Tensor,
+    span: Tensor,
+    /// Contact regions: palm, then the five fingertips (thumb first).
+    regions: Vec<Vec<u32>>,
+    palm_vertices: Vec<usize>,
+    /// Precision pre-shape: midpoint of the thumb and index tips, from the rest palm
+    /// centre, in rest coordinates.
+    pinch: [f64; 3],
+    cache: Option<std::path::PathBuf>,
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+fn unit(a: [f64; 3]) -> [f64; 3] {
+    let n = dot(a, a).sqrt().max(1e-12);
+    a.map(|x| x / n)
+}
+
+fn mat_vec(r: &mano::Mat3, v: [f64; 3]) -> [f64; 3] {
+    [0, 1, 2].map(|i| dot(r[i], v))
+}
+
+impl<'a> Synthesiser<'a> {
+    /// `cache`: where object grid SDFs are kept between runs (`None`: always rebuilt).
+    pub fn new(
+        model: &'a HandModel,
+        cfg: &'a Config,
+        cache: Option<&Path>,
+    ) -> Result<Self, DataError> {
+        let fast = HandLayer::new(model, Device::Cpu, Kind::Float, true)?;
+        let exact = HandLayer::new(model, Device::Cpu, Kind::Double, true)?;
+        let j = model.rest_joints();
+        let (c, n) = HandModel::palm_of(&j);
+        // Finger direction: wrist → middle MCP, made orthogonal to the palm normal.
+        let a0 = [0, 1, 2].map(|k| j[4][k] - j[0][k]);
+        let a = unit([0, 1, 2].map(|k| a0[k] - dot(a0, n) * n[k]));
+        let basis = [a, n, cross(a, n)];
+        let frames = model.rest_frames();
+        let axes = |f: fn(&mano::RestFrame) -> [f64; 3]| {
+            let v: Vec<f64> = frames.iter().flat_map(f).collect();
+            Tensor::from_slice(&v).view([15, 3]).to_kind(Kind::Float)
+        };
+        let ranges = mano::joint_ranges();
+        let lo: Vec<f64> = ranges
+            .iter()
+            .map(|r| r.flexion[0])
+            .chain(ranges.iter().map(|r| r.abduction[0]))
+            .collect();
+        let span: Vec<f64> = ranges
+            .iter()
+            .map(|r| r.flexion[1] - r.flexion[0])
+            .chain(ranges.iter().map(|r| r.abduction[1] - r.abduction[0]))
+            .collect();
+        let labels = model.part_labels();
+        // The palm's inner face near its centre: what rests on an object in a power grasp.
+        let palm_vertices: Vec<usize> = (0..model.num_vertices())
+            .filter(|&i| {
+                let d = [0, 1, 2].map(|k| model.v_template[i][k] - c[k]);
+                labels[i] == Part::Palm && dot(d, d).sqrt() < 0.035 && dot(d, n) > 0.0
+            })
+            .collect();
+        if palm_vertices.is_empty() {
+            return Err(DataError::Input(format!(
+                "hand model `{}`: no palm vertices on the palm side near its centre",
+                model.name
+            )));
+        }
+        let mut regions: Vec<Vec<u32>> = vec![palm_vertices.iter().map(|&i| i as u32).collect()];
+        for f in Finger::ALL {
+            regions.push(model.fingertip_vertices(&[f]));
+        }
+        let (pf, pa) = Self::preshape(GraspType::Precision);
+        // θp in the optimisation's parameterisation: per joint flexion·(flexion axis) +
+        // abduction·(abduction axis).
+        let rf = model.rest_frames();
+        let pre: [f64; 45] = std::array::from_fn(|i| {
+            let (j, k) = (i / 3, i % 3);
+            pf[j] * rf[j].flexion_axis[k] + pa[j] * rf[j].abduction_axis[k]
+        });
+        let out = exact.forward(&HandParams {
+            transl: &Tensor::zeros([3], (Kind::Double, Device::Cpu)),
+            global_orient: &Tensor::zeros([3], (Kind::Double, Device::Cpu)),
+            hand_pose: &Tensor::from_slice(&pre),
+            betas: None,
+        })?;
+        let pv: Vec<f64> = Vec::try_from(out.vertices.flatten(0, -1))?;
+        let centroid = |r: &[u32]| {
+            let mut m = [0.0; 3];
+            for &i in r {
+                for k in 0..3 {
+                    m[k] += pv[3 * i as usize + k] / r.len() as f64;
+                }
+            }
+            m
+        };
+        let (tt, ti) = (centroid(&regions[1]), centroid(&regions[2]));
+        let pinch = [0, 1, 2].map(|k| 0.5 * (tt[k] + ti[k]) - c[k]);
+        Ok(Self {
+            model,
+            cfg,
+            fast,
+            exact,
+            rig: sim::HandRig::new(model),
+            j0: j[0],
+            palm_c: c,
+            basis,
+            flex_axes: axes(|f| f.flexion_axis),
+            abd_axes: axes(|f| f.abduction_axis),
+            lo: Tensor::from_slice(&lo).to_kind(Kind::Float),
+            span: Tensor::from_slice(&span).to_kind(Kind::Float),
+            regions,
+            palm_vertices,
+            pinch,
+            cache: cache.map(Path::to_owned),
+        })
+    }
+
+    /// The contact regions a grasp type must touch (indices into the region list).
+    fn regions_of(kind: GraspType) -> &'static [usize] {
+        match kind {
+            GraspType::Power => &[0, 1, 2, 3, 4, 5],
+            GraspType::Precision => &[1, 2, 3],
+        }
+    }
+
+    /// Pre-shape (flexion, abduction) per joint (index 0 = joint 1), radians.
+    fn preshape(kind: GraspType) -> ([f64; 15], [f64; 15]) {
+        let mut f = [0.0; 15];
+        let mut abd = [0.0; 15];
+        let set = |f: &mut [f64; 15], finger: Finger, deg: [f64; 3]| {
+            for (k, j) in finger.joints().into_iter().enumerate() {
+                f[j - 1] = deg[k].to_radians();
+            }
+        };
+        match kind {
+            GraspType::Power => {
+                for g in [Finger::Index, Finger::Middle, Finger::Ring, Finger::Little] {
+                    set(&mut f, g, [25.0, 30.0, 15.0]);
+                }
+                set(&mut f, Finger::Thumb, [10.0, 15.0, 15.0]);
+            }
+            GraspType::Precision => {
+                for g in [Finger::Index, Finger::Middle] {
+                    set(&mut f, g, [20.0, 15.0, 5.0]);
+                }
+                for g in [Finger::Ring, Finger::Little] {
+                    set(&mut f, g, [70.0, 90.0, 50.0]);
+                }
+                // The thumb turned out of the palm plane (CMC abduction) opposes the
+                // index across a ~10 cm aperture in front of the palm.
+                set(&mut f, Finger::Thumb, [20.0, 10.0, 5.0]);
+                abd[Finger::Thumb.joints()[0] - 1] = 30f64.to_radians();
+            }
+        }
+        (f, abd)
+    }
+
+    /// Rotation taking the rest basis (fingers, palm normal, side) to the world's.
+    fn orientation(&self, normal: [f64; 3], fingers: [f64; 3]) -> mano::Mat3 {
+        let w = [fingers, normal, cross(fingers, normal)];
+        let mut r = [[0.0; 3]; 3];
+        for i in 0..3 {
+            for j in 0..3 {
+                r[i][j] = (0..3).map(|k| w[k][i] * self.basis[k][j]).sum();
+            }
+        }
+        r
+    }
+
+    /// Translation that puts the rest palm centre at `p` under rotation `r`.
+    fn transl_for(&self, r: &mano::Mat3, p: [f64; 3]) -> [f64; 3] {
+        let rc = mat_vec(r, [0, 1, 2].map(|k| self.palm_c[k] - self.j0[k]));
+        [0, 1, 2].map(|k| p[k] - self.j0[k] - rc[k])
+    }
+
+    /// Candidates: stratified approach directions, alternating grasp types and rolls,
+    /// each placed (flat hand) with its palm `palm_gap` off the surface; directions whose
+    /// flat hand would reach below the table are raised toward the top.
+    fn candidates(&self, obj: &Object, exact: &sdf::ExactSdf, seed: u64) -> Vec<Candidate> {
+        let s = &self.cfg.synth;
+        let n = s.candidates_per_object;
+        let mut rng = sdf::SplitMix(seed ^ crate::name_hash(&obj.name));
+        let centre = obj.centre();
+        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        let phase = 2.0 * std::f64::consts::PI * rng.uniform();
+        (0..n)
+            .map(|i| {
+                let kind = if i % 2 == 0 {
+                    GraspType::Power
+                } else {
+                    GraspType::Precision
+                };
+                let u = (i as f64 + rng.uniform()) / n as f64;
+                let mut el = s.elevation_deg[0] + (s.elevation_deg[1] - s.elevation_deg[0]) * u;
+                let az = phase + golden * i as f64;
+                // Rolls: fingers across the approach (0) or flipped (π), with jitter.
+                let roll = if (i / 2) % 2 == 0 {
+                    0.0
+                } else {
+                    std::f64::consts::PI
+                } + 0.5 * (rng.uniform() - 0.5);
+                let (flex, abd) = Self::preshape(kind);
+                let gap = s.palm_gap[usize::from(kind == GraspType::Precision)];
+                loop {
+                    let (e, a) = (el.to_radians(), az);
+                    let dir = [e.cos() * a.cos(), e.cos() * a.sin(), e.sin()];
+                    let e1 = if dir[2].abs() > 0.99 {
+                        [1.0, 0.0, 0.0]
+                    } else {
+                        unit(cross([0.0, 0.0, 1.0], dir))
+                    };
+                    let e2 = cross(dir, e1);
+                    let fingers = [0, 1, 2].map(|k| roll.cos() * e1[k] + roll.sin() * e2[k]);
+                    let rot = self.orientation(dir.map(|x| -x), fingers);
+                    let place = |dist: f64| -> (f64, f64) {
+                        let p = [0, 1, 2].map(|k| centre[k] + dir[k] * dist);
+                        let pts: Vec<[f64; 3]> = self
+                            .palm_vertices
+                            .iter()
+                            .map(|&v| {
+                                let d =
+                                    [0, 1, 2].map(|k| self.model.v_template[v][k] - self.palm_c[k]);
+                                let x = mat_vec(&rot, d);
+                                [0, 1, 2].map(|k| x[k] + p[k])
+                            })
+                            .collect();
+                        let m = exact
+                            .distance_many(&pts)
+                            .into_iter()
+                            .fold(f64::INFINITY, f64::min);
+                        (m, p[2])
+                    };
+                    // Bisection on the distance from the centre (the palm's clearance
+                    // grows with it along an outward ray).
+                    let (mut a0, mut b0) = (0.0, 0.5);
+                    for _ in 0..40 {
+                        let m = 0.5 * (a0 + b0);
+                        if place(m).0 < gap { a0 = m } else { b0 = m }
+                    }
+                    let p = match kind {
+                        GraspType::Power => [0, 1, 2].map(|k| centre[k] + dir[k] * b0),
+                        // The pinch midpoint on the object centre: the tips straddle it.
+                        GraspType::Precision => {
+                            let q = mat_vec(&rot, self.pinch);
+                            [0, 1, 2].map(|k| centre[k] - q[k])
+                        }
+                    };
+                    // Lowest flat-hand vertex: the rest mesh rotated about the palm centre.
+                    let low = self
+                        .model
+                        .v_template
+                        .iter()
+                        .map(|v| {
+                            let d = [0, 1, 2].map(|k| v[k] - self.palm_c[k]);
+                            mat_vec(&rot, d)[2] + p[2]
+                        })
+                        .fold(f64::INFINITY, f64::min);
+                    if low >= 0.0 || el >= 89.0 {
+                        return Candidate {
+                            kind,
+                            dir,
+                            rot,
+                            transl: self.transl_for(&rot, p),
+                            flex,
+                            abd,
+                        };
+                    }
+                    el = (el + 10.0).min(89.0);
+                }
+            })
+            .collect()
+    }
+
+    /// Hand parameters `[B, 51]` from the optimisation variables `[B, 36]`.
+    fn decode(&self, u: &Tensor, t0: &Tensor, r0: &Tensor) -> Tensor {
+        let b = u.size()[0];
+        let transl = t0 + u.narrow(1, 0, 3) * 0.01;
+        let orient = r0 + u.narrow(1, 3, 3) * 0.2;
+        let ang = &self.lo + u.narrow(1, 6, 30).sigmoid() * &self.span;
+        let (flex, abd) = (ang.narrow(1, 0, 15), ang.narrow(1, 15, 15));
+        let hp = (flex.unsqueeze(-1) * &self.flex_axes + abd.unsqueeze(-1) * &self.abd_axes)
+            .reshape([b, 45]);
+        Tensor::cat(&[transl, orient, hp], 1)
+    }
+
+    fn forward(layer: &HandLayer, p: &Tensor) -> Result<mano::HandOutput, DataError> {
+        Ok(layer.forward(&HandParams {
+            transl: &p.narrow(-1, 0, 3),
+            global_orient: &p.narrow(-1, 3, 3),
+            hand_pose: &p.narrow(-1, 6, 45),
+            betas: None,
+        })?)
+    }
+
+    /// Unit outward normals of the grid SDF at points `[B, K, 3]` (central differences,
+    /// differentiable in the points).
+    fn normals(&self, grid: &sdf::GridSdf, p: &Tensor) -> Result<Tensor, DataError> {
+        let (b, k) = (p.size()[0], p.size()[1]);
+        let h = self.cfg.synth.grid_cell;
+        let mut g = Vec::new();
+        for axis in 0..3 {
+            let mut e = [0f32; 3];
+            e[axis] = h as f32;
+            let e = Tensor::from_slice(&e).view([1, 1, 3]);
+            let at = |q: Tensor| -> Result<Tensor, DataError> {
+                Ok(grid.lookup(&q.reshape([1, -1, 3]))?.reshape([b, k]))
+            };
+            g.push((at(p + &e)? - at(p - &e)?) / (2.0 * h));
+        }
+        let g = Tensor::stack(&g, -1);
+        Ok(&g / (g.square().sum_dim_intlist(&[-1i64][..], true, Kind::Float) + 1e-12).sqrt())
+    }
+
+    /// Optimises the candidates as one batch; returns their poses.
+    fn optimise(&self, cands: &[Candidate], grid: &sdf::GridSdf) -> Result<Vec<Pose51>, DataError> {
+        let s = &self.cfg.synth;
+        let b = cands.len() as i64;
+        let f = |v: Vec<f64>, w: i64| Tensor::from_slice(&v).view([b, w]).to_kind(Kind::Float);
+        let t0 = f(cands.iter().flat_map(|c| c.transl).collect(), 3);
+        let r0 = f(
+            cands.iter().flat_map(|c| mano::axis_angle(c.rot)).collect(),
+            3,
+        );
+        let ranges = mano::joint_ranges();
+        let logit = |x: f64, r: [f64; 2]| {
+            let q = ((x - r[0]) / (r[1] - r[0])).clamp(1e-3, 1.0 - 1e-3);
+            (q / (1.0 - q)).ln()
+        };
+        let init: Vec<f64> = cands
+            .iter()
+            .flat_map(|c| {
+                let mut v = vec![0.0; 36];
+                for j in 0..15 {
+                    v[6 + j] = logit(c.flex[j], ranges[j].flexion);
+                    v[21 + j] = logit(c.abd[j], ranges[j].abduction);
+                }
+                v
+            })
+            .collect();
+        let mut u = f(init, 36);
+        // Which contact regions each candidate attracts.
+        let mut mask = vec![0f64; cands.len() * self.regions.len()];
+        for (i, c) in cands.iter().enumerate() {
+            for &r in Self::regions_of(c.kind) {
+                mask[i * self.regions.len() + r] = 1.0;
+            }
+        }
+        let mask = f(mask, self.regions.len() as i64);
+        let precision = f(
+            cands
+                .iter()
+                .map(|c| f64::from(u8::from(c.kind == GraspType::Precision)))
+                .collect(),
+            1,
+        )
+        .view([b]);
+        let regions: Vec<Tensor> = self
+            .regions
+            .iter()
+            .map(|r| Tensor::from_slice(&r.iter().map(|&x| i64::from(x)).collect::<Vec<_>>()))
+            .collect();
+        let mut adam = tensors::Adam::new(&u, s.lr);
+        let all = Tensor::ones([b], (Kind::Bool, Device::Cpu));
+        let w = s.weights;
+        for _ in 0..s.iterations {
+            let p = u.detach().set_requires_grad(true);
+            let pose = self.decode(&p, &t0, &r0);
+            let out = Self::forward(&self.fast, &pose)?;
+            let v = &out.vertices; // [B, V, 3]
+            let d = grid.lookup(&v.reshape([1, -1, 3]))?.reshape([b, -1]) * 1000.0;
+            let pen = tpgp_opt::costs::penetration(&d);
+            let near: Vec<(Tensor, Tensor)> = regions
+                .iter()
+                .map(|r| d.index_select(1, r).min_dim(1, false))
+                .collect();
+            let att: Vec<Tensor> = near.iter().map(|(m, _)| m.abs()).collect();
+            // Opposition (precision grasps): the surface normals under the thumb and
+            // under the index / middle tips should face each other.
+            let contact = |r: usize| {
+                let pts = v.index_select(1, &regions[r]);
+                let idx = near[r].1.view([b, 1, 1]).expand([b, 1, 3], false);
+                pts.gather(1, &idx, false).view([b, 3])
+            };
+            let tips = Tensor::stack(&[contact(1), contact(2), contact(3)], 1); // [B, 3, 3]
+            let normal = self.normals(grid, &tips)?;
+            let cos = |k: i64| {
+                (normal.select(1, 0) * normal.select(1, k)).sum_dim_intlist(
+                    &[-1i64][..],
+                    false,
+                    Kind::Float,
+                )
+            };
+            let opp = ((cos(1) + 0.7).relu() + (cos(2) + 0.7).relu()) * &precision;
+            let att =
+                (Tensor::stack(&att, 1) * &mask).sum_dim_intlist(&[1i64][..], false, Kind::Float);
+            let z = v.select(2, 2) * 1000.0;
+            let table = tpgp_opt::costs::penetration(&(z - s.table_clearance * 1000.0));
+            let abd = p.narrow(1, 21, 15);
+            let ang = &self.lo.narrow(0, 15, 15) + abd.sigmoid() * &self.span.narrow(0, 15, 15);
+            let prior = ang
+                .square()
+                .sum_dim_intlist(&[1i64][..], false, Kind::Float);
+            let cost = pen * w[0] + att * w[1] + table * w[2] + prior * w[3] + opp * w[4];
+            cost.sum(Kind::Float).backward();
+            let g = p.grad().nan_to_num(0.0, 0.0, 0.0);
+            u = adam.step(&u, &g, &all);
+        }
+        let pose = self.decode(&u, &t0, &r0).to_kind(Kind::Double);
+        let flat: Vec<f64> = Vec::try_from(pose.flatten(0, -1))?;
+        Ok(flat
+            .chunks(DIM)
+            .map(|c| std::array::from_fn(|k| c[k]))
+            .collect())
+    }
+
+    /// The object's grid SDF, from the cache when there is one.
+    fn grid(&self, obj: &Object) -> Result<sdf::grid::GridData, DataError> {
+        let s = &self.cfg.synth;
+        Ok(match &self.cache {
+            Some(dir) => {
+                sdf::grid::cached(&obj.mesh, &obj.name, s.grid_cell, s.grid_margin, None, dir)?.0
+            }
+            None => {
+                let e = sdf::ExactSdf::new(&obj.mesh, &obj.name)?;
+                sdf::grid::GridData::sample(&e, s.grid_cell, s.grid_margin, None)?
+            }
+        })
+    }
+
+    /// Vertices and link frames of poses, exactly (f64).
+    fn posed(&self, poses: &[Pose51]) -> Result<(Vec<Vertices>, Vec<sim::HandFrame>), DataError> {
+        let flat: Vec<f64> = poses.iter().flatten().copied().collect();
+        let p = Tensor::from_slice(&flat).view([poses.len() as i64, DIM as i64]);
+        let o = Self::forward(&self.exact, &p)?;
+        let v: Vec<f64> = Vec::try_from(o.vertices.flatten(0, -1))?;
+        let r: Vec<f64> = Vec::try_from(o.joint_rotations.flatten(0, -1))?;
+        let t: Vec<f64> = Vec::try_from(o.joint_translations.flatten(0, -1))?;
+        let nv = self.model.num_vertices();
+        let verts = v
+            .chunks(nv * 3)
+            .map(|c| c.chunks(3).map(|x| [x[0], x[1], x[2]]).collect())
+            .collect();
+        Ok((verts, sim::hand_frames(&r, &t)?))
+    }
+
+    /// Measures grasps on an object the way the benchmark does: GPV, contact (CR's test)
+    /// and depth of the pose itself, and the lift test after the minimum-jerk approach
+    /// from `start` to it. `cases`: (start, grasp) pairs.
+    pub fn evaluate(
+        &self,
+        mesh: &mesh::TriMesh,
+        name: &str,
+        cases: &[(Pose51, Pose51)],
+    ) -> Result<Vec<GraspQuality>, DataError> {
+        let exact = sdf::ExactSdf::new(mesh, name)?;
+        let voxels = metrics::VoxelisedObject::new(mesh, self.cfg.metrics.voxel_size)?;
+        let shape = sim::ObjectShape::new(mesh, name)?;
+        let mut plans = Vec::new();
+        for (start, pose) in cases {
+            let mut all = motion::approach(start, pose, self.cfg.synth.approach_frames);
+            let mut tight = *pose;
+            for x in &mut tight[6..] {
+                *x *= 1.0 + self.cfg.sim.squeeze;
+            }
+            all.push(tight);
+            let (v, frames) = self.posed(&all)?;
+            plans.push((v[v.len() - 2].clone(), frames));
+        }
+        let (rig, model, cfg) = (&self.rig, self.model, self.cfg);
+        plans
+            .par_iter()
+            .map(|(v, frames)| {
+                let c = metrics::contact(v, &exact, cfg.metrics.contact_tolerance);
+                let gpv = voxels.overlap(&metrics::closed_hand(model, v)) * 1e6;
+                let (app, sq) = frames.split_at(frames.len() - 1);
+                let lift = sim::lift_test(rig, app, &sq[0], &shape, cfg.data.fps, &cfg.sim, false)?;
+                Ok(GraspQuality {
+                    gpv_cm3: gpv,
+                    in_contact: c.in_contact,
+                    max_depth_mm: c.max_depth_cm * 10.0,
+                    lift: lift.outcome,
+                })
+            })
+            .collect()
+    }
+
+    /// Synthesises grasps of one object: every candidate optimised and checked; the
+    /// accepted ones in candidate order.
+    pub fn object(&self, obj: &Object, seed: u64) -> Result<ObjectReport, DataError> {
+        let clock = Instant::now();
+        let oerr = |message: String| DataError::Object {
+            object: obj.name.clone(),
+            message,
+        };
+        let exact = sdf::ExactSdf::new(&obj.mesh, &obj.name)?;
+        let grid_data = self.grid(obj)?;
+        let grid = sdf::GridSdf::new(&[&grid_data], Device::Cpu, Kind::Float)?;
+        let cands = self.candidates(obj, &exact, seed);
+        let poses = self.optimise(&cands, &grid)?;
+        let voxels = metrics::VoxelisedObject::new(&obj.mesh, self.cfg.metrics.voxel_size)?;
+        let shape = sim::ObjectShape::new(&obj.mesh, &obj.name)?;
+        let (verts, _) = self.posed(&poses)?;
+        let s = &self.cfg.synth;
+        let centre = obj.centre();
+
+        // Geometric checks first (cheap), physics only for the survivors. (The closures
+        // see plain data only: tensors cannot cross threads.)
+        let (regions, model) = (&self.regions, self.model);
+        let checked: Vec<Result<(f64, f64), String>> = verts
+            .par_iter()
+            .zip(&cands)
+            .map(|(v, c)| {
+                if v.iter().flatten().any(|x| !x.is_finite()) {
+                    return Err("non-finite pose".to_owned());
+                }
+                let d = exact.distance_many(v);
+                let depth = (-d.iter().copied().fold(f64::INFINITY, f64::min)).max(0.0);
+                if depth > s.max_depth {
+                    return Err("penetration too deep".into());
+                }
+                for &r in Self::regions_of(c.kind) {
+                    let m = regions[r]
+                        .iter()
+                        .map(|&i| d[i as usize])
+                        .fold(f64::INFINITY, f64::min);
+                    if m > s.contact_distance {
+                        return Err(format!(
+                            "no contact: {}",
+                            if r == 0 {
+                                "palm"
+                            } else {
+                                Finger::ALL[r - 1].name()
+                            }
+                        ));
+                    }
+                }
+                if v.iter().any(|p| p[2] < 0.0) {
+                    return Err("below the table".into());
+                }
+                let gpv = voxels.overlap(&metrics::closed_hand(model, v)) * 1e6;
+                if gpv > s.max_gpv_cm3 {
+                    return Err("GPV too large".into());
+                }
+                Ok((gpv, depth))
+            })
+            .collect();
+        let mut rejected = BTreeMap::new();
+        let mut survivors = Vec::new();
+        for (i, r) in checked.into_iter().enumerate() {
+            match r {
+                Ok(m) => survivors.push((i, m)),
+                Err(why) => {
+                    *rejected
+                        .entry(format!("{}: {why}", cands[i].kind.name()))
+                        .or_insert(0) += 1
+                }
+            }
+        }
+        // The ground-truth approach of each survivor, then the lift test along it.
+        let mut plans = Vec::new();
+        for &(i, _) in &survivors {
+            let palm = motion::palm_centre(&poses[i], self.palm_c, self.j0);
+            let start = motion::start_pose(&poses[i], centre, palm, self.cfg.data.start_offset);
+            let app = motion::approach(&start, &poses[i], s.approach_frames);
+            let mut tight = poses[i];
+            for x in &mut tight[6..] {
+                *x *= 1.0 + self.cfg.sim.squeeze;
+            }
+            let mut all = app.clone();
+            all.push(tight);
+            let (_, frames) = self.posed(&all)?;
+            plans.push((start, app, frames));
+        }
+        let (rig, fps, simcfg) = (&self.rig, self.cfg.data.fps, &self.cfg.sim);
+        let lifts: Vec<Result<sim::LiftResult, sim::SimError>> = plans
+            .par_iter()
+            .map(|(_, _, frames)| {
+                let (app, sq) = frames.split_at(frames.len() - 1);
+                sim::lift_test(rig, app, &sq[0], &shape, fps, simcfg, false)
+            })
+            .collect();
+        let mut accepted = Vec::new();
+        for ((&(i, (gpv, depth)), (start, app, _)), lift) in survivors.iter().zip(plans).zip(lifts)
+        {
+            let lift = lift.map_err(|e| oerr(format!("lift test: {e}")))?;
+            if !lift.success {
+                *rejected
+                    .entry(format!("{}: lift {:?}", cands[i].kind.name(), lift.outcome))
+                    .or_insert(0) += 1;
+                continue;
+            }
+            accepted.push(Grasp {
+                kind: cands[i].kind,
+                pose: poses[i],
+                approach_dir: cands[i].dir,
+                start,
+                approach: app,
+                gpv_cm3: gpv,
+                max_depth_mm: depth * 1000.0,
+                lift_cm: lift.height_gain_cm,
+            });
+        }
+        Ok(ObjectReport {
+            object: obj.name.clone(),
+            candidates: cands.len(),
+            accepted,
+            rejected,
+            seconds: clock.elapsed().as_secs_f64(),
+        })
+    }
+}

@@ -1,0 +1,285 @@
+//! The synthetic benchmark, checked by independent means: each kept grasp is re-measured
+//! through the metrics and sim crates (not the synthesiser's own numbers), the file is
+//! read back and by h5py, and broken files give errors naming the file and dataset.
+
+use std::process::Command;
+
+use datasets::benchmark::{self, BenchObject, Benchmark, Sample, Split};
+use datasets::{GraspType, Synthesiser, motion};
+
+/// One test at a time: the h5py child would inherit HDF5 file locks of another thread.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn small_config() -> tpgp_config::Config {
+    let mut cfg = tpgp_config::Config::default();
+    cfg.synth.candidates_per_object = 16;
+    cfg
+}
+
+fn objects(names: &[&str]) -> Vec<datasets::Object> {
+    datasets::objects::procedural(0)
+        .into_iter()
+        .filter(|o| names.contains(&o.name.as_str()))
+        .collect()
+}
+
+#[test]
+fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
+    let _g = serial();
+    let cfg = small_config();
+    let model = mano::open_hand();
+    let syn = Synthesiser::new(model, &cfg, None).unwrap();
+    let objs = objects(&["ball", "can"]);
+    let (bench, reports) =
+        benchmark::synthesise(&syn, objs.clone(), 3, &cfg, &model.name, |_, _| {}).unwrap();
+    for r in &reports {
+        assert!(
+            !r.accepted.is_empty(),
+            "{}: no grasp accepted ({:?})",
+            r.object,
+            r.rejected
+        );
+        let rejected: usize = r.rejected.values().sum();
+        assert_eq!(rejected + r.accepted.len(), r.candidates);
+    }
+    assert!(bench.samples.len() >= 2);
+    let layer = mano::HandLayer::new(model, tch::Device::Cpu, tch::Kind::Double, true).unwrap();
+    let (j, _) = (model.rest_joints(), ());
+    let (c, _) = mano::HandModel::palm_of(&j);
+    for s in &bench.samples {
+        let o = &objs[s.object];
+        // GPV and contact through the metrics crate on the exact mesh.
+        let p = tch::Tensor::from_slice(&s.gt);
+        let out = layer
+            .forward(&mano::HandParams {
+                transl: &p.narrow(0, 0, 3),
+                global_orient: &p.narrow(0, 3, 3),
+                hand_pose: &p.narrow(0, 6, 45),
+                betas: None,
+            })
+            .unwrap();
+        let v: Vec<f64> = Vec::try_from(out.vertices.flatten(0, -1)).unwrap();
+        let v: Vec<[f64; 3]> = v.chunks(3).map(|x| [x[0], x[1], x[2]]).collect();
+        let vox = metrics::VoxelisedObject::new(&o.mesh, cfg.metrics.voxel_size).unwrap();
+        let pv = metrics::penetration_volumes(&[metrics::closed_hand(model, &v)], &vox).unwrap();
+        assert!(pv.gpv_cm3 <= cfg.synth.max_gpv_cm3, "GPV {}", pv.gpv_cm3);
+        let exact = sdf::ExactSdf::new(&o.mesh, &o.name).unwrap();
+        let ct = metrics::contact(&v, &exact, cfg.metrics.contact_tolerance);
+        assert!(ct.in_contact && ct.max_depth_cm * 0.01 <= cfg.synth.max_depth);
+        assert!(v.iter().all(|p| p[2] >= 0.0), "a vertex below the table");
+        // Finger joints within the anatomical ranges.
+        let hp: [f64; 45] = std::array::from_fn(|k| s.gt[6 + k]);
+        assert!(model.out_of_range_joints(&hp).is_empty());
+        // Start pose: open fingers, same orientation, palm 10 cm farther out along
+        // object centre → palm centre.
+        assert!(s.start[6..].iter().all(|x| *x == 0.0));
+        assert_eq!(s.start[3..6], s.gt[3..6]);
+        let (pt, ps) = (
+            motion::palm_centre(&s.gt, c, j[0]),
+            motion::palm_centre(&s.start, c, j[0]),
+        );
+        let oc = o.centre();
+        let d: Vec<f64> = (0..3).map(|k| ps[k] - pt[k]).collect();
+        let u: Vec<f64> = (0..3).map(|k| pt[k] - oc[k]).collect();
+        let (nd, nu) = (
+            d.iter().map(|x| x * x).sum::<f64>().sqrt(),
+            u.iter().map(|x| x * x).sum::<f64>().sqrt(),
+        );
+        assert!((nd - cfg.data.start_offset).abs() < 1e-12);
+        assert!((d.iter().zip(&u).map(|(a, b)| a * b).sum::<f64>() / (nd * nu) - 1.0).abs() < 1e-9);
+        assert_eq!(s.approach.len(), cfg.synth.approach_frames + 1);
+        assert_eq!(s.approach[0], s.start);
+        assert_eq!(*s.approach.last().unwrap(), s.gt);
+        // The noisy target differs from the grasp by noise of the configured size.
+        assert!(s.target != s.gt);
+    }
+    // The lift test, run again from the stored poses: every ground truth succeeds.
+    let all: Vec<usize> = (0..bench.samples.len()).collect();
+    let q = benchmark::target_quality(&bench, &syn, &all).unwrap();
+    assert!(
+        q.iter()
+            .all(|(gt, _)| gt.lift == sim::Outcome::Success && gt.in_contact)
+    );
+    // Splits by object: each object in exactly one split.
+    assert!(
+        bench
+            .objects
+            .iter()
+            .all(|o| Split::parse(o.split.name()) == Some(o.split))
+    );
+    // The corpus: finger poses of train/val objects only.
+    assert!(
+        bench
+            .corpus_object
+            .iter()
+            .all(|&o| bench.objects[o as usize].split != Split::Test)
+    );
+
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("synthetic.h5");
+    bench.save(&path).unwrap();
+    let back = Benchmark::load(&path).unwrap();
+    assert_eq!(back, bench);
+
+    // The same seed gives the same benchmark.
+    let (again, _) = benchmark::synthesise(&syn, objs, 3, &cfg, &model.name, |_, _| {}).unwrap();
+    assert_eq!(again, bench);
+
+    // h5py reads it as documented.
+    let py = std::env::var("TPGP_PYTHON").unwrap_or_else(|_| "python3".into());
+    let have = Command::new(&py)
+        .args(["-c", "import numpy, h5py"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !have {
+        assert!(
+            std::env::var("TPGP_REQUIRE_PYTHON_CHECKS").is_err(),
+            "TPGP_REQUIRE_PYTHON_CHECKS is set but `{py} -c 'import numpy, h5py'` fails"
+        );
+        eprintln!("skipped the h5py check: no Python with numpy and h5py");
+        return;
+    }
+    let code = format!(
+        "import h5py, numpy as np\n\
+         f = h5py.File({p:?}, 'r')\n\
+         assert f.attrs['format'] == 'tpgp-benchmark'\n\
+         t = f['samples/target'][:]; a = f['samples/approach'][:]\n\
+         assert t.shape == ({n}, 51) and a.shape == ({n}, {fr}, 51)\n\
+         assert np.allclose(a[:, -1], f['samples/gt'][:])\n\
+         names = [s.decode() if isinstance(s, bytes) else s for s in f['objects/name'][:]]\n\
+         v = f['meshes/' + names[0] + '/vertices'][:]\n\
+         print(t[0, 0], v.shape[0], f['corpus/hand_pose'].shape[0])\n",
+        p = path.display().to_string(),
+        n = bench.samples.len(),
+        fr = cfg.synth.approach_frames + 1,
+    );
+    let out = Command::new(&py).args(["-c", &code]).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let vals: Vec<f64> = text
+        .split_whitespace()
+        .map(|x| x.parse().unwrap())
+        .collect();
+    assert!((vals[0] - bench.samples[0].target[0]).abs() < 1e-15);
+    assert_eq!(vals[1] as usize, bench.objects[0].mesh.vertices.len());
+    assert_eq!(vals[2] as usize, bench.corpus.len());
+}
+
+fn tiny() -> Benchmark {
+    let mesh = mesh::primitives::cuboid([-0.025, -0.025, 0.0], [0.025, 0.025, 0.05]);
+    let pose = [0.01; 51];
+    Benchmark {
+        hand_model: "open-hand".into(),
+        seed: 3,
+        fps: 30.0,
+        config: tpgp_config::Config::default().to_toml_string(),
+        objects: vec![BenchObject {
+            name: "cube".into(),
+            source: "test".into(),
+            split: Split::Test,
+            offset: [0.0; 3],
+            mesh,
+            candidates: 2,
+            accepted: 1,
+        }],
+        samples: vec![Sample {
+            object: 0,
+            kind: GraspType::Power,
+            gt: pose,
+            target: pose,
+            start: pose,
+            approach: vec![pose; 4],
+            gpv_cm3: 0.0,
+            max_depth_mm: 0.0,
+            lift_cm: 20.0,
+        }],
+        corpus: vec![[0.0; 45]],
+        corpus_object: vec![0],
+    }
+}
+
+#[test]
+fn broken_files_are_errors_naming_file_and_dataset() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let ok = dir.path().join("ok.h5");
+    tiny().save(&ok).unwrap();
+    assert_eq!(Benchmark::load(&ok).unwrap(), tiny());
+
+    let msg = |p: &std::path::Path| Benchmark::load(p).unwrap_err().to_string();
+    let missing = dir.path().join("missing.h5");
+    assert!(msg(&missing).contains("missing.h5") && msg(&missing).contains("no such file"));
+
+    let garbage = dir.path().join("garbage.h5");
+    std::fs::write(&garbage, b"not hdf5 at all").unwrap();
+    assert!(
+        msg(&garbage).contains("not a readable HDF5 file"),
+        "{}",
+        msg(&garbage)
+    );
+
+    // A NaN in the targets is refused, naming the dataset.
+    let mut b = tiny();
+    b.samples[0].target[7] = f64::NAN;
+    let nan = dir.path().join("nan.h5");
+    b.save(&nan).unwrap();
+    let m = msg(&nan);
+    assert!(
+        m.contains("nan.h5") && m.contains("samples/target") && m.contains("non-finite"),
+        "{m}"
+    );
+
+    // A sample pointing at an object that does not exist.
+    let mut b = tiny();
+    b.samples[0].object = 5;
+    let bad = dir.path().join("bad_index.h5");
+    b.save(&bad).unwrap();
+    assert!(msg(&bad).contains("samples/object"), "{}", msg(&bad));
+
+    // A different HDF5 file (our hand model) is recognised as not a benchmark.
+    let hand = dir.path().join("hand.h5");
+    mano::file::save(mano::open_hand(), &hand).unwrap();
+    assert!(
+        msg(&hand).contains("not a tpgp-rs benchmark"),
+        "{}",
+        msg(&hand)
+    );
+
+    // A truncated copy.
+    let bytes = std::fs::read(&ok).unwrap();
+    let cut = dir.path().join("cut.h5");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    assert!(Benchmark::load(&cut).is_err());
+}
+
+#[test]
+fn splits_are_by_object_stable_and_cover_every_split() {
+    let names: Vec<String> = datasets::objects::procedural(0)
+        .iter()
+        .map(|o| o.name.clone())
+        .collect();
+    let s = benchmark::splits(&names);
+    assert_eq!(s, benchmark::splits(&names));
+    let count = |x: Split| s.iter().filter(|y| **y == x).count();
+    assert_eq!(
+        (count(Split::Train), count(Split::Val), count(Split::Test)),
+        (6, 2, 2)
+    );
+    // Adding an object does not move the others across the test boundary much: the
+    // order is by name hash, so it is independent of listing order.
+    let mut rev = names.clone();
+    rev.reverse();
+    let sr = benchmark::splits(&rev);
+    for (i, n) in names.iter().enumerate() {
+        let j = rev.iter().position(|m| m == n).unwrap();
+        assert_eq!(s[i], sr[j]);
+    }
+}

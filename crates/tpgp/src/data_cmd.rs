@@ -1,0 +1,190 @@
+//! `tpgp data …`: the synthetic benchmark (grasp synthesis) and benchmark files.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::Subcommand;
+use indicatif::{ProgressBar, ProgressStyle};
+
+#[derive(Subcommand)]
+pub enum DataCmd {
+    /// Synthesise physically valid grasps and write the benchmark (HDF5).
+    Synth {
+        /// `procedural` (the embedded set) or a folder of meshes (.obj/.ply/.stl, metres,
+        /// z up), e.g. ../shared/data/ycb/lowpoly.
+        #[arg(long, default_value = "procedural")]
+        objects: String,
+        /// Samples kept per object (diverse approach directions and grasp types).
+        #[arg(long, default_value_t = 4)]
+        grasps_per_object: usize,
+        /// Seed of every random draw (overrides the config's).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// `open` or a hand-model .h5 file.
+        #[arg(long, default_value = "open")]
+        model: String,
+        /// Experiment config ([synth], [data], [sim], [metrics]); default: the paper's.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Where object grid SDFs are cached between runs.
+        #[arg(long, default_value = "data/cache/sdf")]
+        cache: PathBuf,
+        #[arg(long, default_value = "data/synthetic.h5")]
+        out: PathBuf,
+    },
+    /// Summarise a benchmark file.
+    Info {
+        file: PathBuf,
+        /// Also measure GPV, contact and the lift test of the ground-truth grasps and of
+        /// the noisy input targets.
+        #[arg(long)]
+        evaluate: bool,
+        /// `open` or a hand-model .h5 file (must be the one the benchmark was made with).
+        #[arg(long, default_value = "open")]
+        model: String,
+    },
+}
+
+fn summary(b: &datasets::Benchmark, path: &Path) {
+    println!(
+        "{}: {} objects, {} samples, corpus of {} poses; hand `{}`, seed {}, {} fps",
+        path.display(),
+        b.objects.len(),
+        b.samples.len(),
+        b.corpus.len(),
+        b.hand_model,
+        b.seed,
+        b.fps
+    );
+    println!(
+        "{:<24} {:>5} {:>10} {:>8} {:>7}  power/precision",
+        "object", "split", "candidates", "accepted", "samples"
+    );
+    for (i, o) in b.objects.iter().enumerate() {
+        let mine: Vec<_> = b.samples.iter().filter(|s| s.object == i).collect();
+        let power = mine
+            .iter()
+            .filter(|s| s.kind == datasets::GraspType::Power)
+            .count();
+        println!(
+            "{:<24} {:>5} {:>10} {:>8} {:>7}  {}/{}",
+            o.name,
+            o.split.name(),
+            o.candidates,
+            o.accepted,
+            mine.len(),
+            power,
+            mine.len() - power
+        );
+    }
+    let with3 = b.objects.iter().filter(|o| o.accepted >= 3).count();
+    let (c, a): (usize, usize) = b
+        .objects
+        .iter()
+        .fold((0, 0), |(c, a), o| (c + o.candidates, a + o.accepted));
+    println!(
+        "acceptance {a}/{c} = {:.1} %; {with3}/{} objects have >= 3 accepted grasps",
+        100.0 * a as f64 / c.max(1) as f64,
+        b.objects.len()
+    );
+}
+
+pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
+    match cmd {
+        DataCmd::Synth {
+            objects,
+            grasps_per_object,
+            seed,
+            model,
+            config,
+            cache,
+            out,
+        } => {
+            let mut cfg = match &config {
+                Some(p) => tpgp_config::Config::from_file(p)?,
+                None => tpgp_config::Config::default(),
+            };
+            if let Some(s) = seed {
+                cfg.seed = s;
+            }
+            let hand = mano::load_model(&model)
+                .with_context(|| format!("loading hand model `{model}`"))?;
+            let objs = if objects == "procedural" {
+                datasets::objects::procedural(cfg.seed)
+            } else {
+                datasets::objects::from_dir(Path::new(&objects))?
+            };
+            let syn = datasets::Synthesiser::new(&hand, &cfg, Some(&cache))?;
+            let bar = ProgressBar::new(objs.len() as u64);
+            bar.set_style(
+                ProgressStyle::with_template("[{bar:30}] {pos}/{len} objects, {msg} ({eta} left)")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            bar.set_message(objs.first().map(|o| o.name.clone()).unwrap_or_default());
+            let names: Vec<String> = objs.iter().map(|o| o.name.clone()).collect();
+            let (bench, _) = datasets::benchmark::synthesise(
+                &syn,
+                objs,
+                grasps_per_object,
+                &cfg,
+                &hand.name,
+                |i, r| {
+                    bar.inc(1);
+                    bar.set_message(format!(
+                        "{}: {}/{} accepted; next {}",
+                        r.object,
+                        r.accepted.len(),
+                        r.candidates,
+                        names.get(i + 1).map_or("-", |s| s.as_str())
+                    ));
+                },
+            )?;
+            bar.finish_and_clear();
+            if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+            }
+            bench.save(&out)?;
+            summary(&bench, &out);
+        }
+        DataCmd::Info {
+            file,
+            evaluate,
+            model,
+        } => {
+            let b = datasets::Benchmark::load(&file)?;
+            summary(&b, &file);
+            if evaluate {
+                let cfg = tpgp_config::Config::from_toml_str(&b.config, &file)?;
+                let hand = mano::load_model(&model)
+                    .with_context(|| format!("loading hand model `{model}`"))?;
+                let syn = datasets::Synthesiser::new(&hand, &cfg, None)?;
+                let all: Vec<usize> = (0..b.samples.len()).collect();
+                let q = datasets::benchmark::target_quality(&b, &syn, &all)?;
+                let n = q.len().max(1) as f64;
+                let row = |name: &str,
+                           get: fn(
+                    &(datasets::GraspQuality, datasets::GraspQuality),
+                ) -> datasets::GraspQuality| {
+                    let gpv = q.iter().map(|x| get(x).gpv_cm3).sum::<f64>() / n;
+                    let cr = q.iter().filter(|x| get(x).in_contact).count() as f64 / n * 100.0;
+                    let gsr = q
+                        .iter()
+                        .filter(|x| get(x).lift == sim::Outcome::Success)
+                        .count() as f64
+                        / n
+                        * 100.0;
+                    let depth = q.iter().map(|x| get(x).max_depth_mm).sum::<f64>() / n;
+                    println!("{name:<14} {gpv:>9.2} {cr:>6.1} {gsr:>6.1} {depth:>10.2}");
+                };
+                println!(
+                    "{} samples          GPV cm³   CR %  GSR %  depth mm",
+                    q.len()
+                );
+                row("ground truth", |x| x.0);
+                row("noisy target", |x| x.1);
+            }
+        }
+    }
+    Ok(())
+}
