@@ -1,9 +1,11 @@
 //! The TPGP planner: Adam over the timing parameters (a, l) of every pose dimension, with
 //! joint target optimisation (JTO) alternating in the first N iterations (Sec. III-B/C).
 //!
-//! This is the "w/o HPoser" parameterisation: the trajectory interpolates the 51 hand
-//! parameters (translation 3, global orient 3, θp 45) directly. The latent-space variant
-//! plugs in once HPoser lands; everything else is shared.
+//! Two parameterisations of a frame, chosen by [`Planner::prior`]: with HPoser the
+//! planner interpolates (θt, θg, Z) with Z = E(θp) the encoder mean and decodes every
+//! frame's Z into θp (Eq. 5); without it ("w/o HPoser") it interpolates the 51 hand
+//! parameters (θt, θg, θp) directly. JTO refines the target in the same
+//! parameterisation. Inputs and outputs are always 51 hand parameters.
 
 use std::time::Instant;
 
@@ -15,7 +17,7 @@ use sdf::GridSdf;
 use tensors::Adam;
 use tpgp_config::{JtoConfig, PlannerConfig};
 
-/// Hand parameters per frame: translation, global orient, θp.
+/// Hand parameters per pose: translation, global orient, θp.
 pub const DIM: i64 = 51;
 
 /// Errors of the planner.
@@ -47,7 +49,8 @@ pub enum Status {
 pub struct Plan {
     /// `[B, T + 1, 51]`: the trajectory, ending at the refined target.
     pub frames: Tensor,
-    /// `[B, 51]`: the target after JTO (the input target without it).
+    /// `[B, 51]`: the target after JTO (without JTO: the input target, or with HPoser
+    /// its reconstruction D(E(θp))).
     pub target: Tensor,
     /// C_traj per iteration, per sample.
     pub history: Vec<Vec<f64>>,
@@ -63,9 +66,52 @@ pub struct Planner<'a> {
     pub planner: &'a PlannerConfig,
     pub jto: &'a JtoConfig,
     pub attraction: Tensor,
+    /// HPoser: plan in its latent space; `None`: plan on θp ("w/o HPoser").
+    pub prior: Option<&'a hposer::Hposer>,
 }
 
 impl Planner<'_> {
+    /// Values per frame in the planning space: 6 + dz with HPoser, 51 without.
+    pub fn dim(&self) -> i64 {
+        6 + self.prior.map_or(45, |p| p.dim_z)
+    }
+
+    /// Hand parameters `[..., 51]` → planning space `[..., dim]` (Z = encoder mean).
+    pub fn encode(&self, poses: &Tensor) -> Tensor {
+        match self.prior {
+            None => poses.shallow_clone(),
+            Some(p) => {
+                let lead: Vec<i64> = poses.size()[..poses.dim() - 1].to_vec();
+                let theta = poses.narrow(-1, 6, 45).reshape([-1, 45]).to_kind(p.kind());
+                let (mu, _) = p.encode(&theta, false);
+                let z = mu
+                    .to_kind(poses.kind())
+                    .reshape([lead.as_slice(), &[p.dim_z]].concat());
+                Tensor::cat(&[poses.narrow(-1, 0, 6), z], -1)
+            }
+        }
+    }
+
+    /// Planning space `[..., dim]` → hand parameters `[..., 51]` (θp = D(Z)),
+    /// differentiable.
+    pub fn decode(&self, f: &Tensor) -> Tensor {
+        match self.prior {
+            None => f.shallow_clone(),
+            Some(p) => {
+                let lead: Vec<i64> = f.size()[..f.dim() - 1].to_vec();
+                let z = f
+                    .narrow(-1, 6, p.dim_z)
+                    .reshape([-1, p.dim_z])
+                    .to_kind(p.kind());
+                let theta = p
+                    .decode(&z, false)
+                    .to_kind(f.kind())
+                    .reshape([lead.as_slice(), &[45]].concat());
+                Tensor::cat(&[f.narrow(-1, 0, 6), theta], -1)
+            }
+        }
+    }
+
     /// The hand layer on poses `[..., 51]` (translation, global orient, θp).
     pub fn hand(&self, f: &Tensor) -> Result<mano::HandOutput, PlanError> {
         Ok(self.layer.forward(&HandParams {
@@ -76,9 +122,9 @@ impl Planner<'_> {
         })?)
     }
 
-    /// Signed distances of all vertices of `[B, F, 51]` poses → `[B, F, V]`, and joints.
+    /// Signed distances of all vertices of `[B, F, dim]` frames → `[B, F, V]`, and joints.
     fn distances(&self, field: &GridSdf, f: &Tensor) -> Result<(Tensor, Tensor), PlanError> {
-        let out = self.hand(f)?;
+        let out = self.hand(&self.decode(f))?;
         let (b, fr) = (f.size()[0], f.size()[1]);
         let d = field
             .lookup(&out.vertices.reshape([b, -1, 3]))?
@@ -86,7 +132,8 @@ impl Planner<'_> {
         Ok((d, out.joints))
     }
 
-    /// C_traj of the trajectory given by (a, l) — also what the tests and benchmarks use.
+    /// C_traj of the trajectory given by (a, l), with `start`, `target`, `a`, `l` in the
+    /// planning space (`[B, dim]`) — also what the tests and benchmarks use.
     pub fn trajectory_cost(
         &self,
         field: &GridSdf,
@@ -149,10 +196,15 @@ impl Planner<'_> {
         let clock = Instant::now();
         let b = s[0];
         let kind = self.layer.kind();
-        let start = start.to_kind(kind).detach();
-        let original = target.to_kind(kind).detach();
+        let dim = self.dim();
+        let (start, original) = tch::no_grad(|| {
+            (
+                self.encode(&start.to_kind(kind)).detach(),
+                self.encode(&target.to_kind(kind)).detach(),
+            )
+        });
         let init = self.planner.init_logit;
-        let mut al = Tensor::full([b, 2 * DIM], init, (kind, start.device()));
+        let mut al = Tensor::full([b, 2 * dim], init, (kind, start.device()));
         let mut refined = original.shallow_clone();
         let mut opt_al = Adam::new(&al, self.planner.lr);
         let mut opt_t = Adam::new(&refined, self.planner.lr);
@@ -167,7 +219,7 @@ impl Planner<'_> {
             let mask = Tensor::from_slice(&active).to_device(start.device());
             // Trajectory step: the target frame is held fixed (F(1) = 1).
             let p = al.detach().set_requires_grad(true);
-            let (a, l) = (p.narrow(1, 0, DIM), p.narrow(1, DIM, DIM));
+            let (a, l) = (p.narrow(1, 0, dim), p.narrow(1, dim, dim));
             let c = self.trajectory_cost(field, &start, &refined.detach(), &a, &l)?;
             c.sum(kind).backward();
             let grad = p.grad();
@@ -220,18 +272,20 @@ impl Planner<'_> {
             }
         }
         let x = mapping::times(self.planner.frames, kind, start.device());
-        let frames = mapping::trajectory(
-            &start,
-            &refined,
-            &al.narrow(1, 0, DIM),
-            &al.narrow(1, DIM, DIM),
-            &x,
-            self.planner.sigma,
-        )
-        .detach();
+        let (frames, target) = tch::no_grad(|| {
+            let f = mapping::trajectory(
+                &start,
+                &refined,
+                &al.narrow(1, 0, dim),
+                &al.narrow(1, dim, dim),
+                &x,
+                self.planner.sigma,
+            );
+            (self.decode(&f), self.decode(&refined))
+        });
         Ok(Plan {
-            frames,
-            target: refined.detach(),
+            frames: frames.detach(),
+            target: target.detach(),
             history,
             status,
             seconds: clock.elapsed().as_secs_f64(),

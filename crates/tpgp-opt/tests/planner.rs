@@ -73,6 +73,7 @@ fn planner<'a>(c: &'a Case, cfg: &'a Config) -> Planner<'a> {
         planner: &cfg.planner,
         jto: &cfg.jto,
         attraction: attraction(),
+        prior: None,
     }
 }
 
@@ -217,4 +218,141 @@ fn jto_reduces_the_targets_penetration_and_nan_samples_fail_alone() {
     let after = depth(&plan.target.get(0));
     println!("JTO: summed penetration {before:.4} → {after:.4} m");
     assert!(after < 0.5 * before, "{before} → {after}");
+}
+
+/// An HPoser network (untrained, seeded): enough to test the latent parameterisation's
+/// mechanics; the trained prior's effect is measured on the benchmark.
+fn prior(kind: Kind) -> hposer::Hposer {
+    tch::manual_seed(11);
+    let mut p = hposer::Hposer::new(5, 64, 0.1, Device::Cpu);
+    if kind == Kind::Double {
+        p.vs.double();
+    }
+    p
+}
+
+fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
+    f64::try_from((a - b).abs().max()).unwrap()
+}
+
+#[test]
+fn with_hposer_the_plan_is_latent_batch_invariant_and_ends_on_the_decoded_target() {
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.jto.enabled = false;
+    cfg.planner.max_iters = 25;
+    let hp = prior(Kind::Float);
+    let mut pl = planner(&c, &cfg);
+    pl.prior = Some(&hp);
+    assert_eq!(pl.dim(), 11);
+    let (s, t) = (row(&c.start), row(&c.target));
+    let one = pl
+        .plan(
+            &GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap(),
+            &s,
+            &t,
+        )
+        .unwrap();
+    assert_eq!(one.frames.size(), [1, cfg.planner.frames as i64 + 1, 51]);
+    // Without JTO the end is the target's reconstruction D(E(θp)), the wrist exactly
+    // the target's; the start is the start's reconstruction.
+    let rec = tch::no_grad(|| pl.decode(&pl.encode(&t)));
+    let last = one.frames.get(0).get(cfg.planner.frames as i64);
+    // (Float: F(1) = 1 up to rounding, and the decoder amplifies it a little.)
+    let d_end = max_diff(&last, &rec.get(0));
+    assert!(d_end < 1e-4, "end differs from D(E(target)) by {d_end}");
+    assert!(max_diff(&last.narrow(0, 0, 6), &t.get(0).narrow(0, 0, 6)) < 1e-6);
+    let rs = tch::no_grad(|| pl.decode(&pl.encode(&s)));
+    assert!(max_diff(&one.frames.get(0).get(0), &rs.get(0)) < 1e-4);
+    // Every frame's finger pose is a decoder output: re-decoding the interpolated code
+    // of a middle frame is what the plan holds (E∘D is not the identity, so compare
+    // through the decoder's image: D(E(D(z))) ≈ D(z) is not assumed; instead check
+    // that θp changes smoothly and stays finite).
+    assert!(bool::try_from(one.frames.isfinite().all()).unwrap());
+    // Alone and in a batch of 4 (slot 2), identical.
+    let b = 4;
+    let keep = Tensor::from_slice(&[1f32, 1., 0., 1.]).view([b, 1]);
+    let dy = (Tensor::arange(b, (Kind::Float, Device::Cpu)).view([b, 1]) * 0.004 - 0.01) * &keep;
+    let zeros = Tensor::zeros([b, 1], (Kind::Float, Device::Cpu));
+    let off = Tensor::cat(&[&zeros, &dy, &zeros.repeat([1, 49])], 1);
+    let grids: Vec<&GridData> = (0..b).map(|_| &c.grid).collect();
+    let many = pl
+        .plan(
+            &GridSdf::new(&grids, Device::Cpu, Kind::Float).unwrap(),
+            &(s.repeat([b, 1]) + &off),
+            &(t.repeat([b, 1]) + &off),
+        )
+        .unwrap();
+    assert!(max_diff(&many.frames.get(2), &one.frames.get(0)) < 1e-4);
+    let (hm, ho) = (&many.history[2], &one.history[0]);
+    assert_eq!(hm.len(), ho.len());
+    assert!(
+        hm.iter()
+            .zip(ho)
+            .all(|(x, y)| (x - y).abs() <= 1e-5 * y.abs().max(1e-3))
+    );
+}
+
+#[test]
+fn latent_trajectory_cost_has_the_finite_difference_gradient() {
+    // (a, l) → (θt, θg, Z) per frame → decoder → hand layer → grid SDF → C_traj, in f64.
+    let c = case();
+    let cfg = Config::default();
+    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    let hp = prior(Kind::Double);
+    let pl = Planner {
+        layer: &layer,
+        planner: &cfg.planner,
+        jto: &cfg.jto,
+        attraction: attraction(),
+        prior: Some(&hp),
+    };
+    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
+    // Both ends 3 cm lower than in `case`: the palm passes through the ball, so the
+    // penetration term has a gradient.
+    let row64 = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v[2] -= 0.03;
+        Tensor::from_slice(&v).view([1, 51])
+    };
+    // A half-closed fist at the target, so the latent codes of the ends differ too.
+    let mut target = c.target.clone();
+    for (x, f) in target[6..].iter_mut().zip(mano::pose::fist(open_hand())) {
+        *x = 0.5 * f;
+    }
+    let (s, t) = (pl.encode(&row64(&c.start)), pl.encode(&row64(&target)));
+    tch::manual_seed(5);
+    let a = Tensor::randn([1, 11], (Kind::Double, Device::Cpu)) * 0.5 - 1.0;
+    let l = Tensor::randn([1, 11], (Kind::Double, Device::Cpu)) * 0.5 - 1.0;
+    let ag = a.detach().set_requires_grad(true);
+    pl.trajectory_cost(&field, &s, &t, &ag, &l)
+        .unwrap()
+        .sum(Kind::Double)
+        .backward();
+    let g: Vec<f64> = Vec::try_from(ag.grad().flatten(0, -1)).unwrap();
+    let base: Vec<f64> = Vec::try_from(a.flatten(0, -1)).unwrap();
+    let cost = |v: &[f64]| {
+        let a = Tensor::from_slice(v).view([1, 11]);
+        f64::try_from(
+            pl.trajectory_cost(&field, &s, &t, &a, &l)
+                .unwrap()
+                .sum(Kind::Double),
+        )
+        .unwrap()
+    };
+    let mut checked = 0;
+    for k in 0..11 {
+        let eps = 1e-6;
+        let (mut up, mut dn) = (base.clone(), base.clone());
+        up[k] += eps;
+        dn[k] -= eps;
+        let fd = (cost(&up) - cost(&dn)) / (2.0 * eps);
+        assert!(
+            (fd - g[k]).abs() <= 1e-5 * (1.0 + fd.abs()),
+            "dim {k}: fd {fd} vs {}",
+            g[k]
+        );
+        checked += usize::from(fd.abs() > 1e-9);
+    }
+    assert!(checked >= 3, "too few dimensions with a gradient to check");
 }

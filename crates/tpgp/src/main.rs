@@ -8,6 +8,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 
 mod data_cmd;
+mod eval_cmd;
 mod hand;
 mod mesh_cmd;
 mod sim_cmd;
@@ -41,6 +42,10 @@ enum Cmd {
     /// Physics evaluation: the lift test (GSR) and simulation displacement (SD).
     #[command(subcommand)]
     Sim(sim_cmd::SimCmd),
+    /// Run methods on a benchmark (resumable) and write the paper's tables.
+    Eval(eval_cmd::EvalArgs),
+    /// Re-render the tables of a run from its stored records.
+    Tables(eval_cmd::TablesArgs),
     /// Train the HPoser pose prior (checkpoints every epoch; resumes from --out).
     TrainHposer(train_cmd::TrainArgs),
 }
@@ -95,6 +100,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Cmd::Mesh(cmd) => mesh_cmd::run(cmd)?,
         Cmd::Sim(cmd) => sim_cmd::run(cmd)?,
         Cmd::Data(cmd) => data_cmd::run(cmd)?,
+        Cmd::Eval(a) => eval_cmd::eval(a)?,
+        Cmd::Tables(a) => eval_cmd::tables(a)?,
         Cmd::TrainHposer(a) => train_cmd::run(a)?,
     }
     Ok(())

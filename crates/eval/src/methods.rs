@@ -1,0 +1,108 @@
+//! The methods a run can compare, by name.
+
+/// A planning method. TPGP's variants are the paper's ablations (Table III).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Method {
+    /// Linear interpolation of (θt, θg, θp) from start to target ("Baseline").
+    Linear,
+    /// TPGP with or without HPoser and JTO.
+    Tpgp { hposer: bool, jto: bool },
+}
+
+impl Method {
+    /// Every method this build has, in table order.
+    pub const ALL: [Method; 5] = [
+        Method::Tpgp {
+            hposer: true,
+            jto: true,
+        },
+        Method::Tpgp {
+            hposer: true,
+            jto: false,
+        },
+        Method::Tpgp {
+            hposer: false,
+            jto: true,
+        },
+        Method::Tpgp {
+            hposer: false,
+            jto: false,
+        },
+        Method::Linear,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Linear => "linear",
+            Method::Tpgp {
+                hposer: true,
+                jto: true,
+            } => "tpgp",
+            Method::Tpgp {
+                hposer: true,
+                jto: false,
+            } => "tpgp-nojto",
+            Method::Tpgp {
+                hposer: false,
+                jto: true,
+            } => "tpgp-nohposer",
+            Method::Tpgp {
+                hposer: false,
+                jto: false,
+            } => "tpgp-nojto-nohposer",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.name() == s)
+    }
+
+    /// A comma-separated list, e.g. `tpgp,linear`; errors list the known names.
+    pub fn parse_list(s: &str) -> Result<Vec<Self>, String> {
+        let mut out = Vec::new();
+        for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let m = Self::parse(part).ok_or_else(|| {
+                let known: Vec<&str> = Self::ALL.iter().map(|m| m.name()).collect();
+                format!(
+                    "unknown method `{part}`; known: {} (chomp, cem and the learned baselines are not implemented yet)",
+                    known.join(", ")
+                )
+            })?;
+            if !out.contains(&m) {
+                out.push(m);
+            }
+        }
+        if out.is_empty() {
+            return Err("no methods given".into());
+        }
+        Ok(out)
+    }
+
+    pub fn uses_hposer(self) -> bool {
+        matches!(self, Method::Tpgp { hposer: true, .. })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip_and_unknown_names_are_listed() {
+        for m in Method::ALL {
+            assert_eq!(Method::parse(m.name()), Some(m));
+        }
+        assert_eq!(
+            Method::parse_list("tpgp, linear,tpgp").unwrap(),
+            vec![
+                Method::Tpgp {
+                    hposer: true,
+                    jto: true
+                },
+                Method::Linear
+            ]
+        );
+        let e = Method::parse_list("tpgp,chomp").unwrap_err();
+        assert!(e.contains("chomp") && e.contains("tpgp-nojto"), "{e}");
+    }
+}

@@ -1,0 +1,271 @@
+//! The per-object, per-method loop: plan a batch, judge each trajectory, append.
+
+use std::path::Path;
+
+use datasets::Benchmark;
+use mano::{Finger, HandLayer, HandModel, HandParams};
+use rayon::prelude::*;
+use tch::{Device, Kind, Tensor};
+use tpgp_config::Config;
+use tpgp_opt::{Planner, Status};
+
+use crate::records::{Record, Store};
+use crate::{EvalError, Method};
+
+/// What to run.
+pub struct RunSpec<'a> {
+    pub bench: &'a Benchmark,
+    pub model: &'a HandModel,
+    pub cfg: &'a Config,
+    pub methods: Vec<Method>,
+    /// Sample indices to evaluate (split and limit already applied).
+    pub samples: Vec<usize>,
+    /// The trained HPoser, required when a method uses it.
+    pub prior: Option<&'a hposer::Hposer>,
+    /// Grid-SDF cache folder.
+    pub cache: Option<&'a Path>,
+    /// The run's folder (holds `records.jsonl`).
+    pub out: &'a Path,
+    pub device: Device,
+}
+
+/// Everything judged on one planned trajectory, from plain data (no tensors), so that
+/// trajectories are judged in parallel.
+struct Judged {
+    vertices: Vec<Vec<[f64; 3]>>,
+    keypoints: Vec<Vec<[f64; 3]>>,
+    frames: Vec<sim::HandFrame>,
+    squeezed: sim::HandFrame,
+}
+
+fn status_name(s: &Status) -> String {
+    match s {
+        Status::Converged => "converged".into(),
+        Status::MaxIterations => "max-iterations".into(),
+        Status::Failed(why) => format!("failed: {why}"),
+    }
+}
+
+fn posed(layer: &HandLayer, poses: &Tensor) -> Result<mano::HandOutput, EvalError> {
+    Ok(layer.forward(&HandParams {
+        transl: &poses.narrow(-1, 0, 3),
+        global_orient: &poses.narrow(-1, 3, 3),
+        hand_pose: &poses.narrow(-1, 6, 45),
+        betas: None,
+    })?)
+}
+
+fn points(t: &Tensor, per: usize) -> Result<Vec<Vec<[f64; 3]>>, EvalError> {
+    let v: Vec<f64> = Vec::try_from(t.to_kind(Kind::Double).flatten(0, -1))?;
+    Ok(v.chunks(per * 3)
+        .map(|c| c.chunks(3).map(|x| [x[0], x[1], x[2]]).collect())
+        .collect())
+}
+
+/// Runs every pending (method, sample) of `spec`, calling `progress` after each record;
+/// returns the store with old and new records.
+pub fn run(
+    spec: &RunSpec<'_>,
+    mut progress: impl FnMut(&Record, usize, usize),
+) -> Result<Store, EvalError> {
+    let cfg = spec.cfg;
+    let b = spec.bench;
+    if spec.methods.iter().any(|m| m.uses_hposer()) && spec.prior.is_none() {
+        return Err(EvalError::Input(
+            "a method uses HPoser but no checkpoint was given".into(),
+        ));
+    }
+    if let Some(&bad) = spec.samples.iter().find(|&&i| i >= b.samples.len()) {
+        return Err(EvalError::Input(format!(
+            "sample {bad} does not exist (the benchmark has {})",
+            b.samples.len()
+        )));
+    }
+    let mut store = Store::open(spec.out)?;
+    let done = store.done();
+    let total = spec.methods.len() * spec.samples.len();
+    let mut finished = spec
+        .methods
+        .iter()
+        .flat_map(|m| spec.samples.iter().map(move |&s| (m.name().to_owned(), s)))
+        .filter(|k| done.contains(k))
+        .count();
+    let layer = HandLayer::new(spec.model, spec.device, Kind::Float, true)?;
+    let exact_layer = HandLayer::new(spec.model, Device::Cpu, Kind::Double, true)?;
+    let attraction: Vec<i64> = spec
+        .model
+        .fingertip_vertices(&[Finger::Thumb, Finger::Index, Finger::Middle])
+        .into_iter()
+        .map(i64::from)
+        .collect();
+    let attraction = Tensor::from_slice(&attraction).to_device(spec.device);
+    let rig = sim::HandRig::new(spec.model);
+    let nv = spec.model.num_vertices();
+    for (oi, obj) in b.objects.iter().enumerate() {
+        let mine: Vec<usize> = spec
+            .samples
+            .iter()
+            .copied()
+            .filter(|&i| b.samples[i].object == oi)
+            .collect();
+        let pending = |m: Method| -> Vec<usize> {
+            mine.iter()
+                .copied()
+                .filter(|&i| !done.contains(&(m.name().to_owned(), i)))
+                .collect()
+        };
+        if spec.methods.iter().all(|&m| pending(m).is_empty()) {
+            continue;
+        }
+        let s = &cfg.synth;
+        let grid = match spec.cache {
+            Some(dir) => {
+                sdf::grid::cached(&obj.mesh, &obj.name, s.grid_cell, s.grid_margin, None, dir)?.0
+            }
+            None => {
+                let e = sdf::ExactSdf::new(&obj.mesh, &obj.name)?;
+                sdf::grid::GridData::sample(&e, s.grid_cell, s.grid_margin, None)?
+            }
+        };
+        let exact = sdf::ExactSdf::new(&obj.mesh, &obj.name)?;
+        let voxels = metrics::VoxelisedObject::new(&obj.mesh, cfg.metrics.voxel_size)?;
+        let shape = sim::ObjectShape::new(&obj.mesh, &obj.name)?;
+        for &m in &spec.methods {
+            let todo = pending(m);
+            if todo.is_empty() {
+                continue;
+            }
+            let n = todo.len() as i64;
+            let rows = |get: fn(&datasets::Sample) -> &[f64; 51]| {
+                let v: Vec<f64> = todo.iter().flat_map(|&i| *get(&b.samples[i])).collect();
+                Tensor::from_slice(&v)
+                    .view([n, 51])
+                    .to_kind(Kind::Float)
+                    .to_device(spec.device)
+            };
+            let (start, target) = (rows(|x| &x.start), rows(|x| &x.target));
+            let mut jto = cfg.jto.clone();
+            let mut prior = None;
+            if let Method::Tpgp { hposer, jto: j } = m {
+                jto.enabled = j;
+                prior = if hposer { spec.prior } else { None };
+            }
+            let planner = Planner {
+                layer: &layer,
+                planner: &cfg.planner,
+                jto: &jto,
+                attraction: attraction.shallow_clone(),
+                prior,
+            };
+            let (frames, seconds, status) = match m {
+                Method::Linear => {
+                    let clock = std::time::Instant::now();
+                    let f = planner.linear(&start, &target);
+                    let t = clock.elapsed().as_secs_f64() / n as f64;
+                    (f, t, vec!["-".to_owned(); todo.len()])
+                }
+                Method::Tpgp { .. } => {
+                    let grids: Vec<&sdf::grid::GridData> = (0..n).map(|_| &grid).collect();
+                    let field = sdf::GridSdf::new(&grids, spec.device, Kind::Float)?;
+                    let plan = planner.plan(&field, &start, &target)?;
+                    (
+                        plan.frames,
+                        plan.seconds / n as f64,
+                        plan.status.iter().map(status_name).collect(),
+                    )
+                }
+            };
+            let frames = frames.to_device(Device::Cpu).to_kind(Kind::Double);
+            if !bool::try_from(frames.isfinite().all())? {
+                return Err(EvalError::Input(format!(
+                    "method {} produced a non-finite trajectory on object {}",
+                    m.name(),
+                    obj.name
+                )));
+            }
+            // Judge in f64 on the CPU: vertices, keypoints and link frames of every pose.
+            let fr = frames.size()[1];
+            let out = posed(&exact_layer, &frames)?;
+            let last = frames.select(1, fr - 1);
+            let tight = Tensor::cat(
+                &[
+                    last.narrow(1, 0, 6),
+                    last.narrow(1, 6, 45) * (1.0 + cfg.sim.squeeze),
+                ],
+                1,
+            );
+            let out_sq = posed(&exact_layer, &tight)?;
+            let verts = points(&out.vertices, nv * fr as usize)?;
+            let keys = points(&out.keypoints, 21 * fr as usize)?;
+            let rot: Vec<f64> = Vec::try_from(out.joint_rotations.flatten(0, -1))?;
+            let tr: Vec<f64> = Vec::try_from(out.joint_translations.flatten(0, -1))?;
+            let links = sim::hand_frames(&rot, &tr)?;
+            let rot: Vec<f64> = Vec::try_from(out_sq.joint_rotations.flatten(0, -1))?;
+            let tr: Vec<f64> = Vec::try_from(out_sq.joint_translations.flatten(0, -1))?;
+            let squeezed = sim::hand_frames(&rot, &tr)?;
+            let per = fr as usize;
+            let judged: Vec<Judged> = (0..todo.len())
+                .map(|k| Judged {
+                    vertices: verts[k].chunks(nv).map(<[_]>::to_vec).collect(),
+                    keypoints: keys[k].chunks(21).map(<[_]>::to_vec).collect(),
+                    frames: links[k * per..(k + 1) * per].to_vec(),
+                    squeezed: squeezed[k],
+                })
+                .collect();
+            let model = spec.model;
+            let records: Vec<Result<Record, EvalError>> = judged
+                .par_iter()
+                .zip(&todo)
+                .zip(&status)
+                .map(|((j, &i), st)| {
+                    let meshes: Vec<mesh::TriMesh> = j
+                        .vertices
+                        .iter()
+                        .map(|v| metrics::closed_hand(model, v))
+                        .collect();
+                    let pv = metrics::penetration_volumes(&meshes, &voxels)?;
+                    let se = metrics::smooth_error(&j.keypoints, cfg.metrics.fps)?;
+                    let lastv = &j.vertices[j.vertices.len() - 1];
+                    let c = metrics::contact(lastv, &exact, cfg.metrics.contact_tolerance);
+                    let sd = sim::simulation_displacement(
+                        &sim::hand_link_hulls(model, lastv),
+                        &shape,
+                        &cfg.sim,
+                    )?;
+                    let lift = sim::lift_test(
+                        &rig,
+                        &j.frames,
+                        &j.squeezed,
+                        &shape,
+                        cfg.data.fps,
+                        &cfg.sim,
+                        false,
+                    )?;
+                    Ok(Record {
+                        method: m.name().to_owned(),
+                        sample: i,
+                        object: obj.name.clone(),
+                        success: lift.success,
+                        outcome: format!("{:?}", lift.outcome),
+                        tpv_cm3: pv.tpv_cm3,
+                        gpv_cm3: pv.gpv_cm3,
+                        se_cm_s3: se,
+                        in_contact: c.in_contact,
+                        max_depth_mm: c.max_depth_cm * 10.0,
+                        sd_cm: sd.sd_cm,
+                        seconds,
+                        batch: todo.len(),
+                        status: st.clone(),
+                    })
+                })
+                .collect();
+            let records: Vec<Record> = records.into_iter().collect::<Result<_, _>>()?;
+            store.append(&records)?;
+            for r in &records {
+                finished += 1;
+                progress(r, finished, total);
+            }
+        }
+    }
+    Ok(store)
+}

@@ -1,0 +1,151 @@
+//! The runner end to end on a small synthesised benchmark: records for every (method,
+//! sample), a resumed run redoes nothing, a run killed mid-way (a record cut short)
+//! finishes with the same records as an uninterrupted one, and the tables list what we
+//! lack instead of dropping it.
+
+use datasets::{Synthesiser, benchmark};
+use eval::{Method, RunSpec, Store};
+use tch::Device;
+
+fn bench(cfg: &tpgp_config::Config) -> datasets::Benchmark {
+    let model = mano::open_hand();
+    let syn = Synthesiser::new(model, cfg, None).unwrap();
+    let objs: Vec<_> = datasets::objects::procedural(0)
+        .into_iter()
+        .filter(|o| o.name == "ball")
+        .collect();
+    benchmark::synthesise(&syn, objs, 3, cfg, &model.name, |_, _| {})
+        .unwrap()
+        .0
+}
+
+#[test]
+fn runs_resume_without_redoing_or_losing_work() {
+    let mut cfg = tpgp_config::Config::default();
+    cfg.synth.candidates_per_object = 12;
+    cfg.planner.max_iters = 15;
+    cfg.jto.iters = 5;
+    let b = bench(&cfg);
+    assert!(
+        b.samples.len() >= 2,
+        "the ball should give at least two grasps"
+    );
+    let samples: Vec<usize> = (0..b.samples.len()).collect();
+    let methods = vec![
+        Method::Linear,
+        Method::Tpgp {
+            hposer: false,
+            jto: true,
+        },
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    fn spec<'a>(
+        b: &'a datasets::Benchmark,
+        cfg: &'a tpgp_config::Config,
+        methods: &[Method],
+        samples: &[usize],
+        out: &'a std::path::Path,
+    ) -> RunSpec<'a> {
+        RunSpec {
+            bench: b,
+            model: mano::open_hand(),
+            cfg,
+            methods: methods.to_vec(),
+            samples: samples.to_vec(),
+            prior: None,
+            cache: None,
+            out,
+            device: Device::Cpu,
+        }
+    }
+    let spec = |out| spec(&b, &cfg, &methods, &samples, out);
+    let full = dir.path().join("full");
+    let mut seen = 0;
+    let store = eval::run(&spec(&full), |_, done, total| {
+        seen += 1;
+        assert!(done <= total);
+    })
+    .unwrap();
+    let n = methods.len() * samples.len();
+    assert_eq!(seen, n);
+    assert_eq!(store.records.len(), n);
+    for r in &store.records {
+        assert!(r.tpv_cm3.is_finite() && r.gpv_cm3 >= 0.0 && r.se_cm_s3 >= 0.0);
+        assert!(r.seconds >= 0.0 && r.batch == samples.len());
+    }
+    // The linear baseline ends exactly on the noisy target: its GPV is the target's.
+    // JTO lowers the penetration of the same targets on average.
+    let mean = |m: &str| {
+        let v: Vec<f64> = store
+            .records
+            .iter()
+            .filter(|r| r.method == m)
+            .map(|r| r.gpv_cm3)
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    assert!(
+        mean("tpgp-nohposer") <= mean("linear"),
+        "JTO made the targets worse"
+    );
+
+    // Re-running redoes nothing.
+    let again = eval::run(&spec(&full), |_, _, _| panic!("nothing should be redone")).unwrap();
+    assert_eq!(again.records, store.records);
+
+    // A run killed mid-way: keep the first record whole and half of the second.
+    let cut = dir.path().join("cut");
+    std::fs::create_dir(&cut).unwrap();
+    let text = std::fs::read_to_string(full.join(Store::FILE)).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let partial = format!("{}\n{}", lines[0], &lines[1][..lines[1].len() / 2]);
+    std::fs::write(cut.join(Store::FILE), partial).unwrap();
+    let mut redone = 0;
+    let resumed = eval::run(&spec(&cut), |_, _, _| redone += 1).unwrap();
+    assert_eq!(redone, n - 1, "only the first record survived the kill");
+    assert_eq!(resumed.records.len(), n);
+    // Same records as the uninterrupted run (the resumed batch is smaller, so compare
+    // to float tolerance).
+    for r in &resumed.records {
+        let o = store
+            .records
+            .iter()
+            .find(|o| o.method == r.method && o.sample == r.sample)
+            .unwrap();
+        assert_eq!(
+            (r.success, &r.outcome, r.in_contact),
+            (o.success, &o.outcome, o.in_contact)
+        );
+        assert!((r.tpv_cm3 - o.tpv_cm3).abs() < 1e-3 && (r.gpv_cm3 - o.gpv_cm3).abs() < 1e-3);
+        assert!((r.se_cm_s3 - o.se_cm_s3).abs() <= 1e-3 * o.se_cm_s3.max(1.0));
+    }
+    let reopened = Store::open(&cut).unwrap();
+    assert_eq!(reopened.records.len(), n);
+
+    // Tables: our rows with counts, the paper's rows labelled, the missing methods named.
+    let t = eval::tables::render(&store.records, &["tpgp-nohposer", "linear"], "test run");
+    for needle in [
+        "| linear | ",
+        "not implemented yet",
+        "CHOMP",
+        "GraspTTA",
+        "The paper's Table I",
+        "71.25",
+    ] {
+        assert!(
+            t.markdown.contains(needle),
+            "missing {needle:?}:\n{}",
+            t.markdown
+        );
+    }
+    assert_eq!(t.csv.lines().count(), 3);
+
+    // A method that needs HPoser without a checkpoint is refused up front.
+    let mut s = spec(&cut);
+    s.methods = vec![Method::Tpgp {
+        hposer: true,
+        jto: true,
+    }];
+    let e = eval::run(&s, |_, _, _| {}).err().unwrap().to_string();
+    assert!(e.contains("HPoser"), "{e}");
+}

@@ -1,0 +1,204 @@
+//! `tpgp eval` and `tpgp tables`: run methods on a benchmark (resumable) and render the
+//! paper's tables from the stored records.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+
+#[derive(Args)]
+pub struct EvalArgs {
+    /// The benchmark file (`tpgp data synth` makes the synthetic one).
+    #[arg(long, default_value = "data/synthetic.h5")]
+    benchmark: PathBuf,
+    /// Comma-separated methods: tpgp, tpgp-nojto, tpgp-nohposer, tpgp-nojto-nohposer, linear.
+    #[arg(long, default_value = "tpgp,linear")]
+    methods: String,
+    /// Which samples: `test`, `val`, `train` or `all`.
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// Only the first N samples of the split.
+    #[arg(long)]
+    limit: Option<usize>,
+    /// HPoser checkpoint folder (for the methods that use it).
+    #[arg(long, default_value = "data/hposer/dz5")]
+    hposer: PathBuf,
+    /// `open` or a hand-model .h5 file (the one the benchmark was made with).
+    #[arg(long, default_value = "open")]
+    model: String,
+    /// Experiment config; default: the one stored in the benchmark file.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// `cpu`, `cuda` or `cuda:N` (default: the config's).
+    #[arg(long)]
+    device: Option<String>,
+    /// Grid-SDF cache folder.
+    #[arg(long, default_value = "data/cache/sdf")]
+    cache: PathBuf,
+    /// The run's folder: records.jsonl (resumed when present), tables.md, tables.csv.
+    #[arg(long, default_value = "results/synthetic")]
+    out: PathBuf,
+}
+
+#[derive(Args)]
+pub struct TablesArgs {
+    /// A run's folder (holds records.jsonl).
+    #[arg(long, default_value = "results/synthetic")]
+    results: PathBuf,
+}
+
+fn write(p: &Path, text: &str) -> anyhow::Result<()> {
+    std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))
+}
+
+fn provenance(out: &Path) -> String {
+    std::fs::read_to_string(out.join("provenance.txt"))
+        .unwrap_or_else(|_| "records in this folder".into())
+        .trim()
+        .to_owned()
+}
+
+fn render(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
+    let mut methods: Vec<&str> = Vec::new();
+    for m in eval::Method::ALL {
+        if records.iter().any(|r| r.method == m.name()) {
+            methods.push(m.name());
+        }
+    }
+    let t = eval::tables::render(records, &methods, &provenance(out));
+    write(&out.join("tables.md"), &t.markdown)?;
+    write(&out.join("tables.csv"), &t.csv)?;
+    println!("{}", t.markdown);
+    println!(
+        "tables: {}/tables.md and tables.csv; records: {}/{}",
+        out.display(),
+        out.display(),
+        eval::Store::FILE
+    );
+    Ok(())
+}
+
+pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
+    let methods = eval::Method::parse_list(&a.methods).map_err(anyhow::Error::msg)?;
+    let bench = datasets::Benchmark::load(&a.benchmark)?;
+    let mut cfg = match &a.config {
+        Some(p) => tpgp_config::Config::from_file(p)?,
+        None => tpgp_config::Config::from_toml_str(&bench.config, &a.benchmark)?,
+    };
+    if let Some(d) = &a.device {
+        cfg.device = d.clone();
+        cfg.validate()
+            .map_err(|(k, m)| anyhow::anyhow!("`{k}` {m}"))?;
+    }
+    let device = tensors::parse_device(&cfg.device)?;
+    let model =
+        mano::load_model(&a.model).with_context(|| format!("loading hand model `{}`", a.model))?;
+    if model.name != bench.hand_model {
+        bail!(
+            "{} was made with hand `{}`, not `{}` (pass it with --model)",
+            a.benchmark.display(),
+            bench.hand_model,
+            model.name
+        );
+    }
+    let samples: Vec<usize> = match a.split.as_str() {
+        "all" => (0..bench.samples.len()).collect(),
+        s => {
+            let split = datasets::Split::parse(s)
+                .ok_or_else(|| anyhow::anyhow!("--split {s:?}: use test, val, train or all"))?;
+            bench.samples_in(split)
+        }
+    };
+    let samples: Vec<usize> = samples
+        .into_iter()
+        .take(a.limit.unwrap_or(usize::MAX))
+        .collect();
+    if samples.is_empty() {
+        bail!(
+            "{}: no samples in split `{}`",
+            a.benchmark.display(),
+            a.split
+        );
+    }
+    let prior = if methods.iter().any(|m| m.uses_hposer()) {
+        let (p, side) = hposer::train::load(&a.hposer, device).with_context(|| {
+            format!(
+                "loading HPoser from {} (train it with `cargo xtask train-hposer --corpus {}`)",
+                a.hposer.display(),
+                a.benchmark.display()
+            )
+        })?;
+        eprintln!(
+            "HPoser: dz {} from {} ({})",
+            side.dim_z,
+            a.hposer.display(),
+            side.data
+        );
+        Some(p)
+    } else {
+        None
+    };
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    write(
+        &a.out.join("provenance.txt"),
+        &format!(
+            "hand `{}`; benchmark {} ({} samples, split {}); lift test and SD in rapier3d; planning on {} with {} threads",
+            model.name,
+            a.benchmark.display(),
+            samples.len(),
+            a.split,
+            cfg.device,
+            tch::get_num_threads()
+        ),
+    )?;
+    let spec = eval::RunSpec {
+        bench: &bench,
+        model: &model,
+        cfg: &cfg,
+        methods,
+        samples,
+        prior: prior.as_ref(),
+        cache: Some(&a.cache),
+        out: &a.out,
+        device,
+    };
+    let bar = ProgressBar::new((spec.methods.len() * spec.samples.len()) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("[{bar:30}] {pos}/{len} (method, sample) {msg} ({eta} left)")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut wins = std::collections::BTreeMap::<String, (usize, usize)>::new();
+    let store = eval::run(&spec, |r, done, _| {
+        let e = wins.entry(r.method.clone()).or_default();
+        e.0 += usize::from(r.success);
+        e.1 += 1;
+        bar.set_position(done as u64);
+        let line: Vec<String> = wins
+            .iter()
+            .map(|(m, (s, n))| format!("{m} GSR {:.0}%", 100.0 * *s as f64 / *n as f64))
+            .collect();
+        bar.set_message(line.join(", "));
+    })?;
+    bar.finish_and_clear();
+    let mine: Vec<eval::Record> = store
+        .records
+        .iter()
+        .filter(|r| spec.samples.contains(&r.sample))
+        .cloned()
+        .collect();
+    render(&a.out, &mine)
+}
+
+pub fn tables(a: TablesArgs) -> anyhow::Result<()> {
+    if !a.results.join(eval::Store::FILE).is_file() {
+        bail!(
+            "{}: no {} here (run `tpgp eval --out {}` first)",
+            a.results.display(),
+            eval::Store::FILE,
+            a.results.display()
+        );
+    }
+    let store = eval::Store::open(&a.results)?;
+    render(&a.results, &store.records)
+}
