@@ -24,7 +24,7 @@
 //! | `samples/start` | f64 | `[N, 51]` | the start pose |
 //! | `samples/approach` | f64 | `[N, F + 1, 51]` | ground-truth approach at `fps` |
 //! | `samples/gpv_cm3`, `samples/max_depth_mm`, `samples/lift_cm` | f64 | `[N]` | measured on `gt` |
-//! | `corpus/hand_pose` | f64 | `[M, 45]` | HPoser training poses (train/val objects) |
+//! | `corpus/hand_pose` | f64 | `[M, 45]` | HPoser training poses (pre-shaping to every plausible grasp of train/val objects) |
 //! | `corpus/object` | u32 | `[M]` | their object |
 //!
 //! Root attributes: `format`, `version`, `hand_model`, `seed`, `fps`, `config` (the
@@ -184,9 +184,10 @@ fn diverse(report: &ObjectReport, k: usize) -> Vec<usize> {
 }
 
 /// Runs the synthesiser on every object and assembles the benchmark: up to `k` diverse
-/// grasps per object become samples; all accepted grasps of train and val objects feed
-/// the corpus (the finger poses of their approaches from the pre-shape on). `progress`
-/// is called after each object.
+/// grasps per object become samples; every plausible candidate of train and val objects
+/// (passed the geometric checks, lifted or not) feeds the corpus with the finger poses
+/// of its pre-shaping, from the open hand to the grasp. `progress` is called after each
+/// object.
 pub fn synthesise(
     syn: &Synthesiser<'_>,
     objects: Vec<Object>,
@@ -231,10 +232,12 @@ pub fn synthesise(
             });
         }
         if split[oi] != Split::Test {
-            for g in &r.accepted {
-                let half = g.approach.len() / 2;
-                for p in &g.approach[half..] {
-                    corpus.push(std::array::from_fn(|k| p[6 + k]));
+            // The pre-shaping of the approach from the open hand to each plausible grasp.
+            let frames = cfg.synth.approach_frames;
+            for p in &r.plausible {
+                for i in frames / 2..=frames {
+                    let w = motion::min_jerk((i as f64 / frames as f64 - 0.5) / 0.5);
+                    corpus.push(std::array::from_fn(|k| p[6 + k] * w));
                     corpus_object.push(oi as u32);
                 }
             }

@@ -81,6 +81,9 @@ pub struct ObjectReport {
     pub accepted: Vec<Grasp>,
     /// Why candidates were rejected, with counts.
     pub rejected: BTreeMap<String, usize>,
+    /// Every candidate that passed the geometric checks (contact, depth, GPV, table),
+    /// whether or not it lifted: plausible grasping hand shapes for the pose corpus.
+    pub plausible: Vec<Pose51>,
     pub seconds: f64,
 }
 
@@ -734,6 +737,7 @@ impl<'a> Synthesiser<'a> {
         Ok(ObjectReport {
             object: obj.name.clone(),
             candidates: cands.len(),
+            plausible: survivors.iter().map(|&(i, _)| poses[i]).collect(),
             accepted,
             rejected,
             seconds: clock.elapsed().as_secs_f64(),

@@ -13,6 +13,7 @@
 
 pub mod corpus;
 pub mod model;
+pub mod quality;
 pub mod rotation;
 pub mod train;
 

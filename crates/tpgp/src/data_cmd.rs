@@ -15,7 +15,7 @@ pub enum DataCmd {
         #[arg(long, default_value = "procedural")]
         objects: String,
         /// Samples kept per object (diverse approach directions and grasp types).
-        #[arg(long, default_value_t = 4)]
+        #[arg(long, default_value_t = 8)]
         grasps_per_object: usize,
         /// Seed of every random draw (overrides the config's).
         #[arg(long)]

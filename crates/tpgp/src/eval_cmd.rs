@@ -79,8 +79,59 @@ fn render(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The default benchmark and HPoser checkpoint, made when missing (the main command on
+/// a fresh machine).
+fn prepare(a: &EvalArgs, methods: &[eval::Method]) -> anyhow::Result<()> {
+    let default_bench = Path::new("data/synthetic.h5");
+    if !a.benchmark.is_file() {
+        if a.benchmark != default_bench {
+            bail!("{}: no such benchmark file", a.benchmark.display());
+        }
+        eprintln!(
+            "no benchmark at {}: synthesising the default one (procedural objects)",
+            a.benchmark.display()
+        );
+        crate::data_cmd::run(crate::data_cmd::DataCmd::Synth {
+            objects: "procedural".into(),
+            grasps_per_object: 8,
+            seed: None,
+            model: a.model.clone(),
+            config: a.config.clone(),
+            cache: a.cache.clone(),
+            out: a.benchmark.clone(),
+        })?;
+    }
+    let wanted = match &a.config {
+        Some(p) => tpgp_config::Config::from_file(p)?.hposer.epochs,
+        None => tpgp_config::Config::default().hposer.epochs,
+    };
+    let trained = hposer::train::read_sidecar(&a.hposer).is_ok_and(|s| s.epochs_done >= wanted);
+    if methods.iter().any(|m| m.uses_hposer()) && !trained {
+        if a.hposer != Path::new("data/hposer/dz5") {
+            bail!(
+                "{}: no trained HPoser checkpoint (train one with `cargo xtask train-hposer --out {}`)",
+                a.hposer.display(),
+                a.hposer.display()
+            );
+        }
+        eprintln!(
+            "no trained HPoser at {}: training it on {}'s corpus",
+            a.hposer.display(),
+            a.benchmark.display()
+        );
+        crate::train_cmd::run(crate::train_cmd::TrainArgs::on_corpus(
+            a.benchmark.clone(),
+            a.hposer.clone(),
+            a.model.clone(),
+            a.config.clone(),
+        ))?;
+    }
+    Ok(())
+}
+
 pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let methods = eval::Method::parse_list(&a.methods).map_err(anyhow::Error::msg)?;
+    prepare(&a, &methods)?;
     let bench = datasets::Benchmark::load(&a.benchmark)?;
     let mut cfg = match &a.config {
         Some(p) => tpgp_config::Config::from_file(p)?,

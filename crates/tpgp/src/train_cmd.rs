@@ -9,9 +9,11 @@ use tch::{Device, Kind};
 
 #[derive(Args)]
 pub struct TrainArgs {
-    /// Latent dimension (default: the config's, 5 in the paper).
+    /// Latent dimension (default: the config's, 5 in the paper), or a comma-separated
+    /// list (e.g. 2,3,4,5,6,8,10,12,16,20): one model each in --out/dz{N}, plus the
+    /// reconstruction-error curve (Fig. 4) as CSV and SVG in --out.
     #[arg(long)]
-    dim_z: Option<usize>,
+    dim_z: Option<String>,
     /// Epochs (default: the config's, 6 in the paper).
     #[arg(long)]
     epochs: Option<usize>,
@@ -36,14 +38,43 @@ pub struct TrainArgs {
     out: PathBuf,
 }
 
+impl TrainArgs {
+    /// The defaults (the paper's settings) on the synthetic corpus of `corpus`.
+    pub fn on_corpus(
+        corpus: PathBuf,
+        out: PathBuf,
+        model: String,
+        config: Option<PathBuf>,
+    ) -> Self {
+        Self {
+            dim_z: None,
+            epochs: None,
+            dataset: "synthetic".into(),
+            corpus,
+            samples: 20000,
+            model,
+            config,
+            out,
+        }
+    }
+}
+
 pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     let mut cfg = match &a.config {
         Some(p) => tpgp_config::Config::from_file(p)?,
         None => tpgp_config::Config::default(),
     };
-    if let Some(d) = a.dim_z {
-        cfg.hposer.dim_z = d;
-    }
+    let dims: Vec<usize> = match &a.dim_z {
+        None => vec![cfg.hposer.dim_z],
+        Some(list) => list
+            .split(',')
+            .map(|x| {
+                x.trim()
+                    .parse::<usize>()
+                    .map_err(|_| anyhow::anyhow!("--dim-z: `{x}` is not a whole number"))
+            })
+            .collect::<anyhow::Result<_>>()?,
+    };
     if let Some(e) = a.epochs {
         cfg.hposer.epochs = e;
     }
@@ -94,12 +125,61 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         ),
     };
     let layer = mano::HandLayer::new(&model, Device::Cpu, Kind::Float, true)?;
+    let sweep = dims.len() > 1;
+    let mut curve = Vec::new();
+    for &dz in &dims {
+        cfg.hposer.dim_z = dz;
+        cfg.validate()
+            .map_err(|(k, m)| anyhow::anyhow!("`{k}` {m}"))?;
+        let out = if sweep {
+            a.out.join(format!("dz{dz}"))
+        } else {
+            a.out.clone()
+        };
+        let err = train_one(&cfg, &model, &layer, &corpus, &data, &out)?;
+        curve.push((dz as f64, err));
+    }
+    if sweep {
+        let mut csv = String::from("dim_z,val_vertex_mm\n");
+        for (d, e) in &curve {
+            csv.push_str(&format!("{d},{e}\n"));
+        }
+        let svg = eval::figures::line_chart_svg(
+            &curve,
+            &format!(
+                "HPoser reconstruction error vs latent size ({})",
+                model.name
+            ),
+            "latent dimension dz",
+            "held-out error (mm per vertex)",
+        );
+        for (name, text) in [("reconstruction.csv", csv), ("reconstruction.svg", svg)] {
+            let p = a.out.join(name);
+            std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+        }
+        println!(
+            "curve: {}/reconstruction.csv and reconstruction.svg",
+            a.out.display()
+        );
+    }
+    Ok(())
+}
+
+/// Trains (or resumes) one model into `out`; returns its final held-out error (mm).
+fn train_one(
+    cfg: &tpgp_config::Config,
+    model: &mano::HandModel,
+    layer: &mano::HandLayer,
+    corpus: &tch::Tensor,
+    data: &str,
+    out: &std::path::Path,
+) -> anyhow::Result<f64> {
     let spec = hposer::train::TrainSpec {
         cfg: &cfg.hposer,
         seed: cfg.seed,
-        corpus: &corpus,
-        data,
-        out_dir: a.out.clone(),
+        corpus,
+        data: data.to_owned(),
+        out_dir: out.to_owned(),
         stop_after: None,
     };
     let bar = ProgressBar::new(0);
@@ -109,11 +189,16 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         )
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let (_, side) = hposer::train::train(&spec, &layer, |epoch, b, n, loss| {
+    let (prior, side) = hposer::train::train(&spec, layer, |epoch, b, n, loss| {
         if b == 0 {
             bar.set_length(n as u64);
             bar.set_position(0);
-            bar.set_prefix(format!("epoch {}/{}", epoch + 1, cfg.hposer.epochs));
+            bar.set_prefix(format!(
+                "dz {} epoch {}/{}",
+                cfg.hposer.dim_z,
+                epoch + 1,
+                cfg.hposer.epochs
+            ));
         }
         bar.set_position(b as u64 + 1);
         bar.set_message(format!("{loss:.4}"));
@@ -121,17 +206,30 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     for s in &side.stats {
         println!(
-            "epoch {}: train loss {:.4}, held-out reconstruction {:.2} mm per vertex",
+            "dz {}: epoch {}: train loss {:.4}, held-out reconstruction {:.2} mm per vertex",
+            cfg.hposer.dim_z,
             s.epoch + 1,
             s.train_loss,
             s.val_vertex_mm
         );
     }
+    let q = hposer::quality::naturalness(&prior, model, corpus, 2000, cfg.seed)?;
+    println!(
+        "dz {}: within the joint ranges: {:.1} % of random latent samples vs {:.1} % of random θp (corpus spread); corpus {:.1} %, reconstructed corpus {:.1} %",
+        cfg.hposer.dim_z,
+        100.0 * q.latent_samples,
+        100.0 * q.random_theta,
+        100.0 * q.corpus,
+        100.0 * q.reconstructed
+    );
+    let qp = out.join("quality.json");
+    std::fs::write(&qp, serde_json::to_string_pretty(&q)?)
+        .with_context(|| format!("writing {}", qp.display()))?;
     println!(
         "checkpoint: {}/{{{}, {}}}",
-        a.out.display(),
+        out.display(),
         hposer::train::WEIGHTS,
         hposer::train::SIDECAR
     );
-    Ok(())
+    Ok(side.stats.last().map_or(f64::NAN, |s| s.val_vertex_mm))
 }
