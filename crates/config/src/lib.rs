@@ -53,6 +53,8 @@ pub struct Config {
     pub sim: SimConfig,
     pub data: DataConfig,
     pub synth: SynthConfig,
+    pub chomp: ChompConfig,
+    pub cem: CemConfig,
 }
 
 /// TPGP trajectory optimisation (paper Sec. III-B, IV-A).
@@ -183,6 +185,8 @@ impl Default for Config {
             sim: SimConfig::default(),
             data: DataConfig::default(),
             synth: SynthConfig::default(),
+            chomp: ChompConfig::default(),
+            cem: CemConfig::default(),
         }
     }
 }
@@ -322,6 +326,57 @@ impl Default for SynthConfig {
             max_gpv_cm3: 1.0,
             contact_distance: 0.005,
             approach_frames: 30,
+        }
+    }
+}
+
+/// CHOMP (DESIGN.md §8): covariant gradient descent on the frames, endpoints fixed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ChompConfig {
+    pub iterations: usize,
+    /// Weight λ of the smoothness term ½‖Kξ + e‖² against the obstacle cost.
+    pub smoothness: f64,
+    /// Step length: the largest change of a translation (m) and of an angle (rad) per
+    /// iteration; the step η⁻¹ is chosen each iteration to meet these.
+    pub max_step: [f64; 2],
+    /// Stop when the cost decreases by less than this.
+    pub early_stop: f64,
+}
+
+impl Default for ChompConfig {
+    fn default() -> Self {
+        Self {
+            iterations: 200,
+            smoothness: 1000.0,
+            max_step: [0.002, 0.02],
+            early_stop: 1e-3,
+        }
+    }
+}
+
+/// The cross-entropy method over TPGP's timing parameters (a, l) of θ (DESIGN.md §8).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CemConfig {
+    pub population: usize,
+    pub elite_fraction: f64,
+    pub iterations: usize,
+    /// Initial standard deviation of every (a, l) value (the mean starts at
+    /// `planner.init_logit`).
+    pub init_std: f64,
+    /// New mean/std = smoothing · elite statistics + (1 − smoothing) · old.
+    pub smoothing: f64,
+}
+
+impl Default for CemConfig {
+    fn default() -> Self {
+        Self {
+            population: 32,
+            elite_fraction: 0.125,
+            iterations: 25,
+            init_std: 1.5,
+            smoothing: 0.8,
         }
     }
 }
@@ -491,6 +546,28 @@ impl Config {
         c.non_negative("data.noise_transl", dd.noise_transl);
         c.non_negative("data.noise_hand_pose", dd.noise_hand_pose);
 
+        let ch = &self.chomp;
+        c.check("chomp.iterations", ch.iterations >= 1, || {
+            "must be at least 1".into()
+        });
+        c.non_negative("chomp.smoothness", ch.smoothness);
+        c.positive("chomp.max_step[0]", ch.max_step[0]);
+        c.positive("chomp.max_step[1]", ch.max_step[1]);
+        c.non_negative("chomp.early_stop", ch.early_stop);
+        let ce = &self.cem;
+        c.check("cem.population", ce.population >= 2, || {
+            "must be at least 2".into()
+        });
+        c.range_open("cem.elite_fraction", ce.elite_fraction, 0.0, 1.0);
+        c.check("cem.iterations", ce.iterations >= 1, || {
+            "must be at least 1".into()
+        });
+        c.positive("cem.init_std", ce.init_std);
+        c.check(
+            "cem.smoothing",
+            ce.smoothing > 0.0 && ce.smoothing <= 1.0,
+            || format!("must be in (0, 1], got {}", ce.smoothing),
+        );
         let y = &self.synth;
         c.check(
             "synth.candidates_per_object",

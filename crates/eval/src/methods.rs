@@ -7,11 +7,15 @@ pub enum Method {
     Linear,
     /// TPGP with or without HPoser and JTO.
     Tpgp { hposer: bool, jto: bool },
+    /// CHOMP on the same costs, with or without JTO.
+    Chomp { jto: bool },
+    /// The cross-entropy method over TPGP's (a, l).
+    Cem,
 }
 
 impl Method {
     /// Every method this build has, in table order.
-    pub const ALL: [Method; 5] = [
+    pub const ALL: [Method; 8] = [
         Method::Tpgp {
             hposer: true,
             jto: true,
@@ -28,6 +32,9 @@ impl Method {
             hposer: false,
             jto: false,
         },
+        Method::Chomp { jto: false },
+        Method::Chomp { jto: true },
+        Method::Cem,
         Method::Linear,
     ];
 
@@ -50,6 +57,9 @@ impl Method {
                 hposer: false,
                 jto: false,
             } => "tpgp-nojto-nohposer",
+            Method::Chomp { jto: false } => "chomp",
+            Method::Chomp { jto: true } => "chomp-jto",
+            Method::Cem => "cem",
         }
     }
 
@@ -64,7 +74,7 @@ impl Method {
             let m = Self::parse(part).ok_or_else(|| {
                 let known: Vec<&str> = Self::ALL.iter().map(|m| m.name()).collect();
                 format!(
-                    "unknown method `{part}`; known: {} (chomp, cem and the learned baselines are not implemented yet)",
+                    "unknown method `{part}`; known: {} (the learned baselines GOAL and TOCH are not implemented yet)",
                     known.join(", ")
                 )
             })?;
@@ -102,7 +112,7 @@ mod tests {
                 Method::Linear
             ]
         );
-        let e = Method::parse_list("tpgp,chomp").unwrap_err();
-        assert!(e.contains("chomp") && e.contains("tpgp-nojto"), "{e}");
+        let e = Method::parse_list("tpgp,toch").unwrap_err();
+        assert!(e.contains("toch") && e.contains("chomp-jto"), "{e}");
     }
 }

@@ -7,7 +7,7 @@ use mano::{Finger, HandLayer, HandModel, HandParams};
 use rayon::prelude::*;
 use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
-use tpgp_opt::{Planner, Status};
+use tpgp_opt::{Planner, Status, TrajectoryPlanner};
 
 use crate::records::{Record, Store};
 use crate::{EvalError, Method};
@@ -150,31 +150,39 @@ pub fn run(
                 jto.enabled = j;
                 prior = if hposer { spec.prior } else { None };
             }
-            let planner = Planner {
+            let costs = Planner {
                 layer: &layer,
                 planner: &cfg.planner,
                 jto: &jto,
                 attraction: attraction.shallow_clone(),
                 prior,
             };
-            let (frames, seconds, status) = match m {
-                Method::Linear => {
-                    let clock = std::time::Instant::now();
-                    let f = planner.linear(&start, &target);
-                    let t = clock.elapsed().as_secs_f64() / n as f64;
-                    (f, t, vec!["-".to_owned(); todo.len()])
-                }
-                Method::Tpgp { .. } => {
-                    let grids: Vec<&sdf::grid::GridData> = (0..n).map(|_| &grid).collect();
-                    let field = sdf::GridSdf::new(&grids, spec.device, Kind::Float)?;
-                    let plan = planner.plan(&field, &start, &target)?;
-                    (
-                        plan.frames,
-                        plan.seconds / n as f64,
-                        plan.status.iter().map(status_name).collect(),
-                    )
-                }
+            let planner: Box<dyn TrajectoryPlanner + '_> = match m {
+                Method::Linear => Box::new(baselines::Linear {
+                    frames: cfg.planner.frames,
+                }),
+                Method::Tpgp { .. } => Box::new(costs),
+                Method::Chomp { jto } => Box::new(baselines::Chomp {
+                    costs: &costs,
+                    cfg: &cfg.chomp,
+                    jto,
+                    covariant: true,
+                }),
+                Method::Cem => Box::new(baselines::Cem {
+                    costs: &costs,
+                    cfg: &cfg.cem,
+                    seed: cfg.seed,
+                }),
             };
+            let grids: Vec<&sdf::grid::GridData> = (0..n).map(|_| &grid).collect();
+            let field = sdf::GridSdf::new(&grids, spec.device, Kind::Float)?;
+            let plan = planner.plan_batch(&field, &start, &target)?;
+            let seconds = plan.seconds / n as f64;
+            let status: Vec<String> = match m {
+                Method::Linear => vec!["-".to_owned(); todo.len()],
+                _ => plan.status.iter().map(status_name).collect(),
+            };
+            let frames = plan.frames;
             let frames = frames.to_device(Device::Cpu).to_kind(Kind::Double);
             if !bool::try_from(frames.isfinite().all())? {
                 return Err(EvalError::Input(format!(

@@ -116,7 +116,7 @@ const PAPER_TABLE3: [(&str, &str, &str, f64, f64, f64); 7] = [
 ];
 
 /// Methods of the paper's tables this build does not have.
-const MISSING_TABLE1: [&str; 4] = ["CEM", "GOAL", "TOCH", "CHOMP"];
+const MISSING_TABLE1: [&str; 2] = ["GOAL", "TOCH"];
 const MISSING_TABLE2: [&str; 4] = ["RefineNet", "ContactOpt", "GraspTTA", "TOCH"];
 
 /// Rendered tables: Markdown and CSV.
@@ -180,6 +180,8 @@ pub fn render(records: &[Record], methods: &[&str], provenance: &str) -> Rendere
         ("tpgp-nojto", "TPGP", "×", "✓"),
         ("tpgp-nohposer", "TPGP", "✓", "×"),
         ("tpgp", "TPGP", "✓", "✓"),
+        ("chomp", "CHOMP", "×", "-"),
+        ("chomp-jto", "CHOMP", "✓", "-"),
         ("linear", "Baseline", "-", "-"),
     ];
     if three.iter().filter(|t| methods.contains(&t.0)).count() > 1 {
@@ -197,7 +199,6 @@ pub fn render(records: &[Record], methods: &[&str], provenance: &str) -> Rendere
                 r.se.show(2)
             ));
         }
-        md.push_str("| CHOMP | × / ✓ | - | – | not implemented yet | | |\n");
         md.push_str("\nThe paper's Table III (ContactPose, its numbers — not ours):\n\n| Method | JTO | HPoser | GSR (%) ↑ | TPV (cm³) ↓ | SE (cm/s³) ↓ |\n| --- | --- | --- | --- | --- | --- |\n");
         for (m, j, h, g, t, s) in PAPER_TABLE3 {
             md.push_str(&format!("| {m} | {j} | {h} | {g:.2} | {t:.2} | {s:.2} |\n"));

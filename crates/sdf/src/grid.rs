@@ -350,6 +350,28 @@ impl GridSdf {
         self.data.size()[0]
     }
 
+    /// Grid `i` of the batch, `copies` times, without copying the values (for scoring
+    /// many candidates of one problem at once).
+    pub fn repeat_row(&self, i: i64, copies: i64) -> Result<Self, SdfError> {
+        if i < 0 || i >= self.batch() || copies < 1 {
+            return Err(SdfError::Grid(format!(
+                "row {i} × {copies} of a batch of {}",
+                self.batch()
+            )));
+        }
+        let ex = |t: &Tensor| {
+            let mut s = t.size();
+            s[0] = copies;
+            t.narrow(0, i, 1).expand(s.as_slice(), false)
+        };
+        Ok(Self {
+            data: ex(&self.data),
+            lo: ex(&self.lo),
+            hi: ex(&self.hi),
+            dims: self.dims,
+        })
+    }
+
     pub fn dims(&self) -> [usize; 3] {
         self.dims
     }

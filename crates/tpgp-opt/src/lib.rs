@@ -10,7 +10,10 @@
 //! Shapes: `B` samples, `T + 1` frames, `D` parameters per frame, `V` hand vertices.
 
 pub mod costs;
+pub mod fixtures;
 pub mod mapping;
 pub mod planner;
 
-pub use planner::{Plan, PlanError, Planner, Status};
+pub use planner::{
+    Plan, PlanError, Planner, Status, TargetRefiner, TrajectoryPlanner, check_problem,
+};

@@ -144,15 +144,7 @@ impl Planner<'_> {
     ) -> Result<Tensor, PlanError> {
         let x = mapping::times(self.planner.frames, a.kind(), a.device());
         let f = mapping::trajectory(start, target, a, l, &x, self.planner.sigma);
-        let (d, joints) = self.distances(field, &f)?;
-        let ptr = costs::penetration(&d);
-        let (_, normals) = HandLayer::palm(&joints);
-        let t = self.planner.frames as i64;
-        let dir = costs::direction(
-            &normals,
-            &normals.select(1, t).detach(),
-            self.planner.palm_cos_threshold(),
-        );
+        let (ptr, dir) = self.frame_costs(field, &f)?;
         Ok(costs::trajectory_cost(
             &ptr,
             &dir,
@@ -161,7 +153,24 @@ impl Planner<'_> {
         ))
     }
 
-    fn grasp_cost(
+    /// Per-frame C_ptr and C_dir (`[B, F]` each) of frames `[B, F, dim]` in the planning
+    /// space, C_dir against the last frame's palm normal (held constant) — the costs
+    /// every planner here is judged by.
+    pub fn frame_costs(&self, field: &GridSdf, f: &Tensor) -> Result<(Tensor, Tensor), PlanError> {
+        let (d, joints) = self.distances(field, f)?;
+        let ptr = costs::penetration(&d);
+        let (_, normals) = HandLayer::palm(&joints);
+        let last = f.size()[1] - 1;
+        let dir = costs::direction(
+            &normals,
+            &normals.select(1, last).detach(),
+            self.planner.palm_cos_threshold(),
+        );
+        Ok((ptr, dir))
+    }
+
+    /// C_grasp (Eq. 7) of refined targets against the original ones, planning space.
+    pub fn grasp_cost(
         &self,
         field: &GridSdf,
         refined: &Tensor,
@@ -185,16 +194,8 @@ impl Planner<'_> {
         start: &Tensor,
         target: &Tensor,
     ) -> Result<Plan, PlanError> {
-        let s = start.size();
-        if s.len() != 2 || s[1] != DIM || target.size() != s || field.batch() != s[0] {
-            return Err(PlanError::Input(format!(
-                "start and target must be [B, 51] with one grid per sample; got {s:?}, {:?} and {} grids",
-                target.size(),
-                field.batch()
-            )));
-        }
+        let b = check_problem(field, start, target)?;
         let clock = Instant::now();
-        let b = s[0];
         let kind = self.layer.kind();
         let dim = self.dim();
         let (start, original) = tch::no_grad(|| {
@@ -205,9 +206,8 @@ impl Planner<'_> {
         });
         let init = self.planner.init_logit;
         let mut al = Tensor::full([b, 2 * dim], init, (kind, start.device()));
-        let mut refined = original.shallow_clone();
+        let mut refiner = TargetRefiner::new(&original, self.planner.lr);
         let mut opt_al = Adam::new(&al, self.planner.lr);
-        let mut opt_t = Adam::new(&refined, self.planner.lr);
         let mut active = vec![true; b as usize];
         let mut status = vec![Status::MaxIterations; b as usize];
         let mut history = vec![Vec::new(); b as usize];
@@ -220,7 +220,7 @@ impl Planner<'_> {
             // Trajectory step: the target frame is held fixed (F(1) = 1).
             let p = al.detach().set_requires_grad(true);
             let (a, l) = (p.narrow(1, 0, dim), p.narrow(1, dim, dim));
-            let c = self.trajectory_cost(field, &start, &refined.detach(), &a, &l)?;
+            let c = self.trajectory_cost(field, &start, &refiner.refined().detach(), &a, &l)?;
             c.sum(kind).backward();
             let grad = p.grad();
             let costs: Vec<f64> = Vec::try_from(c.detach().to_kind(Kind::Double))?;
@@ -244,23 +244,7 @@ impl Planner<'_> {
             // Joint target optimisation in the first N iterations.
             let jto_on = self.jto.enabled && it < self.jto.iters;
             if jto_on {
-                let r = refined.detach().set_requires_grad(true);
-                let g = self.grasp_cost(field, &r, &original)?;
-                g.sum(kind).backward();
-                let grad = r.grad();
-                let bad: Vec<bool> =
-                    Vec::try_from(grad.isfinite().logical_not().any_dim(1, false))?;
-                let gv: Vec<f64> = Vec::try_from(g.detach().to_kind(Kind::Double))?;
-                for i in 0..b as usize {
-                    if active[i] && (bad[i] || !gv[i].is_finite()) {
-                        active[i] = false;
-                        status[i] = Status::Failed(format!(
-                            "non-finite grasp cost or gradient at iteration {it}"
-                        ));
-                    }
-                }
-                let mask = Tensor::from_slice(&active).to_device(start.device());
-                refined = opt_t.step(&refined, &grad.nan_to_num(0.0, 0.0, 0.0), &mask);
+                refiner.step(self, field, &mut active, &mut status, it)?;
             }
             // Early stop per sample, once the target is no longer being refined.
             for i in 0..b as usize {
@@ -272,16 +256,17 @@ impl Planner<'_> {
             }
         }
         let x = mapping::times(self.planner.frames, kind, start.device());
+        let refined = refiner.refined();
         let (frames, target) = tch::no_grad(|| {
             let f = mapping::trajectory(
                 &start,
-                &refined,
+                refined,
                 &al.narrow(1, 0, dim),
                 &al.narrow(1, dim, dim),
                 &x,
                 self.planner.sigma,
             );
-            (self.decode(&f), self.decode(&refined))
+            (self.decode(&f), self.decode(refined))
         });
         Ok(Plan {
             frames: frames.detach(),
@@ -298,4 +283,95 @@ impl Planner<'_> {
         let x = mapping::times(self.planner.frames, start.kind(), start.device()).view([1, -1, 1]);
         (target - start).unsqueeze(1) * x + start.unsqueeze(1)
     }
+}
+
+/// Joint target optimisation (Eq. 7) as a reusable step: Adam on the target in the
+/// planning space, the same for TPGP and for the baselines that add JTO.
+pub struct TargetRefiner {
+    original: Tensor,
+    refined: Tensor,
+    adam: Adam,
+}
+
+impl TargetRefiner {
+    /// Starts at `original` (`[B, dim]`, planning space).
+    pub fn new(original: &Tensor, lr: f64) -> Self {
+        let original = original.detach();
+        Self {
+            adam: Adam::new(&original, lr),
+            refined: original.shallow_clone(),
+            original,
+        }
+    }
+
+    pub fn refined(&self) -> &Tensor {
+        &self.refined
+    }
+
+    /// One Adam step on C_grasp for the `active` samples; a sample whose cost or
+    /// gradient is not finite is stopped with a [`Status::Failed`].
+    pub fn step(
+        &mut self,
+        planner: &Planner<'_>,
+        field: &GridSdf,
+        active: &mut [bool],
+        status: &mut [Status],
+        it: usize,
+    ) -> Result<(), PlanError> {
+        let kind = self.refined.kind();
+        let r = self.refined.detach().set_requires_grad(true);
+        let g = planner.grasp_cost(field, &r, &self.original)?;
+        g.sum(kind).backward();
+        let grad = r.grad();
+        let bad: Vec<bool> = Vec::try_from(grad.isfinite().logical_not().any_dim(1, false))?;
+        let gv: Vec<f64> = Vec::try_from(g.detach().to_kind(Kind::Double))?;
+        for i in 0..active.len() {
+            if active[i] && (bad[i] || !gv[i].is_finite()) {
+                active[i] = false;
+                status[i] = Status::Failed(format!(
+                    "non-finite grasp cost or gradient at iteration {it}"
+                ));
+            }
+        }
+        let mask = Tensor::from_slice(active).to_device(self.refined.device());
+        self.refined = self
+            .adam
+            .step(&self.refined, &grad.nan_to_num(0.0, 0.0, 0.0), &mask);
+        Ok(())
+    }
+}
+
+/// The interface every planner shares (TPGP, the baselines): `B` problems, one grid per
+/// sample, start and target `[B, 51]` → a [`Plan`] with `[B, T + 1, 51]` frames.
+pub trait TrajectoryPlanner {
+    fn plan_batch(
+        &self,
+        field: &GridSdf,
+        start: &Tensor,
+        target: &Tensor,
+    ) -> Result<Plan, PlanError>;
+}
+
+impl TrajectoryPlanner for Planner<'_> {
+    fn plan_batch(
+        &self,
+        field: &GridSdf,
+        start: &Tensor,
+        target: &Tensor,
+    ) -> Result<Plan, PlanError> {
+        self.plan(field, start, target)
+    }
+}
+
+/// Checks the shapes every planner expects.
+pub fn check_problem(field: &GridSdf, start: &Tensor, target: &Tensor) -> Result<i64, PlanError> {
+    let s = start.size();
+    if s.len() != 2 || s[1] != DIM || target.size() != s || field.batch() != s[0] {
+        return Err(PlanError::Input(format!(
+            "start and target must be [B, 51] with one grid per sample; got {s:?}, {:?} and {} grids",
+            target.size(),
+            field.batch()
+        )));
+    }
+    Ok(s[0])
 }

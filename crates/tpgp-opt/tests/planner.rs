@@ -1,67 +1,14 @@
 //! TPGP bends a trajectory whose straight line runs through an object around it, keeps
 //! the end on the target, is independent of its batch, and JTO improves the target.
 
-use mano::{Finger, HandLayer, HandModel, open_hand};
+use mano::{Finger, HandLayer, open_hand};
+use sdf::GridSdf;
 use sdf::grid::GridData;
-use sdf::{ExactSdf, GridSdf};
 use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
 use tpgp_opt::{Planner, Status};
 
-struct Case {
-    layer: HandLayer,
-    grid: GridData,
-    ball: mesh::TriMesh,
-    start: Vec<f64>,
-    target: Vec<f64>,
-}
-
-/// A ball on the table; the hand starts low on one side and ends, palm down, just above
-/// it: the straight line sweeps the fingers through the ball.
-fn case() -> Case {
-    let h = open_hand();
-    let ball = sdf::objects::default_set(0).remove(3).mesh;
-    let exact = ExactSdf::new(&ball, "ball").unwrap();
-    let grid = GridData::sample(&exact, 0.003, 0.15, None).unwrap();
-    let j = h.rest_joints();
-    let (c, n) = HandModel::palm_of(&j);
-    let a0 = [0, 1, 2].map(|k| j[4][k] - j[0][k]);
-    let d = (0..3).map(|k| a0[k] * n[k]).sum::<f64>();
-    let a = mesh::vec3::normalize([0, 1, 2].map(|k| a0[k] - d * n[k]));
-    let b = mesh::vec3::cross(a, n);
-    // World: fingers +x, palm facing −z (down), a × n → +y.
-    let (wa, wn, wb) = ([1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]);
-    let mut rot = [[0.0; 3]; 3];
-    for r in 0..3 {
-        for col in 0..3 {
-            rot[r][col] = wa[r] * a[col] + wn[r] * n[col] + wb[r] * b[col];
-        }
-    }
-    let orient = mano::axis_angle(rot);
-    let place = |p: [f64; 3]| {
-        let rc = [0, 1, 2].map(|i| (0..3).map(|k| rot[i][k] * (c[k] - j[0][k])).sum::<f64>());
-        [0, 1, 2].map(|k| p[k] - j[0][k] - rc[k])
-    };
-    let (lo, hi) = ball.bounds().unwrap();
-    let top = hi[2];
-    let cx = 0.5 * (lo[0] + hi[0]);
-    // Palm centre 2.5 cm above the ball's top, 4 cm behind its centre (fingers over it).
-    let tgt = place([cx - 0.04, 0.0, top + 0.025]);
-    let st = place([cx - 0.16, 0.0, 0.0]);
-    let mut target = vec![0.0; 51];
-    let mut start = vec![0.0; 51];
-    target[..3].copy_from_slice(&tgt);
-    start[..3].copy_from_slice(&st);
-    target[3..6].copy_from_slice(&orient);
-    start[3..6].copy_from_slice(&orient);
-    Case {
-        layer: HandLayer::new(h, Device::Cpu, Kind::Float, true).unwrap(),
-        grid,
-        ball,
-        start,
-        target,
-    }
-}
+use tpgp_opt::fixtures::{Case, case};
 
 fn row(v: &[f64]) -> Tensor {
     Tensor::from_slice(v).view([1, 51]).to_kind(Kind::Float)

@@ -12,7 +12,8 @@ pub struct EvalArgs {
     /// The benchmark file (`tpgp data synth` makes the synthetic one).
     #[arg(long, default_value = "data/synthetic.h5")]
     benchmark: PathBuf,
-    /// Comma-separated methods: tpgp, tpgp-nojto, tpgp-nohposer, tpgp-nojto-nohposer, linear.
+    /// Comma-separated methods: tpgp, tpgp-nojto, tpgp-nohposer, tpgp-nojto-nohposer,
+    /// chomp, chomp-jto, cem, linear.
     #[arg(long, default_value = "tpgp,linear")]
     methods: String,
     /// Which samples: `test`, `val`, `train` or `all`.

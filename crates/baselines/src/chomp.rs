@@ -1,0 +1,188 @@
+//! CHOMP (Ratliff et al. 2009) on TPGP's costs: a discrete trajectory ξ of T + 1 frames
+//! × 51 hand parameters with fixed endpoints (the target moves only under JTO), the
+//! smoothness metric A = KᵀK of second differences, and the covariant update
+//!
+//!   ξ ← ξ − η⁻¹ A⁻¹ (∇U_obs + λ ∇F_smooth),   F_smooth = ½ ‖Kξ + e‖²,
+//!
+//! U_obs = γ₀·mean C_ptr + γ₁·mean C_dir over the interior frames (the same penetration
+//! and palm-direction terms TPGP minimises; stated here because CHOMP's paper has only an
+//! obstacle term). η⁻¹ is set each iteration so the largest change of a translation and
+//! of an angle stays within `chomp.max_step`. A⁻¹ is formed once from faer's Cholesky
+//! factor of A (A is n × n with n = T − 1, and the same for every dimension).
+
+use std::time::Instant;
+
+use sdf::GridSdf;
+use tch::{Kind, Tensor};
+use tpgp_config::ChompConfig;
+use tpgp_opt::{Plan, PlanError, Planner, Status, TargetRefiner, TrajectoryPlanner, check_problem};
+
+/// A = KᵀK for `n` interior frames, K the second-difference operator (tridiagonal
+/// 1, −2, 1), row-major.
+pub fn smoothness_matrix(n: usize) -> Vec<f64> {
+    let k = |i: usize, j: usize| -> f64 {
+        match i.abs_diff(j) {
+            0 => -2.0,
+            1 => 1.0,
+            _ => 0.0,
+        }
+    };
+    let mut a = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            a[i * n + j] = (0..n).map(|r| k(r, i) * k(r, j)).sum();
+        }
+    }
+    a
+}
+
+/// A⁻¹ through faer's Cholesky factorisation, row-major.
+pub fn smoothness_inverse(n: usize) -> Result<Vec<f64>, PlanError> {
+    let a = smoothness_matrix(n);
+    let m = faer::Mat::<f64>::from_fn(n, n, |i, j| a[i * n + j]);
+    let llt = m
+        .llt(faer::Side::Lower)
+        .map_err(|e| PlanError::Input(format!("the smoothness matrix is not SPD: {e:?}")))?;
+    let inv = faer::linalg::solvers::DenseSolveCore::inverse(&llt);
+    Ok((0..n * n).map(|k| inv[(k / n, k % n)]).collect())
+}
+
+/// CHOMP over `costs` (a TPGP planner without HPoser: it supplies the cost terms, γ,
+/// the frame count and, with `jto`, the target refinement).
+pub struct Chomp<'a> {
+    pub costs: &'a Planner<'a>,
+    pub cfg: &'a ChompConfig,
+    /// Refine the target with JTO in the first `jto.iters` iterations.
+    pub jto: bool,
+    /// The covariant update (A⁻¹); `false` gives plain gradient descent on the same cost
+    /// (for comparison).
+    pub covariant: bool,
+}
+
+/// Second differences of `[B, T + 1, D]` frames at the interior frames → `[B, T − 1, D]`.
+fn second_differences(f: &Tensor) -> Tensor {
+    let t = f.size()[1];
+    f.narrow(1, 0, t - 2) - f.narrow(1, 1, t - 2) * 2.0 + f.narrow(1, 2, t - 2)
+}
+
+impl TrajectoryPlanner for Chomp<'_> {
+    fn plan_batch(
+        &self,
+        field: &GridSdf,
+        start: &Tensor,
+        target: &Tensor,
+    ) -> Result<Plan, PlanError> {
+        let b = check_problem(field, start, target)?;
+        if self.costs.prior.is_some() {
+            return Err(PlanError::Input(
+                "CHOMP plans on θp: give it a planner without HPoser".into(),
+            ));
+        }
+        let clock = Instant::now();
+        let p = self.costs.planner;
+        let kind = self.costs.layer.kind();
+        let dev = start.device();
+        let t = p.frames as i64;
+        let n = t - 1;
+        let ainv = if self.covariant {
+            Tensor::from_slice(&smoothness_inverse(n as usize)?)
+                .view([n, n])
+                .to_kind(kind)
+                .to_device(dev)
+        } else {
+            Tensor::eye(n, (kind, dev))
+        };
+        let start = start.to_kind(kind).detach();
+        let original = target.to_kind(kind).detach();
+        let x = tpgp_opt::mapping::times(p.frames, kind, dev).view([1, -1, 1]);
+        let lin = (&original - &start).unsqueeze(1) * &x + start.unsqueeze(1);
+        let mut interior = lin.narrow(1, 1, n).detach();
+        let mut refiner = TargetRefiner::new(&original, p.lr);
+        let bu = b as usize;
+        let mut active = vec![true; bu];
+        let mut status = vec![Status::MaxIterations; bu];
+        let mut history = vec![Vec::new(); bu];
+        let mut prev = vec![f64::INFINITY; bu];
+        let lambda = self.cfg.smoothness;
+        for it in 0..self.cfg.iterations {
+            if !active.iter().any(|a| *a) {
+                break;
+            }
+            let xi = interior.detach().set_requires_grad(true);
+            let target = refiner.refined().detach();
+            let full = Tensor::cat(
+                &[start.unsqueeze(1), xi.shallow_clone(), target.unsqueeze(1)],
+                1,
+            );
+            let (ptr, dir) = self.costs.frame_costs(field, &full)?;
+            let mean = |c: &Tensor| c.narrow(1, 1, n).mean_dim(&[1i64][..], false, kind);
+            let obs = mean(&ptr) * p.gamma[0] + mean(&dir) * p.gamma[1];
+            obs.sum(kind).backward();
+            let g_obs = xi.grad();
+            let d = second_differences(&full.detach());
+            let smooth = d.square().sum_dim_intlist(&[1i64, 2][..], false, kind) * (0.5 * lambda);
+            // ∇F_smooth = Kᵀ(Kξ + e) = K D (K is symmetric): second differences of D
+            // padded with zeros.
+            let z = Tensor::zeros([b, 1, tpgp_opt::planner::DIM], (kind, dev));
+            let g_smooth = second_differences(&Tensor::cat(&[&z, &d, &z], 1));
+            let grad = (&g_obs + g_smooth * lambda).nan_to_num(0.0, 0.0, 0.0);
+            let cost: Vec<f64> = Vec::try_from((obs.detach() + smooth).to_kind(Kind::Double))?;
+            let bad: Vec<bool> = Vec::try_from(
+                g_obs
+                    .isfinite()
+                    .logical_not()
+                    .flatten(1, -1)
+                    .any_dim(1, false),
+            )?;
+            for i in 0..bu {
+                if !active[i] {
+                    continue;
+                }
+                if !cost[i].is_finite() || bad[i] {
+                    active[i] = false;
+                    status[i] =
+                        Status::Failed(format!("non-finite cost or gradient at iteration {it}"));
+                    continue;
+                }
+                history[i].push(cost[i]);
+            }
+            let step = ainv.matmul(&grad);
+            // η⁻¹ per sample: the largest translation and angle changes within bounds.
+            let big = |lo: i64, len: i64| {
+                step.narrow(2, lo, len)
+                    .abs()
+                    .flatten(1, -1)
+                    .amax(&[1i64][..], false)
+                    .clamp_min(1e-12)
+            };
+            let scale = (Tensor::full([b], self.cfg.max_step[0], (kind, dev)) / big(0, 3))
+                .minimum(&(Tensor::full([b], self.cfg.max_step[1], (kind, dev)) / big(3, 48)))
+                .clamp_max(1.0);
+            let on = Tensor::from_slice(&active)
+                .to_device(dev)
+                .to_kind(kind)
+                .view([b, 1, 1]);
+            interior = (&interior - step * scale.view([b, 1, 1]) * on).detach();
+            let jto_on = self.jto && it < self.costs.jto.iters;
+            if jto_on {
+                refiner.step(self.costs, field, &mut active, &mut status, it)?;
+            }
+            for i in 0..bu {
+                if active[i] && !jto_on && prev[i] - cost[i] < self.cfg.early_stop {
+                    active[i] = false;
+                    status[i] = Status::Converged;
+                }
+                prev[i] = cost[i];
+            }
+        }
+        let target = refiner.refined().detach();
+        let frames = Tensor::cat(&[start.unsqueeze(1), interior, target.unsqueeze(1)], 1);
+        Ok(Plan {
+            frames,
+            target,
+            history,
+            status,
+            seconds: clock.elapsed().as_secs_f64(),
+        })
+    }
+}
