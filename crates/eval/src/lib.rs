@@ -7,6 +7,7 @@ pub mod figures;
 pub mod methods;
 pub mod records;
 pub mod runner;
+pub mod single;
 pub mod tables;
 
 pub use methods::Method;

@@ -62,6 +62,34 @@ fn points(t: &Tensor, per: usize) -> Result<Vec<Vec<[f64; 3]>>, EvalError> {
         .collect())
 }
 
+/// The grid SDF planners use for an object (the synthesiser's cell and margin), from the
+/// cache when one is given.
+pub fn object_grid(
+    mesh: &mesh::TriMesh,
+    name: &str,
+    cfg: &Config,
+    cache: Option<&Path>,
+) -> Result<sdf::grid::GridData, EvalError> {
+    let s = &cfg.synth;
+    Ok(match cache {
+        Some(dir) => sdf::grid::cached(mesh, name, s.grid_cell, s.grid_margin, None, dir)?.0,
+        None => {
+            let e = sdf::ExactSdf::new(mesh, name)?;
+            sdf::grid::GridData::sample(&e, s.grid_cell, s.grid_margin, None)?
+        }
+    })
+}
+
+/// JTO's attraction vertices: the thumb, index and middle fingertip regions.
+pub fn attraction(model: &HandModel) -> Tensor {
+    let ids: Vec<i64> = model
+        .fingertip_vertices(&[Finger::Thumb, Finger::Index, Finger::Middle])
+        .into_iter()
+        .map(i64::from)
+        .collect();
+    Tensor::from_slice(&ids)
+}
+
 /// Runs every pending (method, sample) of `spec`, calling `progress` after each record;
 /// returns the store with old and new records.
 pub fn run(
@@ -92,13 +120,7 @@ pub fn run(
         .count();
     let layer = HandLayer::new(spec.model, spec.device, Kind::Float, true)?;
     let exact_layer = HandLayer::new(spec.model, Device::Cpu, Kind::Double, true)?;
-    let attraction: Vec<i64> = spec
-        .model
-        .fingertip_vertices(&[Finger::Thumb, Finger::Index, Finger::Middle])
-        .into_iter()
-        .map(i64::from)
-        .collect();
-    let attraction = Tensor::from_slice(&attraction).to_device(spec.device);
+    let attraction = attraction(spec.model).to_device(spec.device);
     let rig = sim::HandRig::new(spec.model);
     let nv = spec.model.num_vertices();
     for (oi, obj) in b.objects.iter().enumerate() {
@@ -117,16 +139,7 @@ pub fn run(
         if spec.methods.iter().all(|&m| pending(m).is_empty()) {
             continue;
         }
-        let s = &cfg.synth;
-        let grid = match spec.cache {
-            Some(dir) => {
-                sdf::grid::cached(&obj.mesh, &obj.name, s.grid_cell, s.grid_margin, None, dir)?.0
-            }
-            None => {
-                let e = sdf::ExactSdf::new(&obj.mesh, &obj.name)?;
-                sdf::grid::GridData::sample(&e, s.grid_cell, s.grid_margin, None)?
-            }
-        };
+        let grid = object_grid(&obj.mesh, &obj.name, cfg, spec.cache)?;
         let exact = sdf::ExactSdf::new(&obj.mesh, &obj.name)?;
         let voxels = metrics::VoxelisedObject::new(&obj.mesh, cfg.metrics.voxel_size)?;
         let shape = sim::ObjectShape::new(&obj.mesh, &obj.name)?;

@@ -11,6 +11,7 @@ mod data_cmd;
 mod eval_cmd;
 mod hand;
 mod mesh_cmd;
+mod plan_cmd;
 mod sim_cmd;
 mod train_cmd;
 
@@ -42,6 +43,8 @@ enum Cmd {
     /// Physics evaluation: the lift test (GSR) and simulation displacement (SD).
     #[command(subcommand)]
     Sim(sim_cmd::SimCmd),
+    /// Plan one grasping trajectory for your own object and grasp.
+    Plan(plan_cmd::PlanArgs),
     /// Run methods on a benchmark (resumable) and write the paper's tables.
     Eval(eval_cmd::EvalArgs),
     /// Re-render the tables of a run from its stored records.
@@ -101,6 +104,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Cmd::Sim(cmd) => sim_cmd::run(cmd)?,
         Cmd::Data(cmd) => data_cmd::run(cmd)?,
         Cmd::Eval(a) => eval_cmd::eval(a)?,
+        Cmd::Plan(a) => plan_cmd::run(a)?,
         Cmd::Tables(a) => eval_cmd::tables(a)?,
         Cmd::TrainHposer(a) => train_cmd::run(a)?,
     }

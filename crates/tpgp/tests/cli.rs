@@ -282,3 +282,73 @@ fn data_synth_writes_a_benchmark_from_a_mesh_folder_that_info_reads() {
     let (ok, text) = tpgp(&["data", "info", cfg.to_str().unwrap()]);
     assert!(!ok && text.contains("small.toml"), "{text}");
 }
+
+#[test]
+fn plan_writes_a_trajectory_from_start_to_grasp_and_rejects_bad_input() {
+    let d = tempfile::tempdir().unwrap();
+    // A ball in front of the open hand's fingers (they point along +x at rest).
+    let ball = mesh::primitives::icosphere([0.12, -0.03, 0.0], 0.03, 3);
+    let obj = d.path().join("ball.obj");
+    mesh::write::obj(&ball, &obj).unwrap();
+    let grasp = d.path().join("grasp.json");
+    std::fs::write(
+        &grasp,
+        r#"{"transl": [0.0, 0.0, 0.0], "global_orient": [0.0, 0.0, 0.0], "hand_pose": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]}"#,
+    )
+    .unwrap();
+    let cfg = d.path().join("quick.toml");
+    std::fs::write(&cfg, "[planner]\nmax_iters = 5\n").unwrap();
+    let out = d.path().join("traj.json");
+    let frames = d.path().join("frames");
+    let cache = d.path().join("cache");
+    let base = |out: &std::path::Path, g: &std::path::Path| {
+        vec![
+            "plan".to_owned(),
+            "--object".into(),
+            obj.display().to_string(),
+            "--grasp".into(),
+            g.display().to_string(),
+            "--hposer".into(),
+            "none".into(),
+            "--no-jto".into(),
+            "--config".into(),
+            cfg.display().to_string(),
+            "--cache".into(),
+            cache.display().to_string(),
+            "--out".into(),
+            out.display().to_string(),
+        ]
+    };
+    let run = |a: Vec<String>| tpgp(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let mut args = base(&out, &grasp);
+    args.extend(["--export-meshes".to_owned(), frames.display().to_string()]);
+    let (ok, text) = run(args);
+    assert!(ok, "{text}");
+    assert!(text.contains("41 frames") && text.contains("TPV"), "{text}");
+    let poses = mano::pose::load(&out).unwrap();
+    assert_eq!(poses.len(), 41);
+    // Without JTO the plan ends exactly on the grasp and starts with open fingers, 10 cm
+    // farther from the ball.
+    assert_eq!(poses[40].transl, [0.0; 3]);
+    assert!(poses[0].hand_pose.iter().all(|x| *x == 0.0));
+    let dx: f64 = poses[0].transl.iter().map(|x| x * x).sum::<f64>().sqrt();
+    assert!((dx - 0.1).abs() < 1e-6, "{dx}");
+    assert_eq!(std::fs::read_dir(&frames).unwrap().count(), 41);
+    // HDF5 output.
+    let h5 = d.path().join("traj.h5");
+    let (ok, text) = run(base(&h5, &grasp));
+    assert!(ok && h5.is_file(), "{text}");
+    // A NaN in the grasp and an unknown output type are refused, naming the problem.
+    let bad = d.path().join("bad.json");
+    std::fs::write(
+        &bad,
+        std::fs::read_to_string(&grasp)
+            .unwrap()
+            .replacen("0.0]", "NaN]", 1),
+    )
+    .unwrap();
+    let (ok, text) = run(base(&out, &bad));
+    assert!(!ok && text.contains("bad.json"), "{text}");
+    let (ok, text) = run(base(&d.path().join("t.csv"), &grasp));
+    assert!(!ok && text.contains(".json or .h5"), "{text}");
+}

@@ -1,0 +1,189 @@
+//! `tpgp plan`: one grasping trajectory for a user's own object and grasp.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::Args;
+
+#[derive(Args)]
+pub struct PlanArgs {
+    /// Object mesh (.obj/.ply/.stl, metres), in the frame the grasp is given in.
+    #[arg(long)]
+    object: PathBuf,
+    /// The target grasp: pose JSON ({transl, global_orient, hand_pose}; the last pose of
+    /// a list).
+    #[arg(long)]
+    grasp: PathBuf,
+    /// The start pose (pose JSON); default: open fingers, the grasp's orientation, 10 cm
+    /// back along object centre → palm centre.
+    #[arg(long)]
+    start: Option<PathBuf>,
+    /// Trajectory output: `.json` (a list of poses, what `tpgp sim lift` reads) or `.h5`.
+    #[arg(long, default_value = "trajectory.json")]
+    out: PathBuf,
+    /// Also write the hand (and object) of every frame as OBJ into this folder.
+    #[arg(long)]
+    export_meshes: Option<PathBuf>,
+    /// HPoser checkpoint; `none` plans on θp directly ("w/o HPoser").
+    #[arg(long, default_value = "data/hposer/dz5")]
+    hposer: String,
+    /// Leave the target as given (no joint target optimisation).
+    #[arg(long)]
+    no_jto: bool,
+    /// `open` or a hand-model .h5 file.
+    #[arg(long, default_value = "open")]
+    model: String,
+    /// Experiment config; default: the paper's.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Grid-SDF cache folder.
+    #[arg(long, default_value = "data/cache/sdf")]
+    cache: PathBuf,
+}
+
+fn pose51(p: &mano::pose::Pose) -> [f64; 51] {
+    let mut v = [0.0; 51];
+    v[..3].copy_from_slice(&p.transl);
+    v[3..6].copy_from_slice(&p.global_orient);
+    v[6..].copy_from_slice(&p.hand_pose);
+    v
+}
+
+fn last_pose(path: &Path) -> anyhow::Result<mano::pose::Pose> {
+    let poses = mano::pose::load(path)?;
+    let p = poses.last().cloned().context("no pose")?;
+    if !p.betas.is_empty() {
+        bail!(
+            "{}: shape coefficients (betas) are not supported by the planner yet; plan with the mean shape",
+            path.display()
+        );
+    }
+    Ok(p)
+}
+
+pub fn run(a: PlanArgs) -> anyhow::Result<()> {
+    if !matches!(
+        a.out.extension().and_then(|e| e.to_str()),
+        Some("json" | "h5")
+    ) {
+        bail!("--out {}: use a .json or .h5 file", a.out.display());
+    }
+    let cfg = match &a.config {
+        Some(p) => tpgp_config::Config::from_file(p)?,
+        None => tpgp_config::Config::default(),
+    };
+    let device = tensors::parse_device(&cfg.device)?;
+    let model =
+        mano::load_model(&a.model).with_context(|| format!("loading hand model `{}`", a.model))?;
+    let obj = mesh::validate::load(&a.object, &Default::default())?.mesh;
+    let name = a.object.display().to_string();
+    let target = pose51(&last_pose(&a.grasp)?);
+    let start = match &a.start {
+        Some(p) => pose51(&last_pose(p)?),
+        None => {
+            let j = model.rest_joints();
+            let (c, _) = mano::HandModel::palm_of(&j);
+            let (lo, hi) = obj.bounds().context("empty mesh")?;
+            let centre = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+            let palm = datasets::motion::palm_centre(&target, c, j[0]);
+            datasets::motion::start_pose(&target, centre, palm, cfg.data.start_offset)
+        }
+    };
+    let prior = if a.hposer == "none" {
+        None
+    } else {
+        let dir = Path::new(&a.hposer);
+        let (p, side) = hposer::train::load(dir, device).with_context(|| {
+            format!(
+                "loading HPoser from {} (train one with `cargo xtask train-hposer`, or pass --hposer none)",
+                dir.display()
+            )
+        })?;
+        eprintln!("HPoser: dz {} from {}", side.dim_z, dir.display());
+        Some(p)
+    };
+    let mut cfg = cfg;
+    cfg.jto.enabled &= !a.no_jto;
+    let plan = eval::single::plan_case(
+        &model,
+        &cfg,
+        &obj,
+        &name,
+        &start,
+        &target,
+        prior.as_ref(),
+        Some(&a.cache),
+        device,
+    )?;
+    let frames: Vec<f64> = plan.frames.iter().flatten().copied().collect();
+    let poses: Vec<mano::pose::Pose> = plan
+        .frames
+        .iter()
+        .map(|f| mano::pose::Pose {
+            transl: [f[0], f[1], f[2]],
+            global_orient: [f[3], f[4], f[5]],
+            hand_pose: f[6..].to_vec(),
+            betas: Vec::new(),
+        })
+        .collect();
+    match a.out.extension().and_then(|e| e.to_str()) {
+        Some("json") => {
+            let text = serde_json::to_string_pretty(&poses)?;
+            std::fs::write(&a.out, text).with_context(|| format!("writing {}", a.out.display()))?;
+        }
+        Some("h5") => write_h5(&a.out, &frames, &start, &target)?,
+        _ => bail!("--out {}: use a .json or .h5 file", a.out.display()),
+    }
+    if let Some(dir) = &a.export_meshes {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (i, v) in plan.vertices.iter().enumerate() {
+            let mut scene = obj.clone();
+            let mut hand = mesh::TriMesh::new(v.clone(), model.faces.clone());
+            model.close_wrist(&mut hand);
+            let off = scene.vertices.len() as u32;
+            scene.vertices.extend(hand.vertices);
+            scene
+                .faces
+                .extend(hand.faces.iter().map(|f| f.map(|x| x + off)));
+            mesh::write::obj(&scene, &dir.join(format!("frame_{i:04}.obj")))?;
+        }
+        eprintln!("wrote {} frames to {}", plan.vertices.len(), dir.display());
+    }
+    println!(
+        "{} frames to {} ({:?} after {} iterations, {:.2} s); TPV {:.2} cm³ (straight line: {:.2} cm³)",
+        poses.len(),
+        a.out.display(),
+        plan.status,
+        plan.iterations,
+        plan.seconds,
+        plan.tpv_cm3,
+        plan.tpv_linear_cm3
+    );
+    Ok(())
+}
+
+fn write_h5(
+    path: &Path,
+    frames: &[f64],
+    start: &[f64; 51],
+    target: &[f64; 51],
+) -> anyhow::Result<()> {
+    let r = (|| -> hdf5::Result<()> {
+        let f = hdf5::File::create(path)?;
+        f.new_dataset::<f64>()
+            .shape([frames.len() / 51, 51])
+            .create("frames")?
+            .write_raw(frames)?;
+        f.new_dataset::<f64>()
+            .shape([51])
+            .create("start")?
+            .write_raw(start)?;
+        f.new_dataset::<f64>()
+            .shape([51])
+            .create("target")?
+            .write_raw(target)?;
+        f.flush()?;
+        f.close()
+    })();
+    r.with_context(|| format!("writing {}", path.display()))
+}
