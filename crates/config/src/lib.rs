@@ -77,8 +77,11 @@ pub struct PlannerConfig {
     pub early_stop: f64,
     /// Interpolate in HPoser's latent space (true) or in θp directly (the "w/o HPoser" ablation).
     pub use_hposer: bool,
-    /// Initial value of every a and l (the paper does not say): −2 gives S ≈ 0.12, a
-    /// near-linear start whose sigmoids are not saturated.
+    /// Initial value of every a and l (the paper does not say): −4 gives S ≈ 0.018, a
+    /// start near the linear path. Larger values make the x^(1/σ) term, whose slope is
+    /// unbounded at x = 0, jump in the first frames (−2 raised SE fivefold over −4);
+    /// at −6 the first cost decrease is below the early-stop threshold and the
+    /// variant without JTO stops at once.
     pub init_logit: f64,
 }
 
@@ -202,7 +205,7 @@ impl Default for PlannerConfig {
             max_iters: 200,
             early_stop: 1e-3,
             use_hposer: true,
-            init_logit: -2.0,
+            init_logit: -4.0,
         }
     }
 }

@@ -28,7 +28,8 @@ pub struct EvalArgs {
     /// `open` or a hand-model .h5 file (the one the benchmark was made with).
     #[arg(long, default_value = "open")]
     model: String,
-    /// Experiment config; default: the one stored in the benchmark file.
+    /// Experiment config; default: the paper's (the benchmark file records the config it
+    /// was made with, for provenance only).
     #[arg(long)]
     config: Option<PathBuf>,
     /// `cpu`, `cuda` or `cuda:N` (default: the config's).
@@ -136,7 +137,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let bench = datasets::Benchmark::load(&a.benchmark)?;
     let mut cfg = match &a.config {
         Some(p) => tpgp_config::Config::from_file(p)?,
-        None => tpgp_config::Config::from_toml_str(&bench.config, &a.benchmark)?,
+        None => tpgp_config::Config::default(),
     };
     if let Some(d) = &a.device {
         cfg.device = d.clone();

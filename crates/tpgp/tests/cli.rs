@@ -327,9 +327,13 @@ fn plan_writes_a_trajectory_from_start_to_grasp_and_rejects_bad_input() {
     assert!(text.contains("41 frames") && text.contains("TPV"), "{text}");
     let poses = mano::pose::load(&out).unwrap();
     assert_eq!(poses.len(), 41);
-    // Without JTO the plan ends exactly on the grasp and starts with open fingers, 10 cm
-    // farther from the ball.
-    assert_eq!(poses[40].transl, [0.0; 3]);
+    // Without JTO the plan ends on the grasp (to float rounding: the planner runs in f32)
+    // and starts with open fingers, 10 cm farther from the ball.
+    assert!(
+        poses[40].transl.iter().all(|x| x.abs() < 1e-6),
+        "{:?}",
+        poses[40].transl
+    );
     assert!(poses[0].hand_pose.iter().all(|x| *x == 0.0));
     let dx: f64 = poses[0].transl.iter().map(|x| x * x).sum::<f64>().sqrt();
     assert!((dx - 0.1).abs() < 1e-6, "{dx}");
