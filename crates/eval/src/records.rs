@@ -109,3 +109,95 @@ impl Store {
         Ok(())
     }
 }
+
+/// `k/n` with 1 ≤ k ≤ n.
+pub fn parse_shard(spec: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("--shard {spec:?}: expected k/n with 1 <= k <= n, e.g. 2/8");
+    let (k, n) = spec.split_once('/').ok_or_else(bad)?;
+    let (k, n): (usize, usize) = (
+        k.trim().parse().map_err(|_| bad())?,
+        n.trim().parse().map_err(|_| bad())?,
+    );
+    if k == 0 || k > n {
+        return Err(bad());
+    }
+    Ok((k, n))
+}
+
+/// Merges the stores of `shards` into `out` (records already in `out` are kept; a
+/// (method, sample) present twice is taken once). Returns the number of records added.
+pub fn merge(shards: &[PathBuf], out: &Path) -> Result<usize, EvalError> {
+    let mut dest = Store::open(out)?;
+    let mut seen = dest.done();
+    let mut added = 0;
+    for dir in shards {
+        if !dir.join(Store::FILE).is_file() {
+            return Err(EvalError::File {
+                path: dir.clone(),
+                message: format!("no {} here", Store::FILE),
+            });
+        }
+        let src = Store::open(dir)?;
+        let new: Vec<Record> = src
+            .records
+            .into_iter()
+            .filter(|r| seen.insert((r.method.clone(), r.sample)))
+            .collect();
+        added += new.len();
+        dest.append(&new)?;
+    }
+    Ok(added)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(method: &str, sample: usize) -> Record {
+        Record {
+            method: method.into(),
+            sample,
+            object: "ball".into(),
+            success: sample % 2 == 0,
+            outcome: "Success".into(),
+            tpv_cm3: 0.1,
+            gpv_cm3: 0.2,
+            se_cm_s3: 3.0,
+            in_contact: true,
+            max_depth_mm: 1.0,
+            sd_cm: 0.5,
+            seconds: 0.01,
+            batch: 1,
+            status: "-".into(),
+        }
+    }
+
+    #[test]
+    fn shards_parse_and_merge_without_duplicates() {
+        assert_eq!(parse_shard("2/8"), Ok((2, 8)));
+        for bad in ["0/3", "4/3", "2", "a/b"] {
+            assert!(parse_shard(bad).is_err(), "{bad}");
+        }
+        let d = tempfile::tempdir().unwrap();
+        let (a, b, out) = (d.path().join("a"), d.path().join("b"), d.path().join("all"));
+        Store::open(&a)
+            .unwrap()
+            .append(&[rec("tpgp", 0), rec("tpgp", 2)])
+            .unwrap();
+        Store::open(&b)
+            .unwrap()
+            .append(&[rec("tpgp", 1), rec("tpgp", 2)])
+            .unwrap();
+        assert_eq!(merge(&[a.clone(), b.clone()], &out).unwrap(), 3);
+        let m = Store::open(&out).unwrap();
+        let mut s: Vec<usize> = m.records.iter().map(|r| r.sample).collect();
+        s.sort();
+        assert_eq!(s, vec![0, 1, 2]);
+        // Merging again adds nothing; a folder without records is an error naming it.
+        assert_eq!(merge(&[a, b], &out).unwrap(), 0);
+        let e = merge(&[d.path().join("nothing")], &out)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("nothing") && e.contains("records.jsonl"), "{e}");
+    }
+}

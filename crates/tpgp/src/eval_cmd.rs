@@ -22,6 +22,10 @@ pub struct EvalArgs {
     /// Only the first N samples of the split.
     #[arg(long)]
     limit: Option<usize>,
+    /// Run only shard k of n (`k/n`, k from 1): every n-th sample of the split, for a
+    /// cluster's job array; give each shard its own --out, then `tpgp merge`.
+    #[arg(long)]
+    shard: Option<String>,
     /// HPoser checkpoint folder (for the methods that use it).
     #[arg(long, default_value = "data/hposer/dz5")]
     hposer: PathBuf,
@@ -41,6 +45,16 @@ pub struct EvalArgs {
     /// The run's folder: records.jsonl (resumed when present), tables.md, tables.csv.
     #[arg(long, default_value = "results/synthetic")]
     out: PathBuf,
+}
+
+#[derive(Args)]
+pub struct MergeArgs {
+    /// The merged run's folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Shard folders (each with records.jsonl).
+    #[arg(required = true)]
+    shards: Vec<PathBuf>,
 }
 
 #[derive(Args)]
@@ -254,4 +268,22 @@ pub fn tables(a: TablesArgs) -> anyhow::Result<()> {
     }
     let store = eval::Store::open(&a.results)?;
     render(&a.results, &store.records)
+}
+
+pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
+    let n = eval::records::merge(&a.shards, &a.out)?;
+    if let Some(p) = a.shards.first() {
+        let prov = p.join("provenance.txt");
+        if prov.is_file() {
+            std::fs::copy(&prov, a.out.join("provenance.txt"))
+                .with_context(|| format!("copying {}", prov.display()))?;
+        }
+    }
+    eprintln!(
+        "merged {n} records from {} shards into {}",
+        a.shards.len(),
+        a.out.display()
+    );
+    let store = eval::Store::open(&a.out)?;
+    render(&a.out, &store.records)
 }

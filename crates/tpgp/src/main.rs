@@ -47,6 +47,8 @@ enum Cmd {
     Plan(plan_cmd::PlanArgs),
     /// Run methods on a benchmark (resumable) and write the paper's tables.
     Eval(eval_cmd::EvalArgs),
+    /// Merge the records of shard runs (`eval --shard k/n`) and render their tables.
+    Merge(eval_cmd::MergeArgs),
     /// Re-render the tables of a run from its stored records.
     Tables(eval_cmd::TablesArgs),
     /// Train the HPoser pose prior (checkpoints every epoch; resumes from --out).
@@ -106,6 +108,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Cmd::Eval(a) => eval_cmd::eval(a)?,
         Cmd::Plan(a) => plan_cmd::run(a)?,
         Cmd::Tables(a) => eval_cmd::tables(a)?,
+        Cmd::Merge(a) => eval_cmd::merge(a)?,
         Cmd::TrainHposer(a) => train_cmd::run(a)?,
     }
     Ok(())

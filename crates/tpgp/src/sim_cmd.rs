@@ -33,7 +33,8 @@ pub struct SimArgs {
     /// Object mesh, metres, z up, standing on the table plane z = 0.
     #[arg(long)]
     object: PathBuf,
-    /// Pose JSON (a list of {transl, global_orient, hand_pose, betas}) in the object's frame.
+    /// Pose JSON (a list of {transl, global_orient, hand_pose, betas}) in the object's
+    /// frame, or an HDF5 trajectory from `tpgp plan` (dataset `frames` [F, 51]).
     #[arg(long)]
     trajectory: PathBuf,
     /// `open` or a hand-model .h5 file.
@@ -62,7 +63,11 @@ fn load(a: &SimArgs) -> anyhow::Result<Loaded> {
     };
     let model =
         mano::load_model(&a.model).with_context(|| format!("loading hand model `{}`", a.model))?;
-    let poses = mano::pose::load(&a.trajectory)?;
+    let poses = if a.trajectory.extension().and_then(|e| e.to_str()) == Some("h5") {
+        read_h5_trajectory(&a.trajectory)?
+    } else {
+        mano::pose::load(&a.trajectory)?
+    };
     let r = mesh::validate::load(&a.object, &Default::default())?;
     let (lo, _) = r.mesh.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
     if lo[2].abs() > 0.002 {
@@ -80,6 +85,39 @@ fn load(a: &SimArgs) -> anyhow::Result<Loaded> {
         object,
         cfg,
     })
+}
+
+/// A trajectory written by `tpgp plan --out T.h5`: dataset `frames` `[F, 51]`.
+fn read_h5_trajectory(path: &Path) -> anyhow::Result<Vec<Pose>> {
+    let f = hdf5::File::open(path)
+        .with_context(|| format!("{}: not a readable HDF5 file", path.display()))?;
+    let d = f
+        .dataset("frames")
+        .with_context(|| format!("{}: no dataset `frames`", path.display()))?;
+    let shape = d.shape();
+    if shape.len() != 2 || shape[1] != 51 || shape[0] == 0 {
+        bail!(
+            "{}: dataset `frames` has shape {shape:?}, expected [F, 51]",
+            path.display()
+        );
+    }
+    let v: Vec<f64> = d
+        .read_raw()
+        .with_context(|| format!("{}: reading `frames`", path.display()))?;
+    let poses: Vec<Pose> = v
+        .chunks(51)
+        .map(|c| Pose {
+            transl: [c[0], c[1], c[2]],
+            global_orient: [c[3], c[4], c[5]],
+            hand_pose: c[6..].to_vec(),
+            betas: Vec::new(),
+        })
+        .collect();
+    for (i, p) in poses.iter().enumerate() {
+        p.validate(&format!("frame {i}"))
+            .map_err(|m| anyhow::anyhow!("{}: {m}", path.display()))?;
+    }
+    Ok(poses)
 }
 
 fn frames(

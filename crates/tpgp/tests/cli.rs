@@ -342,6 +342,26 @@ fn plan_writes_a_trajectory_from_start_to_grasp_and_rejects_bad_input() {
     let h5 = d.path().join("traj.h5");
     let (ok, text) = run(base(&h5, &grasp));
     assert!(ok && h5.is_file(), "{text}");
+    // …which the lift test reads (the ball floats above the table here, so only the
+    // reading is checked: the same episode from JSON and from HDF5).
+    let lift = |t: &std::path::Path| {
+        let ball_on_table = d.path().join("ball_table.obj");
+        let m = mesh::primitives::icosphere([0.12, -0.03, 0.03], 0.03, 3);
+        mesh::write::obj(&m, &ball_on_table).unwrap();
+        tpgp(&[
+            "sim",
+            "lift",
+            "--object",
+            ball_on_table.to_str().unwrap(),
+            "--trajectory",
+            t.to_str().unwrap(),
+        ])
+    };
+    let (ok_j, tj) = lift(&out);
+    let (ok_h, th) = lift(&h5);
+    assert!(ok_j && ok_h, "{tj}\n{th}");
+    let outcome = |t: &str| t.lines().find(|l| l.contains("outcome")).map(str::to_owned);
+    assert_eq!(outcome(&tj), outcome(&th));
     // A NaN in the grasp and an unknown output type are refused, naming the problem.
     let bad = d.path().join("bad.json");
     std::fs::write(
