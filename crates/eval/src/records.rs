@@ -158,7 +158,7 @@ mod tests {
             method: method.into(),
             sample,
             object: "ball".into(),
-            success: sample % 2 == 0,
+            success: sample.is_multiple_of(2),
             outcome: "Success".into(),
             tpv_cm3: 0.1,
             gpv_cm3: 0.2,
