@@ -21,7 +21,12 @@ Any other command is passed to the `tpgp` binary (built in release mode):
   data     benchmarks: synthesise grasps and problems (synth), inspect files (info)
   sim      physics: the lift test (GSR) and simulation displacement (SD)
   train-hposer   train the pose prior (resumes from its --out folder)
+  eval     run methods on a benchmark and print Tables I-III (the main job)
+  ablate   Table III's ablation; with --dim-z 3,5,8,20 also Table IV
+  tables / merge   re-render tables; merge shard runs
+  plan     one trajectory for your own object and grasp
 e.g.
+  cargo xtask eval
   cargo xtask config check configs/paper.toml
   cargo xtask hand info
   cargo xtask tpgp --help          (the binary's own help: every command it has)

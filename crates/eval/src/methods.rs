@@ -11,6 +11,8 @@ pub enum Method {
     Chomp { jto: bool },
     /// The cross-entropy method over TPGP's (a, l).
     Cem,
+    /// TPGP (HPoser + JTO) with the HPoser of latent size N (Table IV).
+    TpgpDz(u8),
 }
 
 impl Method {
@@ -38,8 +40,16 @@ impl Method {
         Method::Linear,
     ];
 
-    pub fn name(self) -> &'static str {
+    pub fn name(self) -> String {
         match self {
+            Method::TpgpDz(n) => format!("tpgp-dz{n}"),
+            m => m.fixed_name().to_owned(),
+        }
+    }
+
+    fn fixed_name(self) -> &'static str {
+        match self {
+            Method::TpgpDz(_) => "tpgp-dz",
             Method::Linear => "linear",
             Method::Tpgp {
                 hposer: true,
@@ -64,6 +74,13 @@ impl Method {
     }
 
     pub fn parse(s: &str) -> Option<Self> {
+        if let Some(n) = s.strip_prefix("tpgp-dz") {
+            return n
+                .parse::<u8>()
+                .ok()
+                .filter(|n| (1..=45).contains(n))
+                .map(Method::TpgpDz);
+        }
         Self::ALL.into_iter().find(|m| m.name() == s)
     }
 
@@ -72,7 +89,11 @@ impl Method {
         let mut out = Vec::new();
         for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
             let m = Self::parse(part).ok_or_else(|| {
-                let known: Vec<&str> = Self::ALL.iter().map(|m| m.name()).collect();
+                let known: Vec<String> = Self::ALL
+                    .iter()
+                    .map(|m| m.name())
+                    .chain(std::iter::once("tpgp-dzN".to_owned()))
+                    .collect();
                 format!(
                     "unknown method `{part}`; known: {} (the learned baselines GOAL and TOCH are not implemented yet)",
                     known.join(", ")
@@ -91,6 +112,14 @@ impl Method {
     pub fn uses_hposer(self) -> bool {
         matches!(self, Method::Tpgp { hposer: true, .. })
     }
+
+    /// The latent size of the HPoser checkpoint a Table IV variant needs.
+    pub fn dim_z(self) -> Option<u8> {
+        match self {
+            Method::TpgpDz(n) => Some(n),
+            _ => None,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -100,7 +129,7 @@ mod tests {
     #[test]
     fn names_round_trip_and_unknown_names_are_listed() {
         for m in Method::ALL {
-            assert_eq!(Method::parse(m.name()), Some(m));
+            assert_eq!(Method::parse(&m.name()), Some(m));
         }
         assert_eq!(
             Method::parse_list("tpgp, linear,tpgp").unwrap(),
@@ -112,6 +141,9 @@ mod tests {
                 Method::Linear
             ]
         );
+        assert_eq!(Method::parse("tpgp-dz8"), Some(Method::TpgpDz(8)));
+        assert_eq!(Method::TpgpDz(8).name(), "tpgp-dz8");
+        assert_eq!(Method::parse("tpgp-dz0"), None);
         let e = Method::parse_list("tpgp,toch").unwrap_err();
         assert!(e.contains("toch") && e.contains("chomp-jto"), "{e}");
     }

@@ -22,6 +22,8 @@ pub struct RunSpec<'a> {
     pub samples: Vec<usize>,
     /// The trained HPoser, required when a method uses it.
     pub prior: Option<&'a hposer::Hposer>,
+    /// HPoser checkpoints by latent size, for the Table IV variants (`tpgp-dzN`).
+    pub priors_by_dz: Vec<(u8, &'a hposer::Hposer)>,
     /// Grid-SDF cache folder.
     pub cache: Option<&'a Path>,
     /// The run's folder (holds `records.jsonl`).
@@ -103,6 +105,16 @@ pub fn run(
             "a method uses HPoser but no checkpoint was given".into(),
         ));
     }
+    if let Some(n) = spec
+        .methods
+        .iter()
+        .filter_map(|m| m.dim_z())
+        .find(|n| !spec.priors_by_dz.iter().any(|(d, _)| d == n))
+    {
+        return Err(EvalError::Input(format!(
+            "method tpgp-dz{n} needs an HPoser checkpoint with dz {n}"
+        )));
+    }
     if let Some(&bad) = spec.samples.iter().find(|&&i| i >= b.samples.len()) {
         return Err(EvalError::Input(format!(
             "sample {bad} does not exist (the benchmark has {})",
@@ -115,7 +127,7 @@ pub fn run(
     let mut finished = spec
         .methods
         .iter()
-        .flat_map(|m| spec.samples.iter().map(move |&s| (m.name().to_owned(), s)))
+        .flat_map(|m| spec.samples.iter().map(move |&s| (m.name(), s)))
         .filter(|k| done.contains(k))
         .count();
     let layer = HandLayer::new(spec.model, spec.device, Kind::Float, true)?;
@@ -133,7 +145,7 @@ pub fn run(
         let pending = |m: Method| -> Vec<usize> {
             mine.iter()
                 .copied()
-                .filter(|&i| !done.contains(&(m.name().to_owned(), i)))
+                .filter(|&i| !done.contains(&(m.name(), i)))
                 .collect()
         };
         if spec.methods.iter().all(|&m| pending(m).is_empty()) {
@@ -163,6 +175,13 @@ pub fn run(
                 jto.enabled = j;
                 prior = if hposer { spec.prior } else { None };
             }
+            if let Some(n) = m.dim_z() {
+                prior = spec
+                    .priors_by_dz
+                    .iter()
+                    .find(|(d, _)| *d == n)
+                    .map(|(_, p)| *p);
+            }
             let costs = Planner {
                 layer: &layer,
                 planner: &cfg.planner,
@@ -174,7 +193,7 @@ pub fn run(
                 Method::Linear => Box::new(baselines::Linear {
                     frames: cfg.planner.frames,
                 }),
-                Method::Tpgp { .. } => Box::new(costs),
+                Method::Tpgp { .. } | Method::TpgpDz(_) => Box::new(costs),
                 Method::Chomp { jto } => Box::new(baselines::Chomp {
                     costs: &costs,
                     cfg: &cfg.chomp,
@@ -263,7 +282,7 @@ pub fn run(
                         false,
                     )?;
                     Ok(Record {
-                        method: m.name().to_owned(),
+                        method: m.name(),
                         sample: i,
                         object: obj.name.clone(),
                         success: lift.success,

@@ -115,6 +115,15 @@ const PAPER_TABLE3: [(&str, &str, &str, f64, f64, f64); 7] = [
     ("Baseline", "-", "-", 44.33, 4.78, 1.41),
 ];
 
+/// The paper's Table IV (ContactPose): dz, GSR, TPV, SE, Time.
+const PAPER_TABLE4: [(&str, f64, f64, f64, f64); 5] = [
+    ("w/o Z", 66.04, 1.66, 1.22, 3.81),
+    ("3", 59.62, 1.99, 1.98, 4.11),
+    ("5", 71.25, 1.63, 1.80, 4.32),
+    ("8", 69.87, 1.46, 1.75, 5.07),
+    ("20", 69.25, 1.37, 1.74, 7.14),
+];
+
 /// Methods of the paper's tables this build does not have.
 const MISSING_TABLE1: [&str; 2] = ["GOAL", "TOCH"];
 const MISSING_TABLE2: [&str; 4] = ["RefineNet", "ContactOpt", "GraspTTA", "TOCH"];
@@ -204,6 +213,39 @@ pub fn render(records: &[Record], methods: &[&str], provenance: &str) -> Rendere
             md.push_str(&format!("| {m} | {j} | {h} | {g:.2} | {t:.2} | {s:.2} |\n"));
         }
     }
+    let mut dz: Vec<(u32, &str)> = methods
+        .iter()
+        .filter_map(|m| {
+            m.strip_prefix("tpgp-dz")
+                .and_then(|n| n.parse().ok())
+                .map(|n| (n, *m))
+        })
+        .collect();
+    dz.sort();
+    if !dz.is_empty() {
+        md.push_str("\n**Table IV — latent size of HPoser (TPGP with JTO)**\n\n| dz | n | GSR (%) ↑ | TPV (cm³) ↓ | SE (cm/s³) ↓ | Time (s) ↓ |\n| --- | --- | --- | --- | --- | --- |\n");
+        let mut show = |label: String, key: &str| {
+            let r = row(records, key);
+            md.push_str(&format!(
+                "| {label} | {} | {} | {} | {} | {} |\n",
+                r.n,
+                r.gsr.show(1),
+                r.tpv.show(2),
+                r.se.show(2),
+                r.seconds.show(3)
+            ));
+        };
+        if methods.contains(&"tpgp-nohposer") {
+            show("w/o Z".into(), "tpgp-nohposer");
+        }
+        for (n, key) in &dz {
+            show(n.to_string(), key);
+        }
+        md.push_str("\nThe paper's Table IV (ContactPose, its numbers — not ours):\n\n| dz | GSR (%) ↑ | TPV (cm³) ↓ | SE (cm/s³) ↓ | Time (s) ↓ |\n| --- | --- | --- | --- | --- |\n");
+        for (d, g, t, se, tm) in PAPER_TABLE4 {
+            md.push_str(&format!("| {d} | {g:.2} | {t:.2} | {se:.2} | {tm:.2} |\n"));
+        }
+    }
     for r in &rows {
         let c = |x: &Cell| format!("{},{}", x.mean, x.half_width);
         csv.push_str(&format!(
@@ -225,6 +267,47 @@ pub fn render(records: &[Record], methods: &[&str], provenance: &str) -> Rendere
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn rec(method: &str, success: bool) -> Record {
+        Record {
+            method: method.into(),
+            sample: 0,
+            object: "ball".into(),
+            success,
+            outcome: "Success".into(),
+            tpv_cm3: 0.5,
+            gpv_cm3: 0.2,
+            se_cm_s3: 3.0,
+            in_contact: true,
+            max_depth_mm: 1.0,
+            sd_cm: 0.5,
+            seconds: 0.25,
+            batch: 1,
+            status: "-".into(),
+        }
+    }
+
+    #[test]
+    fn table_four_appears_with_the_latent_sizes_and_the_papers_rows() {
+        let r = vec![
+            rec("tpgp-nohposer", true),
+            rec("tpgp-dz3", false),
+            rec("tpgp-dz3", true),
+            rec("tpgp-dz20", true),
+        ];
+        let t = render(&r, &["tpgp-nohposer", "tpgp-dz20", "tpgp-dz3"], "test");
+        let iv = &t.markdown[t.markdown.find("Table IV").expect("Table IV")..];
+        // Ours: w/o Z first, then by latent size (3 before 20); GSR of dz 3 is 50 %.
+        let (wo, three, twenty) = (
+            iv.find("| w/o Z | 1 |").unwrap(),
+            iv.find("| 3 | 2 | 50.0 ± ").unwrap(),
+            iv.find("| 20 | 1 |").unwrap(),
+        );
+        assert!(wo < three && three < twenty);
+        assert!(iv.contains("| 8 | 69.87 |"), "the paper's rows");
+        let none = render(&r[..1], &["tpgp-nohposer"], "test");
+        assert!(!none.markdown.contains("Table IV"));
+    }
 
     #[test]
     fn cells_are_mean_and_normal_half_width() {

@@ -53,6 +53,7 @@ fn runs_resume_without_redoing_or_losing_work() {
             methods: methods.to_vec(),
             samples: samples.to_vec(),
             prior: None,
+            priors_by_dz: Vec::new(),
             cache: None,
             out,
             device: Device::Cpu,

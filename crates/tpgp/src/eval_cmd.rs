@@ -13,9 +13,14 @@ pub struct EvalArgs {
     #[arg(long, default_value = "data/synthetic.h5")]
     benchmark: PathBuf,
     /// Comma-separated methods: tpgp, tpgp-nojto, tpgp-nohposer, tpgp-nojto-nohposer,
-    /// chomp, chomp-jto, cem, linear.
-    #[arg(long, default_value = "tpgp,linear")]
-    methods: String,
+    /// chomp, chomp-jto, cem, linear, tpgp-dzN (default: tpgp,linear for eval; Table
+    /// III's for ablate).
+    #[arg(long)]
+    methods: Option<String>,
+    /// Latent sizes for Table IV (e.g. 3,5,8,20): adds tpgp-dzN per size, training
+    /// missing checkpoints into the --hposer folder's parent as dzN.
+    #[arg(long)]
+    dim_z: Option<String>,
     /// Which samples: `test`, `val`, `train` or `all`.
     #[arg(long, default_value = "test")]
     split: String,
@@ -76,13 +81,22 @@ fn provenance(out: &Path) -> String {
 }
 
 fn render(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
-    let mut methods: Vec<&str> = Vec::new();
+    let mut methods: Vec<String> = Vec::new();
     for m in eval::Method::ALL {
         if records.iter().any(|r| r.method == m.name()) {
             methods.push(m.name());
         }
     }
-    let t = eval::tables::render(records, &methods, &provenance(out));
+    let mut dz: Vec<String> = records
+        .iter()
+        .filter(|r| r.method.starts_with("tpgp-dz"))
+        .map(|r| r.method.clone())
+        .collect();
+    dz.sort();
+    dz.dedup();
+    methods.extend(dz);
+    let names: Vec<&str> = methods.iter().map(String::as_str).collect();
+    let t = eval::tables::render(records, &names, &provenance(out));
     write(&out.join("tables.md"), &t.markdown)?;
     write(&out.join("tables.csv"), &t.csv)?;
     println!("{}", t.markdown);
@@ -145,9 +159,54 @@ fn prepare(a: &EvalArgs, methods: &[eval::Method]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Table III's methods (and Table IV's with --dim-z).
+pub fn ablate(mut a: EvalArgs) -> anyhow::Result<()> {
+    if a.methods.is_none() {
+        a.methods =
+            Some("tpgp,tpgp-nojto,tpgp-nohposer,tpgp-nojto-nohposer,chomp,chomp-jto,linear".into());
+    }
+    eval(a)
+}
+
+fn dz_dir(a: &EvalArgs, n: u8) -> PathBuf {
+    a.hposer
+        .parent()
+        .unwrap_or(Path::new("."))
+        .join(format!("dz{n}"))
+}
+
 pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
-    let methods = eval::Method::parse_list(&a.methods).map_err(anyhow::Error::msg)?;
+    let mut list = a.methods.clone().unwrap_or_else(|| "tpgp,linear".into());
+    if let Some(d) = &a.dim_z {
+        for n in d.split(',').map(str::trim).filter(|x| !x.is_empty()) {
+            list.push_str(&format!(",tpgp-dz{n}"));
+        }
+    }
+    let methods = eval::Method::parse_list(&list).map_err(anyhow::Error::msg)?;
     prepare(&a, &methods)?;
+    let mut by_dz = Vec::new();
+    for n in methods.iter().filter_map(|m| m.dim_z()) {
+        let dir = dz_dir(&a, n);
+        let wanted = match &a.config {
+            Some(p) => tpgp_config::Config::from_file(p)?.hposer.epochs,
+            None => tpgp_config::Config::default().hposer.epochs,
+        };
+        if !hposer::train::read_sidecar(&dir).is_ok_and(|s| s.epochs_done >= wanted) {
+            eprintln!(
+                "no trained HPoser with dz {n} at {}: training it",
+                dir.display()
+            );
+            let mut t = crate::train_cmd::TrainArgs::on_corpus(
+                a.benchmark.clone(),
+                dir.clone(),
+                a.model.clone(),
+                a.config.clone(),
+            );
+            t.set_dim_z(n);
+            crate::train_cmd::run(t)?;
+        }
+        by_dz.push((n, dir));
+    }
     let bench = datasets::Benchmark::load(&a.benchmark)?;
     let mut cfg = match &a.config {
         Some(p) => tpgp_config::Config::from_file(p)?,
@@ -206,6 +265,19 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     } else {
         None
     };
+    let mut loaded_dz = Vec::new();
+    for (n, dir) in &by_dz {
+        let (p, side) = hposer::train::load(dir, device)
+            .with_context(|| format!("loading HPoser from {}", dir.display()))?;
+        if side.dim_z != i64::from(*n) {
+            bail!(
+                "{} holds an HPoser with dz {}, not {n}",
+                dir.display(),
+                side.dim_z
+            );
+        }
+        loaded_dz.push((*n, p));
+    }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     write(
         &a.out.join("provenance.txt"),
@@ -226,6 +298,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         methods,
         samples,
         prior: prior.as_ref(),
+        priors_by_dz: loaded_dz.iter().map(|(n, p)| (*n, p)).collect(),
         cache: Some(&a.cache),
         out: &a.out,
         device,

@@ -47,6 +47,9 @@ enum Cmd {
     Plan(plan_cmd::PlanArgs),
     /// Run methods on a benchmark (resumable) and write the paper's tables.
     Eval(eval_cmd::EvalArgs),
+    /// Table III's ablation (TPGP × JTO × HPoser, CHOMP ± JTO, linear) and, with
+    /// --dim-z 3,5,8,20, Table IV; trains missing HPoser checkpoints first.
+    Ablate(eval_cmd::EvalArgs),
     /// Merge the records of shard runs (`eval --shard k/n`) and render their tables.
     Merge(eval_cmd::MergeArgs),
     /// Re-render the tables of a run from its stored records.
@@ -109,6 +112,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Cmd::Plan(a) => plan_cmd::run(a)?,
         Cmd::Tables(a) => eval_cmd::tables(a)?,
         Cmd::Merge(a) => eval_cmd::merge(a)?,
+        Cmd::Ablate(a) => eval_cmd::ablate(a)?,
         Cmd::TrainHposer(a) => train_cmd::run(a)?,
     }
     Ok(())

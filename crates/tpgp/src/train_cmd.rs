@@ -39,6 +39,11 @@ pub struct TrainArgs {
 }
 
 impl TrainArgs {
+    /// Train only latent size `n`.
+    pub fn set_dim_z(&mut self, n: u8) {
+        self.dim_z = Some(n.to_string());
+    }
+
     /// The defaults (the paper's settings) on the synthetic corpus of `corpus`.
     pub fn on_corpus(
         corpus: PathBuf,
