@@ -21,13 +21,7 @@ pub struct Cem<'a> {
 /// Standard normal draws from splitmix64 (Box–Muller), for reproducible populations.
 fn normals(seed: u64, n: usize) -> Vec<f64> {
     let mut rng = sdf::SplitMix(seed);
-    (0..n)
-        .map(|_| {
-            let u1 = rng.uniform().max(1e-300);
-            let u2 = rng.uniform();
-            (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-        })
-        .collect()
+    (0..n).map(|_| rng.gaussian()).collect()
 }
 
 impl TrajectoryPlanner for Cem<'_> {

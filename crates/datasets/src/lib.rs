@@ -43,13 +43,6 @@ pub enum DataError {
     Torch(#[from] tch::TchError),
 }
 
-/// A standard normal draw (Box–Muller) from the crate's deterministic generator.
-pub(crate) fn gaussian(rng: &mut sdf::SplitMix) -> f64 {
-    let u1 = rng.uniform().max(1e-300);
-    let u2 = rng.uniform();
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-}
-
 /// FNV-1a of a name: mixes object names into seeds.
 pub(crate) fn name_hash(s: &str) -> u64 {
     s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {

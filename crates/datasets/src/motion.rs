@@ -63,7 +63,7 @@ pub fn noisy(gt: &Pose51, cfg: &DataConfig, rng: &mut sdf::SplitMix) -> Pose51 {
             3..6 => cfg.noise_global_orient,
             _ => cfg.noise_hand_pose,
         };
-        gt[k] + s * crate::gaussian(rng)
+        gt[k] + s * rng.gaussian()
     })
 }
 

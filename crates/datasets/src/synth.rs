@@ -109,6 +109,24 @@ struct Candidate {
     abd: [f64; 15],
 }
 
+/// An object's grid SDF at the config's `synth.grid_cell` / `grid_margin` (what the
+/// synthesiser and the planners use), from the cache folder when one is given.
+pub fn object_grid(
+    mesh: &mesh::TriMesh,
+    name: &str,
+    cfg: &Config,
+    cache: Option<&Path>,
+) -> Result<sdf::grid::GridData, DataError> {
+    let s = &cfg.synth;
+    Ok(match cache {
+        Some(dir) => sdf::grid::cached(mesh, name, s.grid_cell, s.grid_margin, None, dir)?.0,
+        None => {
+            let e = sdf::ExactSdf::new(mesh, name)?;
+            sdf::grid::GridData::sample(&e, s.grid_cell, s.grid_margin, None)?
+        }
+    })
+}
+
 /// The synthesiser for one hand model and configuration.
 pub struct Synthesiser<'a> {
     model: &'a HandModel,
@@ -547,20 +565,6 @@ impl<'a> Synthesiser<'a> {
             .collect())
     }
 
-    /// The object's grid SDF, from the cache when there is one.
-    fn grid(&self, obj: &Object) -> Result<sdf::grid::GridData, DataError> {
-        let s = &self.cfg.synth;
-        Ok(match &self.cache {
-            Some(dir) => {
-                sdf::grid::cached(&obj.mesh, &obj.name, s.grid_cell, s.grid_margin, None, dir)?.0
-            }
-            None => {
-                let e = sdf::ExactSdf::new(&obj.mesh, &obj.name)?;
-                sdf::grid::GridData::sample(&e, s.grid_cell, s.grid_margin, None)?
-            }
-        })
-    }
-
     /// Vertices and link frames of poses, exactly (f64).
     fn posed(&self, poses: &[Pose51]) -> Result<(Vec<Vertices>, Vec<sim::HandFrame>), DataError> {
         let flat: Vec<f64> = poses.iter().flatten().copied().collect();
@@ -627,7 +631,7 @@ impl<'a> Synthesiser<'a> {
             message,
         };
         let exact = sdf::ExactSdf::new(&obj.mesh, &obj.name)?;
-        let grid_data = self.grid(obj)?;
+        let grid_data = object_grid(&obj.mesh, &obj.name, self.cfg, self.cache.as_deref())?;
         let grid = sdf::GridSdf::new(&[&grid_data], Device::Cpu, Kind::Float)?;
         let cands = self.candidates(obj, &exact, seed);
         let poses = self.optimise(&cands, &grid)?;

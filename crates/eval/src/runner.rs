@@ -64,23 +64,8 @@ fn points(t: &Tensor, per: usize) -> Result<Vec<Vec<[f64; 3]>>, EvalError> {
         .collect())
 }
 
-/// The grid SDF planners use for an object (the synthesiser's cell and margin), from the
-/// cache when one is given.
-pub fn object_grid(
-    mesh: &mesh::TriMesh,
-    name: &str,
-    cfg: &Config,
-    cache: Option<&Path>,
-) -> Result<sdf::grid::GridData, EvalError> {
-    let s = &cfg.synth;
-    Ok(match cache {
-        Some(dir) => sdf::grid::cached(mesh, name, s.grid_cell, s.grid_margin, None, dir)?.0,
-        None => {
-            let e = sdf::ExactSdf::new(mesh, name)?;
-            sdf::grid::GridData::sample(&e, s.grid_cell, s.grid_margin, None)?
-        }
-    })
-}
+/// The grid SDF planners use for an object (the synthesiser's).
+pub use datasets::synth::object_grid;
 
 /// JTO's attraction vertices: the thumb, index and middle fingertip regions.
 pub fn attraction(model: &HandModel) -> Tensor {
