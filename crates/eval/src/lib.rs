@@ -3,6 +3,7 @@
 //! appended to a JSON-lines store as it finishes so a killed run resumes without redoing
 //! or losing work; and the paper's tables rendered from the store.
 
+pub mod bench;
 pub mod figures;
 pub mod methods;
 pub mod records;

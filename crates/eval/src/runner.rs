@@ -33,11 +33,50 @@ pub struct RunSpec<'a> {
 
 /// Everything judged on one planned trajectory, from plain data (no tensors), so that
 /// trajectories are judged in parallel.
-struct Judged {
-    vertices: Vec<Vec<[f64; 3]>>,
-    keypoints: Vec<Vec<[f64; 3]>>,
-    frames: Vec<sim::HandFrame>,
-    squeezed: sim::HandFrame,
+pub(crate) struct Judged {
+    pub vertices: Vec<Vec<[f64; 3]>>,
+    pub keypoints: Vec<Vec<[f64; 3]>>,
+    pub frames: Vec<sim::HandFrame>,
+    pub squeezed: sim::HandFrame,
+}
+
+/// Vertices, keypoints and link frames of every pose of `[B, F, 51]` trajectories (f64,
+/// CPU), and the last pose squeezed by `squeeze` — what the metrics and physics judge.
+pub(crate) fn judge_inputs(
+    model: &HandModel,
+    exact_layer: &HandLayer,
+    frames: &Tensor,
+    squeeze: f64,
+) -> Result<Vec<Judged>, EvalError> {
+    let nv = model.num_vertices();
+    let fr = frames.size()[1];
+    let out = posed(exact_layer, frames)?;
+    let last = frames.select(1, fr - 1);
+    let tight = Tensor::cat(
+        &[
+            last.narrow(1, 0, 6),
+            last.narrow(1, 6, 45) * (1.0 + squeeze),
+        ],
+        1,
+    );
+    let out_sq = posed(exact_layer, &tight)?;
+    let verts = points(&out.vertices, nv * fr as usize)?;
+    let keys = points(&out.keypoints, 21 * fr as usize)?;
+    let rot: Vec<f64> = Vec::try_from(out.joint_rotations.flatten(0, -1))?;
+    let tr: Vec<f64> = Vec::try_from(out.joint_translations.flatten(0, -1))?;
+    let links = sim::hand_frames(&rot, &tr)?;
+    let rot: Vec<f64> = Vec::try_from(out_sq.joint_rotations.flatten(0, -1))?;
+    let tr: Vec<f64> = Vec::try_from(out_sq.joint_translations.flatten(0, -1))?;
+    let squeezed = sim::hand_frames(&rot, &tr)?;
+    let per = fr as usize;
+    Ok((0..frames.size()[0] as usize)
+        .map(|k| Judged {
+            vertices: verts[k].chunks(nv).map(<[_]>::to_vec).collect(),
+            keypoints: keys[k].chunks(21).map(<[_]>::to_vec).collect(),
+            frames: links[k * per..(k + 1) * per].to_vec(),
+            squeezed: squeezed[k],
+        })
+        .collect())
 }
 
 fn status_name(s: &Status) -> String {
@@ -119,7 +158,6 @@ pub fn run(
     let exact_layer = HandLayer::new(spec.model, Device::Cpu, Kind::Double, true)?;
     let attraction = attraction(spec.model).to_device(spec.device);
     let rig = sim::HandRig::new(spec.model);
-    let nv = spec.model.num_vertices();
     for (oi, obj) in b.objects.iter().enumerate() {
         let mine: Vec<usize> = spec
             .samples
@@ -208,35 +246,7 @@ pub fn run(
                     obj.name
                 )));
             }
-            // Judge in f64 on the CPU: vertices, keypoints and link frames of every pose.
-            let fr = frames.size()[1];
-            let out = posed(&exact_layer, &frames)?;
-            let last = frames.select(1, fr - 1);
-            let tight = Tensor::cat(
-                &[
-                    last.narrow(1, 0, 6),
-                    last.narrow(1, 6, 45) * (1.0 + cfg.sim.squeeze),
-                ],
-                1,
-            );
-            let out_sq = posed(&exact_layer, &tight)?;
-            let verts = points(&out.vertices, nv * fr as usize)?;
-            let keys = points(&out.keypoints, 21 * fr as usize)?;
-            let rot: Vec<f64> = Vec::try_from(out.joint_rotations.flatten(0, -1))?;
-            let tr: Vec<f64> = Vec::try_from(out.joint_translations.flatten(0, -1))?;
-            let links = sim::hand_frames(&rot, &tr)?;
-            let rot: Vec<f64> = Vec::try_from(out_sq.joint_rotations.flatten(0, -1))?;
-            let tr: Vec<f64> = Vec::try_from(out_sq.joint_translations.flatten(0, -1))?;
-            let squeezed = sim::hand_frames(&rot, &tr)?;
-            let per = fr as usize;
-            let judged: Vec<Judged> = (0..todo.len())
-                .map(|k| Judged {
-                    vertices: verts[k].chunks(nv).map(<[_]>::to_vec).collect(),
-                    keypoints: keys[k].chunks(21).map(<[_]>::to_vec).collect(),
-                    frames: links[k * per..(k + 1) * per].to_vec(),
-                    squeezed: squeezed[k],
-                })
-                .collect();
+            let judged = judge_inputs(spec.model, &exact_layer, &frames, cfg.sim.squeeze)?;
             let model = spec.model;
             let records: Vec<Result<Record, EvalError>> = judged
                 .par_iter()

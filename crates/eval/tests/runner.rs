@@ -150,3 +150,71 @@ fn runs_resume_without_redoing_or_losing_work() {
     let e = eval::run(&s, |_, _, _| {}).err().unwrap().to_string();
     assert!(e.contains("HPoser"), "{e}");
 }
+
+#[test]
+fn the_performance_report_times_every_stage_and_states_each_target() {
+    let mut cfg = tpgp_config::Config::default();
+    cfg.synth.candidates_per_object = 12;
+    cfg.planner.max_iters = 6;
+    cfg.jto.iters = 3;
+    cfg.cem.iterations = 2;
+    cfg.chomp.iterations = 4;
+    let b = bench(&cfg);
+    tch::manual_seed(4);
+    // Timing does not depend on training: a fresh network has the same shapes.
+    let prior = hposer::Hposer::new(5, 64, 0.1, Device::Cpu);
+    let spec = eval::bench::BenchSpec {
+        bench: &b,
+        model: mano::open_hand(),
+        cfg: &cfg,
+        prior: &prior,
+        samples: (0..b.samples.len()).collect(),
+        batch: 3,
+        singles: 1,
+        budget_s: 0.0,
+        cache: None,
+        device: Device::Cpu,
+    };
+    let mut seen = 0;
+    let r = eval::bench::run(&spec, &mut |_| seen += 1).unwrap();
+    assert_eq!(seen, r.entries.len());
+    let names: Vec<String> = r.entries.iter().map(|e| e.name.clone()).collect();
+    for want in [
+        "HPoser decode Z → θp",
+        "hand layer forward",
+        "grid-SDF lookup (all vertices)",
+        "backward (difference)",
+        "JTO step (C_grasp forward + backward + Adam)",
+        "tpgp, B = 1",
+        "tpgp, B = 3",
+        "tpgp (6 iterations), B = 3",
+        "chomp, B = 3",
+        "cem, B = 1",
+        "GSR lift episode",
+        "SD run (35 steps + hold)",
+        "TPV of the trajectory (all frames voxelised)",
+    ] {
+        assert!(names.iter().any(|n| n == want), "missing {want}: {names:?}");
+    }
+    for e in &r.entries {
+        assert!(e.median_s.is_finite() && e.median_s >= 0.0, "{e:?}");
+        assert!(e.min_s <= e.median_s + 1e-12, "{e:?}");
+    }
+    // The batched TPGP entry counts the FLOPs of the iterations its samples ran.
+    let tpgp = r.entries.iter().find(|e| e.name == "tpgp, B = 3").unwrap();
+    let it = tpgp.gflop.unwrap() * 1e3 / r.estimate.mflop_per_iteration;
+    assert!(
+        (3.0..=3.0 * 6.0 + 1e-6).contains(&it),
+        "{it} sample-iterations"
+    );
+    assert!((it - it.round()).abs() < 1e-6);
+    assert!(r.machine.matmul_gflops > 0.1 && r.machine.logical_cores >= 1);
+    assert_eq!(r.checks.len(), 4);
+    let md = r.markdown();
+    assert!(
+        md.contains("TPGP per trajectory, B = 1") && md.contains("4.28"),
+        "{md}"
+    );
+    let json = serde_json::to_value(&r).unwrap();
+    assert!(json["entries"].as_array().unwrap().len() == r.entries.len());
+}

@@ -140,11 +140,14 @@ pub fn read_sidecar(dir: &Path) -> Result<Sidecar, HposerError> {
     })
 }
 
-/// Loads a trained model (eval use) from a checkpoint folder.
+/// Loads a trained model (eval use) from a checkpoint folder, its weights frozen: a
+/// planner's backward pass then computes only the gradient it needs (w.r.t. Z), not
+/// weight gradients that would pile up unused.
 pub fn load(dir: &Path, device: Device) -> Result<(Hposer, Sidecar), HposerError> {
     let side = read_sidecar(dir)?;
-    let model = Hposer::new(side.dim_z, side.hidden, side.dropout, device);
+    let mut model = Hposer::new(side.dim_z, side.hidden, side.dropout, device);
     restore(dir, &model, &mut [])?;
+    model.vs.freeze();
     Ok((model, side))
 }
 

@@ -44,7 +44,7 @@ pub struct HandLayer {
     v_template: Tensor,        // [V, 3]
     shapedirs: Option<Tensor>, // [V*3, NB]
     num_betas: i64,
-    posedirs: Option<Tensor>,         // [135, V*3]
+    posedirs: Option<Tensor>,         // [3, 135, V]: per axis of the offsets
     j_regressor: Tensor,              // [16, V]
     j_rest: Tensor,                   // [16, 3]
     weights: Tensor,                  // [V, 16]
@@ -89,9 +89,9 @@ impl HandLayer {
         let nb = model.num_betas as i64;
         let shapedirs = (nb > 0).then(|| tensor_f64(&model.shapedirs, &[v * 3, nb], device, kind));
         let posedirs = model.posedirs.as_ref().map(|p| {
-            // MANO stores V × 3 × 135; smplx multiplies features [N,135] by its transpose.
-            tensor_f64(p, &[v * 3, 135], device, kind)
-                .transpose(0, 1)
+            // MANO stores V × 3 × 135; split by axis so the blend needs no slicing later.
+            tensor_f64(p, &[v, 3, 135], device, kind)
+                .permute([1, 2, 0])
                 .contiguous()
         });
         let hands_components = model.hands_components.as_ref().map(|c| {
@@ -273,15 +273,20 @@ impl HandLayer {
         let full = Tensor::cat(&[p.global_orient.reshape([n, 3]).to_kind(k), hand_pose], 1);
         let rot = rodrigues(&full.reshape([n * 16, 3])).reshape([n, 16, 3, 3]);
 
-        // Pose blend shapes from (R_j − I), j = 1..15.
-        let v_posed = match &self.posedirs {
-            Some(pd) => {
-                let eye = Tensor::eye(3, (k, self.device));
-                let feat = (rot.narrow(1, 1, 15) - eye).reshape([n, 135]);
-                &v_shaped + feat.matmul(pd).reshape([n, v, 3])
-            }
-            None => v_shaped.expand([n, v, 3], false),
-        };
+        // Pose blend shapes from (R_j − I), j = 1..15, one axis at a time ([N, V] each).
+        let feat = self.posedirs.as_ref().map(|_| {
+            let eye = Tensor::eye(3, (k, self.device));
+            (rot.narrow(1, 1, 15) - eye).reshape([n, 135])
+        });
+        let v_axes: Vec<Tensor> = (0..3)
+            .map(|b| {
+                let base = v_shaped.select(2, b);
+                match (&self.posedirs, &feat) {
+                    (Some(pd), Some(f)) => base + f.matmul(&pd.get(b)),
+                    _ => base.expand([n, v], false),
+                }
+            })
+            .collect();
 
         // Kinematic chain, one tree depth at a time.
         let joints_rest = joints_rest.expand([n, 16, 3], false);
@@ -309,10 +314,20 @@ impl HandLayer {
         // Relative transforms: move rest joints to the origin first.
         let a_t = &g_t - g_rot.matmul(&joints_rest.unsqueeze(-1)).squeeze_dim(-1); // [N,16,3]
 
-        // Linear blend skinning.
-        let t_rot = Tensor::einsum("vj,njab->nvab", &[&self.weights, &g_rot], None::<&[i64]>); // [N,V,3,3]
-        let t_t = self.weights.matmul(&a_t); // [N,V,3]
-        let verts = t_rot.matmul(&v_posed.unsqueeze(-1)).squeeze_dim(-1) + t_t;
+        // Linear blend skinning, x = Σ_j w_j (R_j v + t_j) = Σ_b (Σ_j w_j R_j,:b) v_b + Σ_j w_j t_j:
+        // one GEMM per column of the joints' 3×4 transforms, then elementwise. (A batched
+        // matmul of N·V 3×3 matrices, a sum over a last axis of 3, or slicing one [N,V,12]
+        // product are each several times slower on the CPU, forward or backward.)
+        // Vertex-major ([V, N, 3]) so each blend is one large GEMM, not N small ones.
+        let blend = |g: &Tensor| {
+            self.weights
+                .matmul(&g.permute([1, 0, 2]).reshape([16, n * 3]))
+                .view([v, n, 3])
+        };
+        let verts = v_axes.iter().enumerate().fold(blend(&a_t), |x, (b, vb)| {
+            x + blend(&g_rot.select(3, b as i64)) * vb.transpose(0, 1).unsqueeze(-1)
+        });
+        let verts = verts.permute([1, 0, 2]);
 
         let transl = p.transl.reshape([n, 1, 3]).to_kind(k);
         let verts = verts + &transl;

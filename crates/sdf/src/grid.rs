@@ -2,6 +2,9 @@
 //! and differentiably through libtorch's `grid_sample`.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use rayon::prelude::*;
 
 use hdf5::types::VarLenUnicode;
 use tch::{Device, Kind, Tensor};
@@ -94,26 +97,15 @@ impl GridData {
     /// Trilinear interpolation on the CPU, with the same outside rule as the tensor
     /// lookup (distance to the box plus the boundary value).
     pub fn value_at(&self, p: [f64; 3]) -> f64 {
-        let hi = self.hi();
-        let pc = [0, 1, 2].map(|k| p[k].clamp(self.lo[k], hi[k]));
-        let out = ((0..3).map(|k| (p[k] - pc[k]).powi(2)).sum::<f64>() + OUTSIDE_EPS * OUTSIDE_EPS)
-            .sqrt()
-            - OUTSIDE_EPS;
-        let f = [0, 1, 2].map(|k| (pc[k] - self.lo[k]) / self.h);
-        let i0 = [0, 1, 2].map(|k| (f[k].floor() as usize).min(self.dims[k] - 2));
-        let t = [0, 1, 2].map(|k| f[k] - i0[k] as f64);
-        let at = |x: usize, y: usize, z: usize| {
-            f64::from(self.values[x + self.dims[0] * (y + self.dims[1] * z)])
-        };
-        let mut v = 0.0;
-        for (dx, wx) in [(0, 1.0 - t[0]), (1, t[0])] {
-            for (dy, wy) in [(0, 1.0 - t[1]), (1, t[1])] {
-                for (dz, wz) in [(0, 1.0 - t[2]), (1, t[2])] {
-                    v += wx * wy * wz * at(i0[0] + dx, i0[1] + dy, i0[2] + dz);
-                }
-            }
-        }
-        v + out
+        self.value_and_gradient(p).0
+    }
+
+    /// The interpolated field and its gradient at `p` — what [`GridSdf::lookup`]
+    /// computes per point. Inside the box the gradient is trilinear interpolation's
+    /// (one-sided on cell faces, from the cell `floor` picks); outside, the clamped axes
+    /// contribute only the distance-to-box term. A non-finite `p` gives NaN.
+    pub fn value_and_gradient(&self, p: [f64; 3]) -> (f64, [f64; 3]) {
+        Prepared::new(self).eval(p)
     }
 
     /// Interpolation error against the exact field on `n` random points within `band`
@@ -248,6 +240,79 @@ impl GridData {
     }
 }
 
+/// A grid with the per-call constants of the interpolation hoisted out of the loop.
+struct Prepared<'a> {
+    g: &'a GridData,
+    hi: [f64; 3],
+    inv_h: f64,
+    /// The largest lower-corner index per axis (dims − 2).
+    last: [usize; 3],
+    stride: [usize; 3],
+}
+
+impl<'a> Prepared<'a> {
+    fn new(g: &'a GridData) -> Self {
+        Self {
+            g,
+            hi: g.hi(),
+            inv_h: 1.0 / g.h,
+            last: g.dims.map(|d| d - 2),
+            stride: [1, g.dims[0], g.dims[0] * g.dims[1]],
+        }
+    }
+
+    fn eval(&self, p: [f64; 3]) -> (f64, [f64; 3]) {
+        if !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite()) {
+            return (f64::NAN, [f64::NAN; 3]);
+        }
+        let g = self.g;
+        let pc = [0, 1, 2].map(|k| p[k].clamp(g.lo[k], self.hi[k]));
+        let d = [0, 1, 2].map(|k| p[k] - pc[k]);
+        let inside = d == [0.0; 3];
+        let f = [0, 1, 2].map(|k| (pc[k] - g.lo[k]) * self.inv_h);
+        let i0 = [0, 1, 2].map(|k| (f[k] as usize).min(self.last[k]));
+        let t = [0, 1, 2].map(|k| f[k] - i0[k] as f64);
+        let [sx, sy, sz] = self.stride;
+        let base = i0[0] + sy * i0[1] + sz * i0[2];
+        let at = |o: usize| f64::from(g.values[base + o]);
+        let lerp = |a: f64, b: f64, w: f64| a + (b - a) * w;
+        // Corners c_xyz; interpolate along x, then y, then z.
+        let (c000, c100) = (at(0), at(sx));
+        let (c010, c110) = (at(sy), at(sy + sx));
+        let (c001, c101) = (at(sz), at(sz + sx));
+        let (c011, c111) = (at(sz + sy), at(sz + sy + sx));
+        let c00 = lerp(c000, c100, t[0]);
+        let c10 = lerp(c010, c110, t[0]);
+        let c01 = lerp(c001, c101, t[0]);
+        let c11 = lerp(c011, c111, t[0]);
+        let c0 = lerp(c00, c10, t[1]);
+        let c1 = lerp(c01, c11, t[1]);
+        let v = lerp(c0, c1, t[2]);
+        let inner = [
+            lerp(
+                lerp(c100 - c000, c110 - c010, t[1]),
+                lerp(c101 - c001, c111 - c011, t[1]),
+                t[2],
+            ),
+            lerp(c10 - c00, c11 - c01, t[2]),
+            c1 - c0,
+        ];
+        if inside {
+            return (v, inner.map(|x| x * self.inv_h));
+        }
+        let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + OUTSIDE_EPS * OUTSIDE_EPS).sqrt();
+        let grad = [0, 1, 2].map(|k| {
+            let interp = if d[k] == 0.0 {
+                inner[k] * self.inv_h
+            } else {
+                0.0
+            };
+            interp + d[k] / r
+        });
+        (v + r - OUTSIDE_EPS, grad)
+    }
+}
+
 /// Where a grid came from.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum CacheOutcome {
@@ -299,55 +364,108 @@ pub fn cached(
     ))
 }
 
-/// One or more grids of equal dims on a device, for differentiable lookups.
+/// How [`GridSdf::lookup`] evaluates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// Each point's value and gradient in Rust (rayon), joined to the autograd graph as
+    /// `v + (p − p̄)·∇v` (exact value, exact first derivative). The CPU default: libtorch's
+    /// CPU `grid_sampler_3d` and its backward are several times slower.
+    Native,
+    /// libtorch's `grid_sampler` on zero-padded lattices of one shared size; the default
+    /// on CUDA, where the grid lives in GPU memory.
+    Tensor,
+}
+
+/// The tensors of the [`Backend::Tensor`] path.
 #[derive(Debug)]
-pub struct GridSdf {
+struct Padded {
     data: Tensor, // [B, 1, D, H, W]
     lo: Tensor,   // [B, 1, 3]
-    hi: Tensor,   // [B, 1, 3]
-    dims: [usize; 3],
+    hi: Tensor,   // [B, 1, 3] each row's own upper corner (the clamp)
+    span: Tensor, // [B, 1, 3] the padded lattice's extent (the normalisation)
+}
+
+/// One or more grids on a device, for differentiable lookups: row `b` of a batch
+/// answers the points `[b, ..]`. Rows may hold different objects with different
+/// lattices; a grid given several times is stored once.
+#[derive(Debug)]
+pub struct GridSdf {
+    kind: Kind,
+    device: Device,
+    backend: Backend,
+    grids: Arc<Vec<GridData>>,
+    /// The grid of each row.
+    rows: Vec<usize>,
+    padded: Option<Padded>,
 }
 
 impl GridSdf {
-    /// Uploads grids (all of equal dims) to `device` in precision `kind`.
+    /// Uploads grids to `device` in precision `kind`, with the device's default backend
+    /// ([`Backend::Native`] on the CPU, [`Backend::Tensor`] elsewhere).
     pub fn new(grids: &[&GridData], device: Device, kind: Kind) -> Result<Self, SdfError> {
-        let first = grids
-            .first()
-            .ok_or_else(|| SdfError::Grid("no grids given".into()))?;
-        let dims = first.dims;
-        if let Some(g) = grids.iter().find(|g| g.dims != dims) {
+        let backend = if device == Device::Cpu {
+            Backend::Native
+        } else {
+            Backend::Tensor
+        };
+        Self::with_backend(grids, device, kind, backend)
+    }
+
+    /// As [`Self::new`] with a chosen backend (the native one needs the CPU).
+    pub fn with_backend(
+        grids: &[&GridData],
+        device: Device,
+        kind: Kind,
+        backend: Backend,
+    ) -> Result<Self, SdfError> {
+        if grids.is_empty() {
+            return Err(SdfError::Grid("no grids given".into()));
+        }
+        if backend == Backend::Native && device != Device::Cpu {
             return Err(SdfError::Grid(format!(
-                "grids of one batch must share dims: {:?} vs {:?} (build them with the same `dims`)",
-                g.dims, dims
+                "the native grid lookup runs on the CPU, not {device:?}"
             )));
         }
-        let b = grids.len() as i64;
-        let all: Vec<f32> = grids
+        if let Some(g) = grids.iter().find(|g| {
+            g.dims.iter().any(|&d| d < 2) || g.values.len() != g.dims.iter().product::<usize>()
+        }) {
+            return Err(SdfError::Grid(format!(
+                "a grid of dims {:?} holds {} values",
+                g.dims,
+                g.values.len()
+            )));
+        }
+        let mut distinct: Vec<&GridData> = Vec::new();
+        let rows: Vec<usize> = grids
             .iter()
-            .flat_map(|g| g.values.iter().copied())
+            .map(
+                |g| match distinct.iter().position(|d| std::ptr::eq(*d, *g)) {
+                    Some(i) => i,
+                    None => {
+                        distinct.push(g);
+                        distinct.len() - 1
+                    }
+                },
+            )
             .collect();
-        let data = Tensor::from_slice(&all)
-            .reshape([b, 1, dims[2] as i64, dims[1] as i64, dims[0] as i64])
-            .to_kind(kind)
-            .to_device(device);
-        let lo: Vec<f64> = grids.iter().flat_map(|g| g.lo).collect();
-        let hi: Vec<f64> = grids.iter().flat_map(|g| g.hi()).collect();
-        let t = |v: &[f64]| {
-            Tensor::from_slice(v)
-                .reshape([b, 1, 3])
-                .to_kind(kind)
-                .to_device(device)
-        };
+        let grids: Arc<Vec<GridData>> = Arc::new(distinct.into_iter().cloned().collect());
+        let padded = (backend == Backend::Tensor).then(|| pad(&grids, &rows, device, kind));
         Ok(Self {
-            data,
-            lo: t(&lo),
-            hi: t(&hi),
-            dims,
+            kind,
+            device,
+            backend,
+            grids,
+            rows,
+            padded,
         })
     }
 
     pub fn batch(&self) -> i64 {
-        self.data.size()[0]
+        self.rows.len() as i64
+    }
+
+    pub fn backend(&self) -> Backend {
+        self.backend
     }
 
     /// Grid `i` of the batch, `copies` times, without copying the values (for scoring
@@ -365,20 +483,51 @@ impl GridSdf {
             t.narrow(0, i, 1).expand(s.as_slice(), false)
         };
         Ok(Self {
-            data: ex(&self.data),
-            lo: ex(&self.lo),
-            hi: ex(&self.hi),
-            dims: self.dims,
+            kind: self.kind,
+            device: self.device,
+            backend: self.backend,
+            grids: Arc::clone(&self.grids),
+            rows: vec![self.rows[i as usize]; copies as usize],
+            padded: self.padded.as_ref().map(|p| Padded {
+                data: ex(&p.data),
+                lo: ex(&p.lo),
+                hi: ex(&p.hi),
+                span: ex(&p.span),
+            }),
         })
     }
 
-    pub fn dims(&self) -> [usize; 3] {
-        self.dims
+    /// The rows `idx` of the batch, in that order (a planner drops samples that have
+    /// stopped); the values are shared, not copied, on the native backend.
+    pub fn select_rows(&self, idx: &[i64]) -> Result<Self, SdfError> {
+        if let Some(&bad) = idx.iter().find(|&&i| i < 0 || i >= self.batch()) {
+            return Err(SdfError::Grid(format!(
+                "row {bad} of a batch of {}",
+                self.batch()
+            )));
+        }
+        if idx.is_empty() {
+            return Err(SdfError::Grid("no rows selected".into()));
+        }
+        let t = Tensor::from_slice(idx).to_device(self.device);
+        Ok(Self {
+            kind: self.kind,
+            device: self.device,
+            backend: self.backend,
+            grids: Arc::clone(&self.grids),
+            rows: idx.iter().map(|&i| self.rows[i as usize]).collect(),
+            padded: self.padded.as_ref().map(|p| Padded {
+                data: p.data.index_select(0, &t),
+                lo: p.lo.index_select(0, &t),
+                hi: p.hi.index_select(0, &t),
+                span: p.span.index_select(0, &t),
+            }),
+        })
     }
 
     /// Signed distances of points `[B, N, 3]` (grid b answers row b) → `[B, N]`,
     /// differentiable with respect to the points. Outside the grid box: the boundary
-    /// value plus the distance to the box.
+    /// value plus the distance to the box (so the field keeps growing away from it).
     pub fn lookup(&self, points: &Tensor) -> Result<Tensor, SdfError> {
         let s = points.size();
         if s.len() != 3 || s[0] != self.batch() || s[2] != 3 {
@@ -387,18 +536,125 @@ impl GridSdf {
                 self.batch()
             )));
         }
-        let p = points.to_kind(self.data.kind());
-        let pc = p.maximum(&self.lo).minimum(&self.hi);
-        let d = &p - &pc;
-        // sqrt(|d|² + ε²) − ε: zero inside the box with a zero (not NaN) gradient.
-        let eps = 1e-6;
-        let outside =
-            (d.square().sum_dim_intlist(&[-1i64][..], false, p.kind()) + eps * eps).sqrt() - eps;
-        let g = (&pc - &self.lo) / (&self.hi - &self.lo) * 2.0 - 1.0;
-        let n = s[1];
-        let g = g.reshape([s[0], 1, 1, n, 3]);
-        // interpolation 0 = bilinear (trilinear in 3-D), padding 1 = border, align_corners.
-        let v = self.data.grid_sampler(&g, 0, 1, true).reshape([s[0], n]);
-        Ok(v + outside)
+        let p = points.to_kind(self.kind);
+        match &self.padded {
+            Some(pad) => Ok(lookup_tensor(pad, &p)),
+            None => self.lookup_native(&p),
+        }
     }
+
+    fn lookup_native(&self, p: &Tensor) -> Result<Tensor, SdfError> {
+        let s = p.size();
+        let n = s[1] as usize;
+        let host = p.detach().to_device(Device::Cpu).contiguous().view([-1]);
+        let torch = |e: tch::TchError| SdfError::Grid(format!("reading points: {e}"));
+        let (v, g) = if self.kind == Kind::Double {
+            let x: Vec<f64> = Vec::try_from(&host).map_err(torch)?;
+            let (v, g) = self.native(&x, n, |a| a, |a| a);
+            (Tensor::from_slice(&v), Tensor::from_slice(&g))
+        } else {
+            let x: Vec<f32> = Vec::try_from(&host.to_kind(Kind::Float)).map_err(torch)?;
+            let (v, g) = self.native(&x, n, f64::from, |a| a as f32);
+            (Tensor::from_slice(&v), Tensor::from_slice(&g))
+        };
+        let v = v.to_kind(self.kind).view([s[0], s[1]]);
+        if !p.requires_grad() {
+            return Ok(v);
+        }
+        let g = g.to_kind(self.kind).view([s[0], s[1], 3]);
+        Ok(v + ((p - p.detach()) * g).sum_dim_intlist(&[-1i64][..], false, self.kind))
+    }
+
+    /// Values `[B·N]` and gradients `[B·N·3]` of flat points, row `k / n` by its grid.
+    fn native<T: Copy + Send + Sync + Default>(
+        &self,
+        pts: &[T],
+        n: usize,
+        up: impl Fn(T) -> f64 + Sync,
+        down: impl Fn(f64) -> T + Sync,
+    ) -> (Vec<T>, Vec<T>) {
+        let m = pts.len() / 3;
+        let mut vals = vec![T::default(); m];
+        let mut grads = vec![T::default(); 3 * m];
+        const CHUNK: usize = 2048;
+        // Below this many points one thread is faster than waking rayon's.
+        const PARALLEL_FROM: usize = 1 << 17;
+        let prepared: Vec<Prepared<'_>> = self.grids.iter().map(Prepared::new).collect();
+        let (prepared, rows) = (&prepared, &self.rows);
+        let work = |c: usize, (v, g): (&mut [T], &mut [T])| {
+            for (j, (vj, gj)) in v.iter_mut().zip(g.chunks_mut(3)).enumerate() {
+                let k = c * CHUNK + j;
+                let grid = &prepared[rows[k / n.max(1)]];
+                let q = &pts[3 * k..3 * k + 3];
+                let (val, grad) = grid.eval([up(q[0]), up(q[1]), up(q[2])]);
+                *vj = down(val);
+                for a in 0..3 {
+                    gj[a] = down(grad[a]);
+                }
+            }
+        };
+        if m < PARALLEL_FROM {
+            vals.chunks_mut(CHUNK)
+                .zip(grads.chunks_mut(3 * CHUNK))
+                .enumerate()
+                .for_each(|(c, vg)| work(c, vg));
+            return (vals, grads);
+        }
+        vals.par_chunks_mut(CHUNK)
+            .zip(grads.par_chunks_mut(3 * CHUNK))
+            .enumerate()
+            .for_each(|(c, vg)| work(c, vg));
+        (vals, grads)
+    }
+}
+
+/// Every row's lattice zero-padded to the largest dims, on `device`.
+fn pad(grids: &[GridData], rows: &[usize], device: Device, kind: Kind) -> Padded {
+    let dims = [0, 1, 2].map(|k| grids.iter().map(|g| g.dims[k]).max().unwrap_or(2));
+    let per = dims[0] * dims[1] * dims[2];
+    let mut all = vec![0f32; rows.len() * per];
+    for (r, &gi) in rows.iter().enumerate() {
+        let g = &grids[gi];
+        let dst = &mut all[r * per..(r + 1) * per];
+        for z in 0..g.dims[2] {
+            for y in 0..g.dims[1] {
+                let src = &g.values[g.dims[0] * (y + g.dims[1] * z)..][..g.dims[0]];
+                dst[dims[0] * (y + dims[1] * z)..][..g.dims[0]].copy_from_slice(src);
+            }
+        }
+    }
+    let b = rows.len() as i64;
+    let t = |v: Vec<f64>| {
+        Tensor::from_slice(&v)
+            .reshape([b, 1, 3])
+            .to_kind(kind)
+            .to_device(device)
+    };
+    let each =
+        |f: &dyn Fn(&GridData) -> [f64; 3]| t(rows.iter().flat_map(|&g| f(&grids[g])).collect());
+    Padded {
+        data: Tensor::from_slice(&all)
+            .reshape([b, 1, dims[2] as i64, dims[1] as i64, dims[0] as i64])
+            .to_kind(kind)
+            .to_device(device),
+        lo: each(&|g| g.lo),
+        hi: each(&|g| g.hi()),
+        span: each(&|g| [0, 1, 2].map(|k| (dims[k] - 1) as f64 * g.h)),
+    }
+}
+
+fn lookup_tensor(pad: &Padded, p: &Tensor) -> Tensor {
+    let s = p.size();
+    let pc = p.maximum(&pad.lo).minimum(&pad.hi);
+    let d = p - &pc;
+    // sqrt(|d|² + ε²) − ε: zero inside the box with a zero (not NaN) gradient.
+    let outside = (d.square().sum_dim_intlist(&[-1i64][..], false, p.kind())
+        + OUTSIDE_EPS * OUTSIDE_EPS)
+        .sqrt()
+        - OUTSIDE_EPS;
+    let g = (&pc - &pad.lo) / &pad.span * 2.0 - 1.0;
+    let g = g.reshape([s[0], 1, 1, s[1], 3]);
+    // interpolation 0 = bilinear (trilinear in 3-D), padding 1 = border, align_corners.
+    let v = pad.data.grid_sampler(&g, 0, 1, true).reshape([s[0], s[1]]);
+    v + outside
 }

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use mesh::primitives::{cuboid, cylinder, icosphere, icosphere_sagitta};
-use sdf::grid::{CacheOutcome, GridData, cached};
+use sdf::grid::{Backend, CacheOutcome, GridData, cached};
 use sdf::{ExactSdf, GridSdf, SplitMix, winding::winding_number};
 use tch::{Device, Kind, Tensor};
 
@@ -250,42 +250,89 @@ fn grid_gradient_matches_finite_differences_inside_and_outside_the_box() {
 }
 
 #[test]
-fn batched_grids_answer_their_own_points_and_reject_mixed_dims() {
+fn batched_grids_of_different_sizes_answer_their_own_points_on_both_backends() {
     let set = sdf::objects::default_set(0);
-    let e: Vec<ExactSdf> = set[..3]
+    let grids: Vec<GridData> = set[..3]
         .iter()
-        .map(|o| ExactSdf::new(&o.mesh, &o.name).unwrap())
+        .map(|o| {
+            let e = ExactSdf::new(&o.mesh, &o.name).unwrap();
+            GridData::sample(&e, 0.004, 0.01, None).unwrap()
+        })
         .collect();
-    let alone: Vec<GridData> = e
-        .iter()
-        .map(|x| GridData::sample(x, 0.004, 0.01, None).unwrap())
-        .collect();
-    let dims = [0, 1, 2].map(|k| alone.iter().map(|g| g.dims[k]).max().unwrap());
-    let shared: Vec<GridData> = e
-        .iter()
-        .map(|x| GridData::sample(x, 0.004, 0.01, Some(dims)).unwrap())
-        .collect();
-    assert!(GridSdf::new(&alone.iter().collect::<Vec<_>>(), Device::Cpu, Kind::Float).is_err());
-    let t = GridSdf::new(
-        &shared.iter().collect::<Vec<_>>(),
-        Device::Cpu,
-        Kind::Double,
-    )
-    .unwrap();
-    let p = [0.0, 0.0, 0.03];
-    let pts = Tensor::from_slice(&[p, p, p].concat()).reshape([3, 1, 3]);
-    let v: Vec<f64> = Vec::try_from(t.lookup(&pts).unwrap().flatten(0, -1)).unwrap();
-    for (i, vi) in v.iter().enumerate() {
+    assert!(
+        grids[0].dims != grids[1].dims,
+        "the test wants lattices of different sizes"
+    );
+    // Rows 0..3 are the objects, row 3 repeats object 0 (stored once).
+    let rows: Vec<&GridData> = vec![&grids[0], &grids[1], &grids[2], &grids[0]];
+    let native = GridSdf::new(&rows, Device::Cpu, Kind::Double).unwrap();
+    assert_eq!(native.backend(), Backend::Native);
+    let torch = GridSdf::with_backend(&rows, Device::Cpu, Kind::Double, Backend::Tensor).unwrap();
+    let mut rng = SplitMix(11);
+    let n = 300;
+    let mut pts = Vec::new();
+    for g in [&grids[0], &grids[1], &grids[2], &grids[0]] {
+        let (lo, hi) = (g.lo, g.hi());
+        for _ in 0..n {
+            // Inside the box and up to 3 cm outside it.
+            pts.push(rng.in_box(lo.map(|x| x - 0.03), hi.map(|x| x + 0.03)));
+        }
+    }
+    let flat: Vec<f64> = pts.iter().flatten().copied().collect();
+    let x = || {
+        Tensor::from_slice(&flat)
+            .reshape([4, n as i64, 3])
+            .set_requires_grad(true)
+    };
+    let run = |t: &GridSdf| {
+        let x = x();
+        let v = t.lookup(&x).unwrap();
+        v.sum(Kind::Double).backward();
+        let v: Vec<f64> = Vec::try_from(v.flatten(0, -1)).unwrap();
+        let g: Vec<f64> = Vec::try_from(x.grad().flatten(0, -1)).unwrap();
+        (v, g)
+    };
+    let (vn, gn) = run(&native);
+    let (vt, gt) = run(&torch);
+    for (k, p) in pts.iter().enumerate() {
+        let own = &grids[[0, 1, 2, 0][k / n]];
         assert!(
-            (vi - alone[i].value_at(p)).abs() < 1e-6,
-            "object {i}: {vi} vs {}",
-            alone[i].value_at(p)
+            (vn[k] - own.value_at(*p)).abs() < 1e-12,
+            "row {} {p:?}",
+            k / n
         );
+        assert!(
+            (vn[k] - vt[k]).abs() < 1e-9,
+            "{p:?}: native {} vs libtorch {}",
+            vn[k],
+            vt[k]
+        );
+        for a in 0..3 {
+            let (x, y) = (gn[3 * k + a], gt[3 * k + a]);
+            // Cell faces may pick different one-sided derivatives: allow those rare points.
+            let f = (p[a] - own.lo[a]) / own.h;
+            if (f - f.round()).abs() > 1e-6 {
+                assert!(
+                    (x - y).abs() < 1e-7,
+                    "{p:?} axis {a}: native {x} vs libtorch {y}"
+                );
+            }
+        }
     }
     assert!(
-        t.lookup(&Tensor::zeros([2, 1, 3], (Kind::Double, Device::Cpu)))
+        native
+            .lookup(&Tensor::zeros([2, 1, 3], (Kind::Double, Device::Cpu)))
             .is_err()
     );
+    // A NaN point gives NaN, never a clamped, plausible number.
+    let bad = Tensor::from_slice(&[f64::NAN, 0.0, 0.0]).reshape([1, 1, 3]);
+    let one = GridSdf::new(&[&grids[0]], Device::Cpu, Kind::Double).unwrap();
+    assert!(
+        f64::try_from(one.lookup(&bad).unwrap().flatten(0, -1).get(0))
+            .unwrap()
+            .is_nan()
+    );
+    assert!(GridSdf::new(&[], Device::Cpu, Kind::Double).is_err());
 }
 
 #[test]

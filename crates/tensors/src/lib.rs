@@ -151,3 +151,22 @@ pub fn load(
     }
     Ok(out)
 }
+
+/// Process-wide settings for planning on the CPU; call once at start-up, before large
+/// tensors exist (the `tpgp` binary does).
+///
+/// glibc hands every allocation above its mmap threshold (at most 32 MB, adjusted on the
+/// fly) back to the kernel on free, so each planner iteration at B = 64 — with
+/// intermediates of 50–150 MB — page-faults and zero-fills them afresh: measured here,
+/// that was 40 % of the hand layer's time. Raising the threshold and the trim limit
+/// keeps the freed buffers in the heap for reuse; the price is that the process keeps
+/// its peak memory until it exits. A no-op outside glibc.
+pub fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes allocator parameters; it is called before other
+    // threads allocate, and a rejected value leaves the defaults in place.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+    }
+}

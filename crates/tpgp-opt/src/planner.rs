@@ -188,6 +188,52 @@ impl Planner<'_> {
         ))
     }
 
+    /// C_traj and, when `refine`, C_grasp (`[B]` each) from one pass over the T + 1
+    /// frames: frames 0..T−1 follow (a, l) towards the refined target held constant,
+    /// frame T is the refined target itself. The trajectory step thus leaves fᵀ
+    /// unchanged and JTO sees only C_grasp, exactly as two separate passes would, at
+    /// the cost of one.
+    #[allow(clippy::too_many_arguments)]
+    pub fn joint_costs(
+        &self,
+        field: &GridSdf,
+        start: &Tensor,
+        refined: &Tensor,
+        original: &Tensor,
+        a: &Tensor,
+        l: &Tensor,
+        refine: bool,
+    ) -> Result<(Tensor, Option<Tensor>), PlanError> {
+        let t = self.planner.frames as i64;
+        let x = mapping::times(self.planner.frames, a.kind(), a.device());
+        let f = mapping::trajectory(start, &refined.detach(), a, l, &x, self.planner.sigma);
+        let f = Tensor::cat(&[f.narrow(1, 0, t), refined.unsqueeze(1)], 1);
+        let (d, joints) = self.distances(field, &f)?;
+        let ptr = costs::penetration(&d);
+        let (_, normals) = HandLayer::palm(&joints);
+        let dir = costs::direction(
+            &normals,
+            &normals.select(1, t).detach(),
+            self.planner.palm_cos_threshold(),
+        );
+        let traj =
+            costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.planner.gamma);
+        let grasp = refine.then(|| {
+            let last = d.select(1, t);
+            costs::grasp_cost(
+                &ptr.select(1, t),
+                &costs::attraction(&last.index_select(1, &self.attraction)),
+                refined,
+                original,
+                self.jto.omega,
+            )
+        });
+        Ok((traj, grasp))
+    }
+
+    /// Plans every problem. Each iteration runs only the samples still active (those
+    /// stopped are dropped from the tensors, not masked), so a batch costs the sum of
+    /// its samples' iterations, not B × the slowest one's; samples never interact.
     pub fn plan(
         &self,
         field: &GridSdf,
@@ -197,6 +243,7 @@ impl Planner<'_> {
         let b = check_problem(field, start, target)?;
         let clock = Instant::now();
         let kind = self.layer.kind();
+        let dev = start.device();
         let dim = self.dim();
         let (start, original) = tch::no_grad(|| {
             (
@@ -204,58 +251,103 @@ impl Planner<'_> {
                 self.encode(&target.to_kind(kind)).detach(),
             )
         });
-        let init = self.planner.init_logit;
-        let mut al = Tensor::full([b, 2 * dim], init, (kind, start.device()));
+        let mut al = Tensor::full([b, 2 * dim], self.planner.init_logit, (kind, dev));
         let mut refiner = TargetRefiner::new(&original, self.planner.lr);
         let mut opt_al = Adam::new(&al, self.planner.lr);
         let mut active = vec![true; b as usize];
         let mut status = vec![Status::MaxIterations; b as usize];
         let mut history = vec![Vec::new(); b as usize];
         let mut prev = vec![f64::INFINITY; b as usize];
+        let mut rows: Vec<i64> = (0..b).collect();
+        let mut sub: Option<(Tensor, GridSdf)> = None;
         for it in 0..self.planner.max_iters {
-            if !active.iter().any(|a| *a) {
+            let now: Vec<i64> = (0..b).filter(|&i| active[i as usize]).collect();
+            if now.is_empty() {
                 break;
             }
-            let mask = Tensor::from_slice(&active).to_device(start.device());
-            // Trajectory step: the target frame is held fixed (F(1) = 1).
-            let p = al.detach().set_requires_grad(true);
-            let (a, l) = (p.narrow(1, 0, dim), p.narrow(1, dim, dim));
-            let c = self.trajectory_cost(field, &start, &refiner.refined().detach(), &a, &l)?;
-            c.sum(kind).backward();
-            let grad = p.grad();
-            let costs: Vec<f64> = Vec::try_from(c.detach().to_kind(Kind::Double))?;
-            let bad_grad: Vec<bool> =
-                Vec::try_from(grad.isfinite().logical_not().any_dim(1, false))?;
-            for i in 0..b as usize {
-                if !active[i] {
-                    continue;
-                }
-                if !costs[i].is_finite() || bad_grad[i] {
-                    active[i] = false;
-                    status[i] =
-                        Status::Failed(format!("non-finite cost or gradient at iteration {it}"));
-                    continue;
-                }
-                history[i].push(costs[i]);
+            if now != rows {
+                rows = now;
+                sub = if rows.len() as i64 == b {
+                    None
+                } else {
+                    Some((
+                        Tensor::from_slice(&rows).to_device(dev),
+                        field.select_rows(&rows)?,
+                    ))
+                };
             }
-            let mask = mask.logical_and(&Tensor::from_slice(&active).to_device(start.device()));
-            al = opt_al.step(&al, &grad.nan_to_num(0.0, 0.0, 0.0), &mask);
-
-            // Joint target optimisation in the first N iterations.
-            let jto_on = self.jto.enabled && it < self.jto.iters;
-            if jto_on {
-                refiner.step(self, field, &mut active, &mut status, it)?;
+            let pick = |t: &Tensor| match &sub {
+                Some((idx, _)) => t.index_select(0, idx),
+                None => t.shallow_clone(),
+            };
+            let f_now = sub.as_ref().map_or(field, |(_, f)| f);
+            let refine = self.jto.enabled && it < self.jto.iters;
+            let p = pick(&al).detach().set_requires_grad(true);
+            let r = pick(refiner.refined()).detach().set_requires_grad(refine);
+            let (a, l) = (p.narrow(1, 0, dim), p.narrow(1, dim, dim));
+            let (c, g) =
+                self.joint_costs(f_now, &pick(&start), &r, &pick(&original), &a, &l, refine)?;
+            let total = match &g {
+                Some(g) => &c + g,
+                None => c.shallow_clone(),
+            };
+            total.sum(kind).backward();
+            let costs: Vec<f64> = Vec::try_from(c.detach().to_kind(Kind::Double))?;
+            let grasp: Option<Vec<f64>> = match &g {
+                Some(g) => Some(Vec::try_from(g.detach().to_kind(Kind::Double))?),
+                None => None,
+            };
+            let mut grads = vec![p.grad()];
+            if refine {
+                grads.push(r.grad());
+            }
+            let bad: Vec<bool> = Vec::try_from(
+                Tensor::cat(&grads, 1)
+                    .isfinite()
+                    .logical_not()
+                    .any_dim(1, false),
+            )?;
+            for (k, &i) in rows.iter().enumerate() {
+                let i = i as usize;
+                let grasp_bad = grasp.as_ref().is_some_and(|g| !g[k].is_finite());
+                if !costs[k].is_finite() || grasp_bad || bad[k] {
+                    active[i] = false;
+                    status[i] = Status::Failed(format!(
+                        "non-finite {} at iteration {it}",
+                        if costs[k].is_finite() && !bad[k] {
+                            "grasp cost"
+                        } else {
+                            "cost or gradient"
+                        }
+                    ));
+                    continue;
+                }
+                history[i].push(costs[k]);
+            }
+            let mask = Tensor::from_slice(&active).to_device(dev);
+            let scatter = |g: &Tensor, width: i64| match &sub {
+                Some((idx, _)) => Tensor::zeros([b, width], (kind, dev)).index_copy(0, idx, g),
+                None => g.shallow_clone(),
+            };
+            al = opt_al.step(
+                &al,
+                &scatter(&grads[0].nan_to_num(0.0, 0.0, 0.0), 2 * dim),
+                &mask,
+            );
+            if refine {
+                refiner.apply(&scatter(&grads[1].nan_to_num(0.0, 0.0, 0.0), dim), &mask);
             }
             // Early stop per sample, once the target is no longer being refined.
-            for i in 0..b as usize {
-                if active[i] && !jto_on && prev[i] - costs[i] < self.planner.early_stop {
+            for (k, &i) in rows.iter().enumerate() {
+                let i = i as usize;
+                if active[i] && !refine && prev[i] - costs[k] < self.planner.early_stop {
                     active[i] = false;
                     status[i] = Status::Converged;
                 }
-                prev[i] = costs[i];
+                prev[i] = costs[k];
             }
         }
-        let x = mapping::times(self.planner.frames, kind, start.device());
+        let x = mapping::times(self.planner.frames, kind, dev);
         let refined = refiner.refined();
         let (frames, target) = tch::no_grad(|| {
             let f = mapping::trajectory(
@@ -334,10 +426,14 @@ impl TargetRefiner {
             }
         }
         let mask = Tensor::from_slice(active).to_device(self.refined.device());
-        self.refined = self
-            .adam
-            .step(&self.refined, &grad.nan_to_num(0.0, 0.0, 0.0), &mask);
+        self.apply(&grad.nan_to_num(0.0, 0.0, 0.0), &mask);
         Ok(())
+    }
+
+    /// One Adam step with a gradient computed elsewhere (`[B, dim]`, finite), for the
+    /// samples where `mask` (`[B]` bool) is set.
+    pub fn apply(&mut self, grad: &Tensor, mask: &Tensor) {
+        self.refined = self.adam.step(&self.refined, grad, mask);
     }
 }
 

@@ -87,7 +87,7 @@ fn tpgp_bends_the_trajectory_around_the_object_and_ends_on_the_target() {
 }
 
 #[test]
-fn a_sample_plans_the_same_alone_and_inside_a_batch() {
+fn a_sample_plans_the_same_alone_and_inside_a_batch_of_32_with_other_objects() {
     let c = case();
     let mut cfg = Config::default();
     cfg.planner.max_iters = 30;
@@ -101,17 +101,40 @@ fn a_sample_plans_the_same_alone_and_inside_a_batch() {
             &t,
         )
         .unwrap();
-    // A batch of 8: the same problem in slot 5, others shifted.
-    let b = 8;
-    let shifts = Tensor::arange(b, (Kind::Float, Device::Cpu)).view([b, 1]) * 0.004;
-    // Shift the others sideways (y) by a few millimetres each; slot 5 stays as is.
-    let keep = Tensor::from_slice(&[1f32, 1., 1., 1., 1., 0., 1., 1.]).view([b, 1]);
-    let dy = (&shifts - 0.02) * &keep;
-    let zeros = Tensor::zeros([b, 1], (Kind::Float, Device::Cpu));
+    // A batch of 32: the same problem in slot 5; the others shifted sideways (y) by a
+    // few millimetres each, and every third of them planning around a can instead of
+    // the ball (a lattice of another size), so samples stop at different iterations.
+    let b = 32;
+    let slot = 5;
+    let can = {
+        let o = &sdf::objects::default_set(0)[0];
+        let e = sdf::ExactSdf::new(&o.mesh, &o.name).unwrap();
+        GridData::sample(&e, 0.003, 0.15, None).unwrap()
+    };
+    assert_ne!(can.dims, c.grid.dims);
+    let dy: Vec<f32> = (0..b)
+        .map(|i| {
+            if i == slot {
+                0.0
+            } else {
+                0.004 * i as f32 - 0.06
+            }
+        })
+        .collect();
+    let dy = Tensor::from_slice(&dy).view([b as i64, 1]);
+    let zeros = Tensor::zeros([b as i64, 1], (Kind::Float, Device::Cpu));
     let off = Tensor::cat(&[&zeros, &dy, &zeros.repeat([1, 49])], 1);
-    let sb = s.repeat([b, 1]) + &off;
-    let tb = t.repeat([b, 1]) + &off;
-    let grids: Vec<&GridData> = (0..b).map(|_| &c.grid).collect();
+    let sb = s.repeat([b as i64, 1]) + &off;
+    let tb = t.repeat([b as i64, 1]) + &off;
+    let grids: Vec<&GridData> = (0..b)
+        .map(|i| {
+            if i != slot && i % 3 == 0 {
+                &can
+            } else {
+                &c.grid
+            }
+        })
+        .collect();
     let many = planner
         .plan(
             &GridSdf::new(&grids, Device::Cpu, Kind::Float).unwrap(),
@@ -119,9 +142,93 @@ fn a_sample_plans_the_same_alone_and_inside_a_batch() {
             &tb,
         )
         .unwrap();
-    let diff = f64::try_from((many.frames.get(5) - one.frames.get(0)).abs().max()).unwrap();
-    assert!(diff < 1e-4, "slot 5 differs from the lone run by {diff}");
-    assert_eq!(many.history[5].len(), one.history[0].len());
+    let lengths: std::collections::BTreeSet<usize> = many.history.iter().map(Vec::len).collect();
+    assert!(
+        lengths.len() > 1,
+        "all samples stopped together: {lengths:?}"
+    );
+    let diff = f64::try_from(
+        (many.frames.get(slot as i64) - one.frames.get(0))
+            .abs()
+            .max(),
+    )
+    .unwrap();
+    assert!(
+        diff < 1e-4,
+        "slot {slot} differs from the lone run by {diff}"
+    );
+    assert_eq!(many.history[slot].len(), one.history[0].len());
+    for (x, y) in many.history[slot].iter().zip(&one.history[0]) {
+        assert!(
+            (x - y).abs() <= 1e-5 * y.abs().max(1.0),
+            "C_traj {x} vs {y}"
+        );
+    }
+}
+
+#[test]
+fn one_joint_pass_gives_the_trajectory_and_grasp_costs_of_two_separate_ones() {
+    let c = case();
+    let cfg = Config::default();
+    let mut planner = planner(&c, &cfg);
+    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    planner.layer = &layer;
+    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
+    let row = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
+    let (s, t) = (row(&c.start), row(&c.target));
+    // A refined target a little lower and with the fingers bent, (a, l) off zero.
+    let r0 = &t
+        + Tensor::cat(
+            &[
+                Tensor::from_slice(&[0.0, 0.0, -0.02, 0.0, 0.0, 0.0]).view([1, 6]),
+                Tensor::full([1, 45], 0.2, (Kind::Double, Device::Cpu)),
+            ],
+            1,
+        );
+    let al0 = Tensor::linspace(-1.5, 0.5, 102, (Kind::Double, Device::Cpu)).view([1, 102]);
+    let grads = |joint: bool| {
+        let al = al0.detach().set_requires_grad(true);
+        let r = r0.detach().set_requires_grad(true);
+        let (a, l) = (al.narrow(1, 0, 51), al.narrow(1, 51, 51));
+        let (traj, grasp) = if joint {
+            let (c1, g) = planner
+                .joint_costs(&field, &s, &r, &t, &a, &l, true)
+                .unwrap();
+            (c1, g.unwrap())
+        } else {
+            (
+                planner
+                    .trajectory_cost(&field, &s, &r.detach(), &a, &l)
+                    .unwrap(),
+                planner.grasp_cost(&field, &r, &t).unwrap(),
+            )
+        };
+        (&traj + &grasp).sum(Kind::Double).backward();
+        let v = |x: &Tensor| f64::try_from(x.sum(Kind::Double)).unwrap();
+        (v(&traj), v(&grasp), al.grad(), r.grad())
+    };
+    let (t1, g1, ga1, gr1) = grads(true);
+    let (t2, g2, ga2, gr2) = grads(false);
+    assert!(
+        g1 > 1.0,
+        "the refined target should penetrate (C_grasp {g1})"
+    );
+    assert!(
+        (t1 - t2).abs() < 1e-9 * t2.abs().max(1.0),
+        "C_traj {t1} vs {t2}"
+    );
+    assert!(
+        (g1 - g2).abs() < 1e-9 * g2.abs().max(1.0),
+        "C_grasp {g1} vs {g2}"
+    );
+    for (x, y, what) in [(ga1, ga2, "∂/∂(a, l)"), (gr1, gr2, "∂/∂target")] {
+        let d = f64::try_from((&x - &y).abs().max()).unwrap();
+        let m = f64::try_from(y.abs().max()).unwrap();
+        assert!(
+            m > 0.0 && d < 1e-8 * m.max(1.0),
+            "{what}: differ by {d} (scale {m})"
+        );
+    }
 }
 
 #[test]

@@ -7,11 +7,97 @@ use anyhow::{Context, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
+/// What every run on a benchmark needs: the problems, the hand, the prior, the config.
 #[derive(Args)]
-pub struct EvalArgs {
+pub struct Inputs {
     /// The benchmark file (`tpgp data synth` makes the synthetic one).
     #[arg(long, default_value = "data/synthetic.h5")]
     benchmark: PathBuf,
+    /// HPoser checkpoint folder (for the methods that use it).
+    #[arg(long, default_value = "data/hposer/dz5")]
+    hposer: PathBuf,
+    /// `open` or a hand-model .h5 file (the one the benchmark was made with).
+    #[arg(long, default_value = "open")]
+    model: String,
+    /// Experiment config; default: the paper's (the benchmark file records the config it
+    /// was made with, for provenance only).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// `cpu`, `cuda` or `cuda:N` (default: the config's).
+    #[arg(long)]
+    device: Option<String>,
+    /// Grid-SDF cache folder.
+    #[arg(long, default_value = "data/cache/sdf")]
+    pub cache: PathBuf,
+}
+
+/// The loaded [`Inputs`].
+pub struct Loaded {
+    pub bench: datasets::Benchmark,
+    pub cfg: tpgp_config::Config,
+    pub device: tch::Device,
+    pub model: mano::HandModel,
+    pub prior: Option<hposer::Hposer>,
+}
+
+impl Inputs {
+    /// Makes the default benchmark and HPoser when missing, then loads everything and
+    /// checks that the hand is the benchmark's.
+    pub fn load(&self, needs_hposer: bool) -> anyhow::Result<Loaded> {
+        prepare(self, needs_hposer)?;
+        let bench = datasets::Benchmark::load(&self.benchmark)?;
+        let mut cfg = match &self.config {
+            Some(p) => tpgp_config::Config::from_file(p)?,
+            None => tpgp_config::Config::default(),
+        };
+        if let Some(d) = &self.device {
+            cfg.device = d.clone();
+            cfg.validate()
+                .map_err(|(k, m)| anyhow::anyhow!("`{k}` {m}"))?;
+        }
+        let device = tensors::parse_device(&cfg.device)?;
+        let model = mano::load_model(&self.model)
+            .with_context(|| format!("loading hand model `{}`", self.model))?;
+        if model.name != bench.hand_model {
+            bail!(
+                "{} was made with hand `{}`, not `{}` (pass it with --model)",
+                self.benchmark.display(),
+                bench.hand_model,
+                model.name
+            );
+        }
+        let prior = if needs_hposer {
+            let (p, side) = hposer::train::load(&self.hposer, device).with_context(|| {
+                format!(
+                    "loading HPoser from {} (train it with `cargo xtask train-hposer --corpus {}`)",
+                    self.hposer.display(),
+                    self.benchmark.display()
+                )
+            })?;
+            eprintln!(
+                "HPoser: dz {} from {} ({})",
+                side.dim_z,
+                self.hposer.display(),
+                side.data
+            );
+            Some(p)
+        } else {
+            None
+        };
+        Ok(Loaded {
+            bench,
+            cfg,
+            device,
+            model,
+            prior,
+        })
+    }
+}
+
+#[derive(Args)]
+pub struct EvalArgs {
+    #[command(flatten)]
+    inputs: Inputs,
     /// Comma-separated methods: tpgp, tpgp-nojto, tpgp-nohposer, tpgp-nojto-nohposer,
     /// chomp, chomp-jto, cem, linear, tpgp-dzN (default: tpgp,linear for eval; Table
     /// III's for ablate).
@@ -31,22 +117,6 @@ pub struct EvalArgs {
     /// cluster's job array; give each shard its own --out, then `tpgp merge`.
     #[arg(long)]
     shard: Option<String>,
-    /// HPoser checkpoint folder (for the methods that use it).
-    #[arg(long, default_value = "data/hposer/dz5")]
-    hposer: PathBuf,
-    /// `open` or a hand-model .h5 file (the one the benchmark was made with).
-    #[arg(long, default_value = "open")]
-    model: String,
-    /// Experiment config; default: the paper's (the benchmark file records the config it
-    /// was made with, for provenance only).
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// `cpu`, `cuda` or `cuda:N` (default: the config's).
-    #[arg(long)]
-    device: Option<String>,
-    /// Grid-SDF cache folder.
-    #[arg(long, default_value = "data/cache/sdf")]
-    cache: PathBuf,
     /// The run's folder: records.jsonl (resumed when present), tables.md, tables.csv.
     #[arg(long, default_value = "results/synthetic")]
     out: PathBuf,
@@ -111,7 +181,7 @@ fn render(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
 
 /// The default benchmark and HPoser checkpoint, made when missing (the main command on
 /// a fresh machine).
-fn prepare(a: &EvalArgs, methods: &[eval::Method]) -> anyhow::Result<()> {
+fn prepare(a: &Inputs, needs_hposer: bool) -> anyhow::Result<()> {
     let default_bench = Path::new("data/synthetic.h5");
     if !a.benchmark.is_file() {
         if a.benchmark != default_bench {
@@ -136,7 +206,7 @@ fn prepare(a: &EvalArgs, methods: &[eval::Method]) -> anyhow::Result<()> {
         None => tpgp_config::Config::default().hposer.epochs,
     };
     let trained = hposer::train::read_sidecar(&a.hposer).is_ok_and(|s| s.epochs_done >= wanted);
-    if methods.iter().any(|m| m.uses_hposer()) && !trained {
+    if needs_hposer && !trained {
         if a.hposer != Path::new("data/hposer/dz5") {
             bail!(
                 "{}: no trained HPoser checkpoint (train one with `cargo xtask train-hposer --out {}`)",
@@ -169,7 +239,8 @@ pub fn ablate(mut a: EvalArgs) -> anyhow::Result<()> {
 }
 
 fn dz_dir(a: &EvalArgs, n: u8) -> PathBuf {
-    a.hposer
+    a.inputs
+        .hposer
         .parent()
         .unwrap_or(Path::new("."))
         .join(format!("dz{n}"))
@@ -183,50 +254,32 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         }
     }
     let methods = eval::Method::parse_list(&list).map_err(anyhow::Error::msg)?;
-    prepare(&a, &methods)?;
+    let needs_hposer = methods.iter().any(|m| m.uses_hposer());
+    let Loaded {
+        bench,
+        cfg,
+        device,
+        model,
+        prior,
+    } = a.inputs.load(needs_hposer)?;
     let mut by_dz = Vec::new();
     for n in methods.iter().filter_map(|m| m.dim_z()) {
         let dir = dz_dir(&a, n);
-        let wanted = match &a.config {
-            Some(p) => tpgp_config::Config::from_file(p)?.hposer.epochs,
-            None => tpgp_config::Config::default().hposer.epochs,
-        };
-        if !hposer::train::read_sidecar(&dir).is_ok_and(|s| s.epochs_done >= wanted) {
+        if !hposer::train::read_sidecar(&dir).is_ok_and(|s| s.epochs_done >= cfg.hposer.epochs) {
             eprintln!(
                 "no trained HPoser with dz {n} at {}: training it",
                 dir.display()
             );
             let mut t = crate::train_cmd::TrainArgs::on_corpus(
-                a.benchmark.clone(),
+                a.inputs.benchmark.clone(),
                 dir.clone(),
-                a.model.clone(),
-                a.config.clone(),
+                a.inputs.model.clone(),
+                a.inputs.config.clone(),
             );
             t.set_dim_z(n);
             crate::train_cmd::run(t)?;
         }
         by_dz.push((n, dir));
-    }
-    let bench = datasets::Benchmark::load(&a.benchmark)?;
-    let mut cfg = match &a.config {
-        Some(p) => tpgp_config::Config::from_file(p)?,
-        None => tpgp_config::Config::default(),
-    };
-    if let Some(d) = &a.device {
-        cfg.device = d.clone();
-        cfg.validate()
-            .map_err(|(k, m)| anyhow::anyhow!("`{k}` {m}"))?;
-    }
-    let device = tensors::parse_device(&cfg.device)?;
-    let model =
-        mano::load_model(&a.model).with_context(|| format!("loading hand model `{}`", a.model))?;
-    if model.name != bench.hand_model {
-        bail!(
-            "{} was made with hand `{}`, not `{}` (pass it with --model)",
-            a.benchmark.display(),
-            bench.hand_model,
-            model.name
-        );
     }
     let samples: Vec<usize> = match a.split.as_str() {
         "all" => (0..bench.samples.len()).collect(),
@@ -236,35 +289,24 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
             bench.samples_in(split)
         }
     };
+    let shard = match &a.shard {
+        Some(x) => eval::records::parse_shard(x).map_err(anyhow::Error::msg)?,
+        None => (1, 1),
+    };
     let samples: Vec<usize> = samples
         .into_iter()
+        .enumerate()
+        .filter(|(k, _)| k % shard.1 == shard.0 - 1)
+        .map(|(_, i)| i)
         .take(a.limit.unwrap_or(usize::MAX))
         .collect();
     if samples.is_empty() {
         bail!(
             "{}: no samples in split `{}`",
-            a.benchmark.display(),
+            a.inputs.benchmark.display(),
             a.split
         );
     }
-    let prior = if methods.iter().any(|m| m.uses_hposer()) {
-        let (p, side) = hposer::train::load(&a.hposer, device).with_context(|| {
-            format!(
-                "loading HPoser from {} (train it with `cargo xtask train-hposer --corpus {}`)",
-                a.hposer.display(),
-                a.benchmark.display()
-            )
-        })?;
-        eprintln!(
-            "HPoser: dz {} from {} ({})",
-            side.dim_z,
-            a.hposer.display(),
-            side.data
-        );
-        Some(p)
-    } else {
-        None
-    };
     let mut loaded_dz = Vec::new();
     for (n, dir) in &by_dz {
         let (p, side) = hposer::train::load(dir, device)
@@ -284,7 +326,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         &format!(
             "hand `{}`; benchmark {} ({} samples, split {}); lift test and SD in rapier3d; planning on {} with {} threads",
             model.name,
-            a.benchmark.display(),
+            a.inputs.benchmark.display(),
             samples.len(),
             a.split,
             cfg.device,
@@ -299,7 +341,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         samples,
         prior: prior.as_ref(),
         priors_by_dz: loaded_dz.iter().map(|(n, p)| (*n, p)).collect(),
-        cache: Some(&a.cache),
+        cache: Some(&a.inputs.cache),
         out: &a.out,
         device,
     };

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 
+mod bench_cmd;
 mod data_cmd;
 mod eval_cmd;
 mod hand;
@@ -54,6 +55,9 @@ enum Cmd {
     Merge(eval_cmd::MergeArgs),
     /// Re-render the tables of a run from its stored records.
     Tables(eval_cmd::TablesArgs),
+    /// The performance report: TPGP per stage, whole trajectories at B = 1 and batched,
+    /// CHOMP and CEM, the lift test, SD and TPV (results/bench/report.md, .json).
+    Bench(bench_cmd::BenchArgs),
     /// Train the HPoser pose prior (checkpoints every epoch; resumes from --out).
     TrainHposer(train_cmd::TrainArgs),
 }
@@ -73,6 +77,7 @@ enum ConfigCmd {
 }
 
 fn main() -> ExitCode {
+    tensors::tune_allocator();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -111,6 +116,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Cmd::Eval(a) => eval_cmd::eval(a)?,
         Cmd::Plan(a) => plan_cmd::run(a)?,
         Cmd::Tables(a) => eval_cmd::tables(a)?,
+        Cmd::Bench(a) => bench_cmd::run(a)?,
         Cmd::Merge(a) => eval_cmd::merge(a)?,
         Cmd::Ablate(a) => eval_cmd::ablate(a)?,
         Cmd::TrainHposer(a) => train_cmd::run(a)?,

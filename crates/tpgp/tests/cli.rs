@@ -376,3 +376,85 @@ fn plan_writes_a_trajectory_from_start_to_grasp_and_rejects_bad_input() {
     let (ok, text) = run(base(&d.path().join("t.csv"), &grasp));
     assert!(!ok && text.contains(".json or .h5"), "{text}");
 }
+
+#[test]
+fn eval_shards_split_the_samples_and_merge_back_to_the_whole_run() {
+    let d = tempfile::tempdir().unwrap();
+    let objs = d.path().join("objects");
+    std::fs::create_dir(&objs).unwrap();
+    let ball = mesh::primitives::icosphere([0.0, 0.0, 0.05], 0.033, 3);
+    mesh::write::obj(&ball, &objs.join("ball.obj")).unwrap();
+    let cfg = d.path().join("small.toml");
+    std::fs::write(&cfg, "[synth]\ncandidates_per_object = 12\n").unwrap();
+    let bench = d.path().join("b.h5");
+    let cache = d.path().join("cache");
+    let s = |p: &std::path::Path| p.display().to_string();
+    let (ok, text) = tpgp(&[
+        "data",
+        "synth",
+        "--objects",
+        &s(&objs),
+        "--grasps-per-object",
+        "4",
+        "--config",
+        &s(&cfg),
+        "--cache",
+        &s(&cache),
+        "--out",
+        &s(&bench),
+    ]);
+    assert!(ok, "{text}");
+    let records = |dir: &std::path::Path| -> Vec<usize> {
+        let mut v: Vec<usize> = std::fs::read_to_string(dir.join("records.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                serde_json::from_str::<serde_json::Value>(l).unwrap()["sample"]
+                    .as_u64()
+                    .unwrap() as usize
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let run = |shard: Option<&str>, out: &std::path::Path| {
+        let mut a = vec![
+            "eval",
+            "--benchmark",
+            &s(&bench),
+            "--methods",
+            "linear",
+            "--split",
+            "all",
+            "--cache",
+            &s(&cache),
+            "--out",
+            &s(out),
+        ]
+        .into_iter()
+        .map(str::to_owned)
+        .collect::<Vec<_>>();
+        if let Some(k) = shard {
+            a.extend(["--shard".to_owned(), k.to_owned()]);
+        }
+        tpgp(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let whole = d.path().join("whole");
+    let (ok, text) = run(None, &whole);
+    assert!(ok, "{text}");
+    let all = records(&whole);
+    assert!(all.len() >= 2, "{all:?}");
+    let (one, two) = (d.path().join("s1"), d.path().join("s2"));
+    assert!(run(Some("1/2"), &one).0 && run(Some("2/2"), &two).0);
+    let (a, b) = (records(&one), records(&two));
+    assert!(
+        !a.is_empty() && !b.is_empty() && a.iter().all(|i| !b.contains(i)),
+        "{a:?} {b:?}"
+    );
+    let merged = d.path().join("merged");
+    let (ok, text) = tpgp(&["merge", "--out", &s(&merged), &s(&one), &s(&two)]);
+    assert!(ok, "{text}");
+    assert_eq!(records(&merged), all);
+    let (ok, text) = run(Some("3/2"), &d.path().join("bad"));
+    assert!(!ok && text.contains("3/2"), "{text}");
+}

@@ -1,0 +1,784 @@
+//! The performance report (`tpgp bench`, DESIGN.md §12): every stage of TPGP timed on
+//! the benchmark's own problems, whole trajectories at B = 1 and batched, the baselines
+//! in the same run, the physics and voxel metrics, and a FLOP estimate per iteration
+//! against this machine's measured matmul rate.
+//!
+//! Timing: one warm-up call, then repetitions until a time budget is spent (at least
+//! three); the median is reported. Planner times are wall clock around `plan_batch`,
+//! setup (grids, checkpoint) excluded, as in the runner's Times column.
+
+use std::time::Instant;
+
+use datasets::Benchmark;
+use mano::HandModel;
+use serde::Serialize;
+use tch::{Device, Kind, Tensor};
+use tpgp_config::Config;
+use tpgp_opt::{Planner, TrajectoryPlanner, costs, mapping};
+
+use crate::EvalError;
+use crate::runner::{attraction, judge_inputs, object_grid};
+
+/// The paper's per-trajectory times on an RTX 3090 (Sec. IV), for reference only.
+pub const PAPER_TPGP_S: f64 = 4.28;
+pub const PAPER_CHOMP_S: f64 = 3.71;
+
+/// What to measure on.
+pub struct BenchSpec<'a> {
+    pub bench: &'a Benchmark,
+    pub model: &'a HandModel,
+    pub cfg: &'a Config,
+    /// The trained HPoser the planner uses.
+    pub prior: &'a hposer::Hposer,
+    /// Sample indices (the test split); cycled to fill the large batch.
+    pub samples: Vec<usize>,
+    /// The large batch (64 in the report).
+    pub batch: i64,
+    /// How many problems are planned one at a time for the B = 1 figures.
+    pub singles: usize,
+    /// Seconds spent repeating each micro-benchmark (≥ 3 repetitions regardless).
+    pub budget_s: f64,
+    pub cache: Option<&'a std::path::Path>,
+    pub device: Device,
+}
+
+/// The machine and software the numbers come from.
+#[derive(Debug, Clone, Serialize)]
+pub struct Machine {
+    pub cpu: String,
+    pub logical_cores: usize,
+    pub torch_threads: i32,
+    pub rayon_threads: usize,
+    pub libtorch: String,
+    pub device: String,
+    /// Measured single-precision matmul rate (1024³, median), the FLOP bound's divisor.
+    pub matmul_gflops: f64,
+}
+
+/// One measured item.
+#[derive(Debug, Clone, Serialize)]
+pub struct Entry {
+    pub group: String,
+    pub name: String,
+    /// Problems (or poses / points, as the name says) per call.
+    pub batch: i64,
+    pub reps: usize,
+    pub median_s: f64,
+    pub min_s: f64,
+    /// The median divided by the number of trajectories, for planners.
+    pub per_trajectory_s: Option<f64>,
+    /// Estimated floating-point operations per call, where counted.
+    pub gflop: Option<f64>,
+    pub note: String,
+}
+
+/// The FLOP count of one TPGP iteration (trajectory step + JTO step), per sample.
+#[derive(Debug, Clone, Serialize)]
+pub struct Estimate {
+    pub frames: i64,
+    pub vertices: i64,
+    pub hidden: i64,
+    pub dim_z: i64,
+    pub decoder_mflop_per_pose: f64,
+    pub hand_mflop_per_pose: f64,
+    pub lookup_mflop_per_pose: f64,
+    /// Forward + backward of the trajectory step plus one JTO step, per sample.
+    pub mflop_per_iteration: f64,
+    /// Bytes of the largest intermediates written and read per iteration, per sample.
+    pub mbytes_per_iteration: f64,
+    pub formula: String,
+}
+
+/// A target of the issue, met or not, with the numbers.
+#[derive(Debug, Clone, Serialize)]
+pub struct Check {
+    pub what: String,
+    pub measured: String,
+    pub target: String,
+    pub met: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub machine: Machine,
+    pub entries: Vec<Entry>,
+    pub estimate: Estimate,
+    pub checks: Vec<Check>,
+}
+
+/// Median and minimum seconds of `f` after one warm-up call.
+fn time<F>(budget_s: f64, mut f: F) -> Result<(usize, f64, f64), EvalError>
+where
+    F: FnMut() -> Result<(), EvalError>,
+{
+    f()?;
+    let mut ts = Vec::new();
+    let clock = Instant::now();
+    while ts.len() < 3 || (clock.elapsed().as_secs_f64() < budget_s && ts.len() < 1000) {
+        let t = Instant::now();
+        f()?;
+        ts.push(t.elapsed().as_secs_f64());
+    }
+    ts.sort_by(f64::total_cmp);
+    Ok((ts.len(), ts[ts.len() / 2], ts[0]))
+}
+
+fn libtorch_version() -> String {
+    let from_env = std::env::var_os("LIBTORCH").map(std::path::PathBuf::from);
+    let read = from_env.as_ref().and_then(|p| {
+        let text = std::fs::read_to_string(p.join("version.py")).ok()?;
+        let line = text.lines().find(|l| l.starts_with("__version__"))?;
+        Some(line.split('\'').nth(1)?.to_owned())
+    });
+    match (read, from_env) {
+        (Some(v), Some(p)) => format!("{v} ({})", p.display()),
+        (None, Some(p)) => format!("unknown version at {}", p.display()),
+        _ => "unknown (LIBTORCH not set)".into(),
+    }
+}
+
+fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_owned())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_owned())
+}
+
+fn matmul_rate(device: Device, budget_s: f64) -> Result<f64, EvalError> {
+    let n = 1024;
+    let a = Tensor::randn([n, n], (Kind::Float, device));
+    let b = Tensor::randn([n, n], (Kind::Float, device));
+    let (_, med, _) = time(budget_s, || {
+        let c = a.matmul(&b);
+        // Forces completion on asynchronous devices.
+        let _ = f64::try_from(c.sum(Kind::Float))?;
+        Ok(())
+    })?;
+    Ok(2.0 * (n * n * n) as f64 / med / 1e9)
+}
+
+impl Estimate {
+    /// Counts multiply-adds of the matmuls (2 FLOP each); elementwise work and the
+    /// kinematic chain (16 joints) are small beside them and left out. Backward through
+    /// frozen weights costs about one forward (the input gradient only).
+    fn new(frames: i64, vertices: i64, hidden: i64, dim_z: i64) -> Self {
+        let v = vertices as f64;
+        let h = hidden as f64;
+        let dec = 2.0 * (dim_z as f64 * h + h * h + h * 90.0) / 1e6;
+        // pose blend (135 → 3V), skinning weights on 3×3 and translations, apply.
+        let hand = 2.0 * (135.0 * 3.0 * v + v * 16.0 * 9.0 + v * 16.0 * 3.0 + v * 9.0) / 1e6;
+        // trilinear: 8 corners, ~4 FLOP each, + clamping and the outside term.
+        let lookup = 40.0 * v / 1e6;
+        let per_pose = dec + hand + lookup;
+        let f = frames as f64;
+        let per_iter = 2.0 * per_pose * f + 2.0 * per_pose;
+        // [V,3,3] skinning transforms, posed vertices and the pose-blend output per pose,
+        // f32, written in the forward, read in the backward (×3).
+        let bytes = 3.0 * 4.0 * (9.0 * v + 3.0 * v + 3.0 * v + 3.0 * v) * (f + 1.0) / 1e6;
+        Self {
+            frames,
+            vertices,
+            hidden,
+            dim_z,
+            decoder_mflop_per_pose: dec,
+            hand_mflop_per_pose: hand,
+            lookup_mflop_per_pose: lookup,
+            mflop_per_iteration: per_iter,
+            mbytes_per_iteration: bytes,
+            formula: "per pose: decoder 2(dz·H + H² + 90H), hand 2(135·3V + 144V + 48V + 9V), lookup 40V; \
+                      per iteration and sample: 2 × (T+1) poses (forward + backward) + 2 poses (JTO)"
+                .into(),
+        }
+    }
+}
+
+/// The benchmark's problems `[n, 51]` (start, target) with one grid each.
+struct Problems {
+    start: Tensor,
+    target: Tensor,
+    grids: Vec<sdf::grid::GridData>,
+    /// Which grid answers each problem.
+    grid_of: Vec<usize>,
+}
+
+impl Problems {
+    fn new(spec: &BenchSpec<'_>, n: usize) -> Result<Self, EvalError> {
+        let b = spec.bench;
+        if spec.samples.is_empty() {
+            return Err(EvalError::Input(
+                "the benchmark has no samples to time".into(),
+            ));
+        }
+        let mut grids = Vec::new();
+        let mut by_object = std::collections::BTreeMap::new();
+        let mut grid_of = Vec::new();
+        let (mut s, mut t) = (Vec::new(), Vec::new());
+        for k in 0..n {
+            let i = spec.samples[k % spec.samples.len()];
+            let smp = &b.samples[i];
+            let g = match by_object.get(&smp.object) {
+                Some(&g) => g,
+                None => {
+                    let o = &b.objects[smp.object];
+                    grids.push(object_grid(&o.mesh, &o.name, spec.cfg, spec.cache)?);
+                    by_object.insert(smp.object, grids.len() - 1);
+                    grids.len() - 1
+                }
+            };
+            grid_of.push(g);
+            s.extend_from_slice(&smp.start);
+            t.extend_from_slice(&smp.target);
+        }
+        let rows = |v: &[f64]| {
+            Tensor::from_slice(v)
+                .view([n as i64, 51])
+                .to_kind(Kind::Float)
+                .to_device(spec.device)
+        };
+        Ok(Self {
+            start: rows(&s),
+            target: rows(&t),
+            grids,
+            grid_of,
+        })
+    }
+
+    fn field(
+        &self,
+        range: std::ops::Range<usize>,
+        device: Device,
+    ) -> Result<sdf::GridSdf, EvalError> {
+        let g: Vec<&sdf::grid::GridData> = range.map(|k| &self.grids[self.grid_of[k]]).collect();
+        Ok(sdf::GridSdf::new(&g, device, Kind::Float)?)
+    }
+
+    fn rows(&self, range: std::ops::Range<usize>) -> (Tensor, Tensor) {
+        let (a, n) = (range.start as i64, (range.end - range.start) as i64);
+        (self.start.narrow(0, a, n), self.target.narrow(0, a, n))
+    }
+}
+
+struct Recorder<'a> {
+    budget_s: f64,
+    entries: Vec<Entry>,
+    progress: &'a mut dyn FnMut(&Entry),
+}
+
+impl Recorder<'_> {
+    #[allow(clippy::too_many_arguments)]
+    fn add<F>(
+        &mut self,
+        group: &str,
+        name: &str,
+        batch: i64,
+        trajectories: Option<i64>,
+        gflop: Option<f64>,
+        note: &str,
+        f: F,
+    ) -> Result<f64, EvalError>
+    where
+        F: FnMut() -> Result<(), EvalError>,
+    {
+        let (reps, median_s, min_s) = time(self.budget_s, f)?;
+        let e = Entry {
+            group: group.into(),
+            name: name.into(),
+            batch,
+            reps,
+            median_s,
+            min_s,
+            per_trajectory_s: trajectories.map(|n| median_s / n as f64),
+            gflop,
+            note: note.into(),
+        };
+        (self.progress)(&e);
+        self.entries.push(e);
+        Ok(median_s)
+    }
+}
+
+/// Runs every measurement; `progress` sees each entry as it is taken.
+pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Report, EvalError> {
+    let cfg = spec.cfg;
+    let dev = spec.device;
+    let big = spec.batch.max(1);
+    let singles = spec.singles.max(1);
+    let probs = Problems::new(spec, (big as usize).max(singles))?;
+    let layer = mano::HandLayer::new(spec.model, dev, Kind::Float, true)?;
+    let exact_layer = mano::HandLayer::new(spec.model, Device::Cpu, Kind::Double, true)?;
+    let att = attraction(spec.model).to_device(dev);
+    let nv = spec.model.num_vertices() as i64;
+    let frames = cfg.planner.frames as i64 + 1;
+    let machine = Machine {
+        cpu: cpu_name(),
+        logical_cores: std::thread::available_parallelism().map_or(1, usize::from),
+        torch_threads: tch::get_num_threads(),
+        rayon_threads: rayon::current_num_threads(),
+        libtorch: libtorch_version(),
+        device: format!("{dev:?}"),
+        matmul_gflops: matmul_rate(dev, spec.budget_s)?,
+    };
+    let estimate = Estimate::new(frames, nv, spec.prior.hidden, spec.prior.dim_z);
+    let mut rec = Recorder {
+        budget_s: spec.budget_s,
+        entries: Vec::new(),
+        progress,
+    };
+    let mut jto = cfg.jto.clone();
+    let planner = |prior, jto| Planner {
+        layer: &layer,
+        planner: &cfg.planner,
+        jto,
+        attraction: att.shallow_clone(),
+        prior,
+    };
+    let tpgp = planner(Some(spec.prior), &cfg.jto);
+
+    // Building blocks, at the sizes one iteration uses (B × (T + 1) poses).
+    for b in [1, big] {
+        let field = probs.field(0..b as usize, dev)?;
+        let (s, t) = probs.rows(0..b as usize);
+        let (s, t) = tch::no_grad(|| (tpgp.encode(&s), tpgp.encode(&t)));
+        let dim = tpgp.dim();
+        let al = Tensor::full([b, 2 * dim], cfg.planner.init_logit, (Kind::Float, dev))
+            .set_requires_grad(true);
+        let (a, l) = (al.narrow(1, 0, dim), al.narrow(1, dim, dim));
+        let x = mapping::times(cfg.planner.frames, Kind::Float, dev);
+        let poses = b * frames;
+        let e = &estimate;
+        let g = |mflop: f64| Some(mflop * poses as f64 / 1e3);
+        let grp = format!("TPGP iteration stages, B = {b} ({poses} poses)");
+        let f = mapping::trajectory(&s, &t, &a, &l, &x, cfg.planner.sigma);
+        rec.add(
+            &grp,
+            "mapping F and frames (Eq. 1–4)",
+            b,
+            None,
+            None,
+            "",
+            || {
+                let _ = mapping::trajectory(&s, &t, &a, &l, &x, cfg.planner.sigma);
+                Ok(())
+            },
+        )?;
+        rec.add(
+            &grp,
+            "HPoser decode Z → θp",
+            poses,
+            None,
+            g(e.decoder_mflop_per_pose),
+            "",
+            || {
+                let _ = tpgp.decode(&f);
+                Ok(())
+            },
+        )?;
+        let hp = tpgp.decode(&f);
+        rec.add(
+            &grp,
+            "hand layer forward",
+            poses,
+            None,
+            g(e.hand_mflop_per_pose),
+            "",
+            || {
+                let _ = tpgp.hand(&hp)?;
+                Ok(())
+            },
+        )?;
+        let out = tpgp.hand(&hp)?;
+        let pts = out.vertices.reshape([b, -1, 3]);
+        rec.add(
+            &grp,
+            "grid-SDF lookup (all vertices)",
+            poses * nv,
+            None,
+            g(e.lookup_mflop_per_pose),
+            "points per call",
+            || {
+                let _ = field.lookup(&pts)?;
+                Ok(())
+            },
+        )?;
+        let d = field.lookup(&pts)?.reshape([b, frames, -1]);
+        rec.add(
+            &grp,
+            "costs C_ptr, C_dir, C_reg → C_traj",
+            b,
+            None,
+            None,
+            "",
+            || {
+                let ptr = costs::penetration(&d);
+                let (_, n) = mano::HandLayer::palm(&out.joints);
+                let dir = costs::direction(
+                    &n,
+                    &n.select(1, frames - 1).detach(),
+                    cfg.planner.palm_cos_threshold(),
+                );
+                let _ = costs::trajectory_cost(
+                    &ptr,
+                    &dir,
+                    &costs::regulariser(&a, &l),
+                    cfg.planner.gamma,
+                );
+                Ok(())
+            },
+        )?;
+        let fwd = rec.add(&grp, "forward, all stages", b, None, None, "", || {
+            let _ = tpgp.trajectory_cost(&field, &s, &t, &a, &l)?;
+            Ok(())
+        })?;
+        let both = rec.add(
+            &grp,
+            "forward + backward",
+            b,
+            None,
+            Some(e.mflop_per_iteration * b as f64 / 1e3),
+            "FLOPs: the whole iteration's estimate",
+            || {
+                let c = tpgp.trajectory_cost(&field, &s, &t, &a, &l)?;
+                c.sum(Kind::Float).backward();
+                let _ = al.grad().zero_();
+                Ok(())
+            },
+        )?;
+        let e = Entry {
+            group: grp.clone(),
+            name: "backward (difference)".into(),
+            batch: b,
+            reps: 0,
+            median_s: (both - fwd).max(0.0),
+            min_s: (both - fwd).max(0.0),
+            per_trajectory_s: None,
+            gflop: None,
+            note: "forward + backward − forward".into(),
+        };
+        (rec.progress)(&e);
+        rec.entries.push(e);
+        let grad = Tensor::ones([b, 2 * dim], (Kind::Float, dev));
+        let mask = Tensor::ones([b], (Kind::Bool, dev));
+        let mut adam = tensors::Adam::new(&al.detach(), cfg.planner.lr);
+        let p0 = al.detach();
+        rec.add(&grp, "Adam step (masked)", b, None, None, "", || {
+            let _ = adam.step(&p0, &grad, &mask);
+            Ok(())
+        })?;
+        let mut refiner = tpgp_opt::TargetRefiner::new(&t, cfg.planner.lr);
+        let mut active = vec![true; b as usize];
+        let mut status = vec![tpgp_opt::Status::MaxIterations; b as usize];
+        rec.add(
+            &grp,
+            "JTO step (C_grasp forward + backward + Adam)",
+            b,
+            None,
+            None,
+            "",
+            || {
+                refiner.step(&tpgp, &field, &mut active, &mut status, 0)?;
+                active.iter_mut().for_each(|a| *a = true);
+                Ok(())
+            },
+        )?;
+    }
+
+    // Whole trajectories: TPGP (the config's early stop, and the paper's 200 iterations)
+    // and the baselines, alone and batched.
+    let mut fixed = cfg.planner.clone();
+    fixed.early_stop = f64::NEG_INFINITY;
+    let mut per_traj = std::collections::BTreeMap::<String, (f64, f64)>::new();
+    jto.enabled = false;
+    let nohp = planner(None, &cfg.jto);
+    let nohp_nojto = planner(None, &jto);
+    let tpgp_fixed = Planner {
+        layer: &layer,
+        planner: &fixed,
+        jto: &cfg.jto,
+        attraction: att.shallow_clone(),
+        prior: Some(spec.prior),
+    };
+    let chomp = baselines::Chomp {
+        costs: &nohp_nojto,
+        cfg: &cfg.chomp,
+        jto: false,
+        covariant: true,
+    };
+    let cem = baselines::Cem {
+        costs: &nohp,
+        cfg: &cfg.cem,
+        seed: cfg.seed,
+    };
+    let fixed_name = format!("tpgp ({} iterations)", cfg.planner.max_iters);
+    let settings: [(&str, &dyn TrajectoryPlanner); 4] = [
+        ("tpgp", &tpgp),
+        (&fixed_name, &tpgp_fixed),
+        ("chomp", &chomp),
+        ("cem", &cem),
+    ];
+    for (name, p) in settings {
+        {
+            // Warm-up, not counted.
+            let field = probs.field(0..1, dev)?;
+            let (s, t) = probs.rows(0..1);
+            p.plan_batch(&field, &s, &t)?;
+        }
+        let grp = "whole trajectories";
+        // B = 1: each of the first `singles` problems alone, the mean of their times.
+        let mut one = 0.0;
+        let mut iters = 0usize;
+        for k in 0..singles {
+            let field = probs.field(k..k + 1, dev)?;
+            let (s, t) = probs.rows(k..k + 1);
+            let plan = p.plan_batch(&field, &s, &t)?;
+            one += plan.seconds / singles as f64;
+            iters += plan.history.iter().map(Vec::len).max().unwrap_or(0);
+        }
+        let e = Entry {
+            group: grp.into(),
+            name: format!("{name}, B = 1"),
+            batch: 1,
+            reps: singles,
+            median_s: one,
+            min_s: one,
+            per_trajectory_s: Some(one),
+            gflop: name
+                .starts_with("tpgp")
+                .then(|| estimate.mflop_per_iteration * iters as f64 / singles as f64 / 1e3),
+            note: format!(
+                "mean over {singles} problems, {:.0} iterations each on average",
+                iters as f64 / singles as f64
+            ),
+        };
+        (rec.progress)(&e);
+        rec.entries.push(e);
+        let field = probs.field(0..big as usize, dev)?;
+        let (s, t) = probs.rows(0..big as usize);
+        let plan = p.plan_batch(&field, &s, &t)?;
+        let it = plan.history.iter().map(Vec::len).max().unwrap_or(0);
+        let sum: usize = plan.history.iter().map(Vec::len).sum();
+        let e = Entry {
+            group: grp.into(),
+            name: format!("{name}, B = {big}"),
+            batch: big,
+            reps: 1,
+            median_s: plan.seconds,
+            min_s: plan.seconds,
+            per_trajectory_s: Some(plan.seconds / big as f64),
+            gflop: name
+                .starts_with("tpgp")
+                .then(|| estimate.mflop_per_iteration * sum as f64 / 1e3),
+            note: format!(
+                "one batch; {:.0} iterations per sample on average, {it} at most (stopped samples leave the batch)",
+                sum as f64 / big as f64
+            ),
+        };
+        (rec.progress)(&e);
+        rec.entries.push(e);
+        per_traj.insert(name.into(), (one, plan.seconds / big as f64));
+    }
+
+    // Judging one trajectory: the lift test, SD and TPV, single-threaded.
+    let field = probs.field(0..1, dev)?;
+    let (s, t) = probs.rows(0..1);
+    let plan = tpgp.plan_batch(&field, &s, &t)?;
+    let frames_cpu = plan.frames.to_device(Device::Cpu).to_kind(Kind::Double);
+    let j = judge_inputs(spec.model, &exact_layer, &frames_cpu, cfg.sim.squeeze)?;
+    let j = j
+        .first()
+        .ok_or_else(|| EvalError::Input("no trajectory to judge".into()))?;
+    let obj = &spec.bench.objects[spec.bench.samples[spec.samples[0]].object];
+    let shape = sim::ObjectShape::new(&obj.mesh, &obj.name)?;
+    let voxels = metrics::VoxelisedObject::new(&obj.mesh, cfg.metrics.voxel_size)?;
+    let rig = sim::HandRig::new(spec.model);
+    let grp = "judging one trajectory (single-threaded)";
+    let gsr = rec.add(grp, "GSR lift episode", 1, None, None, &obj.name, || {
+        let _ = sim::lift_test(
+            &rig,
+            &j.frames,
+            &j.squeezed,
+            &shape,
+            cfg.data.fps,
+            &cfg.sim,
+            false,
+        )?;
+        Ok(())
+    })?;
+    let lastv = &j.vertices[j.vertices.len() - 1];
+    let links = sim::hand_link_hulls(spec.model, lastv);
+    rec.add(
+        grp,
+        "SD run (35 steps + hold)",
+        1,
+        None,
+        None,
+        &obj.name,
+        || {
+            let _ = sim::simulation_displacement(&links, &shape, &cfg.sim)?;
+            Ok(())
+        },
+    )?;
+    rec.add(
+        grp,
+        "TPV of the trajectory (all frames voxelised)",
+        frames,
+        None,
+        None,
+        "",
+        || {
+            let meshes: Vec<mesh::TriMesh> = j
+                .vertices
+                .iter()
+                .map(|v| metrics::closed_hand(spec.model, v))
+                .collect();
+            let _ = metrics::penetration_volumes(&meshes, &voxels)?;
+            Ok(())
+        },
+    )?;
+
+    let checks = checks(&per_traj, &estimate, &machine, gsr, big, &rec.entries);
+    Ok(Report {
+        machine,
+        entries: rec.entries,
+        estimate,
+        checks,
+    })
+}
+
+fn checks(
+    per_traj: &std::collections::BTreeMap<String, (f64, f64)>,
+    est: &Estimate,
+    m: &Machine,
+    gsr: f64,
+    big: i64,
+    entries: &[Entry],
+) -> Vec<Check> {
+    let mut out = Vec::new();
+    if let Some(&(one, many)) = per_traj.get("tpgp") {
+        out.push(Check {
+            what: "TPGP per trajectory, B = 1".into(),
+            measured: format!("{one:.3} s"),
+            target: "< 1 s".into(),
+            met: one < 1.0,
+        });
+        out.push(Check {
+            what: format!("TPGP amortised per trajectory, B = {big}"),
+            measured: format!("{many:.3} s ({:.2}× the B = 1 time)", many / one),
+            target: "≤ 0.5 × the B = 1 time".into(),
+            met: many <= 0.5 * one,
+        });
+        let it = entries
+            .iter()
+            .find(|e| e.name == format!("tpgp, B = {big}"))
+            .and_then(|e| e.gflop)
+            .unwrap_or(0.0);
+        let bound = it / big as f64 / m.matmul_gflops;
+        out.push(Check {
+            what: format!("TPGP amortised vs the FLOP bound at B = {big}"),
+            measured: format!(
+                "{many:.3} s vs {bound:.3} s ({:.1}×; {:.0} MFLOP per iteration and sample at {:.0} GFLOP/s)",
+                many / bound.max(1e-12),
+                est.mflop_per_iteration,
+                m.matmul_gflops
+            ),
+            target: "within 3×".into(),
+            met: many <= 3.0 * bound,
+        });
+    }
+    out.push(Check {
+        what: "one GSR lift episode".into(),
+        measured: format!("{gsr:.3} s"),
+        target: "< 0.5 s".into(),
+        met: gsr < 0.5,
+    });
+    out
+}
+
+impl Report {
+    /// The report as Markdown: machine, every entry, the estimate and the checks.
+    pub fn markdown(&self) -> String {
+        let m = &self.machine;
+        let mut s = String::from("# tpgp bench\n\n");
+        s += &format!(
+            "Machine: {} ({} logical cores), libtorch {}, device {}, {} torch threads, {} rayon threads; measured matmul rate {:.0} GFLOP/s (f32, 1024³).\n\n",
+            m.cpu,
+            m.logical_cores,
+            m.libtorch,
+            m.device,
+            m.torch_threads,
+            m.rayon_threads,
+            m.matmul_gflops
+        );
+        let mut group = "";
+        for e in &self.entries {
+            if e.group != group {
+                group = &e.group;
+                s += &format!(
+                    "\n## {group}\n\n| item | batch | reps | median | per trajectory | GFLOP | GFLOP/s | note |\n|---|---:|---:|---:|---:|---:|---:|---|\n"
+                );
+            }
+            let per = e.per_trajectory_s.map_or("".into(), fmt_s);
+            let (gf, rate) = match e.gflop {
+                Some(g) => (
+                    format!("{g:.3}"),
+                    format!("{:.1}", g / e.median_s.max(1e-12)),
+                ),
+                None => (String::new(), String::new()),
+            };
+            s += &format!(
+                "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                e.name,
+                e.batch,
+                e.reps,
+                fmt_s(e.median_s),
+                per,
+                gf,
+                rate,
+                e.note
+            );
+        }
+        let e = &self.estimate;
+        s += &format!(
+            "\n## FLOP estimate per TPGP iteration\n\nT + 1 = {} frames, V = {}, H = {}, dz = {}: decoder {:.2}, hand {:.2}, lookup {:.3} MFLOP per pose → {:.1} MFLOP per iteration and sample; ≈ {:.1} MB of intermediates per iteration and sample. {}. At the measured {:.0} GFLOP/s one iteration of one sample is bounded below by {}.\n",
+            e.frames,
+            e.vertices,
+            e.hidden,
+            e.dim_z,
+            e.decoder_mflop_per_pose,
+            e.hand_mflop_per_pose,
+            e.lookup_mflop_per_pose,
+            e.mflop_per_iteration,
+            e.mbytes_per_iteration,
+            e.formula,
+            m.matmul_gflops,
+            fmt_s(e.mflop_per_iteration / 1e3 / m.matmul_gflops)
+        );
+        s += &format!(
+            "\n## Targets\n\nThe paper, for reference (RTX 3090, their code): TPGP {PAPER_TPGP_S} s, CHOMP {PAPER_CHOMP_S} s per trajectory.\n\n| target | measured | wanted | met |\n|---|---|---|---|\n"
+        );
+        for c in &self.checks {
+            s += &format!(
+                "| {} | {} | {} | {} |\n",
+                c.what,
+                c.measured,
+                c.target,
+                if c.met { "yes" } else { "no" }
+            );
+        }
+        s
+    }
+}
+
+fn fmt_s(t: f64) -> String {
+    if t >= 1.0 {
+        format!("{t:.2} s")
+    } else if t >= 1e-3 {
+        format!("{:.2} ms", t * 1e3)
+    } else {
+        format!("{:.1} µs", t * 1e6)
+    }
+}
