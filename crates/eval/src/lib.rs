@@ -7,6 +7,7 @@ pub mod bench;
 pub mod figures;
 pub mod methods;
 pub mod records;
+pub mod render;
 pub mod runner;
 pub mod single;
 pub mod tables;

@@ -19,6 +19,8 @@ pub struct CasePlan {
     pub frames: Vec<[f64; 51]>,
     /// Posed hand vertices of every frame.
     pub vertices: Frames,
+    /// The same for the straight line between the start and the (unrefined) target.
+    pub linear_vertices: Frames,
     pub status: Status,
     pub iterations: usize,
     pub seconds: f64,
@@ -94,13 +96,15 @@ pub fn plan_case(
     let (tpv_cm3, vertices) = measure(&Tensor::from_slice(&flat).view([-1, 51]))?;
     let x = tpgp_opt::mapping::times(cfg.planner.frames, Kind::Double, Device::Cpu).view([-1, 1]);
     let (s, t) = (Tensor::from_slice(start), Tensor::from_slice(target));
-    let (tpv_linear_cm3, _) = measure(&((&t - &s).unsqueeze(0) * x + s.unsqueeze(0)))?;
+    let (tpv_linear_cm3, linear_vertices) =
+        measure(&((&t - &s).unsqueeze(0) * x + s.unsqueeze(0)))?;
     Ok(CasePlan {
         frames: flat
             .chunks(51)
             .map(|c| std::array::from_fn(|k| c[k]))
             .collect(),
         vertices,
+        linear_vertices,
         status: plan.status[0].clone(),
         iterations: plan.history[0].len(),
         seconds: plan.seconds,

@@ -218,3 +218,72 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
     let json = serde_json::to_value(&r).unwrap();
     assert!(json["entries"].as_array().unwrap().len() == r.entries.len());
 }
+
+#[test]
+fn a_trajectory_through_the_object_renders_red_and_one_above_it_does_not() {
+    let c = tpgp_opt::fixtures::case();
+    let model = mano::open_hand();
+    let exact = sdf::ExactSdf::new(&c.ball, "ball").unwrap();
+    let layer = mano::HandLayer::new(model, Device::Cpu, tch::Kind::Double, true).unwrap();
+    // The straight line from the fixture's start to its target sweeps the fingers
+    // through the ball; the same line 12 cm higher clears it.
+    let frames = |lift: f64| -> Vec<Vec<[f64; 3]>> {
+        let (s, t) = (
+            tch::Tensor::from_slice(&c.start),
+            tch::Tensor::from_slice(&c.target),
+        );
+        let x = tch::Tensor::linspace(0.0, 1.0, 9, (tch::Kind::Double, Device::Cpu)).view([-1, 1]);
+        let f = (&t - &s).unsqueeze(0) * x + s.unsqueeze(0);
+        let up = tch::Tensor::from_slice(&[0.0, 0.0, lift]).view([1, 3]);
+        let out = layer
+            .forward(&mano::HandParams {
+                transl: &(f.narrow(1, 0, 3) + up),
+                global_orient: &f.narrow(1, 3, 3),
+                hand_pose: &f.narrow(1, 6, 45),
+                betas: None,
+            })
+            .unwrap();
+        let v: Vec<f64> = Vec::try_from(out.vertices.flatten(0, -1)).unwrap();
+        v.chunks(model.num_vertices() * 3)
+            .map(|c| c.chunks(3).map(|p| [p[0], p[1], p[2]]).collect())
+            .collect()
+    };
+    let panels = [
+        eval::render::panel(model, &c.ball, &exact, &frames(0.0)),
+        eval::render::panel(model, &c.ball, &exact, &frames(0.12)),
+    ];
+    let style = eval::render::Style {
+        width: 200,
+        height: 150,
+        frames_shown: 5,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let path = std::env::var_os("TPGP_KEEP_FIGURE")
+        .map_or_else(|| dir.path().join("fig.png"), std::path::PathBuf::from);
+    eval::render::write_png(&path, &panels, style).unwrap();
+    let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&path).unwrap()));
+    let mut reader = dec.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!((info.width, info.height), (400, 150));
+    let (mut red, mut blue) = ([0usize; 2], [0usize; 2]);
+    for y in 0..150 {
+        for x in 0..400 {
+            let p = &buf[(y * 400 + x) * 3..][..3];
+            let side = x / 200;
+            let (r, g, b) = (i32::from(p[0]), i32::from(p[1]), i32::from(p[2]));
+            if r > g + 60 && r > b + 60 {
+                red[side] += 1;
+            }
+            if b > r + 15 && b > g {
+                blue[side] += 1;
+            }
+        }
+    }
+    assert!(red[0] > 30 && red[1] == 0, "red pixels {red:?}");
+    assert!(blue[0] > 50 && blue[1] > 100, "object pixels {blue:?}");
+    let mut bad = frames(0.0);
+    bad[0][0][0] = f64::NAN;
+    let nan = [eval::render::panel(model, &c.ball, &exact, &bad)];
+    assert!(eval::render::render_rgb(&nan, style).is_err());
+}

@@ -24,6 +24,10 @@ pub struct PlanArgs {
     /// Also write the hand (and object) of every frame as OBJ into this folder.
     #[arg(long)]
     export_meshes: Option<PathBuf>,
+    /// Also draw the straight line (left) and the plan (right) as a PNG figure: the
+    /// object, six frames of each, hand triangles inside the object in red.
+    #[arg(long)]
+    render: Option<PathBuf>,
     /// HPoser checkpoint; `none` plans on θp directly ("w/o HPoser").
     #[arg(long, default_value = "data/hposer/dz5")]
     hposer: String,
@@ -148,6 +152,18 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
             mesh::write::obj(&scene, &dir.join(format!("frame_{i:04}.obj")))?;
         }
         eprintln!("wrote {} frames to {}", plan.vertices.len(), dir.display());
+    }
+    if let Some(png) = &a.render {
+        let exact = sdf::ExactSdf::new(&obj, &name)?;
+        let panels = [
+            eval::render::panel(&model, &obj, &exact, &plan.linear_vertices),
+            eval::render::panel(&model, &obj, &exact, &plan.vertices),
+        ];
+        eval::render::write_png(png, &panels, Default::default())?;
+        eprintln!(
+            "wrote {} (left: straight line, right: the plan)",
+            png.display()
+        );
     }
     println!(
         "{} frames to {} ({:?} after {} iterations, {:.2} s); TPV {:.2} cm³ (straight line: {:.2} cm³)",

@@ -321,7 +321,13 @@ fn plan_writes_a_trajectory_from_start_to_grasp_and_rejects_bad_input() {
     };
     let run = |a: Vec<String>| tpgp(&a.iter().map(String::as_str).collect::<Vec<_>>());
     let mut args = base(&out, &grasp);
-    args.extend(["--export-meshes".to_owned(), frames.display().to_string()]);
+    let fig = d.path().join("fig.png");
+    args.extend([
+        "--export-meshes".to_owned(),
+        frames.display().to_string(),
+        "--render".into(),
+        fig.display().to_string(),
+    ]);
     let (ok, text) = run(args);
     assert!(ok, "{text}");
     assert!(text.contains("41 frames") && text.contains("TPV"), "{text}");
@@ -338,6 +344,8 @@ fn plan_writes_a_trajectory_from_start_to_grasp_and_rejects_bad_input() {
     let dx: f64 = poses[0].transl.iter().map(|x| x * x).sum::<f64>().sqrt();
     assert!((dx - 0.1).abs() < 1e-6, "{dx}");
     assert_eq!(std::fs::read_dir(&frames).unwrap().count(), 41);
+    let png = std::fs::read(&fig).unwrap();
+    assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 10_000);
     // HDF5 output.
     let h5 = d.path().join("traj.h5");
     let (ok, text) = run(base(&h5, &grasp));
