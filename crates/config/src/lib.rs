@@ -112,8 +112,15 @@ pub struct HposerConfig {
     pub vertex_l1_weight: f64,
     pub geodesic_weight: f64,
     pub joint_l1_weight: f64,
-    /// The geodesic and joint terms are used for epochs `< extra_terms_until_epoch`.
-    pub extra_terms_until_epoch: usize,
+    /// The geodesic and joint terms are used for epochs `< extra_terms_until_epoch`
+    /// (VPoser's schedule); absent: in every epoch — the default, because the vertex L1
+    /// alone barely sees a distal joint's twist or sideways bend, which the decoder then
+    /// gets wrong (measured: README, HPoser).
+    pub extra_terms_until_epoch: Option<usize>,
+    /// Train for at least this many optimiser steps, adding epochs when the corpus is
+    /// small. The paper's 6 epochs at batch 128 over GRAB are ≈ 75 000 steps; over the
+    /// synthetic corpus (≈ 2 900 poses) they would be ≈ 130.
+    pub min_steps: usize,
     /// Fraction of the pose corpus held out for validation.
     pub val_fraction: f64,
 }
@@ -233,7 +240,8 @@ impl Default for HposerConfig {
             vertex_l1_weight: 4.0,
             geodesic_weight: 2.0,
             joint_l1_weight: 2.0,
-            extra_terms_until_epoch: 3,
+            extra_terms_until_epoch: None,
+            min_steps: 1300,
             val_fraction: 0.1,
         }
     }

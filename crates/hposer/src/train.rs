@@ -43,8 +43,32 @@ pub struct Sidecar {
     pub seed: u64,
     pub data: String,
     pub epochs_done: usize,
+    /// Epochs the training is planned for ([`planned_epochs`]; 0 in older files).
+    #[serde(default)]
+    pub epochs_planned: usize,
     pub stats: Vec<EpochStats>,
     pub config: HposerConfig,
+}
+
+impl Sidecar {
+    /// Whether the planned training has finished (older files: the config's epochs).
+    pub fn is_complete(&self) -> bool {
+        let target = if self.epochs_planned > 0 {
+            self.epochs_planned
+        } else {
+            self.config.epochs
+        };
+        self.epochs_done >= target
+    }
+}
+
+/// Epochs a training runs: the config's, or more so that it makes at least
+/// `min_steps` optimiser steps on a corpus of `n` poses.
+pub fn planned_epochs(cfg: &HposerConfig, n: usize) -> usize {
+    let n_val =
+        ((n as f64 * cfg.val_fraction).round() as usize).clamp(1, n.saturating_sub(2).max(1));
+    let batches = (n.saturating_sub(n_val) / cfg.batch_size.max(1)).max(1);
+    cfg.epochs.max(cfg.min_steps.div_ceil(batches))
 }
 
 /// Hand vertices of θp `[N, 45]` with the wrist at rest: `[N, V, 3]`.
@@ -267,6 +291,7 @@ pub fn train(
         seed: spec.seed,
         data: spec.data.clone(),
         epochs_done: 0,
+        epochs_planned: planned_epochs(cfg, n as usize),
         stats: Vec::new(),
         config: cfg.clone(),
     };
@@ -289,7 +314,7 @@ pub fn train(
     let n_tr = tr.size()[0];
     let batches = (n_tr / bs).max(1);
     let mut ran = 0;
-    for epoch in side.epochs_done..cfg.epochs {
+    for epoch in side.epochs_done..side.epochs_planned {
         if spec.stop_after.is_some_and(|s| ran >= s) {
             break;
         }
@@ -310,7 +335,7 @@ pub fn train(
                 layer,
                 &tr.index_select(0, &idx),
                 cfg,
-                epoch < cfg.extra_terms_until_epoch,
+                cfg.extra_terms_until_epoch.is_none_or(|e| epoch < e),
             )?;
             for (_, v) in &vars {
                 v.shallow_clone().zero_grad();

@@ -27,7 +27,8 @@ fn cfg() -> HposerConfig {
         hidden: 128,
         lr: 1e-3,
         epochs: 3,
-        extra_terms_until_epoch: 1,
+        extra_terms_until_epoch: Some(1),
+        min_steps: 0,
         ..HposerConfig::default()
     }
 }

@@ -201,11 +201,7 @@ fn prepare(a: &Inputs, needs_hposer: bool) -> anyhow::Result<()> {
             out: a.benchmark.clone(),
         })?;
     }
-    let wanted = match &a.config {
-        Some(p) => tpgp_config::Config::from_file(p)?.hposer.epochs,
-        None => tpgp_config::Config::default().hposer.epochs,
-    };
-    let trained = hposer::train::read_sidecar(&a.hposer).is_ok_and(|s| s.epochs_done >= wanted);
+    let trained = hposer::train::read_sidecar(&a.hposer).is_ok_and(|s| s.is_complete());
     if needs_hposer && !trained {
         if a.hposer != Path::new("data/hposer/dz5") {
             bail!(
@@ -265,7 +261,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let mut by_dz = Vec::new();
     for n in methods.iter().filter_map(|m| m.dim_z()) {
         let dir = dz_dir(&a, n);
-        if !hposer::train::read_sidecar(&dir).is_ok_and(|s| s.epochs_done >= cfg.hposer.epochs) {
+        if !hposer::train::read_sidecar(&dir).is_ok_and(|s| s.is_complete()) {
             eprintln!(
                 "no trained HPoser with dz {n} at {}: training it",
                 dir.display()

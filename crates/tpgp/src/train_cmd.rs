@@ -14,7 +14,8 @@ pub struct TrainArgs {
     /// reconstruction-error curve (Fig. 4) as CSV and SVG in --out.
     #[arg(long)]
     dim_z: Option<String>,
-    /// Epochs (default: the config's, 6 in the paper).
+    /// Exactly this many epochs (default: the config's 6, the paper's, extended to at
+    /// least `hposer.min_steps` optimiser steps on a small corpus).
     #[arg(long)]
     epochs: Option<usize>,
     /// The pose corpus: `synthetic` (the grasp synthesiser's poses in --corpus, made by
@@ -81,7 +82,9 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
             .collect::<anyhow::Result<_>>()?,
     };
     if let Some(e) = a.epochs {
+        // Exactly the epochs asked for, however small the corpus.
         cfg.hposer.epochs = e;
+        cfg.hposer.min_steps = 0;
     }
     cfg.validate()
         .map_err(|(k, m)| anyhow::anyhow!("`{k}` {m}"))?;
@@ -187,6 +190,7 @@ fn train_one(
         out_dir: out.to_owned(),
         stop_after: None,
     };
+    let planned = hposer::train::planned_epochs(&cfg.hposer, corpus.size()[0] as usize);
     let bar = ProgressBar::new(0);
     bar.set_style(
         ProgressStyle::with_template(
@@ -202,7 +206,7 @@ fn train_one(
                 "dz {} epoch {}/{}",
                 cfg.hposer.dim_z,
                 epoch + 1,
-                cfg.hposer.epochs
+                planned
             ));
         }
         bar.set_position(b as u64 + 1);
@@ -219,14 +223,20 @@ fn train_one(
         );
     }
     let q = hposer::quality::naturalness(&prior, model, corpus, 2000, cfg.seed)?;
-    println!(
-        "dz {}: within the joint ranges: {:.1} % of random latent samples vs {:.1} % of random θp (corpus spread); corpus {:.1} %, reconstructed corpus {:.1} %",
-        cfg.hposer.dim_z,
-        100.0 * q.latent_samples,
-        100.0 * q.random_theta,
-        100.0 * q.corpus,
-        100.0 * q.reconstructed
-    );
+    for (what, r) in [
+        ("random latent samples", q.latent_samples),
+        ("random θp (corpus spread)", q.random_theta),
+        ("the corpus", q.corpus),
+        ("the reconstructed corpus", q.reconstructed),
+    ] {
+        println!(
+            "dz {}: {what}: {:.1} % of poses and {:.1} % of joints within the joint ranges, {:.2}° beyond them per joint",
+            cfg.hposer.dim_z,
+            100.0 * r.poses,
+            100.0 * r.joints,
+            r.excess_deg
+        );
+    }
     let qp = out.join("quality.json");
     std::fs::write(&qp, serde_json::to_string_pretty(&q)?)
         .with_context(|| format!("writing {}", qp.display()))?;
