@@ -95,7 +95,8 @@ pub struct Check {
     pub what: String,
     pub measured: String,
     pub target: String,
-    pub met: bool,
+    /// `None` for a line that only explains.
+    pub met: Option<bool>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -391,6 +392,22 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
                 Ok(())
             },
         )?;
+        let hp_leaf = hp.detach().set_requires_grad(true);
+        let weights = Tensor::ones([b, frames, nv, 3], (Kind::Float, dev));
+        rec.add(
+            &grp,
+            "hand layer forward + backward",
+            poses,
+            None,
+            g(2.0 * e.hand_mflop_per_pose),
+            "backward to the 51 pose values",
+            || {
+                let v = tpgp.hand(&hp_leaf)?.vertices;
+                (v * &weights).sum(Kind::Float).backward();
+                let _ = hp_leaf.grad().zero_();
+                Ok(())
+            },
+        )?;
         let out = tpgp.hand(&hp)?;
         let pts = out.vertices.reshape([b, -1, 3]);
         rec.add(
@@ -663,13 +680,13 @@ fn checks(
             what: "TPGP per trajectory, B = 1".into(),
             measured: format!("{one:.3} s"),
             target: "< 1 s".into(),
-            met: one < 1.0,
+            met: Some(one < 1.0),
         });
         out.push(Check {
             what: format!("TPGP amortised per trajectory, B = {big}"),
             measured: format!("{many:.3} s ({:.2}× the B = 1 time)", many / one),
             target: "≤ 0.5 × the B = 1 time".into(),
-            met: many <= 0.5 * one,
+            met: Some(many <= 0.5 * one),
         });
         let it = entries
             .iter()
@@ -686,14 +703,47 @@ fn checks(
                 m.matmul_gflops
             ),
             target: "within 3×".into(),
-            met: many <= 3.0 * bound,
+            met: Some(many <= 3.0 * bound),
         });
+        // Where the time goes at the large batch, for the report's "why".
+        let grp = format!("TPGP iteration stages, B = {big} (");
+        let stage = |name: &str| {
+            entries
+                .iter()
+                .find(|e| e.group.starts_with(&grp) && e.name == name)
+                .map_or(0.0, |e| e.median_s)
+        };
+        let total =
+            stage("forward + backward") + stage("JTO step (C_grasp forward + backward + Adam)");
+        if total > 0.0 {
+            let parts = [
+                ("HPoser decode", stage("HPoser decode Z → θp")),
+                (
+                    "hand layer forward + backward",
+                    stage("hand layer forward + backward"),
+                ),
+                (
+                    "grid-SDF lookup (forward)",
+                    stage("grid-SDF lookup (all vertices)"),
+                ),
+            ];
+            let text: Vec<String> = parts
+                .iter()
+                .map(|(n, t)| format!("{n} {:.0} %", 100.0 * t / total))
+                .collect();
+            out.push(Check {
+                what: format!("where an iteration's time goes at B = {big}"),
+                measured: format!("{} of {:.0} ms", text.join(", "), total * 1e3),
+                target: "–".into(),
+                met: None,
+            });
+        }
     }
     out.push(Check {
         what: "one GSR lift episode".into(),
         measured: format!("{gsr:.3} s"),
         target: "< 0.5 s".into(),
-        met: gsr < 0.5,
+        met: Some(gsr < 0.5),
     });
     out
 }
@@ -766,7 +816,11 @@ impl Report {
                 c.what,
                 c.measured,
                 c.target,
-                if c.met { "yes" } else { "no" }
+                match c.met {
+                    Some(true) => "yes",
+                    Some(false) => "no",
+                    None => "–",
+                }
             );
         }
         s

@@ -182,6 +182,7 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
     for want in [
         "HPoser decode Z → θp",
         "hand layer forward",
+        "hand layer forward + backward",
         "grid-SDF lookup (all vertices)",
         "backward (difference)",
         "JTO step (C_grasp forward + backward + Adam)",
@@ -209,7 +210,7 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
     );
     assert!((it - it.round()).abs() < 1e-6);
     assert!(r.machine.matmul_gflops > 0.1 && r.machine.logical_cores >= 1);
-    assert_eq!(r.checks.len(), 4);
+    assert_eq!(r.checks.len(), 5);
     let md = r.markdown();
     assert!(
         md.contains("TPGP per trajectory, B = 1") && md.contains("4.28"),
