@@ -249,13 +249,29 @@ impl Problems {
         })
     }
 
+    /// The grids of problems `range` with the device's default lookup backend.
     fn field(
         &self,
         range: std::ops::Range<usize>,
         device: Device,
     ) -> Result<sdf::GridSdf, EvalError> {
+        let backend = sdf::GridSdf::default_backend(device);
+        self.field_with(range, device, backend)
+    }
+
+    fn field_with(
+        &self,
+        range: std::ops::Range<usize>,
+        device: Device,
+        backend: sdf::grid::Backend,
+    ) -> Result<sdf::GridSdf, EvalError> {
         let g: Vec<&sdf::grid::GridData> = range.map(|k| &self.grids[self.grid_of[k]]).collect();
-        Ok(sdf::GridSdf::new(&g, device, Kind::Float)?)
+        Ok(sdf::GridSdf::with_backend(
+            &g,
+            device,
+            Kind::Float,
+            backend,
+        )?)
     }
 
     fn rows(&self, range: std::ops::Range<usize>) -> (Tensor, Tensor) {
@@ -297,9 +313,14 @@ impl Recorder<'_> {
             gflop,
             note: note.into(),
         };
+        self.push(e);
+        Ok(median_s)
+    }
+
+    /// An entry measured by other means.
+    fn push(&mut self, e: Entry) {
         (self.progress)(&e);
         self.entries.push(e);
-        Ok(median_s)
     }
 }
 
@@ -330,7 +351,6 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         entries: Vec::new(),
         progress,
     };
-    let mut jto = cfg.jto.clone();
     let planner = |prior, jto| Planner {
         layer: &layer,
         planner: &cfg.planner,
@@ -422,6 +442,26 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
                 Ok(())
             },
         )?;
+        let leaf = pts.detach().set_requires_grad(true);
+        let reference = probs.field_with(0..b as usize, dev, sdf::grid::Backend::Tensor)?;
+        for (name, f) in [
+            ("grid-SDF lookup forward + backward", &field),
+            ("same, libtorch's grid_sampler (reference)", &reference),
+        ] {
+            rec.add(
+                &grp,
+                name,
+                poses * nv,
+                None,
+                None,
+                "points per call",
+                || {
+                    f.lookup(&leaf)?.sum(Kind::Float).backward();
+                    let _ = leaf.grad().zero_();
+                    Ok(())
+                },
+            )?;
+        }
         let d = field.lookup(&pts)?.reshape([b, frames, -1]);
         rec.add(
             &grp,
@@ -447,21 +487,34 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
                 Ok(())
             },
         )?;
-        let fwd = rec.add(&grp, "forward, all stages", b, None, None, "", || {
-            let _ = tpgp.trajectory_cost(&field, &s, &t, &a, &l)?;
-            Ok(())
-        })?;
+        // What the planner runs in its first N iterations: C_traj and C_grasp in one pass.
+        let r = t.detach().set_requires_grad(true);
+        let pass = || tpgp.joint_costs(&field, &s, &r, &t, &a, &l, true);
+        let fwd = rec.add(
+            &grp,
+            "forward, all stages",
+            b,
+            None,
+            None,
+            "C_traj + C_grasp",
+            || {
+                let _ = pass()?;
+                Ok(())
+            },
+        )?;
         let both = rec.add(
             &grp,
             "forward + backward",
             b,
             None,
             Some(e.mflop_per_iteration * b as f64 / 1e3),
-            "FLOPs: the whole iteration's estimate",
+            "the whole iteration; FLOPs: its estimate",
             || {
-                let c = tpgp.trajectory_cost(&field, &s, &t, &a, &l)?;
-                c.sum(Kind::Float).backward();
+                let (c, g) = pass()?;
+                let g = g.ok_or_else(|| EvalError::Input("no grasp cost".into()))?;
+                (c + g).sum(Kind::Float).backward();
                 let _ = al.grad().zero_();
+                let _ = r.grad().zero_();
                 Ok(())
             },
         )?;
@@ -476,8 +529,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
             gflop: None,
             note: "forward + backward − forward".into(),
         };
-        (rec.progress)(&e);
-        rec.entries.push(e);
+        rec.push(e);
         let grad = Tensor::ones([b, 2 * dim], (Kind::Float, dev));
         let mask = Tensor::ones([b], (Kind::Bool, dev));
         let mut adam = tensors::Adam::new(&al.detach(), cfg.planner.lr);
@@ -491,7 +543,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         let mut status = vec![tpgp_opt::Status::MaxIterations; b as usize];
         rec.add(
             &grp,
-            "JTO step (C_grasp forward + backward + Adam)",
+            "JTO as a separate step (as CHOMP + JTO runs it)",
             b,
             None,
             None,
@@ -509,9 +561,12 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let mut fixed = cfg.planner.clone();
     fixed.early_stop = f64::NEG_INFINITY;
     let mut per_traj = std::collections::BTreeMap::<String, (f64, f64)>::new();
-    jto.enabled = false;
+    let no_jto = tpgp_config::JtoConfig {
+        enabled: false,
+        ..cfg.jto.clone()
+    };
     let nohp = planner(None, &cfg.jto);
-    let nohp_nojto = planner(None, &jto);
+    let nohp_nojto = planner(None, &no_jto);
     let tpgp_fixed = Planner {
         layer: &layer,
         planner: &fixed,
@@ -571,8 +626,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
                 iters as f64 / singles as f64
             ),
         };
-        (rec.progress)(&e);
-        rec.entries.push(e);
+        rec.push(e);
         let field = probs.field(0..big as usize, dev)?;
         let (s, t) = probs.rows(0..big as usize);
         let plan = p.plan_batch(&field, &s, &t)?;
@@ -594,8 +648,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
                 sum as f64 / big as f64
             ),
         };
-        (rec.progress)(&e);
-        rec.entries.push(e);
+        rec.push(e);
         per_traj.insert(name.into(), (one, plan.seconds / big as f64));
     }
 
@@ -723,8 +776,8 @@ fn checks(
                     stage("hand layer forward + backward"),
                 ),
                 (
-                    "grid-SDF lookup (forward)",
-                    stage("grid-SDF lookup (all vertices)"),
+                    "grid-SDF lookup forward + backward",
+                    stage("grid-SDF lookup forward + backward"),
                 ),
             ];
             let text: Vec<String> = parts

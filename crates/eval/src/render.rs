@@ -51,16 +51,7 @@ impl Camera {
     /// A side view of the approach (perpendicular to start → end in the horizontal
     /// plane), looking 25° down, framing every mesh of every panel with a margin.
     fn fit(panels: &[Panel<'_>], w: usize, h: usize) -> Result<Self, EvalError> {
-        let pts: Vec<[f64; 3]> = panels
-            .iter()
-            .flat_map(|p| {
-                p.object
-                    .vertices
-                    .iter()
-                    .chain(p.hands.iter().flat_map(|m| m.vertices.iter()))
-            })
-            .copied()
-            .collect();
+        let pts: Vec<[f64; 3]> = vertices(panels).copied().collect();
         if pts.is_empty() || pts.iter().flatten().any(|x| !x.is_finite()) {
             return Err(EvalError::Input(
                 "render: no geometry, or a vertex is NaN".into(),
@@ -188,20 +179,23 @@ fn rasterise(cam: &Camera, m: &TriMesh, paint: Paint<'_>, shaded: bool) -> Layer
     l
 }
 
-/// The table top z = 0 under everything drawn, a little wider than it.
-fn table(panels: &[Panel<'_>]) -> TriMesh {
-    let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
-    for p in panels {
-        for v in p
-            .object
+/// Every vertex drawn: the objects and all hand frames of every panel.
+fn vertices<'p>(panels: &'p [Panel<'_>]) -> impl Iterator<Item = &'p [f64; 3]> {
+    panels.iter().flat_map(|p| {
+        p.object
             .vertices
             .iter()
             .chain(p.hands.iter().flat_map(|m| m.vertices.iter()))
-        {
-            for k in 0..2 {
-                lo[k] = lo[k].min(v[k]);
-                hi[k] = hi[k].max(v[k]);
-            }
+    })
+}
+
+/// The table top z = 0 under everything drawn, a little wider than it.
+fn table(panels: &[Panel<'_>]) -> TriMesh {
+    let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+    for v in vertices(panels) {
+        for k in 0..2 {
+            lo[k] = lo[k].min(v[k]);
+            hi[k] = hi[k].max(v[k]);
         }
     }
     let pad = 0.3 * (hi[0] - lo[0]).max(hi[1] - lo[1]);

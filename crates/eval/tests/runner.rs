@@ -185,7 +185,9 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
         "hand layer forward + backward",
         "grid-SDF lookup (all vertices)",
         "backward (difference)",
-        "JTO step (C_grasp forward + backward + Adam)",
+        "JTO as a separate step (as CHOMP + JTO runs it)",
+        "grid-SDF lookup forward + backward",
+        "same, libtorch's grid_sampler (reference)",
         "tpgp, B = 1",
         "tpgp, B = 3",
         "tpgp (6 iterations), B = 3",
@@ -211,6 +213,11 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
     assert!((it - it.round()).abs() < 1e-6);
     assert!(r.machine.matmul_gflops > 0.1 && r.machine.logical_cores >= 1);
     assert_eq!(r.checks.len(), 5);
+    let why = r.checks.iter().find(|c| c.met.is_none()).unwrap();
+    assert!(
+        why.measured.contains("grid-SDF lookup forward + backward"),
+        "{why:?}"
+    );
     let md = r.markdown();
     assert!(
         md.contains("TPGP per trajectory, B = 1") && md.contains("4.28"),

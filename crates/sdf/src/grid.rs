@@ -403,12 +403,16 @@ impl GridSdf {
     /// Uploads grids to `device` in precision `kind`, with the device's default backend
     /// ([`Backend::Native`] on the CPU, [`Backend::Tensor`] elsewhere).
     pub fn new(grids: &[&GridData], device: Device, kind: Kind) -> Result<Self, SdfError> {
-        let backend = if device == Device::Cpu {
+        Self::with_backend(grids, device, kind, Self::default_backend(device))
+    }
+
+    /// [`Backend::Native`] on the CPU, [`Backend::Tensor`] elsewhere.
+    pub fn default_backend(device: Device) -> Backend {
+        if device == Device::Cpu {
             Backend::Native
         } else {
             Backend::Tensor
-        };
-        Self::with_backend(grids, device, kind, backend)
+        }
     }
 
     /// As [`Self::new`] with a chosen backend (the native one needs the CPU).

@@ -157,6 +157,16 @@ impl Planner<'_> {
     /// space, C_dir against the last frame's palm normal (held constant) — the costs
     /// every planner here is judged by.
     pub fn frame_costs(&self, field: &GridSdf, f: &Tensor) -> Result<(Tensor, Tensor), PlanError> {
+        let (_, ptr, dir) = self.frame_terms(field, f)?;
+        Ok((ptr, dir))
+    }
+
+    /// Signed distances `[B, F, V]`, C_ptr and C_dir (`[B, F]`) of frames `[B, F, dim]`.
+    fn frame_terms(
+        &self,
+        field: &GridSdf,
+        f: &Tensor,
+    ) -> Result<(Tensor, Tensor, Tensor), PlanError> {
         let (d, joints) = self.distances(field, f)?;
         let ptr = costs::penetration(&d);
         let (_, normals) = HandLayer::palm(&joints);
@@ -166,7 +176,7 @@ impl Planner<'_> {
             &normals.select(1, last).detach(),
             self.planner.palm_cos_threshold(),
         );
-        Ok((ptr, dir))
+        Ok((d, ptr, dir))
     }
 
     /// C_grasp (Eq. 7) of refined targets against the original ones, planning space.
@@ -208,14 +218,7 @@ impl Planner<'_> {
         let x = mapping::times(self.planner.frames, a.kind(), a.device());
         let f = mapping::trajectory(start, &refined.detach(), a, l, &x, self.planner.sigma);
         let f = Tensor::cat(&[f.narrow(1, 0, t), refined.unsqueeze(1)], 1);
-        let (d, joints) = self.distances(field, &f)?;
-        let ptr = costs::penetration(&d);
-        let (_, normals) = HandLayer::palm(&joints);
-        let dir = costs::direction(
-            &normals,
-            &normals.select(1, t).detach(),
-            self.planner.palm_cos_threshold(),
-        );
+        let (d, ptr, dir) = self.frame_terms(field, &f)?;
         let traj =
             costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.planner.gamma);
         let grasp = refine.then(|| {
