@@ -73,6 +73,32 @@ enum Cmd {
         #[arg(long, default_value = "data/models/mano_right.h5")]
         out: PathBuf,
     },
+    /// GRAB (licensed) → a benchmark with TOCH's protocol: reads the pickled sequences
+    /// through scripts/grab_npz.py, then `tpgp data grab`.
+    PrepareGrab {
+        /// GRAB's folder: s1 … s10 with the sequence npz files, and tools/ (meshes).
+        #[arg(long)]
+        grab_dir: PathBuf,
+        /// The MANO model: MANO_RIGHT.pkl (imported first) or an imported .h5.
+        #[arg(long)]
+        mano: PathBuf,
+        #[arg(long, default_value = "data/grab.h5")]
+        out: PathBuf,
+    },
+    /// ContactPose (licensed) → a benchmark with Contact2Grasp's split (`tpgp data contactpose`).
+    PrepareContactpose {
+        /// ContactPose's contactpose_data folder (full{p}_{use|handoff}/{object}/).
+        #[arg(long)]
+        dir: PathBuf,
+        /// The MANO model: MANO_RIGHT.pkl (imported first) or an imported .h5.
+        #[arg(long)]
+        mano: PathBuf,
+        /// The object models ({object}.ply); default: DIR/../object_models.
+        #[arg(long)]
+        objects: Option<PathBuf>,
+        #[arg(long, default_value = "data/contactpose.h5")]
+        out: PathBuf,
+    },
     /// Check our hand layer against smplx's MANO layer (installs torch + smplx, ≈ 4.7 GB).
     Parity,
     /// Write a hand model as a MANO-format pickle that smplx / manopth can load.
@@ -115,7 +141,12 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
     let mut env = deps::ensure_all(true)?;
     if matches!(
         cmd,
-        Cmd::Test { .. } | Cmd::ImportMano { .. } | Cmd::ExportManoPkl { .. } | Cmd::Parity
+        Cmd::Test { .. }
+            | Cmd::ImportMano { .. }
+            | Cmd::ExportManoPkl { .. }
+            | Cmd::Parity
+            | Cmd::PrepareGrab { .. }
+            | Cmd::PrepareContactpose { .. }
     ) {
         deps::ensure_python_deps(&mut env, true)?;
     }
@@ -214,6 +245,43 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             let _ = std::fs::remove_file(&tmp);
             Ok(exit(code))
         }
+        Cmd::PrepareGrab {
+            grab_dir,
+            mano,
+            out,
+        } => {
+            let Some(model) = mano_model(&env, &mano)? else {
+                return Ok(exit(1));
+            };
+            let raw = out.with_extension("raw.h5");
+            create_parent(&out)?;
+            let mut read = python(&env, "grab_npz.py");
+            read.arg("read").arg(&grab_dir).arg(&raw);
+            let code = status(read)?;
+            if code != 0 {
+                return Ok(exit(code));
+            }
+            let mut c = tpgp(&env, ["data", "grab"]);
+            c.arg("--raw").arg(&raw).arg("--grab-dir").arg(&grab_dir);
+            c.arg("--model").arg(&model).arg("--out").arg(&out);
+            Ok(exit(status(c)?))
+        }
+        Cmd::PrepareContactpose {
+            dir,
+            mano,
+            objects,
+            out,
+        } => {
+            let Some(model) = mano_model(&env, &mano)? else {
+                return Ok(exit(1));
+            };
+            create_parent(&out)?;
+            let objects = objects.unwrap_or_else(|| dir.join("..").join("object_models"));
+            let mut c = tpgp(&env, ["data", "contactpose"]);
+            c.arg("--dir").arg(&dir).arg("--objects").arg(&objects);
+            c.arg("--model").arg(&model).arg("--out").arg(&out);
+            Ok(exit(status(c)?))
+        }
         Cmd::Tpgp { args } | Cmd::External(args) => {
             let mut c = tpgp(&env, []);
             c.args(args);
@@ -239,15 +307,38 @@ fn tpgp<const N: usize>(env: &deps::Env, args: [&str; N]) -> Command {
 
 /// `scripts/mano_pkl.py CMD SRC DST` with the cached numpy / h5py.
 fn script(env: &deps::Env, cmd: &str, src: &Path, dst: &Path) -> Command {
+    let mut c = python(env, "mano_pkl.py");
+    c.arg(cmd).arg(src).arg(dst);
+    c
+}
+
+/// `python3 scripts/NAME` with the cached numpy / h5py.
+fn python(env: &deps::Env, name: &str) -> Command {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let py = std::env::var("TPGP_PYTHON").unwrap_or_else(|_| "python3".into());
     let mut c = Command::new(py);
-    c.arg(root.join("scripts").join("mano_pkl.py"))
-        .arg(cmd)
-        .arg(src)
-        .arg(dst);
+    c.arg(root.join("scripts").join(name));
     env.apply(&mut c);
     c
+}
+
+fn create_parent(out: &Path) -> Result<(), String> {
+    match out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        Some(dir) => std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display())),
+        None => Ok(()),
+    }
+}
+
+/// The hand-model file for `--mano`: an imported .h5 as it is; a MANO pickle is imported
+/// into data/models/mano_right.h5 first. `None` when the import failed (it said why).
+fn mano_model(env: &deps::Env, mano: &Path) -> Result<Option<PathBuf>, String> {
+    if mano.extension().is_some_and(|e| e == "h5") {
+        return Ok(Some(mano.to_owned()));
+    }
+    let h5 = PathBuf::from("data/models/mano_right.h5");
+    create_parent(&h5)?;
+    Ok((status(script(env, "import", mano, &h5))? == 0).then_some(h5))
 }
 
 fn status(mut c: Command) -> Result<i32, String> {

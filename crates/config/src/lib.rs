@@ -181,6 +181,12 @@ pub struct DataConfig {
     pub noise_transl: f64,
     /// Standard deviation of noise per finger-pose dof, radians.
     pub noise_hand_pose: f64,
+    /// Recorded sequences (GRAB): the approach starts at the first frame with a hand
+    /// keypoint within this distance of the object, metres.
+    pub approach_radius: f64,
+    /// Recorded sequences: the grasp is the last frame before any point of the object's
+    /// bounding box has moved this far from its rest pose, metres.
+    pub move_threshold: f64,
 }
 
 impl Default for Config {
@@ -286,6 +292,8 @@ impl Default for DataConfig {
             noise_global_orient: 0.05,
             noise_transl: 0.01,
             noise_hand_pose: 0.1,
+            approach_radius: 0.15,
+            move_threshold: 0.005,
         }
     }
 }
@@ -556,6 +564,8 @@ impl Config {
         c.non_negative("data.noise_global_orient", dd.noise_global_orient);
         c.non_negative("data.noise_transl", dd.noise_transl);
         c.non_negative("data.noise_hand_pose", dd.noise_hand_pose);
+        c.length("data.approach_radius", dd.approach_radius, 2.0);
+        c.length("data.move_threshold", dd.move_threshold, 0.5);
 
         let ch = &self.chomp;
         c.check("chomp.iterations", ch.iterations >= 1, || {

@@ -18,11 +18,12 @@
 //! | `meshes/{name}/vertices` | f64 | `[V, 3]` | the placed mesh, metres |
 //! | `meshes/{name}/faces` | u32 | `[F, 3]` | counter-clockwise outside |
 //! | `samples/object` | u32 | `[N]` | index into `objects` |
-//! | `samples/grasp_type` | str | `[N]` | `power` or `precision` |
+//! | `samples/grasp_type` | str | `[N]` | `power`, `precision` or `recorded` (GRAB, ContactPose) |
 //! | `samples/gt` | f64 | `[N, 51]` | the physically valid grasp |
 //! | `samples/target` | f64 | `[N, 51]` | the noisy input target |
 //! | `samples/start` | f64 | `[N, 51]` | the start pose |
 //! | `samples/approach` | f64 | `[N, F + 1, 51]` | ground-truth approach at `fps` |
+//! | `samples/approach_frames` | u32 | `[N]` | frames of each approach (recorded data differ; the rest repeats the last); absent = all F + 1 |
 //! | `samples/gpv_cm3`, `samples/max_depth_mm`, `samples/lift_cm` | f64 | `[N]` | measured on `gt` |
 //! | `corpus/hand_pose` | f64 | `[M, 45]` | HPoser training poses (pre-shaping to every plausible grasp of train/val objects) |
 //! | `corpus/object` | u32 | `[M]` | their object |
@@ -121,7 +122,8 @@ pub struct BenchObject {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sample {
     pub object: usize,
-    pub kind: GraspType,
+    /// The synthesiser's grasp type; `None` for a grasp recorded in a dataset.
+    pub kind: Option<GraspType>,
     pub gt: Pose51,
     pub target: Pose51,
     pub start: Pose51,
@@ -221,7 +223,7 @@ pub fn synthesise(
             let g = &r.accepted[gi];
             samples.push(Sample {
                 object: oi,
-                kind: g.kind,
+                kind: Some(g.kind),
                 gt: g.pose,
                 target: motion::noisy(&g.pose, &cfg.data, &mut rng),
                 start: g.start,
@@ -280,9 +282,14 @@ impl Benchmark {
     /// Writes the benchmark (atomically).
     pub fn save(&self, path: &Path) -> Result<(), DataError> {
         let n = self.samples.len();
-        let frames = self.samples.first().map_or(0, |s| s.approach.len());
-        if self.samples.iter().any(|s| s.approach.len() != frames) {
-            return Err(err(path, "samples have approaches of different lengths"));
+        let frames = self
+            .samples
+            .iter()
+            .map(|s| s.approach.len())
+            .max()
+            .unwrap_or(0);
+        if self.samples.iter().any(|s| s.approach.is_empty()) {
+            return Err(err(path, "a sample has an empty approach"));
         }
         write_atomic(path, |w| {
             let f = w.file;
@@ -344,7 +351,7 @@ impl Benchmark {
             w.strings(
                 "samples/grasp_type",
                 &s.iter()
-                    .map(|x| x.kind.name().to_owned())
+                    .map(|x| x.kind.map_or("recorded", GraspType::name).to_owned())
                     .collect::<Vec<_>>(),
             )?;
             let poses = |get: fn(&Sample) -> &Pose51| -> Vec<f64> {
@@ -353,11 +360,27 @@ impl Benchmark {
             w.f64s("samples/gt", &[n, DIM], &poses(|x| &x.gt))?;
             w.f64s("samples/target", &[n, DIM], &poses(|x| &x.target))?;
             w.f64s("samples/start", &[n, DIM], &poses(|x| &x.start))?;
+            // Shorter approaches repeat their last pose; `approach_frames` says how many
+            // are real.
             let app: Vec<f64> = s
                 .iter()
-                .flat_map(|x| x.approach.iter().flatten().copied())
+                .flat_map(|x| {
+                    let last = x.approach[x.approach.len() - 1];
+                    x.approach
+                        .iter()
+                        .copied()
+                        .chain(std::iter::repeat_n(last, frames - x.approach.len()))
+                        .flatten()
+                })
                 .collect();
             w.f64s("samples/approach", &[n, frames, DIM], &app)?;
+            w.u32s(
+                "samples/approach_frames",
+                &[n],
+                &s.iter()
+                    .map(|x| x.approach.len() as u32)
+                    .collect::<Vec<_>>(),
+            )?;
             w.f64s(
                 "samples/gpv_cm3",
                 &[n],
@@ -473,6 +496,21 @@ impl Benchmark {
         );
         let (app, ashape) = r.f64s("samples/approach", &[Some(n), None, Some(DIM)])?;
         let frames = ashape[1];
+        let lengths = if r.exists("samples/approach_frames") {
+            let (l, _) = r.u32s("samples/approach_frames", &[Some(n)])?;
+            if let Some(i) = l.iter().position(|&x| x == 0 || x as usize > frames) {
+                return Err(err(
+                    path,
+                    format!(
+                        "samples/approach_frames[{i}] is {}, expected 1..={frames}",
+                        l[i]
+                    ),
+                ));
+            }
+            l.into_iter().map(|x| x as usize).collect()
+        } else {
+            vec![frames; n]
+        };
         let scalar = |name: &str| r.f64s(name, &[Some(n)]).map(|x| x.0);
         let (gpv, depth, lift) = (
             scalar("samples/gpv_cm3")?,
@@ -481,22 +519,25 @@ impl Benchmark {
         );
         let mut samples = Vec::with_capacity(n);
         for i in 0..n {
-            let kind = GraspType::parse(&kinds[i]).ok_or_else(|| {
+            let kind = match kinds[i].as_str() {
+                "recorded" => None,
+                k => Some(GraspType::parse(k).ok_or_else(|| {
                 err(
                     path,
                     format!(
-                        "samples/grasp_type[{i}] is {:?}, expected power or precision",
+                        "samples/grasp_type[{i}] is {:?}, expected power, precision or recorded",
                         kinds[i]
                     ),
                 )
-            })?;
+            })?),
+            };
             samples.push(Sample {
                 object: obj[i] as usize,
                 kind,
                 gt: gt[i],
                 target: target[i],
                 start: start[i],
-                approach: (0..frames)
+                approach: (0..lengths[i])
                     .map(|f| std::array::from_fn(|k| app[(i * frames + f) * DIM + k]))
                     .collect(),
                 gpv_cm3: gpv[i],

@@ -205,4 +205,36 @@ impl<'a> Reader<'a> {
             .and_then(|a| a.read_scalar::<u64>())
             .map_err(|e| err(self.path, format!("attribute `{name}`: {e}")))
     }
+
+    /// Whether `name` (a dataset or group path) exists.
+    pub fn exists(&self, name: &str) -> bool {
+        self.file.link_exists(name)
+    }
+
+    /// Member names of group `name`.
+    pub fn members(&self, name: &str) -> Result<Vec<String>, DataError> {
+        self.file
+            .group(name)
+            .and_then(|g| g.member_names())
+            .map_err(|e| err(self.path, format!("group `{name}`: {e}")))
+    }
+
+    /// A string attribute of the group `group`.
+    pub fn group_attr_str(&self, group: &str, name: &str) -> Result<String, DataError> {
+        self.file
+            .group(group)
+            .and_then(|g| g.attr(name))
+            .and_then(|a| a.read_scalar::<VarLenUnicode>())
+            .map(|s| s.as_str().to_owned())
+            .map_err(|e| err(self.path, format!("attribute `{group}/@{name}`: {e}")))
+    }
+
+    /// A numeric attribute of the group `group`.
+    pub fn group_attr_f64(&self, group: &str, name: &str) -> Result<f64, DataError> {
+        self.file
+            .group(group)
+            .and_then(|g| g.attr(name))
+            .and_then(|a| a.read_scalar::<f64>())
+            .map_err(|e| err(self.path, format!("attribute `{group}/@{name}`: {e}")))
+    }
 }

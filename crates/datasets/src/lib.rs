@@ -7,13 +7,18 @@
 //! - [`motion`]: start poses, minimum-jerk approach sequences, the noise model.
 //! - [`benchmark`]: the synthetic benchmark and its HDF5 schema, with the HPoser pose
 //!   corpus.
+//! - [`grab`], [`contactpose`]: the real datasets (licensed to each user) in the same
+//!   schema, with TOCH's and Contact2Grasp's protocols; [`recorded`] is what they share.
 //!
 //! Every random draw comes from the seed given; the same call gives the same numbers.
 
 pub mod benchmark;
+pub mod contactpose;
+pub mod grab;
 mod h5;
 pub mod motion;
 pub mod objects;
+pub mod recorded;
 pub mod synth;
 
 pub use benchmark::{Benchmark, Sample, Split};

@@ -192,7 +192,7 @@ fn tiny() -> Benchmark {
         }],
         samples: vec![Sample {
             object: 0,
-            kind: GraspType::Power,
+            kind: Some(GraspType::Power),
             gt: pose,
             target: pose,
             start: pose,

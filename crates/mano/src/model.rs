@@ -239,11 +239,18 @@ impl HandModel {
 
     /// Rest joints `J_regressor · v_template`, `[16][3]`.
     pub fn rest_joints(&self) -> [[f64; 3]; NUM_JOINTS] {
+        self.regress_joints(&self.v_template)
+    }
+
+    /// Joints `J_regressor · vertices` of another rest mesh of this topology (a subject's
+    /// personalised template, as GRAB ships them), `[16][3]`. Vertices beyond the model's
+    /// count are ignored; missing ones count as zero (check the length first).
+    pub fn regress_joints(&self, vertices: &[[f64; 3]]) -> [[f64; 3]; NUM_JOINTS] {
         let v = self.num_vertices();
         let mut j = [[0.0; 3]; NUM_JOINTS];
         for (k, jk) in j.iter_mut().enumerate() {
             let row = &self.j_regressor[k * v..(k + 1) * v];
-            for (w, p) in row.iter().zip(&self.v_template) {
+            for (w, p) in row.iter().zip(vertices) {
                 for c in 0..3 {
                     jk[c] += w * p[c];
                 }

@@ -32,6 +32,43 @@ pub enum DataCmd {
         #[arg(long, default_value = "data/synthetic.h5")]
         out: PathBuf,
     },
+    /// GRAB → benchmark (TOCH's protocol) from the plain-array file scripts/grab_npz.py
+    /// writes; `cargo xtask prepare-grab` runs both steps.
+    Grab {
+        /// The file `scripts/grab_npz.py read` made.
+        #[arg(long)]
+        raw: PathBuf,
+        /// GRAB's folder (object meshes and subject templates are read from its tools/).
+        #[arg(long)]
+        grab_dir: PathBuf,
+        /// The imported MANO model (.h5).
+        #[arg(long)]
+        model: String,
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long, default_value = "data/cache/sdf")]
+        cache: PathBuf,
+        #[arg(long, default_value = "data/grab.h5")]
+        out: PathBuf,
+    },
+    /// ContactPose → benchmark (Contact2Grasp's split).
+    Contactpose {
+        /// ContactPose's contactpose_data folder.
+        #[arg(long)]
+        dir: PathBuf,
+        /// The object models ({object}.ply).
+        #[arg(long)]
+        objects: PathBuf,
+        /// The imported MANO model (.h5).
+        #[arg(long)]
+        model: String,
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long, default_value = "data/cache/sdf")]
+        cache: PathBuf,
+        #[arg(long, default_value = "data/contactpose.h5")]
+        out: PathBuf,
+    },
     /// Summarise a benchmark file.
     Info {
         file: PathBuf,
@@ -64,7 +101,7 @@ fn summary(b: &datasets::Benchmark, path: &Path) {
         let mine: Vec<_> = b.samples.iter().filter(|s| s.object == i).collect();
         let power = mine
             .iter()
-            .filter(|s| s.kind == datasets::GraspType::Power)
+            .filter(|s| s.kind == Some(datasets::GraspType::Power))
             .count();
         println!(
             "{:<24} {:>5} {:>10} {:>8} {:>7}  {}/{}",
@@ -89,6 +126,21 @@ fn summary(b: &datasets::Benchmark, path: &Path) {
     );
 }
 
+fn load_config(path: Option<&Path>) -> anyhow::Result<tpgp_config::Config> {
+    Ok(match path {
+        Some(p) => tpgp_config::Config::from_file(p)?,
+        None => tpgp_config::Config::default(),
+    })
+}
+
+fn save(bench: &datasets::Benchmark, out: &Path) -> anyhow::Result<()> {
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    bench.save(out)?;
+    Ok(())
+}
+
 pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
     match cmd {
         DataCmd::Synth {
@@ -100,10 +152,7 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
             cache,
             out,
         } => {
-            let mut cfg = match &config {
-                Some(p) => tpgp_config::Config::from_file(p)?,
-                None => tpgp_config::Config::default(),
-            };
+            let mut cfg = load_config(config.as_deref())?;
             if let Some(s) = seed {
                 cfg.seed = s;
             }
@@ -140,11 +189,53 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
                 },
             )?;
             bar.finish_and_clear();
-            if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::create_dir_all(dir)
-                    .with_context(|| format!("creating {}", dir.display()))?;
-            }
-            bench.save(&out)?;
+            save(&bench, &out)?;
+            summary(&bench, &out);
+        }
+        DataCmd::Grab {
+            raw,
+            grab_dir,
+            model,
+            config,
+            cache,
+            out,
+        } => {
+            let cfg = load_config(config.as_deref())?;
+            let hand = mano::load_model(&model)
+                .with_context(|| format!("loading hand model `{model}`"))?;
+            let syn = datasets::Synthesiser::new(&hand, &cfg, Some(&cache))?;
+            let bar = ProgressBar::new(0);
+            bar.set_style(
+                ProgressStyle::with_template("[{bar:30}] {pos}/{len} sequences ({eta} left)")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            let (bench, report) =
+                datasets::grab::prepare(&raw, &grab_dir, &hand, &syn, &cfg, |i, n| {
+                    bar.set_length(n as u64);
+                    bar.set_position(i as u64);
+                })
+                .with_context(|| format!("preparing GRAB from {}", raw.display()))?;
+            bar.finish_and_clear();
+            save(&bench, &out)?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
+            summary(&bench, &out);
+        }
+        DataCmd::Contactpose {
+            dir,
+            objects,
+            model,
+            config,
+            cache,
+            out,
+        } => {
+            let cfg = load_config(config.as_deref())?;
+            let hand = mano::load_model(&model)
+                .with_context(|| format!("loading hand model `{model}`"))?;
+            let syn = datasets::Synthesiser::new(&hand, &cfg, Some(&cache))?;
+            let (bench, report) = datasets::contactpose::prepare(&dir, &objects, &hand, &syn, &cfg)
+                .with_context(|| format!("preparing ContactPose from {}", dir.display()))?;
+            save(&bench, &out)?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
             summary(&bench, &out);
         }
         DataCmd::Info {

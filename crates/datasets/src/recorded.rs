@@ -1,0 +1,232 @@
+//! What the GRAB and ContactPose loaders share: a recorded MANO hand re-expressed as the
+//! benchmark's 51-value pose of the project's hand model, object placement on the table,
+//! the named splits of the papers, and assembly into a [`Benchmark`].
+//!
+//! **Shape.** The benchmark stores poses of one hand model without shape parameters, so a
+//! recording's subject shape (GRAB's personalised template, ContactPose's β) is not kept;
+//! what is kept exactly is the wrist: the root joint's world position and the global
+//! rotation. `x = R (x_rest − J0) + J0 + t` of the recorded shape becomes the same R with
+//! `t' = t + J0_recorded − J0_model`, so the root lands where the subject's did.
+
+use mesh::TriMesh;
+use tpgp_config::Config;
+
+use crate::benchmark::{BenchObject, Benchmark, Sample, Split};
+use crate::motion::{self, DIM, Pose51};
+use crate::synth::Synthesiser;
+use crate::{DataError, name_hash};
+
+pub type Mat3 = mano::Mat3;
+
+pub(crate) fn mat_mul(a: &Mat3, b: &Mat3) -> Mat3 {
+    std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| a[i][k] * b[k][j]).sum()))
+}
+
+pub(crate) fn mat_vec(a: &Mat3, v: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|i| (0..3).map(|k| a[i][k] * v[k]).sum())
+}
+
+pub(crate) fn transpose(a: &Mat3) -> Mat3 {
+    std::array::from_fn(|i| std::array::from_fn(|j| a[j][i]))
+}
+
+/// A recorded hand in some frame: `x = R(global_orient)(x_rest − root) + root + transl`
+/// for a hand whose rest root joint is `root`; θp in the flat-hand convention.
+#[derive(Debug, Clone, Copy)]
+pub struct RecordedHand {
+    pub global_orient: [f64; 3],
+    pub transl: [f64; 3],
+    pub hand_pose: [f64; 45],
+    pub root: [f64; 3],
+}
+
+impl RecordedHand {
+    /// The pose of the project's hand (rest root `model_root`) in the frame `x' = A x + s`.
+    pub fn to_pose51(&self, a: &Mat3, s: [f64; 3], model_root: [f64; 3]) -> Pose51 {
+        let r = mat_mul(a, &mano::rotation_matrix(self.global_orient));
+        let world_root = [0, 1, 2].map(|k| self.root[k] + self.transl[k]);
+        let p = mat_vec(a, world_root);
+        let orient = mano::axis_angle(r);
+        let mut out = [0.0; DIM];
+        for k in 0..3 {
+            out[k] = p[k] + s[k] - model_root[k];
+            out[3 + k] = orient[k];
+        }
+        out[6..].copy_from_slice(&self.hand_pose);
+        out
+    }
+}
+
+/// The translation that puts `mesh` on the table: lowest point on z = 0, bounding box
+/// centred over the origin in x and y.
+pub fn table_offset(mesh: &TriMesh) -> Option<[f64; 3]> {
+    let (lo, hi) = mesh.bounds()?;
+    Some([-0.5 * (lo[0] + hi[0]), -0.5 * (lo[1] + hi[1]), -lo[2]])
+}
+
+/// `x' = A x + s` applied to a mesh.
+pub fn transform(mesh: &TriMesh, a: &Mat3, s: [f64; 3]) -> TriMesh {
+    let v = mesh
+        .vertices
+        .iter()
+        .map(|p| {
+            let q = mat_vec(a, *p);
+            [q[0] + s[0], q[1] + s[1], q[2] + s[2]]
+        })
+        .collect();
+    TriMesh::new(v, mesh.faces.clone())
+}
+
+/// A split decided by object name (the papers' own lists); other objects train.
+pub fn named_split(object: &str, test: &[&str], val: &[&str]) -> Split {
+    if test.contains(&object) {
+        Split::Test
+    } else if val.contains(&object) {
+        Split::Val
+    } else {
+        Split::Train
+    }
+}
+
+/// One object of a recorded benchmark, already in benchmark coordinates.
+pub struct RecordedObject {
+    pub name: String,
+    pub source: String,
+    pub split: Split,
+    pub offset: [f64; 3],
+    pub mesh: TriMesh,
+}
+
+/// One recorded problem, poses in benchmark coordinates.
+pub struct RecordedSample {
+    pub object: usize,
+    pub gt: Pose51,
+    pub start: Pose51,
+    /// The recorded approach from `start` to `gt`; `None` for grasp-only data
+    /// (ContactPose): a minimum-jerk reach of `synth.approach_frames` is made instead.
+    pub approach: Option<Vec<Pose51>>,
+}
+
+/// Assembles the benchmark: the noisy target of each sample (seeded by the config's seed,
+/// the object's name and the sample's index), and the ground-truth measurements (GPV,
+/// depth, the lift test) from the synthesiser's evaluation.
+pub fn assemble(
+    syn: &Synthesiser<'_>,
+    cfg: &Config,
+    hand_model: &str,
+    objects: Vec<RecordedObject>,
+    recorded: Vec<RecordedSample>,
+    corpus: Vec<[f64; 45]>,
+    corpus_object: Vec<u32>,
+) -> Result<Benchmark, DataError> {
+    let mut samples = Vec::with_capacity(recorded.len());
+    for (oi, o) in objects.iter().enumerate() {
+        let mine: Vec<&RecordedSample> = recorded.iter().filter(|s| s.object == oi).collect();
+        if mine.is_empty() {
+            continue;
+        }
+        let cases: Vec<(Pose51, Pose51)> = mine.iter().map(|s| (s.start, s.gt)).collect();
+        let quality = syn.evaluate(&o.mesh, &o.name, &cases)?;
+        let mut rng = sdf::SplitMix(cfg.seed ^ name_hash(&o.name).rotate_left(7));
+        for (s, q) in mine.into_iter().zip(quality) {
+            let approach = s
+                .approach
+                .clone()
+                .unwrap_or_else(|| motion::approach(&s.start, &s.gt, cfg.synth.approach_frames));
+            samples.push(Sample {
+                object: oi,
+                kind: None,
+                gt: s.gt,
+                target: motion::noisy(&s.gt, &cfg.data, &mut rng),
+                start: s.start,
+                approach,
+                gpv_cm3: q.gpv_cm3,
+                max_depth_mm: q.max_depth_mm,
+                lift_cm: if q.lift == sim::Outcome::Success {
+                    cfg.sim.lift_height * 100.0
+                } else {
+                    0.0
+                },
+            });
+        }
+    }
+    let mut per_object = vec![0usize; objects.len()];
+    for s in &samples {
+        per_object[s.object] += 1;
+    }
+    Ok(Benchmark {
+        hand_model: hand_model.to_owned(),
+        seed: cfg.seed,
+        fps: cfg.data.fps,
+        config: cfg.to_toml_string(),
+        objects: objects
+            .into_iter()
+            .zip(per_object)
+            .map(|(o, n)| BenchObject {
+                name: o.name,
+                source: o.source,
+                split: o.split,
+                offset: o.offset,
+                mesh: o.mesh,
+                candidates: n,
+                accepted: n,
+            })
+            .collect(),
+        samples,
+        corpus,
+        corpus_object,
+    })
+}
+
+/// The start pose of a grasp-only recording: the benchmark's rule (zero finger pose,
+/// `data.start_offset` back along object centre → palm centre).
+pub fn start_for(gt: &Pose51, mesh: &TriMesh, model: &mano::HandModel, cfg: &Config) -> Pose51 {
+    let (lo, hi) = mesh.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
+    let centre = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+    let j = model.rest_joints();
+    let (c, _) = mano::HandModel::palm_of(&j);
+    let palm = motion::palm_centre(gt, c, j[0]);
+    motion::start_pose(gt, centre, palm, cfg.data.start_offset)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_root_joint_lands_where_the_recorded_one_was() {
+        // A recorded hand with root r, rotated and moved; re-expressed in a frame rotated
+        // 90° about z and shifted, for a model whose root is elsewhere.
+        let rec = RecordedHand {
+            global_orient: [0.3, -0.2, 0.5],
+            transl: [0.1, 0.2, 0.3],
+            hand_pose: [0.0; 45],
+            root: [0.09, 0.005, 0.006],
+        };
+        let a = mano::rotation_matrix([0.0, 0.0, std::f64::consts::FRAC_PI_2]);
+        let s = [1.0, -2.0, 0.5];
+        let model_root = [0.0, 0.01, -0.02];
+        let p = rec.to_pose51(&a, s, model_root);
+        // Any rest point x: the recorded hand puts it at R(x − r) + r + t; mapped by A, s.
+        let x = [0.05, 0.02, 0.01];
+        let r = mano::rotation_matrix(rec.global_orient);
+        let rec_world = {
+            let d = mat_vec(&r, [0, 1, 2].map(|k| x[k] - rec.root[k]));
+            let w = [0, 1, 2].map(|k| d[k] + rec.root[k] + rec.transl[k]);
+            let q = mat_vec(&a, w);
+            [0, 1, 2].map(|k| q[k] + s[k])
+        };
+        // The model hand with the converted pose, for the point at the same offset from
+        // its own root.
+        let xm = [0, 1, 2].map(|k| x[k] - rec.root[k] + model_root[k]);
+        let rm = mano::rotation_matrix([p[3], p[4], p[5]]);
+        let d = mat_vec(&rm, [0, 1, 2].map(|k| xm[k] - model_root[k]));
+        let ours = [0, 1, 2].map(|k| d[k] + model_root[k] + p[k]);
+        for k in 0..3 {
+            assert!(
+                (ours[k] - rec_world[k]).abs() < 1e-12,
+                "{ours:?} vs {rec_world:?}"
+            );
+        }
+    }
+}
