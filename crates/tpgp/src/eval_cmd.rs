@@ -10,15 +10,22 @@ use indicatif::{ProgressBar, ProgressStyle};
 /// What every run on a benchmark needs: the problems, the hand, the prior, the config.
 #[derive(Args)]
 pub struct Inputs {
-    /// The benchmark file (`tpgp data synth` makes the synthetic one).
-    #[arg(long, default_value = "data/synthetic.h5")]
-    benchmark: PathBuf,
-    /// HPoser checkpoint folder (for the methods that use it).
-    #[arg(long, default_value = "data/hposer/dz5")]
-    hposer: PathBuf,
-    /// `open` or a hand-model .h5 file (the one the benchmark was made with).
-    #[arg(long, default_value = "open")]
-    model: String,
+    /// `synthetic` (made on the fly), `ycb`, `grab` or `contactpose`: picks the default
+    /// benchmark (data/{dataset}.h5), HPoser (data/hposer/dz5, or {dataset}-dz5 for the
+    /// real datasets) and hand model (MANO's data/models/mano_right.h5 for the real ones).
+    #[arg(long, default_value = "synthetic")]
+    dataset: String,
+    /// The benchmark file (default: the dataset's).
+    #[arg(long)]
+    benchmark: Option<PathBuf>,
+    /// HPoser checkpoint folder (for the methods that use it; default: the dataset's,
+    /// trained on its corpus when missing).
+    #[arg(long)]
+    hposer: Option<PathBuf>,
+    /// `open` or a hand-model .h5 file, the one the benchmark was made with (default: the
+    /// dataset's).
+    #[arg(long)]
+    model: Option<String>,
     /// Experiment config; default: the paper's (the benchmark file records the config it
     /// was made with, for provenance only).
     #[arg(long)]
@@ -41,11 +48,41 @@ pub struct Loaded {
 }
 
 impl Inputs {
+    fn defaults(&self) -> anyhow::Result<crate::dataset::Defaults> {
+        crate::dataset::defaults(&self.dataset)
+    }
+
+    /// The benchmark file: `--benchmark`, else the dataset's.
+    pub fn benchmark(&self) -> anyhow::Result<PathBuf> {
+        Ok(match &self.benchmark {
+            Some(b) => b.clone(),
+            None => self.defaults()?.benchmark,
+        })
+    }
+
+    /// The HPoser folder: `--hposer`, else the dataset's.
+    pub fn hposer(&self) -> anyhow::Result<PathBuf> {
+        Ok(match &self.hposer {
+            Some(h) => h.clone(),
+            None => self.defaults()?.hposer,
+        })
+    }
+
+    /// The hand model: `--model`, else the dataset's.
+    pub fn model(&self) -> anyhow::Result<String> {
+        Ok(match &self.model {
+            Some(m) => m.clone(),
+            None => self.defaults()?.model,
+        })
+    }
+
     /// Makes the default benchmark and HPoser when missing, then loads everything and
     /// checks that the hand is the benchmark's.
     pub fn load(&self, needs_hposer: bool) -> anyhow::Result<Loaded> {
         prepare(self, needs_hposer)?;
-        let bench = datasets::Benchmark::load(&self.benchmark)?;
+        let (bench_path, hposer_path, model_name) =
+            (self.benchmark()?, self.hposer()?, self.model()?);
+        let bench = datasets::Benchmark::load(&bench_path)?;
         let mut cfg = match &self.config {
             Some(p) => tpgp_config::Config::from_file(p)?,
             None => tpgp_config::Config::default(),
@@ -56,28 +93,28 @@ impl Inputs {
                 .map_err(|(k, m)| anyhow::anyhow!("`{k}` {m}"))?;
         }
         let device = tensors::parse_device(&cfg.device)?;
-        let model = mano::load_model(&self.model)
-            .with_context(|| format!("loading hand model `{}`", self.model))?;
+        let model = mano::load_model(&model_name)
+            .with_context(|| format!("loading hand model `{model_name}`"))?;
         if model.name != bench.hand_model {
             bail!(
                 "{} was made with hand `{}`, not `{}` (pass it with --model)",
-                self.benchmark.display(),
+                bench_path.display(),
                 bench.hand_model,
                 model.name
             );
         }
         let prior = if needs_hposer {
-            let (p, side) = hposer::train::load(&self.hposer, device).with_context(|| {
+            let (p, side) = hposer::train::load(&hposer_path, device).with_context(|| {
                 format!(
                     "loading HPoser from {} (train it with `cargo xtask train-hposer --corpus {}`)",
-                    self.hposer.display(),
-                    self.benchmark.display()
+                    hposer_path.display(),
+                    bench_path.display()
                 )
             })?;
             eprintln!(
                 "HPoser: dz {} from {} ({})",
                 side.dim_z,
-                self.hposer.display(),
+                hposer_path.display(),
                 side.data
             );
             Some(p)
@@ -182,43 +219,51 @@ fn render(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
 /// The default benchmark and HPoser checkpoint, made when missing (the main command on
 /// a fresh machine).
 fn prepare(a: &Inputs, needs_hposer: bool) -> anyhow::Result<()> {
-    let default_bench = Path::new("data/synthetic.h5");
-    if !a.benchmark.is_file() {
-        if a.benchmark != default_bench {
-            bail!("{}: no such benchmark file", a.benchmark.display());
+    let d = a.defaults()?;
+    let (bench, hposer, model) = (a.benchmark()?, a.hposer()?, a.model()?);
+    if !bench.is_file() {
+        if bench != d.benchmark {
+            bail!("{}: no such benchmark file", bench.display());
+        }
+        if let Some(make) = d.make {
+            bail!(
+                "{}: no {} benchmark yet; make it with `{make}`",
+                bench.display(),
+                a.dataset
+            );
         }
         eprintln!(
             "no benchmark at {}: synthesising the default one (procedural objects)",
-            a.benchmark.display()
+            bench.display()
         );
         crate::data_cmd::run(crate::data_cmd::DataCmd::Synth {
             objects: "procedural".into(),
             grasps_per_object: 8,
             seed: None,
-            model: a.model.clone(),
+            model: model.clone(),
             config: a.config.clone(),
             cache: a.cache.clone(),
-            out: a.benchmark.clone(),
+            out: bench.clone(),
         })?;
     }
-    let trained = hposer::train::read_sidecar(&a.hposer).is_ok_and(|s| s.is_complete());
+    let trained = hposer::train::read_sidecar(&hposer).is_ok_and(|s| s.is_complete());
     if needs_hposer && !trained {
-        if a.hposer != Path::new("data/hposer/dz5") {
+        if hposer != d.hposer {
             bail!(
                 "{}: no trained HPoser checkpoint (train one with `cargo xtask train-hposer --out {}`)",
-                a.hposer.display(),
-                a.hposer.display()
+                hposer.display(),
+                hposer.display()
             );
         }
         eprintln!(
             "no trained HPoser at {}: training it on {}'s corpus",
-            a.hposer.display(),
-            a.benchmark.display()
+            hposer.display(),
+            bench.display()
         );
         crate::train_cmd::run(crate::train_cmd::TrainArgs::on_corpus(
-            a.benchmark.clone(),
-            a.hposer.clone(),
-            a.model.clone(),
+            bench,
+            hposer,
+            model,
             a.config.clone(),
         ))?;
     }
@@ -234,12 +279,19 @@ pub fn ablate(mut a: EvalArgs) -> anyhow::Result<()> {
     eval(a)
 }
 
-fn dz_dir(a: &EvalArgs, n: u8) -> PathBuf {
-    a.inputs
-        .hposer
+/// The checkpoint folder of latent size `n` beside `--hposer`: its name with the trailing
+/// `dz{k}` turned into `dz{n}` (data/hposer/dz5 → dz3, grab-dz5 → grab-dz3).
+fn dz_dir(hposer: &Path, n: u8) -> PathBuf {
+    let name = hposer
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let stem = name.trim_end_matches(|c: char| c.is_ascii_digit());
+    let prefix = stem.strip_suffix("dz").unwrap_or(stem);
+    hposer
         .parent()
         .unwrap_or(Path::new("."))
-        .join(format!("dz{n}"))
+        .join(format!("{prefix}dz{n}"))
 }
 
 pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
@@ -251,6 +303,8 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     }
     let methods = eval::Method::parse_list(&list).map_err(anyhow::Error::msg)?;
     let needs_hposer = methods.iter().any(|m| m.uses_hposer());
+    let (bench_path, hposer_path, model_name) =
+        (a.inputs.benchmark()?, a.inputs.hposer()?, a.inputs.model()?);
     let Loaded {
         bench,
         cfg,
@@ -260,16 +314,16 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     } = a.inputs.load(needs_hposer)?;
     let mut by_dz = Vec::new();
     for n in methods.iter().filter_map(|m| m.dim_z()) {
-        let dir = dz_dir(&a, n);
+        let dir = dz_dir(&hposer_path, n);
         if !hposer::train::read_sidecar(&dir).is_ok_and(|s| s.is_complete()) {
             eprintln!(
                 "no trained HPoser with dz {n} at {}: training it",
                 dir.display()
             );
             let mut t = crate::train_cmd::TrainArgs::on_corpus(
-                a.inputs.benchmark.clone(),
+                bench_path.clone(),
                 dir.clone(),
-                a.inputs.model.clone(),
+                model_name.clone(),
                 a.inputs.config.clone(),
             );
             t.set_dim_z(n);
@@ -299,7 +353,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     if samples.is_empty() {
         bail!(
             "{}: no samples in split `{}`",
-            a.inputs.benchmark.display(),
+            bench_path.display(),
             a.split
         );
     }
@@ -322,7 +376,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         &format!(
             "hand `{}`; benchmark {} ({} samples, split {}); lift test and SD in rapier3d; planning on {} with {} threads",
             model.name,
-            a.inputs.benchmark.display(),
+            bench_path.display(),
             samples.len(),
             a.split,
             cfg.device,

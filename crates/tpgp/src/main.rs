@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 
 mod bench_cmd;
 mod data_cmd;
+mod dataset;
 mod eval_cmd;
 mod hand;
 mod mesh_cmd;

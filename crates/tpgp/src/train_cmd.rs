@@ -18,25 +18,29 @@ pub struct TrainArgs {
     /// least `hposer.min_steps` optimiser steps on a small corpus).
     #[arg(long)]
     epochs: Option<usize>,
-    /// The pose corpus: `synthetic` (the grasp synthesiser's poses in --corpus, made by
-    /// `tpgp data synth`) or `anatomical` (random anatomical poses, see hposer::corpus).
+    /// The pose corpus: a benchmark's — `synthetic` (the grasp synthesiser's poses),
+    /// `ycb`, `grab` (the train split's recorded frames, as the paper) or `contactpose` —
+    /// read from --corpus (default: data/{dataset}.h5), or `anatomical` (random anatomical
+    /// poses, see hposer::corpus).
     #[arg(long, default_value = "synthetic")]
     dataset: String,
-    /// The benchmark file whose corpus `--dataset synthetic` trains on.
-    #[arg(long, default_value = "data/synthetic.h5")]
-    corpus: PathBuf,
+    /// The benchmark file whose corpus is used (default: the dataset's).
+    #[arg(long)]
+    corpus: Option<PathBuf>,
     /// Number of poses drawn for the anatomical corpus.
     #[arg(long, default_value_t = 20000)]
     samples: usize,
-    /// `open` or a hand-model .h5 file (the vertex loss goes through it).
-    #[arg(long, default_value = "open")]
-    model: String,
+    /// `open` or a hand-model .h5 file (the vertex loss goes through it; default: the
+    /// dataset's — MANO's data/models/mano_right.h5 for grab and contactpose).
+    #[arg(long)]
+    model: Option<String>,
     /// Experiment config (its [hposer] section and seed); default: the paper's.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Checkpoint folder; training resumes from it when it holds a checkpoint.
-    #[arg(long, default_value = "data/hposer/dz5")]
-    out: PathBuf,
+    /// Checkpoint folder; training resumes from it when it holds a checkpoint (default:
+    /// the dataset's, data/hposer/dz5 or data/hposer/{dataset}-dz5).
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 impl TrainArgs {
@@ -56,11 +60,11 @@ impl TrainArgs {
             dim_z: None,
             epochs: None,
             dataset: "synthetic".into(),
-            corpus,
+            corpus: Some(corpus),
             samples: 20000,
-            model,
+            model: Some(model),
             config,
-            out,
+            out: Some(out),
         }
     }
 }
@@ -88,8 +92,18 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     }
     cfg.validate()
         .map_err(|(k, m)| anyhow::anyhow!("`{k}` {m}"))?;
-    let model =
-        mano::load_model(&a.model).with_context(|| format!("loading hand model `{}`", a.model))?;
+    // The anatomical corpus needs no benchmark: the synthetic dataset's defaults.
+    let d = crate::dataset::defaults(if a.dataset == "anatomical" {
+        "synthetic"
+    } else {
+        &a.dataset
+    })
+    .map_err(|e| anyhow::anyhow!("{e} (or anatomical)"))?;
+    let model_name = a.model.clone().unwrap_or(d.model);
+    let corpus_path = a.corpus.clone().unwrap_or(d.benchmark);
+    let out_root = a.out.clone().unwrap_or(d.hposer);
+    let model = mano::load_model(&model_name)
+        .with_context(|| format!("loading hand model `{model_name}`"))?;
     let (corpus, data) = match a.dataset.as_str() {
         "anatomical" => (
             hposer::corpus::anatomical(&model, a.samples, cfg.seed),
@@ -98,19 +112,19 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
                 a.samples, model.name, cfg.seed
             ),
         ),
-        "synthetic" => {
-            if !a.corpus.is_file() {
+        dataset => {
+            if !corpus_path.is_file() {
                 bail!(
-                    "{}: no such benchmark file; make it first with `tpgp data synth --out {}`",
-                    a.corpus.display(),
-                    a.corpus.display()
+                    "{}: no such benchmark file; make it first with `{}`",
+                    corpus_path.display(),
+                    d.make.unwrap_or("tpgp data synth --out data/synthetic.h5")
                 );
             }
-            let b = datasets::Benchmark::load(&a.corpus)?;
+            let b = datasets::Benchmark::load(&corpus_path)?;
             if b.hand_model != model.name {
                 bail!(
                     "{}: its corpus was made with hand `{}`, not `{}`",
-                    a.corpus.display(),
+                    corpus_path.display(),
                     b.hand_model,
                     model.name
                 );
@@ -120,17 +134,14 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
             (
                 t,
                 format!(
-                    "synthetic corpus: {} poses of {} from {} (seed {})",
+                    "{dataset} corpus: {} poses of {} from {} (seed {})",
                     b.corpus.len(),
                     model.name,
-                    a.corpus.display(),
+                    corpus_path.display(),
                     b.seed
                 ),
             )
         }
-        other => bail!(
-            "unknown --dataset {other:?}: `synthetic` or `anatomical` (GRAB comes with its loader)"
-        ),
     };
     let layer = mano::HandLayer::new(&model, Device::Cpu, Kind::Float, true)?;
     let sweep = dims.len() > 1;
@@ -140,9 +151,9 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         cfg.validate()
             .map_err(|(k, m)| anyhow::anyhow!("`{k}` {m}"))?;
         let out = if sweep {
-            a.out.join(format!("dz{dz}"))
+            out_root.join(format!("dz{dz}"))
         } else {
-            a.out.clone()
+            out_root.clone()
         };
         let err = train_one(&cfg, &model, &layer, &corpus, &data, &out)?;
         curve.push((dz as f64, err));
@@ -162,12 +173,12 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
             "held-out error (mm per vertex)",
         );
         for (name, text) in [("reconstruction.csv", csv), ("reconstruction.svg", svg)] {
-            let p = a.out.join(name);
+            let p = out_root.join(name);
             std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
         }
         println!(
             "curve: {}/reconstruction.csv and reconstruction.svg",
-            a.out.display()
+            out_root.display()
         );
     }
     Ok(())

@@ -466,3 +466,66 @@ fn eval_shards_split_the_samples_and_merge_back_to_the_whole_run() {
     let (ok, text) = run(Some("3/2"), &d.path().join("bad"));
     assert!(!ok && text.contains("3/2"), "{text}");
 }
+
+#[test]
+fn contactpose_prepares_through_the_cli_and_missing_datasets_say_how_to_make_them() {
+    let d = tempfile::tempdir().unwrap();
+    // A MANO-like model file: the open hand with a PCA basis (ContactPose fits are PCA).
+    let mut hand = mano::open_hand().clone();
+    let mut comps = vec![0.0; 45 * 45];
+    for i in 0..45 {
+        comps[i * 45 + i] = 1.0;
+    }
+    hand.hands_components = Some(comps);
+    let model = d.path().join("hand.h5");
+    mano::file::save(&hand, &model).unwrap();
+    let objects = d.path().join("object_models");
+    std::fs::create_dir_all(&objects).unwrap();
+    let cube = mesh::primitives::cuboid([-0.03, -0.03, -0.04], [0.03, 0.03, 0.04]);
+    mesh::write::ply(&cube, &objects.join("mug.ply")).unwrap();
+    let grasp = d.path().join("contactpose_data/full1_use/mug");
+    std::fs::create_dir_all(&grasp).unwrap();
+    let right = serde_json::json!({
+        "valid": true,
+        "pose": [0.1, 0.2, 0.3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0],
+        "betas": [0, 0, 0, 0, 0, 0, 0, 0, 0, 0],
+        "mTc": {"translation": [0.0, -0.1, 0.05], "rotation": [1, 0, 0, 0]}
+    });
+    std::fs::write(
+        grasp.join("mano_fits_15.json"),
+        serde_json::json!([null, right]).to_string(),
+    )
+    .unwrap();
+    let out = d.path().join("cp.h5");
+    let (ok, text) = tpgp(&[
+        "data",
+        "contactpose",
+        "--dir",
+        d.path().join("contactpose_data").to_str().unwrap(),
+        "--objects",
+        objects.to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+        "--cache",
+        d.path().join("cache").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{text}");
+    assert!(text.contains("\"samples\": 1"), "{text}");
+    let b = datasets::Benchmark::load(&out).unwrap();
+    assert_eq!(b.samples.len(), 1);
+    assert_eq!(b.objects[0].split, datasets::Split::Test);
+
+    // Real datasets that are not prepared yet: the error names the command that makes them.
+    let missing = d.path().join("nothing.h5");
+    let (ok, text) = tpgp(&["eval", "--dataset", "grab", "--limit", "1"]);
+    assert!(!ok && text.contains("prepare-grab"), "{text}");
+    let (ok, text) = tpgp(&["eval", "--dataset", "imagenet"]);
+    assert!(
+        !ok && text.contains("synthetic, ycb, grab or contactpose"),
+        "{text}"
+    );
+    let (ok, text) = tpgp(&["eval", "--benchmark", missing.to_str().unwrap()]);
+    assert!(!ok && text.contains("no such benchmark file"), "{text}");
+}
