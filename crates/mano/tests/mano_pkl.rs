@@ -142,6 +142,7 @@ class Ch:
     def __init__(self, x): self.x = x
 Ch.__module__ = 'chumpy.ch'; ch.Ch = Ch
 sp = types.ModuleType('scipy.sparse._csc'); sys.modules['scipy.sparse._csc'] = sp
+for m in ('scipy', 'scipy.sparse'): sys.modules.setdefault(m, types.ModuleType(m))
 class csc_matrix:
     def __init__(self, dense):
         self._shape = dense.shape; data=[]; indices=[]; indptr=[0]
