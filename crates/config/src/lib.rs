@@ -166,6 +166,37 @@ pub struct SimConfig {
     /// The object settles on the table for this long before the approach, seconds.
     pub settle_s: f64,
     pub table_friction: f64,
+    /// How the lift test drives the hand's finger links.
+    pub hand: HandDrive,
+    /// PD drive: flexion stiffness of a finger joint, N·m/rad (the torque per radian it
+    /// is away from its planned angle).
+    pub finger_stiffness: f64,
+    /// PD drive: stiffness about the abduction and twist axes, N·m/rad (anatomically
+    /// the stiffer directions).
+    pub finger_lateral_stiffness: f64,
+    /// PD drive: joint damping, N·m·s/rad.
+    pub finger_damping: f64,
+    /// PD drive: the most torque a finger joint's motor applies per axis, N·m.
+    pub finger_max_torque: f64,
+    /// PD drive: density of the hand's link hulls, kg/m³ (their masses).
+    pub hand_density: f64,
+    /// PD drive: rotational inertia added to each finger link, kg·m² (a motor's
+    /// reflected inertia, MuJoCo's "armature"): it makes the motor a spring on a real
+    /// inertia instead of a velocity servo on a few grams, so grip forces reach the object.
+    pub finger_armature: f64,
+}
+
+/// How the lift test moves the hand (DESIGN.md §9).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HandDrive {
+    /// The wrist follows the trajectory as a kinematic body; every finger link is a
+    /// dynamic body on a spherical joint whose motors pull it toward the planned joint
+    /// rotation with bounded torque, so fingers yield to the object.
+    Pd,
+    /// Every link follows the trajectory exactly (infinite force); the default until the
+    /// grasp synthesiser makes grasps that hold under the PD drive.
+    Kinematic,
 }
 
 /// Benchmark construction (start poses, noise on targets).
@@ -280,6 +311,13 @@ impl Default for SimConfig {
             lift_s: 1.0,
             settle_s: 0.2,
             table_friction: 0.8,
+            hand: HandDrive::Kinematic,
+            finger_stiffness: 2.0,
+            finger_lateral_stiffness: 10.0,
+            finger_damping: 0.05,
+            finger_max_torque: 1.0,
+            hand_density: 1000.0,
+            finger_armature: 5e-4,
         }
     }
 }
@@ -557,6 +595,12 @@ impl Config {
         c.positive("sim.lift_s", s.lift_s);
         c.non_negative("sim.settle_s", s.settle_s);
         c.non_negative("sim.table_friction", s.table_friction);
+        c.positive("sim.finger_stiffness", s.finger_stiffness);
+        c.positive("sim.finger_lateral_stiffness", s.finger_lateral_stiffness);
+        c.non_negative("sim.finger_damping", s.finger_damping);
+        c.positive("sim.finger_max_torque", s.finger_max_torque);
+        c.positive("sim.hand_density", s.hand_density);
+        c.non_negative("sim.finger_armature", s.finger_armature);
 
         let dd = &self.data;
         c.positive("data.fps", dd.fps);

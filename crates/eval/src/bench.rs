@@ -678,6 +678,27 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         )?;
         Ok(())
     })?;
+    // The other hand drive, for comparison (the target applies to the configured one).
+    let other = tpgp_config::SimConfig {
+        hand: match cfg.sim.hand {
+            tpgp_config::HandDrive::Kinematic => tpgp_config::HandDrive::Pd,
+            tpgp_config::HandDrive::Pd => tpgp_config::HandDrive::Kinematic,
+        },
+        ..cfg.sim.clone()
+    };
+    let label = format!("GSR lift episode, {:?} hand", other.hand).to_lowercase();
+    rec.add(grp, &label, 1, None, None, &obj.name, || {
+        let _ = sim::lift_test(
+            &rig,
+            &j.frames,
+            &j.squeezed,
+            &shape,
+            cfg.data.fps,
+            &other,
+            false,
+        )?;
+        Ok(())
+    })?;
     let lastv = &j.vertices[j.vertices.len() - 1];
     let links = sim::hand_link_hulls(spec.model, lastv);
     rec.add(

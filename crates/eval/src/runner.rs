@@ -29,6 +29,9 @@ pub struct RunSpec<'a> {
     /// The run's folder (holds `records.jsonl`).
     pub out: &'a Path,
     pub device: Device,
+    /// Render the first this many samples of `samples` for every method as PNG figures,
+    /// `{out}/renders/{sample:05}_{method}.png` (see [`crate::render`]).
+    pub renders: usize,
 }
 
 /// Everything judged on one planned trajectory, from plain data (no tensors), so that
@@ -295,6 +298,19 @@ pub fn run(
                 })
                 .collect();
             let records: Vec<Record> = records.into_iter().collect::<Result<_, _>>()?;
+            let shown: Vec<usize> = spec.samples.iter().copied().take(spec.renders).collect();
+            for (j, &i) in judged.iter().zip(&todo) {
+                if shown.contains(&i) {
+                    let dir = spec.out.join("renders");
+                    std::fs::create_dir_all(&dir).map_err(|e| EvalError::File {
+                        path: dir.clone(),
+                        message: e.to_string(),
+                    })?;
+                    let panel = crate::render::panel(model, &obj.mesh, &exact, &j.vertices);
+                    let png = dir.join(format!("{i:05}_{}.png", m.name()));
+                    crate::render::write_png(&png, &[panel], Default::default())?;
+                }
+            }
             store.append(&records)?;
             for r in &records {
                 finished += 1;

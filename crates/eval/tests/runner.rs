@@ -57,6 +57,7 @@ fn runs_resume_without_redoing_or_losing_work() {
             cache: None,
             out,
             device: Device::Cpu,
+            renders: 1,
         }
     }
     let spec = |out| spec(&b, &cfg, &methods, &samples, out);
@@ -74,6 +75,23 @@ fn runs_resume_without_redoing_or_losing_work() {
         assert!(r.tpv_cm3.is_finite() && r.gpv_cm3 >= 0.0 && r.se_cm_s3 >= 0.0);
         assert!(r.seconds >= 0.0 && r.batch == samples.len());
     }
+    // One figure per method for the first sample, a readable PNG of the default size.
+    for m in &methods {
+        let png = full.join(format!("renders/{:05}_{}.png", samples[0], m.name()));
+        let decoder =
+            png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()));
+        let info = decoder.read_info().unwrap();
+        assert_eq!(
+            (info.info().width, info.info().height),
+            (640, 480),
+            "{}",
+            png.display()
+        );
+    }
+    assert_eq!(
+        std::fs::read_dir(full.join("renders")).unwrap().count(),
+        methods.len()
+    );
     // The linear baseline ends exactly on the noisy target: its GPV is the target's.
     // JTO lowers the penetration of the same targets on average.
     let mean = |m: &str| {

@@ -20,6 +20,13 @@ fn bench(c: &mut Criterion) {
         "lift episode (power grasp, 31 frames, 3.5 s simulated)",
         |b| b.iter(|| common::episode(&s, palm, &hp, &cfg)),
     );
+    let pd = SimConfig {
+        hand: tpgp_config::HandDrive::Pd,
+        ..cfg.clone()
+    };
+    g.bench_function("lift episode, PD hand (the same grasp)", |b| {
+        b.iter(|| common::episode(&s, palm, &hp, &pd))
+    });
     g.bench_function("SD run (35 steps + 2 s hold)", |b| {
         b.iter(|| sim::simulation_displacement(&links, &obj, &cfg).unwrap())
     });

@@ -1,20 +1,27 @@
 //! The lift test behind GSR: the object rests on a table; the hand follows the planned
 //! trajectory, closes a little past its target, lifts, and holds.
 //!
-//! The hand is articulated as one kinematic (position-driven) rigid body per joint, each
-//! carrying the convex hull of its link's vertices and following that joint's rigid
-//! motion from the hand layer (DESIGN.md §9: "or use kinematic bodies per link"). The
-//! hand therefore cannot be pushed back by the object: a trajectory through the object
-//! shoves or knocks it over, exactly the failure the test must catch; the grip force
-//! comes from the squeeze past the target and friction. Between trajectory frames link
-//! poses are interpolated (slerp for rotations) at the physics rate.
+//! The hand is articulated as one rigid body per MANO joint, each carrying the convex hull
+//! of its link's vertices. With the default PD drive ([`HandDrive::Pd`]) the wrist is a
+//! kinematic body that follows the trajectory (a position-controlled arm) and every finger
+//! link is a dynamic body hung from its parent by a spherical joint at the joint's rest
+//! position; the joint's three angular motors (force-based PD with a torque bound) pull the
+//! link toward the planned local rotation. Fingers therefore yield to the object: a finger
+//! that would pass through it stops on its surface and presses with bounded torque, and
+//! the grip comes from the squeeze past the target. Targets are set by rotating the
+//! parent-side joint frame to the planned local rotation each step, so the motors always
+//! aim at zero error (rapier measures per-axis angles as 2·asin of quaternion components,
+//! exact only near zero). The hand has no gravity (the arm carries it) and does not
+//! collide with itself. [`HandDrive::Kinematic`] keeps the earlier protocol: every link
+//! follows the trajectory exactly. Between trajectory frames link poses are interpolated
+//! (slerp for rotations) at the physics rate.
 
 use rapier3d::glamx::Quat;
 use rapier3d::prelude::*;
 use serde::Serialize;
 
 use crate::{ObjectShape, SimError};
-use tpgp_config::SimConfig;
+use tpgp_config::{HandDrive, SimConfig};
 
 /// The rigid motion of one link: `x_world = rotation · x_rest + translation`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -55,17 +62,29 @@ pub fn hand_frames(rotations: &[f64], translations: &[f64]) -> Result<Vec<HandFr
         .collect())
 }
 
-/// The hand's collision geometry in its rest pose: per joint, the rest vertices it
-/// carries most ([`crate::shapes::link_points`]).
+/// The hand's collision geometry in its rest pose: the convex pieces of each joint's link
+/// ([`crate::shapes::link_points`]; the palm has several), and the rest joint positions
+/// (the anchors of the PD hand's spherical joints).
 #[derive(Debug, Clone)]
 pub struct HandRig {
     pub links: Vec<(usize, Vec<[f64; 3]>)>,
+    pub joints: [[f64; 3]; mano::NUM_JOINTS],
+    /// Per joint, the anatomical rest frame whose axes the motors act about: columns
+    /// flexion axis, abduction axis, bone (twist); identity for the wrist.
+    pub frames: [[[f64; 3]; 3]; mano::NUM_JOINTS],
 }
 
 impl HandRig {
     pub fn new(model: &mano::HandModel) -> Self {
+        let mut frames = [[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]; mano::NUM_JOINTS];
+        for (k, f) in model.rest_frames().iter().enumerate() {
+            let cols = [f.flexion_axis, f.abduction_axis, f.bone];
+            frames[k + 1] = [0, 1, 2].map(|r| [0, 1, 2].map(|c| cols[c][r]));
+        }
         Self {
             links: crate::shapes::link_points(model, &model.v_template),
+            joints: model.rest_joints(),
+            frames,
         }
     }
 }
@@ -157,14 +176,35 @@ struct Episode {
     object: RigidBodyHandle,
     object_collider: ColliderHandle,
     table: ColliderHandle,
-    links: Vec<(usize, RigidBodyHandle, ColliderHandle)>,
+    /// One body per joint, indexed by joint.
+    bodies: Vec<RigidBodyHandle>,
+    /// The links that collide: (joint, collider).
+    colliders: Vec<(usize, ColliderHandle)>,
+    /// The PD hand's motorised joints: (child joint, parent joint, handle, anchor,
+    /// anatomical frame).
+    motors: Vec<(usize, usize, ImpulseJointHandle, Vector, Quat)>,
     steps: usize,
 }
 
 impl Episode {
+    /// Sets every link's target for the next step: kinematic links move there, PD links'
+    /// motors aim at the parent-relative rotation, then steps the world.
     fn drive(&mut self, poses: &[Pose]) {
-        for (j, b, _) in &self.links {
-            self.w.bodies[*b].set_next_kinematic_position(poses[*j]);
+        let kinematic_links = if self.motors.is_empty() {
+            self.bodies.len()
+        } else {
+            1
+        };
+        for (j, b) in self.bodies.iter().enumerate().take(kinematic_links) {
+            self.w.bodies[*b].set_next_kinematic_position(poses[j]);
+        }
+        for (child, parent, h, anchor, frame) in &self.motors {
+            let local = poses[*parent].rotation.inverse() * poses[*child].rotation;
+            if let Some(joint) = self.w.impulse_joints.get_mut(*h, false) {
+                joint
+                    .data
+                    .set_local_frame1(Pose::from_parts(*anchor, (local * *frame).normalize()));
+            }
         }
         self.w.step();
         self.steps += 1;
@@ -173,9 +213,10 @@ impl Episode {
                 time: self.steps as f64 * f64::from(self.w.integration_parameters.dt),
                 object: link_pose_of(self.w.bodies[self.object].position()),
                 links: self
-                    .links
+                    .bodies
                     .iter()
-                    .map(|(j, b, _)| (*j, link_pose_of(self.w.bodies[*b].position())))
+                    .enumerate()
+                    .map(|(j, b)| (j, link_pose_of(self.w.bodies[*b].position())))
                     .collect(),
             };
             self.states.push(state);
@@ -190,9 +231,9 @@ impl Episode {
     }
 
     fn hand_contact(&self) -> bool {
-        self.links
+        self.colliders
             .iter()
-            .any(|(_, _, c)| self.touching(*c, self.object_collider))
+            .any(|(_, c)| self.touching(*c, self.object_collider))
     }
 
     fn com(&self) -> Vector {
@@ -243,25 +284,18 @@ pub fn lift_test(
     let table_body =
         w.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.05)));
     let table = w.insert_collider(
-        ColliderBuilder::cuboid(1.0, 1.0, 0.05).friction(cfg.table_friction as f32),
+        ColliderBuilder::cuboid(1.0, 1.0, 0.05)
+            .friction(cfg.table_friction as f32)
+            .collision_groups(InteractionGroups::new(
+                TABLE_GROUP,
+                Group::ALL ^ HAND_GROUP,
+                InteractionTestMode::And,
+            )),
         Some(table_body),
     );
     let (obj, object_collider) = crate::insert_object(&mut w, object, cfg);
     let first: Vec<Pose> = approach[0].iter().map(pose_of).collect();
-    let mut links = Vec::new();
-    for (j, pts) in &rig.links {
-        let pts: Vec<Vector> = pts.iter().map(|p| vec3(*p)).collect();
-        let Some(c) = ColliderBuilder::convex_hull(&pts) else {
-            continue;
-        };
-        let b = w.insert_body(RigidBodyBuilder::kinematic_position_based().pose(first[*j]));
-        let ch = w.insert_collider(
-            c.friction(cfg.friction as f32)
-                .restitution(cfg.restitution as f32),
-            Some(b),
-        );
-        links.push((*j, b, ch));
-    }
+    let (bodies, colliders, motors) = insert_hand(&mut w, rig, &first, cfg);
     let steps_of = |s: f64| ((s / cfg.dt).round() as usize).max(1);
     let per_frame = steps_of(1.0 / fps);
     let mut ep = Episode {
@@ -271,7 +305,9 @@ pub fn lift_test(
         object: obj,
         object_collider,
         table,
-        links,
+        bodies,
+        colliders,
+        motors,
         steps: 0,
     };
 
@@ -366,4 +402,114 @@ pub fn lift_test(
             Outcome::SlippedDuringHold
         },
     )
+}
+
+/// Collision group of the hand's links: they touch the object and the table, not each
+/// other (neighbouring links overlap at the joints).
+const HAND_GROUP: Group = Group::GROUP_2;
+/// The table supports the object only: the hand passes through it, as the kinematic hand
+/// always did (kinematic and fixed bodies never touch), so both drives judge the same
+/// thing — whether the hand moves and holds the object.
+const TABLE_GROUP: Group = Group::GROUP_3;
+
+type HandBodies = (
+    Vec<RigidBodyHandle>,
+    Vec<(usize, ColliderHandle)>,
+    Vec<(usize, usize, ImpulseJointHandle, Vector, Quat)>,
+);
+
+/// Inserts the hand at `first` (per-joint poses): bodies, link colliders and, for the PD
+/// drive, the motorised spherical joints.
+fn insert_hand(w: &mut PhysicsWorld, rig: &HandRig, first: &[Pose], cfg: &SimConfig) -> HandBodies {
+    let pd = cfg.hand == HandDrive::Pd;
+    let groups = InteractionGroups::new(
+        HAND_GROUP,
+        Group::ALL ^ HAND_GROUP ^ TABLE_GROUP,
+        InteractionTestMode::And,
+    );
+    let hulls: Vec<Vec<ColliderBuilder>> = (0..mano::NUM_JOINTS)
+        .map(|j| {
+            rig.links
+                .iter()
+                .filter(|(k, _)| *k == j)
+                .filter_map(|(_, pts)| {
+                    let pts: Vec<Vector> = pts.iter().map(|p| vec3(*p)).collect();
+                    ColliderBuilder::convex_hull(&pts)
+                })
+                .collect()
+        })
+        .collect();
+    let mut bodies = Vec::with_capacity(mano::NUM_JOINTS);
+    let mut colliders = Vec::new();
+    for (j, hull) in hulls.into_iter().enumerate() {
+        let builder = if pd && j > 0 {
+            let mut extra = MassProperties::new(
+                vec3(rig.joints[j]),
+                0.0,
+                Vector::splat(cfg.finger_armature as f32),
+            );
+            if hull.is_empty() {
+                // A link without a hull still carries its children: a small mass at its
+                // joint keeps the chain well posed.
+                extra += MassProperties::from_ball(cfg.hand_density as f32, 0.005)
+                    .transform_by(&Pose::from_translation(vec3(rig.joints[j])));
+            }
+            RigidBodyBuilder::dynamic()
+                .gravity_scale(0.0)
+                .can_sleep(false)
+                .pose(first[j])
+                .additional_mass_properties(extra)
+        } else {
+            RigidBodyBuilder::kinematic_position_based().pose(first[j])
+        };
+        let b = w.insert_body(builder);
+        for c in hull {
+            let ch = w.insert_collider(
+                c.friction(cfg.friction as f32)
+                    .restitution(cfg.restitution as f32)
+                    .density(cfg.hand_density as f32)
+                    .collision_groups(groups),
+                Some(b),
+            );
+            colliders.push((j, ch));
+        }
+        bodies.push(b);
+    }
+    let mut motors = Vec::new();
+    if pd {
+        for child in 1..mano::NUM_JOINTS {
+            let Some(parent) = mano::HandModel::parent(child) else {
+                continue;
+            };
+            let anchor = vec3(rig.joints[child]);
+            // Both joint frames carry the joint's anatomical axes, the parent's rotated by
+            // the planned local rotation: the error is zero on plan, and motor X/Y/Z act
+            // about flexion, abduction and twist.
+            let frame = quat(&rig.frames[child]);
+            let local = first[parent].rotation.inverse() * first[child].rotation;
+            let mut joint: GenericJoint = SphericalJointBuilder::new()
+                .contacts_enabled(false)
+                .build()
+                .into();
+            joint.set_local_frame1(Pose::from_parts(anchor, (local * frame).normalize()));
+            joint.set_local_frame2(Pose::from_parts(anchor, frame));
+            let gains = [
+                cfg.finger_stiffness,
+                cfg.finger_lateral_stiffness,
+                cfg.finger_lateral_stiffness,
+            ];
+            for (axis, k) in [JointAxis::AngX, JointAxis::AngY, JointAxis::AngZ]
+                .into_iter()
+                .zip(gains)
+            {
+                joint
+                    .set_motor_model(axis, MotorModel::ForceBased)
+                    .set_motor_position(axis, 0.0, k as f32, cfg.finger_damping as f32)
+                    .set_motor_max_force(axis, cfg.finger_max_torque as f32);
+            }
+            let h = w.insert_impulse_joint(bodies[parent], bodies[child], joint);
+            motors.push((child, parent, h, anchor, frame));
+        }
+    }
+    (bodies, colliders, motors)
 }

@@ -75,6 +75,25 @@ fn an_object_caged_with_two_millimetres_of_penetration_is_held() {
 fn open_hand_links_are_convex_hulls_of_its_posed_vertices() {
     let h = mano::open_hand();
     let links = sim::hand_link_hulls(h, &h.v_template);
-    assert_eq!(links.len(), 16, "every joint owns a rigid link");
+    assert_eq!(
+        links.len(),
+        15 + sim::shapes::PALM_PIECES,
+        "every finger joint owns one convex piece, the palm several"
+    );
     assert_eq!(links.iter().map(Vec::len).sum::<usize>(), h.num_vertices());
+    // The palm's pieces partition its vertices and are each far smaller than the palm.
+    let pieces = sim::shapes::link_pieces(h);
+    let palm: Vec<&Vec<usize>> = pieces
+        .iter()
+        .filter(|(j, _)| *j == 0)
+        .map(|(_, c)| c)
+        .collect();
+    let total: usize = palm.iter().map(|c| c.len()).sum();
+    let owned = h.dominant_joints().iter().filter(|&&j| j == 0).count();
+    assert_eq!(total, owned);
+    assert!(
+        palm.iter().all(|c| c.len() < owned / 3),
+        "{:?}",
+        palm.iter().map(|c| c.len()).collect::<Vec<_>>()
+    );
 }

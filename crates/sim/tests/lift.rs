@@ -5,12 +5,21 @@ mod common;
 
 use common::{episode, forward, grasp, palm_target, setup};
 use sim::Outcome;
-use tpgp_config::SimConfig;
+use tpgp_config::{HandDrive, SimConfig};
 
 #[test]
 fn a_power_grasp_lifts_the_cylinder_and_near_misses_fail() {
+    for hand in [HandDrive::Kinematic, HandDrive::Pd] {
+        power_grasp_and_near_misses(&SimConfig {
+            hand,
+            ..SimConfig::default()
+        });
+    }
+}
+
+fn power_grasp_and_near_misses(cfg: &SimConfig) {
+    let cfg = cfg.clone();
     let s = setup();
-    let cfg = SimConfig::default();
     let palm = palm_target(&s);
     let hp = grasp(&s, palm);
     let good = episode(&s, palm, &hp, &cfg);
@@ -57,4 +66,43 @@ fn the_power_grasp_holds_the_cylinder_in_sd_and_a_hand_3_cm_away_does_not() {
     let fell = sim::simulation_displacement(&sim::hand_link_hulls(h, &v), &obj, &cfg).unwrap();
     println!("open hand 3 cm away SD: {fell:?}");
     assert!(fell.sd_cm > 10.0, "free fall: {fell:?}");
+}
+
+fn angle_deg(a: [[f64; 3]; 3], b: [[f64; 3]; 3]) -> f64 {
+    let tr: f64 = (0..3)
+        .map(|i| (0..3).map(|k| a[i][k] * b[i][k]).sum::<f64>())
+        .sum();
+    ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+#[test]
+fn pd_fingers_follow_the_plan_in_free_space_and_stop_on_the_object() {
+    let s = setup();
+    let cfg = SimConfig {
+        hand: HandDrive::Pd,
+        ..SimConfig::default()
+    };
+    let palm = palm_target(&s);
+    let hp = grasp(&s, palm);
+    // States are recorded once per trajectory frame from the start of the settle phase;
+    // this one is the last approach frame (the target pose).
+    let last = (cfg.settle_s * 30.0).round() as usize + 30;
+    let worst = |palm: [f64; 3]| {
+        let r = common::episode_recorded(&s, palm, &hp, &cfg, true);
+        let (_, target) = forward(&s, palm, &hp);
+        let st = &r.states[last];
+        assert_eq!(st.links.len(), 16);
+        st.links[1..]
+            .iter()
+            .map(|(j, l)| angle_deg(l.rotation, target[*j].rotation))
+            .fold(0.0, f64::max)
+    };
+    // Half a metre from the cylinder the fingers close freely: within 3° of the plan
+    // (they closed through more than 100° in the last third of a second).
+    let free = worst([palm[0] + 0.5, palm[1], palm[2]]);
+    assert!(free < 3.0, "free-space tracking error {free:.1}°");
+    // On the cylinder the plan presses 2 mm into it: the object stops the fingers, a few
+    // degrees short of the plan, instead of the fingers passing into it.
+    let held = worst(palm);
+    assert!(held > 1.0 && held < 15.0, "on the object {held:.1}°");
 }

@@ -150,6 +150,10 @@ pub struct EvalArgs {
     /// Only the first N samples of the split.
     #[arg(long)]
     limit: Option<usize>,
+    /// Render the first N samples for every method (PNG: object and ghosted hand frames,
+    /// penetrating triangles red) into OUT/renders/.
+    #[arg(long, default_value_t = 2)]
+    renders: usize,
     /// Run only shard k of n (`k/n`, k from 1): every n-th sample of the split, for a
     /// cluster's job array; give each shard its own --out, then `tpgp merge`.
     #[arg(long)]
@@ -394,6 +398,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         cache: Some(&a.inputs.cache),
         out: &a.out,
         device,
+        renders: a.renders,
     };
     let bar = ProgressBar::new((spec.methods.len() * spec.samples.len()) as u64);
     bar.set_style(
