@@ -666,17 +666,20 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let voxels = metrics::VoxelisedObject::new(&obj.mesh, cfg.metrics.voxel_size)?;
     let rig = sim::HandRig::new(spec.model);
     let grp = "judging one trajectory (single-threaded)";
-    let gsr = rec.add(grp, "GSR lift episode", 1, None, None, &obj.name, || {
+    let episode = |sim_cfg: &tpgp_config::SimConfig| -> Result<(), EvalError> {
         let _ = sim::lift_test(
             &rig,
             &j.frames,
             &j.squeezed,
             &shape,
             cfg.data.fps,
-            &cfg.sim,
+            sim_cfg,
             false,
         )?;
         Ok(())
+    };
+    let gsr = rec.add(grp, "GSR lift episode", 1, None, None, &obj.name, || {
+        episode(&cfg.sim)
     })?;
     // The other hand drive, for comparison (the target applies to the configured one).
     let other = tpgp_config::SimConfig {
@@ -687,18 +690,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         ..cfg.sim.clone()
     };
     let label = format!("GSR lift episode, {:?} hand", other.hand).to_lowercase();
-    rec.add(grp, &label, 1, None, None, &obj.name, || {
-        let _ = sim::lift_test(
-            &rig,
-            &j.frames,
-            &j.squeezed,
-            &shape,
-            cfg.data.fps,
-            &other,
-            false,
-        )?;
-        Ok(())
-    })?;
+    rec.add(grp, &label, 1, None, None, &obj.name, || episode(&other))?;
     let lastv = &j.vertices[j.vertices.len() - 1];
     let links = sim::hand_link_hulls(spec.model, lastv);
     rec.add(

@@ -133,6 +133,27 @@ fn load_config(path: Option<&Path>) -> anyhow::Result<tpgp_config::Config> {
     })
 }
 
+fn config_and_hand(
+    config: Option<&Path>,
+    model: &str,
+) -> anyhow::Result<(tpgp_config::Config, mano::HandModel)> {
+    let cfg = load_config(config)?;
+    let hand = mano::load_model(model).with_context(|| format!("loading hand model `{model}`"))?;
+    Ok((cfg, hand))
+}
+
+/// Saves a benchmark made from recorded data and prints the loader's report and a summary.
+fn report_recorded(
+    bench: &datasets::Benchmark,
+    out: &Path,
+    report: &impl serde::Serialize,
+) -> anyhow::Result<()> {
+    save(bench, out)?;
+    println!("{}", serde_json::to_string_pretty(report)?);
+    summary(bench, out);
+    Ok(())
+}
+
 fn save(bench: &datasets::Benchmark, out: &Path) -> anyhow::Result<()> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -200,9 +221,7 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
             cache,
             out,
         } => {
-            let cfg = load_config(config.as_deref())?;
-            let hand = mano::load_model(&model)
-                .with_context(|| format!("loading hand model `{model}`"))?;
+            let (cfg, hand) = config_and_hand(config.as_deref(), &model)?;
             let syn = datasets::Synthesiser::new(&hand, &cfg, Some(&cache))?;
             let bar = ProgressBar::new(0);
             bar.set_style(
@@ -216,9 +235,7 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
                 })
                 .with_context(|| format!("preparing GRAB from {}", raw.display()))?;
             bar.finish_and_clear();
-            save(&bench, &out)?;
-            println!("{}", serde_json::to_string_pretty(&report)?);
-            summary(&bench, &out);
+            report_recorded(&bench, &out, &report)?;
         }
         DataCmd::Contactpose {
             dir,
@@ -228,15 +245,11 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
             cache,
             out,
         } => {
-            let cfg = load_config(config.as_deref())?;
-            let hand = mano::load_model(&model)
-                .with_context(|| format!("loading hand model `{model}`"))?;
+            let (cfg, hand) = config_and_hand(config.as_deref(), &model)?;
             let syn = datasets::Synthesiser::new(&hand, &cfg, Some(&cache))?;
             let (bench, report) = datasets::contactpose::prepare(&dir, &objects, &hand, &syn, &cfg)
                 .with_context(|| format!("preparing ContactPose from {}", dir.display()))?;
-            save(&bench, &out)?;
-            println!("{}", serde_json::to_string_pretty(&report)?);
-            summary(&bench, &out);
+            report_recorded(&bench, &out, &report)?;
         }
         DataCmd::Info {
             file,
