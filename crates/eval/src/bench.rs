@@ -689,7 +689,10 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         },
         ..cfg.sim.clone()
     };
-    let label = format!("GSR lift episode, {:?} hand", other.hand).to_lowercase();
+    let label = format!(
+        "GSR lift episode, {} hand",
+        format!("{:?}", other.hand).to_lowercase()
+    );
     rec.add(grp, &label, 1, None, None, &obj.name, || episode(&other))?;
     let lastv = &j.vertices[j.vertices.len() - 1];
     let links = sim::hand_link_hulls(spec.model, lastv);
