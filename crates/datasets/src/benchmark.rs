@@ -272,6 +272,23 @@ pub fn synthesise(
 }
 
 impl Benchmark {
+    /// The input target of sample `i` for evaluation seed `seed`: the stored one for the
+    /// benchmark's own seed, otherwise the ground truth with a fresh draw of the same
+    /// noise model (seeded by `seed`, the object's name and `i`), so repeated seeds are
+    /// independent problems, not copies.
+    pub fn target_for_seed(&self, i: usize, seed: u64, cfg: &tpgp_config::DataConfig) -> Pose51 {
+        let s = &self.samples[i];
+        if seed == self.seed {
+            return s.target;
+        }
+        let name = &self.objects[s.object].name;
+        let mut rng = sdf::SplitMix(
+            seed ^ name_hash(name).rotate_left(7)
+                ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        motion::noisy(&s.gt, cfg, &mut rng)
+    }
+
     /// Indices of the samples whose object is in `split`.
     pub fn samples_in(&self, split: Split) -> Vec<usize> {
         (0..self.samples.len())

@@ -15,6 +15,11 @@ use crate::EvalError;
 pub struct Record {
     pub method: String,
     pub sample: usize,
+    /// The evaluation seed: which draw of the input target noise (the benchmark's own
+    /// seed = its stored targets) and the seed of stochastic methods (CEM). Records
+    /// written before seeds existed read as 0, the default benchmark's seed.
+    #[serde(default)]
+    pub seed: u64,
     pub object: String,
     /// The lift test's verdict and reason.
     pub success: bool,
@@ -79,11 +84,11 @@ impl Store {
         &self.path
     }
 
-    /// (method, sample) pairs already done.
-    pub fn done(&self) -> BTreeSet<(String, usize)> {
+    /// (method, sample, seed) triples already done.
+    pub fn done(&self) -> BTreeSet<(String, usize, u64)> {
         self.records
             .iter()
-            .map(|r| (r.method.clone(), r.sample))
+            .map(|r| (r.method.clone(), r.sample, r.seed))
             .collect()
     }
 
@@ -125,7 +130,8 @@ pub fn parse_shard(spec: &str) -> Result<(usize, usize), String> {
 }
 
 /// Merges the stores of `shards` into `out` (records already in `out` are kept; a
-/// (method, sample) present twice is taken once). Returns the number of records added.
+/// (method, sample, seed) present twice is taken once). Returns the number of records
+/// added.
 pub fn merge(shards: &[PathBuf], out: &Path) -> Result<usize, EvalError> {
     let mut dest = Store::open(out)?;
     let mut seen = dest.done();
@@ -141,7 +147,7 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<usize, EvalError> {
         let new: Vec<Record> = src
             .records
             .into_iter()
-            .filter(|r| seen.insert((r.method.clone(), r.sample)))
+            .filter(|r| seen.insert((r.method.clone(), r.sample, r.seed)))
             .collect();
         added += new.len();
         dest.append(&new)?;
@@ -157,6 +163,7 @@ mod tests {
         Record {
             method: method.into(),
             sample,
+            seed: 0,
             object: "ball".into(),
             success: sample.is_multiple_of(2),
             outcome: "Success".into(),
@@ -193,8 +200,18 @@ mod tests {
         let mut s: Vec<usize> = m.records.iter().map(|r| r.sample).collect();
         s.sort();
         assert_eq!(s, vec![0, 1, 2]);
-        // Merging again adds nothing; a folder without records is an error naming it.
-        assert_eq!(merge(&[a, b], &out).unwrap(), 0);
+        // Merging again adds nothing; another seed of a sample is a record of its own.
+        assert_eq!(merge(&[a.clone(), b.clone()], &out).unwrap(), 0);
+        let c = d.path().join("c");
+        let mut other = rec("tpgp", 2);
+        other.seed = 7;
+        Store::open(&c).unwrap().append(&[other]).unwrap();
+        assert_eq!(merge(&[c], &out).unwrap(), 1);
+        // An old record without a seed reads as seed 0.
+        let old = r#"{"method":"linear","sample":4,"object":"ball","success":true,"outcome":"Success","tpv_cm3":0.1,"gpv_cm3":0.2,"se_cm_s3":3.0,"in_contact":true,"max_depth_mm":1.0,"sd_cm":0.5,"seconds":0.0,"batch":1,"status":"-"}"#;
+        let r: Record = serde_json::from_str(old).unwrap();
+        assert_eq!(r.seed, 0);
+        // A folder without records is an error naming it.
         let e = merge(&[d.path().join("nothing")], &out)
             .unwrap_err()
             .to_string();

@@ -30,8 +30,12 @@ pub struct RunSpec<'a> {
     pub out: &'a Path,
     pub device: Device,
     /// Render the first this many samples of `samples` for every method as PNG figures,
-    /// `{out}/renders/{sample:05}_{method}.png` (see [`crate::render`]).
+    /// `{out}/renders/{sample:05}_{method}.png` (see [`crate::render`]), for the first
+    /// seed.
     pub renders: usize,
+    /// Evaluation seeds ([`datasets::Benchmark::target_for_seed`]); empty = the
+    /// benchmark's own seed only (its stored targets).
+    pub seeds: Vec<u64>,
 }
 
 /// Everything judged on one planned trajectory, from plain data (no tensors), so that
@@ -150,11 +154,21 @@ pub fn run(
     }
     let mut store = Store::open(spec.out)?;
     let done = store.done();
-    let total = spec.methods.len() * spec.samples.len();
+    let seeds = if spec.seeds.is_empty() {
+        vec![b.seed]
+    } else {
+        spec.seeds.clone()
+    };
+    let total = spec.methods.len() * spec.samples.len() * seeds.len();
     let mut finished = spec
         .methods
         .iter()
-        .flat_map(|m| spec.samples.iter().map(move |&s| (m.name(), s)))
+        .flat_map(|m| {
+            let seeds = &seeds;
+            spec.samples
+                .iter()
+                .flat_map(move |&s| seeds.iter().map(move |&k| (m.name(), s, k)))
+        })
         .filter(|k| done.contains(k))
         .count();
     let layer = HandLayer::new(spec.model, spec.device, Kind::Float, true)?;
@@ -168,21 +182,27 @@ pub fn run(
             .copied()
             .filter(|&i| b.samples[i].object == oi)
             .collect();
-        let pending = |m: Method| -> Vec<usize> {
+        let pending = |m: Method, seed: u64| -> Vec<usize> {
             mine.iter()
                 .copied()
-                .filter(|&i| !done.contains(&(m.name(), i)))
+                .filter(|&i| !done.contains(&(m.name(), i, seed)))
                 .collect()
         };
-        if spec.methods.iter().all(|&m| pending(m).is_empty()) {
+        if seeds
+            .iter()
+            .all(|&k| spec.methods.iter().all(|&m| pending(m, k).is_empty()))
+        {
             continue;
         }
         let grid = object_grid(&obj.mesh, &obj.name, cfg, spec.cache)?;
         let exact = sdf::ExactSdf::new(&obj.mesh, &obj.name)?;
         let voxels = metrics::VoxelisedObject::new(&obj.mesh, cfg.metrics.voxel_size)?;
         let shape = sim::ObjectShape::new(&obj.mesh, &obj.name)?;
-        for &m in &spec.methods {
-            let todo = pending(m);
+        for (&seed, &m) in seeds
+            .iter()
+            .flat_map(|k| spec.methods.iter().map(move |m| (k, m)))
+        {
+            let todo = pending(m, seed);
             if todo.is_empty() {
                 continue;
             }
@@ -194,7 +214,15 @@ pub fn run(
                     .to_kind(Kind::Float)
                     .to_device(spec.device)
             };
-            let (start, target) = (rows(|x| &x.start), rows(|x| &x.target));
+            let start = rows(|x| &x.start);
+            let targets: Vec<f64> = todo
+                .iter()
+                .flat_map(|&i| b.target_for_seed(i, seed, &cfg.data))
+                .collect();
+            let target = Tensor::from_slice(&targets)
+                .view([n, 51])
+                .to_kind(Kind::Float)
+                .to_device(spec.device);
             let mut jto = cfg.jto.clone();
             let mut prior = None;
             if let Method::Tpgp { hposer, jto: j } = m {
@@ -229,7 +257,7 @@ pub fn run(
                 Method::Cem => Box::new(baselines::Cem {
                     costs: &costs,
                     cfg: &cfg.cem,
-                    seed: cfg.seed,
+                    seed,
                 }),
             };
             let grids: Vec<&sdf::grid::GridData> = (0..n).map(|_| &grid).collect();
@@ -282,6 +310,7 @@ pub fn run(
                     Ok(Record {
                         method: m.name(),
                         sample: i,
+                        seed,
                         object: obj.name.clone(),
                         success: lift.success,
                         outcome: format!("{:?}", lift.outcome),
@@ -298,7 +327,11 @@ pub fn run(
                 })
                 .collect();
             let records: Vec<Record> = records.into_iter().collect::<Result<_, _>>()?;
-            let shown: Vec<usize> = spec.samples.iter().copied().take(spec.renders).collect();
+            let shown: Vec<usize> = if seed == seeds[0] {
+                spec.samples.iter().copied().take(spec.renders).collect()
+            } else {
+                Vec::new()
+            };
             for (j, &i) in judged.iter().zip(&todo) {
                 if shown.contains(&i) {
                     let dir = spec.out.join("renders");

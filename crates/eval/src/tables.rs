@@ -272,6 +272,7 @@ mod tests {
         Record {
             method: method.into(),
             sample: 0,
+            seed: 0,
             object: "ball".into(),
             success,
             outcome: "Success".into(),

@@ -58,6 +58,7 @@ fn runs_resume_without_redoing_or_losing_work() {
             out,
             device: Device::Cpu,
             renders: 1,
+            seeds: Vec::new(),
         }
     }
     let spec = |out| spec(&b, &cfg, &methods, &samples, out);
@@ -312,4 +313,52 @@ fn a_trajectory_through_the_object_renders_red_and_one_above_it_does_not() {
     bad[0][0][0] = f64::NAN;
     let nan = [eval::render::panel(model, &c.ball, &exact, &bad)];
     assert!(eval::render::render_rgb(&nan, style).is_err());
+}
+
+#[test]
+fn seeds_redraw_the_targets_and_resume_per_seed() {
+    let mut cfg = tpgp_config::Config::default();
+    cfg.synth.candidates_per_object = 12;
+    let b = bench(&cfg);
+    let samples = vec![0];
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("seeds");
+    let spec = |seeds: Vec<u64>| RunSpec {
+        bench: &b,
+        model: mano::open_hand(),
+        cfg: &cfg,
+        methods: vec![Method::Linear],
+        samples: samples.clone(),
+        prior: None,
+        priors_by_dz: Vec::new(),
+        cache: None,
+        out: &out,
+        device: Device::Cpu,
+        renders: 0,
+        seeds,
+    };
+    let store = eval::run(&spec(vec![b.seed, 7]), |_, _, total| assert_eq!(total, 2)).unwrap();
+    assert_eq!(store.records.len(), 2);
+    let by_seed = |k: u64| store.records.iter().find(|r| r.seed == k).unwrap().clone();
+    // The benchmark's own seed plans to its stored target; seed 7 to a fresh draw of the
+    // same noise around the same ground truth.
+    let own = b.target_for_seed(0, b.seed, &cfg.data);
+    assert_eq!(own, b.samples[0].target);
+    let fresh = b.target_for_seed(0, 7, &cfg.data);
+    assert_ne!(fresh, own);
+    let spread: f64 = (0..3)
+        .map(|k| (fresh[k] - b.samples[0].gt[k]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(spread < 0.1, "noise of the configured size: {spread} m");
+    assert_eq!(b.target_for_seed(0, 7, &cfg.data), fresh, "deterministic");
+    assert_ne!(by_seed(b.seed).gpv_cm3, by_seed(7).gpv_cm3);
+    // Adding a seed runs only the new one.
+    let mut new = 0;
+    let more = eval::run(&spec(vec![b.seed, 7, 8]), |r, _, _| {
+        assert_eq!(r.seed, 8);
+        new += 1;
+    })
+    .unwrap();
+    assert_eq!((new, more.records.len()), (1, 3));
 }

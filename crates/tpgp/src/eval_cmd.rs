@@ -154,6 +154,11 @@ pub struct EvalArgs {
     /// penetrating triangles red) into OUT/renders/.
     #[arg(long, default_value_t = 2)]
     renders: usize,
+    /// Evaluation seeds, comma-separated (e.g. 0,1,2): each draws the input targets' noise
+    /// afresh (the benchmark's own seed keeps its stored targets) and seeds CEM; the
+    /// tables pool every (sample, seed). Default: the benchmark's seed.
+    #[arg(long)]
+    seeds: Option<String>,
     /// Run only shard k of n (`k/n`, k from 1): every n-th sample of the split, for a
     /// cluster's job array; give each shard its own --out, then `tpgp merge`.
     #[arg(long)]
@@ -374,15 +379,31 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         }
         loaded_dz.push((*n, p));
     }
+    let seeds: Vec<u64> = match &a.seeds {
+        None => vec![bench.seed],
+        Some(list) => list
+            .split(',')
+            .map(str::trim)
+            .filter(|x| !x.is_empty())
+            .map(|x| {
+                x.parse::<u64>()
+                    .map_err(|_| anyhow::anyhow!("--seeds: `{x}` is not a whole number"))
+            })
+            .collect::<anyhow::Result<_>>()?,
+    };
+    if seeds.is_empty() {
+        bail!("--seeds: give at least one seed");
+    }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     write(
         &a.out.join("provenance.txt"),
         &format!(
-            "hand `{}`; benchmark {} ({} samples, split {}); lift test and SD in rapier3d; planning on {} with {} threads",
+            "hand `{}`; benchmark {} ({} samples, split {}, seeds {:?}); lift test and SD in rapier3d; planning on {} with {} threads",
             model.name,
             bench_path.display(),
             samples.len(),
             a.split,
+            seeds,
             cfg.device,
             tch::get_num_threads()
         ),
@@ -399,8 +420,9 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         out: &a.out,
         device,
         renders: a.renders,
+        seeds: seeds.clone(),
     };
-    let bar = ProgressBar::new((spec.methods.len() * spec.samples.len()) as u64);
+    let bar = ProgressBar::new((spec.methods.len() * spec.samples.len() * spec.seeds.len()) as u64);
     bar.set_style(
         ProgressStyle::with_template("[{bar:30}] {pos}/{len} (method, sample) {msg} ({eta} left)")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
