@@ -29,6 +29,7 @@ use tpgp_config::Config;
 
 use crate::DataError;
 use crate::benchmark::{Benchmark, Split};
+use crate::h5::err;
 use crate::recorded::{self, Mat3, RecordedHand, RecordedObject, RecordedSample, named_split};
 use crate::synth::Synthesiser;
 
@@ -49,21 +50,14 @@ pub struct ContactPoseReport {
     pub scaled_from_mm: Vec<String>,
 }
 
-fn bad(path: &Path, message: impl Into<String>) -> DataError {
-    DataError::File {
-        path: path.to_owned(),
-        message: message.into(),
-    }
-}
-
 fn numbers(v: &Value, key: &str, n: usize, path: &Path) -> Result<Vec<f64>, DataError> {
     let a = v
         .get(key)
         .and_then(Value::as_array)
-        .ok_or_else(|| bad(path, format!("right hand: no `{key}` array")))?;
+        .ok_or_else(|| err(path, format!("right hand: no `{key}` array")))?;
     let x: Vec<f64> = a.iter().filter_map(Value::as_f64).collect();
     if x.len() != a.len() || x.len() < n || x.iter().any(|x| !x.is_finite()) {
-        return Err(bad(
+        return Err(err(
             path,
             format!("right hand: `{key}` must hold at least {n} finite numbers, got {a:?}"),
         ));
@@ -75,7 +69,7 @@ fn numbers(v: &Value, key: &str, n: usize, path: &Path) -> Result<Vec<f64>, Data
 fn h_t_m(v: &Value, path: &Path) -> Result<(Mat3, [f64; 3]), DataError> {
     let m = v
         .get("mTc")
-        .ok_or_else(|| bad(path, "right hand: no `mTc`"))?;
+        .ok_or_else(|| err(path, "right hand: no `mTc`"))?;
     let (r, t) = if let Some(rows) = m.as_array() {
         let g: Vec<Vec<f64>> = rows
             .iter()
@@ -86,7 +80,7 @@ fn h_t_m(v: &Value, path: &Path) -> Result<(Mat3, [f64; 3]), DataError> {
             .collect::<Option<_>>()
             .unwrap_or_default();
         if g.len() != 4 || g.iter().any(|r| r.len() != 4) {
-            return Err(bad(path, "right hand: `mTc` as a matrix must be 4×4"));
+            return Err(err(path, "right hand: `mTc` as a matrix must be 4×4"));
         }
         let r: Mat3 = std::array::from_fn(|i| std::array::from_fn(|j| g[i][j]));
         (r, [g[0][3], g[1][3], g[2][3]])
@@ -95,7 +89,7 @@ fn h_t_m(v: &Value, path: &Path) -> Result<(Mat3, [f64; 3]), DataError> {
         let q = numbers(m, "rotation", 4, path)?;
         let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
         if n < 1e-9 {
-            return Err(bad(path, "right hand: `mTc.rotation` is a zero quaternion"));
+            return Err(err(path, "right hand: `mTc.rotation` is a zero quaternion"));
         }
         let (w, x, y, z) = (q[0] / n, q[1] / n, q[2] / n, q[3] / n);
         let r = [
@@ -118,7 +112,7 @@ fn h_t_m(v: &Value, path: &Path) -> Result<(Mat3, [f64; 3]), DataError> {
         (r, [t[0], t[1], t[2]])
     };
     if r.iter().flatten().chain(&t).any(|x| !x.is_finite()) {
-        return Err(bad(path, "right hand: `mTc` holds a non-finite value"));
+        return Err(err(path, "right hand: `mTc` holds a non-finite value"));
     }
     let rt = recorded::transpose(&r);
     let ti = recorded::mat_vec(&rt, t);
@@ -129,7 +123,7 @@ fn h_t_m(v: &Value, path: &Path) -> Result<(Mat3, [f64; 3]), DataError> {
 fn grasp_files(dir: &Path) -> Result<Vec<(String, String, PathBuf)>, DataError> {
     let list = |d: &Path| -> Result<Vec<PathBuf>, DataError> {
         let mut v: Vec<PathBuf> = std::fs::read_dir(d)
-            .map_err(|e| bad(d, format!("cannot list the folder: {e}")))?
+            .map_err(|e| err(d, format!("cannot list the folder: {e}")))?
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| p.is_dir())
             .collect();
@@ -157,7 +151,7 @@ fn grasp_files(dir: &Path) -> Result<Vec<(String, String, PathBuf)>, DataError> 
         }
     }
     if out.is_empty() {
-        return Err(bad(
+        return Err(err(
             dir,
             "no full*_*/{object}/mano_fits_15.json files (expected ContactPose's contactpose_data folder)",
         ));
@@ -170,10 +164,10 @@ fn object_mesh(
     path: &Path,
     report: &mut ContactPoseReport,
 ) -> Result<(TriMesh, [f64; 3]), DataError> {
-    let raw = mesh::read::read(path).map_err(|e| bad(path, e.to_string()))?;
+    let raw = mesh::read::read(path).map_err(|e| err(path, e.to_string()))?;
     let (lo, hi) = raw
         .bounds()
-        .ok_or_else(|| bad(path, "the mesh has no vertices"))?;
+        .ok_or_else(|| err(path, "the mesh has no vertices"))?;
     let diag = (0..3).map(|k| (hi[k] - lo[k]).powi(2)).sum::<f64>().sqrt();
     let scale = if diag > 2.0 {
         report.scaled_from_mm.push(path.display().to_string());
@@ -186,9 +180,10 @@ fn object_mesh(
         ..Default::default()
     };
     let m = mesh::validate::load(path, &opts)
-        .map_err(|e| bad(path, e.to_string()))?
+        .map_err(|e| err(path, e.to_string()))?
         .mesh;
-    let off = recorded::table_offset(&m).ok_or_else(|| bad(path, "the mesh has no vertices"))?;
+    let off =
+        crate::objects::table_offset(&m).ok_or_else(|| err(path, "the mesh has no vertices"))?;
     let eye = mano::rotation_matrix([0.0; 3]);
     Ok((recorded::transform(&m, &eye, off), off))
 }
@@ -222,13 +217,13 @@ pub fn prepare(
     for (_session, object, fits) in grasp_files(dir)? {
         report.grasps += 1;
         let text =
-            std::fs::read_to_string(&fits).map_err(|e| bad(&fits, format!("cannot read: {e}")))?;
+            std::fs::read_to_string(&fits).map_err(|e| err(&fits, format!("cannot read: {e}")))?;
         let json: Value =
-            serde_json::from_str(&text).map_err(|e| bad(&fits, format!("not JSON: {e}")))?;
+            serde_json::from_str(&text).map_err(|e| err(&fits, format!("not JSON: {e}")))?;
         let hands = json
             .as_array()
             .filter(|a| a.len() == 2)
-            .ok_or_else(|| bad(&fits, "expected a list of two hands [left, right]"))?;
+            .ok_or_else(|| err(&fits, "expected a list of two hands [left, right]"))?;
         let right = &hands[1];
         if right.is_null() || right.get("valid").and_then(Value::as_bool) == Some(false) {
             report.invalid_right_hands += 1;

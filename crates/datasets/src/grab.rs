@@ -39,6 +39,7 @@ use crate::DataError;
 use crate::benchmark::{Benchmark, Split};
 use crate::h5::{Reader, err};
 use crate::motion::Pose51;
+use crate::objects;
 use crate::recorded::{self, RecordedHand, RecordedObject, RecordedSample, named_split};
 use crate::synth::Synthesiser;
 
@@ -160,11 +161,13 @@ fn object_at(mesh: &TriMesh, orient: [f64; 3], transl: [f64; 3]) -> TriMesh {
     recorded::transform(mesh, &rt, transl)
 }
 
-fn corners(m: &TriMesh) -> Vec<[f64; 3]> {
+/// The 8 corners of `m`'s bounding box, as a vertex-only mesh.
+fn corners(m: &TriMesh) -> TriMesh {
     let (lo, hi) = m.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
-    (0..8)
+    let v = (0..8)
         .map(|i| [0, 1, 2].map(|k| if i >> k & 1 == 1 { hi[k] } else { lo[k] }))
-        .collect()
+        .collect();
+    TriMesh::new(v, Vec::new())
 }
 
 /// Hand keypoints `[N][21]` of `poses` through the layer.
@@ -221,6 +224,7 @@ pub fn prepare(
         ..GrabReport::default()
     };
     let mut meshes: BTreeMap<PathBuf, TriMesh> = BTreeMap::new();
+    let mut roots: BTreeMap<PathBuf, Option<[f64; 3]>> = BTreeMap::new();
     let (mut objects, mut samples) = (Vec::new(), Vec::new());
     let (mut corpus, mut corpus_object) = (Vec::new(), Vec::new());
     let skip = |report: &mut GrabReport, why: &str| {
@@ -243,40 +247,44 @@ pub fn prepare(
         let split = named_split(&seq.object, &TEST_OBJECTS, &VAL_OBJECTS);
         if !meshes.contains_key(&seq.mesh) {
             let m = mesh::validate::load(&seq.mesh, &Default::default())
-                .map_err(|e| DataError::File {
-                    path: seq.mesh.clone(),
-                    message: e.to_string(),
-                })?
+                .map_err(|e| err(&seq.mesh, e.to_string()))?
                 .mesh;
             meshes.insert(seq.mesh.clone(), m);
         }
         let source = &meshes[&seq.mesh];
-        let root = if seq.vtemp.is_file() {
-            let t = mesh::read::read(&seq.vtemp).map_err(|e| DataError::File {
-                path: seq.vtemp.clone(),
-                message: e.to_string(),
-            })?;
-            if t.vertices.len() != model.num_vertices() {
-                return Err(DataError::File {
-                    path: seq.vtemp.clone(),
-                    message: format!(
-                        "a hand template of {} vertices; the model has {}",
-                        t.vertices.len(),
-                        model.num_vertices()
-                    ),
-                });
+        // A subject's template is shared by all its sequences: read it once.
+        let root = match roots.get(&seq.vtemp) {
+            Some(r) => *r,
+            None => {
+                let r = if seq.vtemp.is_file() {
+                    let t =
+                        mesh::read::read(&seq.vtemp).map_err(|e| err(&seq.vtemp, e.to_string()))?;
+                    if t.vertices.len() != model.num_vertices() {
+                        return Err(err(
+                            &seq.vtemp,
+                            format!(
+                                "a hand template of {} vertices; the model has {}",
+                                t.vertices.len(),
+                                model.num_vertices()
+                            ),
+                        ));
+                    }
+                    Some(model.regress_joints(&t.vertices)[0])
+                } else {
+                    None
+                };
+                roots.insert(seq.vtemp.clone(), r);
+                r
             }
-            model.regress_joints(&t.vertices)[0]
-        } else {
-            report.missing_templates += 1;
-            model_root
         };
+        if root.is_none() {
+            report.missing_templates += 1;
+        }
+        let root = root.unwrap_or(model_root);
         let frames: Vec<usize> = (0..seq.hand_transl.len()).step_by(stride).collect();
         let rest = object_at(source, seq.obj_orient[0], seq.obj_transl[0]);
-        let offset = recorded::table_offset(&rest).ok_or_else(|| DataError::File {
-            path: seq.mesh.clone(),
-            message: "the object mesh has no vertices".into(),
-        })?;
+        let offset = objects::table_offset(&rest)
+            .ok_or_else(|| err(&seq.mesh, "the object mesh has no vertices"))?;
         let eye = mano::rotation_matrix([0.0; 3]);
         let poses: Vec<Pose51> = frames
             .iter()
@@ -299,7 +307,7 @@ pub fn prepare(
             {
                 Some(i) => i,
                 None => {
-                    let off = recorded::table_offset(source).unwrap_or([0.0; 3]);
+                    let off = objects::table_offset(source).unwrap_or([0.0; 3]);
                     objects.push(RecordedObject {
                         name: seq.object.clone(),
                         source: seq.mesh.display().to_string(),
@@ -316,18 +324,16 @@ pub fn prepare(
             report.corpus_poses += poses.len();
             continue;
         }
-        let c0 = corners(source);
+        // The bounding-box corners as they rest at frame 0, and where frame f puts them.
+        let bbox = corners(source);
+        let corners_at = |f: usize| object_at(&bbox, seq.obj_orient[f], seq.obj_transl[f]);
+        let rest_corners = corners_at(0);
         let moved = |f: usize| {
-            let rt = recorded::transpose(&mano::rotation_matrix(seq.obj_orient[f]));
-            let rt0 = recorded::transpose(&mano::rotation_matrix(seq.obj_orient[0]));
-            c0.iter().any(|c| {
-                let a = recorded::mat_vec(&rt, *c);
-                let b = recorded::mat_vec(&rt0, *c);
-                let d: f64 = (0..3)
-                    .map(|k| (a[k] + seq.obj_transl[f][k] - b[k] - seq.obj_transl[0][k]).powi(2))
-                    .sum();
-                d.sqrt() > cfg.data.move_threshold
-            })
+            corners_at(f)
+                .vertices
+                .iter()
+                .zip(&rest_corners.vertices)
+                .any(|(a, b)| mesh::vec3::dist(*a, *b) > cfg.data.move_threshold)
         };
         let Some(lift) = frames.iter().position(|&f| moved(f)) else {
             skip(&mut report, "the object never moves");

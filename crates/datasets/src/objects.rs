@@ -21,9 +21,21 @@ pub struct Object {
 impl Object {
     /// Centre of the bounding box (the "object centre" of the start-pose rule).
     pub fn centre(&self) -> [f64; 3] {
-        let (lo, hi) = self.mesh.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
-        [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]))
+        bbox_centre(&self.mesh)
     }
+}
+
+/// Centre of `mesh`'s bounding box (the origin for an empty mesh).
+pub fn bbox_centre(mesh: &TriMesh) -> [f64; 3] {
+    let (lo, hi) = mesh.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
+    [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]))
+}
+
+/// The translation that puts `mesh` on the table: lowest point on z = 0, bounding box
+/// centred over the origin in x and y; `None` for an empty mesh.
+pub fn table_offset(mesh: &TriMesh) -> Option<[f64; 3]> {
+    let (lo, hi) = mesh.bounds()?;
+    Some([-0.5 * (lo[0] + hi[0]), -0.5 * (lo[1] + hi[1]), -lo[2]])
 }
 
 /// The embedded default set ([`sdf::objects::default_set`]) for a seed.
@@ -72,11 +84,10 @@ pub fn from_file(path: &Path) -> Result<Object, DataError> {
         message: e.to_string(),
     })?;
     let mut m = r.mesh;
-    let (lo, hi) = m.bounds().ok_or_else(|| DataError::File {
+    let offset = table_offset(&m).ok_or_else(|| DataError::File {
         path: path.to_owned(),
         message: "the mesh has no vertices".into(),
     })?;
-    let offset = [-0.5 * (lo[0] + hi[0]), -0.5 * (lo[1] + hi[1]), -lo[2]];
     for v in &mut m.vertices {
         for k in 0..3 {
             v[k] += offset[k];

@@ -22,9 +22,7 @@ pub(crate) fn mat_mul(a: &Mat3, b: &Mat3) -> Mat3 {
     std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| a[i][k] * b[k][j]).sum()))
 }
 
-pub(crate) fn mat_vec(a: &Mat3, v: [f64; 3]) -> [f64; 3] {
-    std::array::from_fn(|i| (0..3).map(|k| a[i][k] * v[k]).sum())
-}
+pub(crate) use crate::synth::mat_vec;
 
 pub(crate) fn transpose(a: &Mat3) -> Mat3 {
     std::array::from_fn(|i| std::array::from_fn(|j| a[j][i]))
@@ -55,13 +53,6 @@ impl RecordedHand {
         out[6..].copy_from_slice(&self.hand_pose);
         out
     }
-}
-
-/// The translation that puts `mesh` on the table: lowest point on z = 0, bounding box
-/// centred over the origin in x and y.
-pub fn table_offset(mesh: &TriMesh) -> Option<[f64; 3]> {
-    let (lo, hi) = mesh.bounds()?;
-    Some([-0.5 * (lo[0] + hi[0]), -0.5 * (lo[1] + hi[1]), -lo[2]])
 }
 
 /// `x' = A x + s` applied to a mesh.
@@ -181,8 +172,7 @@ pub fn assemble(
 /// The start pose of a grasp-only recording: the benchmark's rule (zero finger pose,
 /// `data.start_offset` back along object centre → palm centre).
 pub fn start_for(gt: &Pose51, mesh: &TriMesh, model: &mano::HandModel, cfg: &Config) -> Pose51 {
-    let (lo, hi) = mesh.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
-    let centre = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+    let centre = crate::objects::bbox_centre(mesh);
     let j = model.rest_joints();
     let (c, _) = mano::HandModel::palm_of(&j);
     let palm = motion::palm_centre(gt, c, j[0]);

@@ -168,7 +168,8 @@ fn unit(a: [f64; 3]) -> [f64; 3] {
     a.map(|x| x / n)
 }
 
-fn mat_vec(r: &mano::Mat3, v: [f64; 3]) -> [f64; 3] {
+/// `r · v`.
+pub(crate) fn mat_vec(r: &mano::Mat3, v: [f64; 3]) -> [f64; 3] {
     [0, 1, 2].map(|i| dot(r[i], v))
 }
 

@@ -2,8 +2,8 @@
 //! trajectory, closes a little past its target, lifts, and holds.
 //!
 //! The hand is articulated as one rigid body per MANO joint, each carrying the convex hull
-//! of its link's vertices. With the default PD drive ([`HandDrive::Pd`]) the wrist is a
-//! kinematic body that follows the trajectory (a position-controlled arm) and every finger
+//! of its link's vertices (the palm as several pieces). With the PD drive
+//! ([`HandDrive::Pd`]) the wrist is a kinematic body that follows the trajectory (a position-controlled arm) and every finger
 //! link is a dynamic body hung from its parent by a spherical joint at the joint's rest
 //! position; the joint's three angular motors (force-based PD with a torque bound) pull the
 //! link toward the planned local rotation. Fingers therefore yield to the object: a finger
@@ -12,8 +12,8 @@
 //! parent-side joint frame to the planned local rotation each step, so the motors always
 //! aim at zero error (rapier measures per-axis angles as 2·asin of quaternion components,
 //! exact only near zero). The hand has no gravity (the arm carries it) and does not
-//! collide with itself. [`HandDrive::Kinematic`] keeps the earlier protocol: every link
-//! follows the trajectory exactly. Between trajectory frames link poses are interpolated
+//! collide with itself. [`HandDrive::Kinematic`], the default, keeps the earlier
+//! protocol: every link follows the trajectory exactly. Between trajectory frames link poses are interpolated
 //! (slerp for rotations) at the physics rate.
 
 use rapier3d::glamx::Quat;
@@ -404,8 +404,8 @@ pub fn lift_test(
     )
 }
 
-/// Collision group of the hand's links: they touch the object and the table, not each
-/// other (neighbouring links overlap at the joints).
+/// Collision group of the hand's links: they touch the object, not each other
+/// (neighbouring links overlap at the joints) and not the table.
 const HAND_GROUP: Group = Group::GROUP_2;
 /// The table supports the object only: the hand passes through it, as the kinematic hand
 /// always did (kinematic and fixed bodies never touch), so both drives judge the same
