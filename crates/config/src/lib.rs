@@ -157,8 +157,10 @@ pub struct SimConfig {
     pub success_height: f64,
     /// How long the lifted object must be held, seconds.
     pub hold_s: f64,
-    /// The hand closes past its target by this fraction of its finger pose θp.
-    pub squeeze: f64,
+    /// Before lifting, every finger joint closes this many degrees past its target,
+    /// about its flexion axis (the grip: with the PD drive the motors then press with
+    /// about `finger_stiffness` × this angle).
+    pub squeeze_deg: f64,
     /// Duration of the closing motion, seconds.
     pub close_s: f64,
     /// Duration of the lift, seconds.
@@ -184,6 +186,11 @@ pub struct SimConfig {
     /// reflected inertia, MuJoCo's "armature"): it makes the motor a spring on a real
     /// inertia instead of a velocity servo on a few grams, so grip forces reach the object.
     pub finger_armature: f64,
+    /// PD drive: mass added to each finger link at its joint, kg. It carries no inertia
+    /// about the joint; it stands for the stiff chain back to the arm, which the iterative
+    /// solver does not see within its iterations (gram-scale links holding a 1 kg object
+    /// let the object fall through the joints' constraints).
+    pub finger_link_mass: f64,
 }
 
 /// How the lift test moves the hand (DESIGN.md §9).
@@ -194,8 +201,8 @@ pub enum HandDrive {
     /// dynamic body on a spherical joint whose motors pull it toward the planned joint
     /// rotation with bounded torque, so fingers yield to the object.
     Pd,
-    /// Every link follows the trajectory exactly (infinite force); the default until the
-    /// grasp synthesiser makes grasps that hold under the PD drive.
+    /// Every link follows the trajectory exactly (infinite force: penetration, not the
+    /// motors, makes the grip); the protocol before the PD drive, kept for comparison.
     Kinematic,
 }
 
@@ -306,18 +313,19 @@ impl Default for SimConfig {
             lift_height: 0.20,
             success_height: 0.15,
             hold_s: 1.0,
-            squeeze: 0.1,
+            squeeze_deg: 20.0,
             close_s: 0.3,
             lift_s: 1.0,
             settle_s: 0.2,
             table_friction: 0.8,
-            hand: HandDrive::Kinematic,
+            hand: HandDrive::Pd,
             finger_stiffness: 2.0,
             finger_lateral_stiffness: 10.0,
             finger_damping: 0.05,
             finger_max_torque: 1.0,
             hand_density: 1000.0,
             finger_armature: 5e-4,
+            finger_link_mass: 0.05,
         }
     }
 }
@@ -582,14 +590,9 @@ impl Config {
         );
         c.positive("sim.hold_s", s.hold_s);
         c.check(
-            "sim.squeeze",
-            s.squeeze.is_finite() && (0.0..=0.5).contains(&s.squeeze),
-            || {
-                format!(
-                    "must be in [0, 0.5] (a fraction of the finger pose), got {}",
-                    s.squeeze
-                )
-            },
+            "sim.squeeze_deg",
+            s.squeeze_deg.is_finite() && (0.0..=45.0).contains(&s.squeeze_deg),
+            || format!("must be in [0, 45] degrees, got {}", s.squeeze_deg),
         );
         c.positive("sim.close_s", s.close_s);
         c.positive("sim.lift_s", s.lift_s);
@@ -601,6 +604,7 @@ impl Config {
         c.positive("sim.finger_max_torque", s.finger_max_torque);
         c.positive("sim.hand_density", s.hand_density);
         c.non_negative("sim.finger_armature", s.finger_armature);
+        c.non_negative("sim.finger_link_mass", s.finger_link_mass);
 
         let dd = &self.data;
         c.positive("data.fps", dd.fps);

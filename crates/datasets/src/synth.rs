@@ -596,14 +596,9 @@ impl<'a> Synthesiser<'a> {
         let shape = sim::ObjectShape::new(mesh, name)?;
         let mut plans = Vec::new();
         for (start, pose) in cases {
-            let mut all = motion::approach(start, pose, self.cfg.synth.approach_frames);
-            let mut tight = *pose;
-            for x in &mut tight[6..] {
-                *x *= 1.0 + self.cfg.sim.squeeze;
-            }
-            all.push(tight);
+            let all = motion::approach(start, pose, self.cfg.synth.approach_frames);
             let (v, frames) = self.posed(&all)?;
-            plans.push((v[v.len() - 2].clone(), frames));
+            plans.push((v[v.len() - 1].clone(), frames));
         }
         let (rig, model, cfg) = (&self.rig, self.model, self.cfg);
         plans
@@ -611,8 +606,7 @@ impl<'a> Synthesiser<'a> {
             .map(|(v, frames)| {
                 let c = metrics::contact(v, &exact, cfg.metrics.contact_tolerance);
                 let gpv = voxels.overlap(&metrics::closed_hand(model, v)) * 1e6;
-                let (app, sq) = frames.split_at(frames.len() - 1);
-                let lift = sim::lift_test(rig, app, &sq[0], &shape, cfg.data.fps, &cfg.sim, false)?;
+                let lift = sim::lift_test(rig, frames, &shape, cfg.data.fps, &cfg.sim, false)?;
                 Ok(GraspQuality {
                     gpv_cm3: gpv,
                     in_contact: c.in_contact,
@@ -701,22 +695,13 @@ impl<'a> Synthesiser<'a> {
             let palm = motion::palm_centre(&poses[i], self.palm_c, self.j0);
             let start = motion::start_pose(&poses[i], centre, palm, self.cfg.data.start_offset);
             let app = motion::approach(&start, &poses[i], s.approach_frames);
-            let mut tight = poses[i];
-            for x in &mut tight[6..] {
-                *x *= 1.0 + self.cfg.sim.squeeze;
-            }
-            let mut all = app.clone();
-            all.push(tight);
-            let (_, frames) = self.posed(&all)?;
+            let (_, frames) = self.posed(&app)?;
             plans.push((start, app, frames));
         }
         let (rig, fps, simcfg) = (&self.rig, self.cfg.data.fps, &self.cfg.sim);
         let lifts: Vec<Result<sim::LiftResult, sim::SimError>> = plans
             .par_iter()
-            .map(|(_, _, frames)| {
-                let (app, sq) = frames.split_at(frames.len() - 1);
-                sim::lift_test(rig, app, &sq[0], &shape, fps, simcfg, false)
-            })
+            .map(|(_, _, frames)| sim::lift_test(rig, frames, &shape, fps, simcfg, false))
             .collect();
         let mut accepted = Vec::new();
         for ((&(i, (gpv, depth)), (start, app, _)), lift) in survivors.iter().zip(plans).zip(lifts)

@@ -657,7 +657,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let (s, t) = probs.rows(0..1);
     let plan = tpgp.plan_batch(&field, &s, &t)?;
     let frames_cpu = plan.frames.to_device(Device::Cpu).to_kind(Kind::Double);
-    let j = judge_inputs(spec.model, &exact_layer, &frames_cpu, cfg.sim.squeeze)?;
+    let j = judge_inputs(spec.model, &exact_layer, &frames_cpu)?;
     let j = j
         .first()
         .ok_or_else(|| EvalError::Input("no trajectory to judge".into()))?;
@@ -667,15 +667,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let rig = sim::HandRig::new(spec.model);
     let grp = "judging one trajectory (single-threaded)";
     let episode = |sim_cfg: &tpgp_config::SimConfig| -> Result<(), EvalError> {
-        let _ = sim::lift_test(
-            &rig,
-            &j.frames,
-            &j.squeezed,
-            &shape,
-            cfg.data.fps,
-            sim_cfg,
-            false,
-        )?;
+        let _ = sim::lift_test(&rig, &j.frames, &shape, cfg.data.fps, sim_cfg, false)?;
         Ok(())
     };
     let gsr = rec.add(grp, "GSR lift episode", 1, None, None, &obj.name, || {

@@ -44,44 +44,29 @@ pub(crate) struct Judged {
     pub vertices: Vec<Vec<[f64; 3]>>,
     pub keypoints: Vec<Vec<[f64; 3]>>,
     pub frames: Vec<sim::HandFrame>,
-    pub squeezed: sim::HandFrame,
 }
 
 /// Vertices, keypoints and link frames of every pose of `[B, F, 51]` trajectories (f64,
-/// CPU), and the last pose squeezed by `squeeze` — what the metrics and physics judge.
+/// CPU) — what the metrics and physics judge.
 pub(crate) fn judge_inputs(
     model: &HandModel,
     exact_layer: &HandLayer,
     frames: &Tensor,
-    squeeze: f64,
 ) -> Result<Vec<Judged>, EvalError> {
     let nv = model.num_vertices();
     let fr = frames.size()[1];
     let out = posed(exact_layer, frames)?;
-    let last = frames.select(1, fr - 1);
-    let tight = Tensor::cat(
-        &[
-            last.narrow(1, 0, 6),
-            last.narrow(1, 6, 45) * (1.0 + squeeze),
-        ],
-        1,
-    );
-    let out_sq = posed(exact_layer, &tight)?;
     let verts = points(&out.vertices, nv * fr as usize)?;
     let keys = points(&out.keypoints, 21 * fr as usize)?;
     let rot: Vec<f64> = Vec::try_from(out.joint_rotations.flatten(0, -1))?;
     let tr: Vec<f64> = Vec::try_from(out.joint_translations.flatten(0, -1))?;
     let links = sim::hand_frames(&rot, &tr)?;
-    let rot: Vec<f64> = Vec::try_from(out_sq.joint_rotations.flatten(0, -1))?;
-    let tr: Vec<f64> = Vec::try_from(out_sq.joint_translations.flatten(0, -1))?;
-    let squeezed = sim::hand_frames(&rot, &tr)?;
     let per = fr as usize;
     Ok((0..frames.size()[0] as usize)
         .map(|k| Judged {
             vertices: verts[k].chunks(nv).map(<[_]>::to_vec).collect(),
             keypoints: keys[k].chunks(21).map(<[_]>::to_vec).collect(),
             frames: links[k * per..(k + 1) * per].to_vec(),
-            squeezed: squeezed[k],
         })
         .collect())
 }
@@ -277,7 +262,7 @@ pub fn run(
                     obj.name
                 )));
             }
-            let judged = judge_inputs(spec.model, &exact_layer, &frames, cfg.sim.squeeze)?;
+            let judged = judge_inputs(spec.model, &exact_layer, &frames)?;
             let model = spec.model;
             let records: Vec<Result<Record, EvalError>> = judged
                 .par_iter()
@@ -298,15 +283,8 @@ pub fn run(
                         &shape,
                         &cfg.sim,
                     )?;
-                    let lift = sim::lift_test(
-                        &rig,
-                        &j.frames,
-                        &j.squeezed,
-                        &shape,
-                        cfg.data.fps,
-                        &cfg.sim,
-                        false,
-                    )?;
+                    let lift =
+                        sim::lift_test(&rig, &j.frames, &shape, cfg.data.fps, &cfg.sim, false)?;
                     Ok(Record {
                         method: m.name(),
                         sample: i,

@@ -23,7 +23,7 @@ use serde::Serialize;
 use tpgp_config::SimConfig;
 
 pub use lift::{
-    HandFrame, HandRig, LiftResult, LinkPose, Outcome, SimState, hand_frames, lift_test,
+    HandFrame, HandRig, LiftResult, LinkPose, Outcome, SimState, hand_frames, lift_test, squeeze,
 };
 pub use shapes::{ObjectShape, hand_link_hulls};
 

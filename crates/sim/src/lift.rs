@@ -3,18 +3,24 @@
 //!
 //! The hand is articulated as one rigid body per MANO joint, each carrying the convex hull
 //! of its link's vertices (the palm as several pieces). With the PD drive
-//! ([`HandDrive::Pd`]) the wrist is a kinematic body that follows the trajectory (a position-controlled arm) and every finger
-//! link is a dynamic body hung from its parent by a spherical joint at the joint's rest
-//! position; the joint's three angular motors (force-based PD with a torque bound) pull the
-//! link toward the planned local rotation. Fingers therefore yield to the object: a finger
-//! that would pass through it stops on its surface and presses with bounded torque, and
-//! the grip comes from the squeeze past the target. Targets are set by rotating the
-//! parent-side joint frame to the planned local rotation each step, so the motors always
-//! aim at zero error (rapier measures per-axis angles as 2·asin of quaternion components,
-//! exact only near zero). The hand has no gravity (the arm carries it) and does not
-//! collide with itself. [`HandDrive::Kinematic`], the default, keeps the earlier
-//! protocol: every link follows the trajectory exactly. Between trajectory frames link poses are interpolated
-//! (slerp for rotations) at the physics rate.
+//! ([`HandDrive::Pd`], the default) the wrist is a kinematic body that follows the
+//! trajectory (a position-controlled arm) and every finger link is a dynamic body hung
+//! from its parent by a spherical joint at the joint's rest position; the joint's three
+//! angular motors (force-based PD with a torque bound) pull the link toward the planned
+//! local rotation. Fingers therefore yield to the object: a finger that would pass through
+//! it stops on its surface and presses with bounded torque, and the grip comes from the
+//! squeeze past the target ([`squeeze`]: every finger joint flexed `squeeze_deg` further).
+//! Targets are set by rotating the parent-side joint frame to the planned local rotation
+//! each step, so the motors always aim at zero error (rapier measures per-axis angles as
+//! 2·asin of quaternion components, exact only near zero). The hand has no gravity (the
+//! arm carries it) and does not collide with itself. Two numerical choices make the grip
+//! reach the object, both measured: an armature inertia per finger link (without it the
+//! motors act as velocity servos on few-gram links) and a mass at each finger joint
+//! (without it rapier's iterative solver, at its default 4 iterations, lets a 1 kg object
+//! sink through the chain of gram-scale links: the synthesiser's grasps then drop).
+//! [`HandDrive::Kinematic`] keeps the earlier protocol: every link follows the trajectory
+//! exactly. Between trajectory frames link poses are interpolated (slerp for rotations)
+//! at the physics rate.
 
 use rapier3d::glamx::Quat;
 use rapier3d::prelude::*;
@@ -245,15 +251,65 @@ impl Episode {
     }
 }
 
+type Rigid = ([[f64; 3]; 3], [f64; 3]);
+
+fn compose(a: &Rigid, b: &Rigid) -> Rigid {
+    let r = [0, 1, 2].map(|i| [0, 1, 2].map(|j| (0..3).map(|k| a.0[i][k] * b.0[k][j]).sum()));
+    let t = [0, 1, 2].map(|i| (0..3).map(|k| a.0[i][k] * b.1[k]).sum::<f64>() + a.1[i]);
+    (r, t)
+}
+
+fn inverse(a: &Rigid) -> Rigid {
+    let r = [0, 1, 2].map(|i| [0, 1, 2].map(|j| a.0[j][i]));
+    let t = [0, 1, 2].map(|i| -(0..3).map(|k| r[i][k] * a.1[k]).sum::<f64>());
+    (r, t)
+}
+
+/// The grasp closed further (what the hand closes to before lifting): every finger joint
+/// turned `angle` radians more about its rest flexion axis, through its rest position,
+/// and carried down the chain; the wrist stays where it is. This is the same for both
+/// drives: the kinematic hand is posed there, the PD hand's motors aim there and stop
+/// where the object resists.
+pub fn squeeze(rig: &HandRig, target: &HandFrame, angle: f64) -> HandFrame {
+    let rigid = |l: &LinkPose| (l.rotation, l.translation);
+    let mut out = *target;
+    for j in 1..mano::NUM_JOINTS {
+        let Some(p) = mano::HandModel::parent(j) else {
+            continue;
+        };
+        let a = [0, 1, 2].map(|r| rig.frames[j][r][0]);
+        let (s, c) = angle.sin_cos();
+        let cross = [[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]];
+        // Rodrigues: I + sin·[a]× + (1 − cos)·[a]×².
+        let rot = [0, 1, 2].map(|i| {
+            [0, 1, 2].map(|k| {
+                let sq: f64 = (0..3).map(|m| cross[i][m] * cross[m][k]).sum();
+                f64::from(u8::from(i == k)) + s * cross[i][k] + (1.0 - c) * sq
+            })
+        });
+        let q = rig.joints[j];
+        let about = (
+            rot,
+            [0, 1, 2].map(|i| q[i] - (0..3).map(|k| rot[i][k] * q[k]).sum::<f64>()),
+        );
+        let local = compose(&inverse(&rigid(&target[p])), &rigid(&target[j]));
+        let (rotation, translation) = compose(&compose(&rigid(&out[p]), &local), &about);
+        out[j] = LinkPose {
+            rotation,
+            translation,
+        };
+    }
+    out
+}
+
 /// Runs one lift episode. `approach` holds the trajectory's frames (the last is the
-/// target grasp) at `fps`; `squeezed` is the target closed a little further (what the
-/// hand closes to before lifting). Object geometry is in world coordinates, resting on
-/// the table top z = 0. With `record`, the result carries a [`SimState`] per frame.
-/// Episodes share nothing: run many in parallel (rayon) for a benchmark.
+/// target grasp) at `fps`; before lifting the hand closes to [`squeeze`] of the target by
+/// `cfg.squeeze_deg`. Object geometry is in world coordinates, resting on the table top
+/// z = 0. With `record`, the result carries a [`SimState`] per frame. Episodes share
+/// nothing: run many in parallel (rayon) for a benchmark.
 pub fn lift_test(
     rig: &HandRig,
     approach: &[HandFrame],
-    squeezed: &HandFrame,
     object: &ObjectShape,
     fps: f64,
     cfg: &SimConfig,
@@ -267,16 +323,12 @@ pub fn lift_test(
             "frame rate {fps} must be positive"
         )));
     }
-    let bad = approach
-        .iter()
-        .chain(std::iter::once(squeezed))
-        .flatten()
-        .any(|l| {
-            l.translation
-                .iter()
-                .chain(l.rotation.iter().flatten())
-                .any(|x| !x.is_finite())
-        });
+    let bad = approach.iter().flatten().any(|l| {
+        l.translation
+            .iter()
+            .chain(l.rotation.iter().flatten())
+            .any(|x| !x.is_finite())
+    });
     if bad {
         return Err(SimError::Input("a link pose is NaN or infinite".into()));
     }
@@ -355,6 +407,11 @@ pub fn lift_test(
 
     // Close past the target.
     let target = frames.last().cloned().unwrap_or_default();
+    let squeezed = squeeze(
+        rig,
+        &approach[approach.len() - 1],
+        cfg.squeeze_deg.to_radians(),
+    );
     let squeeze: Vec<Pose> = squeezed.iter().map(pose_of).collect();
     let n_close = steps_of(cfg.close_s);
     for s in 1..=n_close {
@@ -445,7 +502,7 @@ fn insert_hand(w: &mut PhysicsWorld, rig: &HandRig, first: &[Pose], cfg: &SimCon
         let builder = if pd && j > 0 {
             let mut extra = MassProperties::new(
                 vec3(rig.joints[j]),
-                0.0,
+                cfg.finger_link_mass as f32,
                 Vector::splat(cfg.finger_armature as f32),
             );
             if hull.is_empty() {

@@ -4,14 +4,19 @@
 mod common;
 
 use common::{episode, forward, grasp, palm_target, setup};
+use mano::open_hand;
+use sim::HandRig;
 use sim::Outcome;
 use tpgp_config::{HandDrive, SimConfig};
 
 #[test]
 fn a_power_grasp_lifts_the_cylinder_and_near_misses_fail() {
-    for hand in [HandDrive::Kinematic, HandDrive::Pd] {
+    // The kinematic hand's grip is penetration: it takes a small squeeze (20° pushes
+    // the cylinder out of the fist), the PD hand's is its motors (the default 20°).
+    for (hand, squeeze_deg) in [(HandDrive::Kinematic, 5.0), (HandDrive::Pd, 20.0)] {
         power_grasp_and_near_misses(&SimConfig {
             hand,
+            squeeze_deg,
             ..SimConfig::default()
         });
     }
@@ -105,4 +110,50 @@ fn pd_fingers_follow_the_plan_in_free_space_and_stop_on_the_object() {
     // degrees short of the plan, instead of the fingers passing into it.
     let held = worst(palm);
     assert!(held > 1.0 && held < 15.0, "on the object {held:.1}°");
+}
+
+#[test]
+fn the_squeeze_flexes_every_finger_joint_about_its_axis_as_the_hand_layer_does() {
+    // Independent truth: the hand layer posed at θ'_j = log(R(θ_j) · R(Δ·a_j)), i.e. each
+    // joint's own rotation followed by Δ more flexion about its rest flexion axis
+    // (agreement to 1e-6: the axis-angle round trip, not the squeeze, limits it).
+    let s = setup();
+    let h = open_hand();
+    let rig = HandRig::new(h);
+    let palm = palm_target(&s);
+    let hp = grasp(&s, palm);
+    let delta = 12f64.to_radians();
+    let frames = h.rest_frames();
+    let mut tight = hp;
+    for j in 0..15 {
+        let a = frames[j].flexion_axis;
+        let r = mano::rotation_matrix([hp[3 * j], hp[3 * j + 1], hp[3 * j + 2]]);
+        let q = mano::rotation_matrix(a.map(|x| x * delta));
+        let rq = [0, 1, 2].map(|i| [0, 1, 2].map(|k| (0..3).map(|m| r[i][m] * q[m][k]).sum()));
+        tight[3 * j..3 * j + 3].copy_from_slice(&mano::axis_angle(rq));
+    }
+    let (_, target) = forward(&s, palm, &hp);
+    let (_, want) = forward(&s, palm, &tight);
+    let got = sim::squeeze(&rig, &target, delta);
+    for j in 0..mano::NUM_JOINTS {
+        for r in 0..3 {
+            assert!(
+                (got[j].translation[r] - want[j].translation[r]).abs() < 1e-7,
+                "joint {j}"
+            );
+            for c in 0..3 {
+                assert!(
+                    (got[j].rotation[r][c] - want[j].rotation[r][c]).abs() < 1e-6,
+                    "joint {j}"
+                );
+            }
+        }
+    }
+    assert_eq!(got[0], target[0], "the wrist does not move");
+    let same = sim::squeeze(&rig, &target, 0.0);
+    for j in 0..mano::NUM_JOINTS {
+        for r in 0..3 {
+            assert!((same[j].translation[r] - target[j].translation[r]).abs() < 1e-7);
+        }
+    }
 }

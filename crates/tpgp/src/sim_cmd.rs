@@ -120,20 +120,15 @@ fn read_h5_trajectory(path: &Path) -> anyhow::Result<Vec<Pose>> {
     Ok(poses)
 }
 
-fn frames(
-    layer: &HandLayer,
-    poses: &[Pose],
-    squeeze: f64,
-) -> anyhow::Result<Vec<(Vec<[f64; 3]>, HandFrame)>> {
+fn frames(layer: &HandLayer, poses: &[Pose]) -> anyhow::Result<Vec<(Vec<[f64; 3]>, HandFrame)>> {
     poses
         .iter()
         .map(|p| {
-            let hp: Vec<f64> = p.hand_pose.iter().map(|x| x * (1.0 + squeeze)).collect();
             let betas = (!p.betas.is_empty()).then(|| Tensor::from_slice(&p.betas));
             let o = layer.forward(&HandParams {
                 transl: &Tensor::from_slice(&p.transl),
                 global_orient: &Tensor::from_slice(&p.global_orient),
-                hand_pose: &Tensor::from_slice(&hp),
+                hand_pose: &Tensor::from_slice(&p.hand_pose),
                 betas: betas.as_ref(),
             })?;
             let v: Vec<f64> = Vec::try_from(o.vertices.flatten(0, -1))?;
@@ -206,16 +201,11 @@ pub fn run(cmd: SimCmd) -> anyhow::Result<()> {
         } => {
             let l = load(&common)?;
             let layer = HandLayer::new(&l.model, Device::Cpu, Kind::Double, true)?;
-            let approach: Vec<HandFrame> = frames(&layer, &l.poses, 0.0)?
-                .into_iter()
-                .map(|f| f.1)
-                .collect();
-            let last = l.poses.last().cloned().into_iter().collect::<Vec<_>>();
-            let squeezed = frames(&layer, &last, l.cfg.sim.squeeze)?.remove(0).1;
+            let approach: Vec<HandFrame> =
+                frames(&layer, &l.poses)?.into_iter().map(|f| f.1).collect();
             let mut r = sim::lift_test(
                 &sim::HandRig::new(&l.model),
                 &approach,
-                &squeezed,
                 &l.object,
                 fps,
                 &l.cfg.sim,
@@ -231,7 +221,7 @@ pub fn run(cmd: SimCmd) -> anyhow::Result<()> {
             let l = load(&common)?;
             let layer = HandLayer::new(&l.model, Device::Cpu, Kind::Double, true)?;
             let last = l.poses.last().cloned().into_iter().collect::<Vec<_>>();
-            let (v, _) = frames(&layer, &last, 0.0)?.remove(0);
+            let (v, _) = frames(&layer, &last)?.remove(0);
             let d = sim::simulation_displacement(
                 &sim::hand_link_hulls(&l.model, &v),
                 &l.object,

@@ -160,13 +160,10 @@ pub fn episode_recorded(
             forward(s, p, &q).1
         })
         .collect();
-    let tight: [f64; 45] = std::array::from_fn(|k| hp[k] * (1.0 + cfg.squeeze));
-    let (_, squeezed) = forward(s, palm, &tight);
     let obj = cylinder();
     lift_test(
         &HandRig::new(open_hand()),
         &approach,
-        &squeezed,
         &obj,
         30.0,
         cfg,
