@@ -14,8 +14,12 @@
 //! precision grasp) to the surface, clearance c above the table, and a small pull of
 //! abduction toward zero. A candidate is accepted only when, checked exactly in f64
 //! (exact SDF, voxels, physics), its deepest vertex is within `max_depth`, its GPV within
-//! `max_gpv_cm3`, every contact region touches the surface, no vertex is below the
-//! table, and the lift test succeeds after the ground-truth approach from the start pose.
+//! `max_gpv_cm3`, the thumb and the index or middle fingertip touch the surface
+//! (opposition), no vertex is below the table, and the lift test succeeds after the
+//! ground-truth approach from the start pose. The accepted grasp's type is what touches,
+//! not what the candidate aimed for: power when the palm region touches too, otherwise
+//! precision (a power candidate whose palm stayed off, yet which lifts, is a precision
+//! grasp).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -639,7 +643,7 @@ impl<'a> Synthesiser<'a> {
         // Geometric checks first (cheap), physics only for the survivors. (The closures
         // see plain data only: tensors cannot cross threads.)
         let (regions, model) = (&self.regions, self.model);
-        let checked: Vec<Result<(f64, f64), String>> = verts
+        let checked: Vec<Result<(f64, f64, GraspType), String>> = verts
             .par_iter()
             .zip(&cands)
             .map(|(v, c)| {
@@ -651,22 +655,28 @@ impl<'a> Synthesiser<'a> {
                 if depth > s.max_depth {
                     return Err("penetration too deep".into());
                 }
-                for &r in Self::regions_of(c.kind) {
-                    let m = regions[r]
-                        .iter()
-                        .map(|&i| d[i as usize])
-                        .fold(f64::INFINITY, f64::min);
-                    if m > s.contact_distance {
-                        return Err(format!(
-                            "no contact: {}",
-                            if r == 0 {
-                                "palm"
-                            } else {
-                                Finger::ALL[r - 1].name()
-                            }
-                        ));
-                    }
+                let touches: Vec<bool> = regions
+                    .iter()
+                    .map(|r| {
+                        r.iter()
+                            .map(|&i| d[i as usize])
+                            .fold(f64::INFINITY, f64::min)
+                            <= s.contact_distance
+                    })
+                    .collect();
+                // Opposition at least: the thumb and the index or middle tip. What else
+                // touches decides the grasp's type, whatever the candidate aimed for.
+                if !touches[1] {
+                    return Err("no contact: thumb".into());
                 }
+                if !(touches[2] || touches[3]) {
+                    return Err("no contact: index or middle".into());
+                }
+                let kind = if touches[0] {
+                    GraspType::Power
+                } else {
+                    GraspType::Precision
+                };
                 if v.iter().any(|p| p[2] < 0.0) {
                     return Err("below the table".into());
                 }
@@ -674,7 +684,7 @@ impl<'a> Synthesiser<'a> {
                 if gpv > s.max_gpv_cm3 {
                     return Err("GPV too large".into());
                 }
-                Ok((gpv, depth))
+                Ok((gpv, depth, kind))
             })
             .collect();
         let mut rejected = BTreeMap::new();
@@ -704,17 +714,18 @@ impl<'a> Synthesiser<'a> {
             .map(|(_, _, frames)| sim::lift_test(rig, frames, &shape, fps, simcfg, false))
             .collect();
         let mut accepted = Vec::new();
-        for ((&(i, (gpv, depth)), (start, app, _)), lift) in survivors.iter().zip(plans).zip(lifts)
+        for ((&(i, (gpv, depth, kind)), (start, app, _)), lift) in
+            survivors.iter().zip(plans).zip(lifts)
         {
             let lift = lift.map_err(|e| oerr(format!("lift test: {e}")))?;
             if !lift.success {
                 *rejected
-                    .entry(format!("{}: lift {:?}", cands[i].kind.name(), lift.outcome))
+                    .entry(format!("{}: lift {:?}", kind.name(), lift.outcome))
                     .or_insert(0) += 1;
                 continue;
             }
             accepted.push(Grasp {
-                kind: cands[i].kind,
+                kind,
                 pose: poses[i],
                 approach_dir: cands[i].dir,
                 start,

@@ -71,6 +71,31 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
         let ct = metrics::contact(&v, &exact, cfg.metrics.contact_tolerance);
         assert!(ct.in_contact && ct.max_depth_cm * 0.01 <= cfg.synth.max_depth);
         assert!(v.iter().all(|p| p[2] >= 0.0), "a vertex below the table");
+        // Opposition: the thumb and the index or middle fingertip touch (5 mm); a grasp
+        // called power also touches with its palm.
+        let d = exact.distance_many(&v);
+        let near = |ids: Vec<usize>| ids.iter().any(|&i| d[i] <= cfg.synth.contact_distance);
+        let tip = |f: mano::Finger| {
+            let ids = model.fingertip_vertices(&[f]);
+            near(ids.iter().map(|&i| i as usize).collect())
+        };
+        assert!(
+            tip(mano::Finger::Thumb),
+            "{}: the thumb does not touch",
+            o.name
+        );
+        assert!(tip(mano::Finger::Index) || tip(mano::Finger::Middle));
+        let labels = model.part_labels();
+        let palm = (0..v.len())
+            .filter(|&i| labels[i] == mano::Part::Palm)
+            .collect();
+        assert_eq!(
+            s.kind == Some(GraspType::Power),
+            near(palm),
+            "{}: the grasp type says {:?}",
+            o.name,
+            s.kind
+        );
         // Finger joints within the anatomical ranges.
         let hp: [f64; 45] = std::array::from_fn(|k| s.gt[6 + k]);
         assert!(model.out_of_range_joints(&hp).is_empty());
