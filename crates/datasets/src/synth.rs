@@ -645,8 +645,7 @@ impl<'a> Synthesiser<'a> {
         let (regions, model) = (&self.regions, self.model);
         let checked: Vec<Result<(f64, f64, GraspType), String>> = verts
             .par_iter()
-            .zip(&cands)
-            .map(|(v, c)| {
+            .map(|v| {
                 if v.iter().flatten().any(|x| !x.is_finite()) {
                     return Err("non-finite pose".to_owned());
                 }

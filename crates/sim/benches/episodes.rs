@@ -17,15 +17,17 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("sim");
     g.sample_size(10);
     g.bench_function(
-        "lift episode (power grasp, 31 frames, 3.5 s simulated)",
+        "lift episode, PD hand (power grasp, 31 frames, 3.5 s simulated)",
         |b| b.iter(|| common::episode(&s, palm, &hp, &cfg)),
     );
-    let pd = SimConfig {
-        hand: tpgp_config::HandDrive::Pd,
+    // The kinematic hand with the squeeze its own test uses.
+    let kinematic = SimConfig {
+        hand: tpgp_config::HandDrive::Kinematic,
+        squeeze_deg: 5.0,
         ..cfg.clone()
     };
-    g.bench_function("lift episode, PD hand (the same grasp)", |b| {
-        b.iter(|| common::episode(&s, palm, &hp, &pd))
+    g.bench_function("lift episode, kinematic hand (the same grasp)", |b| {
+        b.iter(|| common::episode(&s, palm, &hp, &kinematic))
     });
     g.bench_function("SD run (35 steps + 2 s hold)", |b| {
         b.iter(|| sim::simulation_displacement(&links, &obj, &cfg).unwrap())
