@@ -26,6 +26,12 @@ pub struct Record {
     pub outcome: String,
     pub tpv_cm3: f64,
     pub gpv_cm3: f64,
+    /// GraspTTA's surface-voxel variants of TPV and GPV (`metrics`), cm³; absent in
+    /// records written before they existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tpv_surface_cm3: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gpv_surface_cm3: Option<f64>,
     pub se_cm_s3: f64,
     pub in_contact: bool,
     pub max_depth_mm: f64,
@@ -169,6 +175,8 @@ mod tests {
             outcome: "Success".into(),
             tpv_cm3: 0.1,
             gpv_cm3: 0.2,
+            tpv_surface_cm3: Some(0.3),
+            gpv_surface_cm3: Some(0.4),
             se_cm_s3: 3.0,
             in_contact: true,
             max_depth_mm: 1.0,

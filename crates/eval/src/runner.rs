@@ -294,6 +294,8 @@ pub fn run(
                         outcome: format!("{:?}", lift.outcome),
                         tpv_cm3: pv.tpv_cm3,
                         gpv_cm3: pv.gpv_cm3,
+                        tpv_surface_cm3: Some(pv.tpv_surface_cm3),
+                        gpv_surface_cm3: Some(pv.gpv_surface_cm3),
                         se_cm_s3: se,
                         in_contact: c.in_contact,
                         max_depth_mm: c.max_depth_cm * 10.0,

@@ -53,6 +53,8 @@ pub struct Row {
     pub seconds: Cell,
     pub sd: Cell,
     pub gpv: Cell,
+    /// GraspTTA's surface-voxel GPV, over the records that carry it.
+    pub gpv_surface: Cell,
     pub cr: Cell,
     pub n: usize,
 }
@@ -69,6 +71,12 @@ pub fn row(records: &[Record], method: &str) -> Row {
         seconds: col(|r| r.seconds),
         sd: col(|r| r.sd_cm),
         gpv: col(|r| r.gpv_cm3),
+        gpv_surface: Cell::of(
+            &mine
+                .iter()
+                .filter_map(|r| r.gpv_surface_cm3)
+                .collect::<Vec<_>>(),
+        ),
         cr: col(|r| 100.0 * f64::from(u8::from(r.in_contact))),
         n: mine.len(),
     }
@@ -140,7 +148,7 @@ pub fn render(records: &[Record], methods: &[&str], provenance: &str) -> Rendere
     let rows: Vec<Row> = methods.iter().map(|m| row(records, m)).collect();
     let mut md = String::new();
     let mut csv = String::from(
-        "table,method,n,gsr,gsr_ci,tpv_cm3,tpv_ci,se_cm_s3,se_ci,seconds,seconds_ci,sd_cm,sd_ci,gpv_cm3,gpv_ci,cr,cr_ci\n",
+        "table,method,n,gsr,gsr_ci,tpv_cm3,tpv_ci,se_cm_s3,se_ci,seconds,seconds_ci,sd_cm,sd_ci,gpv_cm3,gpv_ci,cr,cr_ci,gpv_surface_cm3,gpv_surface_ci\n",
     );
     md.push_str(&format!(
         "Ours: {provenance}. Mean ± 95 % CI; n samples per row.\n\n"
@@ -166,19 +174,20 @@ pub fn render(records: &[Record], methods: &[&str], provenance: &str) -> Rendere
             "| {d} | {m} | {g:.2} | {t:.2} | {s:.2} | {tm:.2} |\n"
         ));
     }
-    md.push_str("\n**Table II — the grasp (last pose)**\n\n| Method | n | SD (cm) ↓ | GPV (cm³) ↓ | CR (%) ↑ |\n| --- | --- | --- | --- | --- |\n");
+    md.push_str("\n**Table II — the grasp (last pose)**\n\n| Method | n | SD (cm) ↓ | GPV (cm³) ↓ | CR (%) ↑ | GPV, GraspTTA's surface voxels (cm³) ↓ |\n| --- | --- | --- | --- | --- | --- |\n");
     for r in &rows {
         md.push_str(&format!(
-            "| {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} |\n",
             r.method,
             r.n,
             r.sd.show(2),
             r.gpv.show(2),
-            r.cr.show(1)
+            r.cr.show(1),
+            r.gpv_surface.show(2)
         ));
     }
     for m in MISSING_TABLE2 {
-        md.push_str(&format!("| {m} | – | not implemented yet | | |\n"));
+        md.push_str(&format!("| {m} | – | not implemented yet | | | |\n"));
     }
     md.push_str("\nThe paper's Table II (ContactPose, its numbers — not ours):\n\n| Method | SD (cm) ↓ | GPV (cm³) ↓ | CR (%) ↑ |\n| --- | --- | --- | --- |\n");
     for (m, sd, g, c) in PAPER_TABLE2 {
@@ -249,7 +258,7 @@ pub fn render(records: &[Record], methods: &[&str], provenance: &str) -> Rendere
     for r in &rows {
         let c = |x: &Cell| format!("{},{}", x.mean, x.half_width);
         csv.push_str(&format!(
-            "I+II,{},{},{},{},{},{},{},{},{}\n",
+            "I+II,{},{},{},{},{},{},{},{},{},{}\n",
             r.method,
             r.n,
             c(&r.gsr),
@@ -258,7 +267,8 @@ pub fn render(records: &[Record], methods: &[&str], provenance: &str) -> Rendere
             c(&r.seconds),
             c(&r.sd),
             c(&r.gpv),
-            c(&r.cr)
+            c(&r.cr),
+            c(&r.gpv_surface)
         ));
     }
     Rendered { markdown: md, csv }
@@ -278,6 +288,8 @@ mod tests {
             outcome: "Success".into(),
             tpv_cm3: 0.5,
             gpv_cm3: 0.2,
+            tpv_surface_cm3: Some(0.75),
+            gpv_surface_cm3: Some(0.25),
             se_cm_s3: 3.0,
             in_contact: true,
             max_depth_mm: 1.0,
@@ -308,6 +320,27 @@ mod tests {
         assert!(iv.contains("| 8 | 69.87 |"), "the paper's rows");
         let none = render(&r[..1], &["tpgp-nohposer"], "test");
         assert!(!none.markdown.contains("Table IV"));
+    }
+
+    #[test]
+    fn table_two_carries_the_surface_voxel_gpv_and_old_records_leave_it_empty() {
+        let mut old = rec("linear", true);
+        old.gpv_surface_cm3 = None;
+        let r = vec![rec("tpgp", true), rec("tpgp", false), old];
+        let out = render(&r, &["tpgp", "linear"], "test");
+        assert!(out.markdown.contains("GraspTTA's surface voxels"));
+        assert!(
+            out.markdown
+                .contains("| tpgp | 2 | 0.50 ± 0.00 | 0.20 ± 0.00 | 100.0 ± 0.0 | 0.25 ± 0.00 |")
+        );
+        assert!(
+            out.markdown
+                .contains("| linear | 1 | 0.50 ± 0.00 | 0.20 ± 0.00 | 100.0 ± 0.0 | – |")
+        );
+        let header: Vec<&str> = out.csv.lines().next().unwrap_or("").split(',').collect();
+        let row: Vec<&str> = out.csv.lines().nth(1).unwrap_or("").split(',').collect();
+        assert_eq!(header.len(), row.len());
+        assert_eq!(header.last(), Some(&"gpv_surface_ci"));
     }
 
     #[test]

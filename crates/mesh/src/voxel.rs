@@ -140,6 +140,48 @@ pub fn voxelise(mesh: &TriMesh, grid: &Grid) -> Vec<bool> {
     out
 }
 
+/// The voxels of `grid` the surface of `mesh` passes through (x fastest), found as
+/// trimesh's `voxelized` finds them (GraspTTA's penetration volume uses it): every
+/// triangle is sampled with spacing at most h/2 along its edges and each sample marks the
+/// voxel that contains it. Samples outside `grid` are ignored.
+pub fn surface_voxels(mesh: &TriMesh, grid: &Grid) -> Vec<bool> {
+    let mut out = vec![false; grid.len()];
+    if out.is_empty() {
+        return out;
+    }
+    let h = grid.h;
+    let cell = |p: [f64; 3]| -> Option<usize> {
+        let mut idx = [0usize; 3];
+        for k in 0..3 {
+            let i = (p[k] / h).floor() as i64 - grid.first[k];
+            if i < 0 || i >= grid.dims[k] as i64 {
+                return None;
+            }
+            idx[k] = i as usize;
+        }
+        Some(grid.index(idx[0], idx[1], idx[2]))
+    };
+    for f in &mesh.faces {
+        let [a, b, c] = f.map(|i| mesh.vertices[i as usize]);
+        let len = |p: [f64; 3], q: [f64; 3]| {
+            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+        };
+        let longest = len(a, b).max(len(b, c)).max(len(c, a));
+        let n = ((2.0 * longest / h).ceil() as usize).max(1);
+        for i in 0..=n {
+            for j in 0..=(n - i) {
+                let (u, v) = (i as f64 / n as f64, j as f64 / n as f64);
+                let w = 1.0 - u - v;
+                let p = [0, 1, 2].map(|k| w * a[k] + u * b[k] + v * c[k]);
+                if let Some(x) = cell(p) {
+                    out[x] = true;
+                }
+            }
+        }
+    }
+    out
+}
+
 /// The lattice block covering `mesh`'s bounding box.
 pub fn grid_of(mesh: &TriMesh, h: f64) -> Option<Grid> {
     mesh.bounds().map(|(lo, hi)| Grid::covering(lo, hi, h))
@@ -196,6 +238,30 @@ mod tests {
         let mut inv = a.clone();
         inv.flip_orientation();
         assert_eq!(solid_volume(&inv, 0.005), 0.0);
+    }
+
+    #[test]
+    fn surface_voxels_of_an_offset_box_are_its_shell() {
+        // A 10 cm cube moved a quarter voxel off the lattice spans cells 0..=20 on each
+        // axis; its faces lie inside the outer layer of cells: the 21³ − 19³ shell.
+        let h = 0.005;
+        let a = shifted(&cube(), [0.25 * h; 3], 0.1);
+        let g = grid_of(&a, h).unwrap();
+        let s = surface_voxels(&a, &g);
+        let mut want = 0;
+        for k in 0..g.dims[2] {
+            for j in 0..g.dims[1] {
+                for i in 0..g.dims[0] {
+                    let idx = [i, j, k].map(|x| x as i64);
+                    let abs = [0, 1, 2].map(|c| g.first[c] + idx[c]);
+                    let in_block = abs.iter().all(|&x| (0..=20).contains(&x));
+                    let on_shell = in_block && abs.iter().any(|&x| x == 0 || x == 20);
+                    assert_eq!(s[g.index(i, j, k)], on_shell, "cell {abs:?}");
+                    want += usize::from(on_shell);
+                }
+            }
+        }
+        assert_eq!(want, 21 * 21 * 21 - 19 * 19 * 19);
     }
 
     #[test]

@@ -6,8 +6,11 @@
 //! - **TPV / GPV** ([`penetration_volumes`]): per frame, hand and object are voxelised
 //!   solid on one global lattice (voxel edge 0.5 cm in the paper) and the voxels inside
 //!   both are counted × voxel volume; TPV is the mean over the frames, GPV the last
-//!   frame's. Solid, not GraspTTA's surface voxels. The hand mesh must be closed: use
-//!   [`closed_hand`] (it closes MANO's open wrist).
+//!   frame's. The hand mesh must be closed: use [`closed_hand`] (it closes MANO's open
+//!   wrist). Beside them, labelled as such, GraspTTA's variant: the object's *surface*
+//!   voxels (as trimesh's `voxelized` finds them, [`mesh::voxel::surface_voxels`]) whose
+//!   centres lie inside the hand, × voxel volume — it counts a shell about one voxel
+//!   thick where the hand enters, so it grows with the penetrated area, not the volume.
 //! - **SE** ([`smooth_error`]): the third derivative of the 21 keypoints by finite
 //!   differences, `x'''_i ≈ (x_{i+3} − 3x_{i+2} + 3x_{i+1} − x_i)·fps³`, its Euclidean
 //!   norm averaged over keypoints and over the `T + 1 − 3` windows, in cm/s³.
@@ -44,6 +47,9 @@ pub struct PenetrationVolumes {
     pub tpv_cm3: f64,
     /// Last frame (GPV), cm³.
     pub gpv_cm3: f64,
+    /// GraspTTA's surface-voxel variant of TPV and GPV, cm³.
+    pub tpv_surface_cm3: f64,
+    pub gpv_surface_cm3: f64,
     pub voxel_m: f64,
 }
 
@@ -51,6 +57,7 @@ pub struct PenetrationVolumes {
 pub struct VoxelisedObject {
     grid: Grid,
     occupied: Vec<bool>,
+    surface: Vec<bool>,
 }
 
 impl VoxelisedObject {
@@ -63,32 +70,43 @@ impl VoxelisedObject {
         let grid = mesh::voxel::grid_of(object, voxel)
             .ok_or_else(|| MetricsError::Input("empty object mesh".into()))?;
         let occupied = voxelise(object, &grid);
-        Ok(Self { grid, occupied })
+        let surface = mesh::voxel::surface_voxels(object, &grid);
+        Ok(Self {
+            grid,
+            occupied,
+            surface,
+        })
     }
 
     /// Intersection volume with one closed hand mesh, m³.
     pub fn overlap(&self, hand: &TriMesh) -> f64 {
+        self.overlaps(hand)[0]
+    }
+
+    /// `[solid, surface]`: the solid intersection volume with one closed hand mesh and
+    /// GraspTTA's surface-voxel volume (object surface voxels inside the hand), m³.
+    pub fn overlaps(&self, hand: &TriMesh) -> [f64; 2] {
         let Some(gh) = mesh::voxel::grid_of(hand, self.grid.h) else {
-            return 0.0;
+            return [0.0; 2];
         };
         let Some(g) = gh.intersect(&self.grid) else {
-            return 0.0;
+            return [0.0; 2];
         };
         let inside = voxelise(hand, &g);
         let off = [0, 1, 2].map(|k| (g.first[k] - self.grid.first[k]) as usize);
-        let mut n = 0usize;
+        let mut n = [0usize; 2];
         for k in 0..g.dims[2] {
             for j in 0..g.dims[1] {
                 for i in 0..g.dims[0] {
-                    if inside[g.index(i, j, k)]
-                        && self.occupied[self.grid.index(i + off[0], j + off[1], k + off[2])]
-                    {
-                        n += 1;
+                    if inside[g.index(i, j, k)] {
+                        let o = self.grid.index(i + off[0], j + off[1], k + off[2]);
+                        n[0] += usize::from(self.occupied[o]);
+                        n[1] += usize::from(self.surface[o]);
                     }
                 }
             }
         }
-        n as f64 * self.grid.h.powi(3)
+        n.map(|c| c as f64 * self.grid.h.powi(3))
     }
 
     pub fn voxel(&self) -> f64 {
@@ -107,13 +125,18 @@ pub fn penetration_volumes(
             "a trajectory needs at least one frame".into(),
         ));
     }
-    let per_frame_cm3: Vec<f64> = frames.par_iter().map(|f| object.overlap(f) * 1e6).collect();
-    let tpv_cm3 = per_frame_cm3.iter().sum::<f64>() / per_frame_cm3.len() as f64;
-    let gpv_cm3 = *per_frame_cm3.last().unwrap_or(&0.0);
+    let both: Vec<[f64; 2]> = frames
+        .par_iter()
+        .map(|f| object.overlaps(f).map(|v| v * 1e6))
+        .collect();
+    let mean = |k: usize| both.iter().map(|b| b[k]).sum::<f64>() / both.len() as f64;
+    let last = both.last().copied().unwrap_or([0.0; 2]);
     Ok(PenetrationVolumes {
-        per_frame_cm3,
-        tpv_cm3,
-        gpv_cm3,
+        per_frame_cm3: both.iter().map(|b| b[0]).collect(),
+        tpv_cm3: mean(0),
+        gpv_cm3: last[0],
+        tpv_surface_cm3: mean(1),
+        gpv_surface_cm3: last[1],
         voxel_m: object.voxel(),
     })
 }

@@ -64,6 +64,33 @@ fn penetration_volumes_of_a_ball_passing_through_a_box() {
 }
 
 #[test]
+fn graspttas_surface_voxel_volume_counts_the_shell_inside_the_hand() {
+    // The object: a 10 cm box a quarter voxel off the lattice, so its surface voxels are
+    // exactly the outer layer of its 21³ cells. The "hand": a box over its half x > 5 cm.
+    // Inside the hand: cells 10..=20 along x — the far face (21²) and ten rings
+    // (21² − 19²) of surface voxels. Solid voxels count by centre: cells 0..=19 per axis
+    // have theirs inside the box, so 10 × 20² of them are inside the hand.
+    let h = 0.005;
+    let q = 0.25 * h;
+    let obj = VoxelisedObject::new(&cuboid([q; 3], [0.1 + q; 3]), h).unwrap();
+    let hand = cuboid([0.0501, -0.05, -0.05], [0.2, 0.2, 0.2]);
+    let pv = penetration_volumes(std::slice::from_ref(&hand), &obj).unwrap();
+    let cell = h.powi(3) * 1e6;
+    let shell = (21 * 21 + 10 * (21 * 21 - 19 * 19)) as f64 * cell;
+    assert!(
+        (pv.gpv_surface_cm3 - shell).abs() < 1e-9,
+        "{}",
+        pv.gpv_surface_cm3
+    );
+    assert!((pv.gpv_cm3 - (10 * 20 * 20) as f64 * cell).abs() < 1e-9);
+    assert_eq!(pv.tpv_surface_cm3, pv.gpv_surface_cm3);
+    // Apart: nothing.
+    let away = cuboid([0.3; 3], [0.4; 3]);
+    let pv = penetration_volumes(&[away], &obj).unwrap();
+    assert_eq!(pv.gpv_surface_cm3, 0.0);
+}
+
+#[test]
 fn contact_uses_the_five_millimetre_tolerance() {
     let boxm = cuboid([0.0; 3], [0.1, 0.1, 0.1]);
     let s = ExactSdf::new(&boxm, "box").unwrap();
