@@ -350,6 +350,8 @@ impl Default for DataConfig {
 pub struct SynthConfig {
     /// Candidate grasps optimised per object (one batch); half power, half precision.
     pub candidates_per_object: usize,
+    /// Lateral (key-pinch) candidates per object, in the same batch besides those.
+    pub lateral_candidates: usize,
     /// Adam iterations of the grasp optimisation.
     pub iterations: usize,
     pub lr: f64,
@@ -379,6 +381,7 @@ impl Default for SynthConfig {
     fn default() -> Self {
         Self {
             candidates_per_object: 48,
+            lateral_candidates: 16,
             iterations: 150,
             lr: 0.05,
             grid_cell: 0.002,

@@ -18,7 +18,7 @@
 //! | `meshes/{name}/vertices` | f64 | `[V, 3]` | the placed mesh, metres |
 //! | `meshes/{name}/faces` | u32 | `[F, 3]` | counter-clockwise outside |
 //! | `samples/object` | u32 | `[N]` | index into `objects` |
-//! | `samples/grasp_type` | str | `[N]` | `power`, `precision` or `recorded` (GRAB, ContactPose) |
+//! | `samples/grasp_type` | str | `[N]` | `power`, `precision`, `lateral` or `recorded` (GRAB, ContactPose) |
 //! | `samples/gt` | f64 | `[N, 51]` | the physically valid grasp |
 //! | `samples/target` | f64 | `[N, 51]` | the noisy input target |
 //! | `samples/start` | f64 | `[N, 51]` | the start pose |
@@ -542,7 +542,7 @@ impl Benchmark {
                 err(
                     path,
                     format!(
-                        "samples/grasp_type[{i}] is {:?}, expected power, precision or recorded",
+                        "samples/grasp_type[{i}] is {:?}, expected power, precision, lateral or recorded",
                         kinds[i]
                     ),
                 )

@@ -11,15 +11,17 @@
 //!
 //! (distances in mm): penetration of every vertex, attraction of each contact region
 //! r (palm and the five fingertips for a power grasp; thumb, index and middle tips for a
-//! precision grasp) to the surface, clearance c above the table, and a small pull of
-//! abduction toward zero. A candidate is accepted only when, checked exactly in f64
-//! (exact SDF, voxels, physics), its deepest vertex is within `max_depth`, its GPV within
-//! `max_gpv_cm3`, the thumb and the index or middle fingertip touch the surface
-//! (opposition), no vertex is below the table, and the lift test succeeds after the
-//! ground-truth approach from the start pose. The accepted grasp's type is what touches,
-//! not what the candidate aimed for: power when the palm region touches too, otherwise
-//! precision (a power candidate whose palm stayed off, yet which lifts, is a precision
-//! grasp).
+//! precision grasp; the thumb tip and the radial side of the index's middle phalanx for
+//! a lateral key pinch, placed across the object's top edge toward the hand — a rim) to
+//! the surface, clearance c above the table, a small pull of abduction toward zero, and
+//! (precision, lateral) opposition of the surface normals under the pinching parts. A
+//! candidate is accepted only when, checked exactly in f64 (exact SDF, voxels, physics),
+//! its deepest vertex is within `max_depth`, its GPV within `max_gpv_cm3`, the thumb and
+//! the index or middle fingertip or the index's side touch the surface (opposition), no
+//! vertex is below the table, and the lift test succeeds after the ground-truth approach
+//! from the start pose. The accepted grasp's type is what touches, not what the
+//! candidate aimed for: power when the palm region touches, else precision when a
+//! fingertip opposes the thumb, else lateral.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -41,6 +43,9 @@ pub enum GraspType {
     Power,
     /// Thumb, index and middle fingertips; the palm off the object.
     Precision,
+    /// Lateral (key) pinch: the thumb tip against the radial side of the index finger's
+    /// middle phalanx, the other fingers tucked.
+    Lateral,
 }
 
 impl GraspType {
@@ -48,6 +53,7 @@ impl GraspType {
         match self {
             GraspType::Power => "power",
             GraspType::Precision => "precision",
+            GraspType::Lateral => "lateral",
         }
     }
 
@@ -55,6 +61,7 @@ impl GraspType {
         match s {
             "power" => Some(GraspType::Power),
             "precision" => Some(GraspType::Precision),
+            "lateral" => Some(GraspType::Lateral),
             _ => None,
         }
     }
@@ -146,12 +153,14 @@ pub struct Synthesiser<'a> {
     abd_axes: Tensor,
     lo: Tensor,
     span: Tensor,
-    /// Contact regions: palm, then the five fingertips (thumb first).
+    /// Contact regions: palm, the five fingertips (thumb first), the index's radial side.
     regions: Vec<Vec<u32>>,
     palm_vertices: Vec<usize>,
     /// Precision pre-shape: midpoint of the thumb and index tips, from the rest palm
     /// centre, in rest coordinates.
     pinch: [f64; 3],
+    /// The same for the lateral pre-shape: thumb tip and the index's radial side.
+    lateral_pinch: [f64; 3],
     cache: Option<std::path::PathBuf>,
 }
 
@@ -226,32 +235,58 @@ impl<'a> Synthesiser<'a> {
         for f in Finger::ALL {
             regions.push(model.fingertip_vertices(&[f]));
         }
-        let (pf, pa) = Self::preshape(GraspType::Precision);
+        // The index's middle phalanx, its radial (thumb-side) band: the flexion axis
+        // points radially for a right hand.
+        let mid = Finger::Index.joints()[1];
+        let owner = model.dominant_joints();
+        let axis = model.rest_frames()[mid - 1].flexion_axis;
+        let radial = |i: usize| dot([0, 1, 2].map(|k| model.v_template[i][k] - j[mid][k]), axis);
+        let phalanx: Vec<usize> = (0..model.num_vertices())
+            .filter(|&i| owner[i] == mid && labels[i] == Part::Finger(Finger::Index))
+            .collect();
+        let widest = phalanx.iter().map(|&i| radial(i)).fold(0.0, f64::max);
+        let side: Vec<u32> = phalanx
+            .iter()
+            .filter(|&&i| radial(i) > 0.6 * widest)
+            .map(|&i| i as u32)
+            .collect();
+        if side.is_empty() {
+            return Err(DataError::Input(format!(
+                "hand model `{}`: no radial vertices on the index finger's middle phalanx",
+                model.name
+            )));
+        }
+        regions.push(side);
         // θp in the optimisation's parameterisation: per joint flexion·(flexion axis) +
         // abduction·(abduction axis).
         let rf = model.rest_frames();
-        let pre: [f64; 45] = std::array::from_fn(|i| {
-            let (j, k) = (i / 3, i % 3);
-            pf[j] * rf[j].flexion_axis[k] + pa[j] * rf[j].abduction_axis[k]
-        });
-        let out = exact.forward(&HandParams {
-            transl: &Tensor::zeros([3], (Kind::Double, Device::Cpu)),
-            global_orient: &Tensor::zeros([3], (Kind::Double, Device::Cpu)),
-            hand_pose: &Tensor::from_slice(&pre),
-            betas: None,
-        })?;
-        let pv: Vec<f64> = Vec::try_from(out.vertices.flatten(0, -1))?;
-        let centroid = |r: &[u32]| {
-            let mut m = [0.0; 3];
-            for &i in r {
-                for k in 0..3 {
-                    m[k] += pv[3 * i as usize + k] / r.len() as f64;
+        let midpoint = |kind: GraspType, a: usize, b: usize| -> Result<[f64; 3], DataError> {
+            let (pf, pa) = Self::preshape(kind);
+            let pre: [f64; 45] = std::array::from_fn(|i| {
+                let (j, k) = (i / 3, i % 3);
+                pf[j] * rf[j].flexion_axis[k] + pa[j] * rf[j].abduction_axis[k]
+            });
+            let out = exact.forward(&HandParams {
+                transl: &Tensor::zeros([3], (Kind::Double, Device::Cpu)),
+                global_orient: &Tensor::zeros([3], (Kind::Double, Device::Cpu)),
+                hand_pose: &Tensor::from_slice(&pre),
+                betas: None,
+            })?;
+            let pv: Vec<f64> = Vec::try_from(out.vertices.flatten(0, -1))?;
+            let centroid = |r: &[u32]| {
+                let mut m = [0.0; 3];
+                for &i in r {
+                    for k in 0..3 {
+                        m[k] += pv[3 * i as usize + k] / r.len() as f64;
+                    }
                 }
-            }
-            m
+                m
+            };
+            let (ta, tb) = (centroid(&regions[a]), centroid(&regions[b]));
+            Ok([0, 1, 2].map(|k| 0.5 * (ta[k] + tb[k]) - c[k]))
         };
-        let (tt, ti) = (centroid(&regions[1]), centroid(&regions[2]));
-        let pinch = [0, 1, 2].map(|k| 0.5 * (tt[k] + ti[k]) - c[k]);
+        let pinch = midpoint(GraspType::Precision, 1, 2)?;
+        let lateral_pinch = midpoint(GraspType::Lateral, 1, 6)?;
         Ok(Self {
             model,
             cfg,
@@ -268,6 +303,7 @@ impl<'a> Synthesiser<'a> {
             regions,
             palm_vertices,
             pinch,
+            lateral_pinch,
             cache: cache.map(Path::to_owned),
         })
     }
@@ -277,6 +313,7 @@ impl<'a> Synthesiser<'a> {
         match kind {
             GraspType::Power => &[0, 1, 2, 3, 4, 5],
             GraspType::Precision => &[1, 2, 3],
+            GraspType::Lateral => &[1, 6],
         }
     }
 
@@ -308,6 +345,15 @@ impl<'a> Synthesiser<'a> {
                 set(&mut f, Finger::Thumb, [20.0, 10.0, 5.0]);
                 abd[Finger::Thumb.joints()[0] - 1] = 30f64.to_radians();
             }
+            GraspType::Lateral => {
+                // The index curled so its middle phalanx faces the thumb, the others
+                // tucked; the thumb alongside, its tip over that phalanx.
+                set(&mut f, Finger::Index, [40.0, 60.0, 30.0]);
+                for g in [Finger::Middle, Finger::Ring, Finger::Little] {
+                    set(&mut f, g, [70.0, 90.0, 50.0]);
+                }
+                set(&mut f, Finger::Thumb, [10.0, 20.0, 10.0]);
+            }
         }
         (f, abd)
     }
@@ -336,18 +382,21 @@ impl<'a> Synthesiser<'a> {
     fn candidates(&self, obj: &Object, exact: &sdf::ExactSdf, seed: u64) -> Vec<Candidate> {
         let s = &self.cfg.synth;
         let n = s.candidates_per_object;
+        let total = n + s.lateral_candidates;
         let mut rng = sdf::SplitMix(seed ^ crate::name_hash(&obj.name));
         let centre = obj.centre();
         let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
         let phase = 2.0 * std::f64::consts::PI * rng.uniform();
-        (0..n)
+        (0..total)
             .map(|i| {
-                let kind = if i % 2 == 0 {
-                    GraspType::Power
+                let (kind, rank, count) = if i >= n {
+                    (GraspType::Lateral, i - n, s.lateral_candidates)
+                } else if i % 2 == 0 {
+                    (GraspType::Power, i, n)
                 } else {
-                    GraspType::Precision
+                    (GraspType::Precision, i, n)
                 };
-                let u = (i as f64 + rng.uniform()) / n as f64;
+                let u = (rank as f64 + rng.uniform()) / count as f64;
                 let mut el = s.elevation_deg[0] + (s.elevation_deg[1] - s.elevation_deg[0]) * u;
                 let az = phase + golden * i as f64;
                 // Rolls: fingers across the approach (0) or flipped (π), with jitter.
@@ -357,7 +406,7 @@ impl<'a> Synthesiser<'a> {
                     std::f64::consts::PI
                 } + 0.5 * (rng.uniform() - 0.5);
                 let (flex, abd) = Self::preshape(kind);
-                let gap = s.palm_gap[usize::from(kind == GraspType::Precision)];
+                let gap = s.palm_gap[usize::from(kind != GraspType::Power)];
                 loop {
                     let (e, a) = (el.to_radians(), az);
                     let dir = [e.cos() * a.cos(), e.cos() * a.sin(), e.sin()];
@@ -400,6 +449,30 @@ impl<'a> Synthesiser<'a> {
                         GraspType::Precision => {
                             let q = mat_vec(&rot, self.pinch);
                             [0, 1, 2].map(|k| centre[k] - q[k])
+                        }
+                        // The key pinch takes the object's top edge toward the hand (a
+                        // rim, a lid's edge): thumb on one side, the index's side on the
+                        // other, 5 mm below the edge.
+                        GraspType::Lateral => {
+                            let top = obj
+                                .mesh
+                                .vertices
+                                .iter()
+                                .map(|v| v[2])
+                                .fold(f64::NEG_INFINITY, f64::max);
+                            let edge = obj
+                                .mesh
+                                .vertices
+                                .iter()
+                                .filter(|v| v[2] >= top - 0.01)
+                                .max_by(|a, b| {
+                                    let h = |v: &&[f64; 3]| v[0] * dir[0] + v[1] * dir[1];
+                                    h(a).total_cmp(&h(b))
+                                })
+                                .copied()
+                                .unwrap_or(centre);
+                            let q = mat_vec(&rot, self.lateral_pinch);
+                            [0, 1, 2].map(|k| edge[k] - q[k] - if k == 2 { 0.005 } else { 0.0 })
                         }
                     };
                     // Lowest flat-hand vertex: the rest mesh rotated about the palm centre.
@@ -503,14 +576,17 @@ impl<'a> Synthesiser<'a> {
             }
         }
         let mask = f(mask, self.regions.len() as i64);
-        let precision = f(
-            cands
-                .iter()
-                .map(|c| f64::from(u8::from(c.kind == GraspType::Precision)))
-                .collect(),
-            1,
-        )
-        .view([b]);
+        let of_kind = |k: GraspType| {
+            f(
+                cands
+                    .iter()
+                    .map(|c| f64::from(u8::from(c.kind == k)))
+                    .collect(),
+                1,
+            )
+            .view([b])
+        };
+        let (precision, lateral) = (of_kind(GraspType::Precision), of_kind(GraspType::Lateral));
         let regions: Vec<Tensor> = self
             .regions
             .iter()
@@ -538,7 +614,8 @@ impl<'a> Synthesiser<'a> {
                 let idx = near[r].1.view([b, 1, 1]).expand([b, 1, 3], false);
                 pts.gather(1, &idx, false).view([b, 3])
             };
-            let tips = Tensor::stack(&[contact(1), contact(2), contact(3)], 1); // [B, 3, 3]
+            // Thumb, index, middle tips and the index's radial side: [B, 4, 3].
+            let tips = Tensor::stack(&[contact(1), contact(2), contact(3), contact(6)], 1);
             let normal = self.normals(grid, &tips)?;
             let cos = |k: i64| {
                 (normal.select(1, 0) * normal.select(1, k)).sum_dim_intlist(
@@ -547,7 +624,8 @@ impl<'a> Synthesiser<'a> {
                     Kind::Float,
                 )
             };
-            let opp = ((cos(1) + 0.7).relu() + (cos(2) + 0.7).relu()) * &precision;
+            let opp = ((cos(1) + 0.7).relu() + (cos(2) + 0.7).relu()) * &precision
+                + (cos(3) + 0.7).relu() * &lateral;
             let att =
                 (Tensor::stack(&att, 1) * &mask).sum_dim_intlist(&[1i64][..], false, Kind::Float);
             let z = v.select(2, 2) * 1000.0;
@@ -663,18 +741,21 @@ impl<'a> Synthesiser<'a> {
                             <= s.contact_distance
                     })
                     .collect();
-                // Opposition at least: the thumb and the index or middle tip. What else
-                // touches decides the grasp's type, whatever the candidate aimed for.
+                // Opposition at least: the thumb and the index or middle tip, or the
+                // index's side. What else touches decides the grasp's type, whatever the
+                // candidate aimed for.
                 if !touches[1] {
                     return Err("no contact: thumb".into());
                 }
-                if !(touches[2] || touches[3]) {
+                if !(touches[2] || touches[3] || touches[6]) {
                     return Err("no contact: index or middle".into());
                 }
                 let kind = if touches[0] {
                     GraspType::Power
-                } else {
+                } else if touches[2] || touches[3] {
                     GraspType::Precision
+                } else {
+                    GraspType::Lateral
                 };
                 if v.iter().any(|p| p[2] < 0.0) {
                     return Err("below the table".into());

@@ -84,8 +84,16 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
             "{}: the thumb does not touch",
             o.name
         );
-        assert!(tip(mano::Finger::Index) || tip(mano::Finger::Middle));
         let labels = model.part_labels();
+        if s.kind == Some(GraspType::Lateral) {
+            // A key pinch: the thumb against the index finger's side, not its tip.
+            let index = (0..v.len())
+                .filter(|&i| labels[i] == mano::Part::Finger(mano::Finger::Index))
+                .collect();
+            assert!(near(index));
+        } else {
+            assert!(tip(mano::Finger::Index) || tip(mano::Finger::Middle));
+        }
         let palm = (0..v.len())
             .filter(|&i| labels[i] == mano::Part::Palm)
             .collect();

@@ -94,24 +94,22 @@ fn summary(b: &datasets::Benchmark, path: &Path) {
         b.fps
     );
     println!(
-        "{:<24} {:>5} {:>10} {:>8} {:>7}  power/precision",
+        "{:<24} {:>5} {:>10} {:>8} {:>7}  power/precision/lateral",
         "object", "split", "candidates", "accepted", "samples"
     );
     for (i, o) in b.objects.iter().enumerate() {
         let mine: Vec<_> = b.samples.iter().filter(|s| s.object == i).collect();
-        let power = mine
-            .iter()
-            .filter(|s| s.kind == Some(datasets::GraspType::Power))
-            .count();
+        let count = |k: datasets::GraspType| mine.iter().filter(|s| s.kind == Some(k)).count();
         println!(
-            "{:<24} {:>5} {:>10} {:>8} {:>7}  {}/{}",
+            "{:<24} {:>5} {:>10} {:>8} {:>7}  {}/{}/{}",
             o.name,
             o.split.name(),
             o.candidates,
             o.accepted,
             mine.len(),
-            power,
-            mine.len() - power
+            count(datasets::GraspType::Power),
+            count(datasets::GraspType::Precision),
+            count(datasets::GraspType::Lateral)
         );
     }
     let with3 = b.objects.iter().filter(|o| o.accepted >= 3).count();
