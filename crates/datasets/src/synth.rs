@@ -107,6 +107,14 @@ pub struct GraspQuality {
     pub lift: sim::Outcome,
 }
 
+/// Indices into the synthesiser's contact regions: the palm, the five fingertips (thumb
+/// first, so the index tip is 2), and the index's radial side.
+const PALM: usize = 0;
+const THUMB: usize = 1;
+const INDEX: usize = 2;
+const MIDDLE: usize = 3;
+const INDEX_SIDE: usize = 6;
+
 /// Posed vertices of one hand.
 type Vertices = Vec<[f64; 3]>;
 
@@ -285,8 +293,8 @@ impl<'a> Synthesiser<'a> {
             let (ta, tb) = (centroid(&regions[a]), centroid(&regions[b]));
             Ok([0, 1, 2].map(|k| 0.5 * (ta[k] + tb[k]) - c[k]))
         };
-        let pinch = midpoint(GraspType::Precision, 1, 2)?;
-        let lateral_pinch = midpoint(GraspType::Lateral, 1, 6)?;
+        let pinch = midpoint(GraspType::Precision, THUMB, INDEX)?;
+        let lateral_pinch = midpoint(GraspType::Lateral, THUMB, INDEX_SIDE)?;
         Ok(Self {
             model,
             cfg,
@@ -311,9 +319,9 @@ impl<'a> Synthesiser<'a> {
     /// The contact regions a grasp type must touch (indices into the region list).
     fn regions_of(kind: GraspType) -> &'static [usize] {
         match kind {
-            GraspType::Power => &[0, 1, 2, 3, 4, 5],
-            GraspType::Precision => &[1, 2, 3],
-            GraspType::Lateral => &[1, 6],
+            GraspType::Power => &[PALM, THUMB, INDEX, MIDDLE, 4, 5],
+            GraspType::Precision => &[THUMB, INDEX, MIDDLE],
+            GraspType::Lateral => &[THUMB, INDEX_SIDE],
         }
     }
 
@@ -387,6 +395,21 @@ impl<'a> Synthesiser<'a> {
         let centre = obj.centre();
         let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
         let phase = 2.0 * std::f64::consts::PI * rng.uniform();
+        // The object's top layer (within 1 cm of its highest point): where a key pinch
+        // takes its edge.
+        let top = obj
+            .mesh
+            .vertices
+            .iter()
+            .map(|v| v[2])
+            .fold(f64::NEG_INFINITY, f64::max);
+        let top_layer: Vec<[f64; 3]> = obj
+            .mesh
+            .vertices
+            .iter()
+            .filter(|v| v[2] >= top - 0.01)
+            .copied()
+            .collect();
         (0..total)
             .map(|i| {
                 let (kind, rank, count) = if i >= n {
@@ -454,17 +477,8 @@ impl<'a> Synthesiser<'a> {
                         // rim, a lid's edge): thumb on one side, the index's side on the
                         // other, 5 mm below the edge.
                         GraspType::Lateral => {
-                            let top = obj
-                                .mesh
-                                .vertices
+                            let edge = top_layer
                                 .iter()
-                                .map(|v| v[2])
-                                .fold(f64::NEG_INFINITY, f64::max);
-                            let edge = obj
-                                .mesh
-                                .vertices
-                                .iter()
-                                .filter(|v| v[2] >= top - 0.01)
                                 .max_by(|a, b| {
                                     let h = |v: &&[f64; 3]| v[0] * dir[0] + v[1] * dir[1];
                                     h(a).total_cmp(&h(b))
@@ -615,7 +629,15 @@ impl<'a> Synthesiser<'a> {
                 pts.gather(1, &idx, false).view([b, 3])
             };
             // Thumb, index, middle tips and the index's radial side: [B, 4, 3].
-            let tips = Tensor::stack(&[contact(1), contact(2), contact(3), contact(6)], 1);
+            let tips = Tensor::stack(
+                &[
+                    contact(THUMB),
+                    contact(INDEX),
+                    contact(MIDDLE),
+                    contact(INDEX_SIDE),
+                ],
+                1,
+            );
             let normal = self.normals(grid, &tips)?;
             let cos = |k: i64| {
                 (normal.select(1, 0) * normal.select(1, k)).sum_dim_intlist(
@@ -744,15 +766,16 @@ impl<'a> Synthesiser<'a> {
                 // Opposition at least: the thumb and the index or middle tip, or the
                 // index's side. What else touches decides the grasp's type, whatever the
                 // candidate aimed for.
-                if !touches[1] {
+                if !touches[THUMB] {
                     return Err("no contact: thumb".into());
                 }
-                if !(touches[2] || touches[3] || touches[6]) {
+                let tip = touches[INDEX] || touches[MIDDLE];
+                if !(tip || touches[INDEX_SIDE]) {
                     return Err("no contact: index or middle".into());
                 }
-                let kind = if touches[0] {
+                let kind = if touches[PALM] {
                     GraspType::Power
-                } else if touches[2] || touches[3] {
+                } else if tip {
                     GraspType::Precision
                 } else {
                     GraspType::Lateral

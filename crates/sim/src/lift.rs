@@ -277,16 +277,7 @@ pub fn squeeze(rig: &HandRig, target: &HandFrame, angle: f64) -> HandFrame {
         let Some(p) = mano::HandModel::parent(j) else {
             continue;
         };
-        let a = [0, 1, 2].map(|r| rig.frames[j][r][0]);
-        let (s, c) = angle.sin_cos();
-        let cross = [[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]];
-        // Rodrigues: I + sin·[a]× + (1 − cos)·[a]×².
-        let rot = [0, 1, 2].map(|i| {
-            [0, 1, 2].map(|k| {
-                let sq: f64 = (0..3).map(|m| cross[i][m] * cross[m][k]).sum();
-                f64::from(u8::from(i == k)) + s * cross[i][k] + (1.0 - c) * sq
-            })
-        });
+        let rot = mano::rotation_matrix([0, 1, 2].map(|r| rig.frames[j][r][0] * angle));
         let q = rig.joints[j];
         let about = (
             rot,
