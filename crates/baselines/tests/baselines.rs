@@ -4,21 +4,12 @@
 
 use baselines::chomp::{smoothness_inverse, smoothness_matrix};
 use baselines::{Cem, Chomp, Linear};
-use mano::{Finger, open_hand};
+use mano::open_hand;
 use sdf::GridSdf;
 use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
 use tpgp_opt::fixtures::case;
 use tpgp_opt::{Planner, TrajectoryPlanner};
-
-fn attraction() -> Tensor {
-    let ids: Vec<i64> = open_hand()
-        .fingertip_vertices(&[Finger::Thumb, Finger::Index, Finger::Middle])
-        .into_iter()
-        .map(i64::from)
-        .collect();
-    Tensor::from_slice(&ids)
-}
 
 fn row(v: &[f64]) -> Tensor {
     Tensor::from_slice(v).view([1, 51]).to_kind(Kind::Float)
@@ -109,7 +100,7 @@ fn chomp_lowers_its_cost_keeps_the_endpoints_and_is_smoother_than_plain_descent(
         layer: &c.layer,
         planner: &cfg.planner,
         jto: &cfg.jto,
-        attraction: attraction(),
+        attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
         prior: None,
     };
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
@@ -155,7 +146,7 @@ fn cem_lowers_its_cost_is_reproducible_and_batch_independent() {
         layer: &c.layer,
         planner: &cfg.planner,
         jto: &cfg.jto,
-        attraction: attraction(),
+        attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
         prior: None,
     };
     let cem = Cem {

@@ -94,6 +94,22 @@ pub struct JtoConfig {
     pub omega: [f64; 3],
     /// N: the target is refined in the first N iterations only.
     pub iters: usize,
+    /// Which vertices C_att pulls onto the surface (default: whole fingers, as the
+    /// paper words it).
+    pub attraction: AttractionSet,
+}
+
+/// The vertex set of JTO's attraction term C_att (Eq. 7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AttractionSet {
+    /// Every vertex of the thumb, index and middle finger (the paper's words: "the
+    /// vertices on the thumb, index finger, and middle finger").
+    Fingers,
+    /// Only the last phalanx of each of those fingers (the default of earlier builds:
+    /// on the synthetic benchmark its refined grasps barely penetrate but slip under
+    /// the PD lift test; README, "JTO's attraction set").
+    Tips,
 }
 
 /// HPoser, the VAE hand-pose prior (VPoser v2 style).
@@ -267,6 +283,7 @@ impl Default for JtoConfig {
             enabled: true,
             omega: [100.0, 20.0, 0.2],
             iters: 50,
+            attraction: AttractionSet::Fingers,
         }
     }
 }

@@ -1,6 +1,6 @@
 use std::path::PathBuf;
 
-use tpgp_config::{Config, ConfigError};
+use tpgp_config::{AttractionSet, Config, ConfigError};
 
 fn paper_toml() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper.toml")
@@ -16,6 +16,7 @@ fn paper_toml_states_the_papers_values() {
     assert_eq!(cfg.planner.gamma, [15.0, 1.0]);
     assert_eq!(cfg.jto.omega, [100.0, 20.0, 0.2]);
     assert_eq!(cfg.jto.iters, 50);
+    assert_eq!(cfg.jto.attraction, AttractionSet::Fingers);
     assert_eq!(cfg.planner.lr, 2e-2);
     assert_eq!(cfg.planner.max_iters, 200);
     assert_eq!(cfg.planner.early_stop, 1e-3);
@@ -83,6 +84,10 @@ fn wrong_type_is_a_parse_error_naming_the_key() {
     assert!(e.contains("frames"), "{e}");
     let e = err("[planner]\ngamma = [15.0]\n");
     assert!(e.contains("gamma"), "{e}");
+    let e = err("[jto]\nattraction = \"palm\"\n");
+    assert!(e.contains("attraction") && e.contains("fingers"), "{e}");
+    let cfg = Config::from_toml_str("[jto]\nattraction = \"tips\"\n", "t.toml").unwrap();
+    assert_eq!(cfg.jto.attraction, AttractionSet::Tips);
 }
 
 #[test]

@@ -17,7 +17,7 @@ use tpgp_config::Config;
 use tpgp_opt::{Planner, TrajectoryPlanner, costs, mapping};
 
 use crate::EvalError;
-use crate::runner::{attraction, judge_inputs, object_grid};
+use crate::runner::{judge_inputs, object_grid};
 
 /// The paper's per-trajectory times on an RTX 3090 (Sec. IV), for reference only.
 pub const PAPER_TPGP_S: f64 = 4.28;
@@ -333,7 +333,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let probs = Problems::new(spec, (big as usize).max(singles))?;
     let layer = mano::HandLayer::new(spec.model, dev, Kind::Float, true)?;
     let exact_layer = mano::HandLayer::new(spec.model, Device::Cpu, Kind::Double, true)?;
-    let att = attraction(spec.model).to_device(dev);
+    let att = tpgp_opt::attraction_vertices(spec.model, cfg.jto.attraction).to_device(dev);
     let nv = spec.model.num_vertices() as i64;
     let frames = cfg.planner.frames as i64 + 1;
     let machine = Machine {

@@ -5,6 +5,7 @@
 
 pub mod bench;
 pub mod figures;
+pub mod inputs;
 pub mod methods;
 pub mod records;
 pub mod render;
@@ -12,6 +13,7 @@ pub mod runner;
 pub mod single;
 pub mod tables;
 
+pub use inputs::RunInputs;
 pub use methods::Method;
 pub use records::{Record, Store};
 pub use runner::{RunSpec, run};

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::EvalError;
+use crate::inputs::RunInputs;
 
 /// One (method, sample) result.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -138,10 +139,11 @@ pub fn parse_shard(spec: &str) -> Result<(usize, usize), String> {
 /// Merges the stores of `shards` into `out` (records already in `out` are kept; a
 /// (method, sample, seed) present twice is taken once). Returns the number of records
 /// added.
+///
+/// Shards must share their inputs ([`RunInputs`]: config, benchmark, hand model,
+/// checkpoints, device), which `out` then takes; shards from before `inputs.json`
+/// existed merge as before.
 pub fn merge(shards: &[PathBuf], out: &Path) -> Result<usize, EvalError> {
-    let mut dest = Store::open(out)?;
-    let mut seen = dest.done();
-    let mut added = 0;
     for dir in shards {
         if !dir.join(Store::FILE).is_file() {
             return Err(EvalError::File {
@@ -149,6 +151,37 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<usize, EvalError> {
                 message: format!("no {} here", Store::FILE),
             });
         }
+    }
+    let mut common: Option<(PathBuf, RunInputs)> = None;
+    for dir in shards {
+        let Some(p) = RunInputs::read(dir)? else {
+            continue;
+        };
+        match &mut common {
+            None => common = Some((dir.clone(), p)),
+            Some((first, c)) => {
+                let diff = p.differences(c);
+                if !diff.is_empty() {
+                    return Err(EvalError::File {
+                        path: dir.join(RunInputs::FILE),
+                        message: format!(
+                            "this shard was run with other inputs than {} ({})",
+                            first.display(),
+                            diff.join("; ")
+                        ),
+                    });
+                }
+                c.hposer.extend(p.hposer);
+            }
+        }
+    }
+    let mut dest = Store::open(out)?;
+    if let Some((_, p)) = &common {
+        p.check_or_write(out, !dest.records.is_empty())?;
+    }
+    let mut seen = dest.done();
+    let mut added = 0;
+    for dir in shards {
         let src = Store::open(dir)?;
         let new: Vec<Record> = src
             .records

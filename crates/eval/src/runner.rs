@@ -3,11 +3,11 @@
 use std::path::Path;
 
 use datasets::Benchmark;
-use mano::{Finger, HandLayer, HandModel, HandParams};
+use mano::{HandLayer, HandModel, HandParams};
 use rayon::prelude::*;
 use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
-use tpgp_opt::{Planner, Status, TrajectoryPlanner};
+use tpgp_opt::{Planner, Status, TrajectoryPlanner, attraction_vertices};
 
 use crate::records::{Record, Store};
 use crate::{EvalError, Method};
@@ -98,16 +98,6 @@ fn points(t: &Tensor, per: usize) -> Result<Vec<Vec<[f64; 3]>>, EvalError> {
 /// The grid SDF planners use for an object (the synthesiser's).
 pub use datasets::synth::object_grid;
 
-/// JTO's attraction vertices: the thumb, index and middle fingertip regions.
-pub fn attraction(model: &HandModel) -> Tensor {
-    let ids: Vec<i64> = model
-        .fingertip_vertices(&[Finger::Thumb, Finger::Index, Finger::Middle])
-        .into_iter()
-        .map(i64::from)
-        .collect();
-    Tensor::from_slice(&ids)
-}
-
 /// Runs every pending (method, sample) of `spec`, calling `progress` after each record;
 /// returns the store with old and new records.
 pub fn run(
@@ -138,6 +128,7 @@ pub fn run(
         )));
     }
     let mut store = Store::open(spec.out)?;
+    crate::RunInputs::of(spec)?.check_or_write(spec.out, !store.records.is_empty())?;
     let done = store.done();
     let seeds = if spec.seeds.is_empty() {
         vec![b.seed]
@@ -158,7 +149,8 @@ pub fn run(
         .count();
     let layer = HandLayer::new(spec.model, spec.device, Kind::Float, true)?;
     let exact_layer = HandLayer::new(spec.model, Device::Cpu, Kind::Double, true)?;
-    let attraction = attraction(spec.model).to_device(spec.device);
+    let attraction =
+        attraction_vertices(spec.model, spec.cfg.jto.attraction).to_device(spec.device);
     let rig = sim::HandRig::new(spec.model);
     for (oi, obj) in b.objects.iter().enumerate() {
         let mine: Vec<usize> = spec

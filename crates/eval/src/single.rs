@@ -8,7 +8,7 @@ use tpgp_config::Config;
 use tpgp_opt::{Planner, Status};
 
 use crate::EvalError;
-use crate::runner::{attraction, object_grid};
+use crate::runner::object_grid;
 
 /// Posed hand vertices per frame.
 type Frames = Vec<Vec<[f64; 3]>>;
@@ -49,7 +49,7 @@ pub fn plan_case(
         layer: &layer,
         planner: &cfg.planner,
         jto: &cfg.jto,
-        attraction: attraction(model).to_device(device),
+        attraction: tpgp_opt::attraction_vertices(model, cfg.jto.attraction).to_device(device),
         prior,
     };
     let row = |v: &[f64; 51]| {

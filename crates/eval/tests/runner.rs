@@ -120,6 +120,8 @@ fn runs_resume_without_redoing_or_losing_work() {
     let lines: Vec<&str> = text.lines().collect();
     let partial = format!("{}\n{}", lines[0], &lines[1][..lines[1].len() / 2]);
     std::fs::write(cut.join(Store::FILE), partial).unwrap();
+    let prov = eval::RunInputs::FILE;
+    std::fs::copy(full.join(prov), cut.join(prov)).unwrap();
     let mut redone = 0;
     let resumed = eval::run(&spec(&cut), |_, _, _| redone += 1).unwrap();
     assert_eq!(redone, n - 1, "only the first record survived the kill");
@@ -168,6 +170,36 @@ fn runs_resume_without_redoing_or_losing_work() {
     }];
     let e = eval::run(&s, |_, _, _| {}).err().unwrap().to_string();
     assert!(e.contains("HPoser"), "{e}");
+
+    // Records are only extended by a run with the same inputs: another config is refused
+    // naming the key and both values, and so is a folder whose inputs.json is gone.
+    let mut other = cfg.clone();
+    other.jto.attraction = tpgp_config::AttractionSet::Tips;
+    let mut s = spec(&full);
+    s.cfg = &other;
+    let e = eval::run(&s, |_, _, _| panic!("nothing may run"))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("jto.attraction") && e.contains("\"fingers\" → \"tips\""),
+        "{e}"
+    );
+    // Shards run with different inputs do not merge.
+    let odd = dir.path().join("odd");
+    std::fs::create_dir(&odd).unwrap();
+    std::fs::copy(full.join(Store::FILE), odd.join(Store::FILE)).unwrap();
+    eval::RunInputs::of(&s).unwrap().write(&odd).unwrap();
+    let e = eval::records::merge(&[full.clone(), odd], &dir.path().join("merged"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("jto.attraction"), "{e}");
+    std::fs::remove_file(full.join(prov)).unwrap();
+    let e = eval::run(&spec(&full), |_, _, _| panic!("nothing may run"))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains(prov) && e.contains("another --out"), "{e}");
 }
 
 #[test]

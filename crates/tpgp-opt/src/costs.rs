@@ -36,8 +36,8 @@ pub fn trajectory_cost(ptr: &Tensor, dir: &Tensor, reg: &Tensor, gamma: [f64; 2]
     mean(ptr) * gamma[0] + mean(dir) * gamma[1] + reg
 }
 
-/// C_att = Σ_v |sdf(v)| over the attraction vertices (thumb, index and middle finger
-/// tips): `sdf_att`: `[B, K]` → `[B]`.
+/// C_att = Σ_v |sdf(v)| over the attraction vertices (thumb, index and middle finger,
+/// whole or their tips per `jto.attraction`): `sdf_att`: `[B, K]` → `[B]`.
 pub fn attraction(sdf_att: &Tensor) -> Tensor {
     sdf_att
         .abs()

@@ -15,5 +15,6 @@ pub mod mapping;
 pub mod planner;
 
 pub use planner::{
-    Plan, PlanError, Planner, Status, TargetRefiner, TrajectoryPlanner, check_problem,
+    Plan, PlanError, Planner, Status, TargetRefiner, TrajectoryPlanner, attraction_vertices,
+    check_problem,
 };

@@ -12,10 +12,10 @@ use std::time::Instant;
 use tch::{Kind, Tensor};
 
 use crate::{costs, mapping};
-use mano::{HandLayer, HandParams};
+use mano::{Finger, HandLayer, HandModel, HandParams};
 use sdf::GridSdf;
 use tensors::Adam;
-use tpgp_config::{JtoConfig, PlannerConfig};
+use tpgp_config::{AttractionSet, JtoConfig, PlannerConfig};
 
 /// Hand parameters per pose: translation, global orient, θp.
 pub const DIM: i64 = 51;
@@ -59,8 +59,8 @@ pub struct Plan {
 }
 
 /// Plans `B` problems as one tensor program. `start`, `target`: `[B, 51]`; `field`
-/// holds one grid per sample; `attraction`: vertex ids for C_att (thumb, index and
-/// middle fingertips).
+/// holds one grid per sample; `attraction`: vertex ids for C_att (the thumb, index and
+/// middle finger: [`attraction_vertices`] picks them by `jto.attraction`).
 pub struct Planner<'a> {
     pub layer: &'a HandLayer,
     pub planner: &'a PlannerConfig,
@@ -380,6 +380,21 @@ impl Planner<'_> {
     }
 }
 
+/// JTO's attraction vertices (C_att, Eq. 7) as vertex ids for [`Planner::attraction`]:
+/// every vertex of the thumb, index and middle finger ([`HandModel::finger_vertices`]),
+/// or only their last phalanges.
+pub fn attraction_vertices(model: &HandModel, set: AttractionSet) -> Tensor {
+    let fingers = [Finger::Thumb, Finger::Index, Finger::Middle];
+    let ids: Vec<i64> = match set {
+        AttractionSet::Fingers => model.finger_vertices(&fingers),
+        AttractionSet::Tips => model.fingertip_vertices(&fingers),
+    }
+    .into_iter()
+    .map(i64::from)
+    .collect();
+    Tensor::from_slice(&ids)
+}
+
 /// Joint target optimisation (Eq. 7) as a reusable step: Adam on the target in the
 /// planning space, the same for TPGP and for the baselines that add JTO.
 pub struct TargetRefiner {
@@ -473,4 +488,47 @@ pub fn check_problem(field: &GridSdf, start: &Tensor, target: &Tensor) -> Result
         )));
     }
     Ok(s[0])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ids(set: AttractionSet) -> Vec<i64> {
+        Vec::<i64>::try_from(attraction_vertices(mano::open_hand(), set)).unwrap()
+    }
+
+    #[test]
+    fn attraction_sets_are_the_three_fingers_or_their_tips() {
+        let model = mano::open_hand();
+        let (fingers, tips) = (ids(AttractionSet::Fingers), ids(AttractionSet::Tips));
+        let tip = |f: Finger| i64::from(model.tip_ids[f.tip_slot()]);
+        for f in [Finger::Thumb, Finger::Index, Finger::Middle] {
+            assert!(fingers.contains(&tip(f)) && tips.contains(&tip(f)), "{f:?}");
+        }
+        for f in [Finger::Ring, Finger::Little] {
+            assert!(!fingers.contains(&tip(f)), "{f:?}");
+        }
+        assert!(tips.iter().all(|i| fingers.contains(i)));
+        // Three fingers of the open hand: about a third of its vertices; their last
+        // phalanges a fraction of that.
+        let n = model.num_vertices();
+        assert!(
+            fingers.len() > n / 4 && fingers.len() < n / 2,
+            "{}",
+            fingers.len()
+        );
+        assert!(tips.len() * 3 < fingers.len(), "{} tips", tips.len());
+        // A last-phalanx vertex lies nearer its finger's distal joint than that finger's
+        // middle joint (rest pose).
+        let j = model.rest_joints();
+        let d = |a: [f64; 3], b: [f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
+        for &i in &tips {
+            let v = model.v_template[i as usize];
+            let distal = [Finger::Thumb, Finger::Index, Finger::Middle]
+                .iter()
+                .any(|f| d(v, j[f.joints()[2]]) < d(v, j[f.joints()[1]]));
+            assert!(distal, "tip vertex {i} is not on a last phalanx");
+        }
+    }
 }

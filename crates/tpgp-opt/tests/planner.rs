@@ -1,7 +1,7 @@
 //! TPGP bends a trajectory whose straight line runs through an object around it, keeps
 //! the end on the target, is independent of its batch, and JTO improves the target.
 
-use mano::{Finger, HandLayer, open_hand};
+use mano::{HandLayer, open_hand};
 use sdf::GridSdf;
 use sdf::grid::GridData;
 use tch::{Device, Kind, Tensor};
@@ -19,18 +19,9 @@ fn planner<'a>(c: &'a Case, cfg: &'a Config) -> Planner<'a> {
         layer: &c.layer,
         planner: &cfg.planner,
         jto: &cfg.jto,
-        attraction: attraction(),
+        attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
         prior: None,
     }
-}
-
-fn attraction() -> Tensor {
-    let ids: Vec<i64> = open_hand()
-        .fingertip_vertices(&[Finger::Thumb, Finger::Index, Finger::Middle])
-        .into_iter()
-        .map(i64::from)
-        .collect();
-    Tensor::from_slice(&ids)
 }
 
 /// (TPV, the worst frame's overlap), cm³.
@@ -260,18 +251,29 @@ fn jto_reduces_the_targets_penetration_and_nan_samples_fail_alone() {
         "{:?}",
         plan.status[0]
     );
+    // (summed penetration of every vertex, summed |sdf| of the attracted fingers), m.
     let depth = |pose: &Tensor| {
         let out = planner.hand(pose).unwrap();
         let d = field
             .lookup(&out.vertices.view([1, -1, 3]).repeat([2, 1, 1]))
             .unwrap()
             .get(0);
-        f64::try_from((-d).relu().sum(Kind::Float)).unwrap()
+        let att = d
+            .index_select(0, &planner.attraction)
+            .abs()
+            .sum(Kind::Float);
+        (
+            f64::try_from((-d).relu().sum(Kind::Float)).unwrap(),
+            f64::try_from(att).unwrap(),
+        )
     };
-    let before = depth(&t.get(0));
-    let after = depth(&plan.target.get(0));
-    println!("JTO: summed penetration {before:.4} → {after:.4} m");
+    let (before, att_before) = depth(&t.get(0));
+    let (after, att_after) = depth(&plan.target.get(0));
+    println!(
+        "JTO: summed penetration {before:.4} → {after:.4} m, C_att {att_before:.4} → {att_after:.4} m"
+    );
     assert!(after < 0.5 * before, "{before} → {after}");
+    assert!(att_after < att_before, "{att_before} → {att_after}");
 }
 
 /// An HPoser network (untrained, seeded): enough to test the latent parameterisation's
@@ -358,7 +360,7 @@ fn latent_trajectory_cost_has_the_finite_difference_gradient() {
         layer: &layer,
         planner: &cfg.planner,
         jto: &cfg.jto,
-        attraction: attraction(),
+        attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
         prior: Some(&hp),
     };
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
