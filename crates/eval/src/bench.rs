@@ -718,7 +718,15 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         },
     )?;
 
-    let checks = checks(&per_traj, &estimate, &machine, gsr, big, &rec.entries);
+    let checks = checks(
+        &per_traj,
+        &fixed_name,
+        &estimate,
+        &machine,
+        gsr,
+        big,
+        &rec.entries,
+    );
     Ok(Report {
         machine,
         entries: rec.entries,
@@ -729,6 +737,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
 
 fn checks(
     per_traj: &std::collections::BTreeMap<String, (f64, f64)>,
+    fixed_name: &str,
     est: &Estimate,
     m: &Machine,
     gsr: f64,
@@ -743,12 +752,20 @@ fn checks(
             target: "< 1 s".into(),
             met: Some(one < 1.0),
         });
-        out.push(Check {
-            what: format!("TPGP amortised per trajectory, B = {big}"),
-            measured: format!("{many:.3} s ({:.2}× the B = 1 time)", many / one),
-            target: "≤ 0.5 × the B = 1 time".into(),
-            met: Some(many <= 0.5 * one),
-        });
+        // Batching compared like for like: with early stop the B = 1 problems (the first
+        // few) and the batch (many more) stop after different numbers of iterations, so
+        // the ratio is taken where every sample runs the same fixed count.
+        if let Some(&(one_f, many_f)) = per_traj.get(fixed_name) {
+            out.push(Check {
+                what: format!("TPGP amortised per trajectory, B = {big}, {fixed_name}"),
+                measured: format!(
+                    "{many_f:.3} s ({:.2}× the B = 1 time, {one_f:.3} s)",
+                    many_f / one_f
+                ),
+                target: "≤ 0.5 × the B = 1 time".into(),
+                met: Some(many_f <= 0.5 * one_f),
+            });
+        }
         let it = entries
             .iter()
             .find(|e| e.name == format!("tpgp, B = {big}"))
