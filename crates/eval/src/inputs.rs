@@ -221,3 +221,70 @@ fn flatten(prefix: &str, v: &Value, out: &mut BTreeMap<String, String>) {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn inputs(cfg: &tpgp_config::Config) -> RunInputs {
+        RunInputs {
+            config: serde_json::to_value(cfg).unwrap(),
+            benchmark: "b".into(),
+            hand_model: "open-hand h".into(),
+            hposer: BTreeMap::from([("default".to_owned(), "w".to_owned())]),
+            device: "Cpu".into(),
+        }
+    }
+
+    #[test]
+    fn differences_name_each_changed_input_and_allow_new_checkpoints() {
+        let cfg = tpgp_config::Config::default();
+        let a = inputs(&cfg);
+        assert!(a.differences(&a).is_empty());
+        let mut c2 = cfg.clone();
+        c2.planner.lr = 0.05;
+        c2.jto.omega[0] = 200.0;
+        let mut b = inputs(&c2);
+        b.benchmark = "other".into();
+        b.hposer.insert("dz3".into(), "x".into());
+        let d = b.differences(&a);
+        assert_eq!(d.len(), 3, "{d:?}");
+        assert!(
+            d.iter().any(|x| x == "config planner.lr: 0.02 → 0.05"),
+            "{d:?}"
+        );
+        assert!(
+            d.iter().any(|x| x.starts_with("config jto.omega: [100.0,")),
+            "{d:?}"
+        );
+        assert!(d.iter().any(|x| x.contains("benchmark")), "{d:?}");
+        // A new checkpoint alone is no difference; another weight for a used one is.
+        let mut e = inputs(&cfg);
+        e.hposer.insert("dz3".into(), "x".into());
+        assert!(e.differences(&a).is_empty());
+        e.hposer.insert("default".into(), "v".into());
+        assert_eq!(
+            e.differences(&a),
+            ["HPoser checkpoint `default` (other weights)"]
+        );
+    }
+
+    #[test]
+    fn a_folder_keeps_its_inputs_and_a_corrupt_file_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = tpgp_config::Config::default();
+        let a = inputs(&cfg);
+        a.check_or_write(dir.path(), false).unwrap();
+        assert_eq!(RunInputs::read(dir.path()).unwrap(), Some(a.clone()));
+        let mut with_dz = a.clone();
+        with_dz.hposer.insert("dz8".into(), "y".into());
+        with_dz.check_or_write(dir.path(), true).unwrap();
+        assert_eq!(RunInputs::read(dir.path()).unwrap(), Some(with_dz));
+        std::fs::write(dir.path().join(RunInputs::FILE), "{ not json").unwrap();
+        let e = RunInputs::read(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.contains(RunInputs::FILE) && e.contains("inputs file"),
+            "{e}"
+        );
+    }
+}
