@@ -97,7 +97,7 @@ impl TrajectoryPlanner for Chomp<'_> {
         let x = tpgp_opt::mapping::times(p.frames, kind, dev).view([1, -1, 1]);
         let lin = (&original - &start).unsqueeze(1) * &x + start.unsqueeze(1);
         let mut interior = lin.narrow(1, 1, n).detach();
-        let mut refiner = TargetRefiner::new(&original, p.lr);
+        let mut refiner = TargetRefiner::new(&original, p.lr, self.costs.jto.translation_step);
         let bu = b as usize;
         let mut active = vec![true; bu];
         let mut status = vec![Status::MaxIterations; bu];

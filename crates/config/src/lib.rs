@@ -97,6 +97,10 @@ pub struct JtoConfig {
     /// Which vertices C_att pulls onto the surface (default: whole fingers, as the
     /// paper words it).
     pub attraction: AttractionSet,
+    /// Adam's step on the target's translation θt as a fraction of the shared
+    /// `planner.lr` (1: the paper's one learning rate for everything, which on a
+    /// translation in metres is up to 2 cm a step; README, JTO).
+    pub translation_step: f64,
 }
 
 /// The vertex set of JTO's attraction term C_att (Eq. 7).
@@ -284,6 +288,7 @@ impl Default for JtoConfig {
             omega: [100.0, 20.0, 0.2],
             iters: 50,
             attraction: AttractionSet::Fingers,
+            translation_step: 1.0,
         }
     }
 }
@@ -549,6 +554,11 @@ impl Config {
         for (i, w) in j.omega.iter().enumerate() {
             c.non_negative(&format!("jto.omega[{i}]"), *w);
         }
+        c.check(
+            "jto.translation_step",
+            j.translation_step > 0.0 && j.translation_step <= 10.0,
+            || format!("must be in (0, 10], got {}", j.translation_step),
+        );
 
         let h = &self.hposer;
         c.check("hposer.dim_z", (1..=45).contains(&h.dim_z), || {

@@ -538,7 +538,8 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
             let _ = adam.step(&p0, &grad, &mask);
             Ok(())
         })?;
-        let mut refiner = tpgp_opt::TargetRefiner::new(&t, cfg.planner.lr);
+        let mut refiner =
+            tpgp_opt::TargetRefiner::new(&t, cfg.planner.lr, cfg.jto.translation_step);
         let mut active = vec![true; b as usize];
         let mut status = vec![tpgp_opt::Status::MaxIterations; b as usize];
         rec.add(

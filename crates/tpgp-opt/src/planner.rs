@@ -255,7 +255,7 @@ impl Planner<'_> {
             )
         });
         let mut al = Tensor::full([b, 2 * dim], self.planner.init_logit, (kind, dev));
-        let mut refiner = TargetRefiner::new(&original, self.planner.lr);
+        let mut refiner = TargetRefiner::new(&original, self.planner.lr, self.jto.translation_step);
         let mut opt_al = Adam::new(&al, self.planner.lr);
         let mut active = vec![true; b as usize];
         let mut status = vec![Status::MaxIterations; b as usize];
@@ -401,16 +401,30 @@ pub struct TargetRefiner {
     original: Tensor,
     refined: Tensor,
     adam: Adam,
+    /// `[1, dim]` step factors: `translation_step` on θt (the first 3 values), 1 elsewhere.
+    step: Option<Tensor>,
 }
 
 impl TargetRefiner {
-    /// Starts at `original` (`[B, dim]`, planning space).
-    pub fn new(original: &Tensor, lr: f64) -> Self {
+    /// Starts at `original` (`[B, dim]`, planning space, θt first); Adam with `lr`, its
+    /// steps on θt scaled by `translation_step` (`jto.translation_step`).
+    pub fn new(original: &Tensor, lr: f64, translation_step: f64) -> Self {
         let original = original.detach();
+        let step = (translation_step != 1.0).then(|| {
+            let mut w = vec![1.0; original.size()[1] as usize];
+            for x in w.iter_mut().take(3) {
+                *x = translation_step;
+            }
+            Tensor::from_slice(&w)
+                .view([1, -1])
+                .to_kind(original.kind())
+                .to_device(original.device())
+        });
         Self {
             adam: Adam::new(&original, lr),
             refined: original.shallow_clone(),
             original,
+            step,
         }
     }
 
@@ -451,7 +465,11 @@ impl TargetRefiner {
     /// One Adam step with a gradient computed elsewhere (`[B, dim]`, finite), for the
     /// samples where `mask` (`[B]` bool) is set.
     pub fn apply(&mut self, grad: &Tensor, mask: &Tensor) {
-        self.refined = self.adam.step(&self.refined, grad, mask);
+        let stepped = self.adam.step(&self.refined, grad, mask);
+        self.refined = match &self.step {
+            Some(w) => &self.refined + (stepped - &self.refined) * w,
+            None => stepped,
+        };
     }
 }
 
@@ -496,6 +514,25 @@ mod tests {
 
     fn ids(set: AttractionSet) -> Vec<i64> {
         Vec::<i64>::try_from(attraction_vertices(mano::open_hand(), set)).unwrap()
+    }
+
+    #[test]
+    fn translation_step_scales_only_the_targets_translation() {
+        let original = Tensor::zeros([2, 8], (Kind::Double, tch::Device::Cpu));
+        let mask = Tensor::from_slice(&[true, false]);
+        let grad = Tensor::ones([2, 8], (Kind::Double, tch::Device::Cpu));
+        for s in [1.0, 0.1] {
+            let mut r = TargetRefiner::new(&original, 0.02, s);
+            r.apply(&grad, &mask);
+            let moved = Vec::<f64>::try_from(r.refined().get(0)).unwrap();
+            // Adam's first step is lr against the gradient's sign in every value.
+            for (k, m) in moved.iter().enumerate() {
+                let want = if k < 3 { -0.02 * s } else { -0.02 };
+                assert!((m - want).abs() < 1e-9, "s {s}, value {k}: {m}");
+            }
+            let idle = Vec::<f64>::try_from(r.refined().get(1)).unwrap();
+            assert!(idle.iter().all(|&m| m == 0.0), "masked sample moved");
+        }
     }
 
     #[test]
