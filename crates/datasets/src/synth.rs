@@ -113,6 +113,8 @@ const PALM: usize = 0;
 const THUMB: usize = 1;
 const INDEX: usize = 2;
 const MIDDLE: usize = 3;
+const RING: usize = 4;
+const LITTLE: usize = 5;
 const INDEX_SIDE: usize = 6;
 
 /// Posed vertices of one hand.
@@ -319,7 +321,7 @@ impl<'a> Synthesiser<'a> {
     /// The contact regions a grasp type must touch (indices into the region list).
     fn regions_of(kind: GraspType) -> &'static [usize] {
         match kind {
-            GraspType::Power => &[PALM, THUMB, INDEX, MIDDLE, 4, 5],
+            GraspType::Power => &[PALM, THUMB, INDEX, MIDDLE, RING, LITTLE],
             GraspType::Precision => &[THUMB, INDEX, MIDDLE],
             GraspType::Lateral => &[THUMB, INDEX_SIDE],
         }
