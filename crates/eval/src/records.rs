@@ -142,8 +142,9 @@ pub fn parse_shard(spec: &str) -> Result<(usize, usize), String> {
 ///
 /// Shards must share their inputs ([`RunInputs`]: config, benchmark, hand model,
 /// checkpoints, device), which `out` then takes; shards from before `inputs.json`
-/// existed merge as before.
+/// existed merge as before, but never together with shards that have one.
 pub fn merge(shards: &[PathBuf], out: &Path) -> Result<usize, EvalError> {
+    let mut stored = Vec::with_capacity(shards.len());
     for dir in shards {
         if !dir.join(Store::FILE).is_file() {
             return Err(EvalError::File {
@@ -151,10 +152,24 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<usize, EvalError> {
                 message: format!("no {} here", Store::FILE),
             });
         }
+        stored.push(RunInputs::read(dir)?);
+    }
+    if let (Some(with), Some(without)) = (
+        stored.iter().position(Option::is_some),
+        stored.iter().position(Option::is_none),
+    ) {
+        return Err(EvalError::File {
+            path: shards[without].join(RunInputs::FILE),
+            message: format!(
+                "missing, while {} has one: this shard's inputs are unknown, so it is not \
+                 merged with runs of known inputs",
+                shards[with].display()
+            ),
+        });
     }
     let mut common: Option<(PathBuf, RunInputs)> = None;
-    for dir in shards {
-        let Some(p) = RunInputs::read(dir)? else {
+    for (dir, p) in shards.iter().zip(stored) {
+        let Some(p) = p else {
             continue;
         };
         match &mut common {

@@ -190,10 +190,16 @@ fn runs_resume_without_redoing_or_losing_work() {
     std::fs::create_dir(&odd).unwrap();
     std::fs::copy(full.join(Store::FILE), odd.join(Store::FILE)).unwrap();
     eval::RunInputs::of(&s).unwrap().write(&odd).unwrap();
-    let e = eval::records::merge(&[full.clone(), odd], &dir.path().join("merged"))
+    let e = eval::records::merge(&[full.clone(), odd.clone()], &dir.path().join("merged"))
         .unwrap_err()
         .to_string();
     assert!(e.contains("jto.attraction"), "{e}");
+    // Nor does a shard of unknown inputs (no inputs.json) with one of known inputs.
+    std::fs::remove_file(odd.join(prov)).unwrap();
+    let e = eval::records::merge(&[full.clone(), odd], &dir.path().join("merged"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains(prov) && e.contains("unknown"), "{e}");
     std::fs::remove_file(full.join(prov)).unwrap();
     let e = eval::run(&spec(&full), |_, _, _| panic!("nothing may run"))
         .err()
