@@ -94,8 +94,8 @@ pub struct JtoConfig {
     pub omega: [f64; 3],
     /// N: the target is refined in the first N iterations only.
     pub iters: usize,
-    /// Which vertices C_att pulls onto the surface (default: whole fingers, as the
-    /// paper words it).
+    /// Which vertices C_att pulls onto the surface (default: the palmar side of the
+    /// thumb, index and middle finger).
     pub attraction: AttractionSet,
     /// Adam's step on the target's translation θt as a fraction of the shared
     /// `planner.lr` (1: the paper's one learning rate for everything, which on a
@@ -107,13 +107,20 @@ pub struct JtoConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum AttractionSet {
-    /// Every vertex of the thumb, index and middle finger (the paper's words: "the
-    /// vertices on the thumb, index finger, and middle finger").
+    /// The palmar side of the thumb, index and middle finger, the default: the surface
+    /// that closes on an object (vertices whose rest normal is within 60° of their
+    /// link's flexion direction; `mano::HandModel::palmar_vertices`). Chosen on the
+    /// validation split (README, "JTO's attraction set").
+    Palmar,
+    /// Every vertex of those fingers, the back included (the paper's words read
+    /// literally; the default of the previous build: the back pulls the front inside).
     Fingers,
-    /// Only the last phalanx of each of those fingers (the default of earlier builds:
-    /// on the synthetic benchmark its refined grasps barely penetrate but slip under
-    /// the PD lift test; README, "JTO's attraction set").
+    /// The last phalanx of each of those fingers (earlier builds: its refined grasps
+    /// barely penetrate but slip under the PD lift test).
     Tips,
+    /// The palmar side of their last phalanges: the finger pads, like GraspTTA's
+    /// fingertip contact regions.
+    Pads,
 }
 
 /// HPoser, the VAE hand-pose prior (VPoser v2 style).
@@ -287,7 +294,7 @@ impl Default for JtoConfig {
             enabled: true,
             omega: [100.0, 20.0, 0.2],
             iters: 50,
-            attraction: AttractionSet::Fingers,
+            attraction: AttractionSet::Palmar,
             translation_step: 1.0,
         }
     }

@@ -16,7 +16,7 @@ fn paper_toml_states_the_papers_values() {
     assert_eq!(cfg.planner.gamma, [15.0, 1.0]);
     assert_eq!(cfg.jto.omega, [100.0, 20.0, 0.2]);
     assert_eq!(cfg.jto.iters, 50);
-    assert_eq!(cfg.jto.attraction, AttractionSet::Fingers);
+    assert_eq!(cfg.jto.attraction, AttractionSet::Palmar);
     assert_eq!(cfg.jto.translation_step, 1.0);
     assert_eq!(cfg.planner.lr, 2e-2);
     assert_eq!(cfg.planner.max_iters, 200);
@@ -88,8 +88,16 @@ fn wrong_type_is_a_parse_error_naming_the_key() {
     assert!(e.contains("gamma"), "{e}");
     let e = err("[jto]\nattraction = \"palm\"\n");
     assert!(e.contains("attraction") && e.contains("fingers"), "{e}");
-    let cfg = Config::from_toml_str("[jto]\nattraction = \"tips\"\n", "t.toml").unwrap();
-    assert_eq!(cfg.jto.attraction, AttractionSet::Tips);
+    for (name, set) in [
+        ("fingers", AttractionSet::Fingers),
+        ("tips", AttractionSet::Tips),
+        ("palmar", AttractionSet::Palmar),
+        ("pads", AttractionSet::Pads),
+    ] {
+        let text = format!("[jto]\nattraction = \"{name}\"\n");
+        let cfg = Config::from_toml_str(&text, "t.toml").unwrap();
+        assert_eq!(cfg.jto.attraction, set);
+    }
 }
 
 #[test]

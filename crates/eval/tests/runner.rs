@@ -182,7 +182,7 @@ fn runs_resume_without_redoing_or_losing_work() {
         .unwrap()
         .to_string();
     assert!(
-        e.contains("jto.attraction") && e.contains("\"fingers\" → \"tips\""),
+        e.contains("jto.attraction") && e.contains("\"palmar\" → \"tips\""),
         "{e}"
     );
     // Shards run with different inputs do not merge.

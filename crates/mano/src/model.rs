@@ -400,6 +400,52 @@ impl HandModel {
             .collect()
     }
 
+    /// The palmar side of the given fingers — the surface that closes on an object: their
+    /// vertices (with `distal_only`, only their last phalanges') whose rest-pose normal
+    /// lies within 60° of the direction their link moves when it flexes (flexion axis ×
+    /// bone, [`Self::rest_frames`]), sorted. The counterpart of GraspTTA's finger contact
+    /// regions for any MANO-topology model.
+    pub fn palmar_vertices(&self, fingers: &[Finger], distal_only: bool) -> Vec<u32> {
+        let mut normals = vec![[0.0; 3]; self.num_vertices()];
+        for f in &self.faces {
+            let [a, b, c] = f.map(|i| self.v_template[i as usize]);
+            // Area-weighted: the unnormalised cross product.
+            let n = cross(sub(b, a), sub(c, a));
+            for &i in f {
+                for k in 0..3 {
+                    normals[i as usize][k] += n[k];
+                }
+            }
+        }
+        let frames = self.rest_frames();
+        let links = self.dominant_joints();
+        let parts = self.part_labels();
+        let cos_max = 60f64.to_radians().cos();
+        (0..self.num_vertices())
+            .filter(|&i| {
+                let Part::Finger(f) = parts[i] else {
+                    return false;
+                };
+                if !fingers.contains(&f) || (distal_only && links[i] != f.joints()[2]) {
+                    return false;
+                }
+                // The link the vertex moves with; a finger vertex weighted most to the
+                // wrist moves with the finger's first joint.
+                let j = if f.joints().contains(&links[i]) {
+                    links[i]
+                } else {
+                    f.joints()[0]
+                };
+                let fr = &frames[j - 1];
+                let palmar = cross(fr.flexion_axis, fr.bone);
+                let n = normals[i];
+                let (ln, lp) = (dot(n, n).sqrt(), dot(palmar, palmar).sqrt());
+                ln > 0.0 && lp > 0.0 && dot(n, palmar) >= cos_max * ln * lp
+            })
+            .map(|i| i as u32)
+            .collect()
+    }
+
     /// The rest mesh, closed at the wrist when the model is open there (one centre
     /// vertex over the wrist ring, as TOCH does for MANO).
     pub fn rest_mesh(&self) -> TriMesh {

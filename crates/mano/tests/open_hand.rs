@@ -183,3 +183,77 @@ fn a_fist_closes_the_fingertips_onto_the_palm_and_stays_watertight() {
 fn building_twice_gives_identical_models() {
     assert_eq!(&mano::open_hand::build(), open_hand());
 }
+
+#[test]
+fn palmar_vertices_are_the_side_of_the_fingers_that_closes_on_an_object() {
+    let h = open_hand();
+    let fingers = [Finger::Thumb, Finger::Index, Finger::Middle];
+    let palmar = h.palmar_vertices(&fingers, false);
+    let pads = h.palmar_vertices(&fingers, true);
+    let all = h.finger_vertices(&fingers);
+    let tips = h.fingertip_vertices(&fingers);
+    assert!(palmar.iter().all(|i| all.binary_search(i).is_ok()));
+    assert!(
+        pads.iter()
+            .all(|i| palmar.binary_search(i).is_ok() && tips.binary_search(i).is_ok())
+    );
+    // A 120° cone of normals out of a roughly round section: a quarter to half of it.
+    assert!(
+        palmar.len() * 4 > all.len() && palmar.len() * 2 < all.len(),
+        "{} of {}",
+        palmar.len(),
+        all.len()
+    );
+    assert!(
+        pads.len() >= 15 && pads.len() * 3 < palmar.len(),
+        "{} pads",
+        pads.len()
+    );
+    // Independent of normals: in a fist the index and middle fingers' palmar vertices end
+    // nearer the palm centre than the rest of the same finger (they face into the fist).
+    let l = HandLayer::new(h, Device::Cpu, Kind::Double, true).unwrap();
+    let z = Tensor::zeros([3], (Kind::Double, Device::Cpu));
+    let hp = Tensor::from_slice(&mano::pose::fist(h));
+    let out = l
+        .forward(&HandParams {
+            transl: &z,
+            global_orient: &z,
+            hand_pose: &hp,
+            betas: None,
+        })
+        .unwrap();
+    let v: Vec<f64> = Vec::try_from(out.vertices.flatten(0, -1)).unwrap();
+    let posed: Vec<[f64; 3]> = v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let (centre, _) = HandModel::palm_of(&h.rest_joints());
+    for f in [Finger::Index, Finger::Middle] {
+        let own = h.finger_vertices(&[f]);
+        let mean = |inside: bool| {
+            let d: Vec<f64> = own
+                .iter()
+                .filter(|i| palmar.binary_search(i).is_ok() == inside)
+                .map(|&i| dist(posed[i as usize], centre))
+                .collect();
+            d.iter().sum::<f64>() / d.len() as f64
+        };
+        let (p, rest) = (mean(true), mean(false));
+        assert!(p < rest - 0.003, "{f:?}: palmar {p} m vs the rest {rest} m");
+    }
+    // The thumb's pad faces the fingers: in the rest pose its palmar vertices lie further
+    // toward the index finger's base than its other last-phalanx vertices.
+    let j = h.rest_joints();
+    let thumb_tips = h.fingertip_vertices(&[Finger::Thumb]);
+    let mean = |inside: bool| {
+        let d: Vec<f64> = thumb_tips
+            .iter()
+            .filter(|i| pads.binary_search(i).is_ok() == inside)
+            .map(|&i| dist(h.v_template[i as usize], j[Finger::Index.joints()[0]]))
+            .collect();
+        d.iter().sum::<f64>() / d.len() as f64
+    };
+    assert!(
+        mean(true) < mean(false),
+        "thumb pad {} vs {}",
+        mean(true),
+        mean(false)
+    );
+}

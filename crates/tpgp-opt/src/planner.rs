@@ -381,13 +381,16 @@ impl Planner<'_> {
 }
 
 /// JTO's attraction vertices (C_att, Eq. 7) as vertex ids for [`Planner::attraction`]:
-/// every vertex of the thumb, index and middle finger ([`HandModel::finger_vertices`]),
-/// or only their last phalanges.
+/// of the thumb, index and middle finger, their palmar side
+/// ([`HandModel::palmar_vertices`]), every vertex ([`HandModel::finger_vertices`]), their
+/// last phalanges, or those phalanges' palmar side.
 pub fn attraction_vertices(model: &HandModel, set: AttractionSet) -> Tensor {
     let fingers = [Finger::Thumb, Finger::Index, Finger::Middle];
     let ids: Vec<i64> = match set {
         AttractionSet::Fingers => model.finger_vertices(&fingers),
         AttractionSet::Tips => model.fingertip_vertices(&fingers),
+        AttractionSet::Palmar => model.palmar_vertices(&fingers, false),
+        AttractionSet::Pads => model.palmar_vertices(&fingers, true),
     }
     .into_iter()
     .map(i64::from)
@@ -536,7 +539,7 @@ mod tests {
     }
 
     #[test]
-    fn attraction_sets_are_the_three_fingers_or_their_tips() {
+    fn attraction_sets_are_the_three_fingers_their_palmar_side_or_their_tips() {
         let model = mano::open_hand();
         let (fingers, tips) = (ids(AttractionSet::Fingers), ids(AttractionSet::Tips));
         let tip = |f: Finger| i64::from(model.tip_ids[f.tip_slot()]);
@@ -547,6 +550,9 @@ mod tests {
             assert!(!fingers.contains(&tip(f)), "{f:?}");
         }
         assert!(tips.iter().all(|i| fingers.contains(i)));
+        let (palmar, pads) = (ids(AttractionSet::Palmar), ids(AttractionSet::Pads));
+        assert!(palmar.iter().all(|i| fingers.contains(i)) && palmar.len() < fingers.len());
+        assert!(pads.iter().all(|i| palmar.contains(i) && tips.contains(i)));
         // Three fingers of the open hand: about a third of its vertices; their last
         // phalanges a fraction of that.
         let n = model.num_vertices();

@@ -272,8 +272,8 @@ fn jto_reduces_the_targets_penetration_and_nan_samples_fail_alone() {
     println!(
         "JTO: summed penetration {before:.4} → {after:.4} m, C_att {att_before:.4} → {att_after:.4} m"
     );
-    assert!(after < 0.5 * before, "{before} → {after}");
-    assert!(att_after < att_before, "{att_before} → {att_after}");
+    assert!(after < 0.05 * before, "{before} → {after}");
+    assert!(att_after < 0.5 * att_before, "{att_before} → {att_after}");
 }
 
 /// An HPoser network (untrained, seeded): enough to test the latent parameterisation's
@@ -411,4 +411,43 @@ fn latent_trajectory_cost_has_the_finite_difference_gradient() {
         checked += usize::from(fd.abs() > 1e-9);
     }
     assert!(checked >= 3, "too few dimensions with a gradient to check");
+}
+
+#[test]
+fn palmar_attraction_leaves_less_of_the_refined_hand_inside_than_whole_fingers() {
+    // Whole fingers include their backs, which can never reach the surface: their pull
+    // holds the front inside (each penetrating vertex resists with ω₀ + ω₁, each pulling
+    // one adds ω₁). The palmar side can all lie on the surface at once.
+    let c = case();
+    let mut target = c.target.clone();
+    target[2] -= 0.035;
+    target[6..].copy_from_slice(&mano::pose::fist(open_hand()).map(|x| 0.3 * x));
+    let t = row(&target);
+    let s = row(&c.start);
+    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
+    let refined = |set| {
+        let mut cfg = Config::default();
+        cfg.planner.max_iters = 60;
+        cfg.jto.attraction = set;
+        let p = planner(&c, &cfg);
+        let plan = p.plan(&field, &s, &t).unwrap();
+        let out = p.hand(&plan.target).unwrap();
+        let d = field.lookup(&out.vertices.view([1, -1, 3])).unwrap();
+        let inside = Vec::<f32>::try_from(d.flatten(0, -1))
+            .unwrap()
+            .iter()
+            .filter(|&&x| x < 0.0)
+            .count();
+        (f64::try_from((-d).relu().sum(Kind::Float)).unwrap(), inside)
+    };
+    let (palmar, n_palmar) = refined(tpgp_config::AttractionSet::Palmar);
+    let (fingers, n_fingers) = refined(tpgp_config::AttractionSet::Fingers);
+    println!(
+        "penetration palmar {palmar:.4} m ({n_palmar} vertices), fingers {fingers:.4} m ({n_fingers})"
+    );
+    assert!(
+        palmar < 0.5 * fingers,
+        "palmar {palmar} vs fingers {fingers}"
+    );
+    assert!(n_palmar < n_fingers);
 }
