@@ -7,6 +7,23 @@ fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()
 }
 
+/// The open hand's vertices posed in `mano::pose::fist`.
+fn fist_vertices(h: &HandModel) -> Vec<[f64; 3]> {
+    let l = HandLayer::new(h, Device::Cpu, Kind::Double, true).unwrap();
+    let z = Tensor::zeros([3], (Kind::Double, Device::Cpu));
+    let hp = Tensor::from_slice(&mano::pose::fist(h));
+    let out = l
+        .forward(&HandParams {
+            transl: &z,
+            global_orient: &z,
+            hand_pose: &hp,
+            betas: None,
+        })
+        .unwrap();
+    let v: Vec<f64> = Vec::try_from(out.vertices.flatten(0, -1)).unwrap();
+    v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect()
+}
+
 #[test]
 fn rest_mesh_is_a_closed_oriented_genus_zero_manifold_of_mano_resolution() {
     let h = open_hand();
@@ -132,19 +149,7 @@ fn fingertip_ids_lie_at_the_far_end_of_each_finger() {
 #[test]
 fn a_fist_closes_the_fingertips_onto_the_palm_and_stays_watertight() {
     let h = open_hand();
-    let l = HandLayer::new(h, Device::Cpu, Kind::Double, true).unwrap();
-    let z = Tensor::zeros([3], (Kind::Double, Device::Cpu));
-    let hp = Tensor::from_slice(&mano::pose::fist(h));
-    let out = l
-        .forward(&HandParams {
-            transl: &z,
-            global_orient: &z,
-            hand_pose: &hp,
-            betas: None,
-        })
-        .unwrap();
-    let v: Vec<f64> = Vec::try_from(out.vertices.flatten(0, -1)).unwrap();
-    let posed: Vec<[f64; 3]> = v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let posed = fist_vertices(h);
     let (centre, normal) = HandModel::palm_of(&h.rest_joints());
     for f in [Finger::Index, Finger::Middle, Finger::Ring, Finger::Little] {
         let tip = h.tip_ids[f.tip_slot()] as usize;
@@ -211,19 +216,7 @@ fn palmar_vertices_are_the_side_of_the_fingers_that_closes_on_an_object() {
     );
     // Independent of normals: in a fist the index and middle fingers' palmar vertices end
     // nearer the palm centre than the rest of the same finger (they face into the fist).
-    let l = HandLayer::new(h, Device::Cpu, Kind::Double, true).unwrap();
-    let z = Tensor::zeros([3], (Kind::Double, Device::Cpu));
-    let hp = Tensor::from_slice(&mano::pose::fist(h));
-    let out = l
-        .forward(&HandParams {
-            transl: &z,
-            global_orient: &z,
-            hand_pose: &hp,
-            betas: None,
-        })
-        .unwrap();
-    let v: Vec<f64> = Vec::try_from(out.vertices.flatten(0, -1)).unwrap();
-    let posed: Vec<[f64; 3]> = v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let posed = fist_vertices(h);
     let (centre, _) = HandModel::palm_of(&h.rest_joints());
     for f in [Finger::Index, Finger::Middle] {
         let own = h.finger_vertices(&[f]);
