@@ -417,6 +417,13 @@ impl HandModel {
                 }
             }
         }
+        // Faces wound inward (the closed rest mesh's volume negative) turn every normal
+        // round; the set must not depend on the file's winding.
+        let outward = if self.rest_mesh().signed_volume() < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
         let frames = self.rest_frames();
         let links = self.dominant_joints();
         let parts = self.part_labels();
@@ -440,7 +447,7 @@ impl HandModel {
                 let palmar = cross(fr.flexion_axis, fr.bone);
                 let n = normals[i];
                 let (ln, lp) = (dot(n, n).sqrt(), dot(palmar, palmar).sqrt());
-                ln > 0.0 && lp > 0.0 && dot(n, palmar) >= cos_max * ln * lp
+                ln > 0.0 && lp > 0.0 && outward * dot(n, palmar) >= cos_max * ln * lp
             })
             .map(|i| i as u32)
             .collect()

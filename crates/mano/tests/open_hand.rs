@@ -214,6 +214,12 @@ fn palmar_vertices_are_the_side_of_the_fingers_that_closes_on_an_object() {
         "{} pads",
         pads.len()
     );
+    // A model file whose faces wind inward gives the same set.
+    let mut inverted = h.clone();
+    for f in &mut inverted.faces {
+        f.swap(1, 2);
+    }
+    assert_eq!(inverted.palmar_vertices(&fingers, false), palmar);
     // Independent of normals: in a fist the index and middle fingers' palmar vertices end
     // nearer the palm centre than the rest of the same finger (they face into the fist).
     let posed = fist_vertices(h);
