@@ -82,6 +82,79 @@ pub fn row(records: &[Record], method: &str) -> Row {
     }
 }
 
+/// A method against a reference method on the same (sample, seed) pairs: the same
+/// object, start and noisy input target, so per-pair differences cancel what the two
+/// share (a problem's difficulty) and test more sharply than two rows' intervals.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Paired {
+    pub pairs: usize,
+    /// Pairs the method lifts and the reference does not, and the reverse.
+    pub only_method: usize,
+    pub only_reference: usize,
+    /// Exact two-sided McNemar p-value of the GSR difference ([`mcnemar_exact`]).
+    pub p_gsr: f64,
+    /// Per-pair differences (method − reference), cm³.
+    pub d_tpv: Cell,
+    pub d_gpv: Cell,
+}
+
+/// Pairs `method`'s records with `reference`'s by (sample, seed).
+pub fn paired(records: &[Record], method: &str, reference: &str) -> Paired {
+    use std::collections::HashMap;
+    let of = |m: &str| -> HashMap<(usize, u64), &Record> {
+        records
+            .iter()
+            .filter(|r| r.method == m)
+            .map(|r| ((r.sample, r.seed), r))
+            .collect()
+    };
+    let (mine, base) = (of(method), of(reference));
+    let mut keys: Vec<&(usize, u64)> = mine.keys().filter(|k| base.contains_key(k)).collect();
+    keys.sort();
+    let pairs: Vec<(&Record, &Record)> = keys.iter().map(|k| (mine[k], base[k])).collect();
+    let only_method = pairs
+        .iter()
+        .filter(|(a, b)| a.success && !b.success)
+        .count();
+    let only_reference = pairs
+        .iter()
+        .filter(|(a, b)| !a.success && b.success)
+        .count();
+    let diff = |f: fn(&Record) -> f64| {
+        Cell::of(&pairs.iter().map(|(a, b)| f(a) - f(b)).collect::<Vec<_>>())
+    };
+    Paired {
+        pairs: pairs.len(),
+        only_method,
+        only_reference,
+        p_gsr: mcnemar_exact(only_method, only_reference),
+        d_tpv: diff(|r| r.tpv_cm3),
+        d_gpv: diff(|r| r.gpv_cm3),
+    }
+}
+
+/// Exact two-sided McNemar test: with `b` and `c` discordant pairs, the probability
+/// under "either is as likely" (Binomial(b + c, ½)) of a split at least as uneven,
+/// 2·P(X ≤ min(b, c)) capped at 1. Summed in log space, so thousands of pairs do not
+/// underflow.
+pub fn mcnemar_exact(b: usize, c: usize) -> f64 {
+    let n = b + c;
+    if n == 0 {
+        return 1.0;
+    }
+    let k = b.min(c);
+    // ln C(n, i) − n ln 2, term by term.
+    let mut log_term = -(n as f64) * std::f64::consts::LN_2;
+    let mut logs = Vec::with_capacity(k + 1);
+    for i in 0..=k {
+        logs.push(log_term);
+        log_term += ((n - i) as f64).ln() - ((i + 1) as f64).ln();
+    }
+    let top = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let sum: f64 = logs.iter().map(|l| (l - top).exp()).sum();
+    (2.0 * top.exp() * sum).min(1.0)
+}
+
 /// The paper's Table I rows (GRAB, ContactPose): method, GSR, TPV, SE, Times.
 const PAPER_TABLE1: [(&str, &str, f64, f64, f64, f64); 10] = [
     ("GRAB", "CEM", 49.16, 3.10, 4.27, 117.38),
@@ -192,6 +265,30 @@ pub fn render(records: &[Record], methods: &[&str], provenance: &str) -> Rendere
     md.push_str("\nThe paper's Table II (ContactPose, its numbers — not ours):\n\n| Method | SD (cm) ↓ | GPV (cm³) ↓ | CR (%) ↑ |\n| --- | --- | --- | --- |\n");
     for (m, sd, g, c) in PAPER_TABLE2 {
         md.push_str(&format!("| {m} | {sd:.2} | {g:.2} | {c:.2} |\n"));
+    }
+    if methods.contains(&"linear") && methods.len() > 1 {
+        md.push_str("\n**Paired with linear interpolation** (the same sample and noise draw; \
+            Δ = method − linear, mean ± 95 % CI; p: exact two-sided McNemar test of the GSR \
+            difference)\n\n| Method | pairs | lifts, only it / only linear | p | ΔTPV (cm³) | ΔGPV (cm³) |\n| --- | --- | --- | --- | --- | --- |\n");
+        for m in methods.iter().filter(|m| **m != "linear") {
+            let d = paired(records, m, "linear");
+            if d.pairs == 0 {
+                continue;
+            }
+            md.push_str(&format!(
+                "| {m} | {} | {} / {} | {} | {} | {} |\n",
+                d.pairs,
+                d.only_method,
+                d.only_reference,
+                if d.p_gsr < 1e-3 {
+                    "< 0.001".to_owned()
+                } else {
+                    format!("{:.3}", d.p_gsr)
+                },
+                d.d_tpv.show(2),
+                d.d_gpv.show(2)
+            ));
+        }
     }
     let three: Vec<(&str, &str, &str, &str)> = vec![
         ("tpgp-nojto-nohposer", "TPGP", "×", "×"),
@@ -341,6 +438,60 @@ mod tests {
         let row: Vec<&str> = out.csv.lines().nth(1).unwrap_or("").split(',').collect();
         assert_eq!(header.len(), row.len());
         assert_eq!(header.last(), Some(&"gpv_surface_ci"));
+    }
+
+    #[test]
+    fn mcnemar_matches_exact_binomial_sums() {
+        // References: 2·Σ_{i ≤ min} C(n, i) / 2ⁿ in exact rationals (Python's fractions).
+        for (b, c, want) in [
+            (32, 19, 0.09191454981585423),
+            (0, 5, 0.0625),
+            (10, 2, 0.03857421875),
+            (600, 500, 0.0028195449914364275),
+        ] {
+            let p = mcnemar_exact(b, c);
+            assert!(((p - want) / want).abs() < 1e-9, "{b}/{c}: {p} vs {want}");
+            assert_eq!(p, mcnemar_exact(c, b));
+        }
+        assert_eq!(mcnemar_exact(3, 3), 1.0);
+        assert_eq!(mcnemar_exact(1, 0), 1.0);
+        assert_eq!(mcnemar_exact(0, 0), 1.0);
+    }
+
+    #[test]
+    fn pairs_match_by_sample_and_seed_and_differences_are_per_pair() {
+        let at = |m: &str, sample: usize, seed: u64, success: bool, tpv: f64| {
+            let mut r = rec(m, success);
+            (r.sample, r.seed, r.tpv_cm3) = (sample, seed, tpv);
+            r
+        };
+        let r = vec![
+            at("tpgp", 0, 0, true, 0.1),
+            at("tpgp", 0, 1, true, 0.2),
+            at("tpgp", 1, 0, false, 0.3),
+            at("tpgp", 2, 0, true, 9.0), // no linear record: unpaired
+            at("linear", 0, 1, false, 1.2),
+            at("linear", 0, 0, true, 0.6),
+            at("linear", 1, 0, true, 0.5),
+        ];
+        let d = paired(&r, "tpgp", "linear");
+        assert_eq!((d.pairs, d.only_method, d.only_reference), (3, 1, 1));
+        // (0.1 − 0.6, 0.2 − 1.2, 0.3 − 0.5) = (−0.5, −1.0, −0.2).
+        assert!((d.d_tpv.mean - (-1.7 / 3.0)).abs() < 1e-12, "{:?}", d.d_tpv);
+        assert_eq!(d.d_gpv.mean, 0.0);
+        assert_eq!(d.p_gsr, 1.0);
+        let out = render(&r, &["tpgp", "linear"], "test");
+        assert!(
+            out.markdown
+                .contains("| tpgp | 3 | 1 / 1 | 1.000 | -0.57 ± "),
+            "{}",
+            out.markdown
+        );
+        assert!(
+            !render(&r, &["tpgp"], "test")
+                .markdown
+                .contains("Paired with linear")
+        );
     }
 
     #[test]
