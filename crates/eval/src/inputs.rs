@@ -9,6 +9,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
+use tensors::Fnv;
 
 use crate::{EvalError, RunSpec};
 
@@ -25,34 +26,6 @@ pub struct RunInputs {
     /// may add checkpoints (a new `tpgp-dzN` method), never change one.
     pub hposer: BTreeMap<String, String>,
     pub device: String,
-}
-
-/// 64-bit FNV-1a, enough to tell two inputs apart (not a cryptographic digest).
-struct Fnv(u64);
-
-impl Fnv {
-    fn new() -> Self {
-        Self(0xcbf2_9ce4_8422_2325)
-    }
-    fn bytes(&mut self, b: &[u8]) {
-        for &x in b {
-            self.0 ^= u64::from(x);
-            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-    }
-    fn f64s(&mut self, v: &[f64]) {
-        for x in v {
-            self.bytes(&x.to_le_bytes());
-        }
-    }
-    fn u32s(&mut self, v: &[u32]) {
-        for x in v {
-            self.bytes(&x.to_le_bytes());
-        }
-    }
-    fn hex(&self) -> String {
-        format!("{:016x}", self.0)
-    }
 }
 
 fn hposer_hash(h: &hposer::Hposer) -> Result<String, EvalError> {

@@ -48,6 +48,10 @@ pub struct Sidecar {
     pub epochs_planned: usize,
     pub stats: Vec<EpochStats>,
     pub config: HposerConfig,
+    /// FNV-1a of the training corpus (its poses as f32): a resumed run must train on the
+    /// same one. Absent in older files (not checked then).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub corpus_fnv: Option<String>,
 }
 
 impl Sidecar {
@@ -266,6 +270,15 @@ pub fn train(
     })?;
     let device = layer.device();
     let data = spec.corpus.to_kind(Kind::Float).to_device(device);
+    let corpus_fnv = {
+        let mut f = tensors::Fnv::new();
+        f.f64s(&Vec::<f64>::try_from(
+            data.to_device(Device::Cpu)
+                .to_kind(Kind::Double)
+                .flatten(0, -1),
+        )?);
+        f.hex()
+    };
     // The split depends on the seed only.
     tch::manual_seed(spec.seed as i64);
     let perm = Tensor::randperm(n, (Kind::Int64, device));
@@ -294,6 +307,7 @@ pub fn train(
         epochs_planned: planned_epochs(cfg, n as usize),
         stats: Vec::new(),
         config: cfg.clone(),
+        corpus_fnv: Some(corpus_fnv),
     };
     if spec.out_dir.join(SIDECAR).is_file() {
         let prev = read_sidecar(&spec.out_dir)?;
@@ -303,6 +317,15 @@ pub fn train(
                 message: format!(
                     "holds dz {} / hidden {} / seed {}; this run asks for {} / {} / {}: use another --out",
                     prev.dim_z, prev.hidden, prev.seed, side.dim_z, side.hidden, side.seed
+                ),
+            });
+        }
+        if prev.corpus_fnv.is_some() && prev.corpus_fnv != side.corpus_fnv {
+            return Err(HposerError::Checkpoint {
+                path: spec.out_dir.join(SIDECAR),
+                message: format!(
+                    "holds a model trained on another corpus ({}); this run's is {}: use another --out",
+                    prev.data, side.data
                 ),
             });
         }

@@ -176,8 +176,27 @@ fn an_interrupted_run_resumes_to_the_same_weights() {
         stop_after: None,
         ..first
     };
+    // Resuming into that folder with another corpus is refused, naming both.
+    let other = corpus(600, 5);
+    let wrong = TrainSpec {
+        corpus: &other,
+        data: "another".into(),
+        out_dir: b.path().into(),
+        stop_after: None,
+        ..straight
+    };
+    let e = train(&wrong, &layer, |_, _, _, _| {})
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("another corpus") && e.contains("hposer.json") && e.contains("another"),
+        "{e}"
+    );
     let (mb, s2) = train(&rest, &layer, |_, _, _, _| {}).unwrap();
     assert_eq!(s2.epochs_done, 2);
+    assert_eq!(s2.corpus_fnv, s1.corpus_fnv);
+    assert!(s2.corpus_fnv.is_some());
     for ((na, ta), (nb, tb)) in ma.named_tensors().iter().zip(mb.named_tensors().iter()) {
         assert_eq!(na, nb);
         assert!(ta.equal(tb), "{na} differs after resuming");

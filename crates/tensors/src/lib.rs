@@ -7,13 +7,16 @@
 //!   an error naming the file and the tensor.
 //!
 //! - [`Adam`]: Adam on plain tensors with a per-sample mask and savable state.
+//! - [`Fnv`]: FNV-1a fingerprints of inputs (corpora, weights, benchmarks).
 //!
 //! Convention for all crates above this one: tensors are `f32` unless a doc says
 //! otherwise, batch dims first (`[B, T, …]`), lengths in metres.
 
 pub mod adam;
+pub mod fnv;
 
 pub use adam::Adam;
+pub use fnv::Fnv;
 
 use std::path::{Path, PathBuf};
 

@@ -26,7 +26,9 @@ pub fn defaults(dataset: &str) -> anyhow::Result<Defaults> {
         },
         "ycb" => Defaults {
             benchmark: "data/ycb.h5".into(),
-            hposer: "data/hposer/dz5".into(),
+            // Its own corpus's prior: sharing data/hposer/dz5 with the synthetic set let
+            // whichever ran first train the other's checkpoint.
+            hposer: "data/hposer/ycb-dz5".into(),
             model: "open".into(),
             make: Some("cargo xtask data synth --objects PATH/TO/ycb --out data/ycb.h5"),
         },

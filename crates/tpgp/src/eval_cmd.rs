@@ -11,8 +11,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 #[derive(Args)]
 pub struct Inputs {
     /// `synthetic` (made on the fly), `ycb`, `grab` or `contactpose`: picks the default
-    /// benchmark (data/{dataset}.h5), HPoser (data/hposer/dz5, or {dataset}-dz5 for the
-    /// real datasets) and hand model (MANO's data/models/mano_right.h5 for the real ones).
+    /// benchmark (data/{dataset}.h5), HPoser (data/hposer/dz5 for synthetic, else
+    /// data/hposer/{dataset}-dz5; trained on that benchmark's corpus when missing) and hand
+    /// model (MANO's data/models/mano_right.h5 for grab and contactpose).
     #[arg(long, default_value = "synthetic")]
     dataset: String,
     /// The benchmark file (default: the dataset's).

@@ -38,7 +38,7 @@ pub struct TrainArgs {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Checkpoint folder; training resumes from it when it holds a checkpoint (default:
-    /// the dataset's, data/hposer/dz5 or data/hposer/{dataset}-dz5).
+    /// the dataset's: data/hposer/dz5 for synthetic, else data/hposer/{dataset}-dz5).
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -101,7 +101,13 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     .map_err(|e| anyhow::anyhow!("{e} (or anatomical)"))?;
     let model_name = a.model.clone().unwrap_or(d.model);
     let corpus_path = a.corpus.clone().unwrap_or(d.benchmark);
-    let out_root = a.out.clone().unwrap_or(d.hposer);
+    let out_root = a.out.clone().unwrap_or_else(|| {
+        if a.dataset == "anatomical" {
+            "data/hposer/anatomical-dz5".into()
+        } else {
+            d.hposer
+        }
+    });
     let model = mano::load_model(&model_name)
         .with_context(|| format!("loading hand model `{model_name}`"))?;
     let (corpus, data) = match a.dataset.as_str() {
