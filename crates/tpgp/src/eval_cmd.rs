@@ -209,7 +209,13 @@ fn render(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
         .filter(|r| r.method.starts_with("tpgp-dz"))
         .map(|r| r.method.clone())
         .collect();
-    dz.sort();
+    // By latent size (dz3 before dz20), not as strings.
+    dz.sort_by_key(|m| {
+        (
+            m["tpgp-dz".len()..].parse::<u32>().unwrap_or(u32::MAX),
+            m.clone(),
+        )
+    });
     dz.dedup();
     methods.extend(dz);
     let names: Vec<&str> = methods.iter().map(String::as_str).collect();
