@@ -204,19 +204,14 @@ fn render(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
             methods.push(m.name());
         }
     }
-    let mut dz: Vec<String> = records
+    // Table IV's variants by latent size (dz3 before dz20).
+    let mut dz: Vec<u8> = records
         .iter()
-        .filter(|r| r.method.starts_with("tpgp-dz"))
-        .map(|r| r.method.clone())
+        .filter_map(|r| eval::Method::parse(&r.method).and_then(eval::Method::dim_z))
         .collect();
-    // By latent size (dz3 before dz20), not as strings.
-    dz.sort_by_key(|m| {
-        (
-            m["tpgp-dz".len()..].parse::<u32>().unwrap_or(u32::MAX),
-            m.clone(),
-        )
-    });
+    dz.sort();
     dz.dedup();
+    let dz = dz.into_iter().map(|n| eval::Method::TpgpDz(n).name());
     methods.extend(dz);
     let names: Vec<&str> = methods.iter().map(String::as_str).collect();
     let t = eval::tables::render(records, &names, &provenance(out));

@@ -92,22 +92,18 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     }
     cfg.validate()
         .map_err(|(k, m)| anyhow::anyhow!("`{k}` {m}"))?;
-    // The anatomical corpus needs no benchmark: the synthetic dataset's defaults.
-    let d = crate::dataset::defaults(if a.dataset == "anatomical" {
-        "synthetic"
+    let d = if a.dataset == "anatomical" {
+        // Needs no benchmark: the synthetic dataset's hand, its own checkpoint folder.
+        crate::dataset::Defaults {
+            hposer: "data/hposer/anatomical-dz5".into(),
+            ..crate::dataset::defaults("synthetic")?
+        }
     } else {
-        &a.dataset
-    })
-    .map_err(|e| anyhow::anyhow!("{e} (or anatomical)"))?;
+        crate::dataset::defaults(&a.dataset).map_err(|e| anyhow::anyhow!("{e} (or anatomical)"))?
+    };
     let model_name = a.model.clone().unwrap_or(d.model);
     let corpus_path = a.corpus.clone().unwrap_or(d.benchmark);
-    let out_root = a.out.clone().unwrap_or_else(|| {
-        if a.dataset == "anatomical" {
-            "data/hposer/anatomical-dz5".into()
-        } else {
-            d.hposer
-        }
-    });
+    let out_root = a.out.clone().unwrap_or(d.hposer);
     let model = mano::load_model(&model_name)
         .with_context(|| format!("loading hand model `{model_name}`"))?;
     let (corpus, data) = match a.dataset.as_str() {
