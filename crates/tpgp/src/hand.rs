@@ -155,6 +155,18 @@ pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
                 "fingertip ids    {:?} (thumb, index, middle, ring, little)",
                 m.tip_ids
             );
+            let three = [
+                mano::Finger::Thumb,
+                mano::Finger::Index,
+                mano::Finger::Middle,
+            ];
+            println!(
+                "JTO attraction   vertices of thumb, index and middle: palmar {}, fingers {}, tips {}, pads {} (jto.attraction)",
+                m.palmar_vertices(&three, false).len(),
+                m.finger_vertices(&three).len(),
+                m.fingertip_vertices(&three).len(),
+                m.palmar_vertices(&three, true).len()
+            );
         }
         HandCmd::Export { model, pose, out } => {
             let m = model.load()?;
