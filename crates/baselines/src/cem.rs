@@ -10,9 +10,9 @@ use tch::{Kind, Tensor};
 use tpgp_config::CemConfig;
 use tpgp_opt::{Plan, PlanError, Planner, Status, TrajectoryPlanner, check_problem, mapping};
 
-/// CEM over `costs` (a TPGP planner without HPoser; JTO is not used).
+/// CEM over TPGP's C_traj: `tpgp` is a planner without HPoser (JTO is not used).
 pub struct Cem<'a> {
-    pub costs: &'a Planner<'a>,
+    pub tpgp: Planner<'a>,
     pub cfg: &'a CemConfig,
     /// Mixed with each problem's values into its own seed.
     pub seed: u64,
@@ -20,7 +20,7 @@ pub struct Cem<'a> {
 
 /// Standard normal draws from splitmix64 (Box–Muller), for reproducible populations.
 fn normals(seed: u64, n: usize) -> Vec<f64> {
-    let mut rng = sdf::SplitMix(seed);
+    let mut rng = util::SplitMix(seed);
     (0..n).map(|_| rng.gaussian()).collect()
 }
 
@@ -32,15 +32,15 @@ impl TrajectoryPlanner for Cem<'_> {
         target: &Tensor,
     ) -> Result<Plan, PlanError> {
         let b = check_problem(field, start, target)?;
-        if self.costs.prior.is_some() {
+        if self.tpgp.prior.is_some() {
             return Err(PlanError::Input(
                 "CEM searches (a, l) of θ: give it a planner without HPoser".into(),
             ));
         }
         let clock = Instant::now();
-        let p = self.costs.planner;
+        let p = self.tpgp.config;
         let c = self.cfg;
-        let kind = self.costs.layer.kind();
+        let kind = self.tpgp.layer.kind();
         let dev = start.device();
         let pop = c.population as i64;
         let dim = 2 * tpgp_opt::planner::DIM;
@@ -74,7 +74,7 @@ impl TrajectoryPlanner for Cem<'_> {
                 .to_device(dev);
                 let al = &mean + eps * &std;
                 let (a, l) = (al.narrow(1, 0, dim / 2), al.narrow(1, dim / 2, dim / 2));
-                let cost = tch::no_grad(|| self.costs.trajectory_cost(&field_i, &sp, &tp, &a, &l))?;
+                let cost = tch::no_grad(|| self.tpgp.trajectory_cost(&field_i, &sp, &tp, &a, &l))?;
                 let cv: Vec<f64> = Vec::try_from(cost.to_kind(Kind::Double))?;
                 if cv.iter().any(|x| !x.is_finite()) {
                     st = Status::Failed(format!("non-finite cost at iteration {it}"));

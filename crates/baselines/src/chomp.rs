@@ -15,7 +15,9 @@ use std::time::Instant;
 use sdf::GridSdf;
 use tch::{Kind, Tensor};
 use tpgp_config::ChompConfig;
-use tpgp_opt::{Plan, PlanError, Planner, Status, TargetRefiner, TrajectoryPlanner, check_problem};
+use tpgp_opt::{
+    Plan, PlanError, Planner, TargetRefiner, Tracker, TrajectoryPlanner, check_problem, costs,
+};
 
 /// A = KᵀK for `n` interior frames, K the second-difference operator (tridiagonal
 /// 1, −2, 1), row-major.
@@ -47,10 +49,10 @@ pub fn smoothness_inverse(n: usize) -> Result<Vec<f64>, PlanError> {
     Ok((0..n * n).map(|k| inv[(k / n, k % n)]).collect())
 }
 
-/// CHOMP over `costs` (a TPGP planner without HPoser: it supplies the cost terms, γ,
-/// the frame count and, with `jto`, the target refinement).
+/// CHOMP over TPGP's costs: `tpgp` (a planner without HPoser) supplies the cost terms, γ,
+/// the frame count and, with `jto`, the target refinement.
 pub struct Chomp<'a> {
-    pub costs: &'a Planner<'a>,
+    pub tpgp: Planner<'a>,
     pub cfg: &'a ChompConfig,
     /// Refine the target with JTO in the first `jto.iters` iterations.
     pub jto: bool,
@@ -73,14 +75,14 @@ impl TrajectoryPlanner for Chomp<'_> {
         target: &Tensor,
     ) -> Result<Plan, PlanError> {
         let b = check_problem(field, start, target)?;
-        if self.costs.prior.is_some() {
+        if self.tpgp.prior.is_some() {
             return Err(PlanError::Input(
                 "CHOMP plans on θp: give it a planner without HPoser".into(),
             ));
         }
         let clock = Instant::now();
-        let p = self.costs.planner;
-        let kind = self.costs.layer.kind();
+        let p = self.tpgp.config;
+        let kind = self.tpgp.layer.kind();
         let dev = start.device();
         let t = p.frames as i64;
         let n = t - 1;
@@ -94,18 +96,14 @@ impl TrajectoryPlanner for Chomp<'_> {
         };
         let start = start.to_kind(kind).detach();
         let original = target.to_kind(kind).detach();
-        let x = tpgp_opt::mapping::times(p.frames, kind, dev).view([1, -1, 1]);
-        let lin = (&original - &start).unsqueeze(1) * &x + start.unsqueeze(1);
+        let lin = tpgp_opt::mapping::linear(&start, &original, p.frames);
         let mut interior = lin.narrow(1, 1, n).detach();
-        let mut refiner = TargetRefiner::new(&original, p.lr, self.costs.jto.translation_step);
+        let mut refiner = TargetRefiner::new(&original, p.lr, self.tpgp.jto.translation_step);
         let bu = b as usize;
-        let mut active = vec![true; bu];
-        let mut status = vec![Status::MaxIterations; bu];
-        let mut history = vec![Vec::new(); bu];
-        let mut prev = vec![f64::INFINITY; bu];
+        let mut tr = Tracker::new(bu, self.cfg.early_stop);
         let lambda = self.cfg.smoothness;
         for it in 0..self.cfg.iterations {
-            if !active.iter().any(|a| *a) {
+            if !tr.any_active() {
                 break;
             }
             let xi = interior.detach().set_requires_grad(true);
@@ -114,9 +112,8 @@ impl TrajectoryPlanner for Chomp<'_> {
                 &[start.unsqueeze(1), xi.shallow_clone(), target.unsqueeze(1)],
                 1,
             );
-            let (ptr, dir) = self.costs.frame_costs(field, &full)?;
-            let mean = |c: &Tensor| c.narrow(1, 1, n).mean_dim(&[1i64][..], false, kind);
-            let obs = mean(&ptr) * p.gamma[0] + mean(&dir) * p.gamma[1];
+            let (ptr, dir) = self.tpgp.frame_costs(field, &full)?;
+            let obs = costs::frame_means(&ptr, &dir, p.gamma, 1, n);
             obs.sum(kind).backward();
             let g_obs = xi.grad();
             let d = second_differences(&full.detach());
@@ -135,16 +132,14 @@ impl TrajectoryPlanner for Chomp<'_> {
                     .any_dim(1, false),
             )?;
             for i in 0..bu {
-                if !active[i] {
+                if !tr.active[i] {
                     continue;
                 }
                 if !cost[i].is_finite() || bad[i] {
-                    active[i] = false;
-                    status[i] =
-                        Status::Failed(format!("non-finite cost or gradient at iteration {it}"));
-                    continue;
+                    tr.fail(i, "cost or gradient", it);
+                } else {
+                    tr.record(i, cost[i]);
                 }
-                history[i].push(cost[i]);
             }
             let step = ainv.matmul(&grad);
             // η⁻¹ per sample: the largest translation and angle changes within bounds.
@@ -158,21 +153,14 @@ impl TrajectoryPlanner for Chomp<'_> {
             let scale = (Tensor::full([b], self.cfg.max_step[0], (kind, dev)) / big(0, 3))
                 .minimum(&(Tensor::full([b], self.cfg.max_step[1], (kind, dev)) / big(3, 48)))
                 .clamp_max(1.0);
-            let on = Tensor::from_slice(&active)
-                .to_device(dev)
-                .to_kind(kind)
-                .view([b, 1, 1]);
+            let on = tr.mask(dev).to_kind(kind).view([b, 1, 1]);
             interior = (&interior - step * scale.view([b, 1, 1]) * on).detach();
-            let jto_on = self.jto && it < self.costs.jto.iters;
+            let jto_on = self.jto && it < self.tpgp.jto.iters;
             if jto_on {
-                refiner.step(self.costs, field, &mut active, &mut status, it)?;
+                refiner.step(&self.tpgp, field, &mut tr, it)?;
             }
             for i in 0..bu {
-                if active[i] && !jto_on && prev[i] - cost[i] < self.cfg.early_stop {
-                    active[i] = false;
-                    status[i] = Status::Converged;
-                }
-                prev[i] = cost[i];
+                tr.settle(i, cost[i], !jto_on);
             }
         }
         let target = refiner.refined().detach();
@@ -180,8 +168,8 @@ impl TrajectoryPlanner for Chomp<'_> {
         Ok(Plan {
             frames,
             target,
-            history,
-            status,
+            history: tr.history,
+            status: tr.status,
             seconds: clock.elapsed().as_secs_f64(),
         })
     }

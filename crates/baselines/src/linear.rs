@@ -20,8 +20,7 @@ impl TrajectoryPlanner for Linear {
     ) -> Result<Plan, PlanError> {
         let b = check_problem(field, start, target)? as usize;
         let clock = Instant::now();
-        let x = mapping::times(self.frames, start.kind(), start.device()).view([1, -1, 1]);
-        let frames = (target - start).unsqueeze(1) * x + start.unsqueeze(1);
+        let frames = mapping::linear(start, target, self.frames);
         Ok(Plan {
             frames,
             target: target.shallow_clone(),

@@ -8,7 +8,7 @@ use mano::open_hand;
 use sdf::GridSdf;
 use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
-use tpgp_opt::fixtures::case;
+use test_fixtures::case;
 use tpgp_opt::{Planner, TrajectoryPlanner};
 
 fn row(v: &[f64]) -> Tensor {
@@ -96,9 +96,9 @@ fn chomp_lowers_its_cost_keeps_the_endpoints_and_is_smoother_than_plain_descent(
     let c = case();
     let mut cfg = Config::default();
     cfg.chomp.iterations = 60;
-    let costs = Planner {
+    let tpgp = || Planner {
         layer: &c.layer,
-        planner: &cfg.planner,
+        config: &cfg.planner,
         jto: &cfg.jto,
         attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
         prior: None,
@@ -107,7 +107,7 @@ fn chomp_lowers_its_cost_keeps_the_endpoints_and_is_smoother_than_plain_descent(
     let (s, t) = (row(&c.start), row(&c.target));
     let run = |covariant: bool, jto: bool| {
         Chomp {
-            costs: &costs,
+            tpgp: tpgp(),
             cfg: &cfg.chomp,
             jto,
             covariant,
@@ -142,15 +142,15 @@ fn cem_lowers_its_cost_is_reproducible_and_batch_independent() {
     let mut cfg = Config::default();
     cfg.cem.iterations = 6;
     cfg.cem.population = 16;
-    let costs = Planner {
+    let tpgp = || Planner {
         layer: &c.layer,
-        planner: &cfg.planner,
+        config: &cfg.planner,
         jto: &cfg.jto,
         attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
         prior: None,
     };
     let cem = Cem {
-        costs: &costs,
+        tpgp: tpgp(),
         cfg: &cfg.cem,
         seed: 3,
     };
@@ -166,7 +166,7 @@ fn cem_lowers_its_cost_is_reproducible_and_batch_independent() {
     let init = Tensor::full([1, 51], cfg.planner.init_logit, (Kind::Float, Device::Cpu));
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
     let c0 = f64::try_from(
-        costs
+        tpgp()
             .trajectory_cost(&field, &s, &t, &init, &init)
             .unwrap()
             .sum(Kind::Double),

@@ -52,6 +52,7 @@ pub struct Config {
     pub metrics: MetricsConfig,
     pub sim: SimConfig,
     pub data: DataConfig,
+    pub grid: GridConfig,
     pub synth: SynthConfig,
     pub chomp: ChompConfig,
     pub cem: CemConfig,
@@ -265,6 +266,7 @@ impl Default for Config {
             metrics: MetricsConfig::default(),
             sim: SimConfig::default(),
             data: DataConfig::default(),
+            grid: GridConfig::default(),
             synth: SynthConfig::default(),
             chomp: ChompConfig::default(),
             cem: CemConfig::default(),
@@ -373,7 +375,26 @@ impl Default for DataConfig {
     }
 }
 
-/// The grasp synthesiser behind the synthetic benchmark (DESIGN.md §10).
+/// The object's grid SDF that the planners and the grasp synthesiser optimise against.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GridConfig {
+    /// Lattice cell, metres.
+    pub cell: f64,
+    /// Margin around the object's bounding box, metres.
+    pub margin: f64,
+}
+
+impl Default for GridConfig {
+    fn default() -> Self {
+        Self {
+            cell: 0.002,
+            margin: 0.03,
+        }
+    }
+}
+
+/// The grasp synthesiser behind the synthetic benchmark.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SynthConfig {
@@ -384,9 +405,6 @@ pub struct SynthConfig {
     /// Adam iterations of the grasp optimisation.
     pub iterations: usize,
     pub lr: f64,
-    /// Grid SDF cell and margin around the object, metres.
-    pub grid_cell: f64,
-    pub grid_margin: f64,
     /// Approach elevations sampled from this range, degrees above the horizon.
     pub elevation_deg: [f64; 2],
     /// Initial gap between palm and surface: power and precision grasps, metres.
@@ -413,8 +431,6 @@ impl Default for SynthConfig {
             lateral_candidates: 16,
             iterations: 150,
             lr: 0.05,
-            grid_cell: 0.002,
-            grid_margin: 0.03,
             elevation_deg: [0.0, 75.0],
             palm_gap: [0.005, 0.03],
             weights: [10.0, 1.0, 10.0, 0.1, 5.0],
@@ -674,6 +690,8 @@ impl Config {
             ce.smoothing > 0.0 && ce.smoothing <= 1.0,
             || format!("must be in (0, 1], got {}", ce.smoothing),
         );
+        c.length("grid.cell", self.grid.cell, 0.02);
+        c.length("grid.margin", self.grid.margin, 0.5);
         let y = &self.synth;
         c.check(
             "synth.candidates_per_object",
@@ -684,8 +702,6 @@ impl Config {
             "must be at least 1".into()
         });
         c.positive("synth.lr", y.lr);
-        c.length("synth.grid_cell", y.grid_cell, 0.02);
-        c.length("synth.grid_margin", y.grid_margin, 0.5);
         c.check(
             "synth.elevation_deg",
             y.elevation_deg.iter().all(|e| (0.0..=90.0).contains(e))

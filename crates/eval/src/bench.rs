@@ -1,4 +1,4 @@
-//! The performance report (`tpgp bench`, DESIGN.md §12): every stage of TPGP timed on
+//! The performance report (`tpgp bench`): every stage of TPGP timed on
 //! the benchmark's own problems, whole trajectories at B = 1 and batched, the baselines
 //! in the same run, the physics and voxel metrics, and a FLOP estimate per iteration
 //! against this machine's measured matmul rate.
@@ -9,15 +9,16 @@
 
 use std::time::Instant;
 
-use datasets::Benchmark;
+use benchmark::Benchmark;
+use judge::{Judge, ObjectContext};
 use mano::HandModel;
 use serde::Serialize;
 use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
-use tpgp_opt::{Planner, TrajectoryPlanner, costs, mapping};
+use tpgp_opt::{TrajectoryPlanner, costs, mapping};
 
-use crate::EvalError;
-use crate::runner::{judge_inputs, object_grid};
+use crate::methods::PlannerKit;
+use crate::{EvalError, Method};
 
 /// The paper's per-trajectory times on an RTX 3090 (Sec. IV), for reference only.
 pub const PAPER_TPGP_S: f64 = 4.28;
@@ -226,7 +227,12 @@ impl Problems {
                 Some(&g) => g,
                 None => {
                     let o = &b.objects[smp.object];
-                    grids.push(object_grid(&o.mesh, &o.name, spec.cfg, spec.cache)?);
+                    grids.push(sdf::grid::planner_grid(
+                        &o.mesh,
+                        &o.name,
+                        &spec.cfg.grid,
+                        spec.cache,
+                    )?);
                     by_object.insert(smp.object, grids.len() - 1);
                     grids.len() - 1
                 }
@@ -332,8 +338,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let singles = spec.singles.max(1);
     let probs = Problems::new(spec, (big as usize).max(singles))?;
     let layer = mano::HandLayer::new(spec.model, dev, Kind::Float, true)?;
-    let exact_layer = mano::HandLayer::new(spec.model, Device::Cpu, Kind::Double, true)?;
-    let att = tpgp_opt::attraction_vertices(spec.model, cfg.jto.attraction).to_device(dev);
+    let kit = PlannerKit::new(spec.model, &layer, cfg, Some(spec.prior), Vec::new(), dev);
     let nv = spec.model.num_vertices() as i64;
     let frames = cfg.planner.frames as i64 + 1;
     let machine = Machine {
@@ -351,14 +356,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         entries: Vec::new(),
         progress,
     };
-    let planner = |prior, jto| Planner {
-        layer: &layer,
-        planner: &cfg.planner,
-        jto,
-        attraction: att.shallow_clone(),
-        prior,
-    };
-    let tpgp = planner(Some(spec.prior), &cfg.jto);
+    let tpgp = kit.tpgp(Some(spec.prior));
 
     // Building blocks, at the sizes one iteration uses (B × (T + 1) poses).
     for b in [1, big] {
@@ -540,8 +538,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         })?;
         let mut refiner =
             tpgp_opt::TargetRefiner::new(&t, cfg.planner.lr, cfg.jto.translation_step);
-        let mut active = vec![true; b as usize];
-        let mut status = vec![tpgp_opt::Status::MaxIterations; b as usize];
+        let mut tracker = tpgp_opt::Tracker::new(b as usize, cfg.planner.early_stop);
         rec.add(
             &grp,
             "JTO as a separate step (as CHOMP + JTO runs it)",
@@ -550,8 +547,8 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
             None,
             "",
             || {
-                refiner.step(&tpgp, &field, &mut active, &mut status, 0)?;
-                active.iter_mut().for_each(|a| *a = true);
+                refiner.step(&tpgp, &field, &mut tracker, 0)?;
+                tracker.active.iter_mut().for_each(|a| *a = true);
                 Ok(())
             },
         )?;
@@ -559,39 +556,19 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
 
     // Whole trajectories: TPGP (the config's early stop, and the paper's 200 iterations)
     // and the baselines, alone and batched.
-    let mut fixed = cfg.planner.clone();
-    fixed.early_stop = f64::NEG_INFINITY;
+    let mut fixed = cfg.clone();
+    fixed.planner.early_stop = f64::NEG_INFINITY;
     let mut per_traj = std::collections::BTreeMap::<String, (f64, f64)>::new();
-    let no_jto = tpgp_config::JtoConfig {
-        enabled: false,
-        ..cfg.jto.clone()
-    };
-    let nohp = planner(None, &cfg.jto);
-    let nohp_nojto = planner(None, &no_jto);
-    let tpgp_fixed = Planner {
-        layer: &layer,
-        planner: &fixed,
-        jto: &cfg.jto,
-        attraction: att.shallow_clone(),
-        prior: Some(spec.prior),
-    };
-    let chomp = baselines::Chomp {
-        costs: &nohp_nojto,
-        cfg: &cfg.chomp,
-        jto: false,
-        covariant: true,
-    };
-    let cem = baselines::Cem {
-        costs: &nohp,
-        cfg: &cfg.cem,
-        seed: cfg.seed,
-    };
+    let fixed_kit = PlannerKit::new(spec.model, &layer, &fixed, Some(spec.prior), Vec::new(), dev);
+    let tpgp_fixed = fixed_kit.tpgp(Some(spec.prior));
+    let chomp = kit.planner(Method::Chomp { jto: false }, cfg.seed)?;
+    let cem = kit.planner(Method::Cem, cfg.seed)?;
     let fixed_name = format!("tpgp ({} iterations)", cfg.planner.max_iters);
     let settings: [(&str, &dyn TrajectoryPlanner); 4] = [
         ("tpgp", &tpgp),
         (&fixed_name, &tpgp_fixed),
-        ("chomp", &chomp),
-        ("cem", &cem),
+        ("chomp", chomp.as_ref()),
+        ("cem", cem.as_ref()),
     ];
     for (name, p) in settings {
         {
@@ -657,18 +634,17 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let field = probs.field(0..1, dev)?;
     let (s, t) = probs.rows(0..1);
     let plan = tpgp.plan_batch(&field, &s, &t)?;
-    let frames_cpu = plan.frames.to_device(Device::Cpu).to_kind(Kind::Double);
-    let j = judge_inputs(spec.model, &exact_layer, &frames_cpu)?;
-    let j = j
+    let judge = Judge::new(spec.model, cfg)?;
+    let posed = judge.pose(&plan.frames)?;
+    let j = posed
         .first()
         .ok_or_else(|| EvalError::Input("no trajectory to judge".into()))?;
     let obj = &spec.bench.objects[spec.bench.samples[spec.samples[0]].object];
-    let shape = sim::ObjectShape::new(&obj.mesh, &obj.name)?;
-    let voxels = metrics::VoxelisedObject::new(&obj.mesh, cfg.metrics.voxel_size)?;
-    let rig = sim::HandRig::new(spec.model);
+    let ctx = ObjectContext::new(&obj.mesh, &obj.name, cfg)?;
+    ctx.shape()?;
     let grp = "judging one trajectory (single-threaded)";
     let episode = |sim_cfg: &tpgp_config::SimConfig| -> Result<(), EvalError> {
-        let _ = sim::lift_test(&rig, &j.frames, &shape, cfg.data.fps, sim_cfg, false)?;
+        let _ = judge.lift_with(&ctx, j, sim_cfg)?;
         Ok(())
     };
     let gsr = rec.add(grp, "GSR lift episode", 1, None, None, &obj.name, || {
@@ -687,17 +663,15 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         format!("{:?}", other.hand).to_lowercase()
     );
     rec.add(grp, &label, 1, None, None, &obj.name, || episode(&other))?;
-    let lastv = &j.vertices[j.vertices.len() - 1];
-    let links = sim::hand_link_hulls(spec.model, lastv);
     rec.add(
         grp,
-        "SD run (35 steps + hold)",
+        "SD run (link hulls, 35 steps + hold)",
         1,
         None,
         None,
         &obj.name,
         || {
-            let _ = sim::simulation_displacement(&links, &shape, &cfg.sim)?;
+            let _ = judge.displacement(&ctx, j.last())?;
             Ok(())
         },
     )?;
@@ -709,12 +683,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         None,
         "",
         || {
-            let meshes: Vec<mesh::TriMesh> = j
-                .vertices
-                .iter()
-                .map(|v| metrics::closed_hand(spec.model, v))
-                .collect();
-            let _ = metrics::penetration_volumes(&meshes, &voxels)?;
+            let _ = judge.volumes(&ctx, j)?;
             Ok(())
         },
     )?;

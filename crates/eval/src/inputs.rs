@@ -9,7 +9,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
-use tensors::Fnv;
+use util::Fnv;
 
 use crate::{EvalError, RunSpec};
 
@@ -103,9 +103,7 @@ impl RunInputs {
             message: m,
         };
         let text = serde_json::to_string_pretty(self).map_err(|e| ferr(e.to_string()))?;
-        let tmp = dir.join(format!("{}.tmp", Self::FILE));
-        std::fs::write(&tmp, text + "\n").map_err(|e| ferr(e.to_string()))?;
-        std::fs::rename(&tmp, &path).map_err(|e| ferr(e.to_string()))
+        util::atomic::write_bytes(&path, (text + "\n").as_bytes()).map_err(|e| ferr(e.message))
     }
 
     /// What differs from `old` (config keys as `section.key: old → new`), ignoring

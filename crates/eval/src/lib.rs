@@ -1,12 +1,15 @@
-//! The experiment runner (DESIGN.md §11): methods × samples of a benchmark, planned in
-//! batches, judged by the paper's metrics and physics, each (method, sample) record
-//! appended to a JSON-lines store as it finishes so a killed run resumes without redoing
-//! or losing work; and the paper's tables rendered from the store.
+//! The experiment runner: methods × samples of a benchmark, planned in batches (every
+//! planner from [`methods::PlannerKit`]), judged by [`judge`], each (method, sample)
+//! record appended to a JSON-lines store as it finishes so a killed run resumes without
+//! redoing or losing work; the paper's tables rendered from the store; the performance
+//! report; and [`pipeline`], which makes the default benchmark and HPoser the main
+//! command needs.
 
 pub mod bench;
 pub mod figures;
 pub mod inputs;
 pub mod methods;
+pub mod pipeline;
 pub mod records;
 pub mod render;
 pub mod runner;
@@ -14,7 +17,7 @@ pub mod single;
 pub mod tables;
 
 pub use inputs::RunInputs;
-pub use methods::Method;
+pub use methods::{Method, PlannerKit};
 pub use records::{Record, Store};
 pub use runner::{RunSpec, run};
 
@@ -28,17 +31,17 @@ pub enum EvalError {
     #[error("{path}: {message}")]
     File { path: PathBuf, message: String },
     #[error(transparent)]
-    Data(#[from] datasets::DataError),
+    Benchmark(#[from] benchmark::BenchmarkError),
+    #[error(transparent)]
+    Synth(#[from] grasp_synth::SynthError),
+    #[error(transparent)]
+    Judge(#[from] judge::JudgeError),
     #[error(transparent)]
     Plan(#[from] tpgp_opt::PlanError),
     #[error(transparent)]
     Hand(#[from] mano::ManoError),
     #[error(transparent)]
     Sdf(#[from] sdf::SdfError),
-    #[error(transparent)]
-    Sim(#[from] sim::SimError),
-    #[error(transparent)]
-    Metrics(#[from] metrics::MetricsError),
     #[error(transparent)]
     Hposer(#[from] hposer::HposerError),
     #[error("libtorch: {0}")]

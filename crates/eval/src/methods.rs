@@ -1,4 +1,14 @@
-//! The methods a run can compare, by name.
+//! The methods a run can compare, by name, and the one place their planners are built
+//! ([`PlannerKit`]): the runner, the performance report and `tpgp plan` all get a
+//! method's planner from here.
+
+use hposer::Hposer;
+use mano::{HandLayer, HandModel};
+use tch::{Device, Tensor};
+use tpgp_config::{Config, JtoConfig};
+use tpgp_opt::{Planner, TrajectoryPlanner};
+
+use crate::EvalError;
 
 /// A planning method. TPGP's variants are the paper's ablations (Table III).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -119,6 +129,110 @@ impl Method {
             Method::TpgpDz(n) => Some(n),
             _ => None,
         }
+    }
+}
+
+/// What every method's planner is made from, built once per run: the differentiable hand
+/// on the planning device, JTO's attraction vertices, the config, and the HPoser
+/// checkpoints (the default one, and one per latent size for Table IV's variants).
+pub struct PlannerKit<'a> {
+    pub layer: &'a HandLayer,
+    pub cfg: &'a Config,
+    pub attraction: Tensor,
+    pub prior: Option<&'a Hposer>,
+    pub priors_by_dz: Vec<(u8, &'a Hposer)>,
+    /// The TPGP variants' JTO settings: the config's with `enabled` on and off.
+    jto: [JtoConfig; 2],
+}
+
+impl<'a> PlannerKit<'a> {
+    pub fn new(
+        model: &HandModel,
+        layer: &'a HandLayer,
+        cfg: &'a Config,
+        prior: Option<&'a Hposer>,
+        priors_by_dz: Vec<(u8, &'a Hposer)>,
+        device: Device,
+    ) -> Self {
+        let jto = |enabled| JtoConfig {
+            enabled,
+            ..cfg.jto.clone()
+        };
+        Self {
+            layer,
+            cfg,
+            attraction: tpgp_opt::attraction_vertices(model, cfg.jto.attraction).to_device(device),
+            prior,
+            priors_by_dz,
+            jto: [jto(false), jto(true)],
+        }
+    }
+
+    /// Checks that every method has the checkpoint it needs.
+    pub fn check(&self, methods: &[Method]) -> Result<(), EvalError> {
+        if methods.iter().any(|m| m.uses_hposer()) && self.prior.is_none() {
+            return Err(EvalError::Input(
+                "a method uses HPoser but no checkpoint was given".into(),
+            ));
+        }
+        if let Some(n) = methods
+            .iter()
+            .filter_map(|m| m.dim_z())
+            .find(|n| !self.priors_by_dz.iter().any(|(d, _)| d == n))
+        {
+            return Err(EvalError::Input(format!(
+                "method tpgp-dz{n} needs an HPoser checkpoint with dz {n}"
+            )));
+        }
+        Ok(())
+    }
+
+    /// TPGP in HPoser's latent space (`prior`) or on θp (`None`), JTO as the config says.
+    pub fn tpgp(&self, prior: Option<&'a Hposer>) -> Planner<'a> {
+        self.tpgp_with(prior, &self.cfg.jto)
+    }
+
+    fn tpgp_with(&self, prior: Option<&'a Hposer>, jto: &'a JtoConfig) -> Planner<'a> {
+        Planner {
+            layer: self.layer,
+            config: &self.cfg.planner,
+            jto,
+            attraction: self.attraction.shallow_clone(),
+            prior,
+        }
+    }
+
+    /// The planner of `method`; `seed` seeds its random draws (CEM's populations).
+    pub fn planner(
+        &'a self,
+        method: Method,
+        seed: u64,
+    ) -> Result<Box<dyn TrajectoryPlanner + 'a>, EvalError> {
+        self.check(&[method])?;
+        let cfg = self.cfg;
+        Ok(match method {
+            Method::Linear => Box::new(baselines::Linear {
+                frames: cfg.planner.frames,
+            }),
+            Method::Tpgp { hposer, jto } => Box::new(
+                self.tpgp_with(self.prior.filter(|_| hposer), &self.jto[usize::from(jto)]),
+            ),
+            Method::TpgpDz(n) => {
+                let p = self.priors_by_dz.iter().find(|(d, _)| *d == n).map(|(_, p)| *p);
+                Box::new(self.tpgp(p))
+            }
+            Method::Chomp { jto } => Box::new(baselines::Chomp {
+                tpgp: self.tpgp(None),
+                cfg: &cfg.chomp,
+                jto,
+                covariant: true,
+            }),
+            Method::Cem => Box::new(baselines::Cem {
+                tpgp: self.tpgp(None),
+                cfg: &cfg.cem,
+                seed,
+            }),
+        })
     }
 }
 

@@ -2,13 +2,14 @@
 
 use std::path::Path;
 
-use mano::{HandLayer, HandModel, HandParams};
+use judge::{Judge, ObjectContext};
+use mano::{HandLayer, HandModel};
 use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
-use tpgp_opt::{Planner, Status};
+use tpgp_opt::Status;
 
 use crate::EvalError;
-use crate::runner::object_grid;
+use crate::methods::PlannerKit;
 
 /// Posed hand vertices per frame.
 type Frames = Vec<Vec<[f64; 3]>>;
@@ -43,15 +44,10 @@ pub fn plan_case(
     cache: Option<&Path>,
     device: Device,
 ) -> Result<CasePlan, EvalError> {
-    let grid = object_grid(mesh, name, cfg, cache)?;
+    let grid = sdf::grid::planner_grid(mesh, name, &cfg.grid, cache)?;
     let layer = HandLayer::new(model, device, Kind::Float, true)?;
-    let planner = Planner {
-        layer: &layer,
-        planner: &cfg.planner,
-        jto: &cfg.jto,
-        attraction: tpgp_opt::attraction_vertices(model, cfg.jto.attraction).to_device(device),
-        prior,
-    };
+    let kit = PlannerKit::new(model, &layer, cfg, prior, Vec::new(), device);
+    let planner = kit.tpgp(prior);
     let row = |v: &[f64; 51]| {
         Tensor::from_slice(v)
             .view([1, 51])
@@ -60,6 +56,20 @@ pub fn plan_case(
     };
     let field = sdf::GridSdf::new(&[&grid], device, Kind::Float)?;
     let plan = planner.plan(&field, &row(start), &row(target))?;
+    let judge = Judge::new(model, cfg)?;
+    let ctx = ObjectContext::new(mesh, name, cfg)?;
+    let posed = judge.pose(&plan.frames).map_err(|e| {
+        EvalError::Input(format!(
+            "{name}: the planner produced an unusable trajectory ({:?}): {e}",
+            plan.status[0]
+        ))
+    })?;
+    let planned = &posed[0];
+    let (s, t) = (
+        Tensor::from_slice(start).unsqueeze(0),
+        Tensor::from_slice(target).unsqueeze(0),
+    );
+    let line = judge.pose(&tpgp_opt::mapping::linear(&s, &t, cfg.planner.frames))?;
     let flat: Vec<f64> = Vec::try_from(
         plan.frames
             .get(0)
@@ -67,48 +77,17 @@ pub fn plan_case(
             .to_kind(Kind::Double)
             .flatten(0, -1),
     )?;
-    if flat.iter().any(|x| !x.is_finite()) {
-        return Err(EvalError::Input(format!(
-            "{name}: the planner produced a non-finite trajectory ({:?})",
-            plan.status[0]
-        )));
-    }
-    let exact = HandLayer::new(model, Device::Cpu, Kind::Double, true)?;
-    let vox = metrics::VoxelisedObject::new(mesh, cfg.metrics.voxel_size)?;
-    let measure = |f: &Tensor| -> Result<(f64, Frames), EvalError> {
-        let o = exact.forward(&HandParams {
-            transl: &f.narrow(-1, 0, 3),
-            global_orient: &f.narrow(-1, 3, 3),
-            hand_pose: &f.narrow(-1, 6, 45),
-            betas: None,
-        })?;
-        let v: Vec<f64> = Vec::try_from(o.vertices.flatten(0, -1))?;
-        let frames: Vec<Vec<[f64; 3]>> = v
-            .chunks(model.num_vertices() * 3)
-            .map(|c| c.chunks(3).map(|x| [x[0], x[1], x[2]]).collect())
-            .collect();
-        let meshes: Vec<mesh::TriMesh> = frames
-            .iter()
-            .map(|v| metrics::closed_hand(model, v))
-            .collect();
-        Ok((metrics::penetration_volumes(&meshes, &vox)?.tpv_cm3, frames))
-    };
-    let (tpv_cm3, vertices) = measure(&Tensor::from_slice(&flat).view([-1, 51]))?;
-    let x = tpgp_opt::mapping::times(cfg.planner.frames, Kind::Double, Device::Cpu).view([-1, 1]);
-    let (s, t) = (Tensor::from_slice(start), Tensor::from_slice(target));
-    let (tpv_linear_cm3, linear_vertices) =
-        measure(&((&t - &s).unsqueeze(0) * x + s.unsqueeze(0)))?;
     Ok(CasePlan {
         frames: flat
             .chunks(51)
             .map(|c| std::array::from_fn(|k| c[k]))
             .collect(),
-        vertices,
-        linear_vertices,
+        tpv_cm3: judge.volumes(&ctx, planned)?.tpv_cm3,
+        tpv_linear_cm3: judge.volumes(&ctx, &line[0])?.tpv_cm3,
+        vertices: planned.vertices.clone(),
+        linear_vertices: line[0].vertices.clone(),
         status: plan.status[0].clone(),
         iterations: plan.history[0].len(),
         seconds: plan.seconds,
-        tpv_cm3,
-        tpv_linear_cm3,
     })
 }

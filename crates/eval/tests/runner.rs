@@ -3,18 +3,18 @@
 //! finishes with the same records as an uninterrupted one, and the tables list what we
 //! lack instead of dropping it.
 
-use datasets::{Synthesiser, benchmark};
+use grasp_synth::{Synthesiser, synthesise};
 use eval::{Method, RunSpec, Store};
 use tch::Device;
 
-fn bench(cfg: &tpgp_config::Config) -> datasets::Benchmark {
+fn bench(cfg: &tpgp_config::Config) -> benchmark::Benchmark {
     let model = mano::open_hand();
     let syn = Synthesiser::new(model, cfg, None).unwrap();
-    let objs: Vec<_> = datasets::objects::procedural(0)
+    let objs: Vec<_> = benchmark::objects::procedural(0)
         .into_iter()
         .filter(|o| o.name == "ball")
         .collect();
-    benchmark::synthesise(&syn, objs, 3, cfg, &model.name, |_, _| {})
+    synthesise(&syn, objs, 3, cfg, &model.name, |_, _| {})
         .unwrap()
         .0
 }
@@ -40,7 +40,7 @@ fn runs_resume_without_redoing_or_losing_work() {
     ];
     let dir = tempfile::tempdir().unwrap();
     fn spec<'a>(
-        b: &'a datasets::Benchmark,
+        b: &'a benchmark::Benchmark,
         cfg: &'a tpgp_config::Config,
         methods: &[Method],
         samples: &[usize],
@@ -286,7 +286,7 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
 
 #[test]
 fn a_trajectory_through_the_object_renders_red_and_one_above_it_does_not() {
-    let c = tpgp_opt::fixtures::case();
+    let c = test_fixtures::case();
     let model = mano::open_hand();
     let exact = sdf::ExactSdf::new(&c.ball, "ball").unwrap();
     let layer = mano::HandLayer::new(model, Device::Cpu, tch::Kind::Double, true).unwrap();

@@ -146,13 +146,12 @@ fn save(
     let refs: Vec<(&str, &Tensor)> = named.iter().map(|(n, t)| (n.as_str(), t)).collect();
     tensors::save(&dir.join(WEIGHTS), &refs)?;
     let text = serde_json::to_string_pretty(side).map_err(|e| HposerError::Input(e.to_string()))?;
-    let tmp = dir.join(format!(".{SIDECAR}.tmp"));
-    let cerr = |e: std::io::Error| HposerError::Checkpoint {
-        path: dir.join(SIDECAR),
-        message: e.to_string(),
-    };
-    std::fs::write(&tmp, text).map_err(cerr)?;
-    std::fs::rename(&tmp, dir.join(SIDECAR)).map_err(cerr)
+    util::atomic::write_bytes(&dir.join(SIDECAR), text.as_bytes()).map_err(|e| {
+        HposerError::Checkpoint {
+            path: e.path,
+            message: e.message,
+        }
+    })
 }
 
 /// Reads a checkpoint's sidecar.
@@ -271,7 +270,7 @@ pub fn train(
     let device = layer.device();
     let data = spec.corpus.to_kind(Kind::Float).to_device(device);
     let corpus_fnv = {
-        let mut f = tensors::Fnv::new();
+        let mut f = util::Fnv::new();
         f.f64s(&Vec::<f64>::try_from(
             data.to_device(Device::Cpu)
                 .to_kind(Kind::Double)

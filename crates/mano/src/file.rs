@@ -23,7 +23,6 @@
 
 use std::path::Path;
 
-use hdf5::types::VarLenUnicode;
 
 use crate::{HandModel, ManoError, NUM_JOINTS, PARENTS};
 
@@ -40,97 +39,44 @@ fn ferr(path: &Path, message: impl Into<String>) -> ManoError {
 /// Writes `model` to `path` (atomically: a temporary file renamed into place).
 pub fn save(model: &HandModel, path: &Path) -> Result<(), ManoError> {
     model.validate()?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-    let r = write_file(model, &tmp).and_then(|()| {
-        std::fs::rename(&tmp, path).map_err(|e| hdf5::Error::from(e.to_string().as_str()))
-    });
-    if r.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    r.map_err(|e| ferr(path, e.to_string()))
+    util::h5::write(path, |w| write_file(model, w)).map_err(|e| ferr(path, e.message))
 }
 
-fn write_file(m: &HandModel, path: &Path) -> hdf5::Result<()> {
-    let f = hdf5::File::create(path)?;
+fn write_file(m: &HandModel, w: &util::h5::Writer<'_>) -> hdf5::Result<()> {
     let v = m.num_vertices();
-    let put_f64 = |name: &str, shape: &[usize], data: &[f64]| -> hdf5::Result<()> {
-        f.new_dataset::<f64>()
-            .shape(shape)
-            .create(name)?
-            .write_raw(data)
-    };
-    let put_u32 = |name: &str, shape: &[usize], data: &[u32]| -> hdf5::Result<()> {
-        f.new_dataset::<u32>()
-            .shape(shape)
-            .create(name)?
-            .write_raw(data)
-    };
     let vt: Vec<f64> = m.v_template.iter().flatten().copied().collect();
-    put_f64("v_template", &[v, 3], &vt)?;
+    w.f64s("v_template", &[v, 3], &vt)?;
     let faces: Vec<u32> = m.faces.iter().flatten().copied().collect();
-    put_u32("faces", &[m.faces.len(), 3], &faces)?;
-    put_f64("weights", &[v, NUM_JOINTS], &m.weights)?;
-    put_f64("J_regressor", &[NUM_JOINTS, v], &m.j_regressor)?;
-    f.new_dataset::<i64>()
-        .shape([NUM_JOINTS])
-        .create("kintree_parents")?
-        .write_raw(&PARENTS[..])?;
-    put_u32("tip_ids", &[5], &m.tip_ids)?;
+    w.u32s("faces", &[m.faces.len(), 3], &faces)?;
+    w.f64s("weights", &[v, NUM_JOINTS], &m.weights)?;
+    w.f64s("J_regressor", &[NUM_JOINTS, v], &m.j_regressor)?;
+    w.array("kintree_parents", &[NUM_JOINTS], &PARENTS[..])?;
+    w.u32s("tip_ids", &[5], &m.tip_ids)?;
     if m.num_betas > 0 {
-        put_f64("shapedirs", &[v, 3, m.num_betas], &m.shapedirs)?;
+        w.f64s("shapedirs", &[v, 3, m.num_betas], &m.shapedirs)?;
     }
     if let Some(p) = &m.posedirs {
-        put_f64("posedirs", &[v, 3, 135], p)?;
+        w.f64s("posedirs", &[v, 3, 135], p)?;
     }
     if let Some(c) = &m.hands_components {
-        put_f64("hands_components", &[c.len() / 45, 45], c)?;
+        w.f64s("hands_components", &[c.len() / 45, 45], c)?;
     }
-    put_f64("hands_mean", &[45], &m.hands_mean)?;
+    w.f64s("hands_mean", &[45], &m.hands_mean)?;
     if !m.wrist_ring.is_empty() {
-        put_u32("wrist_ring", &[m.wrist_ring.len()], &m.wrist_ring)?;
+        w.u32s("wrist_ring", &[m.wrist_ring.len()], &m.wrist_ring)?;
     }
-    let text = |s: &str| {
-        s.parse::<VarLenUnicode>()
-            .map_err(|e| hdf5::Error::from(e.to_string().as_str()))
-    };
-    f.new_attr::<VarLenUnicode>()
-        .shape(())
-        .create("format")?
-        .write_scalar(&text(FORMAT)?)?;
-    f.new_attr::<i64>()
-        .shape(())
-        .create("version")?
-        .write_scalar(&VERSION)?;
-    f.new_attr::<VarLenUnicode>()
-        .shape(())
-        .create("name")?
-        .write_scalar(&text(&m.name)?)?;
-    f.new_attr::<VarLenUnicode>()
-        .shape(())
-        .create("units")?
-        .write_scalar(&text("m")?)?;
-    f.flush()?;
-    // An explicit close: a dropped handle may keep the file open (and locked) for a while.
-    f.close()
+    w.attr_str("format", FORMAT)?;
+    w.attr("version", &VERSION)?;
+    w.attr_str("name", &m.name)?;
+    w.attr_str("units", "m")
 }
 
-/// Reads and validates a model file; every missing or ill-shaped array is an error
-/// naming the file and the dataset.
+/// Reads and validates a model file; every missing, ill-shaped or non-finite array is an
+/// error naming the file and the dataset.
 pub fn load(path: &Path) -> Result<HandModel, ManoError> {
-    if !path.is_file() {
-        return Err(ferr(path, "no such file"));
-    }
-    let f = hdf5::File::open(path)
-        .map_err(|e| ferr(path, format!("not a readable HDF5 file ({e})")))?;
-    let format = f
-        .attr("format")
-        .and_then(|a| a.read_scalar::<VarLenUnicode>())
-        .map(|s| s.as_str().to_owned())
-        .unwrap_or_default();
+    let r = util::h5::Reader::open(path).map_err(|e| ferr(path, e.message))?;
+    let fe = |e: util::FileError| ferr(path, e.message);
+    let format = r.attr_str("format").unwrap_or_default();
     if format != FORMAT {
         return Err(ferr(
             path,
@@ -139,100 +85,46 @@ pub fn load(path: &Path) -> Result<HandModel, ManoError> {
             ),
         ));
     }
-    let name = f
-        .attr("name")
-        .and_then(|a| a.read_scalar::<VarLenUnicode>())
-        .map(|s| s.as_str().to_owned())
+    let name = r
+        .attr_str("name")
         .unwrap_or_else(|_| path.display().to_string());
-
-    let read = |ds: &str,
-                dims: &[Option<usize>],
-                required: bool|
-     -> Result<Option<(Vec<usize>, hdf5::Dataset)>, ManoError> {
-        if !f.link_exists(ds) {
-            return if required {
-                Err(ferr(path, format!("dataset `{ds}` is missing")))
-            } else {
-                Ok(None)
-            };
+    let f64s = |ds: &str, dims: &[Option<usize>]| r.f64s(ds, dims).map_err(fe);
+    let optional = |ds: &str, dims: &[Option<usize>]| -> Result<Option<(Vec<f64>, Vec<usize>)>, ManoError> {
+        if r.exists(ds) {
+            f64s(ds, dims).map(Some)
+        } else {
+            Ok(None)
         }
-        let d = f
-            .dataset(ds)
-            .map_err(|e| ferr(path, format!("dataset `{ds}`: {e}")))?;
-        let shape = d.shape();
-        let fits = shape.len() == dims.len()
-            && shape
-                .iter()
-                .zip(dims)
-                .all(|(s, e)| e.is_none_or(|e| e == *s));
-        if !fits {
-            let want: Vec<String> = dims
-                .iter()
-                .map(|e| e.map_or("*".into(), |e| e.to_string()))
-                .collect();
-            return Err(ferr(
-                path,
-                format!(
-                    "dataset `{ds}` has shape {shape:?}, expected [{}]",
-                    want.join(", ")
-                ),
-            ));
-        }
-        Ok(Some((shape, d)))
     };
-    let f64s = |d: &hdf5::Dataset, ds: &str| {
-        d.read_raw::<f64>()
-            .map_err(|e| ferr(path, format!("dataset `{ds}`: {e}")))
-    };
-    let u32s = |d: &hdf5::Dataset, ds: &str| {
-        d.read_raw::<u32>()
-            .map_err(|e| ferr(path, format!("dataset `{ds}`: {e}")))
-    };
-
-    let (vs, d) =
-        read("v_template", &[None, Some(3)], true)?.ok_or_else(|| ferr(path, "v_template"))?;
+    let (vt, vs) = f64s("v_template", &[None, Some(3)])?;
     let v = vs[0];
-    let vt = f64s(&d, "v_template")?;
-    let (_, d) = read("faces", &[None, Some(3)], true)?.ok_or_else(|| ferr(path, "faces"))?;
-    let faces = u32s(&d, "faces")?;
-    let (_, d) = read("weights", &[Some(v), Some(NUM_JOINTS)], true)?
-        .ok_or_else(|| ferr(path, "weights"))?;
-    let weights = f64s(&d, "weights")?;
-    let (_, d) = read("J_regressor", &[Some(NUM_JOINTS), Some(v)], true)?
-        .ok_or_else(|| ferr(path, "J_regressor"))?;
-    let j_regressor = f64s(&d, "J_regressor")?;
-    let (_, d) = read("kintree_parents", &[Some(NUM_JOINTS)], true)?
-        .ok_or_else(|| ferr(path, "kintree_parents"))?;
-    let parents = d
-        .read_raw::<i64>()
-        .map_err(|e| ferr(path, format!("dataset `kintree_parents`: {e}")))?;
+    let (faces, _) = r.u32s("faces", &[None, Some(3)]).map_err(fe)?;
+    let (weights, _) = f64s("weights", &[Some(v), Some(NUM_JOINTS)])?;
+    let (j_regressor, _) = f64s("J_regressor", &[Some(NUM_JOINTS), Some(v)])?;
+    let (parents, _) = r
+        .array::<i64>("kintree_parents", &[Some(NUM_JOINTS)])
+        .map_err(fe)?;
     if parents != PARENTS {
         return Err(ferr(
             path,
             format!("kintree_parents is {parents:?}; only MANO's tree {PARENTS:?} is supported"),
         ));
     }
-    let (_, d) = read("tip_ids", &[Some(5)], true)?.ok_or_else(|| ferr(path, "tip_ids"))?;
-    let tips = u32s(&d, "tip_ids")?;
-    let (shapedirs, num_betas) = match read("shapedirs", &[Some(v), Some(3), None], false)? {
-        Some((s, d)) => (f64s(&d, "shapedirs")?, s[2]),
+    let (tips, _) = r.u32s("tip_ids", &[Some(5)]).map_err(fe)?;
+    let (shapedirs, num_betas) = match optional("shapedirs", &[Some(v), Some(3), None])? {
+        Some((d, s)) => (d, s[2]),
         None => (Vec::new(), 0),
     };
-    let posedirs = match read("posedirs", &[Some(v), Some(3), Some(135)], false)? {
-        Some((_, d)) => Some(f64s(&d, "posedirs")?),
-        None => None,
-    };
-    let hands_components = match read("hands_components", &[None, Some(45)], false)? {
-        Some((_, d)) => Some(f64s(&d, "hands_components")?),
-        None => None,
-    };
+    let posedirs = optional("posedirs", &[Some(v), Some(3), Some(135)])?.map(|x| x.0);
+    let hands_components = optional("hands_components", &[None, Some(45)])?.map(|x| x.0);
     let mut hands_mean = [0.0; 45];
-    if let Some((_, d)) = read("hands_mean", &[Some(45)], false)? {
-        hands_mean.copy_from_slice(&f64s(&d, "hands_mean")?);
+    if let Some((m, _)) = optional("hands_mean", &[Some(45)])? {
+        hands_mean.copy_from_slice(&m);
     }
-    let wrist_ring = match read("wrist_ring", &[None], false)? {
-        Some((_, d)) => u32s(&d, "wrist_ring")?,
-        None => Vec::new(),
+    let wrist_ring = if r.exists("wrist_ring") {
+        r.u32s("wrist_ring", &[None]).map_err(fe)?.0
+    } else {
+        Vec::new()
     };
     let model = HandModel {
         name,
@@ -248,7 +140,7 @@ pub fn load(path: &Path) -> Result<HandModel, ManoError> {
         tip_ids: [tips[0], tips[1], tips[2], tips[3], tips[4]],
         wrist_ring,
     };
-    f.close().map_err(|e| ferr(path, e.to_string()))?;
+    r.close().map_err(fe)?;
     model.validate().map_err(|e| ferr(path, e.to_string()))?;
     Ok(model)
 }

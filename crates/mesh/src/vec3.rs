@@ -39,3 +39,27 @@ pub fn normalize(a: V3) -> V3 {
     let l = norm(a);
     if l > 0.0 { scale(a, 1.0 / l) } else { a }
 }
+
+/// A 3 × 3 matrix, row-major.
+pub type M3 = [[f64; 3]; 3];
+
+/// `m · v`.
+pub fn mat_vec(m: &M3, v: V3) -> V3 {
+    [dot(m[0], v), dot(m[1], v), dot(m[2], v)]
+}
+
+/// `a · b`.
+pub fn mat_mul(a: &M3, b: &M3) -> M3 {
+    std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| a[i][k] * b[k][j]).sum()))
+}
+
+/// `aᵀ`.
+pub fn transpose(a: &M3) -> M3 {
+    std::array::from_fn(|i| std::array::from_fn(|j| a[j][i]))
+}
+
+/// `a / max(|a|, 1e-12)`: a unit vector, finite even for a zero input.
+pub fn unit(a: V3) -> V3 {
+    let n = dot(a, a).sqrt().max(1e-12);
+    a.map(|x| x / n)
+}

@@ -3,42 +3,18 @@
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::TriMesh;
 
 /// A failed write, naming the file.
-#[derive(Debug, thiserror::Error)]
-#[error("cannot write {path}: {source}")]
-pub struct WriteError {
-    pub path: PathBuf,
-    #[source]
-    pub source: std::io::Error,
-}
+pub type WriteError = util::FileError;
 
 fn atomic(
     path: &Path,
     body: impl FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 ) -> Result<(), WriteError> {
-    let err = |source| WriteError {
-        path: path.to_owned(),
-        source,
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut w = BufWriter::new(File::create(&tmp)?);
-        body(&mut w)?;
-        w.into_inner().map_err(|e| e.into_error())?.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(err)
+    util::atomic::write_with(path, body)
 }
 
 /// Wavefront OBJ (1-based indices), vertices with 9 significant digits.
@@ -96,13 +72,10 @@ pub fn by_extension(mesh: &TriMesh, path: &Path) -> Result<(), WriteError> {
     {
         Some("ply") => ply(mesh, path),
         Some("obj") => obj(mesh, path),
-        _ => Err(WriteError {
-            path: path.to_owned(),
-            source: std::io::Error::new(
-                std::io::ErrorKind::InvalidInput,
-                "unknown mesh extension: use .obj or .ply",
-            ),
-        }),
+        _ => Err(WriteError::new(
+            path,
+            "unknown mesh extension: use .obj or .ply",
+        )),
     }
 }
 

@@ -3,7 +3,8 @@
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use sdf::grid::GridData;
-use sdf::{ExactSdf, GridSdf, SplitMix};
+use sdf::{ExactSdf, GridSdf};
+use util::SplitMix;
 use tch::{Device, Kind, Tensor};
 
 fn points(exact: &ExactSdf, n: usize) -> Vec<[f64; 3]> {

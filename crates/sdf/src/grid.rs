@@ -6,10 +6,10 @@ use std::sync::Arc;
 
 use rayon::prelude::*;
 
-use hdf5::types::VarLenUnicode;
 use tch::{Device, Kind, Tensor};
 
-use crate::{ExactSdf, SdfError, SplitMix, mesh_hash};
+use crate::{ExactSdf, SdfError, mesh_hash};
+use util::SplitMix;
 use mesh::TriMesh;
 
 const FORMAT: &str = "tpgp-grid-sdf";
@@ -134,103 +134,44 @@ impl GridData {
 
     /// Writes the grid as an HDF5 cache file (atomically).
     pub fn save(&self, path: &Path, key: u64) -> Result<(), SdfError> {
-        let err = |e: hdf5::Error| SdfError::Cache {
-            path: path.to_owned(),
-            message: e.to_string(),
-        };
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-        let write = || -> hdf5::Result<()> {
-            let f = hdf5::File::create(&tmp)?;
-            f.new_dataset::<f32>()
-                .shape([self.dims[2], self.dims[1], self.dims[0]])
-                .create("values")?
-                .write_raw(&self.values)?;
-            f.new_dataset::<f64>()
-                .shape([3])
-                .create("lo")?
-                .write_raw(&self.lo[..])?;
-            f.new_attr::<f64>()
-                .shape(())
-                .create("h")?
-                .write_scalar(&self.h)?;
-            f.new_attr::<u64>()
-                .shape(())
-                .create("mesh_key")?
-                .write_scalar(&key)?;
-            f.new_attr::<i64>()
-                .shape(())
-                .create("version")?
-                .write_scalar(&VERSION)?;
-            let fmt: VarLenUnicode = FORMAT
-                .parse()
-                .map_err(|_| hdf5::Error::from("format string"))?;
-            f.new_attr::<VarLenUnicode>()
-                .shape(())
-                .create("format")?
-                .write_scalar(&fmt)?;
-            f.close()
-        };
-        write()
-            .map_err(err)
-            .and_then(|()| {
-                std::fs::rename(&tmp, path).map_err(|e| SdfError::Cache {
-                    path: path.to_owned(),
-                    message: e.to_string(),
-                })
-            })
-            .inspect_err(|_| {
-                let _ = std::fs::remove_file(&tmp);
-            })
+        util::h5::write(path, |w| {
+            w.array(
+                "values",
+                &[self.dims[2], self.dims[1], self.dims[0]],
+                &self.values,
+            )?;
+            w.f64s("lo", &[3], &self.lo)?;
+            w.attr_f64("h", self.h)?;
+            w.attr_u64("mesh_key", key)?;
+            w.attr("version", &VERSION)?;
+            w.attr_str("format", FORMAT)
+        })
+        .map_err(SdfError::from)
     }
 
     /// Reads a cache file written by [`Self::save`], checking it belongs to `key`.
     pub fn load(path: &Path, key: u64) -> Result<Self, SdfError> {
-        let err = |m: String| SdfError::Cache {
-            path: path.to_owned(),
-            message: m,
-        };
-        let f = hdf5::File::open(path).map_err(|e| err(format!("not readable ({e})")))?;
-        let fmt = f
-            .attr("format")
-            .and_then(|a| a.read_scalar::<VarLenUnicode>())
-            .map_err(|e| err(e.to_string()))?;
-        if fmt.as_str() != FORMAT {
-            return Err(err(format!("format is {:?}, not {FORMAT:?}", fmt.as_str())));
+        let r = util::h5::Reader::open(path)?;
+        let fmt = r.attr_str("format")?;
+        if fmt != FORMAT {
+            return Err(r.err(format!("format is {fmt:?}, not {FORMAT:?}")).into());
         }
-        let stored: u64 = f
-            .attr("mesh_key")
-            .and_then(|a| a.read_scalar())
-            .map_err(|e| err(e.to_string()))?;
+        let stored = r.attr_u64("mesh_key")?;
         if stored != key {
-            return Err(err(format!(
-                "belongs to mesh {stored:016x}, not {key:016x}"
-            )));
+            return Err(r
+                .err(format!("belongs to mesh {stored:016x}, not {key:016x}"))
+                .into());
         }
-        let ds = f.dataset("values").map_err(|e| err(e.to_string()))?;
-        let s = ds.shape();
-        if s.len() != 3 || s.iter().any(|&d| d < 2) {
-            return Err(err(format!("values has shape {s:?}")));
+        let (values, s) = r.f32s("values", &[None, None, None])?;
+        if s.iter().any(|&d| d < 2) {
+            return Err(r.err(format!("values has shape {s:?}")).into());
         }
-        let values = ds.read_raw::<f32>().map_err(|e| err(e.to_string()))?;
-        if values.iter().any(|v| !v.is_finite()) {
-            return Err(err("values contain NaN or infinity".into()));
+        let (lo_v, _) = r.f64s("lo", &[Some(3)])?;
+        let h = r.attr_f64("h")?;
+        if !h.is_finite() || h <= 0.0 {
+            return Err(r.err(format!("h is {h}")).into());
         }
-        let lo_v = f
-            .dataset("lo")
-            .and_then(|d| d.read_raw::<f64>())
-            .map_err(|e| err(e.to_string()))?;
-        let h: f64 = f
-            .attr("h")
-            .and_then(|a| a.read_scalar())
-            .map_err(|e| err(e.to_string()))?;
-        if lo_v.len() != 3 || !h.is_finite() || h <= 0.0 {
-            return Err(err("lo / h malformed".into()));
-        }
-        f.close().map_err(|e| err(e.to_string()))?;
+        r.close()?;
         Ok(Self {
             lo: [lo_v[0], lo_v[1], lo_v[2]],
             h,
@@ -238,6 +179,20 @@ impl GridData {
             values,
         })
     }
+}
+
+/// An object's grid SDF as the planners and the grasp synthesiser use it (`grid.cell`,
+/// `grid.margin`), from the cache folder when one is given.
+pub fn planner_grid(
+    mesh: &TriMesh,
+    name: &str,
+    cfg: &tpgp_config::GridConfig,
+    cache: Option<&Path>,
+) -> Result<GridData, SdfError> {
+    Ok(match cache {
+        Some(dir) => cached(mesh, name, cfg.cell, cfg.margin, None, dir)?.0,
+        None => GridData::sample(&ExactSdf::new(mesh, name)?, cfg.cell, cfg.margin, None)?,
+    })
 }
 
 /// A grid with the per-call constants of the interpolation hoisted out of the loop.

@@ -6,7 +6,7 @@
 
 use mesh::TriMesh;
 
-use crate::SplitMix;
+use util::SplitMix;
 
 /// What kind of object, with its nominal size (metres).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -106,7 +106,7 @@ pub fn default_set(seed: u64) -> Vec<Object> {
     catalogue()
         .into_iter()
         .map(|(name, kind)| {
-            let mut rng = SplitMix(seed ^ name_hash(name));
+            let mut rng = SplitMix(seed ^ util::hash_str(name));
             let s = 1.0 + 0.08 * (2.0 * rng.uniform() - 1.0);
             let kind = scaled(kind, s);
             Object {
@@ -116,12 +116,6 @@ pub fn default_set(seed: u64) -> Vec<Object> {
             }
         })
         .collect()
-}
-
-fn name_hash(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
 }
 
 fn scaled(k: Kind, s: f64) -> Kind {

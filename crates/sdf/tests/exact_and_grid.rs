@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 
 use mesh::primitives::{cuboid, cylinder, icosphere, icosphere_sagitta};
 use sdf::grid::{Backend, CacheOutcome, GridData, cached};
-use sdf::{ExactSdf, GridSdf, SplitMix, winding::winding_number};
+use sdf::{ExactSdf, GridSdf, winding::winding_number};
+use util::SplitMix;
 use tch::{Device, Kind, Tensor};
 
 fn box_sdf(p: [f64; 3], lo: [f64; 3], hi: [f64; 3]) -> f64 {

@@ -7,16 +7,13 @@
 //!   an error naming the file and the tensor.
 //!
 //! - [`Adam`]: Adam on plain tensors with a per-sample mask and savable state.
-//! - [`Fnv`]: FNV-1a fingerprints of inputs (corpora, weights, benchmarks).
 //!
 //! Convention for all crates above this one: tensors are `f32` unless a doc says
 //! otherwise, batch dims first (`[B, T, …]`), lengths in metres.
 
 pub mod adam;
-pub mod fnv;
 
 pub use adam::Adam;
-pub use fnv::Fnv;
 
 use std::path::{Path, PathBuf};
 
@@ -90,16 +87,8 @@ pub fn save(path: &Path, tensors: &[(&str, &Tensor)]) -> Result<(), TensorError>
         .iter()
         .map(|(n, t)| (*n, t.detach().to_device(Device::Cpu).contiguous()))
         .collect();
-    let file_name = path
-        .file_name()
-        .ok_or_else(|| werr("not a file path".into()))?
-        .to_string_lossy();
-    let tmp = path.with_file_name(format!(".{file_name}.tmp-{}", std::process::id()));
-    Tensor::write_safetensors(&cpu, &tmp).map_err(|e| werr(e.to_string()))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        werr(e.to_string())
-    })
+    util::atomic::write_via(path, |tmp| Tensor::write_safetensors(&cpu, tmp))
+        .map_err(|e| werr(e.message))
 }
 
 /// What [`load`] expects of one tensor: its name and shape (`-1` = any size on that axis).

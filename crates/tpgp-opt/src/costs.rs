@@ -1,4 +1,5 @@
-//! The paper's costs, per sample (`[B]`), written as the paper means them (DESIGN.md §7).
+//! The paper's costs, per sample (`[B]`), written as the paper means them (the one
+//! reading that departs from the printed formula is stated at C_dir).
 
 use tch::{Kind, Tensor};
 
@@ -32,8 +33,14 @@ pub fn regulariser(a: &Tensor, l: &Tensor) -> Tensor {
 /// `ptr`, `dir`: `[B, T + 1]`; `reg`: `[B]` → `[B]`.
 pub fn trajectory_cost(ptr: &Tensor, dir: &Tensor, reg: &Tensor, gamma: [f64; 2]) -> Tensor {
     let t = ptr.size()[1] - 1;
-    let mean = |c: &Tensor| c.narrow(1, 0, t).mean_dim(&[1i64][..], false, c.kind());
-    mean(ptr) * gamma[0] + mean(dir) * gamma[1] + reg
+    frame_means(ptr, dir, gamma, 0, t) + reg
+}
+
+/// γ0·mean C_ptr + γ1·mean C_dir over the frames `first..first + len`: C_traj's obstacle
+/// part, and CHOMP's U_obs over its interior frames. `ptr`, `dir`: `[B, F]` → `[B]`.
+pub fn frame_means(ptr: &Tensor, dir: &Tensor, gamma: [f64; 2], first: i64, len: i64) -> Tensor {
+    let mean = |c: &Tensor| c.narrow(1, first, len).mean_dim(&[1i64][..], false, c.kind());
+    mean(ptr) * gamma[0] + mean(dir) * gamma[1]
 }
 
 /// C_att = Σ_v |sdf(v)| over the attraction vertices (thumb, index and middle finger,

@@ -10,11 +10,12 @@
 //! Shapes: `B` samples, `T + 1` frames, `D` parameters per frame, `V` hand vertices.
 
 pub mod costs;
-pub mod fixtures;
 pub mod mapping;
 pub mod planner;
+pub mod tracker;
 
 pub use planner::{
     Plan, PlanError, Planner, Status, TargetRefiner, TrajectoryPlanner, attraction_vertices,
     check_problem,
 };
+pub use tracker::Tracker;

@@ -34,3 +34,10 @@ pub fn trajectory(
     let delta = (target - start).unsqueeze(1);
     delta * mapping(x, a, l, sigma) + start.unsqueeze(1)
 }
+
+/// The straight line between the same endpoints (F(x) = x), every frame planners and
+/// baselines compare against: `start`, `target` `[B, D]` → `[B, frames + 1, D]`.
+pub fn linear(start: &Tensor, target: &Tensor, frames: usize) -> Tensor {
+    let x = times(frames, start.kind(), start.device()).view([1, -1, 1]);
+    (target - start).unsqueeze(1) * x + start.unsqueeze(1)
+}

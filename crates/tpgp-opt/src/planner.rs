@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use tch::{Kind, Tensor};
 
-use crate::{costs, mapping};
+use crate::{Tracker, costs, mapping};
 use mano::{Finger, HandLayer, HandModel, HandParams};
 use sdf::GridSdf;
 use tensors::Adam;
@@ -63,7 +63,7 @@ pub struct Plan {
 /// middle finger: [`attraction_vertices`] picks them by `jto.attraction`).
 pub struct Planner<'a> {
     pub layer: &'a HandLayer,
-    pub planner: &'a PlannerConfig,
+    pub config: &'a PlannerConfig,
     pub jto: &'a JtoConfig,
     pub attraction: Tensor,
     /// HPoser: plan in its latent space; `None`: plan on θp ("w/o HPoser").
@@ -142,14 +142,14 @@ impl Planner<'_> {
         a: &Tensor,
         l: &Tensor,
     ) -> Result<Tensor, PlanError> {
-        let x = mapping::times(self.planner.frames, a.kind(), a.device());
-        let f = mapping::trajectory(start, target, a, l, &x, self.planner.sigma);
+        let x = mapping::times(self.config.frames, a.kind(), a.device());
+        let f = mapping::trajectory(start, target, a, l, &x, self.config.sigma);
         let (ptr, dir) = self.frame_costs(field, &f)?;
         Ok(costs::trajectory_cost(
             &ptr,
             &dir,
             &costs::regulariser(a, l),
-            self.planner.gamma,
+            self.config.gamma,
         ))
     }
 
@@ -174,7 +174,7 @@ impl Planner<'_> {
         let dir = costs::direction(
             &normals,
             &normals.select(1, last).detach(),
-            self.planner.palm_cos_threshold(),
+            self.config.palm_cos_threshold(),
         );
         Ok((d, ptr, dir))
     }
@@ -214,13 +214,13 @@ impl Planner<'_> {
         l: &Tensor,
         refine: bool,
     ) -> Result<(Tensor, Option<Tensor>), PlanError> {
-        let t = self.planner.frames as i64;
-        let x = mapping::times(self.planner.frames, a.kind(), a.device());
-        let f = mapping::trajectory(start, &refined.detach(), a, l, &x, self.planner.sigma);
+        let t = self.config.frames as i64;
+        let x = mapping::times(self.config.frames, a.kind(), a.device());
+        let f = mapping::trajectory(start, &refined.detach(), a, l, &x, self.config.sigma);
         let f = Tensor::cat(&[f.narrow(1, 0, t), refined.unsqueeze(1)], 1);
         let (d, ptr, dir) = self.frame_terms(field, &f)?;
         let traj =
-            costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.planner.gamma);
+            costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
         let grasp = refine.then(|| {
             let last = d.select(1, t);
             costs::grasp_cost(
@@ -254,17 +254,14 @@ impl Planner<'_> {
                 self.encode(&target.to_kind(kind)).detach(),
             )
         });
-        let mut al = Tensor::full([b, 2 * dim], self.planner.init_logit, (kind, dev));
-        let mut refiner = TargetRefiner::new(&original, self.planner.lr, self.jto.translation_step);
-        let mut opt_al = Adam::new(&al, self.planner.lr);
-        let mut active = vec![true; b as usize];
-        let mut status = vec![Status::MaxIterations; b as usize];
-        let mut history = vec![Vec::new(); b as usize];
-        let mut prev = vec![f64::INFINITY; b as usize];
+        let mut al = Tensor::full([b, 2 * dim], self.config.init_logit, (kind, dev));
+        let mut refiner = TargetRefiner::new(&original, self.config.lr, self.jto.translation_step);
+        let mut opt_al = Adam::new(&al, self.config.lr);
+        let mut tr = Tracker::new(b as usize, self.config.early_stop);
         let mut rows: Vec<i64> = (0..b).collect();
         let mut sub: Option<(Tensor, GridSdf)> = None;
-        for it in 0..self.planner.max_iters {
-            let now: Vec<i64> = (0..b).filter(|&i| active[i as usize]).collect();
+        for it in 0..self.config.max_iters {
+            let now = tr.active_rows();
             if now.is_empty() {
                 break;
             }
@@ -312,22 +309,15 @@ impl Planner<'_> {
             )?;
             for (k, &i) in rows.iter().enumerate() {
                 let i = i as usize;
-                let grasp_bad = grasp.as_ref().is_some_and(|g| !g[k].is_finite());
-                if !costs[k].is_finite() || grasp_bad || bad[k] {
-                    active[i] = false;
-                    status[i] = Status::Failed(format!(
-                        "non-finite {} at iteration {it}",
-                        if costs[k].is_finite() && !bad[k] {
-                            "grasp cost"
-                        } else {
-                            "cost or gradient"
-                        }
-                    ));
-                    continue;
+                if !costs[k].is_finite() || bad[k] {
+                    tr.fail(i, "cost or gradient", it);
+                } else if grasp.as_ref().is_some_and(|g| !g[k].is_finite()) {
+                    tr.fail(i, "grasp cost", it);
+                } else {
+                    tr.record(i, costs[k]);
                 }
-                history[i].push(costs[k]);
             }
-            let mask = Tensor::from_slice(&active).to_device(dev);
+            let mask = tr.mask(dev);
             let scatter = |g: &Tensor, width: i64| match &sub {
                 Some((idx, _)) => Tensor::zeros([b, width], (kind, dev)).index_copy(0, idx, g),
                 None => g.shallow_clone(),
@@ -342,15 +332,10 @@ impl Planner<'_> {
             }
             // Early stop per sample, once the target is no longer being refined.
             for (k, &i) in rows.iter().enumerate() {
-                let i = i as usize;
-                if active[i] && !refine && prev[i] - costs[k] < self.planner.early_stop {
-                    active[i] = false;
-                    status[i] = Status::Converged;
-                }
-                prev[i] = costs[k];
+                tr.settle(i as usize, costs[k], !refine);
             }
         }
-        let x = mapping::times(self.planner.frames, kind, dev);
+        let x = mapping::times(self.config.frames, kind, dev);
         let refined = refiner.refined();
         let (frames, target) = tch::no_grad(|| {
             let f = mapping::trajectory(
@@ -359,15 +344,15 @@ impl Planner<'_> {
                 &al.narrow(1, 0, dim),
                 &al.narrow(1, dim, dim),
                 &x,
-                self.planner.sigma,
+                self.config.sigma,
             );
             (self.decode(&f), self.decode(refined))
         });
         Ok(Plan {
             frames: frames.detach(),
             target: target.detach(),
-            history,
-            status,
+            history: tr.history,
+            status: tr.status,
             seconds: clock.elapsed().as_secs_f64(),
         })
     }
@@ -375,8 +360,7 @@ impl Planner<'_> {
     /// The linear-interpolation trajectory between the same endpoints (F(x) = x), for
     /// comparison: `[B, T + 1, 51]`.
     pub fn linear(&self, start: &Tensor, target: &Tensor) -> Tensor {
-        let x = mapping::times(self.planner.frames, start.kind(), start.device()).view([1, -1, 1]);
-        (target - start).unsqueeze(1) * x + start.unsqueeze(1)
+        mapping::linear(start, target, self.config.frames)
     }
 }
 
@@ -435,14 +419,13 @@ impl TargetRefiner {
         &self.refined
     }
 
-    /// One Adam step on C_grasp for the `active` samples; a sample whose cost or
-    /// gradient is not finite is stopped with a [`Status::Failed`].
+    /// One Adam step on C_grasp for the running samples of `tracker`; a sample whose cost
+    /// or gradient is not finite is stopped with a [`Status::Failed`].
     pub fn step(
         &mut self,
         planner: &Planner<'_>,
         field: &GridSdf,
-        active: &mut [bool],
-        status: &mut [Status],
+        tracker: &mut Tracker,
         it: usize,
     ) -> Result<(), PlanError> {
         let kind = self.refined.kind();
@@ -452,16 +435,12 @@ impl TargetRefiner {
         let grad = r.grad();
         let bad: Vec<bool> = Vec::try_from(grad.isfinite().logical_not().any_dim(1, false))?;
         let gv: Vec<f64> = Vec::try_from(g.detach().to_kind(Kind::Double))?;
-        for i in 0..active.len() {
-            if active[i] && (bad[i] || !gv[i].is_finite()) {
-                active[i] = false;
-                status[i] = Status::Failed(format!(
-                    "non-finite grasp cost or gradient at iteration {it}"
-                ));
+        for i in 0..tracker.active.len() {
+            if tracker.active[i] && (bad[i] || !gv[i].is_finite()) {
+                tracker.fail(i, "grasp cost or gradient", it);
             }
         }
-        let mask = Tensor::from_slice(active).to_device(self.refined.device());
-        self.apply(&grad.nan_to_num(0.0, 0.0, 0.0), &mask);
+        self.apply(&grad.nan_to_num(0.0, 0.0, 0.0), &tracker.mask(self.refined.device()));
         Ok(())
     }
 

@@ -8,7 +8,7 @@ use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
 use tpgp_opt::{Planner, Status};
 
-use tpgp_opt::fixtures::{Case, case};
+use test_fixtures::{Case, case};
 
 fn row(v: &[f64]) -> Tensor {
     Tensor::from_slice(v).view([1, 51]).to_kind(Kind::Float)
@@ -17,7 +17,7 @@ fn row(v: &[f64]) -> Tensor {
 fn planner<'a>(c: &'a Case, cfg: &'a Config) -> Planner<'a> {
     Planner {
         layer: &c.layer,
-        planner: &cfg.planner,
+        config: &cfg.planner,
         jto: &cfg.jto,
         attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
         prior: None,
@@ -358,7 +358,7 @@ fn latent_trajectory_cost_has_the_finite_difference_gradient() {
     let hp = prior(Kind::Double);
     let pl = Planner {
         layer: &layer,
-        planner: &cfg.planner,
+        config: &cfg.planner,
         jto: &cfg.jto,
         attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
         prior: Some(&hp),

@@ -38,7 +38,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         prior,
     } = a.inputs.load(true)?;
     let prior = prior.context("the benchmark needs the HPoser checkpoint")?;
-    let samples = bench.samples_in(datasets::Split::Test);
+    let samples = bench.samples_in(benchmark::Split::Test);
     let spec = eval::bench::BenchSpec {
         bench: &bench,
         model: &model,

@@ -1,4 +1,6 @@
-//! `tpgp data …`: the synthetic benchmark (grasp synthesis) and benchmark files.
+//! `tpgp data …`: the synthetic benchmark (grasp synthesis), recorded datasets, and
+//! benchmark files — argument handling and progress bars around `eval::pipeline`,
+//! `grasp_synth` and `benchmark`.
 
 use std::path::{Path, PathBuf};
 
@@ -82,7 +84,7 @@ pub enum DataCmd {
     },
 }
 
-fn summary(b: &datasets::Benchmark, path: &Path) {
+fn summary(b: &benchmark::Benchmark, path: &Path) {
     println!(
         "{}: {} objects, {} samples, corpus of {} poses; hand `{}`, seed {}, {} fps",
         path.display(),
@@ -99,7 +101,7 @@ fn summary(b: &datasets::Benchmark, path: &Path) {
     );
     for (i, o) in b.objects.iter().enumerate() {
         let mine: Vec<_> = b.samples.iter().filter(|s| s.object == i).collect();
-        let count = |k: datasets::GraspType| mine.iter().filter(|s| s.kind == Some(k)).count();
+        let count = |k: benchmark::GraspType| mine.iter().filter(|s| s.kind == Some(k)).count();
         println!(
             "{:<24} {:>5} {:>10} {:>8} {:>7}  {}/{}/{}",
             o.name,
@@ -107,9 +109,9 @@ fn summary(b: &datasets::Benchmark, path: &Path) {
             o.candidates,
             o.accepted,
             mine.len(),
-            count(datasets::GraspType::Power),
-            count(datasets::GraspType::Precision),
-            count(datasets::GraspType::Lateral)
+            count(benchmark::GraspType::Power),
+            count(benchmark::GraspType::Precision),
+            count(benchmark::GraspType::Lateral)
         );
     }
     let with3 = b.objects.iter().filter(|o| o.accepted >= 3).count();
@@ -142,7 +144,7 @@ fn config_and_hand(
 
 /// Saves a benchmark made from recorded data and prints the loader's report and a summary.
 fn report_recorded(
-    bench: &datasets::Benchmark,
+    bench: &benchmark::Benchmark,
     out: &Path,
     report: &impl serde::Serialize,
 ) -> anyhow::Result<()> {
@@ -152,11 +154,48 @@ fn report_recorded(
     Ok(())
 }
 
-fn save(bench: &datasets::Benchmark, out: &Path) -> anyhow::Result<()> {
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    bench.save(out)?;
+fn save(bench: &benchmark::Benchmark, out: &Path) -> anyhow::Result<()> {
+    eval::pipeline::save_benchmark(bench, out)?;
+    Ok(())
+}
+
+/// Synthesises a benchmark on `objects` with a progress bar and writes it to `out`.
+pub fn synth(
+    objects: &str,
+    grasps_per_object: usize,
+    hand: &mano::HandModel,
+    cfg: &tpgp_config::Config,
+    cache: &Path,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let objs = eval::pipeline::objects(objects, cfg.seed)?;
+    let bar = ProgressBar::new(objs.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("[{bar:30}] {pos}/{len} objects, {msg} ({eta} left)")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_message(objs.first().map(|o| o.name.clone()).unwrap_or_default());
+    let names: Vec<String> = objs.iter().map(|o| o.name.clone()).collect();
+    let bench = eval::pipeline::synthesise_benchmark(
+        hand,
+        cfg,
+        objs,
+        grasps_per_object,
+        cache,
+        |i, r| {
+            bar.inc(1);
+            bar.set_message(format!(
+                "{}: {}/{} accepted; next {}",
+                r.object,
+                r.accepted.len(),
+                r.candidates,
+                names.get(i + 1).map_or("-", |s| s.as_str())
+            ));
+        },
+    )?;
+    bar.finish_and_clear();
+    save(&bench, out)?;
+    summary(&bench, out);
     Ok(())
 }
 
@@ -177,39 +216,7 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
             }
             let hand = mano::load_model(&model)
                 .with_context(|| format!("loading hand model `{model}`"))?;
-            let objs = if objects == "procedural" {
-                datasets::objects::procedural(cfg.seed)
-            } else {
-                datasets::objects::from_dir(Path::new(&objects))?
-            };
-            let syn = datasets::Synthesiser::new(&hand, &cfg, Some(&cache))?;
-            let bar = ProgressBar::new(objs.len() as u64);
-            bar.set_style(
-                ProgressStyle::with_template("[{bar:30}] {pos}/{len} objects, {msg} ({eta} left)")
-                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
-            );
-            bar.set_message(objs.first().map(|o| o.name.clone()).unwrap_or_default());
-            let names: Vec<String> = objs.iter().map(|o| o.name.clone()).collect();
-            let (bench, _) = datasets::benchmark::synthesise(
-                &syn,
-                objs,
-                grasps_per_object,
-                &cfg,
-                &hand.name,
-                |i, r| {
-                    bar.inc(1);
-                    bar.set_message(format!(
-                        "{}: {}/{} accepted; next {}",
-                        r.object,
-                        r.accepted.len(),
-                        r.candidates,
-                        names.get(i + 1).map_or("-", |s| s.as_str())
-                    ));
-                },
-            )?;
-            bar.finish_and_clear();
-            save(&bench, &out)?;
-            summary(&bench, &out);
+            synth(&objects, grasps_per_object, &hand, &cfg, &cache, &out)?;
         }
         DataCmd::Grab {
             raw,
@@ -220,19 +227,20 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
             out,
         } => {
             let (cfg, hand) = config_and_hand(config.as_deref(), &model)?;
-            let syn = datasets::Synthesiser::new(&hand, &cfg, Some(&cache))?;
+            let syn = grasp_synth::Synthesiser::new(&hand, &cfg, Some(&cache))?;
             let bar = ProgressBar::new(0);
             bar.set_style(
                 ProgressStyle::with_template("[{bar:30}] {pos}/{len} sequences ({eta} left)")
                     .unwrap_or_else(|_| ProgressStyle::default_bar()),
             );
-            let (bench, report) =
-                datasets::grab::prepare(&raw, &grab_dir, &hand, &syn, &cfg, |i, n| {
+            let (recorded, report) =
+                benchmark::grab::prepare(&raw, &grab_dir, &hand, &cfg, |i, n| {
                     bar.set_length(n as u64);
                     bar.set_position(i as u64);
                 })
                 .with_context(|| format!("preparing GRAB from {}", raw.display()))?;
             bar.finish_and_clear();
+            let bench = grasp_synth::assemble_recorded(&syn, &cfg, recorded)?;
             report_recorded(&bench, &out, &report)?;
         }
         DataCmd::Contactpose {
@@ -244,9 +252,10 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
             out,
         } => {
             let (cfg, hand) = config_and_hand(config.as_deref(), &model)?;
-            let syn = datasets::Synthesiser::new(&hand, &cfg, Some(&cache))?;
-            let (bench, report) = datasets::contactpose::prepare(&dir, &objects, &hand, &syn, &cfg)
+            let syn = grasp_synth::Synthesiser::new(&hand, &cfg, Some(&cache))?;
+            let (recorded, report) = benchmark::contactpose::prepare(&dir, &objects, &hand, &cfg)
                 .with_context(|| format!("preparing ContactPose from {}", dir.display()))?;
+            let bench = grasp_synth::assemble_recorded(&syn, &cfg, recorded)?;
             report_recorded(&bench, &out, &report)?;
         }
         DataCmd::Info {
@@ -254,25 +263,25 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
             evaluate,
             model,
         } => {
-            let b = datasets::Benchmark::load(&file)?;
+            let b = benchmark::Benchmark::load(&file)?;
             summary(&b, &file);
             if evaluate {
                 let cfg = tpgp_config::Config::from_toml_str(&b.config, &file)?;
                 let hand = mano::load_model(&model)
                     .with_context(|| format!("loading hand model `{model}`"))?;
-                let syn = datasets::Synthesiser::new(&hand, &cfg, None)?;
+                let syn = grasp_synth::Synthesiser::new(&hand, &cfg, None)?;
                 let all: Vec<usize> = (0..b.samples.len()).collect();
-                let q = datasets::benchmark::target_quality(&b, &syn, &all)?;
+                let q = grasp_synth::target_quality(&b, &syn, &all)?;
                 let n = q.len().max(1) as f64;
                 let row = |name: &str,
                            get: fn(
-                    &(datasets::GraspQuality, datasets::GraspQuality),
-                ) -> datasets::GraspQuality| {
+                    &(judge::GraspQuality, judge::GraspQuality),
+                ) -> judge::GraspQuality| {
                     let gpv = q.iter().map(|x| get(x).gpv_cm3).sum::<f64>() / n;
                     let cr = q.iter().filter(|x| get(x).in_contact).count() as f64 / n * 100.0;
                     let gsr = q
                         .iter()
-                        .filter(|x| get(x).lift == sim::Outcome::Success)
+                        .filter(|x| get(x).lift == judge::Outcome::Success)
                         .count() as f64
                         / n
                         * 100.0;

@@ -41,7 +41,7 @@ pub struct Inputs {
 
 /// The loaded [`Inputs`].
 pub struct Loaded {
-    pub bench: datasets::Benchmark,
+    pub bench: benchmark::Benchmark,
     pub cfg: tpgp_config::Config,
     pub device: tch::Device,
     pub model: mano::HandModel,
@@ -83,7 +83,7 @@ impl Inputs {
         prepare(self, needs_hposer)?;
         let (bench_path, hposer_path, model_name) =
             (self.benchmark()?, self.hposer()?, self.model()?);
-        let bench = datasets::Benchmark::load(&bench_path)?;
+        let bench = benchmark::Benchmark::load(&bench_path)?;
         let mut cfg = match &self.config {
             Some(p) => tpgp_config::Config::from_file(p)?,
             None => tpgp_config::Config::default(),
@@ -187,7 +187,7 @@ pub struct TablesArgs {
 }
 
 fn write(p: &Path, text: &str) -> anyhow::Result<()> {
-    std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))
+    Ok(util::atomic::write_bytes(p, text.as_bytes())?)
 }
 
 fn provenance(out: &Path) -> String {
@@ -247,15 +247,20 @@ fn prepare(a: &Inputs, needs_hposer: bool) -> anyhow::Result<()> {
             "no benchmark at {}: synthesising the default one (procedural objects)",
             bench.display()
         );
-        crate::data_cmd::run(crate::data_cmd::DataCmd::Synth {
-            objects: "procedural".into(),
-            grasps_per_object: 8,
-            seed: None,
-            model: model.clone(),
-            config: a.config.clone(),
-            cache: a.cache.clone(),
-            out: bench.clone(),
-        })?;
+        let cfg = match &a.config {
+            Some(p) => tpgp_config::Config::from_file(p)?,
+            None => tpgp_config::Config::default(),
+        };
+        let hand =
+            mano::load_model(&model).with_context(|| format!("loading hand model `{model}`"))?;
+        crate::data_cmd::synth(
+            "procedural",
+            eval::pipeline::DEFAULT_GRASPS_PER_OBJECT,
+            &hand,
+            &cfg,
+            &a.cache,
+            &bench,
+        )?;
     }
     let trained = hposer::train::read_sidecar(&hposer).is_ok_and(|s| s.is_complete());
     if needs_hposer && !trained {
@@ -345,7 +350,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let samples: Vec<usize> = match a.split.as_str() {
         "all" => (0..bench.samples.len()).collect(),
         s => {
-            let split = datasets::Split::parse(s)
+            let split = benchmark::Split::parse(s)
                 .ok_or_else(|| anyhow::anyhow!("--split {s:?}: use test, val, train or all"))?;
             bench.samples_in(split)
         }

@@ -89,8 +89,8 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
             let (c, _) = mano::HandModel::palm_of(&j);
             let (lo, hi) = obj.bounds().context("empty mesh")?;
             let centre = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
-            let palm = datasets::motion::palm_centre(&target, c, j[0]);
-            datasets::motion::start_pose(&target, centre, palm, cfg.data.start_offset)
+            let palm = benchmark::motion::palm_centre(&target, c, j[0]);
+            benchmark::motion::start_pose(&target, centre, palm, cfg.data.start_offset)
         }
     };
     let prior = if a.hposer == "none" {
@@ -133,7 +133,7 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     match a.out.extension().and_then(|e| e.to_str()) {
         Some("json") => {
             let text = serde_json::to_string_pretty(&poses)?;
-            std::fs::write(&a.out, text).with_context(|| format!("writing {}", a.out.display()))?;
+            util::atomic::write_bytes(&a.out, text.as_bytes())?;
         }
         Some("h5") => write_h5(&a.out, &frames, &start, &target)?,
         _ => bail!("--out {}: use a .json or .h5 file", a.out.display()),
@@ -178,28 +178,17 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The trajectory as HDF5 (atomically): `frames` `[F, 51]`, `start` and `target` `[51]`.
 fn write_h5(
     path: &Path,
     frames: &[f64],
     start: &[f64; 51],
     target: &[f64; 51],
 ) -> anyhow::Result<()> {
-    let r = (|| -> hdf5::Result<()> {
-        let f = hdf5::File::create(path)?;
-        f.new_dataset::<f64>()
-            .shape([frames.len() / 51, 51])
-            .create("frames")?
-            .write_raw(frames)?;
-        f.new_dataset::<f64>()
-            .shape([51])
-            .create("start")?
-            .write_raw(start)?;
-        f.new_dataset::<f64>()
-            .shape([51])
-            .create("target")?
-            .write_raw(target)?;
-        f.flush()?;
-        f.close()
-    })();
-    r.with_context(|| format!("writing {}", path.display()))
+    util::h5::write(path, |w| {
+        w.f64s("frames", &[frames.len() / 51, 51], frames)?;
+        w.f64s("start", &[51], start)?;
+        w.f64s("target", &[51], target)
+    })?;
+    Ok(())
 }

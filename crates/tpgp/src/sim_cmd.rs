@@ -89,21 +89,11 @@ fn load(a: &SimArgs) -> anyhow::Result<Loaded> {
 
 /// A trajectory written by `tpgp plan --out T.h5`: dataset `frames` `[F, 51]`.
 fn read_h5_trajectory(path: &Path) -> anyhow::Result<Vec<Pose>> {
-    let f = hdf5::File::open(path)
-        .with_context(|| format!("{}: not a readable HDF5 file", path.display()))?;
-    let d = f
-        .dataset("frames")
-        .with_context(|| format!("{}: no dataset `frames`", path.display()))?;
-    let shape = d.shape();
-    if shape.len() != 2 || shape[1] != 51 || shape[0] == 0 {
-        bail!(
-            "{}: dataset `frames` has shape {shape:?}, expected [F, 51]",
-            path.display()
-        );
+    let r = util::h5::Reader::open(path)?;
+    let (v, shape) = r.f64s("frames", &[None, Some(51)])?;
+    if shape[0] == 0 {
+        bail!("{}: dataset `frames` has no frames", path.display());
     }
-    let v: Vec<f64> = d
-        .read_raw()
-        .with_context(|| format!("{}: reading `frames`", path.display()))?;
     let poses: Vec<Pose> = v
         .chunks(51)
         .map(|c| Pose {
@@ -189,7 +179,7 @@ fn report(path: &Option<PathBuf>, value: &impl serde::Serialize) -> anyhow::Resu
 }
 
 fn write(p: &Path, text: &str) -> anyhow::Result<()> {
-    std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))
+    Ok(util::atomic::write_bytes(p, text.as_bytes())?)
 }
 
 pub fn run(cmd: SimCmd) -> anyhow::Result<()> {

@@ -5,7 +5,6 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use tch::{Device, Kind};
 
 #[derive(Args)]
 pub struct TrainArgs {
@@ -122,30 +121,9 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
                     d.make.unwrap_or("tpgp data synth --out data/synthetic.h5")
                 );
             }
-            let b = datasets::Benchmark::load(&corpus_path)?;
-            if b.hand_model != model.name {
-                bail!(
-                    "{}: its corpus was made with hand `{}`, not `{}`",
-                    corpus_path.display(),
-                    b.hand_model,
-                    model.name
-                );
-            }
-            let flat: Vec<f64> = b.corpus.iter().flatten().copied().collect();
-            let t = tch::Tensor::from_slice(&flat).view([b.corpus.len() as i64, 45]);
-            (
-                t,
-                format!(
-                    "{dataset} corpus: {} poses of {} from {} (seed {})",
-                    b.corpus.len(),
-                    model.name,
-                    corpus_path.display(),
-                    b.seed
-                ),
-            )
+            eval::pipeline::benchmark_corpus(&corpus_path, &model, dataset)?
         }
     };
-    let layer = mano::HandLayer::new(&model, Device::Cpu, Kind::Float, true)?;
     let sweep = dims.len() > 1;
     let mut curve = Vec::new();
     for &dz in &dims {
@@ -157,26 +135,14 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         } else {
             out_root.clone()
         };
-        let err = train_one(&cfg, &model, &layer, &corpus, &data, &out)?;
+        let err = train_one(&cfg, &model, &corpus, &data, &out)?;
         curve.push((dz as f64, err));
     }
     if sweep {
-        let mut csv = String::from("dim_z,val_vertex_mm\n");
-        for (d, e) in &curve {
-            csv.push_str(&format!("{d},{e}\n"));
-        }
-        let svg = eval::figures::line_chart_svg(
-            &curve,
-            &format!(
-                "HPoser reconstruction error vs latent size ({})",
-                model.name
-            ),
-            "latent dimension dz",
-            "held-out error (mm per vertex)",
-        );
+        let (csv, svg) = eval::pipeline::reconstruction_curve(&curve, &model.name);
         for (name, text) in [("reconstruction.csv", csv), ("reconstruction.svg", svg)] {
             let p = out_root.join(name);
-            std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+            util::atomic::write_bytes(&p, text.as_bytes())?;
         }
         println!(
             "curve: {}/reconstruction.csv and reconstruction.svg",
@@ -186,23 +152,15 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Trains (or resumes) one model into `out`; returns its final held-out error (mm).
+/// Trains (or resumes) one model into `out` with a progress bar and prints what was
+/// measured; returns its final held-out error (mm).
 fn train_one(
     cfg: &tpgp_config::Config,
     model: &mano::HandModel,
-    layer: &mano::HandLayer,
     corpus: &tch::Tensor,
     data: &str,
     out: &std::path::Path,
 ) -> anyhow::Result<f64> {
-    let spec = hposer::train::TrainSpec {
-        cfg: &cfg.hposer,
-        seed: cfg.seed,
-        corpus,
-        data: data.to_owned(),
-        out_dir: out.to_owned(),
-        stop_after: None,
-    };
     let planned = hposer::train::planned_epochs(&cfg.hposer, corpus.size()[0] as usize);
     let bar = ProgressBar::new(0);
     bar.set_style(
@@ -211,7 +169,7 @@ fn train_one(
         )
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let (prior, side) = hposer::train::train(&spec, layer, |epoch, b, n, loss| {
+    let t = eval::pipeline::train_hposer(cfg, model, corpus, data, out, |epoch, b, n, loss| {
         if b == 0 {
             bar.set_length(n as u64);
             bar.set_position(0);
@@ -226,7 +184,7 @@ fn train_one(
         bar.set_message(format!("{loss:.4}"));
     })?;
     bar.finish_and_clear();
-    for s in &side.stats {
+    for s in &t.sidecar.stats {
         println!(
             "dz {}: epoch {}: train loss {:.4}, held-out reconstruction {:.2} mm per vertex",
             cfg.hposer.dim_z,
@@ -235,12 +193,12 @@ fn train_one(
             s.val_vertex_mm
         );
     }
-    let q = hposer::quality::naturalness(&prior, model, corpus, 2000, cfg.seed)?;
+    let q = &t.quality;
     for (what, r) in [
-        ("random latent samples", q.latent_samples),
-        ("random θp (corpus spread)", q.random_theta),
-        ("the corpus", q.corpus),
-        ("the reconstructed corpus", q.reconstructed),
+        ("random latent samples", &q.latent_samples),
+        ("random θp (corpus spread)", &q.random_theta),
+        ("the corpus", &q.corpus),
+        ("the reconstructed corpus", &q.reconstructed),
     ] {
         println!(
             "dz {}: {what}: {:.1} % of poses and {:.1} % of joints within the joint ranges, {:.2}° beyond them per joint",
@@ -250,14 +208,11 @@ fn train_one(
             r.excess_deg
         );
     }
-    let qp = out.join("quality.json");
-    std::fs::write(&qp, serde_json::to_string_pretty(&q)?)
-        .with_context(|| format!("writing {}", qp.display()))?;
     println!(
-        "checkpoint: {}/{{{}, {}}}",
+        "checkpoint: {}/{{{}, {}}} and quality.json",
         out.display(),
         hposer::train::WEIGHTS,
         hposer::train::SIDECAR
     );
-    Ok(side.stats.last().map_or(f64::NAN, |s| s.val_vertex_mm))
+    Ok(t.val_vertex_mm())
 }

@@ -513,9 +513,9 @@ fn contactpose_prepares_through_the_cli_and_missing_datasets_say_how_to_make_the
     ]);
     assert!(ok, "{text}");
     assert!(text.contains("\"samples\": 1"), "{text}");
-    let b = datasets::Benchmark::load(&out).unwrap();
+    let b = benchmark::Benchmark::load(&out).unwrap();
     assert_eq!(b.samples.len(), 1);
-    assert_eq!(b.objects[0].split, datasets::Split::Test);
+    assert_eq!(b.objects[0].split, benchmark::Split::Test);
 
     // Real datasets that are not prepared yet: the error names the command that makes them.
     let missing = d.path().join("nothing.h5");

@@ -35,13 +35,13 @@ use mesh::TriMesh;
 use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
 
-use crate::DataError;
-use crate::benchmark::{Benchmark, Split};
-use crate::h5::{Reader, err};
+use crate::BenchmarkError;
+use crate::schema::Split;
+use crate::err;
+use util::h5::Reader;
 use crate::motion::Pose51;
 use crate::objects;
-use crate::recorded::{self, RecordedHand, RecordedObject, RecordedSample, named_split};
-use crate::synth::Synthesiser;
+use crate::recorded::{self, Recorded, RecordedHand, RecordedObject, RecordedSample, named_split};
 
 pub const RAW_FORMAT: &str = "tpgp-grab-raw";
 /// TOCH's test objects.
@@ -91,11 +91,11 @@ fn rows<const K: usize>(v: &[f64]) -> Vec<[f64; K]> {
 }
 
 fn read_sequence(
-    r: &Reader<'_>,
+    r: &Reader,
     group: &str,
     grab_dir: &Path,
     model: &HandModel,
-) -> Result<Sequence, DataError> {
+) -> Result<Sequence, BenchmarkError> {
     let file = r.group_attr_str(group, "file")?;
     let subject = r.group_attr_str(group, "subject")?;
     let object = r.group_attr_str(group, "object")?;
@@ -120,13 +120,13 @@ fn read_sequence(
         let k = cs[1];
         let comps = model.hands_components.as_ref().ok_or_else(|| {
             err(
-                r.path,
+                &r.path,
                 format!("{group} ({file}): only PCA hand poses, and the hand model has no hands_components (use the real MANO model)"),
             )
         })?;
         if k == 0 || k * 45 > comps.len() {
             return Err(err(
-                r.path,
+                &r.path,
                 format!(
                     "{group} ({file}): {k} PCA coefficients, the model has {}",
                     comps.len() / 45
@@ -157,7 +157,7 @@ fn read_sequence(
 
 /// Object vertices at one frame: `Rᵀ v + t` (GRAB's `v @ R + t`).
 fn object_at(mesh: &TriMesh, orient: [f64; 3], transl: [f64; 3]) -> TriMesh {
-    let rt = recorded::transpose(&mano::rotation_matrix(orient));
+    let rt = mesh::vec3::transpose(&mano::rotation_matrix(orient));
     recorded::transform(mesh, &rt, transl)
 }
 
@@ -171,7 +171,7 @@ fn corners(m: &TriMesh) -> TriMesh {
 }
 
 /// Hand keypoints `[N][21]` of `poses` through the layer.
-fn keypoints(layer: &mano::HandLayer, poses: &[Pose51]) -> Result<Vec<Vec<[f64; 3]>>, DataError> {
+fn keypoints(layer: &mano::HandLayer, poses: &[Pose51]) -> Result<Vec<Vec<[f64; 3]>>, BenchmarkError> {
     let flat: Vec<f64> = poses.iter().flatten().copied().collect();
     let p = Tensor::from_slice(&flat).view([poses.len() as i64, 51]);
     let out = layer.forward(&mano::HandParams {
@@ -196,15 +196,15 @@ fn min_distance(points: &[[f64; 3]], verts: &[[f64; 3]]) -> f64 {
         .sqrt()
 }
 
-/// Builds the GRAB benchmark from the raw file. `progress(done, total)` after each sequence.
+/// Reads the GRAB problems from the raw file (the grasp synthesiser's `assemble` makes them a
+/// benchmark). `progress(done, total)` after each sequence.
 pub fn prepare(
     raw: &Path,
     grab_dir: &Path,
     model: &HandModel,
-    syn: &Synthesiser<'_>,
     cfg: &Config,
     mut progress: impl FnMut(usize, usize),
-) -> Result<(Benchmark, GrabReport), DataError> {
+) -> Result<(Recorded, GrabReport), BenchmarkError> {
     let r = Reader::open(raw)?;
     let format = r.attr_str("format").unwrap_or_default();
     if format != RAW_FORMAT {
@@ -371,14 +371,12 @@ pub fn prepare(
         report.samples += 1;
     }
     progress(groups.len(), groups.len());
-    let bench = recorded::assemble(
-        syn,
-        cfg,
-        &model.name,
+    let recorded = Recorded {
+        hand_model: model.name.clone(),
         objects,
         samples,
         corpus,
         corpus_object,
-    )?;
-    Ok((bench, report))
+    };
+    Ok((recorded, report))
 }

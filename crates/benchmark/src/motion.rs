@@ -56,7 +56,7 @@ pub fn approach(start: &Pose51, target: &Pose51, frames: usize) -> Vec<Pose51> {
 /// The input target: the ground-truth grasp with independent Gaussian noise, σ from the
 /// config per group — global orient (added to the axis-angle), translation and each θp
 /// value (TOCH's magnitudes: 0.05 rad, 1 cm, 0.1 rad).
-pub fn noisy(gt: &Pose51, cfg: &DataConfig, rng: &mut sdf::SplitMix) -> Pose51 {
+pub fn noisy(gt: &Pose51, cfg: &DataConfig, rng: &mut util::SplitMix) -> Pose51 {
     std::array::from_fn(|k| {
         let s = match k {
             0..3 => cfg.noise_transl,
@@ -107,7 +107,7 @@ mod tests {
     #[test]
     fn noise_has_the_configured_spread() {
         let cfg = DataConfig::default();
-        let mut rng = sdf::SplitMix(7);
+        let mut rng = util::SplitMix(7);
         let gt = [0.0; DIM];
         let n = 4000;
         let mut ss = [0.0; 3];

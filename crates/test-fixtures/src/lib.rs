@@ -1,4 +1,4 @@
-//! A small planning problem for tests and benchmarks (of this crate and the baselines):
+//! A small planning problem for the planner crates' tests and benchmarks:
 //! a ball on the table, the open hand starting low on one side and ending palm down just
 //! above it, so the straight line sweeps the fingers through the ball. Built from the
 //! embedded defaults only; it panics if they are broken, which their own tests catch.

@@ -1,6 +1,7 @@
 //! What the GRAB and ContactPose loaders share: a recorded MANO hand re-expressed as the
 //! benchmark's 51-value pose of the project's hand model, object placement on the table,
-//! the named splits of the papers, and assembly into a [`Benchmark`].
+//! the named splits of the papers, and the [`Recorded`] problems they produce (the grasp
+//! synthesiser's `assemble` measures them and draws the noisy targets).
 //!
 //! **Shape.** The benchmark stores poses of one hand model without shape parameters, so a
 //! recording's subject shape (GRAB's personalised template, ContactPose's β) is not kept;
@@ -9,24 +10,13 @@
 //! `t' = t + J0_recorded − J0_model`, so the root lands where the subject's did.
 
 use mesh::TriMesh;
+use mesh::vec3::{mat_mul, mat_vec};
 use tpgp_config::Config;
 
-use crate::benchmark::{BenchObject, Benchmark, Sample, Split};
 use crate::motion::{self, DIM, Pose51};
-use crate::synth::Synthesiser;
-use crate::{DataError, name_hash};
+use crate::schema::Split;
 
 pub type Mat3 = mano::Mat3;
-
-pub(crate) fn mat_mul(a: &Mat3, b: &Mat3) -> Mat3 {
-    std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| a[i][k] * b[k][j]).sum()))
-}
-
-pub(crate) use crate::synth::mat_vec;
-
-pub(crate) fn transpose(a: &Mat3) -> Mat3 {
-    std::array::from_fn(|i| std::array::from_fn(|j| a[j][i]))
-}
 
 /// A recorded hand in some frame: `x = R(global_orient)(x_rest − root) + root + transl`
 /// for a hand whose rest root joint is `root`; θp in the flat-hand convention.
@@ -80,6 +70,7 @@ pub fn named_split(object: &str, test: &[&str], val: &[&str]) -> Split {
 }
 
 /// One object of a recorded benchmark, already in benchmark coordinates.
+#[derive(Debug, Clone)]
 pub struct RecordedObject {
     pub name: String,
     pub source: String,
@@ -89,6 +80,7 @@ pub struct RecordedObject {
 }
 
 /// One recorded problem, poses in benchmark coordinates.
+#[derive(Debug, Clone)]
 pub struct RecordedSample {
     pub object: usize,
     pub gt: Pose51,
@@ -98,75 +90,15 @@ pub struct RecordedSample {
     pub approach: Option<Vec<Pose51>>,
 }
 
-/// Assembles the benchmark: the noisy target of each sample (seeded by the config's seed,
-/// the object's name and the sample's index), and the ground-truth measurements (GPV,
-/// depth, the lift test) from the synthesiser's evaluation.
-pub fn assemble(
-    syn: &Synthesiser<'_>,
-    cfg: &Config,
-    hand_model: &str,
-    objects: Vec<RecordedObject>,
-    recorded: Vec<RecordedSample>,
-    corpus: Vec<[f64; 45]>,
-    corpus_object: Vec<u32>,
-) -> Result<Benchmark, DataError> {
-    let mut samples = Vec::with_capacity(recorded.len());
-    for (oi, o) in objects.iter().enumerate() {
-        let mine: Vec<&RecordedSample> = recorded.iter().filter(|s| s.object == oi).collect();
-        if mine.is_empty() {
-            continue;
-        }
-        let cases: Vec<(Pose51, Pose51)> = mine.iter().map(|s| (s.start, s.gt)).collect();
-        let quality = syn.evaluate(&o.mesh, &o.name, &cases)?;
-        let mut rng = sdf::SplitMix(cfg.seed ^ name_hash(&o.name).rotate_left(7));
-        for (s, q) in mine.into_iter().zip(quality) {
-            let approach = s
-                .approach
-                .clone()
-                .unwrap_or_else(|| motion::approach(&s.start, &s.gt, cfg.synth.approach_frames));
-            samples.push(Sample {
-                object: oi,
-                kind: None,
-                gt: s.gt,
-                target: motion::noisy(&s.gt, &cfg.data, &mut rng),
-                start: s.start,
-                approach,
-                gpv_cm3: q.gpv_cm3,
-                max_depth_mm: q.max_depth_mm,
-                lift_cm: if q.lift == sim::Outcome::Success {
-                    cfg.sim.lift_height * 100.0
-                } else {
-                    0.0
-                },
-            });
-        }
-    }
-    let mut per_object = vec![0usize; objects.len()];
-    for s in &samples {
-        per_object[s.object] += 1;
-    }
-    Ok(Benchmark {
-        hand_model: hand_model.to_owned(),
-        seed: cfg.seed,
-        fps: cfg.data.fps,
-        config: cfg.to_toml_string(),
-        objects: objects
-            .into_iter()
-            .zip(per_object)
-            .map(|(o, n)| BenchObject {
-                name: o.name,
-                source: o.source,
-                split: o.split,
-                offset: o.offset,
-                mesh: o.mesh,
-                candidates: n,
-                accepted: n,
-            })
-            .collect(),
-        samples,
-        corpus,
-        corpus_object,
-    })
+/// What a loader read: objects in benchmark coordinates, the problems on them, and the
+/// HPoser corpus of the train objects' recorded finger poses.
+#[derive(Debug, Clone)]
+pub struct Recorded {
+    pub hand_model: String,
+    pub objects: Vec<RecordedObject>,
+    pub samples: Vec<RecordedSample>,
+    pub corpus: Vec<[f64; 45]>,
+    pub corpus_object: Vec<u32>,
 }
 
 /// The start pose of a grasp-only recording: the benchmark's rule (zero finger pose,

@@ -27,11 +27,10 @@ use serde_json::Value;
 use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
 
-use crate::DataError;
-use crate::benchmark::{Benchmark, Split};
-use crate::h5::err;
-use crate::recorded::{self, Mat3, RecordedHand, RecordedObject, RecordedSample, named_split};
-use crate::synth::Synthesiser;
+use crate::BenchmarkError;
+use crate::schema::Split;
+use crate::err;
+use crate::recorded::{self, Mat3, Recorded, RecordedHand, RecordedObject, RecordedSample, named_split};
 
 /// Contact2Grasp's test objects.
 pub const TEST_OBJECTS: [&str; 4] = ["mug", "toothpaste", "flashlight", "stapler"];
@@ -50,7 +49,7 @@ pub struct ContactPoseReport {
     pub scaled_from_mm: Vec<String>,
 }
 
-fn numbers(v: &Value, key: &str, n: usize, path: &Path) -> Result<Vec<f64>, DataError> {
+fn numbers(v: &Value, key: &str, n: usize, path: &Path) -> Result<Vec<f64>, BenchmarkError> {
     let a = v
         .get(key)
         .and_then(Value::as_array)
@@ -66,7 +65,7 @@ fn numbers(v: &Value, key: &str, n: usize, path: &Path) -> Result<Vec<f64>, Data
 }
 
 /// `hTm = inv(mTc)` as (rotation, translation).
-fn h_t_m(v: &Value, path: &Path) -> Result<(Mat3, [f64; 3]), DataError> {
+fn h_t_m(v: &Value, path: &Path) -> Result<(Mat3, [f64; 3]), BenchmarkError> {
     let m = v
         .get("mTc")
         .ok_or_else(|| err(path, "right hand: no `mTc`"))?;
@@ -114,14 +113,14 @@ fn h_t_m(v: &Value, path: &Path) -> Result<(Mat3, [f64; 3]), DataError> {
     if r.iter().flatten().chain(&t).any(|x| !x.is_finite()) {
         return Err(err(path, "right hand: `mTc` holds a non-finite value"));
     }
-    let rt = recorded::transpose(&r);
-    let ti = recorded::mat_vec(&rt, t);
+    let rt = mesh::vec3::transpose(&r);
+    let ti = mesh::vec3::mat_vec(&rt, t);
     Ok((rt, [-ti[0], -ti[1], -ti[2]]))
 }
 
 /// The grasps found under `dir`: (participant folder, object, fits file), sorted.
-fn grasp_files(dir: &Path) -> Result<Vec<(String, String, PathBuf)>, DataError> {
-    let list = |d: &Path| -> Result<Vec<PathBuf>, DataError> {
+fn grasp_files(dir: &Path) -> Result<Vec<(String, String, PathBuf)>, BenchmarkError> {
+    let list = |d: &Path| -> Result<Vec<PathBuf>, BenchmarkError> {
         let mut v: Vec<PathBuf> = std::fs::read_dir(d)
             .map_err(|e| err(d, format!("cannot list the folder: {e}")))?
             .filter_map(|e| e.ok().map(|e| e.path()))
@@ -163,7 +162,7 @@ fn grasp_files(dir: &Path) -> Result<Vec<(String, String, PathBuf)>, DataError> 
 fn object_mesh(
     path: &Path,
     report: &mut ContactPoseReport,
-) -> Result<(TriMesh, [f64; 3]), DataError> {
+) -> Result<(TriMesh, [f64; 3]), BenchmarkError> {
     let raw = mesh::read::read(path).map_err(|e| err(path, e.to_string()))?;
     let (lo, hi) = raw
         .bounds()
@@ -188,22 +187,22 @@ fn object_mesh(
     Ok((recorded::transform(&m, &eye, off), off))
 }
 
-/// Builds the ContactPose benchmark. `objects_dir` holds `{object}.ply`.
+/// Reads the ContactPose problems (`objects_dir` holds `{object}.ply`; the grasp
+/// synthesiser's `assemble` makes them a benchmark).
 pub fn prepare(
     dir: &Path,
     objects_dir: &Path,
     model: &HandModel,
-    syn: &Synthesiser<'_>,
     cfg: &Config,
-) -> Result<(Benchmark, ContactPoseReport), DataError> {
+) -> Result<(Recorded, ContactPoseReport), BenchmarkError> {
     let comps = model.hands_components.as_ref().ok_or_else(|| {
-        DataError::Input(format!(
+        BenchmarkError::Input(format!(
             "hand model `{}` has no hands_components: ContactPose's fits are PCA poses (use the real MANO model)",
             model.name
         ))
     })?;
     if comps.len() < PCA * 45 {
-        return Err(DataError::Input(format!(
+        return Err(BenchmarkError::Input(format!(
             "hand model `{}` has {} PCA components; ContactPose needs {PCA}",
             model.name,
             comps.len() / 45
@@ -285,14 +284,12 @@ pub fn prepare(
         });
         report.samples += 1;
     }
-    let bench = recorded::assemble(
-        syn,
-        cfg,
-        &model.name,
+    let recorded = Recorded {
+        hand_model: model.name.clone(),
         objects,
         samples,
         corpus,
         corpus_object,
-    )?;
-    Ok((bench, report))
+    };
+    Ok((recorded, report))
 }

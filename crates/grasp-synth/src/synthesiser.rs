@@ -1,4 +1,4 @@
-//! The grasp synthesiser (DESIGN.md §10).
+//! The grasp synthesiser.
 //!
 //! Per object, a batch of candidates is built from approach directions in the upper
 //! hemisphere (a table lies under the object), a roll about the approach and a grasp
@@ -27,45 +27,15 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
+use benchmark::{DIM, GraspType, Object, Pose51, motion};
+use judge::{GraspQuality, Judge, ObjectContext};
 use mano::{Finger, HandLayer, HandModel, HandParams, Part};
+use mesh::vec3::{cross, dot, mat_vec, unit};
 use rayon::prelude::*;
 use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
 
-use crate::DataError;
-use crate::motion::{self, DIM, Pose51};
-use crate::objects::Object;
-
-/// The kind of grasp a candidate aims for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
-pub enum GraspType {
-    /// Palm and all five fingers on the object.
-    Power,
-    /// Thumb, index and middle fingertips; the palm off the object.
-    Precision,
-    /// Lateral (key) pinch: the thumb tip against the radial side of the index finger's
-    /// middle phalanx, the other fingers tucked.
-    Lateral,
-}
-
-impl GraspType {
-    pub fn name(self) -> &'static str {
-        match self {
-            GraspType::Power => "power",
-            GraspType::Precision => "precision",
-            GraspType::Lateral => "lateral",
-        }
-    }
-
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "power" => Some(GraspType::Power),
-            "precision" => Some(GraspType::Precision),
-            "lateral" => Some(GraspType::Lateral),
-            _ => None,
-        }
-    }
-}
+use crate::SynthError;
 
 /// An accepted grasp with what was measured on it.
 #[derive(Debug, Clone)]
@@ -98,15 +68,6 @@ pub struct ObjectReport {
     pub seconds: f64,
 }
 
-/// What [`Synthesiser::evaluate`] measures on one grasp.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct GraspQuality {
-    pub gpv_cm3: f64,
-    pub in_contact: bool,
-    pub max_depth_mm: f64,
-    pub lift: sim::Outcome,
-}
-
 /// Indices into the synthesiser's contact regions: the palm, the five fingertips (thumb
 /// first, so the index tip is 2), and the index's radial side.
 const PALM: usize = 0;
@@ -117,8 +78,11 @@ const RING: usize = 4;
 const LITTLE: usize = 5;
 const INDEX_SIDE: usize = 6;
 
-/// Posed vertices of one hand.
-type Vertices = Vec<[f64; 3]>;
+/// Σ max(x, 0) over the last axis: `[B, N]` → `[B]` (the penetration terms of E).
+fn relu_sum(x: &Tensor) -> Tensor {
+    x.relu().sum_dim_intlist(&[-1i64][..], false, x.kind())
+}
+
 
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
@@ -130,31 +94,13 @@ struct Candidate {
     abd: [f64; 15],
 }
 
-/// An object's grid SDF at the config's `synth.grid_cell` / `grid_margin` (what the
-/// synthesiser and the planners use), from the cache folder when one is given.
-pub fn object_grid(
-    mesh: &mesh::TriMesh,
-    name: &str,
-    cfg: &Config,
-    cache: Option<&Path>,
-) -> Result<sdf::grid::GridData, DataError> {
-    let s = &cfg.synth;
-    Ok(match cache {
-        Some(dir) => sdf::grid::cached(mesh, name, s.grid_cell, s.grid_margin, None, dir)?.0,
-        None => {
-            let e = sdf::ExactSdf::new(mesh, name)?;
-            sdf::grid::GridData::sample(&e, s.grid_cell, s.grid_margin, None)?
-        }
-    })
-}
-
 /// The synthesiser for one hand model and configuration.
 pub struct Synthesiser<'a> {
     model: &'a HandModel,
     cfg: &'a Config,
     fast: HandLayer,
-    exact: HandLayer,
-    rig: sim::HandRig,
+    /// Poses hands exactly and judges them as the evaluation does.
+    judge: Judge<'a>,
     j0: [f64; 3],
     palm_c: [f64; 3],
     /// Rest basis: finger direction, palm normal, their cross product.
@@ -174,37 +120,15 @@ pub struct Synthesiser<'a> {
     cache: Option<std::path::PathBuf>,
 }
 
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn unit(a: [f64; 3]) -> [f64; 3] {
-    let n = dot(a, a).sqrt().max(1e-12);
-    a.map(|x| x / n)
-}
-
-/// `r · v`.
-pub(crate) fn mat_vec(r: &mano::Mat3, v: [f64; 3]) -> [f64; 3] {
-    [0, 1, 2].map(|i| dot(r[i], v))
-}
-
 impl<'a> Synthesiser<'a> {
     /// `cache`: where object grid SDFs are kept between runs (`None`: always rebuilt).
     pub fn new(
         model: &'a HandModel,
         cfg: &'a Config,
         cache: Option<&Path>,
-    ) -> Result<Self, DataError> {
+    ) -> Result<Self, SynthError> {
         let fast = HandLayer::new(model, Device::Cpu, Kind::Float, true)?;
-        let exact = HandLayer::new(model, Device::Cpu, Kind::Double, true)?;
+        let judge = Judge::new(model, cfg)?;
         let j = model.rest_joints();
         let (c, n) = HandModel::palm_of(&j);
         // Finger direction: wrist → middle MCP, made orthogonal to the palm normal.
@@ -236,7 +160,7 @@ impl<'a> Synthesiser<'a> {
             })
             .collect();
         if palm_vertices.is_empty() {
-            return Err(DataError::Input(format!(
+            return Err(SynthError::Input(format!(
                 "hand model `{}`: no palm vertices on the palm side near its centre",
                 model.name
             )));
@@ -261,7 +185,7 @@ impl<'a> Synthesiser<'a> {
             .map(|&i| i as u32)
             .collect();
         if side.is_empty() {
-            return Err(DataError::Input(format!(
+            return Err(SynthError::Input(format!(
                 "hand model `{}`: no radial vertices on the index finger's middle phalanx",
                 model.name
             )));
@@ -270,19 +194,21 @@ impl<'a> Synthesiser<'a> {
         // θp in the optimisation's parameterisation: per joint flexion·(flexion axis) +
         // abduction·(abduction axis).
         let rf = model.rest_frames();
-        let midpoint = |kind: GraspType, a: usize, b: usize| -> Result<[f64; 3], DataError> {
+        let midpoint = |kind: GraspType, a: usize, b: usize| -> Result<[f64; 3], SynthError> {
             let (pf, pa) = Self::preshape(kind);
             let pre: [f64; 45] = std::array::from_fn(|i| {
                 let (j, k) = (i / 3, i % 3);
                 pf[j] * rf[j].flexion_axis[k] + pa[j] * rf[j].abduction_axis[k]
             });
-            let out = exact.forward(&HandParams {
-                transl: &Tensor::zeros([3], (Kind::Double, Device::Cpu)),
-                global_orient: &Tensor::zeros([3], (Kind::Double, Device::Cpu)),
-                hand_pose: &Tensor::from_slice(&pre),
-                betas: None,
-            })?;
-            let pv: Vec<f64> = Vec::try_from(out.vertices.flatten(0, -1))?;
+            let mut pre51 = [0.0; DIM];
+            pre51[6..].copy_from_slice(&pre);
+            let pv: Vec<f64> = judge
+                .pose_one(&[pre51])?
+                .last()
+                .iter()
+                .flatten()
+                .copied()
+                .collect();
             let centroid = |r: &[u32]| {
                 let mut m = [0.0; 3];
                 for &i in r {
@@ -301,8 +227,7 @@ impl<'a> Synthesiser<'a> {
             model,
             cfg,
             fast,
-            exact,
-            rig: sim::HandRig::new(model),
+            judge,
             j0: j[0],
             palm_c: c,
             basis,
@@ -393,7 +318,7 @@ impl<'a> Synthesiser<'a> {
         let s = &self.cfg.synth;
         let n = s.candidates_per_object;
         let total = n + s.lateral_candidates;
-        let mut rng = sdf::SplitMix(seed ^ crate::name_hash(&obj.name));
+        let mut rng = util::SplitMix(seed ^ util::hash_str(&obj.name));
         let centre = obj.centre();
         let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
         let phase = 2.0 * std::f64::consts::PI * rng.uniform();
@@ -529,7 +454,7 @@ impl<'a> Synthesiser<'a> {
         Tensor::cat(&[transl, orient, hp], 1)
     }
 
-    fn forward(layer: &HandLayer, p: &Tensor) -> Result<mano::HandOutput, DataError> {
+    fn forward(layer: &HandLayer, p: &Tensor) -> Result<mano::HandOutput, SynthError> {
         Ok(layer.forward(&HandParams {
             transl: &p.narrow(-1, 0, 3),
             global_orient: &p.narrow(-1, 3, 3),
@@ -540,15 +465,15 @@ impl<'a> Synthesiser<'a> {
 
     /// Unit outward normals of the grid SDF at points `[B, K, 3]` (central differences,
     /// differentiable in the points).
-    fn normals(&self, grid: &sdf::GridSdf, p: &Tensor) -> Result<Tensor, DataError> {
+    fn normals(&self, grid: &sdf::GridSdf, p: &Tensor) -> Result<Tensor, SynthError> {
         let (b, k) = (p.size()[0], p.size()[1]);
-        let h = self.cfg.synth.grid_cell;
+        let h = self.cfg.grid.cell;
         let mut g = Vec::new();
         for axis in 0..3 {
             let mut e = [0f32; 3];
             e[axis] = h as f32;
             let e = Tensor::from_slice(&e).view([1, 1, 3]);
-            let at = |q: Tensor| -> Result<Tensor, DataError> {
+            let at = |q: Tensor| -> Result<Tensor, SynthError> {
                 Ok(grid.lookup(&q.reshape([1, -1, 3]))?.reshape([b, k]))
             };
             g.push((at(p + &e)? - at(p - &e)?) / (2.0 * h));
@@ -558,7 +483,7 @@ impl<'a> Synthesiser<'a> {
     }
 
     /// Optimises the candidates as one batch; returns their poses.
-    fn optimise(&self, cands: &[Candidate], grid: &sdf::GridSdf) -> Result<Vec<Pose51>, DataError> {
+    fn optimise(&self, cands: &[Candidate], grid: &sdf::GridSdf) -> Result<Vec<Pose51>, SynthError> {
         let s = &self.cfg.synth;
         let b = cands.len() as i64;
         let f = |v: Vec<f64>, w: i64| Tensor::from_slice(&v).view([b, w]).to_kind(Kind::Float);
@@ -617,7 +542,7 @@ impl<'a> Synthesiser<'a> {
             let out = Self::forward(&self.fast, &pose)?;
             let v = &out.vertices; // [B, V, 3]
             let d = grid.lookup(&v.reshape([1, -1, 3]))?.reshape([b, -1]) * 1000.0;
-            let pen = tpgp_opt::costs::penetration(&d);
+            let pen = relu_sum(&-&d);
             let near: Vec<(Tensor, Tensor)> = regions
                 .iter()
                 .map(|r| d.index_select(1, r).min_dim(1, false))
@@ -653,7 +578,7 @@ impl<'a> Synthesiser<'a> {
             let att =
                 (Tensor::stack(&att, 1) * &mask).sum_dim_intlist(&[1i64][..], false, Kind::Float);
             let z = v.select(2, 2) * 1000.0;
-            let table = tpgp_opt::costs::penetration(&(z - s.table_clearance * 1000.0));
+            let table = relu_sum(&(-(z - s.table_clearance * 1000.0)));
             let abd = p.narrow(1, 21, 15);
             let ang = &self.lo.narrow(0, 15, 15) + abd.sigmoid() * &self.span.narrow(0, 15, 15);
             let prior = ang
@@ -672,22 +597,6 @@ impl<'a> Synthesiser<'a> {
             .collect())
     }
 
-    /// Vertices and link frames of poses, exactly (f64).
-    fn posed(&self, poses: &[Pose51]) -> Result<(Vec<Vertices>, Vec<sim::HandFrame>), DataError> {
-        let flat: Vec<f64> = poses.iter().flatten().copied().collect();
-        let p = Tensor::from_slice(&flat).view([poses.len() as i64, DIM as i64]);
-        let o = Self::forward(&self.exact, &p)?;
-        let v: Vec<f64> = Vec::try_from(o.vertices.flatten(0, -1))?;
-        let r: Vec<f64> = Vec::try_from(o.joint_rotations.flatten(0, -1))?;
-        let t: Vec<f64> = Vec::try_from(o.joint_translations.flatten(0, -1))?;
-        let nv = self.model.num_vertices();
-        let verts = v
-            .chunks(nv * 3)
-            .map(|c| c.chunks(3).map(|x| [x[0], x[1], x[2]]).collect())
-            .collect();
-        Ok((verts, sim::hand_frames(&r, &t)?))
-    }
-
     /// Measures grasps on an object the way the benchmark does: GPV, contact (CR's test)
     /// and depth of the pose itself, and the lift test after the minimum-jerk approach
     /// from `start` to it. `cases`: (start, grasp) pairs.
@@ -696,62 +605,46 @@ impl<'a> Synthesiser<'a> {
         mesh: &mesh::TriMesh,
         name: &str,
         cases: &[(Pose51, Pose51)],
-    ) -> Result<Vec<GraspQuality>, DataError> {
-        let exact = sdf::ExactSdf::new(mesh, name)?;
-        let voxels = metrics::VoxelisedObject::new(mesh, self.cfg.metrics.voxel_size)?;
-        let shape = sim::ObjectShape::new(mesh, name)?;
-        let mut plans = Vec::new();
-        for (start, pose) in cases {
-            let all = motion::approach(start, pose, self.cfg.synth.approach_frames);
-            let (v, frames) = self.posed(&all)?;
-            plans.push((v[v.len() - 1].clone(), frames));
-        }
-        let (rig, model, cfg) = (&self.rig, self.model, self.cfg);
-        plans
-            .par_iter()
-            .map(|(v, frames)| {
-                let c = metrics::contact(v, &exact, cfg.metrics.contact_tolerance);
-                let gpv = voxels.overlap(&metrics::closed_hand(model, v)) * 1e6;
-                let lift = sim::lift_test(rig, frames, &shape, cfg.data.fps, &cfg.sim, false)?;
-                Ok(GraspQuality {
-                    gpv_cm3: gpv,
-                    in_contact: c.in_contact,
-                    max_depth_mm: c.max_depth_cm * 10.0,
-                    lift: lift.outcome,
-                })
+    ) -> Result<Vec<GraspQuality>, SynthError> {
+        let ctx = ObjectContext::new(mesh, name, self.cfg)?;
+        let approaches = cases
+            .iter()
+            .map(|(start, pose)| {
+                self.judge
+                    .pose_one(&motion::approach(start, pose, self.cfg.synth.approach_frames))
             })
-            .collect()
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(self.judge.grasps(&ctx, &approaches)?)
     }
 
     /// Synthesises grasps of one object: every candidate optimised and checked; the
     /// accepted ones in candidate order.
-    pub fn object(&self, obj: &Object, seed: u64) -> Result<ObjectReport, DataError> {
+    pub fn object(&self, obj: &Object, seed: u64) -> Result<ObjectReport, SynthError> {
         let clock = Instant::now();
-        let oerr = |message: String| DataError::Object {
+        let oerr = |message: String| SynthError::Object {
             object: obj.name.clone(),
             message,
         };
-        let exact = sdf::ExactSdf::new(&obj.mesh, &obj.name)?;
-        let grid_data = object_grid(&obj.mesh, &obj.name, self.cfg, self.cache.as_deref())?;
+        let ctx = ObjectContext::new(&obj.mesh, &obj.name, self.cfg)?;
+        let grid_data =
+            sdf::grid::planner_grid(&obj.mesh, &obj.name, &self.cfg.grid, self.cache.as_deref())?;
         let grid = sdf::GridSdf::new(&[&grid_data], Device::Cpu, Kind::Float)?;
-        let cands = self.candidates(obj, &exact, seed);
+        let cands = self.candidates(obj, &ctx.exact, seed);
         let poses = self.optimise(&cands, &grid)?;
-        let voxels = metrics::VoxelisedObject::new(&obj.mesh, self.cfg.metrics.voxel_size)?;
-        let shape = sim::ObjectShape::new(&obj.mesh, &obj.name)?;
-        let (verts, _) = self.posed(&poses)?;
+        let verts = self.judge.pose_one(&poses)?.vertices;
         let s = &self.cfg.synth;
         let centre = obj.centre();
 
         // Geometric checks first (cheap), physics only for the survivors. (The closures
         // see plain data only: tensors cannot cross threads.)
-        let (regions, model) = (&self.regions, self.model);
+        let (regions, scorer) = (&self.regions, self.judge.scorer());
         let checked: Vec<Result<(f64, f64, GraspType), String>> = verts
             .par_iter()
             .map(|v| {
                 if v.iter().flatten().any(|x| !x.is_finite()) {
                     return Err("non-finite pose".to_owned());
                 }
-                let d = exact.distance_many(v);
+                let d = ctx.exact.distance_many(v);
                 let depth = (-d.iter().copied().fold(f64::INFINITY, f64::min)).max(0.0);
                 if depth > s.max_depth {
                     return Err("penetration too deep".into());
@@ -785,7 +678,7 @@ impl<'a> Synthesiser<'a> {
                 if v.iter().any(|p| p[2] < 0.0) {
                     return Err("below the table".into());
                 }
-                let gpv = voxels.overlap(&metrics::closed_hand(model, v)) * 1e6;
+                let gpv = scorer.gpv_cm3(&ctx, v);
                 if gpv > s.max_gpv_cm3 {
                     return Err("GPV too large".into());
                 }
@@ -810,13 +703,13 @@ impl<'a> Synthesiser<'a> {
             let palm = motion::palm_centre(&poses[i], self.palm_c, self.j0);
             let start = motion::start_pose(&poses[i], centre, palm, self.cfg.data.start_offset);
             let app = motion::approach(&start, &poses[i], s.approach_frames);
-            let (_, frames) = self.posed(&app)?;
-            plans.push((start, app, frames));
+            let posed = self.judge.pose_one(&app)?;
+            plans.push((start, app, posed));
         }
-        let (rig, fps, simcfg) = (&self.rig, self.cfg.data.fps, &self.cfg.sim);
-        let lifts: Vec<Result<sim::LiftResult, sim::SimError>> = plans
+        ctx.shape()?;
+        let lifts: Vec<Result<_, judge::JudgeError>> = plans
             .par_iter()
-            .map(|(_, _, frames)| sim::lift_test(rig, frames, &shape, fps, simcfg, false))
+            .map(|(_, _, posed)| scorer.lift(&ctx, posed))
             .collect();
         let mut accepted = Vec::new();
         for ((&(i, (gpv, depth, kind)), (start, app, _)), lift) in

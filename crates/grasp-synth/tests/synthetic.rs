@@ -4,8 +4,8 @@
 
 use std::process::Command;
 
-use datasets::benchmark::{self, BenchObject, Benchmark, Sample, Split};
-use datasets::{GraspType, Synthesiser, motion};
+use benchmark::{BenchObject, Benchmark, GraspType, Sample, Split, motion};
+use grasp_synth::{Synthesiser, synthesise, target_quality};
 
 /// One test at a time: the h5py child would inherit HDF5 file locks of another thread.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -20,8 +20,8 @@ fn small_config() -> tpgp_config::Config {
     cfg
 }
 
-fn objects(names: &[&str]) -> Vec<datasets::Object> {
-    datasets::objects::procedural(0)
+fn objects(names: &[&str]) -> Vec<benchmark::Object> {
+    benchmark::objects::procedural(0)
         .into_iter()
         .filter(|o| names.contains(&o.name.as_str()))
         .collect()
@@ -35,7 +35,7 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
     let syn = Synthesiser::new(model, &cfg, None).unwrap();
     let objs = objects(&["ball", "can"]);
     let (bench, reports) =
-        benchmark::synthesise(&syn, objs.clone(), 3, &cfg, &model.name, |_, _| {}).unwrap();
+        synthesise(&syn, objs.clone(), 3, &cfg, &model.name, |_, _| {}).unwrap();
     for r in &reports {
         assert!(
             !r.accepted.is_empty(),
@@ -132,7 +132,7 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
     }
     // The lift test, run again from the stored poses: every ground truth succeeds.
     let all: Vec<usize> = (0..bench.samples.len()).collect();
-    let q = benchmark::target_quality(&bench, &syn, &all).unwrap();
+    let q = target_quality(&bench, &syn, &all).unwrap();
     assert!(
         q.iter()
             .all(|(gt, _)| gt.lift == sim::Outcome::Success && gt.in_contact)
@@ -159,7 +159,7 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
     assert_eq!(back, bench);
 
     // The same seed gives the same benchmark.
-    let (again, _) = benchmark::synthesise(&syn, objs, 3, &cfg, &model.name, |_, _| {}).unwrap();
+    let (again, _) = synthesise(&syn, objs, 3, &cfg, &model.name, |_, _| {}).unwrap();
     assert_eq!(again, bench);
 
     // h5py reads it as documented.
@@ -295,12 +295,12 @@ fn broken_files_are_errors_naming_file_and_dataset() {
 
 #[test]
 fn splits_are_by_object_stable_and_cover_every_split() {
-    let names: Vec<String> = datasets::objects::procedural(0)
+    let names: Vec<String> = benchmark::objects::procedural(0)
         .iter()
         .map(|o| o.name.clone())
         .collect();
-    let s = benchmark::splits(&names);
-    assert_eq!(s, benchmark::splits(&names));
+    let s = benchmark::schema::splits(&names);
+    assert_eq!(s, benchmark::schema::splits(&names));
     let count = |x: Split| s.iter().filter(|y| **y == x).count();
     assert_eq!(
         (count(Split::Train), count(Split::Val), count(Split::Test)),
@@ -310,7 +310,7 @@ fn splits_are_by_object_stable_and_cover_every_split() {
     // order is by name hash, so it is independent of listing order.
     let mut rev = names.clone();
     rev.reverse();
-    let sr = benchmark::splits(&rev);
+    let sr = benchmark::schema::splits(&rev);
     for (i, n) in names.iter().enumerate() {
         let j = rev.iter().position(|m| m == n).unwrap();
         assert_eq!(s[i], sr[j]);

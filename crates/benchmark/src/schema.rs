@@ -1,5 +1,5 @@
-//! The synthetic benchmark: objects, accepted grasps turned into problems (noisy target,
-//! start pose, ground-truth approach), splits by object, and the HPoser pose corpus.
+//! The benchmark: objects, grasps turned into problems (noisy target, start pose,
+//! ground-truth approach), splits by object, and the HPoser pose corpus.
 //!
 //! # HDF5 schema (`format = "tpgp-benchmark"`, `version = 1`)
 //!
@@ -38,16 +38,44 @@
 use std::path::Path;
 
 use mesh::TriMesh;
-use tpgp_config::Config;
+use util::h5::Reader;
 
-use crate::h5::{Reader, err, write_atomic};
 use crate::motion::{self, DIM, Pose51};
-use crate::objects::Object;
-use crate::synth::{GraspType, ObjectReport, Synthesiser};
-use crate::{DataError, name_hash};
+use crate::{BenchmarkError, err};
 
 pub const FORMAT: &str = "tpgp-benchmark";
 pub const VERSION: u64 = 1;
+
+/// The kind of grasp a synthesised sample holds (what touches the object).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
+pub enum GraspType {
+    /// Palm and fingers on the object.
+    Power,
+    /// Fingertips opposing the thumb; the palm off the object.
+    Precision,
+    /// Lateral (key) pinch: the thumb tip against the radial side of the index finger's
+    /// middle phalanx, the other fingers tucked.
+    Lateral,
+}
+
+impl GraspType {
+    pub fn name(self) -> &'static str {
+        match self {
+            GraspType::Power => "power",
+            GraspType::Precision => "precision",
+            GraspType::Lateral => "lateral",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "power" => Some(GraspType::Power),
+            "precision" => Some(GraspType::Precision),
+            "lateral" => Some(GraspType::Lateral),
+            _ => None,
+        }
+    }
+}
 
 /// Which part of the benchmark an object belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -81,7 +109,7 @@ impl Split {
 /// test — at least one test object once there are three.
 pub fn splits(names: &[String]) -> Vec<Split> {
     let mut order: Vec<usize> = (0..names.len()).collect();
-    order.sort_by_key(|&i| (name_hash(&names[i]), i));
+    order.sort_by_key(|&i| (util::hash_str(&names[i]), i));
     let n = names.len();
     let test = if n >= 3 {
         (n as f64 * 0.2).round().max(1.0) as usize
@@ -146,131 +174,6 @@ pub struct Benchmark {
     pub corpus_object: Vec<u32>,
 }
 
-/// Greedy farthest-point choice of `k` grasps: distance = difference of approach
-/// directions plus 1 when the grasp types differ; starts from the first accepted.
-fn diverse(report: &ObjectReport, k: usize) -> Vec<usize> {
-    let g = &report.accepted;
-    let mut chosen: Vec<usize> = Vec::new();
-    if g.is_empty() || k == 0 {
-        return chosen;
-    }
-    chosen.push(0);
-    let dist = |a: usize, b: usize| {
-        let d: f64 = (0..3)
-            .map(|i| (g[a].approach_dir[i] - g[b].approach_dir[i]).powi(2))
-            .sum::<f64>()
-            .sqrt();
-        d + f64::from(u8::from(g[a].kind != g[b].kind))
-    };
-    while chosen.len() < k.min(g.len()) {
-        let next = (0..g.len())
-            .filter(|i| !chosen.contains(i))
-            .max_by(|&a, &b| {
-                let da = chosen
-                    .iter()
-                    .map(|&c| dist(a, c))
-                    .fold(f64::INFINITY, f64::min);
-                let db = chosen
-                    .iter()
-                    .map(|&c| dist(b, c))
-                    .fold(f64::INFINITY, f64::min);
-                // Ties go to the earlier candidate.
-                da.total_cmp(&db).then(b.cmp(&a))
-            });
-        match next {
-            Some(n) => chosen.push(n),
-            None => break,
-        }
-    }
-    chosen
-}
-
-/// Runs the synthesiser on every object and assembles the benchmark: up to `k` diverse
-/// grasps per object become samples; every plausible candidate of train and val objects
-/// (passed the geometric checks, lifted or not) feeds the corpus with the finger poses
-/// of its pre-shaping, from the open hand to the grasp. `progress` is called after each
-/// object.
-pub fn synthesise(
-    syn: &Synthesiser<'_>,
-    objects: Vec<Object>,
-    k: usize,
-    cfg: &Config,
-    hand_model: &str,
-    mut progress: impl FnMut(usize, &ObjectReport),
-) -> Result<(Benchmark, Vec<ObjectReport>), DataError> {
-    let names: Vec<String> = objects.iter().map(|o| o.name.clone()).collect();
-    if let Some(d) = names
-        .iter()
-        .enumerate()
-        .find_map(|(i, n)| names[..i].contains(n).then_some(n))
-    {
-        return Err(DataError::Input(format!(
-            "two objects are named `{d}`: object names must be unique"
-        )));
-    }
-    let split = splits(&names);
-    let mut reports = Vec::new();
-    for (i, o) in objects.iter().enumerate() {
-        let r = syn.object(o, cfg.seed)?;
-        progress(i, &r);
-        reports.push(r);
-    }
-    let mut samples = Vec::new();
-    let (mut corpus, mut corpus_object) = (Vec::new(), Vec::new());
-    for (oi, (o, r)) in objects.iter().zip(&reports).enumerate() {
-        let mut rng = sdf::SplitMix(cfg.seed ^ name_hash(&o.name).rotate_left(7));
-        for gi in diverse(r, k) {
-            let g = &r.accepted[gi];
-            samples.push(Sample {
-                object: oi,
-                kind: Some(g.kind),
-                gt: g.pose,
-                target: motion::noisy(&g.pose, &cfg.data, &mut rng),
-                start: g.start,
-                approach: g.approach.clone(),
-                gpv_cm3: g.gpv_cm3,
-                max_depth_mm: g.max_depth_mm,
-                lift_cm: g.lift_cm,
-            });
-        }
-        if split[oi] != Split::Test {
-            // The pre-shaping of the approach from the open hand to each plausible grasp.
-            let frames = cfg.synth.approach_frames;
-            for p in &r.plausible {
-                for i in frames / 2..=frames {
-                    let w = motion::min_jerk((i as f64 / frames as f64 - 0.5) / 0.5);
-                    corpus.push(std::array::from_fn(|k| p[6 + k] * w));
-                    corpus_object.push(oi as u32);
-                }
-            }
-        }
-    }
-    let bench = Benchmark {
-        hand_model: hand_model.to_owned(),
-        seed: cfg.seed,
-        fps: cfg.data.fps,
-        config: cfg.to_toml_string(),
-        objects: objects
-            .into_iter()
-            .zip(&reports)
-            .zip(split)
-            .map(|((o, r), split)| BenchObject {
-                name: o.name,
-                source: o.source,
-                split,
-                offset: o.offset,
-                mesh: o.mesh,
-                candidates: r.candidates,
-                accepted: r.accepted.len(),
-            })
-            .collect(),
-        samples,
-        corpus,
-        corpus_object,
-    };
-    Ok((bench, reports))
-}
-
 impl Benchmark {
     /// The input target of sample `i` for evaluation seed `seed`: the stored one for the
     /// benchmark's own seed, otherwise the ground truth with a fresh draw of the same
@@ -282,8 +185,8 @@ impl Benchmark {
             return s.target;
         }
         let name = &self.objects[s.object].name;
-        let mut rng = sdf::SplitMix(
-            seed ^ name_hash(name).rotate_left(7)
+        let mut rng = util::SplitMix(
+            seed ^ util::hash_str(name).rotate_left(7)
                 ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
         );
         motion::noisy(&s.gt, cfg, &mut rng)
@@ -297,7 +200,7 @@ impl Benchmark {
     }
 
     /// Writes the benchmark (atomically).
-    pub fn save(&self, path: &Path) -> Result<(), DataError> {
+    pub fn save(&self, path: &Path) -> Result<(), BenchmarkError> {
         let n = self.samples.len();
         let frames = self
             .samples
@@ -308,7 +211,7 @@ impl Benchmark {
         if self.samples.iter().any(|s| s.approach.is_empty()) {
             return Err(err(path, "a sample has an empty approach"));
         }
-        write_atomic(path, |w| {
+        util::h5::write(path, |w| {
             let f = w.file;
             f.create_group("objects")?;
             f.create_group("meshes")?;
@@ -426,12 +329,13 @@ impl Benchmark {
             w.attr_u64("seed", self.seed)?;
             w.attr_f64("fps", self.fps)?;
             w.attr_str("config", &self.config)
-        })
+        })?;
+        Ok(())
     }
 
     /// Reads and checks a benchmark file; every missing, ill-shaped or inconsistent
     /// array is an error naming the file and the dataset.
-    pub fn load(path: &Path) -> Result<Self, DataError> {
+    pub fn load(path: &Path) -> Result<Self, BenchmarkError> {
         let r = Reader::open(path)?;
         let format = r.attr_str("format").unwrap_or_default();
         if format != FORMAT {
@@ -500,7 +404,7 @@ impl Benchmark {
             ));
         }
         let kinds = r.strings("samples/grasp_type", Some(n))?;
-        let pose = |name: &str| -> Result<Vec<Pose51>, DataError> {
+        let pose = |name: &str| -> Result<Vec<Pose51>, BenchmarkError> {
             let (v, _) = r.f64s(name, &[Some(n), Some(DIM)])?;
             Ok(v.chunks(DIM)
                 .map(|c| std::array::from_fn(|k| c[k]))
@@ -579,36 +483,4 @@ impl Benchmark {
             corpus_object,
         })
     }
-}
-
-/// Quality of the ground-truth grasps and of the noisy input targets of `samples`
-/// (indices), per sample: `(gt, target)`.
-pub fn target_quality(
-    bench: &Benchmark,
-    syn: &Synthesiser<'_>,
-    samples: &[usize],
-) -> Result<Vec<(crate::GraspQuality, crate::GraspQuality)>, DataError> {
-    let mut out = vec![None; bench.samples.len()];
-    for (oi, o) in bench.objects.iter().enumerate() {
-        let mine: Vec<usize> = samples
-            .iter()
-            .copied()
-            .filter(|&i| bench.samples[i].object == oi)
-            .collect();
-        if mine.is_empty() {
-            continue;
-        }
-        let cases: Vec<(Pose51, Pose51)> = mine
-            .iter()
-            .flat_map(|&i| {
-                let s = &bench.samples[i];
-                [(s.start, s.gt), (s.start, s.target)]
-            })
-            .collect();
-        let q = syn.evaluate(&o.mesh, &o.name, &cases)?;
-        for (k, &i) in mine.iter().enumerate() {
-            out[i] = Some((q[2 * k], q[2 * k + 1]));
-        }
-    }
-    Ok(samples.iter().filter_map(|&i| out[i]).collect())
 }

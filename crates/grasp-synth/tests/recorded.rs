@@ -1,4 +1,4 @@
-//! The GRAB and ContactPose loaders on fixtures written in the real formats by our own code
+//! The GRAB and ContactPose loaders, and the assembly of what they read, on fixtures written in the real formats by our own code
 //! (GRAB's pickled npz through scripts/grab_npz.py, ContactPose's JSON and PLY directly):
 //! the known poses, object placements and frame choices come back, and malformed files
 //! are errors naming the file.
@@ -6,9 +6,8 @@
 use std::path::Path;
 use std::process::Command;
 
-use datasets::benchmark::{Benchmark, Split};
-use datasets::motion::Pose51;
-use datasets::{Synthesiser, contactpose, grab};
+use benchmark::{Benchmark, Pose51, Split, contactpose, grab};
+use grasp_synth::{Synthesiser, assemble_recorded};
 use mano::{HandModel, open_hand, rotation_matrix};
 use serde_json::json;
 use tch::{Device, Kind, Tensor};
@@ -191,7 +190,8 @@ fn grab_sequences_become_samples_with_toch_frames_and_row_vector_objects() {
 
     let cfg = config();
     let syn = Synthesiser::new(&model, &cfg, None).unwrap();
-    let (bench, report) = grab::prepare(&raw, dir.path(), &model, &syn, &cfg, |_, _| {}).unwrap();
+    let (recorded, report) = grab::prepare(&raw, dir.path(), &model, &cfg, |_, _| {}).unwrap();
+    let bench = assemble_recorded(&syn, &cfg, recorded).unwrap();
     println!("{report:?}");
     assert_eq!(report.sequences, 3);
     assert_eq!(report.samples, 2, "mug (test) and apple (val)");
@@ -345,7 +345,7 @@ fn grab_sequences_become_samples_with_toch_frames_and_row_vector_objects() {
         )
         .0
     );
-    let e = grab::prepare(&raw2, dir2.path(), &model, &syn, &cfg, |_, _| {})
+    let e = grab::prepare(&raw2, dir2.path(), &model, &cfg, |_, _| {})
         .unwrap_err()
         .to_string();
     assert!(
@@ -361,7 +361,7 @@ fn grab_sequences_become_samples_with_toch_frames_and_row_vector_objects() {
     );
     assert!(!ok && text.contains("s1/broken.npz"), "{text}");
     // A file that is not the reader's output.
-    let e = grab::prepare(&out, dir.path(), &model, &syn, &cfg, |_, _| {})
+    let e = grab::prepare(&out, dir.path(), &model, &cfg, |_, _| {})
         .unwrap_err()
         .to_string();
     assert!(e.contains("tpgp-grab-raw"), "{e}");
@@ -421,7 +421,8 @@ fn contactpose_fits_map_into_the_object_frame_with_pca_mean_and_htm() {
 
     let cfg = config();
     let syn = Synthesiser::new(&model, &cfg, None).unwrap();
-    let (bench, report) = contactpose::prepare(&data, &objects, &model, &syn, &cfg).unwrap();
+    let (recorded, report) = contactpose::prepare(&data, &objects, &model, &cfg).unwrap();
+    let bench = assemble_recorded(&syn, &cfg, recorded).unwrap();
     println!("{report:?}");
     assert_eq!(report.grasps, 5);
     assert_eq!(report.samples, 3);
@@ -500,17 +501,17 @@ fn contactpose_fits_map_into_the_object_frame_with_pca_mean_and_htm() {
         "mug",
         json!([null, {"valid": true, "pose": [0.0, 1.0], "betas": [], "mTc": {}}]),
     );
-    let e = contactpose::prepare(&data, &objects, &model, &syn, &cfg)
+    let e = contactpose::prepare(&data, &objects, &model, &cfg)
         .unwrap_err()
         .to_string();
     assert!(e.contains("full5_use") && e.contains("pose"), "{e}");
     std::fs::write(data.join("full5_use/mug/mano_fits_15.json"), "{not json").unwrap();
-    let e = contactpose::prepare(&data, &objects, &model, &syn, &cfg)
+    let e = contactpose::prepare(&data, &objects, &model, &cfg)
         .unwrap_err()
         .to_string();
     assert!(e.contains("full5_use") && e.contains("not JSON"), "{e}");
     // The open hand has no PCA basis: refused with the reason.
-    let e = contactpose::prepare(&data, &objects, open_hand(), &syn, &cfg)
+    let e = contactpose::prepare(&data, &objects, open_hand(), &cfg)
         .unwrap_err()
         .to_string();
     assert!(e.contains("hands_components"), "{e}");

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use mesh::TriMesh;
 
-use crate::DataError;
+use crate::BenchmarkError;
 
 /// One object, in benchmark coordinates.
 #[derive(Debug, Clone)]
@@ -53,8 +53,8 @@ pub fn procedural(seed: u64) -> Vec<Object> {
 
 /// Every `.obj`, `.ply` and `.stl` directly in `dir` (sorted by name), validated and
 /// placed on the table. A mesh that fails validation is an error naming the file.
-pub fn from_dir(dir: &Path) -> Result<Vec<Object>, DataError> {
-    let entries = std::fs::read_dir(dir).map_err(|e| DataError::File {
+pub fn from_dir(dir: &Path) -> Result<Vec<Object>, BenchmarkError> {
+    let entries = std::fs::read_dir(dir).map_err(|e| BenchmarkError::File {
         path: dir.to_owned(),
         message: format!("cannot list the folder: {e}"),
     })?;
@@ -69,7 +69,7 @@ pub fn from_dir(dir: &Path) -> Result<Vec<Object>, DataError> {
         .collect();
     files.sort();
     if files.is_empty() {
-        return Err(DataError::File {
+        return Err(BenchmarkError::File {
             path: dir.to_owned(),
             message: "no .obj, .ply or .stl meshes in this folder".into(),
         });
@@ -78,13 +78,13 @@ pub fn from_dir(dir: &Path) -> Result<Vec<Object>, DataError> {
 }
 
 /// One mesh file, validated and placed on the table.
-pub fn from_file(path: &Path) -> Result<Object, DataError> {
-    let r = mesh::validate::load(path, &Default::default()).map_err(|e| DataError::File {
+pub fn from_file(path: &Path) -> Result<Object, BenchmarkError> {
+    let r = mesh::validate::load(path, &Default::default()).map_err(|e| BenchmarkError::File {
         path: path.to_owned(),
         message: e.to_string(),
     })?;
     let mut m = r.mesh;
-    let offset = table_offset(&m).ok_or_else(|| DataError::File {
+    let offset = table_offset(&m).ok_or_else(|| BenchmarkError::File {
         path: path.to_owned(),
         message: "the mesh has no vertices".into(),
     })?;

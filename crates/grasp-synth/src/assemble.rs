@@ -1,0 +1,243 @@
+//! Turning grasps into a [`Benchmark`]: the synthesiser's accepted grasps (diverse ones
+//! per object, with noisy targets, start poses and ground-truth approaches, and the HPoser
+//! corpus), a dataset's recorded problems measured the same way, and the quality of the
+//! ground truth and the noisy targets.
+
+use benchmark::recorded::Recorded;
+use benchmark::schema::splits;
+use benchmark::{BenchObject, Benchmark, Object, Pose51, Sample, Split, motion};
+use judge::GraspQuality;
+use tpgp_config::Config;
+
+use crate::{ObjectReport, SynthError, Synthesiser};
+
+/// Greedy farthest-point choice of `k` grasps: distance = difference of approach
+/// directions plus 1 when the grasp types differ; starts from the first accepted.
+fn diverse(report: &ObjectReport, k: usize) -> Vec<usize> {
+    let g = &report.accepted;
+    let mut chosen: Vec<usize> = Vec::new();
+    if g.is_empty() || k == 0 {
+        return chosen;
+    }
+    chosen.push(0);
+    let dist = |a: usize, b: usize| {
+        let d: f64 = (0..3)
+            .map(|i| (g[a].approach_dir[i] - g[b].approach_dir[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        d + f64::from(u8::from(g[a].kind != g[b].kind))
+    };
+    while chosen.len() < k.min(g.len()) {
+        let next = (0..g.len())
+            .filter(|i| !chosen.contains(i))
+            .max_by(|&a, &b| {
+                let da = chosen
+                    .iter()
+                    .map(|&c| dist(a, c))
+                    .fold(f64::INFINITY, f64::min);
+                let db = chosen
+                    .iter()
+                    .map(|&c| dist(b, c))
+                    .fold(f64::INFINITY, f64::min);
+                // Ties go to the earlier candidate.
+                da.total_cmp(&db).then(b.cmp(&a))
+            });
+        match next {
+            Some(n) => chosen.push(n),
+            None => break,
+        }
+    }
+    chosen
+}
+
+/// Runs the synthesiser on every object and assembles the benchmark: up to `k` diverse
+/// grasps per object become samples; every plausible candidate of train and val objects
+/// (passed the geometric checks, lifted or not) feeds the corpus with the finger poses
+/// of its pre-shaping, from the open hand to the grasp. `progress` is called after each
+/// object.
+pub fn synthesise(
+    syn: &Synthesiser<'_>,
+    objects: Vec<Object>,
+    k: usize,
+    cfg: &Config,
+    hand_model: &str,
+    mut progress: impl FnMut(usize, &ObjectReport),
+) -> Result<(Benchmark, Vec<ObjectReport>), SynthError> {
+    let names: Vec<String> = objects.iter().map(|o| o.name.clone()).collect();
+    if let Some(d) = names
+        .iter()
+        .enumerate()
+        .find_map(|(i, n)| names[..i].contains(n).then_some(n))
+    {
+        return Err(SynthError::Input(format!(
+            "two objects are named `{d}`: object names must be unique"
+        )));
+    }
+    let split = splits(&names);
+    let mut reports = Vec::new();
+    for (i, o) in objects.iter().enumerate() {
+        let r = syn.object(o, cfg.seed)?;
+        progress(i, &r);
+        reports.push(r);
+    }
+    let mut samples = Vec::new();
+    let (mut corpus, mut corpus_object) = (Vec::new(), Vec::new());
+    for (oi, (o, r)) in objects.iter().zip(&reports).enumerate() {
+        let mut rng = util::SplitMix(cfg.seed ^ util::hash_str(&o.name).rotate_left(7));
+        for gi in diverse(r, k) {
+            let g = &r.accepted[gi];
+            samples.push(Sample {
+                object: oi,
+                kind: Some(g.kind),
+                gt: g.pose,
+                target: motion::noisy(&g.pose, &cfg.data, &mut rng),
+                start: g.start,
+                approach: g.approach.clone(),
+                gpv_cm3: g.gpv_cm3,
+                max_depth_mm: g.max_depth_mm,
+                lift_cm: g.lift_cm,
+            });
+        }
+        if split[oi] != Split::Test {
+            // The pre-shaping of the approach from the open hand to each plausible grasp.
+            let frames = cfg.synth.approach_frames;
+            for p in &r.plausible {
+                for i in frames / 2..=frames {
+                    let w = motion::min_jerk((i as f64 / frames as f64 - 0.5) / 0.5);
+                    corpus.push(std::array::from_fn(|k| p[6 + k] * w));
+                    corpus_object.push(oi as u32);
+                }
+            }
+        }
+    }
+    let bench = Benchmark {
+        hand_model: hand_model.to_owned(),
+        seed: cfg.seed,
+        fps: cfg.data.fps,
+        config: cfg.to_toml_string(),
+        objects: objects
+            .into_iter()
+            .zip(&reports)
+            .zip(split)
+            .map(|((o, r), split)| BenchObject {
+                name: o.name,
+                source: o.source,
+                split,
+                offset: o.offset,
+                mesh: o.mesh,
+                candidates: r.candidates,
+                accepted: r.accepted.len(),
+            })
+            .collect(),
+        samples,
+        corpus,
+        corpus_object,
+    };
+    Ok((bench, reports))
+}
+
+/// Assembles the benchmark: the noisy target of each sample (seeded by the config's seed,
+/// the object's name and the sample's index), and the ground-truth measurements (GPV,
+/// depth, the lift test) from the synthesiser's evaluation.
+pub fn assemble_recorded(
+    syn: &Synthesiser<'_>,
+    cfg: &Config,
+    recorded: Recorded,
+) -> Result<Benchmark, SynthError> {
+    let Recorded {
+        hand_model,
+        objects,
+        samples: recorded,
+        corpus,
+        corpus_object,
+    } = recorded;
+    let mut samples = Vec::with_capacity(recorded.len());
+    for (oi, o) in objects.iter().enumerate() {
+        let mine: Vec<&benchmark::recorded::RecordedSample> = recorded.iter().filter(|s| s.object == oi).collect();
+        if mine.is_empty() {
+            continue;
+        }
+        let cases: Vec<(Pose51, Pose51)> = mine.iter().map(|s| (s.start, s.gt)).collect();
+        let quality = syn.evaluate(&o.mesh, &o.name, &cases)?;
+        let mut rng = util::SplitMix(cfg.seed ^ util::hash_str(&o.name).rotate_left(7));
+        for (s, q) in mine.into_iter().zip(quality) {
+            let approach = s
+                .approach
+                .clone()
+                .unwrap_or_else(|| motion::approach(&s.start, &s.gt, cfg.synth.approach_frames));
+            samples.push(Sample {
+                object: oi,
+                kind: None,
+                gt: s.gt,
+                target: motion::noisy(&s.gt, &cfg.data, &mut rng),
+                start: s.start,
+                approach,
+                gpv_cm3: q.gpv_cm3,
+                max_depth_mm: q.max_depth_mm,
+                lift_cm: if q.lift == judge::Outcome::Success {
+                    cfg.sim.lift_height * 100.0
+                } else {
+                    0.0
+                },
+            });
+        }
+    }
+    let mut per_object = vec![0usize; objects.len()];
+    for s in &samples {
+        per_object[s.object] += 1;
+    }
+    Ok(Benchmark {
+        hand_model,
+        seed: cfg.seed,
+        fps: cfg.data.fps,
+        config: cfg.to_toml_string(),
+        objects: objects
+            .into_iter()
+            .zip(per_object)
+            .map(|(o, n)| BenchObject {
+                name: o.name,
+                source: o.source,
+                split: o.split,
+                offset: o.offset,
+                mesh: o.mesh,
+                candidates: n,
+                accepted: n,
+            })
+            .collect(),
+        samples,
+        corpus,
+        corpus_object,
+    })
+}
+
+/// Quality of the ground-truth grasps and of the noisy input targets of `samples`
+/// (indices), per sample: `(gt, target)`.
+pub fn target_quality(
+    bench: &Benchmark,
+    syn: &Synthesiser<'_>,
+    samples: &[usize],
+) -> Result<Vec<(GraspQuality, GraspQuality)>, SynthError> {
+    let mut out = vec![None; bench.samples.len()];
+    for (oi, o) in bench.objects.iter().enumerate() {
+        let mine: Vec<usize> = samples
+            .iter()
+            .copied()
+            .filter(|&i| bench.samples[i].object == oi)
+            .collect();
+        if mine.is_empty() {
+            continue;
+        }
+        let cases: Vec<(Pose51, Pose51)> = mine
+            .iter()
+            .flat_map(|&i| {
+                let s = &bench.samples[i];
+                [(s.start, s.gt), (s.start, s.target)]
+            })
+            .collect();
+        let q = syn.evaluate(&o.mesh, &o.name, &cases)?;
+        for (k, &i) in mine.iter().enumerate() {
+            out[i] = Some((q[2 * k], q[2 * k + 1]));
+        }
+    }
+    Ok(samples.iter().filter_map(|&i| out[i]).collect())
+}
