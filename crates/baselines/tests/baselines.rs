@@ -7,8 +7,8 @@ use baselines::{Cem, Chomp, Linear};
 use mano::open_hand;
 use sdf::GridSdf;
 use tch::{Device, Kind, Tensor};
-use tpgp_config::Config;
 use test_fixtures::case;
+use tpgp_config::Config;
 use tpgp_opt::{Planner, TrajectoryPlanner};
 
 fn row(v: &[f64]) -> Tensor {

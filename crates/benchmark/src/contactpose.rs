@@ -28,9 +28,11 @@ use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
 
 use crate::BenchmarkError;
-use crate::schema::Split;
 use crate::err;
-use crate::recorded::{self, Mat3, Recorded, RecordedHand, RecordedObject, RecordedSample, named_split};
+use crate::recorded::{
+    self, Mat3, Recorded, RecordedHand, RecordedObject, RecordedSample, named_split,
+};
+use crate::schema::Split;
 
 /// Contact2Grasp's test objects.
 pub const TEST_OBJECTS: [&str; 4] = ["mug", "toothpaste", "flashlight", "stapler"];

@@ -36,12 +36,12 @@ use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
 
 use crate::BenchmarkError;
-use crate::schema::Split;
 use crate::err;
-use util::h5::Reader;
 use crate::motion::Pose51;
 use crate::objects;
 use crate::recorded::{self, Recorded, RecordedHand, RecordedObject, RecordedSample, named_split};
+use crate::schema::Split;
+use util::h5::Reader;
 
 pub const RAW_FORMAT: &str = "tpgp-grab-raw";
 /// TOCH's test objects.
@@ -171,7 +171,10 @@ fn corners(m: &TriMesh) -> TriMesh {
 }
 
 /// Hand keypoints `[N][21]` of `poses` through the layer.
-fn keypoints(layer: &mano::HandLayer, poses: &[Pose51]) -> Result<Vec<Vec<[f64; 3]>>, BenchmarkError> {
+fn keypoints(
+    layer: &mano::HandLayer,
+    poses: &[Pose51],
+) -> Result<Vec<Vec<[f64; 3]>>, BenchmarkError> {
     let flat: Vec<f64> = poses.iter().flatten().copied().collect();
     let p = Tensor::from_slice(&flat).view([poses.len() as i64, 51]);
     let out = layer.forward(&mano::HandParams {

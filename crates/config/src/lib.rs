@@ -1,7 +1,7 @@
 //! Experiment configuration for tpgp-rs.
 //!
 //! One [`Config`] holds every hyper-parameter the paper states (and the protocol choices
-//! DESIGN.md adds), grouped by the crate that uses it. Parsing is strict: an unknown key
+//! this project adds, see docs/protocol.md), grouped by the crate that uses it. Parsing is strict: an unknown key
 //! is an error, not a silently ignored typo, and every value is range-checked with an
 //! error that names its key (`planner.lr`). Missing keys take the paper's values, so an
 //! ablation config only writes what it changes.
@@ -221,7 +221,7 @@ pub struct SimConfig {
     pub finger_link_mass: f64,
 }
 
-/// How the lift test moves the hand (DESIGN.md §9).
+/// How the lift test moves the hand (docs/protocol.md, "Metrics and physics").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum HandDrive {
@@ -443,7 +443,7 @@ impl Default for SynthConfig {
     }
 }
 
-/// CHOMP (DESIGN.md §8): covariant gradient descent on the frames, endpoints fixed.
+/// CHOMP: covariant gradient descent on the frames, endpoints fixed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ChompConfig {
@@ -468,7 +468,7 @@ impl Default for ChompConfig {
     }
 }
 
-/// The cross-entropy method over TPGP's timing parameters (a, l) of θ (DESIGN.md §8).
+/// The cross-entropy method over TPGP's timing parameters (a, l) of θ.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CemConfig {

@@ -559,7 +559,14 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let mut fixed = cfg.clone();
     fixed.planner.early_stop = f64::NEG_INFINITY;
     let mut per_traj = std::collections::BTreeMap::<String, (f64, f64)>::new();
-    let fixed_kit = PlannerKit::new(spec.model, &layer, &fixed, Some(spec.prior), Vec::new(), dev);
+    let fixed_kit = PlannerKit::new(
+        spec.model,
+        &layer,
+        &fixed,
+        Some(spec.prior),
+        Vec::new(),
+        dev,
+    );
     let tpgp_fixed = fixed_kit.tpgp(Some(spec.prior));
     let chomp = kit.planner(Method::Chomp { jto: false }, cfg.seed)?;
     let cem = kit.planner(Method::Cem, cfg.seed)?;
@@ -665,7 +672,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     rec.add(grp, &label, 1, None, None, &obj.name, || episode(&other))?;
     rec.add(
         grp,
-        "SD run (link hulls, 35 steps + hold)",
+        "SD run (35 steps + hold)",
         1,
         None,
         None,

@@ -214,11 +214,15 @@ impl<'a> PlannerKit<'a> {
             Method::Linear => Box::new(baselines::Linear {
                 frames: cfg.planner.frames,
             }),
-            Method::Tpgp { hposer, jto } => Box::new(
-                self.tpgp_with(self.prior.filter(|_| hposer), &self.jto[usize::from(jto)]),
-            ),
+            Method::Tpgp { hposer, jto } => {
+                Box::new(self.tpgp_with(self.prior.filter(|_| hposer), &self.jto[usize::from(jto)]))
+            }
             Method::TpgpDz(n) => {
-                let p = self.priors_by_dz.iter().find(|(d, _)| *d == n).map(|(_, p)| *p);
+                let p = self
+                    .priors_by_dz
+                    .iter()
+                    .find(|(d, _)| *d == n)
+                    .map(|(_, p)| *p);
                 Box::new(self.tpgp(p))
             }
             Method::Chomp { jto } => Box::new(baselines::Chomp {

@@ -3,8 +3,6 @@
 //! triangles that lie inside the object drawn red. A small software rasteriser
 //! (orthographic, per-layer depth buffers, back-to-front blending); PNG out.
 
-use std::io::Write;
-
 use mesh::TriMesh;
 use mesh::vec3::{cross, dot, normalize, sub};
 
@@ -300,16 +298,16 @@ pub fn write_png(
         path: path.to_owned(),
         message: e.to_string(),
     };
-    let f = std::fs::File::create(path).map_err(|e| file_err(&e))?;
-    let mut bw = std::io::BufWriter::new(f);
     let (w, h) = (style.width.max(16) * panels.len(), style.height.max(16));
-    let mut enc = png::Encoder::new(&mut bw, w as u32, h as u32);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut wr = enc.write_header().map_err(|e| file_err(&e))?;
-    wr.write_image_data(&rgb).map_err(|e| file_err(&e))?;
-    wr.finish().map_err(|e| file_err(&e))?;
-    bw.flush().map_err(|e| file_err(&e))
+    util::atomic::write_with(path, |bw| {
+        let mut enc = png::Encoder::new(bw, w as u32, h as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut wr = enc.write_header().map_err(std::io::Error::other)?;
+        wr.write_image_data(&rgb).map_err(std::io::Error::other)?;
+        wr.finish().map_err(std::io::Error::other)
+    })
+    .map_err(|e| file_err(&e.message))
 }
 
 /// The panel of a trajectory: closed hand meshes of `frames` (posed vertices) and which

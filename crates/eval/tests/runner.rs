@@ -3,8 +3,8 @@
 //! finishes with the same records as an uninterrupted one, and the tables list what we
 //! lack instead of dropping it.
 
-use grasp_synth::{Synthesiser, synthesise};
 use eval::{Method, RunSpec, Store};
+use grasp_synth::{Synthesiser, synthesise};
 use tch::Device;
 
 fn bench(cfg: &tpgp_config::Config) -> benchmark::Benchmark {

@@ -153,7 +153,8 @@ pub fn assemble_recorded(
     } = recorded;
     let mut samples = Vec::with_capacity(recorded.len());
     for (oi, o) in objects.iter().enumerate() {
-        let mine: Vec<&benchmark::recorded::RecordedSample> = recorded.iter().filter(|s| s.object == oi).collect();
+        let mine: Vec<&benchmark::recorded::RecordedSample> =
+            recorded.iter().filter(|s| s.object == oi).collect();
         if mine.is_empty() {
             continue;
         }

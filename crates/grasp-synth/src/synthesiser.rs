@@ -83,7 +83,6 @@ fn relu_sum(x: &Tensor) -> Tensor {
     x.relu().sum_dim_intlist(&[-1i64][..], false, x.kind())
 }
 
-
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
     kind: GraspType,
@@ -483,7 +482,11 @@ impl<'a> Synthesiser<'a> {
     }
 
     /// Optimises the candidates as one batch; returns their poses.
-    fn optimise(&self, cands: &[Candidate], grid: &sdf::GridSdf) -> Result<Vec<Pose51>, SynthError> {
+    fn optimise(
+        &self,
+        cands: &[Candidate],
+        grid: &sdf::GridSdf,
+    ) -> Result<Vec<Pose51>, SynthError> {
         let s = &self.cfg.synth;
         let b = cands.len() as i64;
         let f = |v: Vec<f64>, w: i64| Tensor::from_slice(&v).view([b, w]).to_kind(Kind::Float);
@@ -610,8 +613,11 @@ impl<'a> Synthesiser<'a> {
         let approaches = cases
             .iter()
             .map(|(start, pose)| {
-                self.judge
-                    .pose_one(&motion::approach(start, pose, self.cfg.synth.approach_frames))
+                self.judge.pose_one(&motion::approach(
+                    start,
+                    pose,
+                    self.cfg.synth.approach_frames,
+                ))
             })
             .collect::<Result<Vec<_>, _>>()?;
         Ok(self.judge.grasps(&ctx, &approaches)?)

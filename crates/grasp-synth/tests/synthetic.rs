@@ -34,8 +34,7 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
     let model = mano::open_hand();
     let syn = Synthesiser::new(model, &cfg, None).unwrap();
     let objs = objects(&["ball", "can"]);
-    let (bench, reports) =
-        synthesise(&syn, objs.clone(), 3, &cfg, &model.name, |_, _| {}).unwrap();
+    let (bench, reports) = synthesise(&syn, objs.clone(), 3, &cfg, &model.name, |_, _| {}).unwrap();
     for r in &reports {
         assert!(
             !r.accepted.is_empty(),

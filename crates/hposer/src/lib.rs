@@ -1,5 +1,5 @@
 //! HPoser — the learned hand-pose prior TPGP interpolates in (paper Sec. III-A), a
-//! VPoser-v2-style VAE over the 45 finger-pose values θp (DESIGN.md §6):
+//! VPoser-v2-style VAE over the 45 finger-pose values θp:
 //!
 //! - encoder: BN(45) → Linear(45, H) → LeakyReLU → BN(H) → Dropout → Linear(H, H) →
 //!   Linear(H, H) → N(μ = Linear(H, dz), σ = softplus(Linear(H, dz)));

@@ -203,7 +203,9 @@ impl<'a> Judge<'a> {
     /// One trajectory given as poses.
     pub fn pose_one(&self, poses: &[[f64; DIM]]) -> Result<Posed, JudgeError> {
         if poses.is_empty() {
-            return Err(JudgeError::Input("a trajectory needs at least one pose".into()));
+            return Err(JudgeError::Input(
+                "a trajectory needs at least one pose".into(),
+            ));
         }
         let flat: Vec<f64> = poses.iter().flatten().copied().collect();
         let t = Tensor::from_slice(&flat).view([1, poses.len() as i64, DIM as i64]);
@@ -213,7 +215,6 @@ impl<'a> Judge<'a> {
 }
 
 impl Scorer<'_> {
-
     /// TPV/GPV (solid and surface) of a posed trajectory.
     pub fn volumes(
         &self,
@@ -296,14 +297,22 @@ impl Scorer<'_> {
     }
 
     /// Scores of many posed trajectories on one object, in parallel, in order.
-    pub fn score_all(&self, obj: &ObjectContext, posed: &[Posed]) -> Result<Vec<Scores>, JudgeError> {
+    pub fn score_all(
+        &self,
+        obj: &ObjectContext,
+        posed: &[Posed],
+    ) -> Result<Vec<Scores>, JudgeError> {
         obj.shape()?;
         posed.par_iter().map(|p| self.score(obj, p)).collect()
     }
 
     /// Grasps measured along their approaches (each trajectory's last pose is the grasp),
     /// in parallel, in order.
-    pub fn grasps(&self, obj: &ObjectContext, approaches: &[Posed]) -> Result<Vec<GraspQuality>, JudgeError> {
+    pub fn grasps(
+        &self,
+        obj: &ObjectContext,
+        approaches: &[Posed],
+    ) -> Result<Vec<GraspQuality>, JudgeError> {
         obj.shape()?;
         approaches
             .par_iter()

@@ -23,7 +23,6 @@
 
 use std::path::Path;
 
-
 use crate::{HandModel, ManoError, NUM_JOINTS, PARENTS};
 
 pub const FORMAT: &str = "tpgp-hand-model";
@@ -89,13 +88,14 @@ pub fn load(path: &Path) -> Result<HandModel, ManoError> {
         .attr_str("name")
         .unwrap_or_else(|_| path.display().to_string());
     let f64s = |ds: &str, dims: &[Option<usize>]| r.f64s(ds, dims).map_err(fe);
-    let optional = |ds: &str, dims: &[Option<usize>]| -> Result<Option<(Vec<f64>, Vec<usize>)>, ManoError> {
-        if r.exists(ds) {
-            f64s(ds, dims).map(Some)
-        } else {
-            Ok(None)
-        }
-    };
+    let optional =
+        |ds: &str, dims: &[Option<usize>]| -> Result<Option<(Vec<f64>, Vec<usize>)>, ManoError> {
+            if r.exists(ds) {
+                f64s(ds, dims).map(Some)
+            } else {
+                Ok(None)
+            }
+        };
     let (vt, vs) = f64s("v_template", &[None, Some(3)])?;
     let v = vs[0];
     let (faces, _) = r.u32s("faces", &[None, Some(3)]).map_err(fe)?;

@@ -4,8 +4,8 @@
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use sdf::grid::GridData;
 use sdf::{ExactSdf, GridSdf};
-use util::SplitMix;
 use tch::{Device, Kind, Tensor};
+use util::SplitMix;
 
 fn points(exact: &ExactSdf, n: usize) -> Vec<[f64; 3]> {
     let (lo, hi) = exact.bounds();

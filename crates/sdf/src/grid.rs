@@ -9,8 +9,8 @@ use rayon::prelude::*;
 use tch::{Device, Kind, Tensor};
 
 use crate::{ExactSdf, SdfError, mesh_hash};
-use util::SplitMix;
 use mesh::TriMesh;
+use util::SplitMix;
 
 const FORMAT: &str = "tpgp-grid-sdf";
 const VERSION: i64 = 1;

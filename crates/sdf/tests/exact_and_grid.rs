@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use mesh::primitives::{cuboid, cylinder, icosphere, icosphere_sagitta};
 use sdf::grid::{Backend, CacheOutcome, GridData, cached};
 use sdf::{ExactSdf, GridSdf, winding::winding_number};
-use util::SplitMix;
 use tch::{Device, Kind, Tensor};
+use util::SplitMix;
 
 fn box_sdf(p: [f64; 3], lo: [f64; 3], hi: [f64; 3]) -> f64 {
     let c = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));

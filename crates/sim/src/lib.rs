@@ -7,7 +7,7 @@
 //!   trajectory, a squeeze past the target, a 20 cm lift and a hold; per-episode outcome.
 //!
 //! World convention: z is up (objects stand on z = 0), gravity −9.81 m/s² along z.
-//! Rapier lessons applied (DESIGN.md §9): contact recycling off (it rocks convex objects
+//! Rapier lessons applied (measured on this project's objects): contact recycling off (it rocks convex objects
 //! forever), object colliders from V-HACD without convex-hull approximation and with the
 //! mass set explicitly (overlapping parts would inflate it), hand links as convex hulls of
 //! each link's posed vertices.

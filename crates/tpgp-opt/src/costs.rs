@@ -39,7 +39,10 @@ pub fn trajectory_cost(ptr: &Tensor, dir: &Tensor, reg: &Tensor, gamma: [f64; 2]
 /// γ0·mean C_ptr + γ1·mean C_dir over the frames `first..first + len`: C_traj's obstacle
 /// part, and CHOMP's U_obs over its interior frames. `ptr`, `dir`: `[B, F]` → `[B]`.
 pub fn frame_means(ptr: &Tensor, dir: &Tensor, gamma: [f64; 2], first: i64, len: i64) -> Tensor {
-    let mean = |c: &Tensor| c.narrow(1, first, len).mean_dim(&[1i64][..], false, c.kind());
+    let mean = |c: &Tensor| {
+        c.narrow(1, first, len)
+            .mean_dim(&[1i64][..], false, c.kind())
+    };
     mean(ptr) * gamma[0] + mean(dir) * gamma[1]
 }
 

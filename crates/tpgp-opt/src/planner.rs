@@ -219,8 +219,7 @@ impl Planner<'_> {
         let f = mapping::trajectory(start, &refined.detach(), a, l, &x, self.config.sigma);
         let f = Tensor::cat(&[f.narrow(1, 0, t), refined.unsqueeze(1)], 1);
         let (d, ptr, dir) = self.frame_terms(field, &f)?;
-        let traj =
-            costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
+        let traj = costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
         let grasp = refine.then(|| {
             let last = d.select(1, t);
             costs::grasp_cost(
@@ -440,7 +439,10 @@ impl TargetRefiner {
                 tracker.fail(i, "grasp cost or gradient", it);
             }
         }
-        self.apply(&grad.nan_to_num(0.0, 0.0, 0.0), &tracker.mask(self.refined.device()));
+        self.apply(
+            &grad.nan_to_num(0.0, 0.0, 0.0),
+            &tracker.mask(self.refined.device()),
+        );
         Ok(())
     }
 

@@ -82,7 +82,10 @@ mod tests {
                 t.settle(i, c, true);
             }
             if it == 0 {
-                assert!(t.active.iter().all(|a| *a), "the first iteration never stops");
+                assert!(
+                    t.active.iter().all(|a| *a),
+                    "the first iteration never stops"
+                );
             }
         }
         assert_eq!(t.status[1], Status::Converged);

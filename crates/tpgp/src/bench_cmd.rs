@@ -64,7 +64,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     let json = serde_json::to_string_pretty(&report)?;
     for (name, text) in [("report.md", &md), ("report.json", &json)] {
         let p = a.out.join(name);
-        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+        util::atomic::write_bytes(&p, text.as_bytes())?;
     }
     println!("{md}");
     println!("report: {}/report.md and report.json", a.out.display());

@@ -176,13 +176,8 @@ pub fn synth(
     );
     bar.set_message(objs.first().map(|o| o.name.clone()).unwrap_or_default());
     let names: Vec<String> = objs.iter().map(|o| o.name.clone()).collect();
-    let bench = eval::pipeline::synthesise_benchmark(
-        hand,
-        cfg,
-        objs,
-        grasps_per_object,
-        cache,
-        |i, r| {
+    let bench =
+        eval::pipeline::synthesise_benchmark(hand, cfg, objs, grasps_per_object, cache, |i, r| {
             bar.inc(1);
             bar.set_message(format!(
                 "{}: {}/{} accepted; next {}",
@@ -191,8 +186,7 @@ pub fn synth(
                 r.candidates,
                 names.get(i + 1).map_or("-", |s| s.as_str())
             ));
-        },
-    )?;
+        })?;
     bar.finish_and_clear();
     save(&bench, out)?;
     summary(&bench, out);
@@ -253,8 +247,9 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
         } => {
             let (cfg, hand) = config_and_hand(config.as_deref(), &model)?;
             let syn = grasp_synth::Synthesiser::new(&hand, &cfg, Some(&cache))?;
-            let (recorded, report) = benchmark::contactpose::prepare(&dir, &objects, &hand, &cfg)
-                .with_context(|| format!("preparing ContactPose from {}", dir.display()))?;
+            let (recorded, report) =
+                benchmark::contactpose::prepare(&dir, &objects, &hand, &cfg)
+                    .with_context(|| format!("preparing ContactPose from {}", dir.display()))?;
             let bench = grasp_synth::assemble_recorded(&syn, &cfg, recorded)?;
             report_recorded(&bench, &out, &report)?;
         }

@@ -190,7 +190,7 @@ pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
                 .map(|p| serde_json::json!({"vertices": p.vertices, "joints": p.joints, "keypoints": p.keypoints}))
                 .collect();
             let text = serde_json::to_string(&json)?;
-            std::fs::write(&out, text).with_context(|| format!("writing {}", out.display()))?;
+            util::atomic::write_bytes(&out, text.as_bytes())?;
             println!(
                 "wrote {} poses ({} vertices, 21 keypoints each) to {}",
                 posed.len(),

@@ -151,8 +151,7 @@ pub fn run(cmd: MeshCmd) -> anyhow::Result<()> {
                 .iter()
                 .map(|q| serde_json::json!({"distance": q.distance, "closest": q.closest, "normal": q.normal}))
                 .collect();
-            std::fs::write(&out, serde_json::to_string(&json)?)
-                .with_context(|| format!("writing {}", out.display()))?;
+            util::atomic::write_bytes(&out, serde_json::to_string(&json)?.as_bytes())?;
             println!(
                 "wrote {} signed distances (negative inside, metres) to {}",
                 q.len(),
@@ -190,7 +189,10 @@ pub fn run(cmd: MeshCmd) -> anyhow::Result<()> {
                 }));
             }
             let m = serde_json::json!({"seed": seed, "units": "m", "up": "+z, objects stand on z = 0", "objects": manifest});
-            std::fs::write(out.join("manifest.json"), serde_json::to_string_pretty(&m)?)?;
+            util::atomic::write_bytes(
+                &out.join("manifest.json"),
+                serde_json::to_string_pretty(&m)?.as_bytes(),
+            )?;
             println!(
                 "wrote {} objects and manifest.json to {}",
                 set.len(),

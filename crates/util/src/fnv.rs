@@ -88,6 +88,9 @@ mod tests {
     fn a_word_round_is_one_xor_and_multiply() {
         let mut f = Fnv::from_state(7);
         f.word(0x1234);
-        assert_eq!(f.value(), (7u64 ^ 0x1234).wrapping_mul(0x0000_0100_0000_01b3));
+        assert_eq!(
+            f.value(),
+            (7u64 ^ 0x1234).wrapping_mul(0x0000_0100_0000_01b3)
+        );
     }
 }

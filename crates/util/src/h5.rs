@@ -11,7 +11,10 @@ use hdf5::types::VarLenUnicode;
 use crate::FileError;
 
 /// Writes an HDF5 file through `fill`, atomically ([`crate::atomic::write_via`]).
-pub fn write(path: &Path, fill: impl FnOnce(&Writer<'_>) -> hdf5::Result<()>) -> Result<(), FileError> {
+pub fn write(
+    path: &Path,
+    fill: impl FnOnce(&Writer<'_>) -> hdf5::Result<()>,
+) -> Result<(), FileError> {
     crate::atomic::write_via(path, |tmp| -> hdf5::Result<()> {
         let f = hdf5::File::create(tmp)?;
         fill(&Writer { file: &f })?;
@@ -108,7 +111,11 @@ impl Reader {
     }
 
     /// The dataset `name` with a shape matching `dims` (`None` = any length there).
-    fn dataset(&self, name: &str, dims: &[Option<usize>]) -> Result<(hdf5::Dataset, Vec<usize>), FileError> {
+    fn dataset(
+        &self,
+        name: &str,
+        dims: &[Option<usize>],
+    ) -> Result<(hdf5::Dataset, Vec<usize>), FileError> {
         if !self.file.link_exists(name) {
             return Err(self.err(format!("dataset `{name}` is missing")));
         }
@@ -136,7 +143,11 @@ impl Reader {
     }
 
     /// A whole array of the given shape, row-major, with its shape.
-    pub fn array<T: H5Type>(&self, name: &str, dims: &[Option<usize>]) -> Result<(Vec<T>, Vec<usize>), FileError> {
+    pub fn array<T: H5Type>(
+        &self,
+        name: &str,
+        dims: &[Option<usize>],
+    ) -> Result<(Vec<T>, Vec<usize>), FileError> {
         let (d, shape) = self.dataset(name, dims)?;
         let v = d
             .read_raw::<T>()
@@ -145,14 +156,22 @@ impl Reader {
     }
 
     /// A finite f64 array of the given shape (`None` = any length on that axis).
-    pub fn f64s(&self, name: &str, dims: &[Option<usize>]) -> Result<(Vec<f64>, Vec<usize>), FileError> {
+    pub fn f64s(
+        &self,
+        name: &str,
+        dims: &[Option<usize>],
+    ) -> Result<(Vec<f64>, Vec<usize>), FileError> {
         let (v, shape) = self.array::<f64>(name, dims)?;
         self.finite(name, v.iter().map(|x| x.is_finite()))?;
         Ok((v, shape))
     }
 
     /// A finite f32 array of the given shape.
-    pub fn f32s(&self, name: &str, dims: &[Option<usize>]) -> Result<(Vec<f32>, Vec<usize>), FileError> {
+    pub fn f32s(
+        &self,
+        name: &str,
+        dims: &[Option<usize>],
+    ) -> Result<(Vec<f32>, Vec<usize>), FileError> {
         let (v, shape) = self.array::<f32>(name, dims)?;
         self.finite(name, v.iter().map(|x| x.is_finite()))?;
         Ok((v, shape))
@@ -167,7 +186,11 @@ impl Reader {
         }
     }
 
-    pub fn u32s(&self, name: &str, dims: &[Option<usize>]) -> Result<(Vec<u32>, Vec<usize>), FileError> {
+    pub fn u32s(
+        &self,
+        name: &str,
+        dims: &[Option<usize>],
+    ) -> Result<(Vec<u32>, Vec<usize>), FileError> {
         self.array(name, dims)
     }
 
@@ -186,7 +209,8 @@ impl Reader {
     }
 
     pub fn attr_str(&self, name: &str) -> Result<String, FileError> {
-        self.attr::<VarLenUnicode>(name).map(|s| s.as_str().to_owned())
+        self.attr::<VarLenUnicode>(name)
+            .map(|s| s.as_str().to_owned())
     }
 
     pub fn attr_f64(&self, name: &str) -> Result<f64, FileError> {
@@ -251,12 +275,18 @@ mod tests {
         assert_eq!(r.strings("names", Some(2)).unwrap(), ["a", "bé"]);
         assert_eq!(r.attr_u64("version").unwrap(), 3);
         let e = r.f64s("g/a", &[Some(3), Some(3)]).unwrap_err().to_string();
-        assert!(e.contains("x.h5") && e.contains("g/a") && e.contains("[3, 3]"), "{e}");
+        assert!(
+            e.contains("x.h5") && e.contains("g/a") && e.contains("[3, 3]"),
+            "{e}"
+        );
         let e = r.f64s("bad", &[None]).unwrap_err().to_string();
         assert!(e.contains("non-finite") && e.contains("index 1"), "{e}");
         let e = r.f64s("nope", &[None]).unwrap_err().to_string();
         assert!(e.contains("`nope` is missing"), "{e}");
-        let e = Reader::open(&dir.path().join("none.h5")).err().unwrap().to_string();
+        let e = Reader::open(&dir.path().join("none.h5"))
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("none.h5") && e.contains("no such file"), "{e}");
     }
 }
