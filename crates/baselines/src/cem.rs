@@ -32,11 +32,7 @@ impl TrajectoryPlanner for Cem<'_> {
         target: &Tensor,
     ) -> Result<Plan, PlanError> {
         let b = check_problem(field, start, target)?;
-        if self.tpgp.prior.is_some() {
-            return Err(PlanError::Input(
-                "CEM searches (a, l) of θ: give it a planner without HPoser".into(),
-            ));
-        }
+        self.tpgp.require_theta("CEM")?;
         let clock = Instant::now();
         let p = self.tpgp.config;
         let c = self.cfg;

@@ -75,11 +75,7 @@ impl TrajectoryPlanner for Chomp<'_> {
         target: &Tensor,
     ) -> Result<Plan, PlanError> {
         let b = check_problem(field, start, target)?;
-        if self.tpgp.prior.is_some() {
-            return Err(PlanError::Input(
-                "CHOMP plans on θp: give it a planner without HPoser".into(),
-            ));
-        }
+        self.tpgp.require_theta("CHOMP")?;
         let clock = Instant::now();
         let p = self.tpgp.config;
         let kind = self.tpgp.layer.kind();

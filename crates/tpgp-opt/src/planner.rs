@@ -71,6 +71,16 @@ pub struct Planner<'a> {
 }
 
 impl Planner<'_> {
+    /// Refuses a planner with HPoser for a method that plans on θp (CHOMP, CEM).
+    pub fn require_theta(&self, method: &str) -> Result<(), PlanError> {
+        match self.prior {
+            Some(_) => Err(PlanError::Input(format!(
+                "{method} plans on θp: give it a planner without HPoser"
+            ))),
+            None => Ok(()),
+        }
+    }
+
     /// Values per frame in the planning space: 6 + dz with HPoser, 51 without.
     pub fn dim(&self) -> i64 {
         6 + self.prior.map_or(45, |p| p.dim_z)

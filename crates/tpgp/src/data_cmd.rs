@@ -142,15 +142,21 @@ fn config_and_hand(
     Ok((cfg, hand))
 }
 
-/// Saves a benchmark made from recorded data and prints the loader's report and a summary.
-fn report_recorded(
-    bench: &benchmark::Benchmark,
-    out: &Path,
+/// Measures recorded problems as the benchmark does (ground-truth GPV, depth, lift test),
+/// saves the benchmark, and prints the loader's report and a summary.
+fn finish_recorded(
+    hand: &mano::HandModel,
+    cfg: &tpgp_config::Config,
+    cache: &Path,
+    recorded: benchmark::recorded::Recorded,
     report: &impl serde::Serialize,
+    out: &Path,
 ) -> anyhow::Result<()> {
-    save(bench, out)?;
+    let syn = grasp_synth::Synthesiser::new(hand, cfg, Some(cache))?;
+    let bench = grasp_synth::assemble_recorded(&syn, cfg, recorded)?;
+    save(&bench, out)?;
     println!("{}", serde_json::to_string_pretty(report)?);
-    summary(bench, out);
+    summary(&bench, out);
     Ok(())
 }
 
@@ -221,7 +227,6 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
             out,
         } => {
             let (cfg, hand) = config_and_hand(config.as_deref(), &model)?;
-            let syn = grasp_synth::Synthesiser::new(&hand, &cfg, Some(&cache))?;
             let bar = ProgressBar::new(0);
             bar.set_style(
                 ProgressStyle::with_template("[{bar:30}] {pos}/{len} sequences ({eta} left)")
@@ -234,8 +239,7 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
                 })
                 .with_context(|| format!("preparing GRAB from {}", raw.display()))?;
             bar.finish_and_clear();
-            let bench = grasp_synth::assemble_recorded(&syn, &cfg, recorded)?;
-            report_recorded(&bench, &out, &report)?;
+            finish_recorded(&hand, &cfg, &cache, recorded, &report, &out)?;
         }
         DataCmd::Contactpose {
             dir,
@@ -246,12 +250,10 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
             out,
         } => {
             let (cfg, hand) = config_and_hand(config.as_deref(), &model)?;
-            let syn = grasp_synth::Synthesiser::new(&hand, &cfg, Some(&cache))?;
             let (recorded, report) =
                 benchmark::contactpose::prepare(&dir, &objects, &hand, &cfg)
                     .with_context(|| format!("preparing ContactPose from {}", dir.display()))?;
-            let bench = grasp_synth::assemble_recorded(&syn, &cfg, recorded)?;
-            report_recorded(&bench, &out, &report)?;
+            finish_recorded(&hand, &cfg, &cache, recorded, &report, &out)?;
         }
         DataCmd::Info {
             file,
