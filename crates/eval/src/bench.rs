@@ -210,7 +210,7 @@ struct Problems {
 
 impl Problems {
     fn new(spec: &BenchSpec<'_>, n: usize) -> Result<Self, EvalError> {
-        let b = spec.bench;
+        let bench = spec.bench;
         if spec.samples.is_empty() {
             return Err(EvalError::Input(
                 "the benchmark has no samples to time".into(),
@@ -222,11 +222,11 @@ impl Problems {
         let (mut s, mut t) = (Vec::new(), Vec::new());
         for k in 0..n {
             let i = spec.samples[k % spec.samples.len()];
-            let smp = &b.samples[i];
+            let smp = &bench.samples[i];
             let g = match by_object.get(&smp.object) {
                 Some(&g) => g,
                 None => {
-                    let o = &b.objects[smp.object];
+                    let o = &bench.objects[smp.object];
                     grids.push(sdf::grid::planner_grid(
                         &o.mesh,
                         &o.name,

@@ -59,25 +59,25 @@ pub fn benchmark_corpus(
     model: &HandModel,
     dataset: &str,
 ) -> Result<(Tensor, String), EvalError> {
-    let b = Benchmark::load(path)?;
-    if b.hand_model != model.name {
+    let bench = Benchmark::load(path)?;
+    if bench.hand_model != model.name {
         return Err(EvalError::File {
             path: path.to_owned(),
             message: format!(
                 "its corpus was made with hand `{}`, not `{}`",
-                b.hand_model, model.name
+                bench.hand_model, model.name
             ),
         });
     }
-    let flat: Vec<f64> = b.corpus.iter().flatten().copied().collect();
+    let flat: Vec<f64> = bench.corpus.iter().flatten().copied().collect();
     Ok((
-        Tensor::from_slice(&flat).view([b.corpus.len() as i64, 45]),
+        Tensor::from_slice(&flat).view([bench.corpus.len() as i64, 45]),
         format!(
             "{dataset} corpus: {} poses of {} from {} (seed {})",
-            b.corpus.len(),
+            bench.corpus.len(),
             model.name,
             path.display(),
-            b.seed
+            bench.seed
         ),
     ))
 }

@@ -209,15 +209,15 @@ const PAPER_TABLE4: [(&str, f64, f64, f64, f64); 5] = [
 const MISSING_TABLE1: [&str; 2] = ["GOAL", "TOCH"];
 const MISSING_TABLE2: [&str; 4] = ["RefineNet", "ContactOpt", "GraspTTA", "TOCH"];
 
-/// Rendered tables: Markdown and CSV.
-pub struct Rendered {
+/// The tables as text: Markdown and CSV.
+pub struct Tables {
     pub markdown: String,
     pub csv: String,
 }
 
 /// Table I (trajectories) and Table II (the last pose) for `methods`, with a line on
 /// what produced the numbers (`provenance`).
-pub fn render(records: &[Record], methods: &[&str], provenance: &str) -> Rendered {
+pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables {
     let rows: Vec<Row> = methods.iter().map(|m| row(records, m)).collect();
     let mut md = String::new();
     let mut csv = String::from(
@@ -368,7 +368,7 @@ pub fn render(records: &[Record], methods: &[&str], provenance: &str) -> Rendere
             c(&r.gpv_surface)
         ));
     }
-    Rendered { markdown: md, csv }
+    Tables { markdown: md, csv }
 }
 
 #[cfg(test)]
@@ -405,7 +405,7 @@ mod tests {
             rec("tpgp-dz3", true),
             rec("tpgp-dz20", true),
         ];
-        let t = render(&r, &["tpgp-nohposer", "tpgp-dz20", "tpgp-dz3"], "test");
+        let t = tables(&r, &["tpgp-nohposer", "tpgp-dz20", "tpgp-dz3"], "test");
         let iv = &t.markdown[t.markdown.find("Table IV").expect("Table IV")..];
         // Ours: w/o Z first, then by latent size (3 before 20); GSR of dz 3 is 50 %.
         let (wo, three, twenty) = (
@@ -415,7 +415,7 @@ mod tests {
         );
         assert!(wo < three && three < twenty);
         assert!(iv.contains("| 8 | 69.87 |"), "the paper's rows");
-        let none = render(&r[..1], &["tpgp-nohposer"], "test");
+        let none = tables(&r[..1], &["tpgp-nohposer"], "test");
         assert!(!none.markdown.contains("Table IV"));
     }
 
@@ -424,7 +424,7 @@ mod tests {
         let mut old = rec("linear", true);
         old.gpv_surface_cm3 = None;
         let r = vec![rec("tpgp", true), rec("tpgp", false), old];
-        let out = render(&r, &["tpgp", "linear"], "test");
+        let out = tables(&r, &["tpgp", "linear"], "test");
         assert!(out.markdown.contains("GraspTTA's surface voxels"));
         assert!(
             out.markdown
@@ -480,7 +480,7 @@ mod tests {
         assert!((d.d_tpv.mean - (-1.7 / 3.0)).abs() < 1e-12, "{:?}", d.d_tpv);
         assert_eq!(d.d_gpv.mean, 0.0);
         assert_eq!(d.p_gsr, 1.0);
-        let out = render(&r, &["tpgp", "linear"], "test");
+        let out = tables(&r, &["tpgp", "linear"], "test");
         assert!(
             out.markdown
                 .contains("| tpgp | 3 | 1 / 1 | 1.000 | -0.57 ± "),
@@ -488,7 +488,7 @@ mod tests {
             out.markdown
         );
         assert!(
-            !render(&r, &["tpgp"], "test")
+            !tables(&r, &["tpgp"], "test")
                 .markdown
                 .contains("Paired with linear")
         );

@@ -145,7 +145,7 @@ fn runs_resume_without_redoing_or_losing_work() {
     assert_eq!(reopened.records.len(), n);
 
     // Tables: our rows with counts, the paper's rows labelled, the missing methods named.
-    let t = eval::tables::render(&store.records, &["tpgp-nohposer", "linear"], "test run");
+    let t = eval::tables::tables(&store.records, &["tpgp-nohposer", "linear"], "test run");
     for needle in [
         "| linear | ",
         "not implemented yet",

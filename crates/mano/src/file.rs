@@ -88,14 +88,15 @@ pub fn load(path: &Path) -> Result<HandModel, ManoError> {
         .attr_str("name")
         .unwrap_or_else(|_| path.display().to_string());
     let f64s = |ds: &str, dims: &[Option<usize>]| r.f64s(ds, dims).map_err(fe);
-    let optional =
-        |ds: &str, dims: &[Option<usize>]| -> Result<Option<(Vec<f64>, Vec<usize>)>, ManoError> {
-            if r.exists(ds) {
-                f64s(ds, dims).map(Some)
-            } else {
-                Ok(None)
-            }
-        };
+    // An array that may be absent, with its shape.
+    type Array = (Vec<f64>, Vec<usize>);
+    let optional = |ds: &str, dims: &[Option<usize>]| -> Result<Option<Array>, ManoError> {
+        if r.exists(ds) {
+            f64s(ds, dims).map(Some)
+        } else {
+            Ok(None)
+        }
+    };
     let (vt, vs) = f64s("v_template", &[None, Some(3)])?;
     let v = vs[0];
     let (faces, _) = r.u32s("faces", &[None, Some(3)]).map_err(fe)?;

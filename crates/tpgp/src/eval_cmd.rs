@@ -197,7 +197,8 @@ fn provenance(out: &Path) -> String {
         .to_owned()
 }
 
-fn render(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
+/// Writes the tables of `records` into `out` (Markdown and CSV) and prints them.
+fn write_tables(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
     let mut methods: Vec<String> = Vec::new();
     for m in eval::Method::ALL {
         if records.iter().any(|r| r.method == m.name()) {
@@ -214,7 +215,7 @@ fn render(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
     let dz = dz.into_iter().map(|n| eval::Method::TpgpDz(n).name());
     methods.extend(dz);
     let names: Vec<&str> = methods.iter().map(String::as_str).collect();
-    let t = eval::tables::render(records, &names, &provenance(out));
+    let t = eval::tables::tables(records, &names, &provenance(out));
     write(&out.join("tables.md"), &t.markdown)?;
     write(&out.join("tables.csv"), &t.csv)?;
     println!("{}", t.markdown);
@@ -453,7 +454,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         .filter(|r| spec.samples.contains(&r.sample))
         .cloned()
         .collect();
-    render(&a.out, &mine)
+    write_tables(&a.out, &mine)
 }
 
 pub fn tables(a: TablesArgs) -> anyhow::Result<()> {
@@ -466,7 +467,7 @@ pub fn tables(a: TablesArgs) -> anyhow::Result<()> {
         );
     }
     let store = eval::Store::open(&a.results)?;
-    render(&a.results, &store.records)
+    write_tables(&a.results, &store.records)
 }
 
 pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
@@ -484,5 +485,5 @@ pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
         a.out.display()
     );
     let store = eval::Store::open(&a.out)?;
-    render(&a.out, &store.records)
+    write_tables(&a.out, &store.records)
 }
