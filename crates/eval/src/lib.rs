@@ -14,6 +14,7 @@ pub mod records;
 pub mod render;
 pub mod runner;
 pub mod single;
+pub mod stats;
 pub mod tables;
 
 pub use inputs::RunInputs;

@@ -1,46 +1,49 @@
-//! The paper's tables from stored records: our numbers as mean ± 95 % confidence
-//! half-width with the sample count, the paper's own numbers beside them (labelled), and
-//! the methods we do not have marked rather than dropped.
+//! The paper's tables from stored records: our numbers as means with 95 % cluster-
+//! bootstrap intervals (objects, then samples, resampled; [`crate::stats`]) and the
+//! counts of episodes, samples and objects behind them; sample-level paired comparisons;
+//! a per-object table; the paper's own numbers beside ours (labelled); and the methods
+//! we do not have marked rather than dropped.
+
+use std::collections::{BTreeMap, BTreeSet};
 
 use crate::records::Record;
+use crate::stats::{self, Episode, Estimate};
 
-/// One aggregated cell: mean, 95 % half-width (normal approximation), count.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Cell {
-    pub mean: f64,
-    pub half_width: f64,
-    pub n: usize,
+/// One aggregated cell: the mean over episodes with its cluster-bootstrap interval.
+pub type Cell = Estimate;
+
+/// The cell of `values` per record (paired with the record's object and sample).
+pub fn cell(records: &[&Record], value: impl Fn(&Record) -> Option<f64>) -> Cell {
+    let episodes: Vec<Episode<'_>> = records
+        .iter()
+        .filter_map(|r| {
+            value(r).map(|v| Episode {
+                object: &r.object,
+                sample: r.sample,
+                value: v,
+            })
+        })
+        .collect();
+    stats::cluster_bootstrap(&episodes, stats::REPLICATES, stats::BOOTSTRAP_SEED)
 }
 
-impl Cell {
-    pub fn of(values: &[f64]) -> Self {
-        let n = values.len();
-        if n == 0 {
-            return Self {
-                mean: f64::NAN,
-                half_width: f64::NAN,
-                n,
-            };
-        }
-        let mean = values.iter().sum::<f64>() / n as f64;
-        let var = if n > 1 {
-            values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64
-        } else {
-            0.0
-        };
-        Self {
-            mean,
-            half_width: 1.96 * (var / n as f64).sqrt(),
-            n,
-        }
+fn show(c: &Cell, digits: usize) -> String {
+    if c.episodes == 0 {
+        return "–".into();
     }
+    format!(
+        "{:.*} [{:.*}, {:.*}]",
+        digits, c.mean, digits, c.lo, digits, c.hi
+    )
+}
 
-    fn show(&self, digits: usize) -> String {
-        if self.n == 0 {
-            return "–".into();
-        }
-        format!("{:.*} ± {:.*}", digits, self.mean, digits, self.half_width)
-    }
+/// `episodes / samples / objects`.
+fn counts(c: &Cell) -> String {
+    format!("{} / {} / {}", c.episodes, c.samples, c.objects)
+}
+
+fn pct(b: bool) -> f64 {
+    100.0 * f64::from(u8::from(b))
 }
 
 /// The columns of one method's row.
@@ -62,46 +65,47 @@ pub struct Row {
 /// Aggregates the records of `method`.
 pub fn row(records: &[Record], method: &str) -> Row {
     let mine: Vec<&Record> = records.iter().filter(|r| r.method == method).collect();
-    let col = |f: fn(&Record) -> f64| Cell::of(&mine.iter().map(|r| f(r)).collect::<Vec<_>>());
+    let col = |f: fn(&Record) -> f64| cell(&mine, |r| Some(f(r)));
     Row {
         method: method.to_owned(),
-        gsr: col(|r| 100.0 * f64::from(u8::from(r.success))),
+        gsr: col(|r| pct(r.success)),
         tpv: col(|r| r.tpv_cm3),
         se: col(|r| r.se_cm_s3),
         seconds: col(|r| r.seconds),
         sd: col(|r| r.sd_cm),
         gpv: col(|r| r.gpv_cm3),
-        gpv_surface: Cell::of(
-            &mine
-                .iter()
-                .filter_map(|r| r.gpv_surface_cm3)
-                .collect::<Vec<_>>(),
-        ),
-        cr: col(|r| 100.0 * f64::from(u8::from(r.in_contact))),
+        gpv_surface: cell(&mine, |r| r.gpv_surface_cm3),
+        cr: col(|r| pct(r.in_contact)),
         n: mine.len(),
     }
 }
 
 /// A method against a reference method on the same (sample, seed) pairs: the same
 /// object, start and noisy input target, so per-pair differences cancel what the two
-/// share (a problem's difficulty) and test more sharply than two rows' intervals.
+/// share (a problem's difficulty). The unit of the test is the sample, not the episode:
+/// a sample's seeds are noise draws around one grasp.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Paired {
+    /// Matched episodes (their samples and objects are in `d_gsr`).
     pub pairs: usize,
-    /// Pairs the method lifts and the reference does not, and the reverse.
-    pub only_method: usize,
-    pub only_reference: usize,
-    /// Exact two-sided McNemar p-value of the GSR difference ([`mcnemar_exact`]).
+    /// Samples whose GSR over their matched seeds is higher with the method, and lower.
+    pub samples_better: usize,
+    pub samples_worse: usize,
+    /// Exact two-sided sign test over those samples ([`stats::sign_test`]).
     pub p_gsr: f64,
-    /// Per-pair differences (method − reference), cm³.
+    /// Per-pair differences (method − reference): GSR in points, TPV and GPV in cm³,
+    /// with cluster-bootstrap intervals.
+    pub d_gsr: Cell,
     pub d_tpv: Cell,
     pub d_gpv: Cell,
+    /// The smallest GSR difference (points) this comparison could detect at 80 % power:
+    /// [`stats::MDE_FACTOR`] × the bootstrap standard error of `d_gsr`.
+    pub mde_gsr: f64,
 }
 
 /// Pairs `method`'s records with `reference`'s by (sample, seed).
 pub fn paired(records: &[Record], method: &str, reference: &str) -> Paired {
-    use std::collections::HashMap;
-    let of = |m: &str| -> HashMap<(usize, u64), &Record> {
+    let of = |m: &str| -> BTreeMap<(usize, u64), &Record> {
         records
             .iter()
             .filter(|r| r.method == m)
@@ -109,50 +113,84 @@ pub fn paired(records: &[Record], method: &str, reference: &str) -> Paired {
             .collect()
     };
     let (mine, base) = (of(method), of(reference));
-    let mut keys: Vec<&(usize, u64)> = mine.keys().filter(|k| base.contains_key(k)).collect();
-    keys.sort();
-    let pairs: Vec<(&Record, &Record)> = keys.iter().map(|k| (mine[k], base[k])).collect();
-    let only_method = pairs
+    let pairs: Vec<(&Record, &Record)> = mine
         .iter()
-        .filter(|(a, b)| a.success && !b.success)
-        .count();
-    let only_reference = pairs
-        .iter()
-        .filter(|(a, b)| !a.success && b.success)
-        .count();
+        .filter_map(|(k, a)| base.get(k).map(|b| (*a, *b)))
+        .collect();
     let diff = |f: fn(&Record) -> f64| {
-        Cell::of(&pairs.iter().map(|(a, b)| f(a) - f(b)).collect::<Vec<_>>())
+        let episodes: Vec<Episode<'_>> = pairs
+            .iter()
+            .map(|(a, b)| Episode {
+                object: &a.object,
+                sample: a.sample,
+                value: f(a) - f(b),
+            })
+            .collect();
+        stats::cluster_bootstrap(&episodes, stats::REPLICATES, stats::BOOTSTRAP_SEED)
     };
+    // Per sample: the GSR difference over its matched seeds.
+    let mut per_sample: BTreeMap<usize, (i64, usize)> = BTreeMap::new();
+    for (a, b) in &pairs {
+        let e = per_sample.entry(a.sample).or_default();
+        e.0 += i64::from(a.success) - i64::from(b.success);
+        e.1 += 1;
+    }
+    let better = per_sample.values().filter(|(d, _)| *d > 0).count();
+    let worse = per_sample.values().filter(|(d, _)| *d < 0).count();
+    let d_gsr = diff(|r| pct(r.success));
     Paired {
         pairs: pairs.len(),
-        only_method,
-        only_reference,
-        p_gsr: mcnemar_exact(only_method, only_reference),
+        samples_better: better,
+        samples_worse: worse,
+        p_gsr: stats::sign_test(better, worse),
+        d_gsr,
         d_tpv: diff(|r| r.tpv_cm3),
         d_gpv: diff(|r| r.gpv_cm3),
+        mde_gsr: stats::MDE_FACTOR * d_gsr.se,
     }
 }
 
-/// Exact two-sided McNemar test: with `b` and `c` discordant pairs, the probability
-/// under "either is as likely" (Binomial(b + c, ½)) of a split at least as uneven,
-/// 2·P(X ≤ min(b, c)) capped at 1. Summed in log space, so thousands of pairs do not
-/// underflow.
-pub fn mcnemar_exact(b: usize, c: usize) -> f64 {
-    let n = b + c;
-    if n == 0 {
-        return 1.0;
+fn p_value(p: f64) -> String {
+    if p < 1e-3 {
+        "< 0.001".to_owned()
+    } else {
+        format!("{p:.3}")
     }
-    let k = b.min(c);
-    // ln C(n, i) − n ln 2, term by term.
-    let mut log_term = -(n as f64) * std::f64::consts::LN_2;
-    let mut logs = Vec::with_capacity(k + 1);
-    for i in 0..=k {
-        logs.push(log_term);
-        log_term += ((n - i) as f64).ln() - ((i + 1) as f64).ln();
+}
+
+/// Per object: samples, and each method's GSR and GPV over its episodes there.
+fn per_object(records: &[Record], methods: &[&str]) -> String {
+    let objects: BTreeSet<&str> = records.iter().map(|r| r.object.as_str()).collect();
+    let mut md = String::from("| Object | samples |");
+    for m in methods {
+        md.push_str(&format!(" {m} GSR (%) | {m} GPV (cm³) |"));
     }
-    let top = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let sum: f64 = logs.iter().map(|l| (l - top).exp()).sum();
-    (2.0 * top.exp() * sum).min(1.0)
+    md.push_str(
+        "
+| --- | --- |",
+    );
+    for _ in methods {
+        md.push_str(" --- | --- |");
+    }
+    md.push('\n');
+    for o in objects {
+        let here: Vec<&Record> = records.iter().filter(|r| r.object == o).collect();
+        let samples: BTreeSet<usize> = here.iter().map(|r| r.sample).collect();
+        md.push_str(&format!("| {o} | {} |", samples.len()));
+        for m in methods {
+            let mine: Vec<&Record> = here.iter().copied().filter(|r| r.method == *m).collect();
+            if mine.is_empty() {
+                md.push_str(" – | – |");
+                continue;
+            }
+            let n = mine.len() as f64;
+            let gsr = mine.iter().map(|r| pct(r.success)).sum::<f64>() / n;
+            let gpv = mine.iter().map(|r| r.gpv_cm3).sum::<f64>() / n;
+            md.push_str(&format!(" {gsr:.1} | {gpv:.2} |"));
+        }
+        md.push('\n');
+    }
+    md
 }
 
 /// The paper's Table I rows (GRAB, ContactPose): method, GSR, TPV, SE, Times.
@@ -221,21 +259,24 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
     let rows: Vec<Row> = methods.iter().map(|m| row(records, m)).collect();
     let mut md = String::new();
     let mut csv = String::from(
-        "table,method,n,gsr,gsr_ci,tpv_cm3,tpv_ci,se_cm_s3,se_ci,seconds,seconds_ci,sd_cm,sd_ci,gpv_cm3,gpv_ci,cr,cr_ci,gpv_surface_cm3,gpv_surface_ci\n",
+        "table,method,episodes,samples,objects,gsr,gsr_lo,gsr_hi,tpv_cm3,tpv_lo,tpv_hi,se_cm_s3,se_lo,se_hi,seconds,seconds_lo,seconds_hi,sd_cm,sd_lo,sd_hi,gpv_cm3,gpv_lo,gpv_hi,cr,cr_lo,cr_hi,gpv_surface_cm3,gpv_surface_lo,gpv_surface_hi\n",
     );
     md.push_str(&format!(
-        "Ours: {provenance}. Mean ± 95 % CI; n samples per row.\n\n"
+        "Ours: {provenance}. Mean [95 % cluster-bootstrap interval: {} replicates resampling \
+         objects, then samples within them, a sample's seeds together]; n = episodes / \
+         samples / objects.\n\n",
+        stats::REPLICATES
     ));
     md.push_str("**Table I — trajectories**\n\n| Method | n | GSR (%) ↑ | TPV (cm³) ↓ | SE (cm/s³) ↓ | Time (s) ↓ |\n| --- | --- | --- | --- | --- | --- |\n");
     for r in &rows {
         md.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} |\n",
             r.method,
-            r.n,
-            r.gsr.show(1),
-            r.tpv.show(2),
-            r.se.show(2),
-            r.seconds.show(3)
+            counts(&r.gsr),
+            show(&r.gsr, 1),
+            show(&r.tpv, 2),
+            show(&r.se, 2),
+            show(&r.seconds, 3)
         ));
     }
     for m in MISSING_TABLE1 {
@@ -252,11 +293,11 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
         md.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} |\n",
             r.method,
-            r.n,
-            r.sd.show(2),
-            r.gpv.show(2),
-            r.cr.show(1),
-            r.gpv_surface.show(2)
+            counts(&r.sd),
+            show(&r.sd, 2),
+            show(&r.gpv, 2),
+            show(&r.cr, 1),
+            show(&r.gpv_surface, 2)
         ));
     }
     for m in MISSING_TABLE2 {
@@ -267,29 +308,55 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
         md.push_str(&format!("| {m} | {sd:.2} | {g:.2} | {c:.2} |\n"));
     }
     if methods.contains(&"linear") && methods.len() > 1 {
-        md.push_str("\n**Paired with linear interpolation** (the same sample and noise draw; \
-            Δ = method − linear, mean ± 95 % CI; p: exact two-sided McNemar test of the GSR \
-            difference)\n\n| Method | pairs | lifts, only it / only linear | p | ΔTPV (cm³) | ΔGPV (cm³) |\n| --- | --- | --- | --- | --- | --- |\n");
+        md.push_str(
+            "\n**Paired with linear interpolation** (the same sample and noise draw; \
+            Δ = method − linear with its cluster-bootstrap interval; the test's unit is the \
+            sample: samples whose GSR over their seeds is higher / lower with the method, \
+            p from the exact two-sided sign test; MDE: the smallest ΔGSR this comparison \
+            detects at 80 % power)\n\n| Method | pairs (episodes / samples / objects) | \
+            samples better / worse | p | ΔGSR (points) | MDE (points) | ΔTPV (cm³) | ΔGPV (cm³) |\n\
+            | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+        );
         for m in methods.iter().filter(|m| **m != "linear") {
             let d = paired(records, m, "linear");
             if d.pairs == 0 {
                 continue;
             }
             md.push_str(&format!(
-                "| {m} | {} | {} / {} | {} | {} | {} |\n",
-                d.pairs,
-                d.only_method,
-                d.only_reference,
-                if d.p_gsr < 1e-3 {
-                    "< 0.001".to_owned()
-                } else {
-                    format!("{:.3}", d.p_gsr)
-                },
-                d.d_tpv.show(2),
-                d.d_gpv.show(2)
+                "| {m} | {} | {} / {} | {} | {} | {:.1} | {} | {} |\n",
+                counts(&d.d_gsr),
+                d.samples_better,
+                d.samples_worse,
+                p_value(d.p_gsr),
+                show(&d.d_gsr, 1),
+                d.mde_gsr,
+                show(&d.d_tpv, 2),
+                show(&d.d_gpv, 2)
             ));
         }
     }
+    if methods.len() > 2 {
+        md.push_str("\n**Every pair of methods** (as above, the row's method − the column's; \
+            ΔGSR in points, sign-test p over samples)\n\n| Method | vs | samples better / worse | p | ΔGSR (points) |\n\
+            | --- | --- | --- | --- | --- |\n");
+        for (i, a) in methods.iter().enumerate() {
+            for b in &methods[i + 1..] {
+                let d = paired(records, a, b);
+                if d.pairs == 0 {
+                    continue;
+                }
+                md.push_str(&format!(
+                    "| {a} | {b} | {} / {} | {} | {} |\n",
+                    d.samples_better,
+                    d.samples_worse,
+                    p_value(d.p_gsr),
+                    show(&d.d_gsr, 1)
+                ));
+            }
+        }
+    }
+    md.push_str("\n**Per object** (mean over its episodes)\n\n");
+    md.push_str(&per_object(records, methods));
     let three: Vec<(&str, &str, &str, &str)> = vec![
         ("tpgp-nojto-nohposer", "TPGP", "×", "×"),
         ("tpgp-nojto", "TPGP", "×", "✓"),
@@ -308,10 +375,10 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
             let r = row(records, key);
             md.push_str(&format!(
                 "| {name} | {j} | {h} | {} | {} | {} | {} |\n",
-                r.n,
-                r.gsr.show(1),
-                r.tpv.show(2),
-                r.se.show(2)
+                counts(&r.gsr),
+                show(&r.gsr, 1),
+                show(&r.tpv, 2),
+                show(&r.se, 2)
             ));
         }
         md.push_str("\nThe paper's Table III (ContactPose, its numbers — not ours):\n\n| Method | JTO | HPoser | GSR (%) ↑ | TPV (cm³) ↓ | SE (cm/s³) ↓ |\n| --- | --- | --- | --- | --- | --- |\n");
@@ -330,22 +397,22 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
     dz.sort();
     if !dz.is_empty() {
         md.push_str("\n**Table IV — latent size of HPoser (TPGP with JTO)**\n\n| dz | n | GSR (%) ↑ | TPV (cm³) ↓ | SE (cm/s³) ↓ | Time (s) ↓ |\n| --- | --- | --- | --- | --- | --- |\n");
-        let mut show = |label: String, key: &str| {
+        let mut line = |label: String, key: &str| {
             let r = row(records, key);
             md.push_str(&format!(
                 "| {label} | {} | {} | {} | {} | {} |\n",
-                r.n,
-                r.gsr.show(1),
-                r.tpv.show(2),
-                r.se.show(2),
-                r.seconds.show(3)
+                counts(&r.gsr),
+                show(&r.gsr, 1),
+                show(&r.tpv, 2),
+                show(&r.se, 2),
+                show(&r.seconds, 3)
             ));
         };
         if methods.contains(&"tpgp-nohposer") {
-            show("w/o Z".into(), "tpgp-nohposer");
+            line("w/o Z".into(), "tpgp-nohposer");
         }
         for (n, key) in &dz {
-            show(n.to_string(), key);
+            line(n.to_string(), key);
         }
         md.push_str("\nThe paper's Table IV (ContactPose, its numbers — not ours):\n\n| dz | GSR (%) ↑ | TPV (cm³) ↓ | SE (cm/s³) ↓ | Time (s) ↓ |\n| --- | --- | --- | --- | --- |\n");
         for (d, g, t, se, tm) in PAPER_TABLE4 {
@@ -353,11 +420,13 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
         }
     }
     for r in &rows {
-        let c = |x: &Cell| format!("{},{}", x.mean, x.half_width);
+        let c = |x: &Cell| format!("{},{},{}", x.mean, x.lo, x.hi);
         csv.push_str(&format!(
-            "I+II,{},{},{},{},{},{},{},{},{},{}\n",
+            "I+II,{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.method,
-            r.n,
+            r.gsr.episodes,
+            r.gsr.samples,
+            r.gsr.objects,
             c(&r.gsr),
             c(&r.tpv),
             c(&r.se),
@@ -409,9 +478,9 @@ mod tests {
         let iv = &t.markdown[t.markdown.find("Table IV").expect("Table IV")..];
         // Ours: w/o Z first, then by latent size (3 before 20); GSR of dz 3 is 50 %.
         let (wo, three, twenty) = (
-            iv.find("| w/o Z | 1 |").unwrap(),
-            iv.find("| 3 | 2 | 50.0 ± ").unwrap(),
-            iv.find("| 20 | 1 |").unwrap(),
+            iv.find("| w/o Z | 1 / 1 / 1 |").unwrap(),
+            iv.find("| 3 | 2 / 1 / 1 | 50.0 [50.0, 50.0] ").unwrap(),
+            iv.find("| 20 | 1 / 1 / 1 |").unwrap(),
         );
         assert!(wo < three && three < twenty);
         assert!(iv.contains("| 8 | 69.87 |"), "the paper's rows");
@@ -428,20 +497,20 @@ mod tests {
         assert!(out.markdown.contains("GraspTTA's surface voxels"));
         assert!(
             out.markdown
-                .contains("| tpgp | 2 | 0.50 ± 0.00 | 0.20 ± 0.00 | 100.0 ± 0.0 | 0.25 ± 0.00 |")
+                .contains("| tpgp | 2 / 1 / 1 | 0.50 [0.50, 0.50] | 0.20 [0.20, 0.20] | 100.0 [100.0, 100.0] | 0.25 [0.25, 0.25] |")
         );
         assert!(
             out.markdown
-                .contains("| linear | 1 | 0.50 ± 0.00 | 0.20 ± 0.00 | 100.0 ± 0.0 | – |")
+                .contains("| linear | 1 / 1 / 1 | 0.50 [0.50, 0.50] | 0.20 [0.20, 0.20] | 100.0 [100.0, 100.0] | – |")
         );
         let header: Vec<&str> = out.csv.lines().next().unwrap_or("").split(',').collect();
         let row: Vec<&str> = out.csv.lines().nth(1).unwrap_or("").split(',').collect();
         assert_eq!(header.len(), row.len());
-        assert_eq!(header.last(), Some(&"gpv_surface_ci"));
+        assert_eq!(header.last(), Some(&"gpv_surface_hi"));
     }
 
     #[test]
-    fn mcnemar_matches_exact_binomial_sums() {
+    fn the_sign_test_matches_exact_binomial_sums() {
         // References: 2·Σ_{i ≤ min} C(n, i) / 2ⁿ in exact rationals (Python's fractions).
         for (b, c, want) in [
             (32, 19, 0.09191454981585423),
@@ -449,13 +518,13 @@ mod tests {
             (10, 2, 0.03857421875),
             (600, 500, 0.0028195449914364275),
         ] {
-            let p = mcnemar_exact(b, c);
+            let p = stats::sign_test(b, c);
             assert!(((p - want) / want).abs() < 1e-9, "{b}/{c}: {p} vs {want}");
-            assert_eq!(p, mcnemar_exact(c, b));
+            assert_eq!(p, stats::sign_test(c, b));
         }
-        assert_eq!(mcnemar_exact(3, 3), 1.0);
-        assert_eq!(mcnemar_exact(1, 0), 1.0);
-        assert_eq!(mcnemar_exact(0, 0), 1.0);
+        assert_eq!(stats::sign_test(3, 3), 1.0);
+        assert_eq!(stats::sign_test(1, 0), 1.0);
+        assert_eq!(stats::sign_test(0, 0), 1.0);
     }
 
     #[test]
@@ -475,7 +544,10 @@ mod tests {
             at("linear", 1, 0, true, 0.5),
         ];
         let d = paired(&r, "tpgp", "linear");
-        assert_eq!((d.pairs, d.only_method, d.only_reference), (3, 1, 1));
+        // Sample 0: seed 0 both lift, seed 1 only tpgp → better; sample 1 → worse.
+        assert_eq!((d.pairs, d.samples_better, d.samples_worse), (3, 1, 1));
+        assert_eq!((d.d_gsr.samples, d.d_gsr.objects), (2, 1));
+        assert!((d.d_gsr.mean - 0.0).abs() < 1e-12);
         // (0.1 − 0.6, 0.2 − 1.2, 0.3 − 0.5) = (−0.5, −1.0, −0.2).
         assert!((d.d_tpv.mean - (-1.7 / 3.0)).abs() < 1e-12, "{:?}", d.d_tpv);
         assert_eq!(d.d_gpv.mean, 0.0);
@@ -483,7 +555,7 @@ mod tests {
         let out = tables(&r, &["tpgp", "linear"], "test");
         assert!(
             out.markdown
-                .contains("| tpgp | 3 | 1 / 1 | 1.000 | -0.57 ± "),
+                .contains("| tpgp | 3 / 2 / 1 | 1 / 1 | 1.000 | 0.0 ["),
             "{}",
             out.markdown
         );
@@ -495,12 +567,21 @@ mod tests {
     }
 
     #[test]
-    fn cells_are_mean_and_normal_half_width() {
-        let c = Cell::of(&[1.0, 2.0, 3.0, 4.0]);
-        assert_eq!(c.mean, 2.5);
-        // s = sqrt(5/3), half-width = 1.96 s / 2.
-        assert!((c.half_width - 1.96 * (5.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
-        assert_eq!(Cell::of(&[7.0]).half_width, 0.0);
-        assert_eq!(Cell::of(&[]).n, 0);
+    fn cells_cluster_by_the_records_object_and_sample() {
+        let at = |object: &str, sample: usize, seed: u64, tpv: f64| {
+            let mut r = rec("tpgp", true);
+            (r.object, r.sample, r.seed, r.tpv_cm3) = (object.into(), sample, seed, tpv);
+            r
+        };
+        let r = [at("a", 0, 0, 1.0), at("a", 0, 1, 3.0), at("b", 1, 0, 5.0)];
+        let refs: Vec<&Record> = r.iter().collect();
+        let c = cell(&refs, |r| Some(r.tpv_cm3));
+        assert_eq!((c.episodes, c.samples, c.objects), (3, 2, 2));
+        assert_eq!(c.mean, 3.0);
+        // Object a's sample always brings both its seeds: a replicate is a's pair alone
+        // (2), b alone (5), or both (3): never 1 or 3 alone.
+        assert_eq!((c.lo, c.hi), (2.0, 5.0));
+        let per = per_object(&r, &["tpgp"]);
+        assert!(per.contains("| a | 1 | 100.0 | 0.20 |"), "{per}");
     }
 }
