@@ -213,6 +213,8 @@ pub fn prepare(
     let layer = mano::HandLayer::new(model, Device::Cpu, Kind::Double, true)?;
     let model_root = model.rest_joints()[0];
     let mut report = ContactPoseReport::default();
+    // Start poses: one draw sequence for the whole dataset, in file order.
+    let mut rng = util::SplitMix(cfg.seed ^ util::hash_str("contactpose-starts"));
     let (mut objects, mut samples) = (Vec::<RecordedObject>::new(), Vec::new());
     let (mut corpus, mut corpus_object) = (Vec::new(), Vec::new());
     for (_session, object, fits) in grasp_files(dir)? {
@@ -281,7 +283,7 @@ pub fn prepare(
         samples.push(RecordedSample {
             object: oi,
             gt,
-            start: recorded::start_for(&gt, &objects[oi].mesh, model, cfg),
+            start: recorded::start_for(&gt, &objects[oi].mesh, model, cfg, &mut rng),
             approach: None,
         });
         report.samples += 1;

@@ -1,7 +1,13 @@
 //! Start poses, ground-truth approach sequences and the noise model, on 51-value hand
 //! poses `(translation 3, global orient 3, θp 45)` in object coordinates.
+//!
+//! A start is part of its sample, drawn once, the same for every noise seed (as GRAB's
+//! recorded first frame is); the approach from it is the reach a person makes.
 
+use mano::HandModel;
+use mesh::vec3::{dot, mat_mul, mat_vec, norm, sub, transpose, unit};
 use tpgp_config::DataConfig;
+use util::SplitMix;
 
 /// Hand parameters per pose: translation, global orient (axis-angle), θp.
 pub const DIM: usize = 51;
@@ -21,42 +27,178 @@ pub fn palm_centre(pose: &Pose51, c: [f64; 3], j0: [f64; 3]) -> [f64; 3] {
     [0, 1, 2].map(|i| (0..3).map(|k| r[i][k] * d[k]).sum::<f64>() + j0[i] + pose[i])
 }
 
-/// The start pose: zero finger pose, the target's orientation, moved `offset` metres
-/// back from the target palm along the object-centre → palm-centre direction.
-pub fn start_pose(target: &Pose51, object_centre: [f64; 3], palm: [f64; 3], offset: f64) -> Pose51 {
-    let d = [0, 1, 2].map(|k| palm[k] - object_centre[k]);
-    let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-12);
-    let mut s = *target;
-    for k in 0..3 {
-        s[k] += offset * d[k] / n;
-    }
-    for x in &mut s[6..] {
-        *x = 0.0;
-    }
-    s
+/// Angle between two wrist orientations (axis-angles), radians.
+pub fn rotation_between(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let rel = mat_mul(&transpose(&mano::rotation_matrix(a)), &mano::rotation_matrix(b));
+    let aa = mano::axis_angle(rel);
+    (aa[0] * aa[0] + aa[1] * aa[1] + aa[2] * aa[2]).sqrt()
 }
 
-/// The ground-truth approach: `frames + 1` poses from `start` to `target` at the data's
-/// frame rate. The wrist follows a minimum-jerk reach; the fingers pre-shape from the
-/// start's finger pose to the target's by a minimum-jerk profile over the second half,
-/// so they close as the palm arrives.
-pub fn approach(start: &Pose51, target: &Pose51, frames: usize) -> Vec<Pose51> {
-    (0..=frames)
-        .map(|i| {
-            let tau = i as f64 / frames as f64;
-            let (s, f) = (min_jerk(tau), min_jerk((tau - 0.5) / 0.5));
-            std::array::from_fn(|k| {
-                let w = if k < 6 { s } else { f };
-                start[k] + (target[k] - start[k]) * w
+/// Start poses and ground-truth approaches for one hand model: what they need of its
+/// rest pose (the palm centre and the wrist) and its anatomical frames.
+pub struct Reach<'a> {
+    model: &'a HandModel,
+    palm: [f64; 3],
+    wrist: [f64; 3],
+}
+
+impl<'a> Reach<'a> {
+    pub fn new(model: &'a HandModel) -> Self {
+        let j = model.rest_joints();
+        Self {
+            model,
+            palm: HandModel::palm_of(&j).0,
+            wrist: j[0],
+        }
+    }
+
+    /// The palm centre of `pose`, world coordinates.
+    pub fn palm_centre(&self, pose: &Pose51) -> [f64; 3] {
+        palm_centre(pose, self.palm, self.wrist)
+    }
+
+    /// Unit direction from the object centre to the grasp's palm centre: the side the
+    /// hand comes from (straight up when they coincide).
+    pub fn outward(&self, grasp: &Pose51, object_centre: [f64; 3]) -> [f64; 3] {
+        let d = sub(self.palm_centre(grasp), object_centre);
+        if norm(d) < 1e-9 { [0.0, 0.0, 1.0] } else { unit(d) }
+    }
+
+    /// A start pose for `grasp`, as a person's reach begins: the wrist turned by an angle
+    /// drawn from `data.start_rotation_deg` about a uniformly random axis, the palm
+    /// centre `data.start_distance` from the grasp's on the object's outward side (the
+    /// direction jittered, never below 11° above the horizon), the fingers relaxed (each
+    /// joint flexed by a draw from `data.start_flexion_deg`, no abduction). Draws until
+    /// `clear` accepts the pose (up to 32 times: the caller checks the table and the
+    /// object); then falls back to the last rotation with the palm straight above the
+    /// grasp's at the largest distance. The rotation always lies in its range.
+    pub fn start(
+        &self,
+        grasp: &Pose51,
+        object_centre: [f64; 3],
+        cfg: &DataConfig,
+        rng: &mut SplitMix,
+        clear: impl Fn(&Pose51) -> bool,
+    ) -> Pose51 {
+        let pg = self.palm_centre(grasp);
+        let out = self.outward(grasp, object_centre);
+        let rg = mano::rotation_matrix([grasp[3], grasp[4], grasp[5]]);
+        let within = |r: [f64; 2], u: f64| r[0] + (r[1] - r[0]) * u;
+        let mut last = None;
+        for _ in 0..32 {
+            let angle = within(cfg.start_rotation_deg, rng.uniform()).to_radians();
+            let axis = random_unit(rng);
+            let rs = mat_mul(&mano::rotation_matrix(axis.map(|a| a * angle)), &rg);
+            let d = within(cfg.start_distance, rng.uniform());
+            let jitter = random_unit(rng);
+            let mut dir = unit([0, 1, 2].map(|k| out[k] + 0.7 * jitter[k]));
+            dir[2] = dir[2].max(0.2);
+            let dir = unit(dir);
+            let flex: [f64; 15] =
+                std::array::from_fn(|_| within(cfg.start_flexion_deg, rng.uniform()).to_radians());
+            let hand_pose = self.model.anatomical_pose(&flex, &[0.0; 15]);
+            let pose = self.place(&rs, [0, 1, 2].map(|k| pg[k] + d * dir[k]), &hand_pose);
+            if clear(&pose) {
+                return pose;
+            }
+            last = Some((rs, hand_pose));
+        }
+        let (rs, hand_pose) = last.unwrap_or((rg, [0.0; 45]));
+        let up = cfg.start_distance[1];
+        self.place(&rs, [pg[0], pg[1], pg[2] + up], &hand_pose)
+    }
+
+    /// The pose with wrist rotation `r`, palm centre at `palm` and finger pose `hand_pose`.
+    fn place(&self, r: &mano::Mat3, palm: [f64; 3], hand_pose: &[f64; 45]) -> Pose51 {
+        let rc = mat_vec(r, sub(self.palm, self.wrist));
+        let mut pose = [0.0; DIM];
+        for k in 0..3 {
+            pose[k] = palm[k] - self.wrist[k] - rc[k];
+        }
+        pose[3..6].copy_from_slice(&mano::axis_angle(*r));
+        pose[6..].copy_from_slice(hand_pose);
+        pose
+    }
+
+    /// The ground-truth approach: `frames + 1` poses from `start` to `grasp`, a smooth
+    /// human-like reach. Timing is minimum-jerk; the wrist translation follows a quadratic
+    /// Bézier curve whose control point lies half the reach's length outward of the grasp
+    /// (`outward` of the object centre), so the hand arrives along the object's outward
+    /// direction instead of cutting through it; the wrist rotation turns along the
+    /// geodesic on SO(3), R(s) = R₀·exp(s·log(R₀ᵀR₁)); the fingers pre-shape from the
+    /// start's pose to the grasp's over the second half.
+    pub fn approach(
+        &self,
+        start: &Pose51,
+        grasp: &Pose51,
+        frames: usize,
+        object_centre: [f64; 3],
+    ) -> Vec<Pose51> {
+        let out = self.outward(grasp, object_centre);
+        let (t0, t1) = ([start[0], start[1], start[2]], [grasp[0], grasp[1], grasp[2]]);
+        let reach = norm(sub(t1, t0));
+        let via = [0, 1, 2].map(|k| t1[k] + 0.5 * reach * out[k]);
+        let r0 = mano::rotation_matrix([start[3], start[4], start[5]]);
+        let turn = mano::axis_angle(mat_mul(
+            &transpose(&r0),
+            &mano::rotation_matrix([grasp[3], grasp[4], grasp[5]]),
+        ));
+        (0..=frames)
+            .map(|i| {
+                let tau = i as f64 / frames as f64;
+                let (s, f) = (min_jerk(tau), min_jerk((tau - 0.5) / 0.5));
+                let mut p = [0.0; DIM];
+                for k in 0..3 {
+                    p[k] = (1.0 - s) * (1.0 - s) * t0[k] + 2.0 * (1.0 - s) * s * via[k] + s * s * t1[k];
+                }
+                let r = mat_mul(&r0, &mano::rotation_matrix(turn.map(|a| a * s)));
+                p[3..6].copy_from_slice(&mano::axis_angle(r));
+                for k in 6..DIM {
+                    p[k] = start[k] + (grasp[k] - start[k]) * f;
+                }
+                // The ends exactly (the rotation's round trip through matrices is not).
+                if i == 0 {
+                    *start
+                } else if i == frames {
+                    *grasp
+                } else {
+                    p
+                }
             })
-        })
-        .collect()
+            .collect()
+    }
+}
+
+/// A uniformly random unit vector (a normalised Gaussian draw).
+fn random_unit(rng: &mut SplitMix) -> [f64; 3] {
+    loop {
+        let v = [rng.gaussian(), rng.gaussian(), rng.gaussian()];
+        if norm(v) > 1e-6 {
+            return unit(v);
+        }
+    }
+}
+
+/// Whether the linear interpolation of the wrist's axis-angle from `start` to `target`
+/// turns the palm more than `max_angle` (radians) from the target's in some frame of
+/// `frames + 1`, i.e. whether TPGP's C_dir is active on the straight line. The palm
+/// normal is the rest normal `n` turned by the wrist rotation alone (the joints that
+/// define it are children of the wrist).
+pub fn linear_turns_palm(start: &Pose51, target: &Pose51, frames: usize, n: [f64; 3], max_angle: f64) -> bool {
+    let rt = mano::rotation_matrix([target[3], target[4], target[5]]);
+    let nt = mat_vec(&rt, n);
+    (0..=frames).any(|i| {
+        let x = i as f64 / frames as f64;
+        let aa: [f64; 3] = std::array::from_fn(|k| start[3 + k] + (target[3 + k] - start[3 + k]) * x);
+        let ni = mat_vec(&mano::rotation_matrix(aa), n);
+        dot(ni, nt).clamp(-1.0, 1.0).acos() > max_angle
+    })
 }
 
 /// The input target: the ground-truth grasp with independent Gaussian noise, σ from the
 /// config per group — global orient (added to the axis-angle), translation and each θp
 /// value (TOCH's magnitudes: 0.05 rad, 1 cm, 0.1 rad).
-pub fn noisy(gt: &Pose51, cfg: &DataConfig, rng: &mut util::SplitMix) -> Pose51 {
+pub fn noisy(gt: &Pose51, cfg: &DataConfig, rng: &mut SplitMix) -> Pose51 {
     std::array::from_fn(|k| {
         let s = match k {
             0..3 => cfg.noise_transl,
@@ -89,19 +231,68 @@ mod tests {
     }
 
     #[test]
-    fn start_is_offset_along_centre_to_palm_with_open_fingers() {
-        let mut t = [0.1; DIM];
-        t[3..6].copy_from_slice(&[0.0, 0.0, 0.0]);
-        let s = start_pose(&t, [0.0, 0.0, 0.0], [0.0, 0.3, 0.4], 0.1);
-        assert!((s[0] - 0.1).abs() < 1e-15);
-        assert!((s[1] - 0.16).abs() < 1e-15 && (s[2] - 0.18).abs() < 1e-15);
-        assert!(s[6..].iter().all(|x| *x == 0.0));
-        let a = approach(&s, &t, 30);
-        assert_eq!(a.len(), 31);
-        assert_eq!(a[0], s);
-        assert_eq!(a[30], t);
-        // The fingers do not move in the first half.
-        assert!(a[15][6..].iter().all(|x| *x == 0.0));
+    fn starts_are_turned_away_and_reaches_end_on_the_grasp() {
+        let model = mano::open_hand();
+        let reach = Reach::new(model);
+        let cfg = DataConfig::default();
+        let mut grasp = [0.0; DIM];
+        grasp[3..6].copy_from_slice(&[0.3, -1.2, 0.4]);
+        grasp[..3].copy_from_slice(&[0.02, -0.05, 0.08]);
+        grasp[6..].copy_from_slice(&model.anatomical_pose(&[0.6; 15], &[0.0; 15]));
+        let centre = [0.0, 0.0, 0.05];
+        let mut rng = SplitMix(4);
+        for _ in 0..200 {
+            let s = reach.start(&grasp, centre, &cfg, &mut rng, |_| true);
+            let angle = rotation_between([s[3], s[4], s[5]], [grasp[3], grasp[4], grasp[5]]);
+            assert!((20f64.to_radians() - 1e-9..=90f64.to_radians() + 1e-9).contains(&angle), "{angle}");
+            let d = norm(sub(reach.palm_centre(&s), reach.palm_centre(&grasp)));
+            assert!((0.12 - 1e-9..=0.25 + 1e-9).contains(&d), "{d}");
+            // Outward of the object and not below the horizon.
+            let dir = sub(reach.palm_centre(&s), reach.palm_centre(&grasp));
+            assert!(dot(dir, reach.outward(&grasp, centre)) > 0.0 && dir[2] > 0.0);
+            let a = reach.approach(&s, &grasp, 30, centre);
+            assert_eq!((a.len(), a[0], a[30]), (31, s, grasp));
+            // The fingers keep the start's relaxed pose through the first half.
+            assert!(a[15][6..] == s[6..]);
+            // The wrist turns monotonically toward the grasp's orientation.
+            let g = [grasp[3], grasp[4], grasp[5]];
+            let left: Vec<f64> = a.iter().map(|p| rotation_between([p[3], p[4], p[5]], g)).collect();
+            assert!(left.windows(2).all(|w| w[1] <= w[0] + 1e-9), "{left:?}");
+        }
+        // Refused draws fall back above the grasp at the largest distance.
+        let s = reach.start(&grasp, centre, &cfg, &mut rng, |_| false);
+        let d = sub(reach.palm_centre(&s), reach.palm_centre(&grasp));
+        assert!((d[2] - 0.25).abs() < 1e-9 && d[0].abs() < 1e-9 && d[1].abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_approach_arrives_from_outside_the_object() {
+        // A grasp on the +x side of an object at the origin, the start behind it on −y:
+        // the straight line would pass near the centre; the reach bends outward (+x).
+        let model = mano::open_hand();
+        let reach = Reach::new(model);
+        let mut grasp = [0.0; DIM];
+        grasp[3..6].copy_from_slice(&[0.0, 0.0, 0.0]);
+        let pg = reach.palm_centre(&grasp);
+        let centre = [pg[0] - 0.05, pg[1], pg[2]];
+        let mut start = grasp;
+        start[1] -= 0.2;
+        let a = reach.approach(&start, &grasp, 30, centre);
+        for p in &a[1..30] {
+            let x = reach.palm_centre(p)[0];
+            assert!(x > pg[0] - 1e-9, "the palm went inward: {x} < {}", pg[0]);
+        }
+    }
+
+    #[test]
+    fn the_straight_line_turns_the_palm_when_the_start_is_turned() {
+        let n = [0.0, -1.0, 0.0];
+        let t = [0.0; DIM];
+        let mut s = [0.0; DIM];
+        s[5] = 60f64.to_radians();
+        assert!(linear_turns_palm(&s, &t, 40, n, 30f64.to_radians()));
+        s[5] = 20f64.to_radians();
+        assert!(!linear_turns_palm(&s, &t, 40, n, 30f64.to_radians()));
     }
 
     #[test]

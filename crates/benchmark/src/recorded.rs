@@ -101,14 +101,27 @@ pub struct Recorded {
     pub corpus_object: Vec<u32>,
 }
 
-/// The start pose of a grasp-only recording: the benchmark's rule (zero finger pose,
-/// `data.start_offset` back along object centre → palm centre).
-pub fn start_for(gt: &Pose51, mesh: &TriMesh, model: &mano::HandModel, cfg: &Config) -> Pose51 {
+/// The start pose of a grasp-only recording: the benchmark's rule
+/// ([`motion::Reach::start`]), drawn from `rng`, kept above the table (the relaxed hand
+/// approximated by its rest mesh under the start's wrist pose).
+pub fn start_for(
+    gt: &Pose51,
+    mesh: &TriMesh,
+    model: &mano::HandModel,
+    cfg: &Config,
+    rng: &mut util::SplitMix,
+) -> Pose51 {
     let centre = crate::objects::bbox_centre(mesh);
-    let j = model.rest_joints();
-    let (c, _) = mano::HandModel::palm_of(&j);
-    let palm = motion::palm_centre(gt, c, j[0]);
-    motion::start_pose(gt, centre, palm, cfg.data.start_offset)
+    let reach = motion::Reach::new(model);
+    let j0 = model.rest_joints()[0];
+    let above_table = |p: &Pose51| {
+        let r = mano::rotation_matrix([p[3], p[4], p[5]]);
+        model.v_template.iter().all(|v| {
+            let d = mat_vec(&r, [0, 1, 2].map(|k| v[k] - j0[k]));
+            d[2] + j0[2] + p[2] >= 0.0
+        })
+    };
+    reach.start(gt, centre, &cfg.data, rng, above_table)
 }
 
 #[cfg(test)]

@@ -239,8 +239,15 @@ pub enum HandDrive {
 #[serde(default, deny_unknown_fields)]
 pub struct DataConfig {
     pub fps: f64,
-    /// Start pose: this far back from the target palm, along object centre → palm centre.
-    pub start_offset: f64,
+    /// Start pose: its palm centre this far (metres, [lo, hi], drawn uniformly) from the
+    /// grasp's, outward from the object and above the table.
+    pub start_distance: [f64; 2],
+    /// Start pose: its wrist turned this far (degrees, [lo, hi]) from the grasp's, about
+    /// a random axis.
+    pub start_rotation_deg: [f64; 2],
+    /// Start pose: relaxed fingers, each finger joint flexed by a draw from this range
+    /// (degrees).
+    pub start_flexion_deg: [f64; 2],
     /// Standard deviation of noise on the target's global orientation, radians.
     pub noise_global_orient: f64,
     /// Standard deviation of noise on the target's translation, metres.
@@ -365,7 +372,9 @@ impl Default for DataConfig {
     fn default() -> Self {
         Self {
             fps: 30.0,
-            start_offset: 0.10,
+            start_distance: [0.12, 0.25],
+            start_rotation_deg: [20.0, 90.0],
+            start_flexion_deg: [5.0, 20.0],
             noise_global_orient: 0.05,
             noise_transl: 0.01,
             noise_hand_pose: 0.1,
@@ -661,7 +670,17 @@ impl Config {
 
         let dd = &self.data;
         c.positive("data.fps", dd.fps);
-        c.length("data.start_offset", dd.start_offset, 2.0);
+        for (key, r, max) in [
+            ("data.start_distance", dd.start_distance, 2.0),
+            ("data.start_rotation_deg", dd.start_rotation_deg, 180.0),
+            ("data.start_flexion_deg", dd.start_flexion_deg, 90.0),
+        ] {
+            c.check(
+                key,
+                r.iter().all(|x| x.is_finite() && (0.0..=max).contains(x)) && r[0] <= r[1],
+                || format!("must be [lo, hi] with 0 <= lo <= hi <= {max}, got {r:?}"),
+            );
+        }
         c.non_negative("data.noise_global_orient", dd.noise_global_orient);
         c.non_negative("data.noise_transl", dd.noise_transl);
         c.non_negative("data.noise_hand_pose", dd.noise_hand_pose);

@@ -165,7 +165,11 @@ pub fn assemble_recorded(
             let approach = s
                 .approach
                 .clone()
-                .unwrap_or_else(|| motion::approach(&s.start, &s.gt, cfg.synth.approach_frames));
+                .unwrap_or_else(|| {
+                    let centre = benchmark::objects::bbox_centre(&o.mesh);
+                    syn.reach()
+                        .approach(&s.start, &s.gt, cfg.synth.approach_frames, centre)
+                });
             samples.push(Sample {
                 object: oi,
                 kind: None,

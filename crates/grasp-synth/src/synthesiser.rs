@@ -100,6 +100,8 @@ pub struct Synthesiser<'a> {
     fast: HandLayer,
     /// Poses hands exactly and judges them as the evaluation does.
     judge: Judge<'a>,
+    /// Start poses and ground-truth approaches.
+    reach: motion::Reach<'a>,
     j0: [f64; 3],
     palm_c: [f64; 3],
     /// Rest basis: finger direction, palm normal, their cross product.
@@ -227,6 +229,7 @@ impl<'a> Synthesiser<'a> {
             cfg,
             fast,
             judge,
+            reach: motion::Reach::new(model),
             j0: j[0],
             palm_c: c,
             basis,
@@ -601,8 +604,8 @@ impl<'a> Synthesiser<'a> {
     }
 
     /// Measures grasps on an object the way the benchmark does: GPV, contact (CR's test)
-    /// and depth of the pose itself, and the lift test after the minimum-jerk approach
-    /// from `start` to it. `cases`: (start, grasp) pairs.
+    /// and depth of the pose itself, and the lift test after the ground-truth reach
+    /// ([`motion::Reach::approach`]) from `start` to it. `cases`: (start, grasp) pairs.
     pub fn evaluate(
         &self,
         mesh: &mesh::TriMesh,
@@ -610,17 +613,39 @@ impl<'a> Synthesiser<'a> {
         cases: &[(Pose51, Pose51)],
     ) -> Result<Vec<GraspQuality>, SynthError> {
         let ctx = ObjectContext::new(mesh, name, self.cfg)?;
+        let centre = benchmark::objects::bbox_centre(mesh);
         let approaches = cases
             .iter()
             .map(|(start, pose)| {
-                self.judge.pose_one(&motion::approach(
+                self.judge.pose_one(&self.reach.approach(
                     start,
                     pose,
                     self.cfg.synth.approach_frames,
+                    centre,
                 ))
             })
             .collect::<Result<Vec<_>, _>>()?;
         Ok(self.judge.grasps(&ctx, &approaches)?)
+    }
+
+    /// Start poses and ground-truth approaches for this synthesiser's hand.
+    pub fn reach(&self) -> &motion::Reach<'a> {
+        &self.reach
+    }
+
+    /// Whether a start pose leaves room: every vertex above the table's clearance and at
+    /// least 1 cm from the object (exact).
+    fn clear_start(&self, ctx: &ObjectContext, pose: &Pose51) -> bool {
+        let Ok(p) = self.judge.pose_one(&[*pose]) else {
+            return false;
+        };
+        let v = p.last();
+        v.iter().all(|x| x[2] >= self.cfg.synth.table_clearance)
+            && ctx
+                .exact
+                .distance_many(v)
+                .iter()
+                .all(|d| *d >= 0.01)
     }
 
     /// Synthesises grasps of one object: every candidate optimised and checked; the
@@ -706,9 +731,16 @@ impl<'a> Synthesiser<'a> {
         // The ground-truth approach of each survivor, then the lift test along it.
         let mut plans = Vec::new();
         for &(i, _) in &survivors {
-            let palm = motion::palm_centre(&poses[i], self.palm_c, self.j0);
-            let start = motion::start_pose(&poses[i], centre, palm, self.cfg.data.start_offset);
-            let app = motion::approach(&start, &poses[i], s.approach_frames);
+            let mut rng = util::SplitMix(
+                seed ^ util::hash_str(&obj.name).rotate_left(13)
+                    ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            );
+            let start = self
+                .reach
+                .start(&poses[i], centre, &self.cfg.data, &mut rng, |p| {
+                    self.clear_start(&ctx, p)
+                });
+            let app = self.reach.approach(&start, &poses[i], s.approach_frames, centre);
             let posed = self.judge.pose_one(&app)?;
             plans.push((start, app, posed));
         }

@@ -49,10 +49,8 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
     let layer = mano::HandLayer::new(model, tch::Device::Cpu, tch::Kind::Double, true).unwrap();
     let (j, _) = (model.rest_joints(), ());
     let (c, _) = mano::HandModel::palm_of(&j);
-    for s in &bench.samples {
-        let o = &objs[s.object];
-        // GPV and contact through the metrics crate on the exact mesh.
-        let p = tch::Tensor::from_slice(&s.gt);
+    let vertices = |pose: &[f64; 51]| -> Vec<[f64; 3]> {
+        let p = tch::Tensor::from_slice(pose);
         let out = layer
             .forward(&mano::HandParams {
                 transl: &p.narrow(0, 0, 3),
@@ -62,7 +60,12 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
             })
             .unwrap();
         let v: Vec<f64> = Vec::try_from(out.vertices.flatten(0, -1)).unwrap();
-        let v: Vec<[f64; 3]> = v.chunks(3).map(|x| [x[0], x[1], x[2]]).collect();
+        v.chunks(3).map(|x| [x[0], x[1], x[2]]).collect()
+    };
+    for s in &bench.samples {
+        let o = &objs[s.object];
+        // GPV and contact through the metrics crate on the exact mesh.
+        let v = vertices(&s.gt);
         let vox = metrics::VoxelisedObject::new(&o.mesh, cfg.metrics.voxel_size).unwrap();
         let pv = metrics::penetration_volumes(&[metrics::closed_hand(model, &v)], &vox).unwrap();
         assert!(pv.gpv_cm3 <= cfg.synth.max_gpv_cm3, "GPV {}", pv.gpv_cm3);
@@ -106,10 +109,15 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
         // Finger joints within the anatomical ranges.
         let hp: [f64; 45] = std::array::from_fn(|k| s.gt[6 + k]);
         assert!(model.out_of_range_joints(&hp).is_empty());
-        // Start pose: open fingers, same orientation, palm 10 cm farther out along
-        // object centre → palm centre.
-        assert!(s.start[6..].iter().all(|x| *x == 0.0));
-        assert_eq!(s.start[3..6], s.gt[3..6]);
+        // Start pose: the wrist turned 20–90° from the grasp's, the palm 12–25 cm from
+        // the grasp's on the object's outward side, relaxed fingers, clear of the table
+        // and at least 1 cm from the object (checked exactly here).
+        let turn = motion::rotation_between(
+            [s.start[3], s.start[4], s.start[5]],
+            [s.gt[3], s.gt[4], s.gt[5]],
+        )
+        .to_degrees();
+        assert!((20.0 - 1e-6..=90.0 + 1e-6).contains(&turn), "{}: {turn}°", o.name);
         let (pt, ps) = (
             motion::palm_centre(&s.gt, c, j[0]),
             motion::palm_centre(&s.start, c, j[0]),
@@ -117,12 +125,14 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
         let oc = o.centre();
         let d: Vec<f64> = (0..3).map(|k| ps[k] - pt[k]).collect();
         let u: Vec<f64> = (0..3).map(|k| pt[k] - oc[k]).collect();
-        let (nd, nu) = (
-            d.iter().map(|x| x * x).sum::<f64>().sqrt(),
-            u.iter().map(|x| x * x).sum::<f64>().sqrt(),
-        );
-        assert!((nd - cfg.data.start_offset).abs() < 1e-12);
-        assert!((d.iter().zip(&u).map(|(a, b)| a * b).sum::<f64>() / (nd * nu) - 1.0).abs() < 1e-9);
+        let nd = d.iter().map(|x| x * x).sum::<f64>().sqrt();
+        assert!((0.12 - 1e-9..=0.25 + 1e-9).contains(&nd), "{nd}");
+        assert!(d.iter().zip(&u).map(|(a, b)| a * b).sum::<f64>() > 0.0, "not outward");
+        let flex = s.start[6..].iter().map(|x| x.abs()).fold(0.0, f64::max);
+        assert!(flex > 0.0 && flex < 21f64.to_radians(), "relaxed fingers: {flex}");
+        let start_v = vertices(&s.start);
+        assert!(start_v.iter().all(|p| p[2] >= 0.0));
+        assert!(exact.distance_many(&start_v).iter().all(|x| *x >= 0.01 - 1e-9));
         assert_eq!(s.approach.len(), cfg.synth.approach_frames + 1);
         assert_eq!(s.approach[0], s.start);
         assert_eq!(*s.approach.last().unwrap(), s.gt);

@@ -14,8 +14,9 @@ pub struct PlanArgs {
     /// a list).
     #[arg(long)]
     grasp: PathBuf,
-    /// The start pose (pose JSON); default: open fingers, the grasp's orientation, 10 cm
-    /// back along object centre → palm centre.
+    /// The start pose (pose JSON); default: the benchmark's rule (relaxed fingers, the
+    /// wrist turned 20–90° from the grasp's, the palm 12–25 cm out; `[data]`), seeded by
+    /// the config's seed.
     #[arg(long)]
     start: Option<PathBuf>,
     /// Trajectory output: `.json` (a list of poses, what `tpgp sim lift` reads) or `.h5`.
@@ -84,14 +85,13 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     let target = pose51(&last_pose(&a.grasp)?);
     let start = match &a.start {
         Some(p) => pose51(&last_pose(p)?),
-        None => {
-            let j = model.rest_joints();
-            let (c, _) = mano::HandModel::palm_of(&j);
-            let (lo, hi) = obj.bounds().context("empty mesh")?;
-            let centre = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
-            let palm = benchmark::motion::palm_centre(&target, c, j[0]);
-            benchmark::motion::start_pose(&target, centre, palm, cfg.data.start_offset)
-        }
+        None => benchmark::recorded::start_for(
+            &target,
+            &obj,
+            &model,
+            &cfg,
+            &mut util::SplitMix(cfg.seed),
+        ),
     };
     let prior = if a.hposer == "none" {
         None
