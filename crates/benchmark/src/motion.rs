@@ -29,7 +29,10 @@ pub fn palm_centre(pose: &Pose51, c: [f64; 3], j0: [f64; 3]) -> [f64; 3] {
 
 /// Angle between two wrist orientations (axis-angles), radians.
 pub fn rotation_between(a: [f64; 3], b: [f64; 3]) -> f64 {
-    let rel = mat_mul(&transpose(&mano::rotation_matrix(a)), &mano::rotation_matrix(b));
+    let rel = mat_mul(
+        &transpose(&mano::rotation_matrix(a)),
+        &mano::rotation_matrix(b),
+    );
     let aa = mano::axis_angle(rel);
     (aa[0] * aa[0] + aa[1] * aa[1] + aa[2] * aa[2]).sqrt()
 }
@@ -61,7 +64,11 @@ impl<'a> Reach<'a> {
     /// hand comes from (straight up when they coincide).
     pub fn outward(&self, grasp: &Pose51, object_centre: [f64; 3]) -> [f64; 3] {
         let d = sub(self.palm_centre(grasp), object_centre);
-        if norm(d) < 1e-9 { [0.0, 0.0, 1.0] } else { unit(d) }
+        if norm(d) < 1e-9 {
+            [0.0, 0.0, 1.0]
+        } else {
+            unit(d)
+        }
     }
 
     /// A start pose for `grasp`, as a person's reach begins: the wrist turned by an angle
@@ -135,7 +142,10 @@ impl<'a> Reach<'a> {
         object_centre: [f64; 3],
     ) -> Vec<Pose51> {
         let out = self.outward(grasp, object_centre);
-        let (t0, t1) = ([start[0], start[1], start[2]], [grasp[0], grasp[1], grasp[2]]);
+        let (t0, t1) = (
+            [start[0], start[1], start[2]],
+            [grasp[0], grasp[1], grasp[2]],
+        );
         let reach = norm(sub(t1, t0));
         let via = [0, 1, 2].map(|k| t1[k] + 0.5 * reach * out[k]);
         let r0 = mano::rotation_matrix([start[3], start[4], start[5]]);
@@ -149,7 +159,9 @@ impl<'a> Reach<'a> {
                 let (s, f) = (min_jerk(tau), min_jerk((tau - 0.5) / 0.5));
                 let mut p = [0.0; DIM];
                 for k in 0..3 {
-                    p[k] = (1.0 - s) * (1.0 - s) * t0[k] + 2.0 * (1.0 - s) * s * via[k] + s * s * t1[k];
+                    p[k] = (1.0 - s) * (1.0 - s) * t0[k]
+                        + 2.0 * (1.0 - s) * s * via[k]
+                        + s * s * t1[k];
                 }
                 let r = mat_mul(&r0, &mano::rotation_matrix(turn.map(|a| a * s)));
                 p[3..6].copy_from_slice(&mano::axis_angle(r));
@@ -184,12 +196,19 @@ fn random_unit(rng: &mut SplitMix) -> [f64; 3] {
 /// `frames + 1`, i.e. whether TPGP's C_dir is active on the straight line. The palm
 /// normal is the rest normal `n` turned by the wrist rotation alone (the joints that
 /// define it are children of the wrist).
-pub fn linear_turns_palm(start: &Pose51, target: &Pose51, frames: usize, n: [f64; 3], max_angle: f64) -> bool {
+pub fn linear_turns_palm(
+    start: &Pose51,
+    target: &Pose51,
+    frames: usize,
+    n: [f64; 3],
+    max_angle: f64,
+) -> bool {
     let rt = mano::rotation_matrix([target[3], target[4], target[5]]);
     let nt = mat_vec(&rt, n);
     (0..=frames).any(|i| {
         let x = i as f64 / frames as f64;
-        let aa: [f64; 3] = std::array::from_fn(|k| start[3 + k] + (target[3 + k] - start[3 + k]) * x);
+        let aa: [f64; 3] =
+            std::array::from_fn(|k| start[3 + k] + (target[3 + k] - start[3 + k]) * x);
         let ni = mat_vec(&mano::rotation_matrix(aa), n);
         dot(ni, nt).clamp(-1.0, 1.0).acos() > max_angle
     })
@@ -207,6 +226,59 @@ pub fn noisy(gt: &Pose51, cfg: &DataConfig, rng: &mut SplitMix) -> Pose51 {
         };
         gt[k] + s * rng.gaussian()
     })
+}
+
+/// How a benchmark's starts relate to its grasps (what `data info --evaluate` prints).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StartStats {
+    pub samples: usize,
+    /// Wrist rotation from the start to the ground-truth grasp, degrees: min, median, max.
+    pub rotation_deg: [f64; 3],
+    /// Palm-centre distance from the start to the grasp, metres: min, median, max.
+    pub distance: [f64; 3],
+    /// Samples whose straight line from the start to the stored input target turns the
+    /// palm past `planner.palm_max_angle_deg` from the target's in some frame (C_dir
+    /// active on the linear baseline).
+    pub linear_turns_palm: usize,
+}
+
+fn spread(mut v: Vec<f64>) -> [f64; 3] {
+    if v.is_empty() {
+        return [f64::NAN; 3];
+    }
+    v.sort_by(f64::total_cmp);
+    [v[0], v[v.len() / 2], v[v.len() - 1]]
+}
+
+/// [`StartStats`] of `samples` (indices) of a benchmark made with `model`.
+pub fn start_stats(
+    bench: &crate::Benchmark,
+    samples: &[usize],
+    model: &HandModel,
+    cfg: &tpgp_config::Config,
+) -> StartStats {
+    let reach = Reach::new(model);
+    let n = HandModel::palm_of(&model.rest_joints()).1;
+    let max = cfg.planner.palm_max_angle_deg.to_radians();
+    let s: Vec<&crate::Sample> = samples.iter().map(|&i| &bench.samples[i]).collect();
+    let aa = |p: &Pose51| [p[3], p[4], p[5]];
+    StartStats {
+        samples: s.len(),
+        rotation_deg: spread(
+            s.iter()
+                .map(|x| rotation_between(aa(&x.start), aa(&x.gt)).to_degrees())
+                .collect(),
+        ),
+        distance: spread(
+            s.iter()
+                .map(|x| norm(sub(reach.palm_centre(&x.start), reach.palm_centre(&x.gt))))
+                .collect(),
+        ),
+        linear_turns_palm: s
+            .iter()
+            .filter(|x| linear_turns_palm(&x.start, &x.target, cfg.planner.frames, n, max))
+            .count(),
+    }
 }
 
 #[cfg(test)]
@@ -244,7 +316,10 @@ mod tests {
         for _ in 0..200 {
             let s = reach.start(&grasp, centre, &cfg, &mut rng, |_| true);
             let angle = rotation_between([s[3], s[4], s[5]], [grasp[3], grasp[4], grasp[5]]);
-            assert!((20f64.to_radians() - 1e-9..=90f64.to_radians() + 1e-9).contains(&angle), "{angle}");
+            assert!(
+                (20f64.to_radians() - 1e-9..=90f64.to_radians() + 1e-9).contains(&angle),
+                "{angle}"
+            );
             let d = norm(sub(reach.palm_centre(&s), reach.palm_centre(&grasp)));
             assert!((0.12 - 1e-9..=0.25 + 1e-9).contains(&d), "{d}");
             // Outward of the object and not below the horizon.
@@ -256,7 +331,10 @@ mod tests {
             assert!(a[15][6..] == s[6..]);
             // The wrist turns monotonically toward the grasp's orientation.
             let g = [grasp[3], grasp[4], grasp[5]];
-            let left: Vec<f64> = a.iter().map(|p| rotation_between([p[3], p[4], p[5]], g)).collect();
+            let left: Vec<f64> = a
+                .iter()
+                .map(|p| rotation_between([p[3], p[4], p[5]], g))
+                .collect();
             assert!(left.windows(2).all(|w| w[1] <= w[0] + 1e-9), "{left:?}");
         }
         // Refused draws fall back above the grasp at the largest distance.

@@ -162,14 +162,11 @@ pub fn assemble_recorded(
         let quality = syn.evaluate(&o.mesh, &o.name, &cases)?;
         let mut rng = util::SplitMix(cfg.seed ^ util::hash_str(&o.name).rotate_left(7));
         for (s, q) in mine.into_iter().zip(quality) {
-            let approach = s
-                .approach
-                .clone()
-                .unwrap_or_else(|| {
-                    let centre = benchmark::objects::bbox_centre(&o.mesh);
-                    syn.reach()
-                        .approach(&s.start, &s.gt, cfg.synth.approach_frames, centre)
-                });
+            let approach = s.approach.clone().unwrap_or_else(|| {
+                let centre = benchmark::objects::bbox_centre(&o.mesh);
+                syn.reach()
+                    .approach(&s.start, &s.gt, cfg.synth.approach_frames, centre)
+            });
             samples.push(Sample {
                 object: oi,
                 kind: None,

@@ -641,11 +641,7 @@ impl<'a> Synthesiser<'a> {
         };
         let v = p.last();
         v.iter().all(|x| x[2] >= self.cfg.synth.table_clearance)
-            && ctx
-                .exact
-                .distance_many(v)
-                .iter()
-                .all(|d| *d >= 0.01)
+            && ctx.exact.distance_many(v).iter().all(|d| *d >= 0.01)
     }
 
     /// Synthesises grasps of one object: every candidate optimised and checked; the
@@ -740,7 +736,9 @@ impl<'a> Synthesiser<'a> {
                 .start(&poses[i], centre, &self.cfg.data, &mut rng, |p| {
                     self.clear_start(&ctx, p)
                 });
-            let app = self.reach.approach(&start, &poses[i], s.approach_frames, centre);
+            let app = self
+                .reach
+                .approach(&start, &poses[i], s.approach_frames, centre);
             let posed = self.judge.pose_one(&app)?;
             plans.push((start, app, posed));
         }

@@ -117,7 +117,11 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
             [s.gt[3], s.gt[4], s.gt[5]],
         )
         .to_degrees();
-        assert!((20.0 - 1e-6..=90.0 + 1e-6).contains(&turn), "{}: {turn}°", o.name);
+        assert!(
+            (20.0 - 1e-6..=90.0 + 1e-6).contains(&turn),
+            "{}: {turn}°",
+            o.name
+        );
         let (pt, ps) = (
             motion::palm_centre(&s.gt, c, j[0]),
             motion::palm_centre(&s.start, c, j[0]),
@@ -127,12 +131,23 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
         let u: Vec<f64> = (0..3).map(|k| pt[k] - oc[k]).collect();
         let nd = d.iter().map(|x| x * x).sum::<f64>().sqrt();
         assert!((0.12 - 1e-9..=0.25 + 1e-9).contains(&nd), "{nd}");
-        assert!(d.iter().zip(&u).map(|(a, b)| a * b).sum::<f64>() > 0.0, "not outward");
+        assert!(
+            d.iter().zip(&u).map(|(a, b)| a * b).sum::<f64>() > 0.0,
+            "not outward"
+        );
         let flex = s.start[6..].iter().map(|x| x.abs()).fold(0.0, f64::max);
-        assert!(flex > 0.0 && flex < 21f64.to_radians(), "relaxed fingers: {flex}");
+        assert!(
+            flex > 0.0 && flex < 21f64.to_radians(),
+            "relaxed fingers: {flex}"
+        );
         let start_v = vertices(&s.start);
         assert!(start_v.iter().all(|p| p[2] >= 0.0));
-        assert!(exact.distance_many(&start_v).iter().all(|x| *x >= 0.01 - 1e-9));
+        assert!(
+            exact
+                .distance_many(&start_v)
+                .iter()
+                .all(|x| *x >= 0.01 - 1e-9)
+        );
         assert_eq!(s.approach.len(), cfg.synth.approach_frames + 1);
         assert_eq!(s.approach[0], s.start);
         assert_eq!(*s.approach.last().unwrap(), s.gt);

@@ -268,6 +268,19 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
                     .with_context(|| format!("loading hand model `{model}`"))?;
                 let syn = grasp_synth::Synthesiser::new(&hand, &cfg, None)?;
                 let all: Vec<usize> = (0..b.samples.len()).collect();
+                let st = benchmark::motion::start_stats(&b, &all, &hand, &cfg);
+                println!(
+                    "starts: wrist turned {:.0}° / {:.0}° / {:.0}° (min / median / max) and the palm {:.1} / {:.1} / {:.1} cm from the grasp's; the straight line to the input target turns the palm more than {}° from the target's on {} of {} samples (C_dir active)",
+                    st.rotation_deg[0],
+                    st.rotation_deg[1],
+                    st.rotation_deg[2],
+                    100.0 * st.distance[0],
+                    100.0 * st.distance[1],
+                    100.0 * st.distance[2],
+                    cfg.planner.palm_max_angle_deg,
+                    st.linear_turns_palm,
+                    st.samples
+                );
                 let q = grasp_synth::target_quality(&b, &syn, &all)?;
                 let n = q.len().max(1) as f64;
                 let row = |name: &str,
