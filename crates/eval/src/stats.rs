@@ -202,7 +202,7 @@ mod tests {
         // Every replicate is a mean of whole samples: draws of object b alone give 0,
         // of object a alone at most 1; nothing falls outside [0, 1].
         assert!(hand.iter().all(|m| (0.0..=1.0).contains(m)));
-        assert!(hand.contains(&0.0) && hand.iter().any(|m| *m == 1.0));
+        assert!(hand.contains(&0.0) && hand.contains(&1.0));
     }
 
     #[test]

@@ -334,15 +334,37 @@ fn plan_writes_a_trajectory_from_start_to_grasp_and_rejects_bad_input() {
     let poses = mano::pose::load(&out).unwrap();
     assert_eq!(poses.len(), 41);
     // Without JTO the plan ends on the grasp (to float rounding: the planner runs in f32)
-    // and starts with open fingers, 10 cm farther from the ball.
+    // and starts where the benchmark's rule puts a reach's start: relaxed fingers, the
+    // wrist turned 20–90° from the grasp's, the palm 12–25 cm from the grasp's.
     assert!(
         poses[40].transl.iter().all(|x| x.abs() < 1e-6),
         "{:?}",
         poses[40].transl
     );
-    assert!(poses[0].hand_pose.iter().all(|x| *x == 0.0));
-    let dx: f64 = poses[0].transl.iter().map(|x| x * x).sum::<f64>().sqrt();
-    assert!((dx - 0.1).abs() < 1e-6, "{dx}");
+    let flex = poses[0]
+        .hand_pose
+        .iter()
+        .map(|x| x.abs())
+        .fold(0.0, f64::max);
+    assert!(flex > 0.0 && flex < 21f64.to_radians(), "{flex}");
+    let as51 = |p: &mano::pose::Pose| -> [f64; 51] {
+        let mut x = [0.0; 51];
+        x[..3].copy_from_slice(&p.transl);
+        x[3..6].copy_from_slice(&p.global_orient);
+        x[6..].copy_from_slice(&p.hand_pose);
+        x
+    };
+    let (s0, g) = (as51(&poses[0]), as51(&poses[40]));
+    let turn = benchmark::motion::rotation_between([s0[3], s0[4], s0[5]], [g[3], g[4], g[5]]);
+    assert!(
+        (19.9..=90.1).contains(&turn.to_degrees()),
+        "{}",
+        turn.to_degrees()
+    );
+    let reach = benchmark::motion::Reach::new(mano::open_hand());
+    let (ps, pg) = (reach.palm_centre(&s0), reach.palm_centre(&g));
+    let dx = (0..3).map(|k| (ps[k] - pg[k]).powi(2)).sum::<f64>().sqrt();
+    assert!((0.1199..=0.2501).contains(&dx), "{dx}");
     assert_eq!(std::fs::read_dir(&frames).unwrap().count(), 41);
     let png = std::fs::read(&fig).unwrap();
     assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 10_000);
