@@ -16,7 +16,7 @@
 //!
 //! Splits by object (Contact2Grasp): test = mug, toothpaste, flashlight, stapler; the rest
 //! train, which only feed the HPoser corpus. Test grasps become samples: target = grasp +
-//! the config's noise, start = the benchmark's rule, approach = minimum-jerk (ContactPose
+//! the config's noise, start = the benchmark's rule, approach = the benchmark's reach (ContactPose
 //! has no approach motion).
 
 use std::path::{Path, PathBuf};

@@ -4,7 +4,7 @@
 //! - [`schema`]: [`Benchmark`] (objects, samples, the HPoser pose corpus), its HDF5
 //!   file, the object-level [`Split`]s and the [`GraspType`] labels;
 //! - [`objects`]: objects placed on the table (the procedural set or a mesh folder);
-//! - [`motion`]: start poses, minimum-jerk approach sequences, the noise model;
+//! - [`motion`]: start poses, the ground-truth reaches from them, the noise model;
 //! - [`grab`], [`contactpose`]: the real datasets (licensed to each user) read into
 //!   [`recorded::Recorded`] problems with TOCH's and Contact2Grasp's protocols;
 //!   [`recorded`] is what they share.

@@ -86,7 +86,7 @@ pub struct RecordedSample {
     pub gt: Pose51,
     pub start: Pose51,
     /// The recorded approach from `start` to `gt`; `None` for grasp-only data
-    /// (ContactPose): a minimum-jerk reach of `synth.approach_frames` is made instead.
+    /// (ContactPose): the benchmark's reach of `synth.approach_frames` is made instead.
     pub approach: Option<Vec<Pose51>>,
 }
 
