@@ -3,13 +3,23 @@
 //! ```json
 //! [{"transl": [0, 0, 0], "global_orient": [0, 0, 0], "hand_pose": [45 values], "betas": [optional]}]
 //! ```
-//! A single object is accepted too. Every value must be finite.
+//! A single object is accepted too. Every value must be finite and physically sane:
+//! translations within [`MAX_TRANSLATION`] metres of the origin, every axis-angle (the
+//! global orientation and each joint's) at most [`MAX_ROTATION`] radians, and each β
+//! within ±[`MAX_BETA`].
 
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use crate::{HAND_POSE_DIM, ManoError};
+
+/// The largest translation accepted per axis, metres (a scene is a table top).
+pub const MAX_TRANSLATION: f64 = 10.0;
+/// The largest axis-angle norm accepted, radians: two full turns.
+pub const MAX_ROTATION: f64 = 4.0 * std::f64::consts::PI;
+/// The largest |β| accepted (MANO's shape space spans about ±3 in practice).
+pub const MAX_BETA: f64 = 10.0;
 
 /// One hand pose: MANO parameters, axis-angles in radians, translation in metres.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -35,7 +45,8 @@ impl Pose {
         }
     }
 
-    /// Checks lengths and finiteness; `what` names the pose in errors.
+    /// Checks lengths, finiteness and physical ranges; `what` names the pose in errors,
+    /// which also name the field and index.
     pub fn validate(&self, what: &str) -> Result<(), String> {
         if self.hand_pose.len() != HAND_POSE_DIM {
             return Err(format!(
@@ -56,6 +67,36 @@ impl Pose {
                     vals[i]
                 ));
             }
+        }
+        if let Some(i) = self.transl.iter().position(|t| t.abs() > MAX_TRANSLATION) {
+            return Err(format!(
+                "{what}: transl[{i}] is {} m, beyond ±{MAX_TRANSLATION} m",
+                self.transl[i]
+            ));
+        }
+        let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if norm(&self.global_orient) > MAX_ROTATION {
+            return Err(format!(
+                "{what}: global_orient turns {:.3e} rad, beyond {MAX_ROTATION:.2} (two turns)",
+                norm(&self.global_orient)
+            ));
+        }
+        if let Some(j) =
+            (0..HAND_POSE_DIM / 3).find(|&j| norm(&self.hand_pose[3 * j..3 * j + 3]) > MAX_ROTATION)
+        {
+            return Err(format!(
+                "{what}: hand_pose[{}..{}] (joint {}) turns {:.3e} rad, beyond {MAX_ROTATION:.2} (two turns)",
+                3 * j,
+                3 * j + 3,
+                j + 1,
+                norm(&self.hand_pose[3 * j..3 * j + 3])
+            ));
+        }
+        if let Some(i) = self.betas.iter().position(|b| b.abs() > MAX_BETA) {
+            return Err(format!(
+                "{what}: betas[{i}] is {}, beyond ±{MAX_BETA}",
+                self.betas[i]
+            ));
         }
         Ok(())
     }
@@ -150,6 +191,32 @@ mod tests {
         nan.transl[1] = f64::NAN;
         let e = nan.validate("pose 3").unwrap_err();
         assert!(e.contains("pose 3") && e.contains("transl[1]"), "{e}");
+        // Absurd but finite values are refused too, naming the pose, field and index.
+        let mut far = Pose::zero();
+        far.transl[2] = 1e300;
+        let e = far.validate("pose 1").unwrap_err();
+        assert!(e.contains("pose 1") && e.contains("transl[2]"), "{e}");
+        let mut spun = Pose::zero();
+        spun.global_orient = [0.0, 13.0, 0.0];
+        let e = spun.validate("pose 0").unwrap_err();
+        assert!(e.contains("global_orient"), "{e}");
+        let mut joint = Pose::zero();
+        joint.hand_pose[7] = -1e300;
+        let e = joint.validate("pose 0").unwrap_err();
+        assert!(
+            e.contains("hand_pose[6..9]") && e.contains("joint 3"),
+            "{e}"
+        );
+        let mut fat = Pose::zero();
+        fat.betas = vec![0.0, 11.0];
+        let e = fat.validate("pose 0").unwrap_err();
+        assert!(e.contains("betas[1]"), "{e}");
+        // The edges of the ranges are fine.
+        let mut edge = Pose::zero();
+        edge.transl = [10.0, -10.0, 0.0];
+        edge.global_orient = [0.0, 0.0, MAX_ROTATION];
+        edge.betas = vec![-10.0];
+        assert!(edge.validate("edge").is_ok());
         let (_d, p) = write(r#"[{"hand_pose": [], "wrong": 1}]"#);
         let e = load(&p).unwrap_err().to_string();
         assert!(e.contains("wrong"), "{e}");

@@ -62,6 +62,29 @@ fn hand_export_writes_a_closed_fist_and_bad_pose_files_fail_cleanly() {
         "{text}"
     );
     assert!(!text.contains("panicked"), "{text}");
+    // Finite but absurd: refused, naming the file, the pose and the field; nothing written.
+    let zeros = vec!["0"; 45].join(",");
+    std::fs::write(
+        &bad,
+        format!(
+            r#"[{{"hand_pose": [{zeros}]}}, {{"transl": [1e300, 0, 0], "hand_pose": [{zeros}]}}]"#
+        ),
+    )
+    .unwrap();
+    let posed = d.path().join("posed.json");
+    let (ok, text) = tpgp(&[
+        "hand",
+        "pose",
+        "--pose",
+        bad.to_str().unwrap(),
+        "--out",
+        posed.to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && text.contains("pose.json") && text.contains("pose 1") && text.contains("transl[0]"),
+        "{text}"
+    );
+    assert!(!posed.exists());
 }
 
 #[test]
