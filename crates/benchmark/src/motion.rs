@@ -115,13 +115,16 @@ impl<'a> Reach<'a> {
         self.place(&rs, [pg[0], pg[1], pg[2] + up], &hand_pose)
     }
 
+    /// The translation that puts the rest palm centre at `palm` under wrist rotation `r`.
+    pub fn transl_for(&self, r: &mano::Mat3, palm: [f64; 3]) -> [f64; 3] {
+        let rc = mat_vec(r, sub(self.palm, self.wrist));
+        [0, 1, 2].map(|k| palm[k] - self.wrist[k] - rc[k])
+    }
+
     /// The pose with wrist rotation `r`, palm centre at `palm` and finger pose `hand_pose`.
     fn place(&self, r: &mano::Mat3, palm: [f64; 3], hand_pose: &[f64; 45]) -> Pose51 {
-        let rc = mat_vec(r, sub(self.palm, self.wrist));
         let mut pose = [0.0; DIM];
-        for k in 0..3 {
-            pose[k] = palm[k] - self.wrist[k] - rc[k];
-        }
+        pose[..3].copy_from_slice(&self.transl_for(r, palm));
         pose[3..6].copy_from_slice(&mano::axis_angle(*r));
         pose[6..].copy_from_slice(hand_pose);
         pose

@@ -28,6 +28,9 @@ pub struct CasePlan {
     /// TPV of the plan and of the straight line between the same endpoints, cm³.
     pub tpv_cm3: f64,
     pub tpv_linear_cm3: f64,
+    /// The object's judging context the plan was measured with (its exact SDF also
+    /// colours renders).
+    pub object: ObjectContext,
 }
 
 /// Plans `start` → `target` around `mesh` with TPGP (HPoser when `prior` is given, JTO
@@ -89,5 +92,6 @@ pub fn plan_case(
         status: plan.status[0].clone(),
         iterations: plan.history[0].len(),
         seconds: plan.seconds,
+        object: ctx,
     })
 }

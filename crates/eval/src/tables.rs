@@ -59,7 +59,6 @@ pub struct Row {
     /// GraspTTA's surface-voxel GPV, over the records that carry it.
     pub gpv_surface: Cell,
     pub cr: Cell,
-    pub n: usize,
 }
 
 /// Aggregates the records of `method`.
@@ -76,7 +75,6 @@ pub fn row(records: &[Record], method: &str) -> Row {
         gpv: col(|r| r.gpv_cm3),
         gpv_surface: cell(&mine, |r| r.gpv_surface_cm3),
         cr: col(|r| pct(r.in_contact)),
-        n: mine.len(),
     }
 }
 

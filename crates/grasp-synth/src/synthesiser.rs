@@ -102,7 +102,6 @@ pub struct Synthesiser<'a> {
     judge: Judge<'a>,
     /// Start poses and ground-truth approaches.
     reach: motion::Reach<'a>,
-    j0: [f64; 3],
     palm_c: [f64; 3],
     /// Rest basis: finger direction, palm normal, their cross product.
     basis: [[f64; 3]; 3],
@@ -230,7 +229,6 @@ impl<'a> Synthesiser<'a> {
             fast,
             judge,
             reach: motion::Reach::new(model),
-            j0: j[0],
             palm_c: c,
             basis,
             flex_axes: axes(|f| f.flexion_axis),
@@ -305,12 +303,6 @@ impl<'a> Synthesiser<'a> {
             }
         }
         r
-    }
-
-    /// Translation that puts the rest palm centre at `p` under rotation `r`.
-    fn transl_for(&self, r: &mano::Mat3, p: [f64; 3]) -> [f64; 3] {
-        let rc = mat_vec(r, [0, 1, 2].map(|k| self.palm_c[k] - self.j0[k]));
-        [0, 1, 2].map(|k| p[k] - self.j0[k] - rc[k])
     }
 
     /// Candidates: stratified approach directions, alternating grasp types and rolls,
@@ -433,7 +425,7 @@ impl<'a> Synthesiser<'a> {
                             kind,
                             dir,
                             rot,
-                            transl: self.transl_for(&rot, p),
+                            transl: self.reach.transl_for(&rot, p),
                             flex,
                             abd,
                         };

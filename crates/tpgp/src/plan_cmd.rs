@@ -154,10 +154,10 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         eprintln!("wrote {} frames to {}", plan.vertices.len(), dir.display());
     }
     if let Some(png) = &a.render {
-        let exact = sdf::ExactSdf::new(&obj, &name)?;
+        let exact = &plan.object.exact;
         let panels = [
-            eval::render::panel(&model, &obj, &exact, &plan.linear_vertices),
-            eval::render::panel(&model, &obj, &exact, &plan.vertices),
+            eval::render::panel(&model, &obj, exact, &plan.linear_vertices),
+            eval::render::panel(&model, &obj, exact, &plan.vertices),
         ];
         eval::render::write_png(png, &panels, Default::default())?;
         eprintln!(
