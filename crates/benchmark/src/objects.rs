@@ -5,7 +5,7 @@ use std::path::Path;
 
 use mesh::TriMesh;
 
-use crate::BenchmarkError;
+use crate::{BenchmarkError, Split};
 
 /// One object, in benchmark coordinates.
 #[derive(Debug, Clone)]
@@ -13,6 +13,9 @@ pub struct Object {
     pub name: String,
     /// `procedural:{name}` or the mesh file it was read from.
     pub source: String,
+    /// The procedural family; empty for a mesh read from a file.
+    pub family: String,
+    pub split: Split,
     /// Translation added to the source's vertices to place it (zero for procedural ones).
     pub offset: [f64; 3],
     pub mesh: TriMesh,
@@ -38,13 +41,46 @@ pub fn table_offset(mesh: &TriMesh) -> Option<[f64; 3]> {
     Some([-0.5 * (lo[0] + hi[0]), -0.5 * (lo[1] + hi[1]), -lo[2]])
 }
 
-/// The embedded default set ([`sdf::objects::default_set`]) for a seed.
-pub fn procedural(seed: u64) -> Vec<Object> {
-    sdf::objects::default_set(seed)
+/// The split of a family's `i`-th procedural object: of every four, the first is a test
+/// object, the second a validation object, the others train; so every family with at
+/// least three objects is in every split, and an object keeps its split in larger sets.
+pub fn family_split(i: usize) -> Split {
+    match i % 4 {
+        0 => Split::Test,
+        1 => Split::Val,
+        _ => Split::Train,
+    }
+}
+
+/// `per_family` objects of each procedural family ([`sdf::objects::family_set`]) for a
+/// seed, with object-level splits by [`family_split`].
+pub fn procedural(seed: u64, per_family: usize) -> Vec<Object> {
+    sdf::objects::family_set(seed, per_family)
         .into_iter()
-        .map(|o| Object {
+        .enumerate()
+        .map(|(k, o)| Object {
             source: format!("procedural:{}", o.name),
             name: o.name,
+            family: o.family,
+            split: family_split(k % per_family.max(1)),
+            offset: [0.0; 3],
+            mesh: o.mesh,
+        })
+        .collect()
+}
+
+/// The ten fixed, named objects ([`sdf::objects::default_set`]) for a seed, split by
+/// [`crate::schema::splits`] on their names: small, well-known shapes for tests.
+pub fn named(seed: u64) -> Vec<Object> {
+    let set = sdf::objects::default_set(seed);
+    let names: Vec<String> = set.iter().map(|o| o.name.clone()).collect();
+    set.into_iter()
+        .zip(crate::schema::splits(&names))
+        .map(|(o, split)| Object {
+            source: format!("procedural:{}", o.name),
+            name: o.name,
+            family: o.family,
+            split,
             offset: [0.0; 3],
             mesh: o.mesh,
         })
@@ -52,7 +88,8 @@ pub fn procedural(seed: u64) -> Vec<Object> {
 }
 
 /// Every `.obj`, `.ply` and `.stl` directly in `dir` (sorted by name), validated and
-/// placed on the table. A mesh that fails validation is an error naming the file.
+/// placed on the table, split by [`crate::schema::splits`] on their names. A mesh that
+/// fails validation is an error naming the file.
 pub fn from_dir(dir: &Path) -> Result<Vec<Object>, BenchmarkError> {
     let entries = std::fs::read_dir(dir).map_err(|e| BenchmarkError::File {
         path: dir.to_owned(),
@@ -74,10 +111,18 @@ pub fn from_dir(dir: &Path) -> Result<Vec<Object>, BenchmarkError> {
             message: "no .obj, .ply or .stl meshes in this folder".into(),
         });
     }
-    files.iter().map(|p| from_file(p)).collect()
+    let mut objects: Vec<Object> = files
+        .iter()
+        .map(|p| from_file(p))
+        .collect::<Result<_, _>>()?;
+    let names: Vec<String> = objects.iter().map(|o| o.name.clone()).collect();
+    for (o, s) in objects.iter_mut().zip(crate::schema::splits(&names)) {
+        o.split = s;
+    }
+    Ok(objects)
 }
 
-/// One mesh file, validated and placed on the table.
+/// One mesh file, validated and placed on the table (split: train).
 pub fn from_file(path: &Path) -> Result<Object, BenchmarkError> {
     let r = mesh::validate::load(path, &Default::default()).map_err(|e| BenchmarkError::File {
         path: path.to_owned(),
@@ -100,6 +145,8 @@ pub fn from_file(path: &Path) -> Result<Object, BenchmarkError> {
     Ok(Object {
         name,
         source: path.display().to_string(),
+        family: String::new(),
+        split: Split::Train,
         offset,
         mesh: m,
     })

@@ -44,7 +44,7 @@ use crate::motion::{self, DIM, Pose51};
 use crate::{BenchmarkError, err};
 
 pub const FORMAT: &str = "tpgp-benchmark";
-pub const VERSION: u64 = 1;
+pub const VERSION: u64 = 2;
 
 /// The kind of grasp a synthesised sample holds (what touches the object).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
@@ -139,6 +139,8 @@ pub fn splits(names: &[String]) -> Vec<Split> {
 pub struct BenchObject {
     pub name: String,
     pub source: String,
+    /// The procedural family; empty for meshes read from files and recorded datasets.
+    pub family: String,
     pub split: Split,
     pub offset: [f64; 3],
     pub mesh: TriMesh,
@@ -225,6 +227,10 @@ impl Benchmark {
             w.strings(
                 "objects/source",
                 &o.iter().map(|x| x.source.clone()).collect::<Vec<_>>(),
+            )?;
+            w.strings(
+                "objects/family",
+                &o.iter().map(|x| x.family.clone()).collect::<Vec<_>>(),
             )?;
             w.strings(
                 "objects/split",
@@ -350,12 +356,15 @@ impl Benchmark {
         if version != VERSION {
             return Err(err(
                 path,
-                format!("benchmark version {version}; this build reads {VERSION}"),
+                format!(
+                    "benchmark version {version}; this build reads {VERSION} (make it again with `tpgp data synth`, or delete it and let `cargo xtask eval` do so)"
+                ),
             ));
         }
         let names = r.strings("objects/name", None)?;
         let no = names.len();
         let sources = r.strings("objects/source", Some(no))?;
+        let families = r.strings("objects/family", Some(no))?;
         let split_names = r.strings("objects/split", Some(no))?;
         let (offsets, _) = r.f64s("objects/offset", &[Some(no), Some(3)])?;
         let (cands, _) = r.u32s("objects/candidates", &[Some(no)])?;
@@ -385,6 +394,7 @@ impl Benchmark {
             objects.push(BenchObject {
                 name: names[i].clone(),
                 source: sources[i].clone(),
+                family: families[i].clone(),
                 split,
                 offset: [offsets[3 * i], offsets[3 * i + 1], offsets[3 * i + 2]],
                 mesh: TriMesh::new(

@@ -411,6 +411,12 @@ pub struct SynthConfig {
     pub candidates_per_object: usize,
     /// Lateral (key-pinch) candidates per object, in the same batch besides those.
     pub lateral_candidates: usize,
+    /// Candidates from above (elevations in `top_elevation_deg`), rolled a quarter turn
+    /// apart about the object's long horizontal axis: how lying and flat objects are
+    /// taken. In the same batch; half power, half precision.
+    pub top_candidates: usize,
+    /// Elevations of the candidates from above, degrees.
+    pub top_elevation_deg: [f64; 2],
     /// Adam iterations of the grasp optimisation.
     pub iterations: usize,
     pub lr: f64,
@@ -438,6 +444,8 @@ impl Default for SynthConfig {
         Self {
             candidates_per_object: 48,
             lateral_candidates: 16,
+            top_candidates: 16,
+            top_elevation_deg: [60.0, 90.0],
             iterations: 150,
             lr: 0.05,
             elevation_deg: [0.0, 75.0],

@@ -12,14 +12,53 @@ use tpgp_config::Config;
 
 use crate::EvalError;
 
-/// Samples kept per object in the default benchmark.
-pub const DEFAULT_GRASPS_PER_OBJECT: usize = 8;
+/// The two sizes of the procedural benchmark.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Size {
+    /// What the main command makes: 3 objects per family (one per split).
+    Default,
+    /// 8 objects per family (2 test, 2 val, 4 train).
+    Full,
+}
 
-/// The objects `spec` names: `procedural` (the embedded set for `seed`) or a folder of
-/// meshes, placed on the table.
-pub fn objects(spec: &str, seed: u64) -> Result<Vec<Object>, EvalError> {
+impl Size {
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "default" => Some(Self::Default),
+            "full" => Some(Self::Full),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Default => "default",
+            Self::Full => "full",
+        }
+    }
+
+    /// Objects per procedural family.
+    pub fn per_family(self) -> usize {
+        match self {
+            Self::Default => 3,
+            Self::Full => 8,
+        }
+    }
+
+    /// Samples kept per object (at most; diverse ones).
+    pub fn grasps_per_object(self) -> usize {
+        match self {
+            Self::Default => 16,
+            Self::Full => 32,
+        }
+    }
+}
+
+/// The objects `spec` names: `procedural` (the embedded families, `size.per_family()`
+/// each, for `seed`) or a folder of meshes, placed on the table.
+pub fn objects(spec: &str, seed: u64, size: Size) -> Result<Vec<Object>, EvalError> {
     Ok(if spec == "procedural" {
-        benchmark::objects::procedural(seed)
+        benchmark::objects::procedural(seed, size.per_family())
     } else {
         benchmark::objects::from_dir(Path::new(spec))?
     })

@@ -22,6 +22,10 @@ pub struct Record {
     #[serde(default)]
     pub seed: u64,
     pub object: String,
+    /// The object's procedural family; empty for meshes from files, recorded datasets and
+    /// records written before families existed.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub family: String,
     /// The lift test's verdict and reason.
     pub success: bool,
     pub outcome: String,
@@ -219,6 +223,7 @@ mod tests {
             sample,
             seed: 0,
             object: "ball".into(),
+            family: String::new(),
             success: sample.is_multiple_of(2),
             outcome: "Success".into(),
             tpv_cm3: 0.1,

@@ -160,6 +160,7 @@ pub fn run(
                     sample: i,
                     seed,
                     object: obj.name.clone(),
+                    family: obj.family.clone(),
                     success: sc.success,
                     outcome: format!("{:?}", sc.outcome),
                     tpv_cm3: sc.tpv_cm3,

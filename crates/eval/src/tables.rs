@@ -191,6 +191,45 @@ fn per_object(records: &[Record], methods: &[&str]) -> String {
     md
 }
 
+/// Per family (when the records come from more than one): objects, samples, and each
+/// method's GSR over its episodes there.
+fn per_family(records: &[Record], methods: &[&str]) -> Option<String> {
+    let families: BTreeSet<&str> = records
+        .iter()
+        .map(|r| r.family.as_str())
+        .filter(|f| !f.is_empty())
+        .collect();
+    if families.len() < 2 {
+        return None;
+    }
+    let mut md = String::from("| Family | objects | samples |");
+    for m in methods {
+        md.push_str(&format!(" {m} GSR (%) |"));
+    }
+    md.push_str("\n| --- | --- | --- |");
+    for _ in methods {
+        md.push_str(" --- |");
+    }
+    md.push('\n');
+    for f in families {
+        let here: Vec<&Record> = records.iter().filter(|r| r.family == f).collect();
+        let objects: BTreeSet<&str> = here.iter().map(|r| r.object.as_str()).collect();
+        let samples: BTreeSet<usize> = here.iter().map(|r| r.sample).collect();
+        md.push_str(&format!("| {f} | {} | {} |", objects.len(), samples.len()));
+        for m in methods {
+            let mine: Vec<&Record> = here.iter().copied().filter(|r| r.method == *m).collect();
+            if mine.is_empty() {
+                md.push_str(" – |");
+            } else {
+                let gsr = mine.iter().map(|r| pct(r.success)).sum::<f64>() / mine.len() as f64;
+                md.push_str(&format!(" {gsr:.1} |"));
+            }
+        }
+        md.push('\n');
+    }
+    Some(md)
+}
+
 /// The paper's Table I rows (GRAB, ContactPose): method, GSR, TPV, SE, Times.
 const PAPER_TABLE1: [(&str, &str, f64, f64, f64, f64); 10] = [
     ("GRAB", "CEM", 49.16, 3.10, 4.27, 117.38),
@@ -353,6 +392,10 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
             }
         }
     }
+    if let Some(t) = per_family(records, methods) {
+        md.push_str("\n**Per family** (mean over its episodes)\n\n");
+        md.push_str(&t);
+    }
     md.push_str("\n**Per object** (mean over its episodes)\n\n");
     md.push_str(&per_object(records, methods));
     let three: Vec<(&str, &str, &str, &str)> = vec![
@@ -448,6 +491,7 @@ mod tests {
             sample: 0,
             seed: 0,
             object: "ball".into(),
+            family: String::new(),
             success,
             outcome: "Success".into(),
             tpv_cm3: 0.5,
@@ -462,6 +506,31 @@ mod tests {
             batch: 1,
             status: "-".into(),
         }
+    }
+
+    #[test]
+    fn the_per_family_table_counts_objects_and_samples_and_averages_episodes() {
+        let mut r = Vec::new();
+        for (i, (fam, obj, ok)) in [
+            ("can", "can_0", true),
+            ("can", "can_0", false),
+            ("can", "can_4", true),
+            ("ring", "ring_0", false),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let mut x = rec("linear", ok);
+            x.sample = i;
+            x.object = obj.into();
+            x.family = fam.into();
+            r.push(x);
+        }
+        let t = per_family(&r, &["linear"]).expect("two families");
+        assert!(t.contains("| can | 2 | 3 | 66.7 |"), "{t}");
+        assert!(t.contains("| ring | 1 | 1 | 0.0 |"), "{t}");
+        // One family (or none recorded): no table.
+        assert!(per_family(&r[..3], &["linear"]).is_none());
     }
 
     #[test]

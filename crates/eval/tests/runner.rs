@@ -10,7 +10,7 @@ use tch::Device;
 fn bench(cfg: &tpgp_config::Config) -> benchmark::Benchmark {
     let model = mano::open_hand();
     let syn = Synthesiser::new(model, cfg, None).unwrap();
-    let objs: Vec<_> = benchmark::objects::procedural(0)
+    let objs: Vec<_> = benchmark::objects::named(0)
         .into_iter()
         .filter(|o| o.name == "ball")
         .collect();

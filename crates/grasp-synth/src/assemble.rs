@@ -4,7 +4,6 @@
 //! ground truth and the noisy targets.
 
 use benchmark::recorded::Recorded;
-use benchmark::schema::splits;
 use benchmark::{BenchObject, Benchmark, Object, Pose51, Sample, Split, motion};
 use judge::GraspQuality;
 use tpgp_config::Config;
@@ -73,7 +72,7 @@ pub fn synthesise(
             "two objects are named `{d}`: object names must be unique"
         )));
     }
-    let split = splits(&names);
+    let split: Vec<Split> = objects.iter().map(|o| o.split).collect();
     let mut reports = Vec::new();
     for (i, o) in objects.iter().enumerate() {
         let r = syn.object(o, cfg.seed)?;
@@ -122,6 +121,7 @@ pub fn synthesise(
             .map(|((o, r), split)| BenchObject {
                 name: o.name,
                 source: o.source,
+                family: o.family,
                 split,
                 offset: o.offset,
                 mesh: o.mesh,
@@ -199,6 +199,7 @@ pub fn assemble_recorded(
             .map(|(o, n)| BenchObject {
                 name: o.name,
                 source: o.source,
+                family: String::new(),
                 split: o.split,
                 offset: o.offset,
                 mesh: o.mesh,

@@ -2,7 +2,10 @@
 //!
 //! Per object, a batch of candidates is built from approach directions in the upper
 //! hemisphere (a table lies under the object), a roll about the approach and a grasp
-//! type, each pre-shaped and placed with its palm a small gap off the surface. The batch
+//! type, each pre-shaped and placed with its palm a small gap off the surface; some come
+//! from above, rolled about the object's long horizontal axis (lying and flat objects),
+//! and precision pre-shapes open to one of three apertures that fit the object's
+//! thinnest extent. The batch
 //! is optimised together (Adam through the differentiable hand layer and the object's
 //! grid SDF) on wrist translation, wrist rotation and the finger joints' anatomical
 //! flexion and abduction, bounded by [`mano::joint_ranges`]:
@@ -14,7 +17,8 @@
 //! precision grasp; the thumb tip and the radial side of the index's middle phalanx for
 //! a lateral key pinch, placed across the object's top edge toward the hand — a rim) to
 //! the surface, clearance c above the table, a small pull of abduction toward zero, and
-//! (precision, lateral) opposition of the surface normals under the pinching parts. A
+//! (precision, lateral) an antipodal term: the surface normal under each pinching part
+//! points away from its partner along the line between them. A
 //! candidate is accepted only when, checked exactly in f64 (exact SDF, voxels, physics),
 //! its deepest vertex is within `max_depth`, its GPV within `max_gpv_cm3`, the thumb and
 //! the index or middle fingertip or the index's side touch the surface (opposition), no
@@ -71,6 +75,14 @@ pub struct ObjectReport {
 /// Indices into the synthesiser's contact regions: the palm, the five fingertips (thumb
 /// first, so the index tip is 2), and the index's radial side.
 const PALM: usize = 0;
+/// Precision pre-shapes, widest first: index and middle flexion, thumb flexion (degrees,
+/// per joint from the knuckle).
+const PINCH_APERTURES: [([f64; 3], [f64; 3]); 3] = [
+    ([20.0, 15.0, 5.0], [20.0, 10.0, 5.0]),
+    ([45.0, 40.0, 15.0], [20.0, 10.0, 5.0]),
+    ([55.0, 50.0, 20.0], [30.0, 20.0, 10.0]),
+];
+const OPP: f64 = 0.8;
 const THUMB: usize = 1;
 const INDEX: usize = 2;
 const MIDDLE: usize = 3;
@@ -93,6 +105,29 @@ struct Candidate {
     abd: [f64; 15],
 }
 
+/// The object's long horizontal axis: the principal direction of its vertices' x–y
+/// spread (x for a mesh with no spread).
+fn principal_axis(mesh: &mesh::TriMesh) -> [f64; 3] {
+    let n = mesh.vertices.len().max(1) as f64;
+    let m = mesh
+        .vertices
+        .iter()
+        .fold([0.0; 2], |a, v| [a[0] + v[0] / n, a[1] + v[1] / n]);
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for v in &mesh.vertices {
+        let (x, y) = (v[0] - m[0], v[1] - m[1]);
+        sxx += x * x;
+        sxy += x * y;
+        syy += y * y;
+    }
+    let a = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    if sxx + syy > 0.0 {
+        [a.cos(), a.sin(), 0.0]
+    } else {
+        [1.0, 0.0, 0.0]
+    }
+}
+
 /// The synthesiser for one hand model and configuration.
 pub struct Synthesiser<'a> {
     model: &'a HandModel,
@@ -112,9 +147,9 @@ pub struct Synthesiser<'a> {
     /// Contact regions: palm, the five fingertips (thumb first), the index's radial side.
     regions: Vec<Vec<u32>>,
     palm_vertices: Vec<usize>,
-    /// Precision pre-shape: midpoint of the thumb and index tips, from the rest palm
-    /// centre, in rest coordinates.
-    pinch: [f64; 3],
+    /// Precision pre-shapes, per aperture: the midpoint of the thumb and index tips from
+    /// the rest palm centre (rest coordinates) and the gap between the tips.
+    pinch: Vec<([f64; 3], f64)>,
     /// The same for the lateral pre-shape: thumb tip and the index's radial side.
     lateral_pinch: [f64; 3],
     cache: Option<std::path::PathBuf>,
@@ -194,8 +229,12 @@ impl<'a> Synthesiser<'a> {
         // θp in the optimisation's parameterisation: per joint flexion·(flexion axis) +
         // abduction·(abduction axis).
         let rf = model.rest_frames();
-        let midpoint = |kind: GraspType, a: usize, b: usize| -> Result<[f64; 3], SynthError> {
-            let (pf, pa) = Self::preshape(kind);
+        let midpoint = |kind: GraspType,
+                        level: usize,
+                        a: usize,
+                        b: usize|
+         -> Result<([f64; 3], f64), SynthError> {
+            let (pf, pa) = Self::preshape(kind, level);
             let pre: [f64; 45] = std::array::from_fn(|i| {
                 let (j, k) = (i / 3, i % 3);
                 pf[j] * rf[j].flexion_axis[k] + pa[j] * rf[j].abduction_axis[k]
@@ -219,10 +258,16 @@ impl<'a> Synthesiser<'a> {
                 m
             };
             let (ta, tb) = (centroid(&regions[a]), centroid(&regions[b]));
-            Ok([0, 1, 2].map(|k| 0.5 * (ta[k] + tb[k]) - c[k]))
+            let gap = [0, 1, 2].map(|k| ta[k] - tb[k]);
+            Ok((
+                [0, 1, 2].map(|k| 0.5 * (ta[k] + tb[k]) - c[k]),
+                dot(gap, gap).sqrt(),
+            ))
         };
-        let pinch = midpoint(GraspType::Precision, THUMB, INDEX)?;
-        let lateral_pinch = midpoint(GraspType::Lateral, THUMB, INDEX_SIDE)?;
+        let pinch = (0..PINCH_APERTURES.len())
+            .map(|l| midpoint(GraspType::Precision, l, THUMB, INDEX))
+            .collect::<Result<Vec<_>, _>>()?;
+        let lateral_pinch = midpoint(GraspType::Lateral, 0, THUMB, INDEX_SIDE)?.0;
         Ok(Self {
             model,
             cfg,
@@ -253,7 +298,7 @@ impl<'a> Synthesiser<'a> {
     }
 
     /// Pre-shape (flexion, abduction) per joint (index 0 = joint 1), radians.
-    fn preshape(kind: GraspType) -> ([f64; 15], [f64; 15]) {
+    fn preshape(kind: GraspType, level: usize) -> ([f64; 15], [f64; 15]) {
         let mut f = [0.0; 15];
         let mut abd = [0.0; 15];
         let set = |f: &mut [f64; 15], finger: Finger, deg: [f64; 3]| {
@@ -269,15 +314,18 @@ impl<'a> Synthesiser<'a> {
                 set(&mut f, Finger::Thumb, [10.0, 15.0, 15.0]);
             }
             GraspType::Precision => {
+                // Three apertures (thumb–index tip gaps of about 9, 5 and 3 cm on the
+                // open hand), so that thin objects start between the tips.
+                let (index, thumb) = PINCH_APERTURES[level.min(PINCH_APERTURES.len() - 1)];
                 for g in [Finger::Index, Finger::Middle] {
-                    set(&mut f, g, [20.0, 15.0, 5.0]);
+                    set(&mut f, g, index);
                 }
                 for g in [Finger::Ring, Finger::Little] {
                     set(&mut f, g, [70.0, 90.0, 50.0]);
                 }
                 // The thumb turned out of the palm plane (CMC abduction) opposes the
-                // index across a ~10 cm aperture in front of the palm.
-                set(&mut f, Finger::Thumb, [20.0, 10.0, 5.0]);
+                // index in front of the palm.
+                set(&mut f, Finger::Thumb, thumb);
                 abd[Finger::Thumb.joints()[0] - 1] = 30f64.to_radians();
             }
             GraspType::Lateral => {
@@ -294,12 +342,12 @@ impl<'a> Synthesiser<'a> {
     }
 
     /// Rotation taking the rest basis (fingers, palm normal, side) to the world's.
-    fn orientation(&self, normal: [f64; 3], fingers: [f64; 3]) -> mano::Mat3 {
+    fn orientation(basis: &[[f64; 3]; 3], normal: [f64; 3], fingers: [f64; 3]) -> mano::Mat3 {
         let w = [fingers, normal, cross(fingers, normal)];
         let mut r = [[0.0; 3]; 3];
         for i in 0..3 {
             for j in 0..3 {
-                r[i][j] = (0..3).map(|k| w[k][i] * self.basis[k][j]).sum();
+                r[i][j] = (0..3).map(|k| w[k][i] * basis[k][j]).sum();
             }
         }
         r
@@ -311,7 +359,30 @@ impl<'a> Synthesiser<'a> {
     fn candidates(&self, obj: &Object, exact: &sdf::ExactSdf, seed: u64) -> Vec<Candidate> {
         let s = &self.cfg.synth;
         let n = s.candidates_per_object;
-        let total = n + s.lateral_candidates;
+        let total = n + s.lateral_candidates + s.top_candidates;
+        let axis = principal_axis(&obj.mesh);
+        // The object's thinnest extent (across its long axis, or its height): the
+        // precision pre-shapes whose tips open at least 1 cm wider than it are used, in
+        // turn.
+        let across = [-axis[1], axis[0], 0.0];
+        let extent = |d: [f64; 3]| {
+            let (lo, hi) = obj
+                .mesh
+                .vertices
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(lo, hi), v| {
+                    let x = dot(*v, d);
+                    (lo.min(x), hi.max(x))
+                });
+            hi - lo
+        };
+        let thin = extent(across).min(extent([0.0, 0.0, 1.0]));
+        let mut apertures: Vec<usize> = (0..self.pinch.len())
+            .filter(|&l| self.pinch[l].1 >= thin + 0.01)
+            .collect();
+        if apertures.is_empty() {
+            apertures.push(0);
+        }
         let mut rng = util::SplitMix(seed ^ util::hash_str(&obj.name));
         let centre = obj.centre();
         let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
@@ -331,45 +402,79 @@ impl<'a> Synthesiser<'a> {
             .filter(|v| v[2] >= top - 0.01)
             .copied()
             .collect();
+        // The random draws in candidate order, then the (independent) placements in
+        // parallel.
+        // Plain data only cross threads (the synthesiser holds tensors).
+        let (model, palm_c, basis, palm_vertices) =
+            (self.model, self.palm_c, &self.basis, &self.palm_vertices);
+        let (pinch, lateral_pinch, reach) = (&self.pinch, self.lateral_pinch, &self.reach);
+        let draws: Vec<(f64, f64)> = (0..total)
+            .map(|_| {
+                let u = rng.uniform();
+                (u, rng.uniform())
+            })
+            .collect();
         (0..total)
+            .into_par_iter()
             .map(|i| {
-                let (kind, rank, count) = if i >= n {
+                let top = i >= n + s.lateral_candidates;
+                let (kind, rank, count) = if top {
+                    let r = i - n - s.lateral_candidates;
+                    let k = if r.is_multiple_of(2) {
+                        GraspType::Power
+                    } else {
+                        GraspType::Precision
+                    };
+                    (k, r, s.top_candidates)
+                } else if i >= n {
                     (GraspType::Lateral, i - n, s.lateral_candidates)
                 } else if i % 2 == 0 {
                     (GraspType::Power, i, n)
                 } else {
                     (GraspType::Precision, i, n)
                 };
-                let u = (rank as f64 + rng.uniform()) / count as f64;
-                let mut el = s.elevation_deg[0] + (s.elevation_deg[1] - s.elevation_deg[0]) * u;
-                let az = phase + golden * i as f64;
-                // Rolls: fingers across the approach (0) or flipped (π), with jitter.
-                let roll = if (i / 2) % 2 == 0 {
-                    0.0
+                let (draw_u, draw_roll) = draws[i];
+                let u = (rank as f64 + draw_u) / count as f64;
+                let range = if top {
+                    s.top_elevation_deg
                 } else {
-                    std::f64::consts::PI
-                } + 0.5 * (rng.uniform() - 0.5);
-                let (flex, abd) = Self::preshape(kind);
+                    s.elevation_deg
+                };
+                let mut el = range[0] + (range[1] - range[0]) * u;
+                let az = phase + golden * i as f64;
+                // Rolls: fingers across the approach (0) or flipped (π), with jitter; from
+                // above, a quarter turn apart about the object's long axis (fingers
+                // across it, along it).
+                let roll = if top {
+                    std::f64::consts::FRAC_PI_2 * ((rank / 2) % 4) as f64 + 0.3 * (draw_roll - 0.5)
+                } else if (i / 2) % 2 == 0 {
+                    0.5 * (draw_roll - 0.5)
+                } else {
+                    std::f64::consts::PI + 0.5 * (draw_roll - 0.5)
+                };
+                let level = apertures[(rank / 2) % apertures.len()];
+                let (flex, abd) = Self::preshape(kind, level);
                 let gap = s.palm_gap[usize::from(kind != GraspType::Power)];
                 loop {
                     let (e, a) = (el.to_radians(), az);
                     let dir = [e.cos() * a.cos(), e.cos() * a.sin(), e.sin()];
-                    let e1 = if dir[2].abs() > 0.99 {
+                    let along = [0, 1, 2].map(|k| axis[k] - dot(axis, dir) * dir[k]);
+                    let e1 = if top && dot(along, along) > 1e-6 {
+                        unit(along)
+                    } else if dir[2].abs() > 0.99 {
                         [1.0, 0.0, 0.0]
                     } else {
                         unit(cross([0.0, 0.0, 1.0], dir))
                     };
                     let e2 = cross(dir, e1);
                     let fingers = [0, 1, 2].map(|k| roll.cos() * e1[k] + roll.sin() * e2[k]);
-                    let rot = self.orientation(dir.map(|x| -x), fingers);
+                    let rot = Self::orientation(basis, dir.map(|x| -x), fingers);
                     let place = |dist: f64| -> (f64, f64) {
                         let p = [0, 1, 2].map(|k| centre[k] + dir[k] * dist);
-                        let pts: Vec<[f64; 3]> = self
-                            .palm_vertices
+                        let pts: Vec<[f64; 3]> = palm_vertices
                             .iter()
                             .map(|&v| {
-                                let d =
-                                    [0, 1, 2].map(|k| self.model.v_template[v][k] - self.palm_c[k]);
+                                let d = [0, 1, 2].map(|k| model.v_template[v][k] - palm_c[k]);
                                 let x = mat_vec(&rot, d);
                                 [0, 1, 2].map(|k| x[k] + p[k])
                             })
@@ -391,7 +496,7 @@ impl<'a> Synthesiser<'a> {
                         GraspType::Power => [0, 1, 2].map(|k| centre[k] + dir[k] * b0),
                         // The pinch midpoint on the object centre: the tips straddle it.
                         GraspType::Precision => {
-                            let q = mat_vec(&rot, self.pinch);
+                            let q = mat_vec(&rot, pinch[level].0);
                             [0, 1, 2].map(|k| centre[k] - q[k])
                         }
                         // The key pinch takes the object's top edge toward the hand (a
@@ -406,7 +511,7 @@ impl<'a> Synthesiser<'a> {
                                 })
                                 .copied()
                                 .unwrap_or(centre);
-                            let q = mat_vec(&rot, self.lateral_pinch);
+                            let q = mat_vec(&rot, lateral_pinch);
                             [0, 1, 2].map(|k| edge[k] - q[k] - if k == 2 { 0.005 } else { 0.0 })
                         }
                     };
@@ -416,7 +521,7 @@ impl<'a> Synthesiser<'a> {
                         .v_template
                         .iter()
                         .map(|v| {
-                            let d = [0, 1, 2].map(|k| v[k] - self.palm_c[k]);
+                            let d = [0, 1, 2].map(|k| v[k] - palm_c[k]);
                             mat_vec(&rot, d)[2] + p[2]
                         })
                         .fold(f64::INFINITY, f64::min);
@@ -425,7 +530,7 @@ impl<'a> Synthesiser<'a> {
                             kind,
                             dir,
                             rot,
-                            transl: self.reach.transl_for(&rot, p),
+                            transl: reach.transl_for(&rot, p),
                             flex,
                             abd,
                         };
@@ -564,15 +669,21 @@ impl<'a> Synthesiser<'a> {
                 1,
             );
             let normal = self.normals(grid, &tips)?;
-            let cos = |k: i64| {
-                (normal.select(1, 0) * normal.select(1, k)).sum_dim_intlist(
-                    &[-1i64][..],
-                    false,
-                    Kind::Float,
-                )
+            // Antipodal pinch: each pinching contact's outward normal points away from
+            // its partner along the line between them (inside a friction cone), so the
+            // squeeze presses the object between them instead of off one side.
+            let axis = |k: i64| {
+                let e = tips.select(1, k) - tips.select(1, 0);
+                &e / (e.square().sum_dim_intlist(&[-1i64][..], true, Kind::Float) + 1e-12).sqrt()
             };
-            let opp = ((cos(1) + 0.7).relu() + (cos(2) + 0.7).relu()) * &precision
-                + (cos(3) + 0.7).relu() * &lateral;
+            let dotk =
+                |a: &Tensor, b: &Tensor| (a * b).sum_dim_intlist(&[-1i64][..], false, Kind::Float);
+            let pair = |k: i64| {
+                let e = axis(k);
+                (-dotk(&normal.select(1, 0), &e) - OPP).neg().relu()
+                    + (dotk(&normal.select(1, k), &e) - OPP).neg().relu()
+            };
+            let opp = (pair(1) + pair(2)) * &precision + pair(3) * &lateral;
             let att =
                 (Tensor::stack(&att, 1) * &mask).sum_dim_intlist(&[1i64][..], false, Kind::Float);
             let z = v.select(2, 2) * 1000.0;

@@ -21,7 +21,7 @@ fn small_config() -> tpgp_config::Config {
 }
 
 fn objects(names: &[&str]) -> Vec<benchmark::Object> {
-    benchmark::objects::procedural(0)
+    benchmark::objects::named(0)
         .into_iter()
         .filter(|o| names.contains(&o.name.as_str()))
         .collect()
@@ -209,10 +209,17 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
          assert np.allclose(a[:, -1], f['samples/gt'][:])\n\
          names = [s.decode() if isinstance(s, bytes) else s for s in f['objects/name'][:]]\n\
          v = f['meshes/' + names[0] + '/vertices'][:]\n\
+         fam = [s.decode() if isinstance(s, bytes) else s for s in f['objects/family'][:]]\n\
+         assert fam == {families:?}, fam\n\
          print(t[0, 0], v.shape[0], f['corpus/hand_pose'].shape[0])\n",
         p = path.display().to_string(),
         n = bench.samples.len(),
         fr = cfg.synth.approach_frames + 1,
+        families = bench
+            .objects
+            .iter()
+            .map(|o| o.family.clone())
+            .collect::<Vec<_>>(),
     );
     let out = Command::new(&py).args(["-c", &code]).output().unwrap();
     assert!(
@@ -241,6 +248,7 @@ fn tiny() -> Benchmark {
         objects: vec![BenchObject {
             name: "cube".into(),
             source: "test".into(),
+            family: "cube".into(),
             split: Split::Test,
             offset: [0.0; 3],
             mesh,
@@ -318,8 +326,38 @@ fn broken_files_are_errors_naming_file_and_dataset() {
 }
 
 #[test]
+fn procedural_splits_are_per_family_and_kept_across_sizes() {
+    let objs = benchmark::objects::procedural(0, 3);
+    let families: std::collections::BTreeSet<&str> =
+        objs.iter().map(|o| o.family.as_str()).collect();
+    assert!(families.len() >= 15);
+    for f in &families {
+        let of: Vec<Split> = objs
+            .iter()
+            .filter(|o| o.family == *f)
+            .map(|o| o.split)
+            .collect();
+        let mut sorted = of.clone();
+        sorted.sort_by_key(|s| s.name());
+        assert_eq!(sorted, vec![Split::Test, Split::Train, Split::Val], "{f}");
+    }
+    // The full size's eight per family: 2 test, 2 val, 4 train; the default's three are
+    // its first three with the same splits.
+    let eight: Vec<Split> = (0..8).map(benchmark::objects::family_split).collect();
+    let count = |x: Split| eight.iter().filter(|y| **y == x).count();
+    assert_eq!(
+        (count(Split::Test), count(Split::Val), count(Split::Train)),
+        (2, 2, 4)
+    );
+    for o in &objs {
+        let i: usize = o.name.rsplit('_').next().unwrap().parse().unwrap();
+        assert_eq!(o.split, eight[i], "{}", o.name);
+    }
+}
+
+#[test]
 fn splits_are_by_object_stable_and_cover_every_split() {
-    let names: Vec<String> = benchmark::objects::procedural(0)
+    let names: Vec<String> = benchmark::objects::named(0)
         .iter()
         .map(|o| o.name.clone())
         .collect();

@@ -1,8 +1,16 @@
-//! The embedded default object set: procedural household objects of real sizes, each a
-//! closed, outward, manifold mesh by construction (an implicit solid polygonised with
-//! surface nets, then simplified). z is up and every object stands (or lies) on z = 0,
-//! centred over the origin in x and y. Sizes vary by up to ±8 % with the seed; the same
-//! seed always gives the same meshes.
+//! Procedural household objects of real sizes, each a closed, outward, manifold mesh by
+//! construction (an implicit solid polygonised with surface nets, then simplified). z is
+//! up and every object stands (or lies) on z = 0, centred over the origin in x and y.
+//!
+//! - [`families`]: fifteen families (cans, boxes from cubes to flat packs, balls, fruit,
+//!   bottles, mugs, bowls, plates, bananas, markers, hammers, spatulas, rings, …) whose
+//!   dimensions and proportions are drawn per object; [`family_set`] makes `n` of each.
+//!   Object `i` of a family depends on (seed, family, i) only, so a smaller set is the
+//!   first objects of a larger one.
+//! - [`default_set`]: ten fixed, named objects (sizes within ±8 % with the seed), the
+//!   shapes the tests measure.
+//!
+//! The same seed always gives the same meshes.
 
 use mesh::TriMesh;
 
@@ -29,12 +37,144 @@ pub enum Kind {
     Banana { length: f64, radius: f64 },
     /// A long capsule lying on its side.
     Marker { length: f64, radius: f64 },
+    /// A flat disc with a raised rim (a plate, a saucer, a lid).
+    Plate { radius: f64, height: f64 },
+    /// A torus lying flat on the table.
+    Ring { radius: f64, tube: f64 },
+    /// A handle lying along x with a head at its +x end (a hammer; a spatula when the
+    /// head is a thin blade), both resting on the table.
+    Tool {
+        handle_length: f64,
+        handle_radius: f64,
+        head: [f64; 3],
+    },
+}
+
+/// One family: its name and a draw of its dimensions from uniform ranges.
+#[derive(Debug, Clone, Copy)]
+pub struct Family {
+    pub name: &'static str,
+    draw: fn(&mut dyn FnMut(f64, f64) -> f64) -> Kind,
+}
+
+impl Family {
+    /// The `i`-th object's shape of this family for `seed` (`attempt` > 0: a fresh draw,
+    /// for when a draw's mesh fails validation).
+    pub fn kind(&self, seed: u64, i: usize, attempt: u64) -> Kind {
+        let mut rng = SplitMix(
+            seed ^ util::hash_str(self.name)
+                ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                ^ attempt.wrapping_mul(0xD1B5_4A32_D192_ED03),
+        );
+        (self.draw)(&mut |lo, hi| lo + (hi - lo) * rng.uniform())
+    }
+}
+
+/// The procedural families, with the ranges their dimensions are drawn from (metres): from
+/// 2.4 cm balls to 25 cm bottles and tools.
+pub fn families() -> Vec<Family> {
+    fn f(name: &'static str, draw: fn(&mut dyn FnMut(f64, f64) -> f64) -> Kind) -> Family {
+        Family { name, draw }
+    }
+    vec![
+        f("can", |u| Kind::Can {
+            radius: u(0.025, 0.05),
+            height: u(0.06, 0.16),
+        }),
+        f("box", |u| Kind::Box {
+            size: [u(0.05, 0.12), u(0.03, 0.08), u(0.06, 0.20)],
+        }),
+        f("cube", |u| {
+            let s = u(0.035, 0.08);
+            Kind::Box {
+                size: [s * u(0.9, 1.1), s * u(0.9, 1.1), s * u(0.9, 1.1)],
+            }
+        }),
+        f("flat_pack", |u| Kind::Box {
+            size: [u(0.08, 0.16), u(0.05, 0.10), u(0.012, 0.03)],
+        }),
+        f("ball", |u| Kind::Sphere {
+            radius: u(0.012, 0.06),
+        }),
+        f("fruit", |u| Kind::Apple {
+            radius: u(0.03, 0.05),
+        }),
+        f("bottle", |u| Kind::Bottle {
+            radius: u(0.022, 0.04),
+            height: u(0.14, 0.25),
+        }),
+        f("mug", |u| Kind::Mug {
+            radius: u(0.032, 0.05),
+            height: u(0.07, 0.12),
+        }),
+        f("bowl", |u| Kind::Bowl {
+            radius: u(0.05, 0.10),
+            height: u(0.035, 0.07),
+        }),
+        f("plate", |u| Kind::Plate {
+            radius: u(0.06, 0.11),
+            height: u(0.012, 0.025),
+        }),
+        f("banana", |u| Kind::Banana {
+            length: u(0.14, 0.21),
+            radius: u(0.014, 0.021),
+        }),
+        f("marker", |u| Kind::Marker {
+            length: u(0.08, 0.16),
+            radius: u(0.006, 0.013),
+        }),
+        f("hammer", |u| Kind::Tool {
+            handle_length: u(0.15, 0.25),
+            handle_radius: u(0.010, 0.016),
+            head: [u(0.025, 0.04), u(0.08, 0.13), u(0.035, 0.045)],
+        }),
+        f("spatula", |u| Kind::Tool {
+            handle_length: u(0.12, 0.2),
+            handle_radius: u(0.008, 0.012),
+            head: [u(0.06, 0.10), u(0.05, 0.08), u(0.005, 0.008)],
+        }),
+        f("ring", |u| Kind::Ring {
+            radius: u(0.025, 0.05),
+            tube: u(0.007, 0.015),
+        }),
+    ]
+}
+
+/// `per_family` objects of every family (named `{family}_{i}`), in family order, each
+/// placed on the table. A draw whose mesh fails [`mesh::validate::check`] (a thin shell
+/// the simplifier pinched) is replaced by the next draw, up to eight tries.
+pub fn family_set(seed: u64, per_family: usize) -> Vec<Object> {
+    let jobs: Vec<(Family, usize)> = families()
+        .into_iter()
+        .flat_map(|f| (0..per_family).map(move |i| (f, i)))
+        .collect();
+    jobs.into_iter()
+        .map(|(f, i)| {
+            let mut attempt = 0;
+            loop {
+                let kind = f.kind(seed, i, attempt);
+                let mesh = build(kind);
+                attempt += 1;
+                if attempt < 8 && !mesh::validate::check(&mesh, &Default::default()).is_valid() {
+                    continue;
+                }
+                break Object {
+                    name: format!("{}_{i}", f.name),
+                    family: f.name.to_owned(),
+                    kind,
+                    mesh: on_table(mesh),
+                };
+            }
+        })
+        .collect()
 }
 
 /// One object of the set.
 #[derive(Debug, Clone)]
 pub struct Object {
     pub name: String,
+    /// Its family ([`families`]); for the default set, the object's own name.
+    pub family: String,
     pub kind: Kind,
     pub mesh: TriMesh,
 }
@@ -111,6 +251,7 @@ pub fn default_set(seed: u64) -> Vec<Object> {
             let kind = scaled(kind, s);
             Object {
                 name: name.to_owned(),
+                family: name.to_owned(),
                 kind,
                 mesh: build(kind),
             }
@@ -148,6 +289,23 @@ fn scaled(k: Kind, s: f64) -> Kind {
         Kind::Marker { length, radius } => Kind::Marker {
             length: length * s,
             radius: radius * s,
+        },
+        Kind::Plate { radius, height } => Kind::Plate {
+            radius: radius * s,
+            height: height * s,
+        },
+        Kind::Ring { radius, tube } => Kind::Ring {
+            radius: radius * s,
+            tube: tube * s,
+        },
+        Kind::Tool {
+            handle_length,
+            handle_radius,
+            head,
+        } => Kind::Tool {
+            handle_length: handle_length * s,
+            handle_radius: handle_radius * s,
+            head: head.map(|x| x * s),
         },
     }
 }
@@ -316,7 +474,61 @@ fn implicit(k: Kind) -> (Box<dyn Fn(V) -> f64>, V, V) {
                 [0.5 * l, r, 2.0 * r],
             )
         }
+        Kind::Plate {
+            radius: r,
+            height: h,
+        } => (
+            Box::new(move |p| {
+                // A disc with its top hollowed to 40 % of the height inside a 1.2 cm rim.
+                let disc = cylinder(p, r, 0.0, h, 0.003_f64.min(0.3 * h));
+                let well = cylinder(p, r - 0.012, 0.4 * h, 2.0 * h, 0.002);
+                -smin(-disc, well, 0.002)
+            }),
+            [-r, -r, 0.0],
+            [r, r, h],
+        ),
+        Kind::Ring {
+            radius: big,
+            tube: t,
+        } => (
+            Box::new(move |p| ((p[0] * p[0] + p[1] * p[1]).sqrt() - big).hypot(p[2] - t) - t),
+            [-big - t, -big - t, 0.0],
+            [big + t, big + t, 2.0 * t],
+        ),
+        Kind::Tool {
+            handle_length: l,
+            handle_radius: r,
+            head,
+        } => {
+            // Centred on the whole length: the handle from −L/2 to the head's near face.
+            let half = [0.5 * head[0], 0.5 * head[1], 0.5 * head[2]];
+            let total = l + head[0];
+            let x0 = -0.5 * total;
+            let hc = [x0 + l + half[0], 0.0, half[2]];
+            let a = [x0 + r, 0.0, r];
+            let b = [x0 + l + 0.5 * half[0], 0.0, r];
+            let rr = 0.002_f64.min(0.4 * half[2]);
+            (
+                Box::new(move |p| smin(capsule(p, a, b, r, r), round_box(p, hc, half, rr), 0.004)),
+                [x0, -half[1].max(r), 0.0],
+                [x0 + total, half[1].max(r), head[2].max(2.0 * r)],
+            )
+        }
     }
+}
+
+/// `m` moved so its lowest point is on z = 0 and its bounding box centred over the
+/// origin (blended shapes reach a little past their nominal box).
+fn on_table(mut m: TriMesh) -> TriMesh {
+    if let Some((lo, hi)) = m.bounds() {
+        let d = [-0.5 * (lo[0] + hi[0]), -0.5 * (lo[1] + hi[1]), -lo[2]];
+        for v in &mut m.vertices {
+            for k in 0..3 {
+                v[k] += d[k];
+            }
+        }
+    }
+    m
 }
 
 /// Builds the mesh of one kind (≈ 1.5 mm grid, simplified to ≈ 3000 vertices).

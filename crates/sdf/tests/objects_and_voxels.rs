@@ -39,6 +39,53 @@ fn default_objects_are_valid_real_sized_and_deterministic() {
 }
 
 #[test]
+fn family_objects_are_valid_on_the_table_varied_and_nested_across_sizes() {
+    let fams = sdf::objects::families();
+    assert!(fams.len() >= 15);
+    let two = sdf::objects::family_set(0, 2);
+    let three = sdf::objects::family_set(0, 3);
+    assert_eq!(three.len(), 3 * fams.len());
+    // A family's first objects are the same in a larger set.
+    for o in &two {
+        let same = three.iter().find(|x| x.name == o.name).unwrap();
+        assert_eq!(same.mesh, o.mesh, "{}", o.name);
+    }
+    for o in &three {
+        let r = mesh::validate::check(&o.mesh, &Default::default());
+        assert!(r.is_valid(), "{}: {}", o.name, r.error_summary());
+        assert_eq!(o.mesh.topology().components, 1, "{}", o.name);
+        assert!(o.name.starts_with(&o.family), "{}", o.name);
+        let (lo, hi) = o.mesh.bounds().unwrap();
+        assert!(lo[2].abs() < 1e-12, "{}: lowest point {}", o.name, lo[2]);
+        for k in 0..2 {
+            assert!((lo[k] + hi[k]).abs() < 1e-12, "{}: not centred", o.name);
+        }
+        // 2 cm to 30 cm across, with a positive volume.
+        let size = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
+        assert!((0.02..0.30).contains(&size), "{}: {size} m", o.name);
+        assert!(o.mesh.signed_volume() > 0.0, "{}", o.name);
+        // Genus: one hole for mugs (the handle) and rings.
+        let genus = (2 - o.mesh.topology().euler_characteristic) / 2;
+        let holed = o.family == "mug" || o.family == "ring";
+        assert_eq!(genus, i64::from(holed), "{}", o.name);
+    }
+    // Within a family, the proportions vary (not scaled copies of one shape), except for
+    // the one-parameter balls and fruit, whose sizes do.
+    for f in fams
+        .iter()
+        .filter(|f| f.name != "ball" && f.name != "fruit")
+    {
+        let of: Vec<_> = three.iter().filter(|o| o.family == f.name).collect();
+        let ratio = |o: &&sdf::objects::Object| {
+            let (lo, hi) = o.mesh.bounds().unwrap();
+            (hi[2] - lo[2]) / (hi[0] - lo[0])
+        };
+        let (a, b) = (ratio(&of[0]), ratio(&of[1]));
+        assert!((a / b - 1.0).abs() > 1e-3, "{}: same proportions", f.name);
+    }
+}
+
+#[test]
 fn can_volume_matches_its_analytic_shape() {
     let set = sdf::objects::default_set(0);
     let can = &set[0];

@@ -16,9 +16,14 @@ pub enum DataCmd {
         /// z up), e.g. ../shared/data/ycb/lowpoly.
         #[arg(long, default_value = "procedural")]
         objects: String,
-        /// Samples kept per object (diverse approach directions and grasp types).
-        #[arg(long, default_value_t = 8)]
-        grasps_per_object: usize,
+        /// `default` (3 objects per procedural family, 16 samples per object; what the
+        /// main command makes) or `full` (8 per family, 32 per object).
+        #[arg(long, default_value = "default")]
+        size: String,
+        /// Samples kept per object (diverse approach directions and grasp types); default:
+        /// the size's.
+        #[arg(long)]
+        grasps_per_object: Option<usize>,
         /// Seed of every random draw (overrides the config's).
         #[arg(long)]
         seed: Option<u64>,
@@ -96,15 +101,16 @@ fn summary(b: &benchmark::Benchmark, path: &Path) {
         b.fps
     );
     println!(
-        "{:<24} {:>5} {:>10} {:>8} {:>7}  power/precision/lateral",
-        "object", "split", "candidates", "accepted", "samples"
+        "{:<24} {:<12} {:>5} {:>10} {:>8} {:>7}  power/precision/lateral",
+        "object", "family", "split", "candidates", "accepted", "samples"
     );
     for (i, o) in b.objects.iter().enumerate() {
         let mine: Vec<_> = b.samples.iter().filter(|s| s.object == i).collect();
         let count = |k: benchmark::GraspType| mine.iter().filter(|s| s.kind == Some(k)).count();
         println!(
-            "{:<24} {:>5} {:>10} {:>8} {:>7}  {}/{}/{}",
+            "{:<24} {:<12} {:>5} {:>10} {:>8} {:>7}  {}/{}/{}",
             o.name,
+            if o.family.is_empty() { "-" } else { &o.family },
             o.split.name(),
             o.candidates,
             o.accepted,
@@ -113,6 +119,42 @@ fn summary(b: &benchmark::Benchmark, path: &Path) {
             count(benchmark::GraspType::Precision),
             count(benchmark::GraspType::Lateral)
         );
+    }
+    let mut families: Vec<&str> = b.objects.iter().map(|o| o.family.as_str()).collect();
+    families.dedup();
+    if families.len() > 1 {
+        println!(
+            "{:<12} {:>7} {:>10} {:>8} {:>12} {:>13}",
+            "family", "objects", "candidates", "accepted", "acceptance %", ">= 3 grasps"
+        );
+        for f in &families {
+            let of: Vec<_> = b.objects.iter().filter(|o| o.family == *f).collect();
+            let (c, a) = of
+                .iter()
+                .fold((0, 0), |(c, a), o| (c + o.candidates, a + o.accepted));
+            println!(
+                "{:<12} {:>7} {:>10} {:>8} {:>12.1} {:>13}",
+                f,
+                of.len(),
+                c,
+                a,
+                100.0 * a as f64 / c.max(1) as f64,
+                format!(
+                    "{}/{}",
+                    of.iter().filter(|o| o.accepted >= 3).count(),
+                    of.len()
+                )
+            );
+        }
+    }
+    for split in [
+        benchmark::Split::Train,
+        benchmark::Split::Val,
+        benchmark::Split::Test,
+    ] {
+        let s = b.samples_in(split);
+        let objs = b.objects.iter().filter(|o| o.split == split).count();
+        println!("{}: {} samples on {objs} objects", split.name(), s.len());
     }
     let with3 = b.objects.iter().filter(|o| o.accepted >= 3).count();
     let (c, a): (usize, usize) = b
@@ -168,13 +210,14 @@ fn save(bench: &benchmark::Benchmark, out: &Path) -> anyhow::Result<()> {
 /// Synthesises a benchmark on `objects` with a progress bar and writes it to `out`.
 pub fn synth(
     objects: &str,
+    size: eval::pipeline::Size,
     grasps_per_object: usize,
     hand: &mano::HandModel,
     cfg: &tpgp_config::Config,
     cache: &Path,
     out: &Path,
 ) -> anyhow::Result<()> {
-    let objs = eval::pipeline::objects(objects, cfg.seed)?;
+    let objs = eval::pipeline::objects(objects, cfg.seed, size)?;
     let bar = ProgressBar::new(objs.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("[{bar:30}] {pos}/{len} objects, {msg} ({eta} left)")
@@ -203,6 +246,7 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
     match cmd {
         DataCmd::Synth {
             objects,
+            size,
             grasps_per_object,
             seed,
             model,
@@ -216,7 +260,10 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
             }
             let hand = mano::load_model(&model)
                 .with_context(|| format!("loading hand model `{model}`"))?;
-            synth(&objects, grasps_per_object, &hand, &cfg, &cache, &out)?;
+            let size = eval::pipeline::Size::parse(&size)
+                .with_context(|| format!("--size {size}: expected `default` or `full`"))?;
+            let k = grasps_per_object.unwrap_or(size.grasps_per_object());
+            synth(&objects, size, k, &hand, &cfg, &cache, &out)?;
         }
         DataCmd::Grab {
             raw,

@@ -254,9 +254,11 @@ fn prepare(a: &Inputs, needs_hposer: bool) -> anyhow::Result<()> {
         };
         let hand =
             mano::load_model(&model).with_context(|| format!("loading hand model `{model}`"))?;
+        let size = eval::pipeline::Size::Default;
         crate::data_cmd::synth(
             "procedural",
-            eval::pipeline::DEFAULT_GRASPS_PER_OBJECT,
+            size,
+            size.grasps_per_object(),
             &hand,
             &cfg,
             &a.cache,
