@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use benchmark::{Benchmark, Object};
-use grasp_synth::{ObjectReport, Synthesiser};
+use grasp_synth::ObjectReport;
 use mano::HandModel;
 use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
@@ -65,19 +65,25 @@ pub fn objects(spec: &str, seed: u64, size: Size) -> Result<Vec<Object>, EvalErr
 }
 
 /// Synthesises grasps on `objects` and assembles the benchmark (up to
-/// `grasps_per_object` samples each); `progress(i, report)` after each object.
+/// `grasps_per_object` samples each), `workers.jobs` objects at once, resuming from
+/// `workers.parts`; `progress(done, report)` as each object finishes. Returns the
+/// benchmark and each object's report (what was rejected, and why).
 pub fn synthesise_benchmark(
     model: &HandModel,
     cfg: &Config,
     objects: Vec<Object>,
     grasps_per_object: usize,
-    cache: &Path,
+    workers: &grasp_synth::Workers,
     progress: impl FnMut(usize, &ObjectReport),
-) -> Result<Benchmark, EvalError> {
-    let syn = Synthesiser::new(model, cfg, Some(cache))?;
-    let (bench, _) =
-        grasp_synth::synthesise(&syn, objects, grasps_per_object, cfg, &model.name, progress)?;
-    Ok(bench)
+) -> Result<(Benchmark, Vec<ObjectReport>), EvalError> {
+    Ok(grasp_synth::synthesise(
+        model,
+        cfg,
+        objects,
+        grasps_per_object,
+        workers,
+        progress,
+    )?)
 }
 
 /// Writes `bench` to `out`, creating its folder.

@@ -4,17 +4,16 @@
 //! lack instead of dropping it.
 
 use eval::{Method, RunSpec, Store};
-use grasp_synth::{Synthesiser, synthesise};
+use grasp_synth::{Workers, synthesise};
 use tch::Device;
 
 fn bench(cfg: &tpgp_config::Config) -> benchmark::Benchmark {
     let model = mano::open_hand();
-    let syn = Synthesiser::new(model, cfg, None).unwrap();
     let objs: Vec<_> = benchmark::objects::named(0)
         .into_iter()
         .filter(|o| o.name == "ball")
         .collect();
-    synthesise(&syn, objs, 3, cfg, &model.name, |_, _| {})
+    synthesise(model, cfg, objs, 3, &Workers::default(), |_, _| {})
         .unwrap()
         .0
 }

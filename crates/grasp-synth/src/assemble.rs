@@ -3,12 +3,17 @@
 //! corpus), a dataset's recorded problems measured the same way, and the quality of the
 //! ground truth and the noisy targets.
 
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc;
+
 use benchmark::recorded::Recorded;
 use benchmark::{BenchObject, Benchmark, Object, Pose51, Sample, Split, motion};
 use judge::GraspQuality;
+use mano::HandModel;
 use tpgp_config::Config;
 
-use crate::{ObjectReport, SynthError, Synthesiser};
+use crate::{ObjectReport, SynthError, Synthesiser, parts};
 
 /// Greedy farthest-point choice of `k` grasps: distance = difference of approach
 /// directions plus 1 when the grasp types differ; starts from the first accepted.
@@ -49,17 +54,32 @@ fn diverse(report: &ObjectReport, k: usize) -> Vec<usize> {
     chosen
 }
 
+/// How [`synthesise`] runs: how many objects at once, where finished objects are kept
+/// so that a killed run resumes ([`crate::parts`]), where grid SDFs are cached.
+#[derive(Debug, Clone, Default)]
+pub struct Workers {
+    /// Objects synthesised at once, one worker thread each (0 counts as 1). Every
+    /// worker's libtorch runs on one thread, so the result is the same for any number.
+    pub jobs: usize,
+    /// The parts folder; `None`: nothing is kept.
+    pub parts: Option<PathBuf>,
+    /// Where object grid SDFs are cached between runs; `None`: always rebuilt.
+    pub sdf_cache: Option<PathBuf>,
+}
+
 /// Runs the synthesiser on every object and assembles the benchmark: up to `k` diverse
 /// grasps per object become samples; every plausible candidate of train and val objects
 /// (passed the geometric checks, lifted or not) feeds the corpus with the finger poses
-/// of its pre-shaping, from the open hand to the grasp. `progress` is called after each
-/// object.
+/// of its pre-shaping, from the open hand to the grasp. Objects run in parallel
+/// (`workers.jobs`); objects found in the parts folder are not run again.
+/// `progress(done, report)` is called as each object finishes (or is found), in the
+/// order they finish; the result does not depend on it.
 pub fn synthesise(
-    syn: &Synthesiser<'_>,
+    model: &HandModel,
+    cfg: &Config,
     objects: Vec<Object>,
     k: usize,
-    cfg: &Config,
-    hand_model: &str,
+    workers: &Workers,
     mut progress: impl FnMut(usize, &ObjectReport),
 ) -> Result<(Benchmark, Vec<ObjectReport>), SynthError> {
     let names: Vec<String> = objects.iter().map(|o| o.name.clone()).collect();
@@ -73,11 +93,84 @@ pub fn synthesise(
         )));
     }
     let split: Vec<Split> = objects.iter().map(|o| o.split).collect();
-    let mut reports = Vec::new();
-    for (i, o) in objects.iter().enumerate() {
-        let r = syn.object(o, cfg.seed)?;
-        progress(i, &r);
-        reports.push(r);
+    let keys: Vec<String> = objects.iter().map(|o| parts::key(cfg, model, o)).collect();
+    let reach = motion::Reach::new(model);
+    let mut found: Vec<Option<ObjectReport>> = objects
+        .iter()
+        .zip(&keys)
+        .map(|(o, key)| {
+            workers
+                .parts
+                .as_deref()
+                .and_then(|dir| parts::load(dir, key, o, &reach, cfg.synth.approach_frames))
+        })
+        .collect();
+    let mut done = 0;
+    for r in found.iter().flatten() {
+        done += 1;
+        progress(done, r);
+    }
+    let todo: Vec<usize> = (0..objects.len()).filter(|&i| found[i].is_none()).collect();
+    let threads = tch::get_num_threads();
+    let (next, stop) = (AtomicUsize::new(0), AtomicBool::new(false));
+    let (objs, todo_ref, next_ref, stop_ref) = (&objects, &todo, &next, &stop);
+    let ran = std::thread::scope(|scope| -> Result<(), SynthError> {
+        let (tx, rx) = mpsc::channel();
+        for _ in 0..workers.jobs.clamp(1, todo.len().max(1)) {
+            let tx = tx.clone();
+            scope.spawn(move || {
+                // One libtorch thread per worker: no oversubscription, and reductions
+                // summed in one order whatever the number of workers.
+                tch::set_num_threads(1);
+                let syn = match Synthesiser::new(model, cfg, workers.sdf_cache.as_deref()) {
+                    Ok(s) => s,
+                    Err(e) => {
+                        let _ = tx.send(Err(e));
+                        return;
+                    }
+                };
+                while !stop_ref.load(Ordering::Relaxed) {
+                    let Some(&i) = todo_ref.get(next_ref.fetch_add(1, Ordering::Relaxed)) else {
+                        break;
+                    };
+                    let r = syn.object(&objs[i], cfg.seed).map(|r| (i, r));
+                    let failed = r.is_err();
+                    if tx.send(r).is_err() || failed {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        let mut first: Option<SynthError> = None;
+        for msg in rx {
+            let saved = msg.and_then(|(i, r)| match workers.parts.as_deref() {
+                Some(dir) => parts::save(dir, &keys[i], &r).map(|()| (i, r)),
+                None => Ok((i, r)),
+            });
+            match saved {
+                Ok((i, r)) => {
+                    done += 1;
+                    progress(done, &r);
+                    found[i] = Some(r);
+                }
+                Err(e) => {
+                    stop_ref.store(true, Ordering::Relaxed);
+                    first.get_or_insert(e);
+                }
+            }
+        }
+        first.map_or(Ok(()), Err)
+    });
+    tch::set_num_threads(threads);
+    ran?;
+    let reports: Vec<ObjectReport> = found.into_iter().flatten().collect();
+    if reports.len() != objects.len() {
+        return Err(SynthError::Input(format!(
+            "{} of {} objects were not synthesised",
+            objects.len() - reports.len(),
+            objects.len()
+        )));
     }
     let mut samples = Vec::new();
     let (mut corpus, mut corpus_object) = (Vec::new(), Vec::new());
@@ -110,7 +203,7 @@ pub fn synthesise(
         }
     }
     let bench = Benchmark {
-        hand_model: hand_model.to_owned(),
+        hand_model: model.name.clone(),
         seed: cfg.seed,
         fps: cfg.data.fps,
         config: cfg.to_toml_string(),

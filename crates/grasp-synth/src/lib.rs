@@ -11,9 +11,10 @@
 //! approach stored with it; every draw is seeded from (seed, object name).
 
 pub mod assemble;
+pub mod parts;
 pub mod synthesiser;
 
-pub use assemble::{assemble_recorded, synthesise, target_quality};
+pub use assemble::{Workers, assemble_recorded, synthesise, target_quality};
 pub use synthesiser::{Grasp, ObjectReport, Synthesiser};
 
 /// Errors of synthesis and assembly; each names the object or file concerned.

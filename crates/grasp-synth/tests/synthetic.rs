@@ -5,7 +5,7 @@
 use std::process::Command;
 
 use benchmark::{BenchObject, Benchmark, GraspType, Sample, Split, motion};
-use grasp_synth::{Synthesiser, synthesise, target_quality};
+use grasp_synth::{Synthesiser, Workers, synthesise, target_quality};
 
 /// One test at a time: the h5py child would inherit HDF5 file locks of another thread.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -34,7 +34,8 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
     let model = mano::open_hand();
     let syn = Synthesiser::new(model, &cfg, None).unwrap();
     let objs = objects(&["ball", "can"]);
-    let (bench, reports) = synthesise(&syn, objs.clone(), 3, &cfg, &model.name, |_, _| {}).unwrap();
+    let (bench, reports) =
+        synthesise(model, &cfg, objs.clone(), 3, &Workers::default(), |_, _| {}).unwrap();
     for r in &reports {
         assert!(
             !r.accepted.is_empty(),
@@ -182,9 +183,45 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
     let back = Benchmark::load(&path).unwrap();
     assert_eq!(back, bench);
 
-    // The same seed gives the same benchmark.
-    let (again, _) = synthesise(&syn, objs, 3, &cfg, &model.name, |_, _| {}).unwrap();
+    // The same seed gives the same benchmark, with two objects at a time and the
+    // finished objects kept as parts.
+    let parts = dir.path().join("synthetic.parts");
+    let two = Workers {
+        jobs: 2,
+        parts: Some(parts.clone()),
+        sdf_cache: None,
+    };
+    let (again, _) = synthesise(model, &cfg, objs.clone(), 3, &two, |_, _| {}).unwrap();
     assert_eq!(again, bench);
+    // A resumed run reads a finished object's part instead of synthesising it again (its
+    // recorded time, changed here, comes back), remakes an unreadable part, and gives
+    // the same benchmark.
+    let ball = grasp_synth::parts::path(&parts, "ball");
+    let can = grasp_synth::parts::path(&parts, "can");
+    let mut part: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&ball).unwrap()).unwrap();
+    part["seconds"] = serde_json::json!(12345.0);
+    std::fs::write(&ball, serde_json::to_vec(&part).unwrap()).unwrap();
+    let text = std::fs::read(&can).unwrap();
+    std::fs::write(&can, &text[..text.len() / 2]).unwrap();
+    let mut seen = Vec::new();
+    let (resumed, reports) = synthesise(model, &cfg, objs, 3, &two, |done, r| {
+        seen.push((done, r.object.clone(), r.seconds))
+    })
+    .unwrap();
+    assert_eq!(resumed, bench);
+    assert_eq!(seen.len(), 2);
+    assert_eq!(
+        seen[0],
+        (1, "ball".to_owned(), 12345.0),
+        "found parts come first"
+    );
+    assert_eq!(seen[1].1, "can");
+    assert!(seen[1].2 < 12345.0);
+    for r in &reports {
+        assert_eq!(r.seconds == 12345.0, r.object == "ball", "{}", r.object);
+    }
+    assert!(serde_json::from_slice::<serde_json::Value>(&std::fs::read(&can).unwrap()).is_ok());
 
     // h5py reads it as documented.
     let py = std::env::var("TPGP_PYTHON").unwrap_or_else(|_| "python3".into());

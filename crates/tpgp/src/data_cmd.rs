@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use clap::Subcommand;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -20,6 +20,9 @@ pub enum DataCmd {
         /// main command makes) or `full` (8 per family, 32 per object).
         #[arg(long, default_value = "default")]
         size: String,
+        /// Only these procedural families (comma-separated, e.g. `plate,marker`).
+        #[arg(long, value_delimiter = ',')]
+        families: Vec<String>,
         /// Samples kept per object (diverse approach directions and grasp types); default:
         /// the size's.
         #[arg(long)]
@@ -36,6 +39,12 @@ pub enum DataCmd {
         /// Where object grid SDFs are cached between runs.
         #[arg(long, default_value = "data/cache/sdf")]
         cache: PathBuf,
+        /// Objects synthesised at once; default: the number of CPU cores. The benchmark
+        /// is the same for any number.
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Finished objects are kept in `<out>.parts/` until the file is written, so a
+        /// killed run resumes where it stopped.
         #[arg(long, default_value = "data/synthetic.h5")]
         out: PathBuf,
     },
@@ -207,38 +216,125 @@ fn save(bench: &benchmark::Benchmark, out: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Synthesises a benchmark on `objects` with a progress bar and writes it to `out`.
+/// Why candidates were rejected, per family (per object for meshes from files): the
+/// three most common reasons with their counts.
+fn rejections(b: &benchmark::Benchmark, reports: &[grasp_synth::ObjectReport]) {
+    let mut by: std::collections::BTreeMap<String, std::collections::BTreeMap<String, usize>> =
+        Default::default();
+    for (o, r) in b.objects.iter().zip(reports) {
+        let group = if o.family.is_empty() {
+            &o.name
+        } else {
+            &o.family
+        };
+        let m = by.entry(group.clone()).or_default();
+        for (why, n) in &r.rejected {
+            *m.entry(why.clone()).or_default() += n;
+        }
+    }
+    println!("most common rejections:");
+    for (group, m) in by {
+        let mut v: Vec<(String, usize)> = m.into_iter().collect();
+        v.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        let top: Vec<String> = v.iter().take(3).map(|(w, n)| format!("{w} {n}")).collect();
+        println!("  {group:<12} {}", top.join("; "));
+    }
+}
+
+/// The default number of objects synthesised at once: the CPU cores.
+pub fn default_jobs() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Synthesises a benchmark on `objects`, `jobs` objects at once, with a progress bar (a
+/// line per object when stderr is not a terminal), and writes it to `out`. Finished
+/// objects are kept in `<out>.parts/` until then, so a killed run resumes.
+#[allow(clippy::too_many_arguments)]
 pub fn synth(
     objects: &str,
     size: eval::pipeline::Size,
+    families: &[String],
     grasps_per_object: usize,
     hand: &mano::HandModel,
     cfg: &tpgp_config::Config,
     cache: &Path,
+    jobs: usize,
     out: &Path,
 ) -> anyhow::Result<()> {
-    let objs = eval::pipeline::objects(objects, cfg.seed, size)?;
-    let bar = ProgressBar::new(objs.len() as u64);
+    let mut objs = eval::pipeline::objects(objects, cfg.seed, size)?;
+    if !families.is_empty() {
+        let known: Vec<&str> = sdf::objects::families().iter().map(|f| f.name).collect();
+        if objects != "procedural" {
+            bail!("--families picks procedural families; {objects} is a folder of meshes");
+        }
+        if let Some(f) = families.iter().find(|f| !known.contains(&f.as_str())) {
+            bail!("--families: no family `{f}` (known: {})", known.join(", "));
+        }
+        objs.retain(|o| families.contains(&o.family));
+    }
+    let n = objs.len();
+    let parts = out.with_extension("parts");
+    let bar = ProgressBar::new(n as u64);
     bar.set_style(
         ProgressStyle::with_template("[{bar:30}] {pos}/{len} objects, {msg} ({eta} left)")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    bar.set_message(objs.first().map(|o| o.name.clone()).unwrap_or_default());
-    let names: Vec<String> = objs.iter().map(|o| o.name.clone()).collect();
-    let bench =
-        eval::pipeline::synthesise_benchmark(hand, cfg, objs, grasps_per_object, cache, |i, r| {
-            bar.inc(1);
-            bar.set_message(format!(
-                "{}: {}/{} accepted; next {}",
+    bar.set_message(format!("{jobs} at a time"));
+    let lines = bar.is_hidden();
+    if parts.is_dir() {
+        eprintln!(
+            "resuming: objects already done are read from {}",
+            parts.display()
+        );
+    }
+    let workers = grasp_synth::Workers {
+        jobs,
+        parts: Some(parts.clone()),
+        sdf_cache: Some(cache.to_owned()),
+    };
+    let clock = std::time::Instant::now();
+    let (bench, reports) = eval::pipeline::synthesise_benchmark(
+        hand,
+        cfg,
+        objs,
+        grasps_per_object,
+        &workers,
+        |done, r| {
+            bar.set_position(done as u64);
+            let line = format!(
+                "{}: {}/{} accepted in {:.1} s",
                 r.object,
                 r.accepted.len(),
                 r.candidates,
-                names.get(i + 1).map_or("-", |s| s.as_str())
-            ));
-        })?;
+                r.seconds
+            );
+            if lines {
+                eprintln!(
+                    "[{done}/{n}, {:.0} s] {line}",
+                    clock.elapsed().as_secs_f64()
+                );
+            }
+            bar.set_message(line);
+        },
+    )?;
     bar.finish_and_clear();
     save(&bench, out)?;
+    // The file holds everything now; the parts only served a resume.
+    if parts.exists() {
+        std::fs::remove_dir_all(&parts).with_context(|| {
+            format!(
+                "removing {} after writing {}",
+                parts.display(),
+                out.display()
+            )
+        })?;
+    }
     summary(&bench, out);
+    rejections(&bench, &reports);
+    eprintln!(
+        "synthesised {n} objects in {:.0} s ({jobs} at a time)",
+        clock.elapsed().as_secs_f64()
+    );
     Ok(())
 }
 
@@ -247,11 +343,13 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
         DataCmd::Synth {
             objects,
             size,
+            families,
             grasps_per_object,
             seed,
             model,
             config,
             cache,
+            jobs,
             out,
         } => {
             let mut cfg = load_config(config.as_deref())?;
@@ -263,7 +361,10 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
             let size = eval::pipeline::Size::parse(&size)
                 .with_context(|| format!("--size {size}: expected `default` or `full`"))?;
             let k = grasps_per_object.unwrap_or(size.grasps_per_object());
-            synth(&objects, size, k, &hand, &cfg, &cache, &out)?;
+            let jobs = jobs.unwrap_or_else(default_jobs);
+            synth(
+                &objects, size, &families, k, &hand, &cfg, &cache, jobs, &out,
+            )?;
         }
         DataCmd::Grab {
             raw,

@@ -258,10 +258,12 @@ fn prepare(a: &Inputs, needs_hposer: bool) -> anyhow::Result<()> {
         crate::data_cmd::synth(
             "procedural",
             size,
+            &[],
             size.grasps_per_object(),
             &hand,
             &cfg,
             &a.cache,
+            crate::data_cmd::default_jobs(),
             &bench,
         )?;
     }
