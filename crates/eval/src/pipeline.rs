@@ -48,7 +48,7 @@ impl Size {
     /// Samples kept per object (at most; diverse ones).
     pub fn grasps_per_object(self) -> usize {
         match self {
-            Self::Default => 16,
+            Self::Default => 24,
             Self::Full => 32,
         }
     }

@@ -16,7 +16,7 @@ pub enum DataCmd {
         /// z up), e.g. ../shared/data/ycb/lowpoly.
         #[arg(long, default_value = "procedural")]
         objects: String,
-        /// `default` (3 objects per procedural family, 16 samples per object; what the
+        /// `default` (3 objects per procedural family, 24 samples per object; what the
         /// main command makes) or `full` (8 per family, 32 per object).
         #[arg(long, default_value = "default")]
         size: String,
