@@ -417,6 +417,10 @@ pub struct SynthConfig {
     pub top_candidates: usize,
     /// Elevations of the candidates from above, degrees.
     pub top_elevation_deg: [f64; 2],
+    /// Precision candidates built on antipodal surface points: two points whose outward
+    /// normals oppose, the thumb tip placed on one and the index tip on the other (how
+    /// thin, flat and lying objects are pinched). In the same batch.
+    pub antipodal_candidates: usize,
     /// Adam iterations of the grasp optimisation.
     pub iterations: usize,
     pub lr: f64,
@@ -446,6 +450,7 @@ impl Default for SynthConfig {
             lateral_candidates: 16,
             top_candidates: 16,
             top_elevation_deg: [60.0, 90.0],
+            antipodal_candidates: 16,
             iterations: 150,
             lr: 0.05,
             elevation_deg: [0.0, 75.0],

@@ -15,7 +15,7 @@ pub mod parts;
 pub mod synthesiser;
 
 pub use assemble::{Workers, assemble_recorded, synthesise, target_quality};
-pub use synthesiser::{Grasp, ObjectReport, Synthesiser};
+pub use synthesiser::{Grasp, ObjectReport, PHASES, Synthesiser};
 
 /// Errors of synthesis and assembly; each names the object or file concerned.
 #[derive(Debug, thiserror::Error)]

@@ -18,7 +18,7 @@ use crate::{Grasp, ObjectReport, SynthError};
 
 /// Bumped whenever what a part holds, or what the synthesiser computes from the same
 /// inputs, changes.
-const FORMAT: u64 = 1;
+const FORMAT: u64 = 2;
 
 #[derive(Serialize, Deserialize)]
 struct PartGrasp {
@@ -40,6 +40,7 @@ struct Part {
     rejected: BTreeMap<String, usize>,
     plausible: Vec<Vec<f64>>,
     seconds: f64,
+    phases: [f64; 5],
 }
 
 /// The key of one object's part: the format, the whole configuration, the hand model
@@ -92,6 +93,7 @@ pub fn save(dir: &Path, key: &str, report: &ObjectReport) -> Result<(), SynthErr
         rejected: report.rejected.clone(),
         plausible: report.plausible.iter().map(|p| p.to_vec()).collect(),
         seconds: report.seconds,
+        phases: report.phases,
     };
     let text = serde_json::to_vec(&part).map_err(|e| io(e.to_string()))?;
     util::atomic::write_bytes(&file, &text).map_err(|e| io(e.message))
@@ -143,6 +145,7 @@ pub fn load(
         rejected: part.rejected,
         plausible,
         seconds: part.seconds,
+        phases: part.phases,
     })
 }
 

@@ -70,7 +70,19 @@ pub struct ObjectReport {
     /// whether or not it lifted: plausible grasping hand shapes for the pose corpus.
     pub plausible: Vec<Pose51>,
     pub seconds: f64,
+    /// Where the time went, seconds: placing the candidates (with the grid SDF),
+    /// optimising them, the exact checks, the approaches and the lift tests.
+    pub phases: [f64; 5],
 }
+
+/// The names of [`ObjectReport::phases`].
+pub const PHASES: [&str; 5] = [
+    "placement",
+    "optimisation",
+    "exact checks",
+    "approaches",
+    "lift tests",
+];
 
 /// Indices into the synthesiser's contact regions: the palm, the five fingertips (thumb
 /// first, so the index tip is 2), and the index's radial side.
@@ -148,8 +160,9 @@ pub struct Synthesiser<'a> {
     regions: Vec<Vec<u32>>,
     palm_vertices: Vec<usize>,
     /// Precision pre-shapes, per aperture: the midpoint of the thumb and index tips from
-    /// the rest palm centre (rest coordinates) and the gap between the tips.
-    pinch: Vec<([f64; 3], f64)>,
+    /// the rest palm centre (rest coordinates), the gap between the tips and its unit
+    /// direction (thumb minus index).
+    pinch: Vec<([f64; 3], f64, [f64; 3])>,
     /// The same for the lateral pre-shape: thumb tip and the index's radial side.
     lateral_pinch: [f64; 3],
     cache: Option<std::path::PathBuf>,
@@ -233,7 +246,7 @@ impl<'a> Synthesiser<'a> {
                         level: usize,
                         a: usize,
                         b: usize|
-         -> Result<([f64; 3], f64), SynthError> {
+         -> Result<([f64; 3], f64, [f64; 3]), SynthError> {
             let (pf, pa) = Self::preshape(kind, level);
             let pre: [f64; 45] = std::array::from_fn(|i| {
                 let (j, k) = (i / 3, i % 3);
@@ -262,6 +275,7 @@ impl<'a> Synthesiser<'a> {
             Ok((
                 [0, 1, 2].map(|k| 0.5 * (ta[k] + tb[k]) - c[k]),
                 dot(gap, gap).sqrt(),
+                unit(gap),
             ))
         };
         let pinch = (0..PINCH_APERTURES.len())
@@ -414,7 +428,7 @@ impl<'a> Synthesiser<'a> {
                 (u, rng.uniform())
             })
             .collect();
-        (0..total)
+        let mut out: Vec<Candidate> = (0..total)
             .into_par_iter()
             .map(|i| {
                 let top = i >= n + s.lateral_candidates;
@@ -538,7 +552,118 @@ impl<'a> Synthesiser<'a> {
                     el = (el + 10.0).min(89.0);
                 }
             })
-            .collect()
+            .collect();
+        out.extend(self.antipodal(obj, exact, seed));
+        out
+    }
+
+    /// Precision candidates on antipodal surface points: a surface point whose outward
+    /// normal is within about 45° of horizontal, the opposite surface found by marching
+    /// the exact SDF along the inward normal, kept when the two normals oppose (cosine
+    /// below −0.8), the object between them fits the widest pre-shape less 1 cm, and the
+    /// pair's midpoint is at least 1.5 cm from those already taken. The thumb tip goes
+    /// on one point and the index tip on the other (sides alternate), the palm facing
+    /// down, tilted up to 40° about the pinch axis, at the narrowest pre-shape whose
+    /// tips open 1.5 cm wider than the object there. Drawn from their own stream, so
+    /// the other candidates do not change with their number.
+    fn antipodal(&self, obj: &Object, exact: &sdf::ExactSdf, seed: u64) -> Vec<Candidate> {
+        let count = self.cfg.synth.antipodal_candidates;
+        let verts = &obj.mesh.vertices;
+        if count == 0 || verts.is_empty() {
+            return Vec::new();
+        }
+        let mut rng =
+            util::SplitMix(seed ^ util::hash_str(&obj.name).rotate_left(29) ^ 0xA7C0_D1A5);
+        let widest = self.pinch.iter().map(|p| p.1).fold(0.0, f64::max);
+        let at = |p: [f64; 3], d: [f64; 3], s: f64| [0, 1, 2].map(|k| p[k] + d[k] * s);
+        let mut out: Vec<Candidate> = Vec::new();
+        let mut mids: Vec<[f64; 3]> = Vec::new();
+        for _ in 0..count * 40 {
+            if out.len() == count {
+                break;
+            }
+            let v = verts[((rng.uniform() * verts.len() as f64) as usize).min(verts.len() - 1)];
+            let q = exact.query(v);
+            let (p1, n1) = (q.closest, q.normal);
+            if n1[2].abs() > 0.7 {
+                continue;
+            }
+            let inward = n1.map(|x| -x);
+            // March through the object to where the field turns positive again.
+            let step = 0.001;
+            let (mut s, mut inside, mut exit) = (step, false, None);
+            while s < widest {
+                if exact.distance(at(p1, inward, s)) < 0.0 {
+                    inside = true;
+                } else if inside {
+                    exit = Some(s);
+                    break;
+                }
+                s += step;
+            }
+            let Some(mut hi) = exit else {
+                continue;
+            };
+            let mut lo = hi - step;
+            for _ in 0..20 {
+                let m = 0.5 * (lo + hi);
+                if exact.distance(at(p1, inward, m)) < 0.0 {
+                    lo = m;
+                } else {
+                    hi = m;
+                }
+            }
+            let p2 = at(p1, inward, hi);
+            if dot(n1, exact.query(p2).normal) > -0.8 || hi + 0.01 > widest {
+                continue;
+            }
+            let mid = [0, 1, 2].map(|k| 0.5 * (p1[k] + p2[k]));
+            if mids.iter().any(|m| {
+                let d = [0, 1, 2].map(|k| m[k] - mid[k]);
+                dot(d, d) < 0.015 * 0.015
+            }) {
+                continue;
+            }
+            let level = (0..self.pinch.len())
+                .rev()
+                .find(|&l| self.pinch[l].1 >= hi + 0.015)
+                .unwrap_or(0);
+            let (thumb, index) = if out.len() % 2 == 0 {
+                (p1, p2)
+            } else {
+                (p2, p1)
+            };
+            let w = unit([0, 1, 2].map(|k| thumb[k] - index[k]));
+            // The palm faces down, tilted about the pinch axis.
+            let down = [0.0, 0.0, -1.0];
+            let side = unit(cross(w, down));
+            let psi = (rng.uniform() - 0.5) * 80f64.to_radians();
+            let m0 = [0, 1, 2].map(|k| psi.cos() * down[k] + psi.sin() * side[k]);
+            // Rotation taking the rest pinch axis to w and the rest palm normal as near
+            // to m0 as that allows.
+            let frame = |a: [f64; 3], b: [f64; 3]| {
+                let b2 = unit([0, 1, 2].map(|k| b[k] - dot(b, a) * a[k]));
+                [a, b2, cross(a, b2)]
+            };
+            let (g, normal) = (self.pinch[level].2, self.basis[1]);
+            let (ra, wa) = (frame(g, normal), frame(w, m0));
+            let rot: mano::Mat3 = std::array::from_fn(|i| {
+                std::array::from_fn(|j| (0..3).map(|k| wa[k][i] * ra[k][j]).sum())
+            });
+            let q = mat_vec(&rot, self.pinch[level].0);
+            let palm = [0, 1, 2].map(|k| mid[k] - q[k]);
+            let (flex, abd) = Self::preshape(GraspType::Precision, level);
+            mids.push(mid);
+            out.push(Candidate {
+                kind: GraspType::Precision,
+                dir: mat_vec(&rot, normal).map(|x| -x),
+                rot,
+                transl: self.reach.transl_for(&rot, palm),
+                flex,
+                abd,
+            });
+        }
+        out
     }
 
     /// Hand parameters `[B, 51]` from the optimisation variables `[B, 36]`.
@@ -755,12 +880,20 @@ impl<'a> Synthesiser<'a> {
             object: obj.name.clone(),
             message,
         };
+        let mut phases = [0.0; 5];
+        let mut lap = Instant::now();
+        let mut mark = |k: usize| {
+            phases[k] += lap.elapsed().as_secs_f64();
+            lap = Instant::now();
+        };
         let ctx = ObjectContext::new(&obj.mesh, &obj.name, self.cfg)?;
         let grid_data =
             sdf::grid::planner_grid(&obj.mesh, &obj.name, &self.cfg.grid, self.cache.as_deref())?;
         let grid = sdf::GridSdf::new(&[&grid_data], Device::Cpu, Kind::Float)?;
         let cands = self.candidates(obj, &ctx.exact, seed);
+        mark(0);
         let poses = self.optimise(&cands, &grid)?;
+        mark(1);
         let verts = self.judge.pose_one(&poses)?.vertices;
         let s = &self.cfg.synth;
         let centre = obj.centre();
@@ -827,6 +960,7 @@ impl<'a> Synthesiser<'a> {
                 }
             }
         }
+        mark(2);
         // The ground-truth approach of each survivor, then the lift test along it.
         let mut plans = Vec::new();
         for &(i, _) in &survivors {
@@ -845,11 +979,13 @@ impl<'a> Synthesiser<'a> {
             let posed = self.judge.pose_one(&app)?;
             plans.push((start, app, posed));
         }
+        mark(3);
         ctx.shape()?;
         let lifts: Vec<Result<_, judge::JudgeError>> = plans
             .par_iter()
             .map(|(_, _, posed)| scorer.lift(&ctx, posed))
             .collect();
+        mark(4);
         let mut accepted = Vec::new();
         for ((&(i, (gpv, depth, kind)), (start, app, _)), lift) in
             survivors.iter().zip(plans).zip(lifts)
@@ -879,6 +1015,7 @@ impl<'a> Synthesiser<'a> {
             accepted,
             rejected,
             seconds: clock.elapsed().as_secs_f64(),
+            phases,
         })
     }
 }

@@ -216,6 +216,24 @@ fn save(bench: &benchmark::Benchmark, out: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A sample's ground-truth and noisy-target quality.
+type Pair = (judge::GraspQuality, judge::GraspQuality);
+
+/// One row of `data info --evaluate`: mean GPV, CR, GSR and depth over `q`.
+fn quality_row(name: &str, q: &[&Pair], get: fn(&Pair) -> &judge::GraspQuality) {
+    let n = q.len().max(1) as f64;
+    let gpv = q.iter().map(|x| get(x).gpv_cm3).sum::<f64>() / n;
+    let cr = q.iter().filter(|x| get(x).in_contact).count() as f64 / n * 100.0;
+    let gsr = q
+        .iter()
+        .filter(|x| get(x).lift == judge::Outcome::Success)
+        .count() as f64
+        / n
+        * 100.0;
+    let depth = q.iter().map(|x| get(x).max_depth_mm).sum::<f64>() / n;
+    println!("{name:<14} {gpv:>9.2} {cr:>6.1} {gsr:>6.1} {depth:>10.2}");
+}
+
 /// Why candidates were rejected, per family (per object for meshes from files): the
 /// three most common reasons with their counts.
 fn rejections(b: &benchmark::Benchmark, reports: &[grasp_synth::ObjectReport]) {
@@ -331,9 +349,21 @@ pub fn synth(
     }
     summary(&bench, out);
     rejections(&bench, &reports);
+    let mut phases = [0.0; 5];
+    for r in &reports {
+        for (t, x) in phases.iter_mut().zip(r.phases) {
+            *t += x;
+        }
+    }
+    let by: Vec<String> = grasp_synth::PHASES
+        .iter()
+        .zip(phases)
+        .map(|(name, t)| format!("{name} {t:.0} s"))
+        .collect();
     eprintln!(
-        "synthesised {n} objects in {:.0} s ({jobs} at a time)",
-        clock.elapsed().as_secs_f64()
+        "synthesised {n} objects in {:.0} s ({jobs} at a time); worker time: {}",
+        clock.elapsed().as_secs_f64(),
+        by.join(", ")
     );
     Ok(())
 }
@@ -430,28 +460,50 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
                     st.samples
                 );
                 let q = grasp_synth::target_quality(&b, &syn, &all)?;
-                let n = q.len().max(1) as f64;
-                let row = |name: &str,
-                           get: fn(
-                    &(judge::GraspQuality, judge::GraspQuality),
-                ) -> judge::GraspQuality| {
-                    let gpv = q.iter().map(|x| get(x).gpv_cm3).sum::<f64>() / n;
-                    let cr = q.iter().filter(|x| get(x).in_contact).count() as f64 / n * 100.0;
-                    let gsr = q
-                        .iter()
-                        .filter(|x| get(x).lift == judge::Outcome::Success)
-                        .count() as f64
-                        / n
-                        * 100.0;
-                    let depth = q.iter().map(|x| get(x).max_depth_mm).sum::<f64>() / n;
-                    println!("{name:<14} {gpv:>9.2} {cr:>6.1} {gsr:>6.1} {depth:>10.2}");
-                };
                 println!(
                     "{} samples          GPV cm³   CR %  GSR %  depth mm",
                     q.len()
                 );
-                row("ground truth", |x| x.0);
-                row("noisy target", |x| x.1);
+                let pairs: Vec<&Pair> = q.iter().collect();
+                quality_row("ground truth", &pairs, |x| &x.0);
+                quality_row("noisy target", &pairs, |x| &x.1);
+                // Per family (per object for meshes from files), in object order.
+                let mut groups: Vec<(String, Vec<&Pair>)> = Vec::new();
+                for (s, x) in b.samples.iter().zip(&q) {
+                    let o = &b.objects[s.object];
+                    let g = if o.family.is_empty() {
+                        &o.name
+                    } else {
+                        &o.family
+                    };
+                    match groups.iter_mut().find(|(n, _)| n == g) {
+                        Some((_, v)) => v.push(x),
+                        None => groups.push((g.clone(), vec![x])),
+                    }
+                }
+                println!(
+                    "per family          samples  GT GSR %  noisy GSR %  GT GPV cm³  noisy GPV cm³"
+                );
+                for (g, v) in &groups {
+                    let gsr = |get: fn(&Pair) -> &judge::GraspQuality| {
+                        100.0
+                            * v.iter()
+                                .filter(|x| get(x).lift == judge::Outcome::Success)
+                                .count() as f64
+                            / v.len() as f64
+                    };
+                    let gpv = |get: fn(&Pair) -> &judge::GraspQuality| {
+                        v.iter().map(|x| get(x).gpv_cm3).sum::<f64>() / v.len() as f64
+                    };
+                    println!(
+                        "  {g:<18} {:>7} {:>9.1} {:>12.1} {:>11.2} {:>14.2}",
+                        v.len(),
+                        gsr(|x| &x.0),
+                        gsr(|x| &x.1),
+                        gpv(|x| &x.0),
+                        gpv(|x| &x.1)
+                    );
+                }
             }
         }
     }
