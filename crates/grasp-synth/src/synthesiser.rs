@@ -628,7 +628,7 @@ impl<'a> Synthesiser<'a> {
                 .rev()
                 .find(|&l| self.pinch[l].1 >= hi + 0.015)
                 .unwrap_or(0);
-            let (thumb, index) = if out.len() % 2 == 0 {
+            let (thumb, index) = if out.len().is_multiple_of(2) {
                 (p1, p2)
             } else {
                 (p2, p1)
@@ -1017,5 +1017,65 @@ impl<'a> Synthesiser<'a> {
             seconds: clock.elapsed().as_secs_f64(),
             phases,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The candidate's pre-shaped hand as a pose (what the optimisation starts from).
+    fn pose_of(model: &HandModel, c: &Candidate) -> Pose51 {
+        let rf = model.rest_frames();
+        let mut p = [0.0; DIM];
+        p[..3].copy_from_slice(&c.transl);
+        p[3..6].copy_from_slice(&mano::axis_angle(c.rot));
+        for j in 0..15 {
+            for k in 0..3 {
+                p[6 + 3 * j + k] =
+                    c.flex[j] * rf[j].flexion_axis[k] + c.abd[j] * rf[j].abduction_axis[k];
+            }
+        }
+        p
+    }
+
+    #[test]
+    fn antipodal_candidates_straddle_a_lying_marker_with_thumb_and_index() {
+        let cfg = Config::default();
+        let model = mano::open_hand();
+        let syn = Synthesiser::new(model, &cfg, None).unwrap();
+        let obj = benchmark::objects::procedural(0, 1)
+            .into_iter()
+            .find(|o| o.family == "marker")
+            .unwrap();
+        let exact = sdf::ExactSdf::new(&obj.mesh, &obj.name).unwrap();
+        let cands = syn.antipodal(&obj, &exact, 0);
+        assert_eq!(cands.len(), cfg.synth.antipodal_candidates);
+        let tip = |v: &[[f64; 3]], f: Finger| {
+            let r = model.fingertip_vertices(&[f]);
+            let mut m = [0.0; 3];
+            for &i in &r {
+                for k in 0..3 {
+                    m[k] += v[i as usize][k] / r.len() as f64;
+                }
+            }
+            m
+        };
+        for c in &cands {
+            assert_eq!(c.kind, GraspType::Precision);
+            let posed = syn.judge.pose_one(&[pose_of(model, c)]).unwrap();
+            let v = posed.last();
+            let (t, i) = (tip(v, Finger::Thumb), tip(v, Finger::Index));
+            // The object lies between the tips: their midpoint is inside it, each tip
+            // outside, the line between them within about 45° of horizontal, and the
+            // palm faces down.
+            let mid = [0, 1, 2].map(|k| 0.5 * (t[k] + i[k]));
+            assert!(exact.distance(mid) < 0.0, "midpoint {mid:?} outside");
+            assert!(exact.distance(t) > 0.0 && exact.distance(i) > 0.0);
+            let e = unit([0, 1, 2].map(|k| t[k] - i[k]));
+            assert!(e[2].abs() < 0.75, "pinch axis {e:?}");
+            let palm = mat_vec(&c.rot, syn.basis[1]);
+            assert!(palm[2] < 0.0, "palm normal {palm:?}");
+        }
     }
 }
