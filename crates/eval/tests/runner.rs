@@ -22,6 +22,7 @@ fn bench(cfg: &tpgp_config::Config) -> benchmark::Benchmark {
 fn runs_resume_without_redoing_or_losing_work() {
     let mut cfg = tpgp_config::Config::default();
     cfg.synth.candidates_per_object = 12;
+    cfg.synth.antipodal_candidates = 4;
     cfg.planner.max_iters = 15;
     cfg.jto.iters = 5;
     let b = bench(&cfg);
@@ -211,6 +212,7 @@ fn runs_resume_without_redoing_or_losing_work() {
 fn the_performance_report_times_every_stage_and_states_each_target() {
     let mut cfg = tpgp_config::Config::default();
     cfg.synth.candidates_per_object = 12;
+    cfg.synth.antipodal_candidates = 4;
     cfg.planner.max_iters = 6;
     cfg.jto.iters = 3;
     cfg.cem.iterations = 2;
@@ -356,6 +358,7 @@ fn a_trajectory_through_the_object_renders_red_and_one_above_it_does_not() {
 fn seeds_redraw_the_targets_and_resume_per_seed() {
     let mut cfg = tpgp_config::Config::default();
     cfg.synth.candidates_per_object = 12;
+    cfg.synth.antipodal_candidates = 4;
     let b = bench(&cfg);
     let samples = vec![0];
     let dir = tempfile::tempdir().unwrap();

@@ -1050,7 +1050,12 @@ mod tests {
             .unwrap();
         let exact = sdf::ExactSdf::new(&obj.mesh, &obj.name).unwrap();
         let cands = syn.antipodal(&obj, &exact, 0);
-        assert_eq!(cands.len(), cfg.synth.antipodal_candidates);
+        // Midpoints 1.5 cm apart along a marker's length: fewer than asked for.
+        assert!(
+            (4..=cfg.synth.antipodal_candidates).contains(&cands.len()),
+            "{} candidates",
+            cands.len()
+        );
         let tip = |v: &[[f64; 3]], f: Finger| {
             let r = model.fingertip_vertices(&[f]);
             let mut m = [0.0; 3];

@@ -279,7 +279,6 @@ pub fn synth(
     jobs: usize,
     out: &Path,
 ) -> anyhow::Result<()> {
-    let mut objs = eval::pipeline::objects(objects, cfg.seed, size)?;
     if !families.is_empty() {
         let known: Vec<&str> = sdf::objects::families().iter().map(|f| f.name).collect();
         if objects != "procedural" {
@@ -288,6 +287,9 @@ pub fn synth(
         if let Some(f) = families.iter().find(|f| !known.contains(&f.as_str())) {
             bail!("--families: no family `{f}` (known: {})", known.join(", "));
         }
+    }
+    let mut objs = eval::pipeline::objects(objects, cfg.seed, size)?;
+    if !families.is_empty() {
         objs.retain(|o| families.contains(&o.family));
     }
     let n = objs.len();

@@ -266,7 +266,11 @@ fn data_synth_writes_a_benchmark_from_a_mesh_folder_that_info_reads() {
     let ball = mesh::primitives::icosphere([0.01, -0.02, 0.05], 0.033, 3);
     mesh::write::obj(&ball, &objs.join("ball.obj")).unwrap();
     let cfg = d.path().join("small.toml");
-    std::fs::write(&cfg, "[synth]\ncandidates_per_object = 8\n").unwrap();
+    std::fs::write(
+        &cfg,
+        "[synth]\ncandidates_per_object = 8\nantipodal_candidates = 4\n",
+    )
+    .unwrap();
     let out = d.path().join("b.h5");
     let args = |o: &str| {
         vec![
@@ -291,9 +295,47 @@ fn data_synth_writes_a_benchmark_from_a_mesh_folder_that_info_reads() {
         text.contains("1 objects") && text.contains("ball"),
         "{text}"
     );
+    assert!(
+        text.contains("most common rejections") && text.contains("worker time"),
+        "{text}"
+    );
+    assert!(!d.path().join("b.parts").exists(), "the parts are removed");
     let (ok, info) = tpgp(&["data", "info", out.to_str().unwrap()]);
     assert!(ok, "{info}");
     assert!(info.contains("acceptance"), "{info}");
+    // Evaluated again by the judge, every kept grasp lifts: the per-family (here
+    // per-object) ground-truth GSR is 100 %.
+    let (ok, info) = tpgp(&["data", "info", out.to_str().unwrap(), "--evaluate"]);
+    assert!(ok, "{info}");
+    let row = info
+        .lines()
+        .skip_while(|l| !l.starts_with("per family"))
+        .find(|l| l.trim_start().starts_with("ball"))
+        .unwrap_or_else(|| panic!("no per-family row for the ball: {info}"));
+    let cells: Vec<&str> = row.split_whitespace().collect();
+    assert_eq!(cells[2], "100.0", "{row}");
+    // --families names procedural families only.
+    let (ok, text) = tpgp(&[
+        "data",
+        "synth",
+        "--families",
+        "teapot",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && text.contains("no family `teapot`") && text.contains("marker"),
+        "{text}"
+    );
+    let (ok, text) = run([
+        args(objs.to_str().unwrap()),
+        vec!["--families".into(), "can".into()],
+    ]
+    .concat());
+    assert!(
+        !ok && text.contains("--families picks procedural families"),
+        "{text}"
+    );
     // A folder without meshes, and a file that is not a benchmark.
     let empty = d.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
@@ -438,7 +480,11 @@ fn eval_shards_split_the_samples_and_merge_back_to_the_whole_run() {
     let ball = mesh::primitives::icosphere([0.0, 0.0, 0.05], 0.033, 3);
     mesh::write::obj(&ball, &objs.join("ball.obj")).unwrap();
     let cfg = d.path().join("small.toml");
-    std::fs::write(&cfg, "[synth]\ncandidates_per_object = 12\n").unwrap();
+    std::fs::write(
+        &cfg,
+        "[synth]\ncandidates_per_object = 12\nantipodal_candidates = 4\n",
+    )
+    .unwrap();
     let bench = d.path().join("b.h5");
     let cache = d.path().join("cache");
     let s = |p: &std::path::Path| p.display().to_string();
