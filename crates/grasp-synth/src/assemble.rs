@@ -116,7 +116,8 @@ pub fn synthesise(
     let (objs, todo_ref, next_ref, stop_ref) = (&objects, &todo, &next, &stop);
     let ran = std::thread::scope(|scope| -> Result<(), SynthError> {
         let (tx, rx) = mpsc::channel();
-        for _ in 0..workers.jobs.clamp(1, todo.len().max(1)) {
+        // No more workers than objects left (none when every object was resumed).
+        for _ in 0..workers.jobs.max(1).min(todo.len()) {
             let tx = tx.clone();
             scope.spawn(move || {
                 // One libtorch thread per worker: no oversubscription, and reductions

@@ -219,19 +219,28 @@ fn save(bench: &benchmark::Benchmark, out: &Path) -> anyhow::Result<()> {
 /// A sample's ground-truth and noisy-target quality.
 type Pair = (judge::GraspQuality, judge::GraspQuality);
 
-/// One row of `data info --evaluate`: mean GPV, CR, GSR and depth over `q`.
-fn quality_row(name: &str, q: &[&Pair], get: fn(&Pair) -> &judge::GraspQuality) {
+/// Mean GPV (cm³), CR (%), GSR (%) and depth (mm) over `q`, of the grasp `get` picks.
+fn means(q: &[&Pair], get: fn(&Pair) -> &judge::GraspQuality) -> [f64; 4] {
     let n = q.len().max(1) as f64;
-    let gpv = q.iter().map(|x| get(x).gpv_cm3).sum::<f64>() / n;
-    let cr = q.iter().filter(|x| get(x).in_contact).count() as f64 / n * 100.0;
-    let gsr = q
-        .iter()
-        .filter(|x| get(x).lift == judge::Outcome::Success)
-        .count() as f64
-        / n
-        * 100.0;
-    let depth = q.iter().map(|x| get(x).max_depth_mm).sum::<f64>() / n;
-    println!("{name:<14} {gpv:>9.2} {cr:>6.1} {gsr:>6.1} {depth:>10.2}");
+    let share = |f: &dyn Fn(&judge::GraspQuality) -> bool| {
+        q.iter().filter(|x| f(get(x))).count() as f64 / n * 100.0
+    };
+    [
+        q.iter().map(|x| get(x).gpv_cm3).sum::<f64>() / n,
+        share(&|g| g.in_contact),
+        share(&|g| g.lift == judge::Outcome::Success),
+        q.iter().map(|x| get(x).max_depth_mm).sum::<f64>() / n,
+    ]
+}
+
+/// What an object is grouped under in per-family lines: its family, or its name for a
+/// mesh from a file.
+fn group(o: &benchmark::BenchObject) -> &str {
+    if o.family.is_empty() {
+        &o.name
+    } else {
+        &o.family
+    }
 }
 
 /// Why candidates were rejected, per family (per object for meshes from files): the
@@ -240,12 +249,7 @@ fn rejections(b: &benchmark::Benchmark, reports: &[grasp_synth::ObjectReport]) {
     let mut by: std::collections::BTreeMap<String, std::collections::BTreeMap<String, usize>> =
         Default::default();
     for (o, r) in b.objects.iter().zip(reports) {
-        let group = if o.family.is_empty() {
-            &o.name
-        } else {
-            &o.family
-        };
-        let m = by.entry(group.clone()).or_default();
+        let m = by.entry(group(o).to_owned()).or_default();
         for (why, n) in &r.rejected {
             *m.entry(why.clone()).or_default() += n;
         }
@@ -467,43 +471,37 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
                     q.len()
                 );
                 let pairs: Vec<&Pair> = q.iter().collect();
-                quality_row("ground truth", &pairs, |x| &x.0);
-                quality_row("noisy target", &pairs, |x| &x.1);
+                for (name, get) in [
+                    (
+                        "ground truth",
+                        (|x| &x.0) as fn(&Pair) -> &judge::GraspQuality,
+                    ),
+                    ("noisy target", |x| &x.1),
+                ] {
+                    let [gpv, cr, gsr, depth] = means(&pairs, get);
+                    println!("{name:<14} {gpv:>9.2} {cr:>6.1} {gsr:>6.1} {depth:>10.2}");
+                }
                 // Per family (per object for meshes from files), in object order.
-                let mut groups: Vec<(String, Vec<&Pair>)> = Vec::new();
+                let mut groups: Vec<(&str, Vec<&Pair>)> = Vec::new();
                 for (s, x) in b.samples.iter().zip(&q) {
-                    let o = &b.objects[s.object];
-                    let g = if o.family.is_empty() {
-                        &o.name
-                    } else {
-                        &o.family
-                    };
-                    match groups.iter_mut().find(|(n, _)| n == g) {
+                    let g = group(&b.objects[s.object]);
+                    match groups.iter_mut().find(|(n, _)| *n == g) {
                         Some((_, v)) => v.push(x),
-                        None => groups.push((g.clone(), vec![x])),
+                        None => groups.push((g, vec![x])),
                     }
                 }
                 println!(
                     "per family          samples  GT GSR %  noisy GSR %  GT GPV cm³  noisy GPV cm³"
                 );
                 for (g, v) in &groups {
-                    let gsr = |get: fn(&Pair) -> &judge::GraspQuality| {
-                        100.0
-                            * v.iter()
-                                .filter(|x| get(x).lift == judge::Outcome::Success)
-                                .count() as f64
-                            / v.len() as f64
-                    };
-                    let gpv = |get: fn(&Pair) -> &judge::GraspQuality| {
-                        v.iter().map(|x| get(x).gpv_cm3).sum::<f64>() / v.len() as f64
-                    };
+                    let (gt, noisy) = (means(v, |x| &x.0), means(v, |x| &x.1));
                     println!(
                         "  {g:<18} {:>7} {:>9.1} {:>12.1} {:>11.2} {:>14.2}",
                         v.len(),
-                        gsr(|x| &x.0),
-                        gsr(|x| &x.1),
-                        gpv(|x| &x.0),
-                        gpv(|x| &x.1)
+                        gt[2],
+                        noisy[2],
+                        gt[0],
+                        noisy[0]
                     );
                 }
             }
