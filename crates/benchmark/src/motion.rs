@@ -43,15 +43,19 @@ pub struct Reach<'a> {
     model: &'a HandModel,
     palm: [f64; 3],
     wrist: [f64; 3],
+    /// How far the reach opens each finger joint past the grasp, radians.
+    open: f64,
 }
 
 impl<'a> Reach<'a> {
-    pub fn new(model: &'a HandModel) -> Self {
+    /// The reach for `model` under `cfg` (its `preshape_open_deg`).
+    pub fn new(model: &'a HandModel, cfg: &DataConfig) -> Self {
         let j = model.rest_joints();
         Self {
             model,
             palm: HandModel::palm_of(&j).0,
             wrist: j[0],
+            open: cfg.preshape_open_deg.to_radians(),
         }
     }
 
@@ -135,8 +139,12 @@ impl<'a> Reach<'a> {
     /// Bézier curve whose control point lies half the reach's length outward of the grasp
     /// (`outward` of the object centre), so the hand arrives along the object's outward
     /// direction instead of cutting through it; the wrist rotation turns along the
-    /// geodesic on SO(3), R(s) = R₀·exp(s·log(R₀ᵀR₁)); the fingers pre-shape from the
-    /// start's pose to the grasp's over the second half.
+    /// geodesic on SO(3), R(s) = R₀·exp(s·log(R₀ᵀR₁)); the fingers pre-shape over the
+    /// second half: from the start's pose to the grasp opened by `data.preshape_open_deg`
+    /// ([`Self::opened`]) between 50 and 80 % of the time, then close onto the grasp
+    /// (minimum-jerk in each part, θp interpolated linearly). Opening first keeps the
+    /// fingertips off the object on the way in, as a person's grip aperture peaks before
+    /// contact.
     pub fn approach(
         &self,
         start: &Pose51,
@@ -156,10 +164,11 @@ impl<'a> Reach<'a> {
             &transpose(&r0),
             &mano::rotation_matrix([grasp[3], grasp[4], grasp[5]]),
         ));
+        let open = self.opened(grasp, self.open);
         (0..=frames)
             .map(|i| {
                 let tau = i as f64 / frames as f64;
-                let (s, f) = (min_jerk(tau), min_jerk((tau - 0.5) / 0.5));
+                let s = min_jerk(tau);
                 let mut p = [0.0; DIM];
                 for k in 0..3 {
                     p[k] = (1.0 - s) * (1.0 - s) * t0[k]
@@ -169,7 +178,13 @@ impl<'a> Reach<'a> {
                 let r = mat_mul(&r0, &mano::rotation_matrix(turn.map(|a| a * s)));
                 p[3..6].copy_from_slice(&mano::axis_angle(r));
                 for k in 6..DIM {
-                    p[k] = start[k] + (grasp[k] - start[k]) * f;
+                    p[k] = if tau < 0.8 {
+                        let f = min_jerk((tau - 0.5) / 0.3);
+                        start[k] + (open[k] - start[k]) * f
+                    } else {
+                        let f = min_jerk((tau - 0.8) / 0.2);
+                        open[k] + (grasp[k] - open[k]) * f
+                    };
                 }
                 // The ends exactly (the rotation's round trip through matrices is not).
                 if i == 0 {
@@ -181,6 +196,23 @@ impl<'a> Reach<'a> {
                 }
             })
             .collect()
+    }
+}
+
+impl Reach<'_> {
+    /// `grasp` with every finger joint extended by `angle` about its rest flexion axis:
+    /// the hand opened wider than the grasp, which the reach passes through before closing.
+    pub fn opened(&self, grasp: &Pose51, angle: f64) -> Pose51 {
+        let mut out = *grasp;
+        for (j, f) in self.model.rest_frames().iter().enumerate() {
+            let k = 6 + 3 * j;
+            let r = mat_mul(
+                &mano::rotation_matrix([grasp[k], grasp[k + 1], grasp[k + 2]]),
+                &mano::rotation_matrix(f.flexion_axis.map(|a| -a * angle)),
+            );
+            out[k..k + 3].copy_from_slice(&mano::axis_angle(r));
+        }
+        out
     }
 }
 
@@ -260,7 +292,7 @@ pub fn start_stats(
     model: &HandModel,
     cfg: &tpgp_config::Config,
 ) -> StartStats {
-    let reach = Reach::new(model);
+    let reach = Reach::new(model, &cfg.data);
     let n = HandModel::palm_of(&model.rest_joints()).1;
     let max = cfg.planner.palm_max_angle_deg.to_radians();
     let s: Vec<&crate::Sample> = samples.iter().map(|&i| &bench.samples[i]).collect();
@@ -308,8 +340,8 @@ mod tests {
     #[test]
     fn starts_are_turned_away_and_reaches_end_on_the_grasp() {
         let model = mano::open_hand();
-        let reach = Reach::new(model);
         let cfg = DataConfig::default();
+        let reach = Reach::new(model, &cfg);
         let mut grasp = [0.0; DIM];
         grasp[3..6].copy_from_slice(&[0.3, -1.2, 0.4]);
         grasp[..3].copy_from_slice(&[0.02, -0.05, 0.08]);
@@ -330,8 +362,16 @@ mod tests {
             assert!(dot(dir, reach.outward(&grasp, centre)) > 0.0 && dir[2] > 0.0);
             let a = reach.approach(&s, &grasp, 30, centre);
             assert_eq!((a.len(), a[0], a[30]), (31, s, grasp));
-            // The fingers keep the start's relaxed pose through the first half.
+            // The fingers keep the start's relaxed pose through the first half, are
+            // opened past the grasp at 80 % and close onto it.
             assert!(a[15][6..] == s[6..]);
+            let open = reach.opened(&grasp, cfg.preshape_open_deg.to_radians());
+            assert!(
+                a[24][6..]
+                    .iter()
+                    .zip(&open[6..])
+                    .all(|(x, y)| (x - y).abs() < 1e-12)
+            );
             // The wrist turns monotonically toward the grasp's orientation.
             let g = [grasp[3], grasp[4], grasp[5]];
             let left: Vec<f64> = a
@@ -351,7 +391,7 @@ mod tests {
         // A grasp on the +x side of an object at the origin, the start behind it on −y:
         // the straight line would pass near the centre; the reach bends outward (+x).
         let model = mano::open_hand();
-        let reach = Reach::new(model);
+        let reach = Reach::new(model, &DataConfig::default());
         let mut grasp = [0.0; DIM];
         grasp[3..6].copy_from_slice(&[0.0, 0.0, 0.0]);
         let pg = reach.palm_centre(&grasp);
@@ -362,6 +402,40 @@ mod tests {
         for p in &a[1..30] {
             let x = reach.palm_centre(p)[0];
             assert!(x > pg[0] - 1e-9, "the palm went inward: {x} < {}", pg[0]);
+        }
+    }
+
+    #[test]
+    fn opening_extends_every_finger_joint_about_its_flexion_axis() {
+        let model = mano::open_hand();
+        let reach = Reach::new(model, &DataConfig::default());
+        let beta = 0.3;
+        // From the flat hand: exactly −β about each flexion axis.
+        let flat = reach.opened(&[0.0; DIM], beta);
+        for (j, f) in model.rest_frames().iter().enumerate() {
+            for k in 0..3 {
+                assert!((flat[6 + 3 * j + k] + beta * f.flexion_axis[k]).abs() < 1e-12);
+            }
+        }
+        // From a bent grasp: R(θ)ᵀ·R(θ_open) turns −β about the flexion axis, and the
+        // wrist is untouched.
+        let mut grasp = [0.0; DIM];
+        grasp[..6].copy_from_slice(&[0.01, 0.02, 0.03, 0.4, -0.2, 0.1]);
+        grasp[6..].copy_from_slice(&model.anatomical_pose(&[0.7; 15], &[0.1; 15]));
+        let open = reach.opened(&grasp, beta);
+        assert_eq!(open[..6], grasp[..6]);
+        for (j, f) in model.rest_frames().iter().enumerate() {
+            let r = |p: &Pose51| {
+                let k = 6 + 3 * j;
+                mano::rotation_matrix([p[k], p[k + 1], p[k + 2]])
+            };
+            let rel = mano::axis_angle(mat_mul(&transpose(&r(&grasp)), &r(&open)));
+            for k in 0..3 {
+                assert!(
+                    (rel[k] + beta * f.flexion_axis[k]).abs() < 1e-9,
+                    "joint {j}"
+                );
+            }
         }
     }
 

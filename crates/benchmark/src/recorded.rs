@@ -112,7 +112,7 @@ pub fn start_for(
     rng: &mut util::SplitMix,
 ) -> Pose51 {
     let centre = crate::objects::bbox_centre(mesh);
-    let reach = motion::Reach::new(model);
+    let reach = motion::Reach::new(model, &cfg.data);
     let j0 = model.rest_joints()[0];
     let above_table = |p: &Pose51| {
         let r = mano::rotation_matrix([p[3], p[4], p[5]]);

@@ -248,6 +248,10 @@ pub struct DataConfig {
     /// Start pose: relaxed fingers, each finger joint flexed by a draw from this range
     /// (degrees).
     pub start_flexion_deg: [f64; 2],
+    /// Ground-truth reach: the hand opens past the grasp, every finger joint extended by
+    /// this angle (degrees), by 80 % of the reach, then closes onto the grasp (a
+    /// person's maximum grip aperture before contact).
+    pub preshape_open_deg: f64,
     /// Standard deviation of noise on the target's global orientation, radians.
     pub noise_global_orient: f64,
     /// Standard deviation of noise on the target's translation, metres.
@@ -375,6 +379,7 @@ impl Default for DataConfig {
             start_distance: [0.12, 0.25],
             start_rotation_deg: [20.0, 90.0],
             start_flexion_deg: [5.0, 20.0],
+            preshape_open_deg: 20.0,
             noise_global_orient: 0.05,
             noise_transl: 0.01,
             noise_hand_pose: 0.1,
@@ -694,6 +699,11 @@ impl Config {
                 || format!("must be [lo, hi] with 0 <= lo <= hi <= {max}, got {r:?}"),
             );
         }
+        c.check(
+            "data.preshape_open_deg",
+            (0.0..=60.0).contains(&dd.preshape_open_deg),
+            || format!("must be in [0, 60] degrees, got {}", dd.preshape_open_deg),
+        );
         c.non_negative("data.noise_global_orient", dd.noise_global_orient);
         c.non_negative("data.noise_transl", dd.noise_transl);
         c.non_negative("data.noise_hand_pose", dd.noise_hand_pose);

@@ -94,7 +94,7 @@ pub fn synthesise(
     }
     let split: Vec<Split> = objects.iter().map(|o| o.split).collect();
     let keys: Vec<String> = objects.iter().map(|o| parts::key(cfg, model, o)).collect();
-    let reach = motion::Reach::new(model);
+    let reach = motion::Reach::new(model, &cfg.data);
     let mut found: Vec<Option<ObjectReport>> = objects
         .iter()
         .zip(&keys)

@@ -5,7 +5,8 @@
 //! type, each pre-shaped and placed with its palm a small gap off the surface; some come
 //! from above, rolled about the object's long horizontal axis (lying and flat objects),
 //! and precision pre-shapes open to one of three apertures that fit the object's
-//! thinnest extent. The batch
+//! thinnest extent; antipodal pinches put the thumb and index pads on two opposing
+//! surface points whose line passes near the centre of mass. The batch
 //! is optimised together (Adam through the differentiable hand layer and the object's
 //! grid SDF) on wrist translation, wrist rotation and the finger joints' anatomical
 //! flexion and abduction, bounded by [`mano::joint_ranges`]:
@@ -89,12 +90,24 @@ pub const PHASES: [&str; 5] = [
 const PALM: usize = 0;
 /// Precision pre-shapes, widest first: index and middle flexion, thumb flexion (degrees,
 /// per joint from the knuckle).
-const PINCH_APERTURES: [([f64; 3], [f64; 3]); 3] = [
+const PINCH_APERTURES: [([f64; 3], [f64; 3]); 5] = [
+    ([0.0, 5.0, 0.0], [-20.0, 0.0, 0.0]),
+    ([5.0, 10.0, 5.0], [0.0, 5.0, 0.0]),
     ([20.0, 15.0, 5.0], [20.0, 10.0, 5.0]),
     ([45.0, 40.0, 15.0], [20.0, 10.0, 5.0]),
     ([55.0, 50.0, 20.0], [30.0, 20.0, 10.0]),
 ];
+/// The widest pre-shapes (tips about 13 and 11 cm apart) serve antipodal candidates
+/// only, which know the object's width between their points.
+const WIDE_APERTURES: usize = 2;
 const OPP: f64 = 0.8;
+/// The lowest contact height a fingertip pad reaches above the table (its radius plus
+/// the table clearance, about).
+const PAD_HEIGHT: f64 = 0.008;
+/// How far a pad's vertex centroid lies inside its skin (the open hand's distal pads are
+/// about 8 mm thick): an antipodal candidate draws the centroid this far out of its
+/// surface point.
+const PAD_OFFSET: f64 = 0.004;
 const THUMB: usize = 1;
 const INDEX: usize = 2;
 const MIDDLE: usize = 3;
@@ -115,6 +128,9 @@ struct Candidate {
     transl: [f64; 3],
     flex: [f64; 15],
     abd: [f64; 15],
+    /// Where the thumb's and the index's pad centres are drawn to (antipodal
+    /// candidates: just outside their surface points), instead of the nearest surface.
+    targets: Option<[[f64; 3]; 2]>,
 }
 
 /// The object's long horizontal axis: the principal direction of its vertices' x–y
@@ -165,6 +181,8 @@ pub struct Synthesiser<'a> {
     pinch: Vec<([f64; 3], f64, [f64; 3])>,
     /// The same for the lateral pre-shape: thumb tip and the index's radial side.
     lateral_pinch: [f64; 3],
+    /// The palmar vertices of the thumb's and the index's last phalanges (their pads).
+    pads: [Vec<i64>; 2],
     cache: Option<std::path::PathBuf>,
 }
 
@@ -282,12 +300,24 @@ impl<'a> Synthesiser<'a> {
             .map(|l| midpoint(GraspType::Precision, l, THUMB, INDEX))
             .collect::<Result<Vec<_>, _>>()?;
         let lateral_pinch = midpoint(GraspType::Lateral, 0, THUMB, INDEX_SIDE)?.0;
+
+        let pad = |f: Finger| -> Result<Vec<i64>, SynthError> {
+            let v = model.palmar_vertices(&[f], true);
+            if v.is_empty() {
+                return Err(SynthError::Input(format!(
+                    "hand model `{}`: no palmar vertices on the {f:?}'s last phalanx",
+                    model.name
+                )));
+            }
+            Ok(v.into_iter().map(i64::from).collect())
+        };
+        let pads = [pad(Finger::Thumb)?, pad(Finger::Index)?];
         Ok(Self {
             model,
             cfg,
             fast,
             judge,
-            reach: motion::Reach::new(model),
+            reach: motion::Reach::new(model, &cfg.data),
             palm_c: c,
             basis,
             flex_axes: axes(|f| f.flexion_axis),
@@ -298,6 +328,7 @@ impl<'a> Synthesiser<'a> {
             palm_vertices,
             pinch,
             lateral_pinch,
+            pads,
             cache: cache.map(Path::to_owned),
         })
     }
@@ -328,8 +359,9 @@ impl<'a> Synthesiser<'a> {
                 set(&mut f, Finger::Thumb, [10.0, 15.0, 15.0]);
             }
             GraspType::Precision => {
-                // Three apertures (thumb–index tip gaps of about 9, 5 and 3 cm on the
-                // open hand), so that thin objects start between the tips.
+                // Five apertures (thumb–index tip gaps of about 13, 11, 9, 5 and 3 cm on
+                // the open hand; the two widest for antipodal candidates only), so that
+                // thin objects start between the tips.
                 let (index, thumb) = PINCH_APERTURES[level.min(PINCH_APERTURES.len() - 1)];
                 for g in [Finger::Index, Finger::Middle] {
                     set(&mut f, g, index);
@@ -391,11 +423,11 @@ impl<'a> Synthesiser<'a> {
             hi - lo
         };
         let thin = extent(across).min(extent([0.0, 0.0, 1.0]));
-        let mut apertures: Vec<usize> = (0..self.pinch.len())
+        let mut apertures: Vec<usize> = (WIDE_APERTURES..self.pinch.len())
             .filter(|&l| self.pinch[l].1 >= thin + 0.01)
             .collect();
         if apertures.is_empty() {
-            apertures.push(0);
+            apertures.push(WIDE_APERTURES);
         }
         let mut rng = util::SplitMix(seed ^ util::hash_str(&obj.name));
         let centre = obj.centre();
@@ -541,6 +573,7 @@ impl<'a> Synthesiser<'a> {
                         .fold(f64::INFINITY, f64::min);
                     if low >= 0.0 || el >= 89.0 {
                         return Candidate {
+                            targets: None,
                             kind,
                             dir,
                             rot,
@@ -560,12 +593,16 @@ impl<'a> Synthesiser<'a> {
     /// Precision candidates on antipodal surface points: a surface point whose outward
     /// normal is within about 45° of horizontal, the opposite surface found by marching
     /// the exact SDF along the inward normal, kept when the two normals oppose (cosine
-    /// below −0.8), the object between them fits the widest pre-shape less 1 cm, and the
-    /// pair's midpoint is at least 1.5 cm from those already taken. The thumb tip goes
-    /// on one point and the index tip on the other (sides alternate), the palm facing
-    /// down, tilted up to 40° about the pinch axis, at the narrowest pre-shape whose
-    /// tips open 1.5 cm wider than the object there. Drawn from their own stream, so
-    /// the other candidates do not change with their number.
+    /// below −0.8), both points lie at least [`PAD_HEIGHT`] above the table and the
+    /// object between them fits the widest pre-shape less 1 cm. Of up to four times as
+    /// many such pairs as wanted, those whose line passes nearest the centre of mass
+    /// (uniform density) are taken first, skipping a pair whose midpoint is within 1 cm
+    /// of one taken with an axis within 30° of it. The thumb pad goes on one point and
+    /// the index pad on the other (sides alternate; the optimisation draws the pads'
+    /// centres there, [`PAD_OFFSET`] out), the palm facing down, tilted up to 40° about
+    /// the pinch axis, at the narrowest pre-shape whose tips open 1.5 cm wider than the
+    /// object there. Drawn from their own stream, so the other candidates do not change
+    /// with their number.
     fn antipodal(&self, obj: &Object, exact: &sdf::ExactSdf, seed: u64) -> Vec<Candidate> {
         let count = self.cfg.synth.antipodal_candidates;
         let verts = &obj.mesh.vertices;
@@ -576,10 +613,13 @@ impl<'a> Synthesiser<'a> {
             util::SplitMix(seed ^ util::hash_str(&obj.name).rotate_left(29) ^ 0xA7C0_D1A5);
         let widest = self.pinch.iter().map(|p| p.1).fold(0.0, f64::max);
         let at = |p: [f64; 3], d: [f64; 3], s: f64| [0, 1, 2].map(|k| p[k] + d[k] * s);
-        let mut out: Vec<Candidate> = Vec::new();
-        let mut mids: Vec<[f64; 3]> = Vec::new();
+        // Two point contacts cannot resist a torque about the line through them, so a
+        // pinch holds when that line passes near the centre of mass: pairs are drawn
+        // first, then taken nearest that line first.
+        let com = obj.mesh.volume_centroid().unwrap_or_else(|| obj.centre());
+        let mut pairs: Vec<(f64, [f64; 3], [f64; 3], f64)> = Vec::new();
         for _ in 0..count * 40 {
-            if out.len() == count {
+            if pairs.len() == count * 4 {
                 break;
             }
             let v = verts[((rng.uniform() * verts.len() as f64) as usize).min(verts.len() - 1)];
@@ -614,13 +654,30 @@ impl<'a> Synthesiser<'a> {
                 }
             }
             let p2 = at(p1, inward, hi);
-            if dot(n1, exact.query(p2).normal) > -0.8 || hi + 0.01 > widest {
+            // Both points high enough for a fingertip pad above the table.
+            let low = p1[2].min(p2[2]) < PAD_HEIGHT;
+            if low || dot(n1, exact.query(p2).normal) > -0.8 || hi + 0.01 > widest {
                 continue;
             }
+            let axis = unit([0, 1, 2].map(|k| p2[k] - p1[k]));
+            let rel = [0, 1, 2].map(|k| com[k] - p1[k]);
+            let off = cross(rel, axis);
+            pairs.push((dot(off, off).sqrt(), p1, p2, hi));
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut out: Vec<Candidate> = Vec::new();
+        let mut taken: Vec<([f64; 3], [f64; 3])> = Vec::new();
+        for (_, p1, p2, hi) in pairs {
+            if out.len() == count {
+                break;
+            }
+            let n1 = exact.query(p1).normal;
             let mid = [0, 1, 2].map(|k| 0.5 * (p1[k] + p2[k]));
-            if mids.iter().any(|m| {
+            let axis = unit([0, 1, 2].map(|k| p2[k] - p1[k]));
+            // Distinct: a centre 1 cm from those taken, or an axis turned 30°.
+            if taken.iter().any(|(m, a)| {
                 let d = [0, 1, 2].map(|k| m[k] - mid[k]);
-                dot(d, d) < 0.015 * 0.015
+                dot(d, d) < 0.01 * 0.01 && dot(*a, axis).abs() > 0.866
             }) {
                 continue;
             }
@@ -628,10 +685,11 @@ impl<'a> Synthesiser<'a> {
                 .rev()
                 .find(|&l| self.pinch[l].1 >= hi + 0.015)
                 .unwrap_or(0);
-            let (thumb, index) = if out.len().is_multiple_of(2) {
-                (p1, p2)
+            let n2 = exact.query(p2).normal;
+            let ((thumb, nt), (index, ni)) = if out.len().is_multiple_of(2) {
+                ((p1, n1), (p2, n2))
             } else {
-                (p2, p1)
+                ((p2, n2), (p1, n1))
             };
             let w = unit([0, 1, 2].map(|k| thumb[k] - index[k]));
             // The palm faces down, tilted about the pinch axis.
@@ -653,8 +711,9 @@ impl<'a> Synthesiser<'a> {
             let q = mat_vec(&rot, self.pinch[level].0);
             let palm = [0, 1, 2].map(|k| mid[k] - q[k]);
             let (flex, abd) = Self::preshape(GraspType::Precision, level);
-            mids.push(mid);
+            taken.push((mid, axis));
             out.push(Candidate {
+                targets: Some([at(thumb, nt, PAD_OFFSET), at(index, ni, PAD_OFFSET)]),
                 kind: GraspType::Precision,
                 dir: mat_vec(&rot, normal).map(|x| -x),
                 rot,
@@ -745,6 +804,20 @@ impl<'a> Synthesiser<'a> {
             }
         }
         let mask = f(mask, self.regions.len() as i64);
+        // Targeted candidates: the thumb and index tips are drawn to their points.
+        let nr = self.regions.len();
+        let mut tmask = vec![0f64; cands.len() * nr];
+        let mut tpts = vec![0f64; cands.len() * 6];
+        for (i, c) in cands.iter().enumerate() {
+            if let Some(t) = c.targets {
+                tmask[i * nr + THUMB] = 1.0;
+                tmask[i * nr + INDEX] = 1.0;
+                tpts[i * 6..i * 6 + 3].copy_from_slice(&t[0]);
+                tpts[i * 6 + 3..i * 6 + 6].copy_from_slice(&t[1]);
+            }
+        }
+        let tmask = f(tmask, nr as i64);
+        let tpts = f(tpts, 6).view([b, 2, 3]);
         let of_kind = |k: GraspType| {
             f(
                 cands
@@ -761,6 +834,7 @@ impl<'a> Synthesiser<'a> {
             .iter()
             .map(|r| Tensor::from_slice(&r.iter().map(|&x| i64::from(x)).collect::<Vec<_>>()))
             .collect();
+        let pads = self.pads.each_ref().map(|p| Tensor::from_slice(p));
         let mut adam = tensors::Adam::new(&u, s.lr);
         let all = Tensor::ones([b], (Kind::Bool, Device::Cpu));
         let w = s.weights;
@@ -809,8 +883,29 @@ impl<'a> Synthesiser<'a> {
                     + (dotk(&normal.select(1, k), &e) - OPP).neg().relu()
             };
             let opp = (pair(1) + pair(2)) * &precision + pair(3) * &lateral;
-            let att =
-                (Tensor::stack(&att, 1) * &mask).sum_dim_intlist(&[1i64][..], false, Kind::Float);
+            // Distance (mm) from each targeted pad's centroid to its point.
+            let to_target = |pad: &Tensor, k: i64| {
+                let c = v
+                    .index_select(1, pad)
+                    .mean_dim(&[1i64][..], false, Kind::Float);
+                let d = (c - tpts.select(1, k)).square().sum_dim_intlist(
+                    &[-1i64][..],
+                    false,
+                    Kind::Float,
+                );
+                (d + 1e-12).sqrt() * 1000.0
+            };
+            let mut att = Tensor::stack(&att, 1);
+            let zeros = Tensor::zeros([b], (Kind::Float, Device::Cpu));
+            let tgt: Vec<Tensor> = (0..nr)
+                .map(|r| match r {
+                    THUMB => to_target(&pads[0], 0),
+                    INDEX => to_target(&pads[1], 1),
+                    _ => zeros.shallow_clone(),
+                })
+                .collect();
+            att = &att * (1.0 - &tmask) + Tensor::stack(&tgt, 1) * &tmask;
+            let att = (att * &mask).sum_dim_intlist(&[1i64][..], false, Kind::Float);
             let z = v.select(2, 2) * 1000.0;
             let table = relu_sum(&(-(z - s.table_clearance * 1000.0)));
             let abd = p.narrow(1, 21, 15);
@@ -1081,6 +1176,30 @@ mod tests {
             assert!(e[2].abs() < 0.75, "pinch axis {e:?}");
             let palm = mat_vec(&c.rot, syn.basis[1]);
             assert!(palm[2] < 0.0, "palm normal {palm:?}");
+            // The pads are drawn to points on opposite sides, high enough above the
+            // table, just outside the surface.
+            let [pt, pi] = c.targets.unwrap();
+            for p in [pt, pi] {
+                let d = exact.distance(p);
+                assert!((d - PAD_OFFSET).abs() < 1e-3, "{p:?} is {d} m out");
+                assert!(p[2] >= PAD_HEIGHT - PAD_OFFSET, "{p:?} too low");
+            }
         }
+        // Pairs whose line passes nearest the centre of mass come first: on the marker
+        // (centred on the origin, lying along x) the first pinch crosses it within 1 cm
+        // of the middle, and the lines get no closer further down the list.
+        let com = obj.mesh.volume_centroid().unwrap();
+        let off: Vec<f64> = cands
+            .iter()
+            .map(|c| {
+                let [a, b] = c.targets.unwrap();
+                let e = unit([0, 1, 2].map(|k| b[k] - a[k]));
+                let r = [0, 1, 2].map(|k| com[k] - a[k]);
+                let x = cross(r, e);
+                dot(x, x).sqrt()
+            })
+            .collect();
+        assert!(off[0] < 0.01, "{off:?}");
+        assert!(off.windows(2).all(|w| w[1] >= w[0] - 0.005), "{off:?}");
     }
 }

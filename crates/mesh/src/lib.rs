@@ -64,6 +64,23 @@ impl TriMesh {
             .sum()
     }
 
+    /// Centre of mass of the enclosed solid at uniform density (divergence theorem over
+    /// the tetrahedra to the origin); `None` when the enclosed volume is not positive.
+    /// Panics if an index is out of range.
+    pub fn volume_centroid(&self) -> Option<[f64; 3]> {
+        let mut m = [0.0; 3];
+        let mut vol = 0.0;
+        for f in &self.faces {
+            let [a, b, c] = self.tri(f);
+            let v = dot(a, cross(b, c)) / 6.0;
+            vol += v;
+            for k in 0..3 {
+                m[k] += v * (a[k] + b[k] + c[k]) / 4.0;
+            }
+        }
+        (vol > 0.0).then(|| m.map(|x| x / vol))
+    }
+
     /// Total triangle area.
     pub fn area(&self) -> f64 {
         self.faces
@@ -175,6 +192,36 @@ mod tests {
         assert_eq!(m.bounds(), Some(([0.0; 3], [1.0; 3])));
         m.flip_orientation();
         assert!((m.signed_volume() + 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn volume_centroid_is_the_solid_centre_of_mass() {
+        // Two disjoint boxes of volume 1 and 2, away from the origin: the volume-weighted
+        // mean of their centres.
+        let (a, b) = (
+            primitives::cuboid([0.0, -1.0, 2.0], [1.0, 0.0, 3.0]),
+            primitives::cuboid([2.0, -1.0, 2.0], [4.0, 0.0, 3.0]),
+        );
+        let n = a.vertices.len() as u32;
+        let mut v = a.vertices.clone();
+        v.extend(&b.vertices);
+        let mut f = a.faces.clone();
+        f.extend(b.faces.iter().map(|t| t.map(|i| i + n)));
+        let c = TriMesh::new(v, f).volume_centroid().unwrap();
+        let want = [(0.5 + 2.0 * 3.0) / 3.0, -0.5, 2.5];
+        assert!((0..3).all(|k| (c[k] - want[k]).abs() < 1e-12), "{c:?}");
+        // A tetrahedron's is the mean of its corners; an inverted mesh has none.
+        let p = [
+            [1.0, 2.0, 3.0],
+            [2.0, 2.0, 3.0],
+            [1.0, 3.0, 3.0],
+            [1.0, 2.0, 4.0],
+        ];
+        let mut t = TriMesh::new(p.to_vec(), vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]);
+        let c = t.volume_centroid().unwrap();
+        assert!((0..3).all(|k| (c[k] - (0..4).map(|i| p[i][k]).sum::<f64>() / 4.0).abs() < 1e-12));
+        t.flip_orientation();
+        assert_eq!(t.volume_centroid(), None);
     }
 
     #[test]

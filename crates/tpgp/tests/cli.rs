@@ -426,7 +426,8 @@ fn plan_writes_a_trajectory_from_start_to_grasp_and_rejects_bad_input() {
         "{}",
         turn.to_degrees()
     );
-    let reach = benchmark::motion::Reach::new(mano::open_hand());
+    let reach =
+        benchmark::motion::Reach::new(mano::open_hand(), &tpgp_config::DataConfig::default());
     let (ps, pg) = (reach.palm_centre(&s0), reach.palm_centre(&g));
     let dx = (0..3).map(|k| (ps[k] - pg[k]).powi(2)).sum::<f64>().sqrt();
     assert!((0.1199..=0.2501).contains(&dx), "{dx}");
