@@ -804,7 +804,7 @@ impl<'a> Synthesiser<'a> {
             }
         }
         let mask = f(mask, self.regions.len() as i64);
-        // Targeted candidates: the thumb and index tips are drawn to their points.
+        // Antipodal candidates: the thumb and index pads are drawn to their points.
         let nr = self.regions.len();
         let mut tmask = vec![0f64; cands.len() * nr];
         let mut tpts = vec![0f64; cands.len() * 6];
