@@ -197,9 +197,7 @@ impl<'a> Reach<'a> {
             })
             .collect()
     }
-}
 
-impl Reach<'_> {
     /// `grasp` with every finger joint extended by `angle` about its rest flexion axis:
     /// the hand opened wider than the grasp, which the reach passes through before closing.
     pub fn opened(&self, grasp: &Pose51, angle: f64) -> Pose51 {

@@ -617,7 +617,15 @@ impl<'a> Synthesiser<'a> {
         // pinch holds when that line passes near the centre of mass: pairs are drawn
         // first, then taken nearest that line first.
         let com = obj.mesh.volume_centroid().unwrap_or_else(|| obj.centre());
-        let mut pairs: Vec<(f64, [f64; 3], [f64; 3], f64)> = Vec::new();
+        struct Pair {
+            /// Distance from the centre of mass to the line through the points.
+            off: f64,
+            points: [[f64; 3]; 2],
+            normals: [[f64; 3]; 2],
+            axis: [f64; 3],
+            width: f64,
+        }
+        let mut pairs: Vec<Pair> = Vec::new();
         for _ in 0..count * 40 {
             if pairs.len() == count * 4 {
                 break;
@@ -654,26 +662,39 @@ impl<'a> Synthesiser<'a> {
                 }
             }
             let p2 = at(p1, inward, hi);
+            let n2 = exact.query(p2).normal;
             // Both points high enough for a fingertip pad above the table.
             let low = p1[2].min(p2[2]) < PAD_HEIGHT;
-            if low || dot(n1, exact.query(p2).normal) > -0.8 || hi + 0.01 > widest {
+            if low || dot(n1, n2) > -0.8 || hi + 0.01 > widest {
                 continue;
             }
             let axis = unit([0, 1, 2].map(|k| p2[k] - p1[k]));
-            let rel = [0, 1, 2].map(|k| com[k] - p1[k]);
-            let off = cross(rel, axis);
-            pairs.push((dot(off, off).sqrt(), p1, p2, hi));
+            let off = cross([0, 1, 2].map(|k| com[k] - p1[k]), axis);
+            pairs.push(Pair {
+                off: dot(off, off).sqrt(),
+                points: [p1, p2],
+                // The first point's own normal: at a mesh vertex it can differ from the
+                // one the march started along.
+                normals: [exact.query(p1).normal, n2],
+                axis,
+                width: hi,
+            });
         }
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        pairs.sort_by(|a, b| a.off.total_cmp(&b.off));
         let mut out: Vec<Candidate> = Vec::new();
         let mut taken: Vec<([f64; 3], [f64; 3])> = Vec::new();
-        for (_, p1, p2, hi) in pairs {
+        for Pair {
+            points: [p1, p2],
+            normals: [n1, n2],
+            axis,
+            width,
+            ..
+        } in pairs
+        {
             if out.len() == count {
                 break;
             }
-            let n1 = exact.query(p1).normal;
             let mid = [0, 1, 2].map(|k| 0.5 * (p1[k] + p2[k]));
-            let axis = unit([0, 1, 2].map(|k| p2[k] - p1[k]));
             // Distinct: a centre 1 cm from those taken, or an axis turned 30°.
             if taken.iter().any(|(m, a)| {
                 let d = [0, 1, 2].map(|k| m[k] - mid[k]);
@@ -683,9 +704,8 @@ impl<'a> Synthesiser<'a> {
             }
             let level = (0..self.pinch.len())
                 .rev()
-                .find(|&l| self.pinch[l].1 >= hi + 0.015)
+                .find(|&l| self.pinch[l].1 >= width + 0.015)
                 .unwrap_or(0);
-            let n2 = exact.query(p2).normal;
             let ((thumb, nt), (index, ni)) = if out.len().is_multiple_of(2) {
                 ((p1, n1), (p2, n2))
             } else {
