@@ -175,8 +175,13 @@ pub struct SimConfig {
     pub sd_steps: usize,
     /// The longer SD hold we report beside it, seconds.
     pub sd_hold_s: f64,
-    /// Object mass, kg.
+    /// Object mass in the SD test, kg (GraspTTA's 1 kg).
     pub object_mass: f64,
+    /// The lift test's object density, kg/m³: its mass is this × the mesh's volume
+    /// (1000, water's: the default procedural markers weigh 22–48 g, its cans 0.23–0.63
+    /// kg; a fixed 1 kg made thin objects some 30 times too heavy to pinch). 0:
+    /// `object_mass`.
+    pub lift_density: f64,
     pub friction: f64,
     pub restitution: f64,
     /// The lift after closing, metres.
@@ -193,6 +198,10 @@ pub struct SimConfig {
     pub close_s: f64,
     /// Duration of the lift, seconds.
     pub lift_s: f64,
+    /// The lift test's "knocked over": during the approach the corners of the object's
+    /// bounding box moved more than this on average, metres. (A lying marker that rolls
+    /// in place is not knocked over; a can tipped 30° or pushed 3 cm is.)
+    pub knock_over_shift: f64,
     /// The object settles on the table for this long before the approach, seconds.
     pub settle_s: f64,
     pub table_friction: f64,
@@ -350,6 +359,7 @@ impl Default for SimConfig {
             sd_steps: 35,
             sd_hold_s: 2.0,
             object_mass: 1.0,
+            lift_density: 1000.0,
             friction: 3.0,
             restitution: 0.0,
             lift_height: 0.20,
@@ -358,6 +368,7 @@ impl Default for SimConfig {
             squeeze_deg: 20.0,
             close_s: 0.3,
             lift_s: 1.0,
+            knock_over_shift: 0.03,
             settle_s: 0.2,
             table_friction: 0.8,
             hand: HandDrive::Pd,
@@ -650,6 +661,7 @@ impl Config {
         });
         c.positive("sim.sd_hold_s", s.sd_hold_s);
         c.positive("sim.object_mass", s.object_mass);
+        c.non_negative("sim.lift_density", s.lift_density);
         c.non_negative("sim.friction", s.friction);
         c.check(
             "sim.restitution",
@@ -676,6 +688,7 @@ impl Config {
         );
         c.positive("sim.close_s", s.close_s);
         c.positive("sim.lift_s", s.lift_s);
+        c.length("sim.knock_over_shift", s.knock_over_shift, 1.0);
         c.non_negative("sim.settle_s", s.settle_s);
         c.non_negative("sim.table_friction", s.table_friction);
         c.positive("sim.finger_stiffness", s.finger_stiffness);

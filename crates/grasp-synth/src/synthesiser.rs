@@ -590,8 +590,8 @@ impl<'a> Synthesiser<'a> {
         out
     }
 
-    /// Precision candidates on antipodal surface points: a surface point whose outward
-    /// normal is within about 45° of horizontal, the opposite surface found by marching
+    /// Precision candidates on antipodal surface points: a surface point, the opposite
+    /// surface found by marching
     /// the exact SDF along the inward normal, kept when the two normals oppose (cosine
     /// below −0.8), both points lie at least [`PAD_HEIGHT`] above the table and the
     /// object between them fits the widest pre-shape less 1 cm. Of up to four times as
@@ -599,8 +599,10 @@ impl<'a> Synthesiser<'a> {
     /// (uniform density) are taken first, skipping a pair whose midpoint is within 1 cm
     /// of one taken with an axis within 30° of it. The thumb pad goes on one point and
     /// the index pad on the other (sides alternate; the optimisation draws the pads'
-    /// centres there, [`PAD_OFFSET`] out), the palm facing down, tilted up to 40° about
-    /// the pinch axis, at the narrowest pre-shape whose tips open 1.5 cm wider than the
+    /// centres there, [`PAD_OFFSET`] out), the palm facing down — or, for a pinch axis
+    /// within 45° of vertical (a plate's rim, a handle from above and below), facing the
+    /// centre of mass from the side — tilted up to 40° about the pinch axis, at the
+    /// narrowest pre-shape whose tips open 1.5 cm wider than the
     /// object there. Drawn from their own stream, so the other candidates do not change
     /// with their number.
     fn antipodal(&self, obj: &Object, exact: &sdf::ExactSdf, seed: u64) -> Vec<Candidate> {
@@ -633,9 +635,6 @@ impl<'a> Synthesiser<'a> {
             let v = verts[((rng.uniform() * verts.len() as f64) as usize).min(verts.len() - 1)];
             let q = exact.query(v);
             let (p1, n1) = (q.closest, q.normal);
-            if n1[2].abs() > 0.7 {
-                continue;
-            }
             let inward = n1.map(|x| -x);
             // March through the object to where the field turns positive again.
             let step = 0.001;
@@ -712,11 +711,19 @@ impl<'a> Synthesiser<'a> {
                 ((p2, n2), (p1, n1))
             };
             let w = unit([0, 1, 2].map(|k| thumb[k] - index[k]));
-            // The palm faces down, tilted about the pinch axis.
-            let down = [0.0, 0.0, -1.0];
-            let side = unit(cross(w, down));
+            // The palm faces down (or, across a near-vertical pinch, toward the centre
+            // of mass from the side), tilted about the pinch axis.
+            let toward = [com[0] - mid[0], com[1] - mid[1], 0.0];
+            let facing = if w[2].abs() <= 0.7 {
+                [0.0, 0.0, -1.0]
+            } else if dot(toward, toward) > 1e-8 {
+                unit(toward)
+            } else {
+                [1.0, 0.0, 0.0]
+            };
+            let side = unit(cross(w, facing));
             let psi = (rng.uniform() - 0.5) * 80f64.to_radians();
-            let m0 = [0, 1, 2].map(|k| psi.cos() * down[k] + psi.sin() * side[k]);
+            let m0 = [0, 1, 2].map(|k| psi.cos() * facing[k] + psi.sin() * side[k]);
             // Rotation taking the rest pinch axis to w and the rest palm normal as near
             // to m0 as that allows.
             let frame = |a: [f64; 3], b: [f64; 3]| {
@@ -1221,5 +1228,51 @@ mod tests {
             .collect();
         assert!(off[0] < 0.01, "{off:?}");
         assert!(off.windows(2).all(|w| w[1] >= w[0] - 0.005), "{off:?}");
+    }
+
+    #[test]
+    fn antipodal_candidates_pinch_a_plates_overhang_from_above_and_below() {
+        let cfg = Config::default();
+        let model = mano::open_hand();
+        let syn = Synthesiser::new(model, &cfg, None).unwrap();
+        let obj = benchmark::objects::procedural(0, 1)
+            .into_iter()
+            .find(|o| o.family == "plate")
+            .unwrap();
+        let exact = sdf::ExactSdf::new(&obj.mesh, &obj.name).unwrap();
+        let outer = obj
+            .mesh
+            .vertices
+            .iter()
+            .map(|v| v[0].hypot(v[1]))
+            .fold(0.0, f64::max);
+        let cands = syn.antipodal(&obj, &exact, 0);
+        let vertical: Vec<_> = cands
+            .iter()
+            .filter(|c| {
+                let [a, b] = c.targets.unwrap();
+                unit([0, 1, 2].map(|k| b[k] - a[k]))[2].abs() > 0.7
+            })
+            .collect();
+        // Most pairs cross the rim radially (their line passes nearer the centre of
+        // mass); some pinch it from above and below.
+        assert!(!vertical.is_empty(), "none of {} vertical", cands.len());
+        for c in vertical {
+            // One pad above the dish, the other under it, both beyond the foot (half
+            // the radius) where the underside stands clear of the table.
+            let [a, b] = c.targets.unwrap();
+            for p in [a, b] {
+                assert!(p[0].hypot(p[1]) > 0.5 * outer, "{p:?} of {outer}");
+                assert!(p[2] >= PAD_HEIGHT - PAD_OFFSET, "{p:?} too low");
+            }
+            // The palm's horizontal part faces the plate's centre (within 60°: the
+            // 40° tilt about a pinch axis up to 45° from vertical). Its vertical part
+            // is the pre-shape's: the thumb's tip lies in front of the palm.
+            let palm = mat_vec(&c.rot, syn.basis[1]);
+            let mid = [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])];
+            let inward = [-mid[0], -mid[1]].map(|x| x / mid[0].hypot(mid[1]));
+            let along = (palm[0] * inward[0] + palm[1] * inward[1]) / palm[0].hypot(palm[1]);
+            assert!(along > 0.5, "palm normal {palm:?}, inward {inward:?}");
+        }
     }
 }

@@ -49,7 +49,7 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
     assert!(bench.samples.len() >= 2);
     let layer = mano::HandLayer::new(model, tch::Device::Cpu, tch::Kind::Double, true).unwrap();
     let (j, _) = (model.rest_joints(), ());
-    let (c, _) = mano::HandModel::palm_of(&j);
+    let (c, n) = mano::HandModel::palm_of(&j);
     let vertices = |pose: &[f64; 51]| -> Vec<[f64; 3]> {
         let p = tch::Tensor::from_slice(pose);
         let out = layer
@@ -97,8 +97,14 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
         } else {
             assert!(tip(mano::Finger::Index) || tip(mano::Finger::Middle));
         }
+        // The palm's inner face within 3.5 cm of its centre, as documented: a pinch whose
+        // thenar edge brushes the object is still a pinch.
         let palm = (0..v.len())
-            .filter(|&i| labels[i] == mano::Part::Palm)
+            .filter(|&i| {
+                let d = [0, 1, 2].map(|k| model.v_template[i][k] - c[k]);
+                let dot = |a: [f64; 3], b: [f64; 3]| (0..3).map(|k| a[k] * b[k]).sum::<f64>();
+                labels[i] == mano::Part::Palm && dot(d, d).sqrt() < 0.035 && dot(d, n) > 0.0
+            })
             .collect();
         assert_eq!(
             s.kind == Some(GraspType::Power),

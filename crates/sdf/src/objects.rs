@@ -37,7 +37,9 @@ pub enum Kind {
     Banana { length: f64, radius: f64 },
     /// A long capsule lying on its side.
     Marker { length: f64, radius: f64 },
-    /// A flat disc with a raised rim (a plate, a saucer, a lid).
+    /// A plate: a dish on a foot (half its radius), its underside rising to a 4.5 mm rim
+    /// that stands clear of the table by the height less 4.5 mm, as a real plate's does,
+    /// so fingers can reach under it.
     Plate { radius: f64, height: f64 },
     /// A torus lying flat on the table.
     Ring { radius: f64, tube: f64 },
@@ -113,7 +115,7 @@ pub fn families() -> Vec<Family> {
         }),
         f("plate", |u| Kind::Plate {
             radius: u(0.06, 0.11),
-            height: u(0.012, 0.025),
+            height: u(0.018, 0.03),
         }),
         f("banana", |u| Kind::Banana {
             length: u(0.14, 0.21),
@@ -340,6 +342,28 @@ fn capsule(p: V, a: V, b: V, ra: f64, rb: f64) -> f64 {
     len([ap[0] - ab[0] * t, ap[1] - ab[1] * t, ap[2] - ab[2] * t]) - (ra + (rb - ra) * t)
 }
 
+/// Signed distance in the plane to a simple polygon (negative inside; the crossing
+/// rule decides the sign, so either winding works).
+fn polygon(v: &[[f64; 2]], p: [f64; 2]) -> f64 {
+    let n = v.len();
+    let sub = |a: [f64; 2], b: [f64; 2]| [a[0] - b[0], a[1] - b[1]];
+    let dot2 = |a: [f64; 2], b: [f64; 2]| a[0] * b[0] + a[1] * b[1];
+    let mut d = f64::INFINITY;
+    let mut sign = 1.0;
+    for i in 0..n {
+        let j = (i + n - 1) % n;
+        let (e, w) = (sub(v[j], v[i]), sub(p, v[i]));
+        let t = (dot2(w, e) / dot2(e, e)).clamp(0.0, 1.0);
+        let b = [w[0] - e[0] * t, w[1] - e[1] * t];
+        d = d.min(dot2(b, b));
+        let c = [p[1] >= v[i][1], p[1] < v[j][1], e[0] * w[1] > e[1] * w[0]];
+        if c.iter().all(|&x| x) || c.iter().all(|&x| !x) {
+            sign = -sign;
+        }
+    }
+    sign * d.sqrt()
+}
+
 /// The implicit solid of a kind (negative inside) and its bounding box.
 fn implicit(k: Kind) -> (Box<dyn Fn(V) -> f64>, V, V) {
     match k {
@@ -477,16 +501,31 @@ fn implicit(k: Kind) -> (Box<dyn Fn(V) -> f64>, V, V) {
         Kind::Plate {
             radius: r,
             height: h,
-        } => (
-            Box::new(move |p| {
-                // A disc with its top hollowed to 40 % of the height inside a 1.2 cm rim.
-                let disc = cylinder(p, r, 0.0, h, 0.003_f64.min(0.3 * h));
-                let well = cylinder(p, r - 0.012, 0.4 * h, 2.0 * h, 0.002);
-                -smin(-disc, well, 0.002)
-            }),
-            [-r, -r, 0.0],
-            [r, r, h],
-        ),
+        } => {
+            // The profile (radius, height) of a thin skeleton, revolved about z and
+            // inflated by `rr` (which rounds every edge): a solid foot, the underside
+            // rising from it to the rim, the rim's flat top 1.2 cm wide, the well's
+            // floor 3.5 mm up.
+            let rr = 0.0015;
+            let (rf, top, skin) = (0.5 * r, h - 2.0 * rr, 0.0015);
+            let profile = [
+                [-0.01, 0.0],
+                [rf, 0.0],
+                [r - rr, top - skin],
+                [r - rr, top],
+                [r - 0.012, top],
+                [rf + 0.006, 0.0035],
+                [-0.01, 0.0035],
+            ];
+            (
+                Box::new(move |p| {
+                    let rho = (p[0] * p[0] + p[1] * p[1]).sqrt();
+                    polygon(&profile, [rho, p[2] - rr]) - rr
+                }),
+                [-r, -r, 0.0],
+                [r, r, h],
+            )
+        }
         Kind::Ring {
             radius: big,
             tube: t,
@@ -575,4 +614,33 @@ fn rotation(axis: V, angle: f64) -> [[f64; 3]; 3] {
         }
     }
     r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::polygon;
+
+    #[test]
+    fn the_polygon_distance_is_exact_and_signed_either_way_round() {
+        let square = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
+        let mut reversed = square;
+        reversed.reverse();
+        for v in [&square, &reversed] {
+            assert!((polygon(v, [0.5, 0.25]) + 0.25).abs() < 1e-12);
+            assert!((polygon(v, [2.0, 0.5]) - 1.0).abs() < 1e-12);
+            assert!((polygon(v, [2.0, 2.0]) - 2f64.sqrt()).abs() < 1e-12);
+            assert!((polygon(v, [0.5, -0.5]) - 0.5).abs() < 1e-12);
+        }
+        // A concave L: the notch is outside.
+        let l = [
+            [0.0, 0.0],
+            [2.0, 0.0],
+            [2.0, 1.0],
+            [1.0, 1.0],
+            [1.0, 2.0],
+            [0.0, 2.0],
+        ];
+        assert!((polygon(&l, [1.5, 1.5]) - 0.5).abs() < 1e-12);
+        assert!((polygon(&l, [0.5, 1.5]) + 0.5).abs() < 1e-12);
+    }
 }

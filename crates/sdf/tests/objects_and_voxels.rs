@@ -86,6 +86,35 @@ fn family_objects_are_valid_on_the_table_varied_and_nested_across_sizes() {
 }
 
 #[test]
+fn plates_stand_on_a_foot_with_the_rim_clear_of_the_table() {
+    for o in sdf::objects::family_set(0, 3)
+        .iter()
+        .filter(|o| o.family == "plate")
+    {
+        let rho = |v: &[f64; 3]| v[0].hypot(v[1]);
+        let outer = o.mesh.vertices.iter().map(rho).fold(0.0, f64::max);
+        // Only the foot (half the radius) rests on the table.
+        let foot = o
+            .mesh
+            .vertices
+            .iter()
+            .filter(|v| v[2] < 1e-3)
+            .map(rho)
+            .fold(0.0, f64::max);
+        assert!(foot < 0.55 * outer, "{}: {foot} of {outer}", o.name);
+        // The rim's underside stands more than a centimetre clear.
+        let rim = o
+            .mesh
+            .vertices
+            .iter()
+            .filter(|v| rho(v) > 0.97 * outer)
+            .map(|v| v[2])
+            .fold(f64::INFINITY, f64::min);
+        assert!(rim > 0.01, "{}: rim at {rim} m", o.name);
+    }
+}
+
+#[test]
 fn can_volume_matches_its_analytic_shape() {
     let set = sdf::objects::default_set(0);
     let can = &set[0];

@@ -23,9 +23,10 @@ use serde::Serialize;
 use tpgp_config::SimConfig;
 
 pub use lift::{
-    HandFrame, HandRig, LiftResult, LinkPose, Outcome, SimState, hand_frames, lift_test, squeeze,
+    HandFrame, HandRig, LiftResult, LinkPose, Outcome, SimState, hand_frames, lift_mass, lift_test,
+    squeeze,
 };
-pub use shapes::{ObjectShape, hand_link_hulls};
+pub use shapes::{ObjectShape, hand_link_hulls, mean_shift};
 
 /// Gravity, m/s², along −z.
 pub const GRAVITY: f64 = 9.81;
@@ -68,15 +69,16 @@ pub(crate) fn new_world(cfg: &SimConfig) -> PhysicsWorld {
     }
 }
 
-/// The object as one dynamic body at its mesh's pose, mass set explicitly.
+/// The object as one dynamic body at its mesh's pose, its mass (kg) set explicitly.
 pub(crate) fn insert_object(
     w: &mut PhysicsWorld,
     object: &ObjectShape,
+    mass: f64,
     cfg: &SimConfig,
 ) -> (RigidBodyHandle, ColliderHandle) {
     let body = w.insert_body(RigidBodyBuilder::dynamic().ccd_enabled(true));
     let c = ColliderBuilder::new(object.shape.clone())
-        .mass(cfg.object_mass as f32)
+        .mass(mass as f32)
         .friction(cfg.friction as f32)
         .restitution(cfg.restitution as f32);
     let collider = w.insert_collider(c, Some(body));
@@ -109,7 +111,7 @@ fn world(
             "the hand has no link with a usable convex hull".into(),
         ));
     }
-    let (body, _) = insert_object(&mut w, object, cfg);
+    let (body, _) = insert_object(&mut w, object, cfg.object_mass, cfg);
     Ok((w, body))
 }
 

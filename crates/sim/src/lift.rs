@@ -99,7 +99,8 @@ impl HandRig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum Outcome {
     Success,
-    /// The object was pushed (> 3 cm) or tipped (> 30°) before the hand closed.
+    /// Before the hand closed, the approach moved the object: its bounding box's corners
+    /// by more than `sim.knock_over_shift` (3 cm) on average.
     KnockedOver,
     /// After closing, no hand link touches the object.
     NeverContacted,
@@ -131,6 +132,9 @@ pub struct LiftResult {
     pub approach_push_cm: f64,
     /// Tilt of the object during the approach, degrees.
     pub approach_tilt_deg: f64,
+    /// Mean displacement of the object's bounding-box corners during the approach, cm
+    /// (what decides [`Outcome::KnockedOver`]).
+    pub approach_shift_cm: f64,
     pub steps: usize,
     /// Snapshots at the trajectory's frame rate, when asked for.
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -336,7 +340,7 @@ pub fn lift_test(
             )),
         Some(table_body),
     );
-    let (obj, object_collider) = crate::insert_object(&mut w, object, cfg);
+    let (obj, object_collider) = crate::insert_object(&mut w, object, lift_mass(object, cfg), cfg);
     let first: Vec<Pose> = approach[0].iter().map(pose_of).collect();
     let (bodies, colliders, motors) = insert_hand(&mut w, rig, &first, cfg);
     let steps_of = |s: f64| ((s / cfg.dt).round() as usize).max(1);
@@ -360,6 +364,7 @@ pub fn lift_test(
     }
     let rest = ep.com();
     let rest_up = ep.up();
+    let rest_pose = *ep.w.bodies[ep.object].position();
 
     // Approach: follow the trajectory at `fps`.
     let frames: Vec<Vec<Pose>> = approach
@@ -380,6 +385,11 @@ pub fn lift_test(
     let after = ep.com();
     let push = ((after.x - rest.x).powi(2) + (after.y - rest.y).powi(2)).sqrt();
     let tilt = rest_up.dot(ep.up()).clamp(-1.0, 1.0).acos().to_degrees();
+    let shift = crate::mean_shift(
+        &object.corners,
+        &rest_pose,
+        ep.w.bodies[ep.object].position(),
+    );
     let finish = |ep: Episode, outcome: Outcome| {
         let gain = f64::from(ep.com().z - rest.z) * 100.0;
         Ok(LiftResult {
@@ -388,11 +398,12 @@ pub fn lift_test(
             height_gain_cm: gain,
             approach_push_cm: f64::from(push) * 100.0,
             approach_tilt_deg: f64::from(tilt),
+            approach_shift_cm: shift * 100.0,
             steps: ep.steps,
             states: ep.states,
         })
     };
-    if push > 0.03 || tilt > 30.0 {
+    if shift > cfg.knock_over_shift {
         return finish(ep, Outcome::KnockedOver);
     }
 
@@ -450,6 +461,13 @@ pub fn lift_test(
             Outcome::SlippedDuringHold
         },
     )
+}
+
+/// The object's mass in the lift test, kg: `sim.lift_density` × its volume, or
+/// `sim.object_mass` where the density is 0 (or the volume is not positive).
+pub fn lift_mass(object: &ObjectShape, cfg: &SimConfig) -> f64 {
+    let m = cfg.lift_density * object.volume;
+    if m > 0.0 { m } else { cfg.object_mass }
 }
 
 /// Collision group of the hand's links: they touch the object, not each other

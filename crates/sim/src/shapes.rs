@@ -12,6 +12,11 @@ pub struct ObjectShape {
     pub shape: SharedShape,
     /// Number of convex parts.
     pub parts: usize,
+    /// The mesh's enclosed volume, m³ (the lift test's mass is density × this).
+    pub volume: f64,
+    /// The corners of the mesh's bounding box in its own coordinates: how far the object
+    /// moved is their mean displacement ([`mean_shift`]).
+    pub corners: [[f64; 3]; 8],
 }
 
 impl ObjectShape {
@@ -30,10 +35,19 @@ impl ObjectShape {
         let hull = SharedShape::convex_hull(&pts)
             .ok_or_else(|| SimError::Input(format!("{name}: degenerate (flat) mesh")))?;
         let hull_volume = f64::from(hull.mass_properties(1.0).mass());
-        if m.signed_volume() >= 0.99 * hull_volume {
+        let volume = m.signed_volume();
+        let corners = match m.bounds() {
+            Some((lo, hi)) => std::array::from_fn(|i| {
+                [0, 1, 2].map(|k| if i >> k & 1 == 1 { hi[k] } else { lo[k] })
+            }),
+            None => [[0.0; 3]; 8],
+        };
+        if volume >= 0.99 * hull_volume {
             return Ok(Self {
                 shape: hull,
                 parts: 1,
+                volume,
+                corners,
             });
         }
         let params = VHACDParameters {
@@ -45,8 +59,29 @@ impl ObjectShape {
         };
         let shape = SharedShape::convex_decomposition_with_params(&pts, &m.faces, &params);
         let parts = shape.as_compound().map_or(1, |c| c.shapes().len());
-        Ok(Self { shape, parts })
+        Ok(Self {
+            shape,
+            parts,
+            volume,
+            corners,
+        })
     }
+}
+
+/// The mean distance the points move from one rigid pose of their body to another
+/// (`Pose · x` for `x` in the body's coordinates), metres.
+pub fn mean_shift(points: &[[f64; 3]], from: &Pose, to: &Pose) -> f64 {
+    if points.is_empty() {
+        return 0.0;
+    }
+    let total: f64 = points
+        .iter()
+        .map(|p| {
+            let x = Vector::new(p[0] as f32, p[1] as f32, p[2] as f32);
+            f64::from((*to * x - *from * x).length())
+        })
+        .sum();
+    total / points.len() as f64
 }
 
 /// Convex pieces the palm is split into: one hull would fill its cupped palmar side and
@@ -135,4 +170,75 @@ pub fn hand_link_hulls(model: &mano::HandModel, posed: &[[f64; 3]]) -> Vec<Vec<[
         .into_iter()
         .map(|(_, l)| l)
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tpgp_config::SimConfig;
+
+    const R: f64 = 0.025;
+    const H: f64 = 0.12;
+
+    #[test]
+    fn the_shape_carries_the_meshs_exact_volume_and_box_and_the_lift_mass_follows() {
+        let n = 48;
+        let s = ObjectShape::new(&mesh::primitives::cylinder(R, H, n), "cylinder").unwrap();
+        // A prism on a regular 48-gon: area n/2 · R² · sin(2π/n).
+        let exact = 0.5 * n as f64 * R * R * (std::f64::consts::TAU / n as f64).sin() * H;
+        assert!((s.volume - exact).abs() < 1e-9, "{} vs {exact}", s.volume);
+        let z: Vec<f64> = s.corners.iter().map(|c| c[2]).collect();
+        assert_eq!(z.iter().filter(|&&z| z.abs() < 1e-12).count(), 4);
+        assert_eq!(z.iter().filter(|&&z| (z - H).abs() < 1e-12).count(), 4);
+        assert!(s.corners.iter().all(|c| (c[0].abs() - R).abs() < 1e-9));
+        let cfg = SimConfig::default();
+        assert!((crate::lift_mass(&s, &cfg) - 1000.0 * exact).abs() < 1e-9);
+        let fixed = SimConfig {
+            lift_density: 0.0,
+            ..SimConfig::default()
+        };
+        assert_eq!(crate::lift_mass(&s, &fixed), fixed.object_mass);
+    }
+
+    #[test]
+    fn the_shift_is_the_mean_corner_displacement_so_rolling_in_place_is_small() {
+        let box_corners = |lo: [f64; 3], hi: [f64; 3]| -> Vec<[f64; 3]> {
+            (0..8)
+                .map(|i| [0, 1, 2].map(|k| if i >> k & 1 == 1 { hi[k] } else { lo[k] }))
+                .collect()
+        };
+        let id = Pose::IDENTITY;
+        let standing = box_corners([-R, -R, 0.0], [R, R, H]);
+        // A translation moves every point by its length.
+        let t = Pose::from_translation(Vector::new(0.01, 0.02, 0.02));
+        assert!((mean_shift(&standing, &id, &t) - 0.03).abs() < 1e-6);
+        // Tipped 30° about its bottom edge (the line x = R, z = 0, along y): a corner at
+        // distance ρ from the edge moves 2ρ·sin 15°.
+        let edge = Vector::new(R as f32, 0.0, 0.0);
+        let rot = Pose::from_rotation(rapier3d::glamx::Quat::from_axis_angle(
+            Vector::Y,
+            30f32.to_radians(),
+        ));
+        let tip = Pose::from_translation(edge) * rot * Pose::from_translation(-edge);
+        let rho = [0.0, H, 2.0 * R, (4.0 * R * R + H * H).sqrt()];
+        let want = 2.0 * 15f64.to_radians().sin() * rho.iter().sum::<f64>() / 4.0;
+        let got = mean_shift(&standing, &id, &tip);
+        assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+        assert!(got > SimConfig::default().knock_over_shift);
+        // The same cylinder lying along x (axis at height R), rolled 40° about its axis:
+        // every corner is R·√2 from the axis and moves 2·R·√2·sin 20°, under 3 cm though
+        // the roll is past the old 30° tilt limit.
+        let lying = box_corners([-0.5 * H, -R, 0.0], [0.5 * H, R, 2.0 * R]);
+        let axis = Vector::new(0.0, 0.0, R as f32);
+        let roll = Pose::from_translation(axis)
+            * Pose::from_rotation(rapier3d::glamx::Quat::from_axis_angle(
+                Vector::X,
+                40f32.to_radians(),
+            ))
+            * Pose::from_translation(-axis);
+        let want = 2.0 * R * 2f64.sqrt() * 20f64.to_radians().sin();
+        let got = mean_shift(&lying, &id, &roll);
+        assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+        assert!(got < SimConfig::default().knock_over_shift);
+    }
 }
