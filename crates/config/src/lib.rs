@@ -182,6 +182,9 @@ pub struct SimConfig {
     /// kg; a fixed 1 kg made thin objects some 30 times too heavy to pinch). 0:
     /// `object_mass`.
     pub lift_density: f64,
+    /// The most an object weighs in the lift test, kg (the earlier fixed mass): solid
+    /// water makes a large box or a pitcher heavier than the real, mostly hollow one.
+    pub lift_max_mass: f64,
     pub friction: f64,
     pub restitution: f64,
     /// The lift after closing, metres.
@@ -360,6 +363,7 @@ impl Default for SimConfig {
             sd_hold_s: 2.0,
             object_mass: 1.0,
             lift_density: 1000.0,
+            lift_max_mass: 1.0,
             friction: 3.0,
             restitution: 0.0,
             lift_height: 0.20,
@@ -662,6 +666,7 @@ impl Config {
         c.positive("sim.sd_hold_s", s.sd_hold_s);
         c.positive("sim.object_mass", s.object_mass);
         c.non_negative("sim.lift_density", s.lift_density);
+        c.positive("sim.lift_max_mass", s.lift_max_mass);
         c.non_negative("sim.friction", s.friction);
         c.check(
             "sim.restitution",

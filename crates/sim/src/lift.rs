@@ -463,11 +463,16 @@ pub fn lift_test(
     )
 }
 
-/// The object's mass in the lift test, kg: `sim.lift_density` × its volume, or
-/// `sim.object_mass` where the density is 0 (or the volume is not positive).
+/// The object's mass in the lift test, kg: `sim.lift_density` × its volume, at most
+/// `sim.lift_max_mass`, or `sim.object_mass` where the density is 0 (or the volume is
+/// not positive).
 pub fn lift_mass(object: &ObjectShape, cfg: &SimConfig) -> f64 {
     let m = cfg.lift_density * object.volume;
-    if m > 0.0 { m } else { cfg.object_mass }
+    if m > 0.0 {
+        m.min(cfg.lift_max_mass)
+    } else {
+        cfg.object_mass
+    }
 }
 
 /// Collision group of the hand's links: they touch the object, not each other

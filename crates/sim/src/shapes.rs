@@ -198,6 +198,12 @@ mod tests {
             ..SimConfig::default()
         };
         assert_eq!(crate::lift_mass(&s, &fixed), fixed.object_mass);
+        // Capped: the 0.24 kg cylinder at half that.
+        let capped = SimConfig {
+            lift_max_mass: 0.5 * 1000.0 * exact,
+            ..SimConfig::default()
+        };
+        assert!((crate::lift_mass(&s, &capped) - 500.0 * exact).abs() < 1e-12);
     }
 
     #[test]
