@@ -591,8 +591,8 @@ impl<'a> Synthesiser<'a> {
     }
 
     /// Precision candidates on antipodal surface points: a surface point, the opposite
-    /// surface found by marching
-    /// the exact SDF along the inward normal, kept when the two normals oppose (cosine
+    /// surface found by marching the exact SDF along the inward normal, kept when the
+    /// two normals oppose (cosine
     /// below −0.8), both points lie at least [`PAD_HEIGHT`] above the table and the
     /// object between them fits the widest pre-shape less 1 cm. Of up to four times as
     /// many such pairs as wanted, those whose line passes nearest the centre of mass
