@@ -164,10 +164,7 @@ fn object_at(mesh: &TriMesh, orient: [f64; 3], transl: [f64; 3]) -> TriMesh {
 /// The 8 corners of `m`'s bounding box, as a vertex-only mesh.
 fn corners(m: &TriMesh) -> TriMesh {
     let (lo, hi) = m.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
-    let v = (0..8)
-        .map(|i| [0, 1, 2].map(|k| if i >> k & 1 == 1 { hi[k] } else { lo[k] }))
-        .collect();
-    TriMesh::new(v, Vec::new())
+    TriMesh::new(mesh::vec3::box_corners(lo, hi).to_vec(), Vec::new())
 }
 
 /// Hand keypoints `[N][21]` of `poses` through the layer.

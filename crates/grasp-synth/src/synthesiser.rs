@@ -1161,16 +1161,22 @@ mod tests {
         p
     }
 
+    /// The first procedural object of a family (seed 0), with its exact SDF.
+    fn first_of(family: &str) -> (Object, sdf::ExactSdf) {
+        let obj = benchmark::objects::procedural(0, 1)
+            .into_iter()
+            .find(|o| o.family == family)
+            .unwrap();
+        let exact = sdf::ExactSdf::new(&obj.mesh, &obj.name).unwrap();
+        (obj, exact)
+    }
+
     #[test]
     fn antipodal_candidates_straddle_a_lying_marker_with_thumb_and_index() {
         let cfg = Config::default();
         let model = mano::open_hand();
         let syn = Synthesiser::new(model, &cfg, None).unwrap();
-        let obj = benchmark::objects::procedural(0, 1)
-            .into_iter()
-            .find(|o| o.family == "marker")
-            .unwrap();
-        let exact = sdf::ExactSdf::new(&obj.mesh, &obj.name).unwrap();
+        let (obj, exact) = first_of("marker");
         let cands = syn.antipodal(&obj, &exact, 0);
         // Midpoints 1.5 cm apart along a marker's length: fewer than asked for.
         assert!(
@@ -1233,13 +1239,8 @@ mod tests {
     #[test]
     fn antipodal_candidates_pinch_a_plates_overhang_from_above_and_below() {
         let cfg = Config::default();
-        let model = mano::open_hand();
-        let syn = Synthesiser::new(model, &cfg, None).unwrap();
-        let obj = benchmark::objects::procedural(0, 1)
-            .into_iter()
-            .find(|o| o.family == "plate")
-            .unwrap();
-        let exact = sdf::ExactSdf::new(&obj.mesh, &obj.name).unwrap();
+        let syn = Synthesiser::new(mano::open_hand(), &cfg, None).unwrap();
+        let (obj, exact) = first_of("plate");
         let outer = obj
             .mesh
             .vertices

@@ -2,6 +2,12 @@
 
 pub type V3 = [f64; 3];
 
+/// The 8 corners of the box `[lo, hi]`: corner `i` takes `hi` on axis `k` where bit `k`
+/// of `i` is set, `lo` where it is not.
+pub fn box_corners(lo: V3, hi: V3) -> [V3; 8] {
+    std::array::from_fn(|i| [0, 1, 2].map(|k| if i >> k & 1 == 1 { hi[k] } else { lo[k] }))
+}
+
 pub fn add(a: V3, b: V3) -> V3 {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }

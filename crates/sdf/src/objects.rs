@@ -585,8 +585,7 @@ pub fn build(k: Kind) -> TriMesh {
     // Bounds of the object's box seen in the grid frame.
     let mut glo = [f64::MAX; 3];
     let mut ghi = [f64::MIN; 3];
-    for c in 0..8 {
-        let corner = [0, 1, 2].map(|k| if c >> k & 1 == 0 { lo[k] } else { hi[k] });
+    for corner in mesh::vec3::box_corners(lo, hi) {
         let g = apply(&rt, corner);
         for k in 0..3 {
             glo[k] = glo[k].min(g[k]);

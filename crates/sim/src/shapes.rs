@@ -36,12 +36,9 @@ impl ObjectShape {
             .ok_or_else(|| SimError::Input(format!("{name}: degenerate (flat) mesh")))?;
         let hull_volume = f64::from(hull.mass_properties(1.0).mass());
         let volume = m.signed_volume();
-        let corners = match m.bounds() {
-            Some((lo, hi)) => std::array::from_fn(|i| {
-                [0, 1, 2].map(|k| if i >> k & 1 == 1 { hi[k] } else { lo[k] })
-            }),
-            None => [[0.0; 3]; 8],
-        };
+        let corners = m
+            .bounds()
+            .map_or([[0.0; 3]; 8], |(lo, hi)| mesh::vec3::box_corners(lo, hi));
         if volume >= 0.99 * hull_volume {
             return Ok(Self {
                 shape: hull,
@@ -208,11 +205,7 @@ mod tests {
 
     #[test]
     fn the_shift_is_the_mean_corner_displacement_so_rolling_in_place_is_small() {
-        let box_corners = |lo: [f64; 3], hi: [f64; 3]| -> Vec<[f64; 3]> {
-            (0..8)
-                .map(|i| [0, 1, 2].map(|k| if i >> k & 1 == 1 { hi[k] } else { lo[k] }))
-                .collect()
-        };
+        use mesh::vec3::box_corners;
         let id = Pose::IDENTITY;
         let standing = box_corners([-R, -R, 0.0], [R, R, H]);
         // A translation moves every point by its length.
