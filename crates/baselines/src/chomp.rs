@@ -7,7 +7,7 @@
 //! U_obs = γ₀·mean C_ptr + γ₁·mean C_dir over the interior frames (the same penetration
 //! and palm-direction terms TPGP minimises; stated here because CHOMP's paper has only an
 //! obstacle term). η⁻¹ is set each iteration so the largest change of a translation and
-//! of an angle stays within `chomp.max_step`. A⁻¹ is formed once from faer's Cholesky
+//! of an angle stays within `chomp.max_step`. A⁻¹ is formed once from the Cholesky
 //! factor of A (A is n × n with n = T − 1, and the same for every dimension).
 
 use std::time::Instant;
@@ -38,15 +38,49 @@ pub fn smoothness_matrix(n: usize) -> Vec<f64> {
     a
 }
 
-/// A⁻¹ through faer's Cholesky factorisation, row-major.
+/// A⁻¹ through the Cholesky factorisation, row-major.
 pub fn smoothness_inverse(n: usize) -> Result<Vec<f64>, PlanError> {
-    let a = smoothness_matrix(n);
-    let m = faer::Mat::<f64>::from_fn(n, n, |i, j| a[i * n + j]);
-    let llt = m
-        .llt(faer::Side::Lower)
-        .map_err(|e| PlanError::Input(format!("the smoothness matrix is not SPD: {e:?}")))?;
-    let inv = faer::linalg::solvers::DenseSolveCore::inverse(&llt);
-    Ok((0..n * n).map(|k| inv[(k / n, k % n)]).collect())
+    spd_inverse(&smoothness_matrix(n), n)
+        .ok_or_else(|| PlanError::Input("the smoothness matrix is not positive definite".into()))
+}
+
+/// The inverse of a symmetric positive-definite `n × n` matrix (row-major) from its
+/// Cholesky factor A = LLᵀ: the columns of A⁻¹ solve LLᵀx = e_j. `None` when a pivot is
+/// not positive (A is not positive definite). O(n³); A here is at most a few hundred
+/// frames across.
+fn spd_inverse(a: &[f64], n: usize) -> Option<Vec<f64>> {
+    let mut l = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..=i {
+            let s = a[i * n + j] - (0..j).map(|k| l[i * n + k] * l[j * n + k]).sum::<f64>();
+            if i == j {
+                if !(s > 0.0 && s.is_finite()) {
+                    return None;
+                }
+                l[i * n + i] = s.sqrt();
+            } else {
+                l[i * n + j] = s / l[j * n + j];
+            }
+        }
+    }
+    let mut inv = vec![0.0; n * n];
+    let mut y = vec![0.0; n];
+    for col in 0..n {
+        // Forward: L y = e_col; back: Lᵀ x = y.
+        for i in 0..n {
+            let e = f64::from(u8::from(i == col));
+            y[i] = (e - (0..i).map(|k| l[i * n + k] * y[k]).sum::<f64>()) / l[i * n + i];
+        }
+        for i in (0..n).rev() {
+            let x = (y[i]
+                - (i + 1..n)
+                    .map(|k| l[k * n + i] * inv[k * n + col])
+                    .sum::<f64>())
+                / l[i * n + i];
+            inv[i * n + col] = x;
+        }
+    }
+    Some(inv)
 }
 
 /// CHOMP over TPGP's costs: `tpgp` (a planner without HPoser) supplies the cost terms, γ,
@@ -168,5 +202,33 @@ impl TrajectoryPlanner for Chomp<'_> {
             status: tr.status,
             seconds: clock.elapsed().as_secs_f64(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::spd_inverse;
+
+    #[test]
+    fn spd_inverse_times_the_matrix_is_the_identity() {
+        let a = [4.0, 2.0, 0.0, 2.0, 5.0, 1.0, 0.0, 1.0, 3.0];
+        let inv = spd_inverse(&a, 3).unwrap();
+        // det = 4·14 − 2·6 = 44; A⁻¹[0][0] = (5·3 − 1·1) / 44.
+        assert!((inv[0] - 14.0 / 44.0).abs() < 1e-15);
+        for i in 0..3 {
+            for j in 0..3 {
+                let p: f64 = (0..3).map(|k| a[i * 3 + k] * inv[k * 3 + j]).sum();
+                assert!(
+                    (p - f64::from(u8::from(i == j))).abs() < 1e-14,
+                    "({i}, {j}): {p}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn an_indefinite_matrix_has_no_cholesky_inverse() {
+        assert!(spd_inverse(&[1.0, 2.0, 2.0, 1.0], 2).is_none());
+        assert!(spd_inverse(&[1.0, 0.0, 0.0, f64::NAN], 2).is_none());
     }
 }

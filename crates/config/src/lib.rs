@@ -205,6 +205,10 @@ pub struct SimConfig {
     /// bounding box moved more than this on average, metres. (A lying marker that rolls
     /// in place is not knocked over; a can tipped 30° or pushed 3 cm is.)
     pub knock_over_shift: f64,
+    /// Continuous collision detection on the object's body (rapier's CCD). Off: the
+    /// object moves at most a few millimetres per step here, and on the default
+    /// benchmark's 1370 lift tests CCD changed 2 outcomes and cost a third of the time.
+    pub object_ccd: bool,
     /// The object settles on the table for this long before the approach, seconds.
     pub settle_s: f64,
     pub table_friction: f64,
@@ -373,6 +377,7 @@ impl Default for SimConfig {
             close_s: 0.3,
             lift_s: 1.0,
             knock_over_shift: 0.03,
+            object_ccd: false,
             settle_s: 0.2,
             table_friction: 0.8,
             hand: HandDrive::Pd,
@@ -427,20 +432,25 @@ impl Default for GridConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SynthConfig {
-    /// Candidate grasps optimised per object (one batch); half power, half precision.
+    /// Candidate grasps optimised per object; half power, half precision.
     pub candidates_per_object: usize,
-    /// Lateral (key-pinch) candidates per object, in the same batch besides those.
+    /// Lateral (key-pinch) candidates per object, besides those.
     pub lateral_candidates: usize,
     /// Candidates from above (elevations in `top_elevation_deg`), rolled a quarter turn
     /// apart about the object's long horizontal axis: how lying and flat objects are
-    /// taken. In the same batch; half power, half precision.
+    /// taken. Half power, half precision.
     pub top_candidates: usize,
     /// Elevations of the candidates from above, degrees.
     pub top_elevation_deg: [f64; 2],
     /// Precision candidates built on antipodal surface points: two points whose outward
     /// normals oppose, the thumb tip placed on one and the index tip on the other (how
-    /// thin, flat and lying objects are pinched). In the same batch.
+    /// thin, flat and lying objects are pinched).
     pub antipodal_candidates: usize,
+    /// The candidates are optimised and tested in this many rounds, each a stratified
+    /// share of every kind (the j-th candidate of a kind goes to round j mod `rounds`);
+    /// an object stops after the round in which it has as many accepted grasps as the
+    /// benchmark keeps per object. 1: every candidate in one batch, no early stop.
+    pub rounds: usize,
     /// Adam iterations of the grasp optimisation.
     pub iterations: usize,
     pub lr: f64,
@@ -471,6 +481,7 @@ impl Default for SynthConfig {
             top_candidates: 16,
             top_elevation_deg: [60.0, 90.0],
             antipodal_candidates: 16,
+            rounds: 3,
             iterations: 150,
             lr: 0.05,
             elevation_deg: [0.0, 75.0],
@@ -758,6 +769,9 @@ impl Config {
             y.candidates_per_object >= 1,
             || "must be at least 1".into(),
         );
+        c.check("synth.rounds", y.rounds >= 1, || {
+            "must be at least 1".into()
+        });
         c.check("synth.iterations", y.iterations >= 1, || {
             "must be at least 1".into()
         });

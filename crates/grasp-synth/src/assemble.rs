@@ -68,7 +68,8 @@ pub struct Workers {
 }
 
 /// Runs the synthesiser on every object and assembles the benchmark: up to `k` diverse
-/// grasps per object become samples; every plausible candidate of train and val objects
+/// grasps per object become samples (an object's synthesis stops after the round that
+/// reaches `k` accepted grasps, [`Synthesiser::object`]); every plausible candidate of train and val objects
 /// (passed the geometric checks, lifted or not) feeds the corpus with the finger poses
 /// of its pre-shaping, from the open hand to the grasp. Objects run in parallel
 /// (`workers.jobs`); objects found in the parts folder are not run again.
@@ -93,7 +94,10 @@ pub fn synthesise(
         )));
     }
     let split: Vec<Split> = objects.iter().map(|o| o.split).collect();
-    let keys: Vec<String> = objects.iter().map(|o| parts::key(cfg, model, o)).collect();
+    let keys: Vec<String> = objects
+        .iter()
+        .map(|o| parts::key(cfg, model, o, k))
+        .collect();
     let reach = motion::Reach::new(model, &cfg.data);
     let mut found: Vec<Option<ObjectReport>> = objects
         .iter()
@@ -134,7 +138,7 @@ pub fn synthesise(
                     let Some(&i) = todo_ref.get(next_ref.fetch_add(1, Ordering::Relaxed)) else {
                         break;
                     };
-                    let r = syn.object(&objs[i], cfg.seed).map(|r| (i, r));
+                    let r = syn.object(&objs[i], cfg.seed, k).map(|r| (i, r));
                     let failed = r.is_err();
                     if tx.send(r).is_err() || failed {
                         break;

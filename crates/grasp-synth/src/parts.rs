@@ -18,7 +18,7 @@ use crate::{Grasp, ObjectReport, SynthError};
 
 /// Bumped whenever what a part holds, or what the synthesiser computes from the same
 /// inputs, changes.
-const FORMAT: u64 = 2;
+const FORMAT: u64 = 3;
 
 #[derive(Serialize, Deserialize)]
 struct PartGrasp {
@@ -44,10 +44,12 @@ struct Part {
 }
 
 /// The key of one object's part: the format, the whole configuration, the hand model
-/// (name and rest vertices) and the object (name and mesh).
-pub fn key(cfg: &Config, model: &HandModel, obj: &Object) -> String {
+/// (name and rest vertices), the object (name and mesh) and the grasps kept per object
+/// (where the synthesiser stops).
+pub fn key(cfg: &Config, model: &HandModel, obj: &Object, per_object: usize) -> String {
     let mut h = util::Fnv::new();
     h.word(FORMAT);
+    h.word(per_object as u64);
     h.bytes(cfg.to_toml_string().as_bytes());
     h.bytes(model.name.as_bytes());
     h.f64s(
@@ -159,21 +161,23 @@ mod tests {
         let model = mano::open_hand();
         let objs = benchmark::objects::named(0);
         let (a, b) = (&objs[0], &objs[1]);
-        let k = key(&cfg, model, a);
-        assert_eq!(k, key(&cfg, model, &a.clone()));
-        assert_ne!(k, key(&cfg, model, b));
+        let k = key(&cfg, model, a, 24);
+        assert_eq!(k, key(&cfg, model, &a.clone(), 24));
+        assert_ne!(k, key(&cfg, model, b, 24));
+        // Where the synthesiser stops depends on the grasps kept per object.
+        assert_ne!(k, key(&cfg, model, a, 32));
         let mut seed = cfg.clone();
         seed.seed += 1;
-        assert_ne!(k, key(&seed, model, a));
+        assert_ne!(k, key(&seed, model, a, 24));
         let mut iters = cfg.clone();
         iters.synth.iterations += 1;
-        assert_ne!(k, key(&iters, model, a));
+        assert_ne!(k, key(&iters, model, a, 24));
         let mut moved = a.clone();
         moved.mesh.vertices[0][2] += 1e-9;
-        assert_ne!(k, key(&cfg, model, &moved));
+        assert_ne!(k, key(&cfg, model, &moved, 24));
         let mut renamed = a.clone();
         renamed.name.push('x');
-        assert_ne!(k, key(&cfg, model, &renamed));
+        assert_ne!(k, key(&cfg, model, &renamed, 24));
         // The split is not an input of synthesis.
         let mut other = a.clone();
         other.split = if a.split == benchmark::Split::Test {
@@ -181,6 +185,6 @@ mod tests {
         } else {
             benchmark::Split::Test
         };
-        assert_eq!(k, key(&cfg, model, &other));
+        assert_eq!(k, key(&cfg, model, &other, 24));
     }
 }

@@ -1,15 +1,15 @@
 //! The grasp synthesiser.
 //!
-//! Per object, a batch of candidates is built from approach directions in the upper
+//! Per object, candidates are built from approach directions in the upper
 //! hemisphere (a table lies under the object), a roll about the approach and a grasp
 //! type, each pre-shaped and placed with its palm a small gap off the surface; some come
 //! from above, rolled about the object's long horizontal axis (lying and flat objects),
 //! and precision pre-shapes open to one of three apertures that fit the object's
 //! thinnest extent; antipodal pinches put the thumb and index pads on two opposing
-//! surface points whose line passes near the centre of mass. The batch
-//! is optimised together (Adam through the differentiable hand layer and the object's
-//! grid SDF) on wrist translation, wrist rotation and the finger joints' anatomical
-//! flexion and abduction, bounded by [`mano::joint_ranges`]:
+//! surface points whose line passes near the centre of mass. They are optimised in
+//! rounds, each a share of every kind in one batch (Adam through the differentiable
+//! hand layer and the object's grid SDF), on wrist translation, wrist rotation and the
+//! finger joints' anatomical flexion and abduction, bounded by [`mano::joint_ranges`]:
 //!
 //! E = w₀·Σ_v max(−d(v), 0) + w₁·Σ_r |min_{v∈r} d(v)| + w₂·Σ_v max(c − z(v), 0) + w₃·Σ abd²
 //!
@@ -24,7 +24,8 @@
 //! its deepest vertex is within `max_depth`, its GPV within `max_gpv_cm3`, the thumb and
 //! the index or middle fingertip or the index's side touch the surface (opposition), no
 //! vertex is below the table, and the lift test succeeds after the ground-truth approach
-//! from the start pose. The accepted grasp's type is what touches, not what the
+//! from the start pose. An object stops after the round in which it has as many
+//! accepted grasps as the benchmark keeps of it. The accepted grasp's type is what touches, not what the
 //! candidate aimed for: power when the palm region touches, else precision when a
 //! fingertip opposes the thumb, else lateral.
 
@@ -994,14 +995,37 @@ impl<'a> Synthesiser<'a> {
             && ctx.exact.distance_many(v).iter().all(|d| *d >= 0.01)
     }
 
-    /// Synthesises grasps of one object: every candidate optimised and checked; the
-    /// accepted ones in candidate order.
-    pub fn object(&self, obj: &Object, seed: u64) -> Result<ObjectReport, SynthError> {
+    /// Which round ([`tpgp_config::SynthConfig::rounds`]) each candidate belongs to: the
+    /// j-th of its kind (power/precision, lateral, from above, antipodal) goes to round
+    /// j mod `rounds`, so that every round holds a share of every kind, its elevations
+    /// and rolls spread as in the whole set.
+    fn rounds_of(&self, count: usize) -> Vec<usize> {
+        let s = &self.cfg.synth;
+        let starts = [
+            0,
+            s.candidates_per_object,
+            s.candidates_per_object + s.lateral_candidates,
+            s.candidates_per_object + s.lateral_candidates + s.top_candidates,
+        ];
+        (0..count)
+            .map(|i| {
+                let group = starts.iter().rposition(|&g| i >= g).unwrap_or(0);
+                (i - starts[group]) % s.rounds.max(1)
+            })
+            .collect()
+    }
+
+    /// Synthesises grasps of one object: the candidates optimised and checked round by
+    /// round ([`tpgp_config::SynthConfig::rounds`]), stopping after the round in which
+    /// `enough` grasps have been accepted (0: every round); the accepted ones in round
+    /// order, candidate order within a round. `candidates` counts those tried.
+    pub fn object(
+        &self,
+        obj: &Object,
+        seed: u64,
+        enough: usize,
+    ) -> Result<ObjectReport, SynthError> {
         let clock = Instant::now();
-        let oerr = |message: String| SynthError::Object {
-            object: obj.name.clone(),
-            message,
-        };
         let mut phases = [0.0; 5];
         let mut lap = Instant::now();
         let mut mark = |k: usize| {
@@ -1013,8 +1037,52 @@ impl<'a> Synthesiser<'a> {
             sdf::grid::planner_grid(&obj.mesh, &obj.name, &self.cfg.grid, self.cache.as_deref())?;
         let grid = sdf::GridSdf::new(&[&grid_data], Device::Cpu, Kind::Float)?;
         let cands = self.candidates(obj, &ctx.exact, seed);
+        let round_of = self.rounds_of(cands.len());
         mark(0);
-        let poses = self.optimise(&cands, &grid)?;
+        let mut out = RoundOutcome::default();
+        let mut tried = 0;
+        for r in 0..self.cfg.synth.rounds.max(1) {
+            let ids: Vec<usize> = (0..cands.len()).filter(|&i| round_of[i] == r).collect();
+            if ids.is_empty() {
+                continue;
+            }
+            self.round(obj, seed, &ctx, &grid, &cands, &ids, &mut mark, &mut out)?;
+            tried += ids.len();
+            if enough > 0 && out.accepted.len() >= enough {
+                break;
+            }
+        }
+        Ok(ObjectReport {
+            object: obj.name.clone(),
+            candidates: tried,
+            plausible: out.plausible,
+            accepted: out.accepted,
+            rejected: out.rejected,
+            seconds: clock.elapsed().as_secs_f64(),
+            phases,
+        })
+    }
+
+    /// One round of [`Self::object`]: candidates `ids` of `cands` optimised as one batch,
+    /// checked, and lift-tested along their approaches; the results added to `out`.
+    #[allow(clippy::too_many_arguments)]
+    fn round(
+        &self,
+        obj: &Object,
+        seed: u64,
+        ctx: &ObjectContext,
+        grid: &sdf::GridSdf,
+        cands: &[Candidate],
+        ids: &[usize],
+        mark: &mut impl FnMut(usize),
+        out: &mut RoundOutcome,
+    ) -> Result<(), SynthError> {
+        let oerr = |message: String| SynthError::Object {
+            object: obj.name.clone(),
+            message,
+        };
+        let batch: Vec<Candidate> = ids.iter().map(|&i| cands[i]).collect();
+        let poses = self.optimise(&batch, grid)?;
         mark(1);
         let verts = self.judge.pose_one(&poses)?.vertices;
         let s = &self.cfg.synth;
@@ -1063,41 +1131,42 @@ impl<'a> Synthesiser<'a> {
                 if v.iter().any(|p| p[2] < 0.0) {
                     return Err("below the table".into());
                 }
-                let gpv = scorer.gpv_cm3(&ctx, v);
+                let gpv = scorer.gpv_cm3(ctx, v);
                 if gpv > s.max_gpv_cm3 {
                     return Err("GPV too large".into());
                 }
                 Ok((gpv, depth, kind))
             })
             .collect();
-        let mut rejected = BTreeMap::new();
         let mut survivors = Vec::new();
-        for (i, r) in checked.into_iter().enumerate() {
+        for (j, r) in checked.into_iter().enumerate() {
             match r {
-                Ok(m) => survivors.push((i, m)),
+                Ok(m) => survivors.push((j, m)),
                 Err(why) => {
-                    *rejected
-                        .entry(format!("{}: {why}", cands[i].kind.name()))
+                    *out.rejected
+                        .entry(format!("{}: {why}", batch[j].kind.name()))
                         .or_insert(0) += 1
                 }
             }
         }
         mark(2);
-        // The ground-truth approach of each survivor, then the lift test along it.
+        // The ground-truth approach of each survivor, then the lift test along it. The
+        // start's draw depends on the candidate's index in the whole set, not on its
+        // round.
         let mut plans = Vec::new();
-        for &(i, _) in &survivors {
+        for &(j, _) in &survivors {
             let mut rng = util::SplitMix(
                 seed ^ util::hash_str(&obj.name).rotate_left(13)
-                    ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                    ^ (ids[j] as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
             );
             let start = self
                 .reach
-                .start(&poses[i], centre, &self.cfg.data, &mut rng, |p| {
-                    self.clear_start(&ctx, p)
+                .start(&poses[j], centre, &self.cfg.data, &mut rng, |p| {
+                    self.clear_start(ctx, p)
                 });
             let app = self
                 .reach
-                .approach(&start, &poses[i], s.approach_frames, centre);
+                .approach(&start, &poses[j], s.approach_frames, centre);
             let posed = self.judge.pose_one(&app)?;
             plans.push((start, app, posed));
         }
@@ -1105,24 +1174,24 @@ impl<'a> Synthesiser<'a> {
         ctx.shape()?;
         let lifts: Vec<Result<_, judge::JudgeError>> = plans
             .par_iter()
-            .map(|(_, _, posed)| scorer.lift(&ctx, posed))
+            .map(|(_, _, posed)| scorer.lift(ctx, posed))
             .collect();
         mark(4);
-        let mut accepted = Vec::new();
-        for ((&(i, (gpv, depth, kind)), (start, app, _)), lift) in
+        for ((&(j, (gpv, depth, kind)), (start, app, _)), lift) in
             survivors.iter().zip(plans).zip(lifts)
         {
+            out.plausible.push(poses[j]);
             let lift = lift.map_err(|e| oerr(format!("lift test: {e}")))?;
             if !lift.success {
-                *rejected
+                *out.rejected
                     .entry(format!("{}: lift {:?}", kind.name(), lift.outcome))
                     .or_insert(0) += 1;
                 continue;
             }
-            accepted.push(Grasp {
+            out.accepted.push(Grasp {
                 kind,
-                pose: poses[i],
-                approach_dir: cands[i].dir,
+                pose: poses[j],
+                approach_dir: batch[j].dir,
                 start,
                 approach: app,
                 gpv_cm3: gpv,
@@ -1130,16 +1199,16 @@ impl<'a> Synthesiser<'a> {
                 lift_cm: lift.height_gain_cm,
             });
         }
-        Ok(ObjectReport {
-            object: obj.name.clone(),
-            candidates: cands.len(),
-            plausible: survivors.iter().map(|&(i, _)| poses[i]).collect(),
-            accepted,
-            rejected,
-            seconds: clock.elapsed().as_secs_f64(),
-            phases,
-        })
+        Ok(())
     }
+}
+
+/// What the rounds of one object have found so far.
+#[derive(Default)]
+struct RoundOutcome {
+    accepted: Vec<Grasp>,
+    rejected: BTreeMap<String, usize>,
+    plausible: Vec<Pose51>,
 }
 
 #[cfg(test)]
@@ -1169,6 +1238,33 @@ mod tests {
             .unwrap();
         let exact = sdf::ExactSdf::new(&obj.mesh, &obj.name).unwrap();
         (obj, exact)
+    }
+
+    #[test]
+    fn every_round_takes_a_stratified_share_of_every_kind() {
+        let cfg = Config::default();
+        let syn = Synthesiser::new(mano::open_hand(), &cfg, None).unwrap();
+        let s = &cfg.synth;
+        let groups = [
+            s.candidates_per_object,
+            s.lateral_candidates,
+            s.top_candidates,
+            s.antipodal_candidates,
+        ];
+        let total: usize = groups.iter().sum();
+        let rounds = syn.rounds_of(total);
+        let mut first = 0;
+        for g in groups {
+            let of_group = &rounds[first..first + g];
+            // The j-th of a kind in round j mod 3: 0, 1, 2, 0, 1, 2, …
+            for (j, &r) in of_group.iter().enumerate() {
+                assert_eq!(r, j % s.rounds, "candidate {j} of the group at {first}");
+            }
+            first += g;
+        }
+        // Fewer antipodal candidates than asked for (a short object): still spread.
+        let short = syn.rounds_of(total - 5);
+        assert_eq!(&short[..total - 5], &rounds[..total - 5]);
     }
 
     #[test]

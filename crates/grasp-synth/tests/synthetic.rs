@@ -421,3 +421,37 @@ fn splits_are_by_object_stable_and_cover_every_split() {
         assert_eq!(s[i], sr[j]);
     }
 }
+
+#[test]
+fn an_object_stops_after_the_round_that_reaches_its_grasps() {
+    let cfg = small_config();
+    let model = mano::open_hand();
+    let syn = Synthesiser::new(model, &cfg, None).unwrap();
+    let can = objects(&["can"]).remove(0);
+    let all = syn.object(&can, 0, 0).unwrap();
+    let early = syn.object(&can, 0, 3).unwrap();
+    // Every candidate is counted once, tried or not: one batch without early stop tries
+    // as many as three rounds that never stop.
+    let mut one = cfg.clone();
+    one.synth.rounds = 1;
+    let single = Synthesiser::new(model, &one, None).unwrap();
+    assert_eq!(
+        single.object(&can, 0, 3).unwrap().candidates,
+        all.candidates
+    );
+    assert!(all.accepted.len() >= 3, "{:?}", all.rejected);
+    assert!(
+        early.accepted.len() >= 3 && early.candidates < all.candidates,
+        "stopped after {} of {} candidates with {} grasps",
+        early.candidates,
+        all.candidates,
+        early.accepted.len()
+    );
+    // The rounds it ran are the first rounds of the full run, bit for bit.
+    let n = early.accepted.len();
+    assert!(all.accepted.len() >= n);
+    for (a, b) in early.accepted.iter().zip(&all.accepted[..n]) {
+        assert_eq!((a.pose, a.start), (b.pose, b.start));
+    }
+    assert_eq!(early.plausible, all.plausible[..early.plausible.len()]);
+}

@@ -76,7 +76,7 @@ pub(crate) fn insert_object(
     mass: f64,
     cfg: &SimConfig,
 ) -> (RigidBodyHandle, ColliderHandle) {
-    let body = w.insert_body(RigidBodyBuilder::dynamic().ccd_enabled(true));
+    let body = w.insert_body(RigidBodyBuilder::dynamic().ccd_enabled(cfg.object_ccd));
     let c = ColliderBuilder::new(object.shape.clone())
         .mass(mass as f32)
         .friction(cfg.friction as f32)

@@ -14,12 +14,18 @@ fn a_power_grasp_lifts_the_cylinder_and_near_misses_fail() {
     // The kinematic hand's grip is penetration: it takes a small squeeze (20° pushes
     // the cylinder out of the fist), the PD hand's is its motors (the default 20°).
     // The cylinder weighs 1 kg here (`lift_density = 0`): at water's density (0.24 kg)
-    // the PD fingers closing from 3 cm short still catch it and lift it.
-    for (hand, squeeze_deg) in [(HandDrive::Kinematic, 5.0), (HandDrive::Pd, 20.0)] {
+    // the PD fingers closing from 3 cm short still catch it and lift it. The PD hand
+    // also with the object's continuous collision detection on (off by default).
+    for (hand, squeeze_deg, object_ccd) in [
+        (HandDrive::Kinematic, 5.0, false),
+        (HandDrive::Pd, 20.0, false),
+        (HandDrive::Pd, 20.0, true),
+    ] {
         power_grasp_and_near_misses(&SimConfig {
             hand,
             squeeze_deg,
             lift_density: 0.0,
+            object_ccd,
             ..SimConfig::default()
         });
     }
