@@ -23,6 +23,9 @@ fn runs_resume_without_redoing_or_losing_work() {
     let mut cfg = tpgp_config::Config::default();
     cfg.synth.candidates_per_object = 12;
     cfg.synth.antipodal_candidates = 4;
+    // Every candidate, then the 3 most diverse (the rounds would stop after the first
+    // third): the JTO check below wants the spread of grasps it was written for.
+    cfg.synth.rounds = 1;
     cfg.planner.max_iters = 15;
     cfg.jto.iters = 5;
     let b = bench(&cfg);
