@@ -69,9 +69,9 @@ pub struct Workers {
 
 /// Runs the synthesiser on every object and assembles the benchmark: up to `k` diverse
 /// grasps per object become samples (an object's synthesis stops after the round that
-/// reaches `k` accepted grasps, [`Synthesiser::object`]); every plausible candidate of train and val objects
-/// (passed the geometric checks, lifted or not) feeds the corpus with the finger poses
-/// of its pre-shaping, from the open hand to the grasp. Objects run in parallel
+/// reaches `k` accepted grasps, [`Synthesiser::object`]); every plausible candidate of
+/// train and val objects (passed the geometric checks, lifted or not) feeds the corpus
+/// with the finger poses of its pre-shaping, from the open hand to the grasp. Objects run in parallel
 /// (`workers.jobs`); objects found in the parts folder are not run again.
 /// `progress(done, report)` is called as each object finishes (or is found), in the
 /// order they finish; the result does not depend on it.

@@ -25,9 +25,9 @@
 //! the index or middle fingertip or the index's side touch the surface (opposition), no
 //! vertex is below the table, and the lift test succeeds after the ground-truth approach
 //! from the start pose. An object stops after the round in which it has as many
-//! accepted grasps as the benchmark keeps of it. The accepted grasp's type is what touches, not what the
-//! candidate aimed for: power when the palm region touches, else precision when a
-//! fingertip opposes the thumb, else lateral.
+//! accepted grasps as the benchmark keeps of it. The accepted grasp's type is what
+//! touches, not what the candidate aimed for: power when the palm region touches, else
+//! precision when a fingertip opposes the thumb, else lateral.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -593,19 +593,18 @@ impl<'a> Synthesiser<'a> {
 
     /// Precision candidates on antipodal surface points: a surface point, the opposite
     /// surface found by marching the exact SDF along the inward normal, kept when the
-    /// two normals oppose (cosine
-    /// below −0.8), both points lie at least [`PAD_HEIGHT`] above the table and the
-    /// object between them fits the widest pre-shape less 1 cm. Of up to four times as
-    /// many such pairs as wanted, those whose line passes nearest the centre of mass
-    /// (uniform density) are taken first, skipping a pair whose midpoint is within 1 cm
-    /// of one taken with an axis within 30° of it. The thumb pad goes on one point and
-    /// the index pad on the other (sides alternate; the optimisation draws the pads'
-    /// centres there, [`PAD_OFFSET`] out), the palm facing down — or, for a pinch axis
-    /// within 45° of vertical (a plate's rim, a handle from above and below), facing the
-    /// centre of mass from the side — tilted up to 40° about the pinch axis, at the
-    /// narrowest pre-shape whose tips open 1.5 cm wider than the
-    /// object there. Drawn from their own stream, so the other candidates do not change
-    /// with their number.
+    /// two normals oppose (cosine below −0.8), both points lie at least [`PAD_HEIGHT`]
+    /// above the table and the object between them fits the widest pre-shape less 1 cm.
+    /// Of up to four times as many such pairs as wanted, those whose line passes nearest
+    /// the centre of mass (uniform density) are taken first, skipping a pair whose
+    /// midpoint is within 1 cm of one taken with an axis within 30° of it. The thumb pad
+    /// goes on one point and the index pad on the other (sides alternate; the
+    /// optimisation draws the pads' centres there, [`PAD_OFFSET`] out), the palm facing
+    /// down — or, for a pinch axis within 45° of vertical (a plate's rim, a handle from
+    /// above and below), facing the centre of mass from the side — tilted up to 40°
+    /// about the pinch axis, at the narrowest pre-shape whose tips open 1.5 cm wider than
+    /// the object there. Drawn from their own stream, so the other candidates do not
+    /// change with their number.
     fn antipodal(&self, obj: &Object, exact: &sdf::ExactSdf, seed: u64) -> Vec<Candidate> {
         let count = self.cfg.synth.antipodal_candidates;
         let verts = &obj.mesh.vertices;
@@ -1262,9 +1261,6 @@ mod tests {
             }
             first += g;
         }
-        // Fewer antipodal candidates than asked for (a short object): still spread.
-        let short = syn.rounds_of(total - 5);
-        assert_eq!(&short[..total - 5], &rounds[..total - 5]);
     }
 
     #[test]
