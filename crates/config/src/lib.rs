@@ -451,6 +451,14 @@ pub struct SynthConfig {
     /// an object stops after the round in which it has as many accepted grasps as the
     /// benchmark keeps per object. 1: every candidate in one batch, no early stop.
     pub rounds: usize,
+    /// An object with fewer accepted grasps than this after its rounds is short: it is
+    /// given fresh candidate sets (see `redraws`).
+    pub min_grasps: usize,
+    /// Fresh candidate sets (new draws of directions, rolls, jitter and antipodal
+    /// pairs, from a seed derived from the run's) an object short of `min_grasps` is
+    /// given, one after another, each in its rounds; it stops after the round that
+    /// reaches `min_grasps`. 0: none.
+    pub redraws: usize,
     /// Adam iterations of the grasp optimisation.
     pub iterations: usize,
     pub lr: f64,
@@ -482,6 +490,8 @@ impl Default for SynthConfig {
             top_elevation_deg: [60.0, 90.0],
             antipodal_candidates: 16,
             rounds: 3,
+            min_grasps: 3,
+            redraws: 1,
             iterations: 150,
             lr: 0.05,
             elevation_deg: [0.0, 75.0],

@@ -17,7 +17,8 @@ use crate::EvalError;
 pub enum Size {
     /// What the main command makes: 3 objects per family (one per split).
     Default,
-    /// 8 objects per family (2 test, 2 val, 4 train).
+    /// 9 objects per family (3 test, 2 val, 4 train: of every four, the first is a
+    /// test object, the second a validation object).
     Full,
 }
 
@@ -41,7 +42,7 @@ impl Size {
     pub fn per_family(self) -> usize {
         match self {
             Self::Default => 3,
-            Self::Full => 8,
+            Self::Full => 9,
         }
     }
 

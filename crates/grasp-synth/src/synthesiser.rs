@@ -1017,7 +1017,11 @@ impl<'a> Synthesiser<'a> {
     /// Synthesises grasps of one object: the candidates optimised and checked round by
     /// round ([`tpgp_config::SynthConfig::rounds`]), stopping after the round in which
     /// `enough` grasps have been accepted (0: every round); the accepted ones in round
-    /// order, candidate order within a round. `candidates` counts those tried.
+    /// order, candidate order within a round. An object still short of
+    /// [`tpgp_config::SynthConfig::min_grasps`] then gets up to
+    /// [`tpgp_config::SynthConfig::redraws`] fresh candidate sets ([`redraw_seed`]),
+    /// each in its rounds, until a round reaches `min_grasps`. `candidates` counts those
+    /// tried.
     pub fn object(
         &self,
         obj: &Object,
@@ -1035,20 +1039,33 @@ impl<'a> Synthesiser<'a> {
         let grid_data =
             sdf::grid::planner_grid(&obj.mesh, &obj.name, &self.cfg.grid, self.cache.as_deref())?;
         let grid = sdf::GridSdf::new(&[&grid_data], Device::Cpu, Kind::Float)?;
-        let cands = self.candidates(obj, &ctx.exact, seed);
-        let round_of = self.rounds_of(cands.len());
-        mark(0);
+        let s = &self.cfg.synth;
         let mut out = RoundOutcome::default();
         let mut tried = 0;
-        for r in 0..self.cfg.synth.rounds.max(1) {
-            let ids: Vec<usize> = (0..cands.len()).filter(|&i| round_of[i] == r).collect();
-            if ids.is_empty() {
-                continue;
-            }
-            self.round(obj, seed, &ctx, &grid, &cands, &ids, &mut mark, &mut out)?;
-            tried += ids.len();
-            if enough > 0 && out.accepted.len() >= enough {
+        'draws: for draw in 0..=s.redraws {
+            // The first set is drawn from the run's seed; a short object's further sets
+            // from seeds derived from it.
+            let stop = if draw == 0 {
+                enough
+            } else if out.accepted.len() < s.min_grasps {
+                s.min_grasps
+            } else {
                 break;
+            };
+            let seed = redraw_seed(seed, draw);
+            let cands = self.candidates(obj, &ctx.exact, seed);
+            let round_of = self.rounds_of(cands.len());
+            mark(0);
+            for r in 0..s.rounds.max(1) {
+                let ids: Vec<usize> = (0..cands.len()).filter(|&i| round_of[i] == r).collect();
+                if ids.is_empty() {
+                    continue;
+                }
+                self.round(obj, seed, &ctx, &grid, &cands, &ids, &mut mark, &mut out)?;
+                tried += ids.len();
+                if stop > 0 && out.accepted.len() >= stop {
+                    break 'draws;
+                }
             }
         }
         Ok(ObjectReport {
@@ -1199,6 +1216,17 @@ impl<'a> Synthesiser<'a> {
             });
         }
         Ok(())
+    }
+}
+
+/// The seed of an object's `draw`-th candidate set: the run's seed for the first (0),
+/// then seeds derived from it, so that a redraw's candidates and starts are new draws,
+/// not those of another run's seed.
+pub fn redraw_seed(seed: u64, draw: usize) -> u64 {
+    if draw == 0 {
+        seed
+    } else {
+        util::SplitMix(seed ^ (draw as u64).wrapping_mul(0xD1B5_4A32_D192_ED03)).next_u64()
     }
 }
 

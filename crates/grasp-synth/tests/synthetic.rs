@@ -455,3 +455,49 @@ fn an_object_stops_after_the_round_that_reaches_its_grasps() {
     }
     assert_eq!(early.plausible, all.plausible[..early.plausible.len()]);
 }
+
+#[test]
+fn a_short_object_gets_a_fresh_candidate_set_until_it_has_its_grasps() {
+    let mut cfg = small_config();
+    cfg.synth.redraws = 0;
+    let model = mano::open_hand();
+    let can = objects(&["can"]).remove(0);
+    let run = |c: &tpgp_config::Config| {
+        Synthesiser::new(model, c, None)
+            .unwrap()
+            .object(&can, 0, 0)
+            .unwrap()
+    };
+    let first = run(&cfg);
+    let n = first.accepted.len();
+    assert!(n >= 3, "{:?}", first.rejected);
+    // One grasp short: a fresh set is tried, round by round, until one more is found.
+    let mut short = cfg.clone();
+    short.synth.redraws = 1;
+    short.synth.min_grasps = n + 1;
+    let more = run(&short);
+    assert!(more.accepted.len() > n, "{:?}", more.rejected);
+    assert!(
+        more.candidates > first.candidates && more.candidates < 2 * first.candidates,
+        "stopped after {} candidates ({} in the first set)",
+        more.candidates,
+        first.candidates
+    );
+    // The first set's grasps come first, bit for bit; the redraw's starts are new draws.
+    for (a, b) in more.accepted.iter().zip(&first.accepted) {
+        assert_eq!((a.pose, a.start), (b.pose, b.start));
+    }
+    for g in &more.accepted[n..] {
+        assert!(first.accepted.iter().all(|f| f.start != g.start));
+    }
+    // An object that has its grasps is not redrawn.
+    let mut met = short.clone();
+    met.synth.min_grasps = n;
+    assert_eq!(run(&met).candidates, first.candidates);
+    // The first set is drawn from the run's seed; the others from distinct derived seeds.
+    assert_eq!(grasp_synth::synthesiser::redraw_seed(7, 0), 7);
+    let seeds: std::collections::BTreeSet<u64> = (0..4)
+        .flat_map(|s| (0..4).map(move |d| grasp_synth::synthesiser::redraw_seed(s, d)))
+        .collect();
+    assert_eq!(seeds.len(), 16);
+}

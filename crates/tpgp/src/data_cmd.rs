@@ -17,7 +17,7 @@ pub enum DataCmd {
         #[arg(long, default_value = "procedural")]
         objects: String,
         /// `default` (3 objects per procedural family, 24 samples per object; what the
-        /// main command makes) or `full` (8 per family, 32 per object).
+        /// main command makes) or `full` (9 per family, 32 per object).
         #[arg(long, default_value = "default")]
         size: String,
         /// Only these procedural families (comma-separated, e.g. `plate,marker`).
