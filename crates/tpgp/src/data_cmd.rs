@@ -98,7 +98,17 @@ pub enum DataCmd {
     },
 }
 
+/// `synth.min_grasps` of the config a benchmark file records (the default where the
+/// file's config does not parse, e.g. one written before the key existed).
+fn min_grasps(b: &benchmark::Benchmark, path: &Path) -> usize {
+    tpgp_config::Config::from_toml_str(&b.config, path)
+        .map(|c| c.synth.min_grasps)
+        .unwrap_or_else(|_| tpgp_config::Config::default().synth.min_grasps)
+}
+
 fn summary(b: &benchmark::Benchmark, path: &Path) {
+    let need = min_grasps(b, path);
+    let enough = format!(">= {need} grasps");
     println!(
         "{}: {} objects, {} samples, corpus of {} poses; hand `{}`, seed {}, {} fps",
         path.display(),
@@ -134,7 +144,7 @@ fn summary(b: &benchmark::Benchmark, path: &Path) {
     if families.len() > 1 {
         println!(
             "{:<12} {:>7} {:>10} {:>8} {:>12} {:>13}",
-            "family", "objects", "candidates", "accepted", "acceptance %", ">= 3 grasps"
+            "family", "objects", "candidates", "accepted", "acceptance %", enough
         );
         for f in &families {
             let of: Vec<_> = b.objects.iter().filter(|o| o.family == *f).collect();
@@ -150,7 +160,7 @@ fn summary(b: &benchmark::Benchmark, path: &Path) {
                 100.0 * a as f64 / c.max(1) as f64,
                 format!(
                     "{}/{}",
-                    of.iter().filter(|o| o.accepted >= 3).count(),
+                    of.iter().filter(|o| o.accepted >= need).count(),
                     of.len()
                 )
             );
@@ -165,13 +175,13 @@ fn summary(b: &benchmark::Benchmark, path: &Path) {
         let objs = b.objects.iter().filter(|o| o.split == split).count();
         println!("{}: {} samples on {objs} objects", split.name(), s.len());
     }
-    let with3 = b.objects.iter().filter(|o| o.accepted >= 3).count();
+    let with = b.objects.iter().filter(|o| o.accepted >= need).count();
     let (c, a): (usize, usize) = b
         .objects
         .iter()
         .fold((0, 0), |(c, a), o| (c + o.candidates, a + o.accepted));
     println!(
-        "acceptance {a}/{c} = {:.1} %; {with3}/{} objects have >= 3 accepted grasps",
+        "acceptance {a}/{c} = {:.1} %; {with}/{} objects have >= {need} accepted grasps",
         100.0 * a as f64 / c.max(1) as f64,
         b.objects.len()
     );

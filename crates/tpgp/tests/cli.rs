@@ -268,7 +268,7 @@ fn data_synth_writes_a_benchmark_from_a_mesh_folder_that_info_reads() {
     let cfg = d.path().join("small.toml");
     std::fs::write(
         &cfg,
-        "[synth]\ncandidates_per_object = 8\nantipodal_candidates = 4\n",
+        "[synth]\ncandidates_per_object = 8\nantipodal_candidates = 4\nmin_grasps = 2\n",
     )
     .unwrap();
     let out = d.path().join("b.h5");
@@ -303,6 +303,8 @@ fn data_synth_writes_a_benchmark_from_a_mesh_folder_that_info_reads() {
     let (ok, info) = tpgp(&["data", "info", out.to_str().unwrap()]);
     assert!(ok, "{info}");
     assert!(info.contains("acceptance"), "{info}");
+    // The short-object threshold is the one the file's config recorded.
+    assert!(info.contains("objects have >= 2 accepted grasps"), "{info}");
     // Evaluated again by the judge, every kept grasp lifts: the per-family (here
     // per-object) ground-truth GSR is 100 %.
     let (ok, info) = tpgp(&["data", "info", out.to_str().unwrap(), "--evaluate"]);
