@@ -20,7 +20,7 @@ pub mod tables;
 pub use inputs::RunInputs;
 pub use methods::{Method, PlannerKit};
 pub use records::{Record, Store};
-pub use runner::{RunSpec, run};
+pub use runner::{RunSpec, fill_grasp_types, run};
 
 use std::path::PathBuf;
 

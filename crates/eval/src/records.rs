@@ -26,6 +26,11 @@ pub struct Record {
     /// records written before families existed.
     #[serde(default, skip_serializing_if = "String::is_empty")]
     pub family: String,
+    /// The ground-truth grasp's type (`power`, `precision`, `lateral`); empty for
+    /// recorded datasets and records written before it was kept (a run fills those in
+    /// from its benchmark before its tables, [`crate::fill_grasp_types`]).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub grasp: String,
     /// The lift test's verdict and reason.
     pub success: bool,
     pub outcome: String,
@@ -224,6 +229,7 @@ mod tests {
             seed: 0,
             object: "ball".into(),
             family: String::new(),
+            grasp: String::new(),
             success: sample.is_multiple_of(2),
             outcome: "Success".into(),
             tpv_cm3: 0.1,

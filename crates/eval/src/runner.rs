@@ -39,6 +39,20 @@ pub struct RunSpec<'a> {
     pub seeds: Vec<u64>,
 }
 
+fn grasp_name(s: &benchmark::Sample) -> String {
+    s.kind.map(|k| k.name().to_owned()).unwrap_or_default()
+}
+
+/// Fills the grasp type of records that lack it (written before records kept it) from
+/// the benchmark they were run on; a record whose sample it does not have is left as is.
+pub fn fill_grasp_types(records: &mut [Record], bench: &Benchmark) {
+    for r in records.iter_mut().filter(|r| r.grasp.is_empty()) {
+        if let Some(s) = bench.samples.get(r.sample) {
+            r.grasp = grasp_name(s);
+        }
+    }
+}
+
 fn status_name(s: &Status) -> String {
     match s {
         Status::Converged => "converged".into(),
@@ -161,6 +175,7 @@ pub fn run(
                     seed,
                     object: obj.name.clone(),
                     family: obj.family.clone(),
+                    grasp: grasp_name(&bench.samples[i]),
                     success: sc.success,
                     outcome: format!("{:?}", sc.outcome),
                     tpv_cm3: sc.tpv_cm3,

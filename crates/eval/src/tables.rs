@@ -230,6 +230,81 @@ fn per_family(records: &[Record], methods: &[&str]) -> Option<String> {
     Some(md)
 }
 
+/// The lift test's verdicts, as records name them, and how the tables print them.
+const OUTCOMES: [(&str, &str); 5] = [
+    ("Success", "lifted"),
+    ("KnockedOver", "knocked over"),
+    ("NeverContacted", "never contacted"),
+    ("DroppedDuringLift", "dropped in the lift"),
+    ("SlippedDuringHold", "slipped in the hold"),
+];
+
+/// Per method: its episodes' lift-test verdicts as shares (%), so that a GSR difference
+/// can be traced to where the episodes fail.
+fn failures(records: &[Record], methods: &[&str]) -> String {
+    let mut md = String::from("| Method | episodes |");
+    for (_, name) in OUTCOMES {
+        md.push_str(&format!(" {name} (%) |"));
+    }
+    md.push_str("\n| --- | --- |");
+    for _ in OUTCOMES {
+        md.push_str(" --- |");
+    }
+    md.push('\n');
+    for m in methods {
+        let mine: Vec<&Record> = records.iter().filter(|r| r.method == *m).collect();
+        if mine.is_empty() {
+            continue;
+        }
+        let n = mine.len() as f64;
+        md.push_str(&format!("| {m} | {} |", mine.len()));
+        for (key, _) in OUTCOMES {
+            let k = mine.iter().filter(|r| r.outcome == key).count();
+            md.push_str(&format!(" {:.1} |", 100.0 * k as f64 / n));
+        }
+        md.push('\n');
+    }
+    md
+}
+
+/// Per ground-truth grasp type (when records carry it): samples, and each method's GSR
+/// over its episodes of that type.
+fn per_grasp_type(records: &[Record], methods: &[&str]) -> Option<String> {
+    let kinds: BTreeSet<&str> = records
+        .iter()
+        .map(|r| r.grasp.as_str())
+        .filter(|g| !g.is_empty())
+        .collect();
+    if kinds.is_empty() {
+        return None;
+    }
+    let mut md = String::from("| Grasp type | samples |");
+    for m in methods {
+        md.push_str(&format!(" {m} GSR (%) |"));
+    }
+    md.push_str("\n| --- | --- |");
+    for _ in methods {
+        md.push_str(" --- |");
+    }
+    md.push('\n');
+    for k in kinds {
+        let here: Vec<&Record> = records.iter().filter(|r| r.grasp == k).collect();
+        let samples: BTreeSet<usize> = here.iter().map(|r| r.sample).collect();
+        md.push_str(&format!("| {k} | {} |", samples.len()));
+        for m in methods {
+            let mine: Vec<&Record> = here.iter().copied().filter(|r| r.method == *m).collect();
+            if mine.is_empty() {
+                md.push_str(" – |");
+            } else {
+                let gsr = mine.iter().map(|r| pct(r.success)).sum::<f64>() / mine.len() as f64;
+                md.push_str(&format!(" {gsr:.1} |"));
+            }
+        }
+        md.push('\n');
+    }
+    Some(md)
+}
+
 /// The paper's Table I rows (GRAB, ContactPose): method, GSR, TPV, SE, Times.
 const PAPER_TABLE1: [(&str, &str, f64, f64, f64, f64); 10] = [
     ("GRAB", "CEM", 49.16, 3.10, 4.27, 117.38),
@@ -392,6 +467,12 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
             }
         }
     }
+    md.push_str("\n**Failures** (the lift test's verdict, % of each method's episodes)\n\n");
+    md.push_str(&failures(records, methods));
+    if let Some(t) = per_grasp_type(records, methods) {
+        md.push_str("\n**Per grasp type** (the ground truth's; mean over its episodes)\n\n");
+        md.push_str(&t);
+    }
     if let Some(t) = per_family(records, methods) {
         md.push_str("\n**Per family** (mean over its episodes)\n\n");
         md.push_str(&t);
@@ -492,6 +573,7 @@ mod tests {
             seed: 0,
             object: "ball".into(),
             family: String::new(),
+            grasp: String::new(),
             success,
             outcome: "Success".into(),
             tpv_cm3: 0.5,
@@ -531,6 +613,50 @@ mod tests {
         assert!(t.contains("| ring | 1 | 1 | 0.0 |"), "{t}");
         // One family (or none recorded): no table.
         assert!(per_family(&r[..3], &["linear"]).is_none());
+    }
+
+    #[test]
+    fn failures_and_grasp_types_count_each_methods_episodes() {
+        let mut r = Vec::new();
+        for (i, (m, outcome, grasp)) in [
+            ("tpgp", "Success", "power"),
+            ("tpgp", "KnockedOver", "precision"),
+            ("tpgp", "DroppedDuringLift", "precision"),
+            ("tpgp", "Success", "precision"),
+            ("linear", "NeverContacted", "power"),
+            ("linear", "SlippedDuringHold", ""),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let mut x = rec(m, outcome == "Success");
+            x.sample = i % 4;
+            x.outcome = outcome.into();
+            x.grasp = grasp.into();
+            r.push(x);
+        }
+        let t = failures(&r, &["tpgp", "linear", "chomp"]);
+        assert!(
+            t.contains("| tpgp | 4 | 50.0 | 25.0 | 0.0 | 25.0 | 0.0 |"),
+            "{t}"
+        );
+        assert!(
+            t.contains("| linear | 2 | 0.0 | 0.0 | 50.0 | 0.0 | 50.0 |"),
+            "{t}"
+        );
+        assert!(
+            !t.contains("chomp"),
+            "a method without records has no row: {t}"
+        );
+        let g = per_grasp_type(&r, &["tpgp", "linear"]).expect("types recorded");
+        // Sample 0 is a power grasp in both methods' records; the record without a type
+        // counts in no row.
+        assert!(g.contains("| power | 1 | 100.0 | 0.0 |"), "{g}");
+        assert!(g.contains("| precision | 3 | 33.3 | – |"), "{g}");
+        for x in &mut r {
+            x.grasp.clear();
+        }
+        assert!(per_grasp_type(&r, &["tpgp"]).is_none());
     }
 
     #[test]

@@ -452,12 +452,13 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         bar.set_message(line.join(", "));
     })?;
     bar.finish_and_clear();
-    let mine: Vec<eval::Record> = store
+    let mut mine: Vec<eval::Record> = store
         .records
         .iter()
         .filter(|r| spec.samples.contains(&r.sample))
         .cloned()
         .collect();
+    eval::fill_grasp_types(&mut mine, &bench);
     write_tables(&a.out, &mine)
 }
 
