@@ -55,7 +55,9 @@ impl TrajectoryPlanner for Cem<'_> {
             let seed = crate::seed_of(&vals, self.seed);
             let field_i = field.repeat_row(i, pop)?;
             let (sp, tp) = (s.expand([pop, -1], false), t.expand([pop, -1], false));
-            let mut mean = Tensor::full([dim], p.init_logit, (kind, dev));
+            let mut mean = Tensor::from_slice(&p.initial_logits(dim as usize / 2))
+                .to_kind(kind)
+                .to_device(dev);
             let mut std = Tensor::full([dim], c.init_std, (kind, dev));
             let mut best = (f64::INFINITY, mean.shallow_clone());
             let mut hist = Vec::new();

@@ -84,6 +84,12 @@ pub struct PlannerConfig {
     /// at −6 the first cost decrease is below the early-stop threshold and the
     /// variant without JTO stops at once.
     pub init_logit: f64,
+    /// Initial value of every a (the accelerating x^(1/σ) term) where it differs from
+    /// `init_logit` (ours, not in the paper): that term's slope is unbounded at x = 0,
+    /// so a smaller S(a) at the start keeps the first frames smooth while l starts
+    /// where `init_logit` puts it. Absent: `init_logit`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_logit_accel: Option<f64>,
 }
 
 /// Joint target optimisation (Eq. 7).
@@ -313,6 +319,7 @@ impl Default for PlannerConfig {
             early_stop: 1e-3,
             use_hposer: true,
             init_logit: -4.0,
+            init_logit_accel: None,
         }
     }
 }
@@ -558,6 +565,15 @@ impl Default for CemConfig {
 }
 
 impl PlannerConfig {
+    /// The starting (a, l) of a problem with `dim` planning values: `dim` values of a
+    /// (`init_logit_accel`, else `init_logit`), then `dim` of l (`init_logit`).
+    pub fn initial_logits(&self, dim: usize) -> Vec<f64> {
+        let a = self.init_logit_accel.unwrap_or(self.init_logit);
+        let mut v = vec![a; dim];
+        v.resize(2 * dim, self.init_logit);
+        v
+    }
+
     /// ε of C_dir: the cosine of [`Self::palm_max_angle_deg`] (√3/2 for the paper's 30°).
     pub fn palm_cos_threshold(&self) -> f64 {
         self.palm_max_angle_deg.to_radians().cos()
@@ -635,6 +651,13 @@ impl Config {
             p.init_logit.is_finite() && p.init_logit.abs() <= 20.0,
             || format!("must be a finite number in [-20, 20], got {}", p.init_logit),
         );
+        if let Some(a) = p.init_logit_accel {
+            c.check(
+                "planner.init_logit_accel",
+                a.is_finite() && a.abs() <= 20.0,
+                || format!("must be a finite number in [-20, 20], got {a}"),
+            );
+        }
 
         let j = &self.jto;
         for (i, w) in j.omega.iter().enumerate() {

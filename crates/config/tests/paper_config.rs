@@ -71,6 +71,10 @@ fn out_of_range_values_name_their_key() {
         ("[sim]\nsuccess_height = 0.3\n", "sim.success_height"),
         ("device = \"gpu\"\n", "device"),
         ("[planner]\nlr = nan\n", "planner.lr"),
+        (
+            "[planner]\ninit_logit_accel = 30.0\n",
+            "planner.init_logit_accel",
+        ),
     ];
     for (text, key) in cases {
         match Config::from_toml_str(text, "bad.toml") {
@@ -114,4 +118,24 @@ fn partial_config_keeps_the_papers_other_values() {
     assert!(!cfg.jto.enabled);
     assert_eq!(cfg.jto.omega, [100.0, 20.0, 0.2]);
     assert_eq!(cfg.planner, Config::default().planner);
+}
+
+#[test]
+fn the_accelerating_terms_start_can_differ_from_the_decelerating_ones() {
+    // Absent, every a and l starts at init_logit, and the key is not written out (so a
+    // config without it reads and prints as before).
+    let cfg = Config::default();
+    assert_eq!(cfg.planner.initial_logits(2), vec![-4.0; 4]);
+    assert!(!cfg.to_toml_string().contains("init_logit_accel"));
+    let cfg = Config::from_toml_str(
+        "[planner]\ninit_logit = -2.0\ninit_logit_accel = -8.0\n",
+        "t.toml",
+    )
+    .unwrap();
+    assert_eq!(
+        cfg.planner.initial_logits(3),
+        vec![-8.0, -8.0, -8.0, -2.0, -2.0, -2.0]
+    );
+    let back = Config::from_toml_str(&cfg.to_toml_string(), "roundtrip").unwrap();
+    assert_eq!(back, cfg);
 }

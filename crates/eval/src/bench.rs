@@ -364,7 +364,11 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         let (s, t) = probs.rows(0..b as usize);
         let (s, t) = tch::no_grad(|| (tpgp.encode(&s), tpgp.encode(&t)));
         let dim = tpgp.dim();
-        let al = Tensor::full([b, 2 * dim], cfg.planner.init_logit, (Kind::Float, dev))
+        let al = Tensor::from_slice(&cfg.planner.initial_logits(dim as usize))
+            .to_kind(Kind::Float)
+            .to_device(dev)
+            .view([1, 2 * dim])
+            .repeat([b, 1])
             .set_requires_grad(true);
         let (a, l) = (al.narrow(1, 0, dim), al.narrow(1, dim, dim));
         let x = mapping::times(cfg.planner.frames, Kind::Float, dev);

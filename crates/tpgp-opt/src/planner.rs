@@ -263,7 +263,11 @@ impl Planner<'_> {
                 self.encode(&target.to_kind(kind)).detach(),
             )
         });
-        let mut al = Tensor::full([b, 2 * dim], self.config.init_logit, (kind, dev));
+        let mut al = Tensor::from_slice(&self.config.initial_logits(dim as usize))
+            .to_kind(kind)
+            .to_device(dev)
+            .view([1, 2 * dim])
+            .repeat([b, 1]);
         let mut refiner = TargetRefiner::new(&original, self.config.lr, self.jto.translation_step);
         let mut opt_al = Adam::new(&al, self.config.lr);
         let mut tr = Tracker::new(b as usize, self.config.early_stop);

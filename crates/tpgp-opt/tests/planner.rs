@@ -451,3 +451,58 @@ fn palmar_attraction_leaves_less_of_the_refined_hand_inside_than_whole_fingers()
     );
     assert!(n_palmar < n_fingers);
 }
+
+#[test]
+fn the_accelerating_and_decelerating_terms_start_from_their_own_logits() {
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.jto.enabled = false;
+    // One step of a vanishing rate: the plan is the starting (a, l)'s trajectory.
+    cfg.planner.max_iters = 1;
+    cfg.planner.lr = 1e-12;
+    cfg.planner.init_logit = -2.0;
+    cfg.planner.init_logit_accel = Some(-8.0);
+    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
+    let (s, t) = (row(&c.start), row(&c.target));
+    let first = |cfg: &Config| -> Vec<f64> {
+        let plan = planner(&c, cfg).plan(&field, &s, &t).unwrap();
+        Vec::try_from(plan.frames.get(0).get(1).to_kind(Kind::Double)).unwrap()
+    };
+    let sig = |v: f64| 1.0 / (1.0 + (-v).exp());
+    let x = 1.0 / cfg.planner.frames as f64;
+    let (sa, sl) = (sig(-8.0), sig(-2.0));
+    let f = sa * x.powf(0.1) + sl * x.powf(10.0) + (1.0 - sa - sl) * x;
+    let got = first(&cfg);
+    let mut checked = 0;
+    for k in 0..51 {
+        let delta = c.target[k] - c.start[k];
+        if delta.abs() < 1e-3 {
+            continue;
+        }
+        let want = c.start[k] + delta * f;
+        assert!(
+            (got[k] - want).abs() < 1e-3 * delta.abs(),
+            "dim {k}: frame 1 at {} instead of {want}",
+            got[k]
+        );
+        checked += 1;
+    }
+    assert!(checked >= 1, "no moving dimension");
+    // With a starting where l does (S(a) = S(−2) ≈ 0.12), the first frame jumps ahead.
+    cfg.planner.init_logit_accel = None;
+    let jump = first(&cfg);
+    let k = (0..51)
+        .max_by(|&i, &j| {
+            (c.target[i] - c.start[i])
+                .abs()
+                .total_cmp(&(c.target[j] - c.start[j]).abs())
+        })
+        .unwrap();
+    let moved = |v: &[f64]| (v[k] - c.start[k]) / (c.target[k] - c.start[k]);
+    assert!(
+        moved(&jump) > 2.0 * moved(&got),
+        "{} vs {}",
+        moved(&jump),
+        moved(&got)
+    );
+}
