@@ -90,6 +90,12 @@ pub struct PlannerConfig {
     /// where `init_logit` puts it. Absent: `init_logit`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub init_logit_accel: Option<f64>,
+    /// With HPoser: add back the prior's round-trip error at the start and the input
+    /// target, linearly in time, so that the trajectory starts exactly at the start and
+    /// (without JTO) ends exactly at the target, not at its reconstruction D(E(θp)) as
+    /// Eq. 5 has it (ours). False: Eq. 5.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub exact_ends: bool,
 }
 
 /// Joint target optimisation (Eq. 7).
@@ -320,6 +326,7 @@ impl Default for PlannerConfig {
             use_hposer: true,
             init_logit: -4.0,
             init_logit_accel: None,
+            exact_ends: false,
         }
     }
 }

@@ -491,7 +491,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         )?;
         // What the planner runs in its first N iterations: C_traj and C_grasp in one pass.
         let r = t.detach().set_requires_grad(true);
-        let pass = || tpgp.joint_costs(&field, &s, &r, &t, &a, &l, true);
+        let pass = || tpgp.joint_costs(&field, &s, &r, &t, &a, &l, true, None);
         let fwd = rec.add(
             &grp,
             "forward, all stages",

@@ -50,12 +50,37 @@ pub struct Plan {
     /// `[B, T + 1, 51]`: the trajectory, ending at the refined target.
     pub frames: Tensor,
     /// `[B, 51]`: the target after JTO (without JTO: the input target, or with HPoser
-    /// its reconstruction D(E(θp))).
+    /// its reconstruction D(E(θp)) unless `planner.exact_ends`).
     pub target: Tensor,
     /// C_traj per iteration, per sample.
     pub history: Vec<Vec<f64>>,
     pub status: Vec<Status>,
     pub seconds: f64,
+}
+
+/// HPoser's round-trip error at a problem's two ends: θp − D(E(θp)) of the start and of
+/// the input target, `[B, 45]` each. With `planner.exact_ends` it is added back along
+/// the trajectory, weighted 1 − x and x (linear in time, so it adds no third
+/// difference), so that the trajectory starts exactly at the start and, without JTO,
+/// ends exactly at the input target instead of its reconstruction (ours, not Eq. 5).
+pub struct Ends {
+    pub start: Tensor,
+    pub target: Tensor,
+}
+
+impl Ends {
+    /// The residual at normalised times `x` (`[F]`): `[B, F, 45]`.
+    pub fn along(&self, x: &Tensor) -> Tensor {
+        let w = x.to_kind(self.start.kind()).view([1, -1, 1]);
+        self.start.unsqueeze(1) * (1.0 - &w) + self.target.unsqueeze(1) * w
+    }
+
+    fn rows(&self, idx: &Tensor) -> Ends {
+        Ends {
+            start: self.start.index_select(0, idx),
+            target: self.target.index_select(0, idx),
+        }
+    }
 }
 
 /// Plans `B` problems as one tensor program. `start`, `target`: `[B, 51]`; `field`
@@ -122,6 +147,35 @@ impl Planner<'_> {
         }
     }
 
+    /// [`Ends`] of the problems `start`, `target` (`[B, 51]` hand parameters) when they
+    /// are to be kept exactly (`planner.exact_ends`, with HPoser); else `None`.
+    pub fn ends(&self, start: &Tensor, target: &Tensor) -> Option<Ends> {
+        if self.prior.is_none() || !self.config.exact_ends {
+            return None;
+        }
+        let kind = self.layer.kind();
+        tch::no_grad(|| {
+            let miss = |p: &Tensor| {
+                let p = p.to_kind(kind);
+                (p.narrow(-1, 6, 45) - self.decode(&self.encode(&p)).narrow(-1, 6, 45)).detach()
+            };
+            Some(Ends {
+                start: miss(start),
+                target: miss(target),
+            })
+        })
+    }
+
+    /// Planning-space frames `[B, F, dim]` → hand parameters `[B, F, 51]`: [`Self::decode`],
+    /// plus `residual` (`[B, F, 45]`, [`Ends::along`]) on θp where given.
+    pub fn hand_params(&self, f: &Tensor, residual: Option<&Tensor>) -> Tensor {
+        let p = self.decode(f);
+        match residual {
+            None => p,
+            Some(r) => Tensor::cat(&[p.narrow(-1, 0, 6), p.narrow(-1, 6, 45) + r], -1),
+        }
+    }
+
     /// The hand layer on poses `[..., 51]` (translation, global orient, θp).
     pub fn hand(&self, f: &Tensor) -> Result<mano::HandOutput, PlanError> {
         Ok(self.layer.forward(&HandParams {
@@ -133,8 +187,13 @@ impl Planner<'_> {
     }
 
     /// Signed distances of all vertices of `[B, F, dim]` frames → `[B, F, V]`, and joints.
-    fn distances(&self, field: &GridSdf, f: &Tensor) -> Result<(Tensor, Tensor), PlanError> {
-        let out = self.hand(&self.decode(f))?;
+    fn distances(
+        &self,
+        field: &GridSdf,
+        f: &Tensor,
+        residual: Option<&Tensor>,
+    ) -> Result<(Tensor, Tensor), PlanError> {
+        let out = self.hand(&self.hand_params(f, residual))?;
         let (b, fr) = (f.size()[0], f.size()[1]);
         let d = field
             .lookup(&out.vertices.reshape([b, -1, 3]))?
@@ -167,7 +226,7 @@ impl Planner<'_> {
     /// space, C_dir against the last frame's palm normal (held constant) — the costs
     /// every planner here is judged by.
     pub fn frame_costs(&self, field: &GridSdf, f: &Tensor) -> Result<(Tensor, Tensor), PlanError> {
-        let (_, ptr, dir) = self.frame_terms(field, f)?;
+        let (_, ptr, dir) = self.frame_terms(field, f, None)?;
         Ok((ptr, dir))
     }
 
@@ -176,8 +235,9 @@ impl Planner<'_> {
         &self,
         field: &GridSdf,
         f: &Tensor,
+        residual: Option<&Tensor>,
     ) -> Result<(Tensor, Tensor, Tensor), PlanError> {
-        let (d, joints) = self.distances(field, f)?;
+        let (d, joints) = self.distances(field, f, residual)?;
         let ptr = costs::penetration(&d);
         let (_, normals) = HandLayer::palm(&joints);
         let last = f.size()[1] - 1;
@@ -196,7 +256,7 @@ impl Planner<'_> {
         refined: &Tensor,
         original: &Tensor,
     ) -> Result<Tensor, PlanError> {
-        let (d, _) = self.distances(field, &refined.unsqueeze(1))?;
+        let (d, _) = self.distances(field, &refined.unsqueeze(1), None)?;
         let d = d.squeeze_dim(1);
         let att = d.index_select(1, &self.attraction);
         Ok(costs::grasp_cost(
@@ -212,7 +272,8 @@ impl Planner<'_> {
     /// frames: frames 0..T−1 follow (a, l) towards the refined target held constant,
     /// frame T is the refined target itself. The trajectory step thus leaves fᵀ
     /// unchanged and JTO sees only C_grasp, exactly as two separate passes would, at
-    /// the cost of one.
+    /// the cost of one. `ends`: [`Self::ends`] of these problems (`None`: Eq. 5's
+    /// decoded ends).
     #[allow(clippy::too_many_arguments)]
     pub fn joint_costs(
         &self,
@@ -223,12 +284,14 @@ impl Planner<'_> {
         a: &Tensor,
         l: &Tensor,
         refine: bool,
+        ends: Option<&Ends>,
     ) -> Result<(Tensor, Option<Tensor>), PlanError> {
         let t = self.config.frames as i64;
         let x = mapping::times(self.config.frames, a.kind(), a.device());
         let f = mapping::trajectory(start, &refined.detach(), a, l, &x, self.config.sigma);
         let f = Tensor::cat(&[f.narrow(1, 0, t), refined.unsqueeze(1)], 1);
-        let (d, ptr, dir) = self.frame_terms(field, &f)?;
+        let residual = ends.map(|e| e.along(&x));
+        let (d, ptr, dir) = self.frame_terms(field, &f, residual.as_ref())?;
         let traj = costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
         let grasp = refine.then(|| {
             let last = d.select(1, t);
@@ -257,6 +320,7 @@ impl Planner<'_> {
         let kind = self.layer.kind();
         let dev = start.device();
         let dim = self.dim();
+        let ends = self.ends(start, target);
         let (start, original) = tch::no_grad(|| {
             (
                 self.encode(&start.to_kind(kind)).detach(),
@@ -298,8 +362,20 @@ impl Planner<'_> {
             let p = pick(&al).detach().set_requires_grad(true);
             let r = pick(refiner.refined()).detach().set_requires_grad(refine);
             let (a, l) = (p.narrow(1, 0, dim), p.narrow(1, dim, dim));
-            let (c, g) =
-                self.joint_costs(f_now, &pick(&start), &r, &pick(&original), &a, &l, refine)?;
+            let ends_now = match (&ends, &sub) {
+                (Some(e), Some((idx, _))) => Some(e.rows(idx)),
+                _ => None,
+            };
+            let (c, g) = self.joint_costs(
+                f_now,
+                &pick(&start),
+                &r,
+                &pick(&original),
+                &a,
+                &l,
+                refine,
+                ends_now.as_ref().or(ends.as_ref()),
+            )?;
             let total = match &g {
                 Some(g) => &c + g,
                 None => c.shallow_clone(),
@@ -359,7 +435,13 @@ impl Planner<'_> {
                 &x,
                 self.config.sigma,
             );
-            (self.decode(&f), self.decode(refined))
+            let one = Tensor::ones([1], (kind, dev));
+            let along = |w: &Tensor| ends.as_ref().map(|e| e.along(w));
+            (
+                self.hand_params(&f, along(&x).as_ref()),
+                self.hand_params(&refined.unsqueeze(1), along(&one).as_ref())
+                    .squeeze_dim(1),
+            )
         });
         Ok(Plan {
             frames: frames.detach(),

@@ -183,7 +183,7 @@ fn one_joint_pass_gives_the_trajectory_and_grasp_costs_of_two_separate_ones() {
         let (a, l) = (al.narrow(1, 0, 51), al.narrow(1, 51, 51));
         let (traj, grasp) = if joint {
             let (c1, g) = planner
-                .joint_costs(&field, &s, &r, &t, &a, &l, true)
+                .joint_costs(&field, &s, &r, &t, &a, &l, true, None)
                 .unwrap();
             (c1, g.unwrap())
         } else {
@@ -505,4 +505,76 @@ fn the_accelerating_and_decelerating_terms_start_from_their_own_logits() {
         moved(&jump),
         moved(&got)
     );
+}
+
+#[test]
+fn exact_ends_start_at_the_start_and_end_at_the_target_not_their_reconstructions() {
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.jto.enabled = false;
+    cfg.planner.max_iters = 25;
+    cfg.planner.exact_ends = true;
+    // An untrained prior: its round trip misses θp by far, so the ends show it.
+    let hp = prior(Kind::Float);
+    let mut pl = planner(&c, &cfg);
+    pl.prior = Some(&hp);
+    let mut target = c.target.clone();
+    for (x, f) in target[6..].iter_mut().zip(mano::pose::fist(open_hand())) {
+        *x = 0.5 * f;
+    }
+    let (s, t) = (row(&c.start), row(&target));
+    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
+    let one = pl.plan(&field, &s, &t).unwrap();
+    let frames = one.frames.get(0);
+    let last = frames.get(cfg.planner.frames as i64);
+    let rec = tch::no_grad(|| pl.decode(&pl.encode(&t)));
+    assert!(
+        max_diff(&rec.get(0), &t.get(0)) > 0.05,
+        "the prior must miss the target for the test to mean anything"
+    );
+    // (Float: the decoder sees the ends in batches of other shapes here than in the
+    // residual, so they agree to rounding.)
+    assert!(
+        max_diff(&last, &t.get(0)) < 1e-4,
+        "end {}",
+        max_diff(&last, &t.get(0))
+    );
+    assert!(max_diff(&one.target.get(0), &t.get(0)) < 1e-4);
+    let d0 = max_diff(&frames.get(0), &s.get(0));
+    assert!(d0 < 1e-4, "start {d0}");
+    // Between the ends the residual blends linearly: at x = 1/2, their mean.
+    let ends = pl.ends(&s, &t).expect("exact ends with a prior");
+    let x = Tensor::from_slice(&[0.5f32]);
+    let resid = ends.along(&x).get(0).get(0);
+    let want = (ends.start.get(0) + ends.target.get(0)) * 0.5;
+    assert!(max_diff(&resid, &want) < 1e-6);
+    // Without exact ends the same plan starts at the start's reconstruction.
+    cfg.planner.exact_ends = false;
+    let mut eq5 = planner(&c, &cfg);
+    eq5.prior = Some(&hp);
+    assert!(eq5.ends(&s, &t).is_none());
+    let plain = eq5.plan(&field, &s, &t).unwrap();
+    let rs = tch::no_grad(|| eq5.decode(&eq5.encode(&s)));
+    assert!(max_diff(&plain.frames.get(0).get(0), &rs.get(0)) < 1e-4);
+    assert!(max_diff(&plain.frames.get(0).get(0), &s.get(0)) > 0.05);
+    // Alone and in a batch of 4 whose samples stop at different iterations (rows drop
+    // out, and their residuals with them), identical.
+    cfg.planner.exact_ends = true;
+    let mut pl = planner(&c, &cfg);
+    pl.prior = Some(&hp);
+    let b = 4;
+    let keep = Tensor::from_slice(&[1f32, 1., 0., 1.]).view([b, 1]);
+    let dy = (Tensor::arange(b, (Kind::Float, Device::Cpu)).view([b, 1]) * 0.004 - 0.01) * &keep;
+    let zeros = Tensor::zeros([b, 1], (Kind::Float, Device::Cpu));
+    let off = Tensor::cat(&[&zeros, &dy, &zeros.repeat([1, 49])], 1);
+    let grids: Vec<&GridData> = (0..b).map(|_| &c.grid).collect();
+    let many = pl
+        .plan(
+            &GridSdf::new(&grids, Device::Cpu, Kind::Float).unwrap(),
+            &(s.repeat([b, 1]) + &off),
+            &(t.repeat([b, 1]) + &off),
+        )
+        .unwrap();
+    assert!(max_diff(&many.frames.get(2), &one.frames.get(0)) < 1e-4);
+    assert_eq!(many.history[2].len(), one.history[0].len());
 }
