@@ -230,6 +230,80 @@ fn per_family(records: &[Record], methods: &[&str]) -> Option<String> {
     Some(md)
 }
 
+/// One method's records from each of two runs (e.g. one method under two configs on the
+/// same benchmark split), compared on their common (sample, seed) episodes: Table I's
+/// columns for A and B, their lift-test verdicts, and A paired against B (cluster
+/// bootstrap, exact sign test over samples). Markdown; an error when the runs disagree
+/// on which object a sample is (different benchmarks) or share no episode.
+pub fn compare(
+    a: &[Record],
+    method_a: &str,
+    b: &[Record],
+    method_b: &str,
+) -> Result<String, String> {
+    let tagged = |rs: &[Record], m: &str, t: &str| -> BTreeMap<(usize, u64), Record> {
+        rs.iter()
+            .filter(|r| r.method == m)
+            .map(|r| {
+                let mut r = r.clone();
+                r.method = t.to_owned();
+                ((r.sample, r.seed), r)
+            })
+            .collect()
+    };
+    let (ra, rb) = (tagged(a, method_a, "A"), tagged(b, method_b, "B"));
+    let mut all = Vec::new();
+    for (k, x) in &ra {
+        if let Some(y) = rb.get(k) {
+            if x.object != y.object {
+                return Err(format!(
+                    "sample {} is `{}` in A and `{}` in B: the runs are on different benchmarks",
+                    k.0, x.object, y.object
+                ));
+            }
+            all.push(x.clone());
+            all.push(y.clone());
+        }
+    }
+    if all.is_empty() {
+        return Err(format!(
+            "no common (sample, seed) episodes ({} records of {method_a} in A, {} of {method_b} in B)",
+            ra.len(),
+            rb.len()
+        ));
+    }
+    let mut md = String::from(
+        "| Run | n | GSR (%) ↑ | TPV (cm³) ↓ | SE (cm/s³) ↓ | GPV (cm³) ↓ | SD (cm) ↓ |\n| --- | --- | --- | --- | --- | --- | --- |\n",
+    );
+    for (t, m) in [("A", method_a), ("B", method_b)] {
+        let r = row(&all, t);
+        md.push_str(&format!(
+            "| {t}: {m} | {} | {} | {} | {} | {} | {} |\n",
+            counts(&r.gsr),
+            show(&r.gsr, 1),
+            show(&r.tpv, 2),
+            show(&r.se, 2),
+            show(&r.gpv, 2),
+            show(&r.sd, 2)
+        ));
+    }
+    md.push('\n');
+    md.push_str(&failures(&all, &["A", "B"]));
+    let d = paired(&all, "A", "B");
+    md.push_str(&format!(
+        "\nA against B: {} samples better, {} worse, p {} (exact sign test over samples; pairs {}); ΔGSR {} points, MDE {:.1} points; ΔTPV {} cm³, ΔGPV {} cm³\n",
+        d.samples_better,
+        d.samples_worse,
+        p_value(d.p_gsr),
+        counts(&d.d_gsr),
+        show(&d.d_gsr, 1),
+        d.mde_gsr,
+        show(&d.d_tpv, 2),
+        show(&d.d_gpv, 2)
+    ));
+    Ok(md)
+}
+
 /// The lift test's verdicts, as records name them, and how the tables print them.
 const OUTCOMES: [(&str, &str); 5] = [
     ("Success", "lifted"),
@@ -657,6 +731,40 @@ mod tests {
             x.grasp.clear();
         }
         assert!(per_grasp_type(&r, &["tpgp"]).is_none());
+    }
+
+    #[test]
+    fn compare_pairs_two_runs_by_sample_and_seed_and_refuses_other_benchmarks() {
+        let run = |ok: [bool; 3]| -> Vec<Record> {
+            ok.iter()
+                .enumerate()
+                .map(|(i, &s)| {
+                    let mut x = rec("tpgp", s);
+                    x.sample = i;
+                    x.object = format!("obj{i}");
+                    x.outcome = if s { "Success" } else { "KnockedOver" }.into();
+                    x
+                })
+                .collect()
+        };
+        let (a, mut b) = (run([true, true, false]), run([false, true, false]));
+        // A sample only B has is left out.
+        let mut extra = rec("tpgp", true);
+        extra.sample = 7;
+        b.push(extra);
+        let md = compare(&a, "tpgp", &b, "tpgp").unwrap();
+        assert!(md.contains("| A: tpgp | 3 / 3 / 3 | 66.7"), "{md}");
+        assert!(md.contains("| B: tpgp | 3 / 3 / 3 | 33.3"), "{md}");
+        assert!(md.contains("1 samples better, 0 worse, p 1.000"), "{md}");
+        assert!(md.contains("| A | 3 | 66.7 | 33.3 |"), "{md}");
+        b[1].object = "other".into();
+        let e = compare(&a, "tpgp", &b, "tpgp").unwrap_err();
+        assert!(
+            e.contains("sample 1") && e.contains("different benchmarks"),
+            "{e}"
+        );
+        let e = compare(&a, "tpgp", &b, "chomp").unwrap_err();
+        assert!(e.contains("no common"), "{e}");
     }
 
     #[test]

@@ -180,6 +180,18 @@ pub struct MergeArgs {
 }
 
 #[derive(Args)]
+pub struct CompareArgs {
+    /// Run A's folder (holds records.jsonl).
+    run_a: PathBuf,
+    /// The method of run A to compare.
+    method_a: String,
+    /// Run B's folder.
+    run_b: PathBuf,
+    /// The method of run B.
+    method_b: String,
+}
+
+#[derive(Args)]
 pub struct TablesArgs {
     /// A run's folder (holds records.jsonl).
     #[arg(long, default_value = "results/synthetic")]
@@ -473,6 +485,26 @@ pub fn tables(a: TablesArgs) -> anyhow::Result<()> {
     }
     let store = eval::Store::open(&a.results)?;
     write_tables(&a.results, &store.records)
+}
+
+pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
+    let open = |dir: &Path| -> anyhow::Result<Vec<eval::Record>> {
+        if !dir.join(eval::Store::FILE).is_file() {
+            bail!("{}: no {} here", dir.display(), eval::Store::FILE);
+        }
+        Ok(eval::Store::open(dir)?.records)
+    };
+    let (ra, rb) = (open(&a.run_a)?, open(&a.run_b)?);
+    let md = eval::tables::compare(&ra, &a.method_a, &rb, &a.method_b)
+        .map_err(|e| anyhow::anyhow!("{} against {}: {e}", a.run_a.display(), a.run_b.display()))?;
+    println!(
+        "A = {} in {}, B = {} in {}\n\n{md}",
+        a.method_a,
+        a.run_a.display(),
+        a.method_b,
+        a.run_b.display()
+    );
+    Ok(())
 }
 
 pub fn merge(a: MergeArgs) -> anyhow::Result<()> {

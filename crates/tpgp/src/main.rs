@@ -56,6 +56,9 @@ enum Cmd {
     Merge(eval_cmd::MergeArgs),
     /// Re-render the tables of a run from its stored records.
     Tables(eval_cmd::TablesArgs),
+    /// One method of run A against one of run B (e.g. two configs) on their common
+    /// (sample, seed) episodes: rows, verdicts, paired test.
+    Compare(eval_cmd::CompareArgs),
     /// The performance report: TPGP per stage, whole trajectories at B = 1 and batched,
     /// CHOMP and CEM, the lift test, SD and TPV (results/bench/report.md, .json).
     Bench(bench_cmd::BenchArgs),
@@ -117,6 +120,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Cmd::Eval(a) => eval_cmd::eval(a)?,
         Cmd::Plan(a) => plan_cmd::run(a)?,
         Cmd::Tables(a) => eval_cmd::tables(a)?,
+        Cmd::Compare(a) => eval_cmd::compare(a)?,
         Cmd::Bench(a) => bench_cmd::run(a)?,
         Cmd::Merge(a) => eval_cmd::merge(a)?,
         Cmd::Ablate(a) => eval_cmd::ablate(a)?,
