@@ -162,12 +162,14 @@ fn cem_lowers_its_cost_is_reproducible_and_batch_independent() {
             &t,
         )
         .unwrap();
-    // Its best cost is below the cost of its starting mean (a = l = init_logit).
-    let init = Tensor::full([1, 51], cfg.planner.init_logit, (Kind::Float, Device::Cpu));
+    // Its best cost is below the cost of its starting mean (the planner's initial a, l).
+    let init = Tensor::from_slice(&cfg.planner.initial_logits(51))
+        .to_kind(Kind::Float)
+        .view([2, 51]);
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
     let c0 = f64::try_from(
         tpgp()
-            .trajectory_cost(&field, &s, &t, &init, &init)
+            .trajectory_cost(&field, &s, &t, &init.narrow(0, 0, 1), &init.narrow(0, 1, 1))
             .unwrap()
             .sum(Kind::Double),
     )

@@ -122,11 +122,14 @@ fn partial_config_keeps_the_papers_other_values() {
 
 #[test]
 fn the_accelerating_terms_start_can_differ_from_the_decelerating_ones() {
-    // Absent, every a and l starts at init_logit, and the key is not written out (so a
-    // config without it reads and prints as before).
+    // By default a starts at −8, l at init_logit (−4).
     let cfg = Config::default();
-    assert_eq!(cfg.planner.initial_logits(2), vec![-4.0; 4]);
-    assert!(!cfg.to_toml_string().contains("init_logit_accel"));
+    assert_eq!(cfg.planner.initial_logits(2), vec![-8.0, -8.0, -4.0, -4.0]);
+    // Absent (None), every a and l starts at init_logit and the key is not written out.
+    let mut same = Config::default();
+    same.planner.init_logit_accel = None;
+    assert_eq!(same.planner.initial_logits(2), vec![-4.0; 4]);
+    assert!(!same.to_toml_string().contains("init_logit_accel"));
     let cfg = Config::from_toml_str(
         "[planner]\ninit_logit = -2.0\ninit_logit_accel = -8.0\n",
         "t.toml",

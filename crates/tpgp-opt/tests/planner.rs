@@ -296,6 +296,8 @@ fn with_hposer_the_plan_is_latent_batch_invariant_and_ends_on_the_decoded_target
     let c = case();
     let mut cfg = Config::default();
     cfg.jto.enabled = false;
+    // Eq. 5 as printed: the ends are the prior's reconstructions.
+    cfg.planner.exact_ends = false;
     cfg.planner.max_iters = 25;
     let hp = prior(Kind::Float);
     let mut pl = planner(&c, &cfg);
@@ -567,14 +569,24 @@ fn exact_ends_start_at_the_start_and_end_at_the_target_not_their_reconstructions
     let dy = (Tensor::arange(b, (Kind::Float, Device::Cpu)).view([b, 1]) * 0.004 - 0.01) * &keep;
     let zeros = Tensor::zeros([b, 1], (Kind::Float, Device::Cpu));
     let off = Tensor::cat(&[&zeros, &dy, &zeros.repeat([1, 49])], 1);
+    // The other rows' fingers differ too, so a row given another's residual would show.
+    let bend = Tensor::cat(&[zeros.repeat([1, 6]), (&dy * 20.0).repeat([1, 45])], 1);
     let grids: Vec<&GridData> = (0..b).map(|_| &c.grid).collect();
     let many = pl
         .plan(
             &GridSdf::new(&grids, Device::Cpu, Kind::Float).unwrap(),
             &(s.repeat([b, 1]) + &off),
-            &(t.repeat([b, 1]) + &off),
+            &(t.repeat([b, 1]) + &off + &bend),
         )
         .unwrap();
-    assert!(max_diff(&many.frames.get(2), &one.frames.get(0)) < 1e-4);
+    // (Float rounding differs between batch shapes and an untrained decoder amplifies
+    // it over the iterations; a mixed-up row would be off by centimetres.)
+    let d = max_diff(&many.frames.get(2), &one.frames.get(0));
+    assert!(
+        d < 5e-4,
+        "batch {d}; iterations {} vs {}",
+        many.history[2].len(),
+        one.history[0].len()
+    );
     assert_eq!(many.history[2].len(), one.history[0].len());
 }
