@@ -194,28 +194,46 @@ fn per_object(records: &[Record], methods: &[&str]) -> String {
 /// Per family (when the records come from more than one): objects, samples, and each
 /// method's GSR over its episodes there.
 fn per_family(records: &[Record], methods: &[&str]) -> Option<String> {
-    let families: BTreeSet<&str> = records
-        .iter()
-        .map(|r| r.family.as_str())
-        .filter(|f| !f.is_empty())
-        .collect();
-    if families.len() < 2 {
+    gsr_by(records, methods, "Family", |r| &r.family, 2, true)
+}
+
+/// Per group of records (`key`; an empty key is in none), when there are at least
+/// `groups`: (objects,) samples, and each method's GSR over its episodes in the group.
+fn gsr_by(
+    records: &[Record],
+    methods: &[&str],
+    heading: &str,
+    key: fn(&Record) -> &str,
+    groups: usize,
+    objects: bool,
+) -> Option<String> {
+    let keys: BTreeSet<&str> = records.iter().map(key).filter(|k| !k.is_empty()).collect();
+    if keys.len() < groups.max(1) {
         return None;
     }
-    let mut md = String::from("| Family | objects | samples |");
+    let (cols, rule) = if objects {
+        (" objects |", "\n| --- | --- | --- |")
+    } else {
+        ("", "\n| --- | --- |")
+    };
+    let mut md = format!("| {heading} |{cols} samples |");
     for m in methods {
         md.push_str(&format!(" {m} GSR (%) |"));
     }
-    md.push_str("\n| --- | --- | --- |");
+    md.push_str(rule);
     for _ in methods {
         md.push_str(" --- |");
     }
     md.push('\n');
-    for f in families {
-        let here: Vec<&Record> = records.iter().filter(|r| r.family == f).collect();
-        let objects: BTreeSet<&str> = here.iter().map(|r| r.object.as_str()).collect();
+    for k in keys {
+        let here: Vec<&Record> = records.iter().filter(|r| key(r) == k).collect();
+        md.push_str(&format!("| {k} |"));
+        if objects {
+            let objs: BTreeSet<&str> = here.iter().map(|r| r.object.as_str()).collect();
+            md.push_str(&format!(" {} |", objs.len()));
+        }
         let samples: BTreeSet<usize> = here.iter().map(|r| r.sample).collect();
-        md.push_str(&format!("| {f} | {} | {} |", objects.len(), samples.len()));
+        md.push_str(&format!(" {} |", samples.len()));
         for m in methods {
             let mine: Vec<&Record> = here.iter().copied().filter(|r| r.method == *m).collect();
             if mine.is_empty() {
@@ -344,39 +362,7 @@ fn failures(records: &[Record], methods: &[&str]) -> String {
 /// Per ground-truth grasp type (when records carry it): samples, and each method's GSR
 /// over its episodes of that type.
 fn per_grasp_type(records: &[Record], methods: &[&str]) -> Option<String> {
-    let kinds: BTreeSet<&str> = records
-        .iter()
-        .map(|r| r.grasp.as_str())
-        .filter(|g| !g.is_empty())
-        .collect();
-    if kinds.is_empty() {
-        return None;
-    }
-    let mut md = String::from("| Grasp type | samples |");
-    for m in methods {
-        md.push_str(&format!(" {m} GSR (%) |"));
-    }
-    md.push_str("\n| --- | --- |");
-    for _ in methods {
-        md.push_str(" --- |");
-    }
-    md.push('\n');
-    for k in kinds {
-        let here: Vec<&Record> = records.iter().filter(|r| r.grasp == k).collect();
-        let samples: BTreeSet<usize> = here.iter().map(|r| r.sample).collect();
-        md.push_str(&format!("| {k} | {} |", samples.len()));
-        for m in methods {
-            let mine: Vec<&Record> = here.iter().copied().filter(|r| r.method == *m).collect();
-            if mine.is_empty() {
-                md.push_str(" – |");
-            } else {
-                let gsr = mine.iter().map(|r| pct(r.success)).sum::<f64>() / mine.len() as f64;
-                md.push_str(&format!(" {gsr:.1} |"));
-            }
-        }
-        md.push('\n');
-    }
-    Some(md)
+    gsr_by(records, methods, "Grasp type", |r| &r.grasp, 1, false)
 }
 
 /// The paper's Table I rows (GRAB, ContactPose): method, GSR, TPV, SE, Times.

@@ -336,7 +336,8 @@ impl Planner<'_> {
         let mut opt_al = Adam::new(&al, self.config.lr);
         let mut tr = Tracker::new(b as usize, self.config.early_stop);
         let mut rows: Vec<i64> = (0..b).collect();
-        let mut sub: Option<(Tensor, GridSdf)> = None;
+        // The active rows' indices, grids and ends, rebuilt only when the rows change.
+        let mut sub: Option<(Tensor, GridSdf, Option<Ends>)> = None;
         for it in 0..self.config.max_iters {
             let now = tr.active_rows();
             if now.is_empty() {
@@ -347,25 +348,23 @@ impl Planner<'_> {
                 sub = if rows.len() as i64 == b {
                     None
                 } else {
-                    Some((
-                        Tensor::from_slice(&rows).to_device(dev),
-                        field.select_rows(&rows)?,
-                    ))
+                    let idx = Tensor::from_slice(&rows).to_device(dev);
+                    let e = ends.as_ref().map(|e| e.rows(&idx));
+                    Some((idx, field.select_rows(&rows)?, e))
                 };
             }
             let pick = |t: &Tensor| match &sub {
-                Some((idx, _)) => t.index_select(0, idx),
+                Some((idx, ..)) => t.index_select(0, idx),
                 None => t.shallow_clone(),
             };
-            let f_now = sub.as_ref().map_or(field, |(_, f)| f);
+            let (f_now, ends_now) = match &sub {
+                Some((_, f, e)) => (f, e.as_ref()),
+                None => (field, ends.as_ref()),
+            };
             let refine = self.jto.enabled && it < self.jto.iters;
             let p = pick(&al).detach().set_requires_grad(true);
             let r = pick(refiner.refined()).detach().set_requires_grad(refine);
             let (a, l) = (p.narrow(1, 0, dim), p.narrow(1, dim, dim));
-            let ends_now = match (&ends, &sub) {
-                (Some(e), Some((idx, _))) => Some(e.rows(idx)),
-                _ => None,
-            };
             let (c, g) = self.joint_costs(
                 f_now,
                 &pick(&start),
@@ -374,7 +373,7 @@ impl Planner<'_> {
                 &a,
                 &l,
                 refine,
-                ends_now.as_ref().or(ends.as_ref()),
+                ends_now,
             )?;
             let total = match &g {
                 Some(g) => &c + g,
@@ -408,7 +407,7 @@ impl Planner<'_> {
             }
             let mask = tr.mask(dev);
             let scatter = |g: &Tensor, width: i64| match &sub {
-                Some((idx, _)) => Tensor::zeros([b, width], (kind, dev)).index_copy(0, idx, g),
+                Some((idx, ..)) => Tensor::zeros([b, width], (kind, dev)).index_copy(0, idx, g),
                 None => g.shallow_clone(),
             };
             al = opt_al.step(

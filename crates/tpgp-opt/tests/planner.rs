@@ -291,6 +291,30 @@ fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
     f64::try_from((a - b).abs().max()).unwrap()
 }
 
+/// Plans `s` → `t` as slot 2 of a batch of four whose other rows are moved sideways by
+/// up to 1 cm (dy), their target fingers by `bend` × dy radians, on the case's grid.
+fn in_batch_of_four(
+    pl: &Planner<'_>,
+    c: &Case,
+    s: &Tensor,
+    t: &Tensor,
+    bend: f64,
+) -> tpgp_opt::Plan {
+    let b = 4;
+    let keep = Tensor::from_slice(&[1f32, 1., 0., 1.]).view([b, 1]);
+    let dy = (Tensor::arange(b, (Kind::Float, Device::Cpu)).view([b, 1]) * 0.004 - 0.01) * &keep;
+    let zeros = Tensor::zeros([b, 1], (Kind::Float, Device::Cpu));
+    let off = Tensor::cat(&[&zeros, &dy, &zeros.repeat([1, 49])], 1);
+    let fingers = Tensor::cat(&[zeros.repeat([1, 6]), (&dy * bend).repeat([1, 45])], 1);
+    let grids: Vec<&GridData> = (0..b).map(|_| &c.grid).collect();
+    pl.plan(
+        &GridSdf::new(&grids, Device::Cpu, Kind::Float).unwrap(),
+        &(s.repeat([b, 1]) + &off),
+        &(t.repeat([b, 1]) + &off + fingers),
+    )
+    .unwrap()
+}
+
 #[test]
 fn with_hposer_the_plan_is_latent_batch_invariant_and_ends_on_the_decoded_target() {
     let c = case();
@@ -328,19 +352,7 @@ fn with_hposer_the_plan_is_latent_batch_invariant_and_ends_on_the_decoded_target
     // that θp changes smoothly and stays finite).
     assert!(bool::try_from(one.frames.isfinite().all()).unwrap());
     // Alone and in a batch of 4 (slot 2), identical.
-    let b = 4;
-    let keep = Tensor::from_slice(&[1f32, 1., 0., 1.]).view([b, 1]);
-    let dy = (Tensor::arange(b, (Kind::Float, Device::Cpu)).view([b, 1]) * 0.004 - 0.01) * &keep;
-    let zeros = Tensor::zeros([b, 1], (Kind::Float, Device::Cpu));
-    let off = Tensor::cat(&[&zeros, &dy, &zeros.repeat([1, 49])], 1);
-    let grids: Vec<&GridData> = (0..b).map(|_| &c.grid).collect();
-    let many = pl
-        .plan(
-            &GridSdf::new(&grids, Device::Cpu, Kind::Float).unwrap(),
-            &(s.repeat([b, 1]) + &off),
-            &(t.repeat([b, 1]) + &off),
-        )
-        .unwrap();
+    let many = in_batch_of_four(&pl, &c, &s, &t, 0.0);
     assert!(max_diff(&many.frames.get(2), &one.frames.get(0)) < 1e-4);
     let (hm, ho) = (&many.history[2], &one.history[0]);
     assert_eq!(hm.len(), ho.len());
@@ -564,21 +576,8 @@ fn exact_ends_start_at_the_start_and_end_at_the_target_not_their_reconstructions
     cfg.planner.exact_ends = true;
     let mut pl = planner(&c, &cfg);
     pl.prior = Some(&hp);
-    let b = 4;
-    let keep = Tensor::from_slice(&[1f32, 1., 0., 1.]).view([b, 1]);
-    let dy = (Tensor::arange(b, (Kind::Float, Device::Cpu)).view([b, 1]) * 0.004 - 0.01) * &keep;
-    let zeros = Tensor::zeros([b, 1], (Kind::Float, Device::Cpu));
-    let off = Tensor::cat(&[&zeros, &dy, &zeros.repeat([1, 49])], 1);
     // The other rows' fingers differ too, so a row given another's residual would show.
-    let bend = Tensor::cat(&[zeros.repeat([1, 6]), (&dy * 20.0).repeat([1, 45])], 1);
-    let grids: Vec<&GridData> = (0..b).map(|_| &c.grid).collect();
-    let many = pl
-        .plan(
-            &GridSdf::new(&grids, Device::Cpu, Kind::Float).unwrap(),
-            &(s.repeat([b, 1]) + &off),
-            &(t.repeat([b, 1]) + &off + &bend),
-        )
-        .unwrap();
+    let many = in_batch_of_four(&pl, &c, &s, &t, 20.0);
     // (Float rounding differs between batch shapes and an untrained decoder amplifies
     // it over the iterations; a mixed-up row would be off by centimetres.)
     let d = max_diff(&many.frames.get(2), &one.frames.get(0));
