@@ -43,6 +43,12 @@ pub struct Record {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gpv_surface_cm3: Option<f64>,
     pub se_cm_s3: f64,
+    /// SE over the first, middle and last third of the windows, and of the wrist
+    /// keypoint alone, cm/s³; absent in records written before they were kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub se_thirds: Option<[f64; 3]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub se_wrist: Option<f64>,
     pub in_contact: bool,
     pub max_depth_mm: f64,
     /// Simulation displacement of the last pose (GraspTTA's 35 steps), cm.
@@ -52,6 +58,16 @@ pub struct Record {
     pub batch: usize,
     /// Why the planner stopped (`converged`, `max-iterations`, `failed: …`, `-`).
     pub status: String,
+    /// The lift test's approach timeline: when (fraction of the approach's duration)
+    /// the hand first touched the object and with which part (`palm`, `thumb`, …), and
+    /// when the object had first moved 1 cm. Absent when it did not happen, and in
+    /// records written before they were kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub touch_at: Option<f64>,
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub touch_part: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub moved_at: Option<f64>,
 }
 
 /// The store of a run: `records.jsonl` in the run's folder.
@@ -243,6 +259,11 @@ mod tests {
             seconds: 0.01,
             batch: 1,
             status: "-".into(),
+            se_thirds: None,
+            se_wrist: None,
+            touch_at: None,
+            touch_part: String::new(),
+            moved_at: None,
         }
     }
 

@@ -183,12 +183,20 @@ pub fn run(
                     tpv_surface_cm3: Some(sc.tpv_surface_cm3),
                     gpv_surface_cm3: Some(sc.gpv_surface_cm3),
                     se_cm_s3: sc.se_cm_s3,
+                    se_thirds: Some(sc.se_thirds),
+                    se_wrist: Some(sc.se_wrist),
                     in_contact: sc.in_contact,
                     max_depth_mm: sc.max_depth_mm,
                     sd_cm: sc.sd_cm,
                     seconds,
                     batch: todo.len(),
                     status: st.clone(),
+                    touch_at: sc.first_touch.map(|t| t.0),
+                    touch_part: sc
+                        .first_touch
+                        .and_then(|t| mano::Part::of_joint(t.1))
+                        .map_or(String::new(), |p| p.name().to_owned()),
+                    moved_at: sc.moved_at,
                 })
                 .collect();
             let shown: Vec<usize> = if seed == seeds[0] {

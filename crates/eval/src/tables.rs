@@ -307,6 +307,10 @@ pub fn compare(
     }
     md.push('\n');
     md.push_str(&failures(&all, &["A", "B"]));
+    if let Some(t) = knock_overs(&all, &["A", "B"]) {
+        md.push('\n');
+        md.push_str(&t);
+    }
     let d = paired(&all, "A", "B");
     md.push_str(&format!(
         "\nA against B: {} samples better, {} worse, p {} (exact sign test over samples; pairs {}); ΔGSR {} points, MDE {:.1} points; ΔTPV {} cm³, ΔGPV {} cm³\n",
@@ -357,6 +361,61 @@ fn failures(records: &[Record], methods: &[&str]) -> String {
         md.push('\n');
     }
     md
+}
+
+/// Per method, how its knock-overs happened (when records carry the lift test's
+/// approach timeline): which part of the hand touched the object first, and when the
+/// hand touched it and the object had moved 1 cm, as medians over those episodes of the
+/// approach's duration (0 its first frame, 1 the target). A late touch by a finger is
+/// the grasp arriving; an early one, or the palm, is the path running into the object.
+fn knock_overs(records: &[Record], methods: &[&str]) -> Option<String> {
+    let knocked = |m: &str| -> Vec<&Record> {
+        records
+            .iter()
+            .filter(|r| r.method == m && r.outcome == "KnockedOver")
+            .collect()
+    };
+    if !records
+        .iter()
+        .any(|r| r.outcome == "KnockedOver" && r.touch_at.is_some())
+    {
+        return None;
+    }
+    let median = |v: Vec<f64>| -> String {
+        let mut v: Vec<f64> = v.into_iter().filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return "–".into();
+        }
+        v.sort_by(f64::total_cmp);
+        format!("{:.2}", crate::stats::quantile(&v, 0.5))
+    };
+    let mut md = String::from(
+        "| Method | knocked over | first touch: palm (%) | a finger (%) | thumb (%) | no touch (%) | touched at (median) | moved 1 cm at (median) |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n",
+    );
+    for m in methods {
+        let k = knocked(m);
+        if k.is_empty() {
+            continue;
+        }
+        let n = k.len() as f64;
+        let share = |f: &dyn Fn(&Record) -> bool| {
+            format!(
+                "{:.1}",
+                100.0 * k.iter().filter(|r| f(r)).count() as f64 / n
+            )
+        };
+        md.push_str(&format!(
+            "| {m} | {} | {} | {} | {} | {} | {} | {} |\n",
+            k.len(),
+            share(&|r| r.touch_part == "palm"),
+            share(&|r| !r.touch_part.is_empty() && r.touch_part != "palm"),
+            share(&|r| r.touch_part == "thumb"),
+            share(&|r| r.touch_part.is_empty()),
+            median(k.iter().filter_map(|r| r.touch_at).collect()),
+            median(k.iter().filter_map(|r| r.moved_at).collect()),
+        ));
+    }
+    Some(md)
 }
 
 /// Per ground-truth grasp type (when records carry it): samples, and each method's GSR
@@ -529,6 +588,10 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
     }
     md.push_str("\n**Failures** (the lift test's verdict, % of each method's episodes)\n\n");
     md.push_str(&failures(records, methods));
+    if let Some(t) = knock_overs(records, methods) {
+        md.push_str("\n**Knock-overs** (which part of the hand touched the object first, and when, as a fraction of the approach)\n\n");
+        md.push_str(&t);
+    }
     if let Some(t) = per_grasp_type(records, methods) {
         md.push_str("\n**Per grasp type** (the ground truth's; mean over its episodes)\n\n");
         md.push_str(&t);
@@ -647,6 +710,11 @@ mod tests {
             seconds: 0.25,
             batch: 1,
             status: "-".into(),
+            se_thirds: None,
+            se_wrist: None,
+            touch_at: None,
+            touch_part: String::new(),
+            moved_at: None,
         }
     }
 
@@ -708,6 +776,32 @@ mod tests {
             !t.contains("chomp"),
             "a method without records has no row: {t}"
         );
+        assert!(
+            knock_overs(&r, &["tpgp"]).is_none(),
+            "no timeline recorded, no table"
+        );
+        // Two knock-overs of tpgp: the thumb at 0.6 (moved at 0.7), the palm at 0.2
+        // (moved at 0.5); medians 0.40 and 0.60.
+        let mut k = r.clone();
+        let ko: Vec<usize> = (0..k.len())
+            .filter(|&i| k[i].method == "tpgp" && k[i].outcome == "KnockedOver")
+            .collect();
+        assert_eq!(ko.len(), 1);
+        let mut second = k[ko[0]].clone();
+        second.sample = 9;
+        k.push(second);
+        let n = k.len();
+        for (i, part, at, moved) in [(ko[0], "thumb", 0.6, 0.7), (n - 1, "palm", 0.2, 0.5)] {
+            k[i].touch_part = part.into();
+            k[i].touch_at = Some(at);
+            k[i].moved_at = Some(moved);
+        }
+        let t = knock_overs(&k, &["tpgp", "linear"]).expect("a timeline");
+        assert!(
+            t.contains("| tpgp | 2 | 50.0 | 50.0 | 50.0 | 0.0 | 0.40 | 0.60 |"),
+            "{t}"
+        );
+        assert!(!t.contains("| linear"), "linear knocked nothing over: {t}");
         let g = per_grasp_type(&r, &["tpgp", "linear"]).expect("types recorded");
         // Sample 0 is a power grasp in both methods' records; the record without a type
         // counts in no row.

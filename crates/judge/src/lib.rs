@@ -109,10 +109,19 @@ pub struct Scores {
     pub tpv_surface_cm3: f64,
     pub gpv_surface_cm3: f64,
     pub se_cm_s3: f64,
+    /// SE over the first, middle and last third of the trajectory's windows, and SE of
+    /// the wrist keypoint alone (where the roughness is, and whether the arm or the
+    /// fingers carry it).
+    pub se_thirds: [f64; 3],
+    pub se_wrist: f64,
     /// CR's test at the last frame, and its deepest penetration.
     pub in_contact: bool,
     pub max_depth_mm: f64,
     pub sd_cm: f64,
+    /// The lift test's approach timeline ([`sim::LiftResult::first_touch`],
+    /// [`sim::LiftResult::moved_at`]).
+    pub first_touch: Option<(f64, usize)>,
+    pub moved_at: Option<f64>,
 }
 
 /// A grasp measured on its object: the last pose's GPV, contact and depth, and the lift
@@ -278,7 +287,11 @@ impl Scorer<'_> {
     /// Every score of a trajectory.
     pub fn score(&self, obj: &ObjectContext, p: &Posed) -> Result<Scores, JudgeError> {
         let pv = self.volumes(obj, p)?;
-        let se = metrics::smooth_error(&p.keypoints, self.cfg.metrics.fps)?;
+        let fps = self.cfg.metrics.fps;
+        let w = metrics::jerk_profile(&p.keypoints, fps)?;
+        let se = w.iter().sum::<f64>() / w.len() as f64;
+        let wrist: Vec<Vec<[f64; 3]>> = p.keypoints.iter().map(|f| vec![f[0]]).collect();
+        let se_wrist = metrics::smooth_error(&wrist, fps)?;
         let c = self.contact(obj, p.last());
         let sd = self.displacement(obj, p.last())?;
         let lift = self.lift(obj, p)?;
@@ -290,9 +303,13 @@ impl Scorer<'_> {
             tpv_surface_cm3: pv.tpv_surface_cm3,
             gpv_surface_cm3: pv.gpv_surface_cm3,
             se_cm_s3: se,
+            se_thirds: metrics::thirds(&w),
+            se_wrist,
             in_contact: c.in_contact,
             max_depth_mm: c.max_depth_cm * 10.0,
             sd_cm: sd.sd_cm,
+            first_touch: lift.first_touch,
+            moved_at: lift.moved_at,
         })
     }
 

@@ -56,6 +56,27 @@ pub enum Part {
     Finger(Finger),
 }
 
+impl Part {
+    /// The part a joint's link is: joint 0 the palm, the others their finger's
+    /// ([`Finger::joints`]); `None` past the 16 joints.
+    pub fn of_joint(joint: usize) -> Option<Part> {
+        if joint == 0 {
+            return Some(Part::Palm);
+        }
+        Finger::ALL
+            .into_iter()
+            .find(|f| f.joints().contains(&joint))
+            .map(Part::Finger)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Part::Palm => "palm",
+            Part::Finger(f) => f.name(),
+        }
+    }
+}
+
 /// An anatomical frame of one joint in the rest pose, from the rest joints alone.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RestFrame {

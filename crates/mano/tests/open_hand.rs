@@ -256,3 +256,16 @@ fn palmar_vertices_are_the_side_of_the_fingers_that_closes_on_an_object() {
         mean(false)
     );
 }
+
+#[test]
+fn each_joint_belongs_to_the_palm_or_the_finger_that_lists_it() {
+    assert_eq!(Part::of_joint(0), Some(Part::Palm));
+    for f in Finger::ALL {
+        for j in f.joints() {
+            assert_eq!(Part::of_joint(j), Some(Part::Finger(f)), "joint {j}");
+        }
+    }
+    assert_eq!(Part::of_joint(13).map(Part::name), Some("thumb"));
+    assert_eq!(Part::of_joint(7).map(Part::name), Some("little"));
+    assert_eq!(Part::of_joint(16), None);
+}

@@ -141,8 +141,32 @@ pub fn penetration_volumes(
     })
 }
 
-/// Smooth error (cm/s³) of keypoints `[frames][21 or any K][3]` sampled at `fps`.
+/// Smooth error (cm/s³) of keypoints `[frames][21 or any K][3]` sampled at `fps`: the
+/// mean over windows of [`jerk_profile`].
 pub fn smooth_error(keypoints: &[Vec<[f64; 3]>], fps: f64) -> Result<f64, MetricsError> {
+    let w = jerk_profile(keypoints, fps)?;
+    Ok(w.iter().sum::<f64>() / w.len() as f64)
+}
+
+/// The mean of `profile` ([`jerk_profile`]) over its first, middle and last third of
+/// windows (`k·n/3 .. (k+1)·n/3`); a profile of fewer than three windows repeats a
+/// window across thirds. An empty profile gives zeros.
+pub fn thirds(profile: &[f64]) -> [f64; 3] {
+    let n = profile.len();
+    if n == 0 {
+        return [0.0; 3];
+    }
+    [0, 1, 2].map(|k| {
+        let a = (k * n / 3).min(n - 1);
+        let part = &profile[a..((k + 1) * n / 3).clamp(a + 1, n)];
+        part.iter().sum::<f64>() / part.len() as f64
+    })
+}
+
+/// Per window of four frames (frames − 3 of them, in order): the magnitude of the third
+/// difference × fps³, averaged over keypoints, cm/s³. Where along a trajectory its
+/// smooth error comes from.
+pub fn jerk_profile(keypoints: &[Vec<[f64; 3]>], fps: f64) -> Result<Vec<f64>, MetricsError> {
     if keypoints.len() < 4 {
         return Err(MetricsError::Input(format!(
             "the smooth error needs at least 4 frames (a third difference), got {}",
@@ -161,20 +185,20 @@ pub fn smooth_error(keypoints: &[Vec<[f64; 3]>], fps: f64) -> Result<f64, Metric
         ));
     }
     let f3 = fps.powi(3);
-    let mut sum = 0.0;
-    let windows = keypoints.len() - 3;
-    for i in 0..windows {
-        for j in 0..k {
-            let d = [0, 1, 2].map(|c| {
-                (keypoints[i + 3][j][c] - 3.0 * keypoints[i + 2][j][c]
-                    + 3.0 * keypoints[i + 1][j][c]
-                    - keypoints[i][j][c])
-                    * f3
-            });
-            sum += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-        }
-    }
-    Ok(sum / (windows * k) as f64 * 100.0)
+    Ok(keypoints
+        .windows(4)
+        .map(|w| {
+            let sum: f64 = (0..k)
+                .map(|j| {
+                    let d = [0, 1, 2].map(|c| {
+                        (w[3][j][c] - 3.0 * w[2][j][c] + 3.0 * w[1][j][c] - w[0][j][c]) * f3
+                    });
+                    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+                })
+                .sum();
+            sum / k as f64 * 100.0
+        })
+        .collect())
 }
 
 /// Contact and penetration of one hand pose against an object.

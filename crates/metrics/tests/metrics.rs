@@ -1,7 +1,7 @@
 //! Metrics against analytic answers.
 
 use mesh::primitives::{cuboid, icosphere};
-use metrics::{VoxelisedObject, contact, penetration_volumes, smooth_error};
+use metrics::{VoxelisedObject, contact, jerk_profile, penetration_volumes, smooth_error, thirds};
 use sdf::ExactSdf;
 
 #[test]
@@ -32,6 +32,43 @@ fn smooth_error_of_a_cubic_is_its_third_derivative() {
         .collect();
     assert!(smooth_error(&lin, fps).unwrap().abs() < 1e-9);
     assert!(smooth_error(&lin[..3], fps).is_err());
+}
+
+#[test]
+fn the_jerk_profile_places_a_jolt_in_its_windows_and_thirds_average_them() {
+    // One keypoint at rest, then a step of 1 mm at frame 10: its first difference is one
+    // spike, so the third difference is that spike's second difference, +1, −2, +1 mm,
+    // in windows 7–9, and 0 elsewhere.
+    let fps = 30.0;
+    let frames: Vec<Vec<[f64; 3]>> = (0..31)
+        .map(|i| vec![[if i >= 10 { 0.001 } else { 0.0 }, 0.0, 0.0]])
+        .collect();
+    let w = jerk_profile(&frames, fps).unwrap();
+    assert_eq!(w.len(), 28);
+    let unit = 0.001 * fps.powi(3) * 100.0;
+    for (k, v) in w.iter().enumerate() {
+        let expect = match k {
+            7 | 9 => unit,
+            8 => 2.0 * unit,
+            _ => 0.0,
+        };
+        assert!(
+            (v - expect).abs() < 1e-9 * unit,
+            "window {k}: {v} vs {expect}"
+        );
+    }
+    let se = smooth_error(&frames, fps).unwrap();
+    assert!((se - 4.0 * unit / 28.0).abs() < 1e-9 * unit);
+    // 28 windows: thirds 0..9, 9..18, 18..28; windows 7 and 8 in the first, 9 in the
+    // second.
+    let t = thirds(&w);
+    assert!((t[0] - 3.0 * unit / 9.0).abs() < 1e-9 * unit, "{t:?}");
+    assert!((t[1] - unit / 9.0).abs() < 1e-9 * unit, "{t:?}");
+    assert_eq!(t[2], 0.0);
+    // Fewer windows than thirds: each third is some window, never empty.
+    assert_eq!(thirds(&[2.0]), [2.0; 3]);
+    assert_eq!(thirds(&[1.0, 4.0]), [1.0, 1.0, 4.0]);
+    assert_eq!(thirds(&[]), [0.0; 3]);
 }
 
 #[test]

@@ -23,8 +23,8 @@ use serde::Serialize;
 use tpgp_config::SimConfig;
 
 pub use lift::{
-    HandFrame, HandRig, LiftResult, LinkPose, Outcome, SimState, hand_frames, lift_mass, lift_test,
-    squeeze,
+    HandFrame, HandRig, LiftResult, LinkPose, MOVED_SHIFT, Outcome, SimState, hand_frames,
+    lift_mass, lift_test, squeeze,
 };
 pub use shapes::{ObjectShape, hand_link_hulls, mean_shift};
 

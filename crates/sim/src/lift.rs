@@ -110,6 +110,11 @@ pub enum Outcome {
     SlippedDuringHold,
 }
 
+/// The corner shift (metres) that counts as the object having moved, for
+/// [`LiftResult::moved_at`]: a third of the default knock-over threshold, well above the
+/// settling jitter (below 1 mm).
+pub const MOVED_SHIFT: f64 = 0.01;
+
 /// A snapshot of the simulated scene, for inspection and export.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SimState {
@@ -135,6 +140,14 @@ pub struct LiftResult {
     /// Mean displacement of the object's bounding-box corners during the approach, cm
     /// (what decides [`Outcome::KnockedOver`]).
     pub approach_shift_cm: f64,
+    /// When and where the hand first touched the object during the approach: the
+    /// fraction of the approach's duration (0 at its first frame, 1 at the target) and
+    /// the joint whose link touched (0 the palm); `None` if it did not before closing.
+    pub first_touch: Option<(f64, usize)>,
+    /// The fraction of the approach's duration at which the object's bounding-box
+    /// corners had first moved more than [`MOVED_SHIFT`] on average (`None`: never).
+    /// With `first_touch`, this tells a knock-over on the way from one at arrival.
+    pub moved_at: Option<f64>,
     pub steps: usize,
     /// Snapshots at the trajectory's frame rate, when asked for.
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -238,6 +251,15 @@ impl Episode {
             .narrow_phase
             .contact_pair(a, b)
             .is_some_and(|p| p.has_any_active_contact())
+    }
+
+    /// The first link (lowest joint) in contact with the object, if any.
+    fn touching_link(&self) -> Option<usize> {
+        self.colliders
+            .iter()
+            .filter(|(_, c)| self.touching(*c, self.object_collider))
+            .map(|(j, _)| *j)
+            .min()
     }
 
     fn hand_contact(&self) -> bool {
@@ -371,7 +393,9 @@ pub fn lift_test(
         .iter()
         .map(|f| f.iter().map(pose_of).collect())
         .collect();
-    for pair in frames.windows(2) {
+    let total = (frames.len().saturating_sub(1) * per_frame).max(1) as f64;
+    let (mut first_touch, mut moved_at) = (None, None);
+    for (f, pair) in frames.windows(2).enumerate() {
         for s in 1..=per_frame {
             let t = s as f32 / per_frame as f32;
             let p: Vec<Pose> = pair[0]
@@ -380,6 +404,19 @@ pub fn lift_test(
                 .map(|(a, b)| lerp_pose(a, b, t))
                 .collect();
             ep.drive(&p);
+            let at = (f * per_frame + s) as f64 / total;
+            if first_touch.is_none() {
+                first_touch = ep.touching_link().map(|j| (at, j));
+            }
+            if moved_at.is_none()
+                && crate::mean_shift(
+                    &object.corners,
+                    &rest_pose,
+                    ep.w.bodies[ep.object].position(),
+                ) > MOVED_SHIFT
+            {
+                moved_at = Some(at);
+            }
         }
     }
     let after = ep.com();
@@ -399,6 +436,8 @@ pub fn lift_test(
             approach_push_cm: f64::from(push) * 100.0,
             approach_tilt_deg: f64::from(tilt),
             approach_shift_cm: shift * 100.0,
+            first_touch,
+            moved_at,
             steps: ep.steps,
             states: ep.states,
         })

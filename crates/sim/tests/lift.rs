@@ -61,6 +61,24 @@ fn power_grasp_and_near_misses(cfg: &SimConfig) {
     let hit = episode(&s, through, &[0.0; 45], &cfg);
     println!("palm through: {hit:?}");
     assert_eq!(hit.outcome, Outcome::KnockedOver, "{hit:?}");
+    // The timeline: the flat hand's outstretched thumb (joint 14) touches first, on the
+    // way in (the palm reaches the axis at 20 of 30 frames), and the cylinder has moved
+    // 1 cm after that touch and before the palm stops; the good grasp is touched, and
+    // moved, later in its approach.
+    let (at, joint) = hit.first_touch.expect("the hand touches");
+    assert_eq!(
+        mano::Part::of_joint(joint),
+        Some(mano::Part::Finger(mano::Finger::Thumb))
+    );
+    assert!(at > 0.0 && at < 20.0 / 30.0, "{hit:?}");
+    let moved = hit.moved_at.expect("the cylinder is shoved");
+    assert!(moved >= at && moved <= 20.0 / 30.0 + 1e-9, "{hit:?}");
+    let (good_at, _) = good.first_touch.expect("the grasp touches before closing");
+    assert!(good_at > at + 0.1, "{good:?} vs {hit:?}");
+    assert!(
+        good.moved_at.is_none_or(|m| m > moved + 0.1),
+        "{good:?} vs {hit:?}"
+    );
 }
 
 #[test]
