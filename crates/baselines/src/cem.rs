@@ -105,7 +105,7 @@ impl TrajectoryPlanner for Cem<'_> {
             &al.narrow(1, 0, half),
             &al.narrow(1, half, half),
             &x,
-            p.sigma,
+            p.into(),
         );
         Ok(Plan {
             frames,

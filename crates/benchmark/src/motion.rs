@@ -105,9 +105,7 @@ impl<'a> Reach<'a> {
             let mut dir = unit([0, 1, 2].map(|k| out[k] + 0.7 * jitter[k]));
             dir[2] = dir[2].max(0.2);
             let dir = unit(dir);
-            let flex: [f64; 15] =
-                std::array::from_fn(|_| within(cfg.start_flexion_deg, rng.uniform()).to_radians());
-            let hand_pose = self.model.anatomical_pose(&flex, &[0.0; 15]);
+            let hand_pose = self.relaxed(cfg, rng);
             let pose = self.place(&rs, [0, 1, 2].map(|k| pg[k] + d * dir[k]), &hand_pose);
             if clear(&pose) {
                 return pose;
@@ -177,15 +175,7 @@ impl<'a> Reach<'a> {
                 }
                 let r = mat_mul(&r0, &mano::rotation_matrix(turn.map(|a| a * s)));
                 p[3..6].copy_from_slice(&mano::axis_angle(r));
-                for k in 6..DIM {
-                    p[k] = if tau < 0.8 {
-                        let f = min_jerk((tau - 0.5) / 0.3);
-                        start[k] + (open[k] - start[k]) * f
-                    } else {
-                        let f = min_jerk((tau - 0.8) / 0.2);
-                        open[k] + (grasp[k] - open[k]) * f
-                    };
-                }
+                p[6..].copy_from_slice(&preshape(tau, start, &open, grasp));
                 // The ends exactly (the rotation's round trip through matrices is not).
                 if i == 0 {
                     *start
@@ -196,6 +186,35 @@ impl<'a> Reach<'a> {
                 }
             })
             .collect()
+    }
+
+    /// The finger poses θp of the reach from `start`'s fingers to `grasp`'s at
+    /// `frames + 1` evenly spaced times from the second half's start (τ = 0.5, the
+    /// start's fingers) to the grasp (τ = 1): the pre-shaping of
+    /// [`Self::approach`] without its wrist.
+    pub fn preshaping(&self, start: &[f64; 45], grasp: &Pose51, frames: usize) -> Vec<[f64; 45]> {
+        let mut s = [0.0; DIM];
+        s[6..].copy_from_slice(start);
+        let open = self.opened(grasp, self.open);
+        (0..=frames)
+            .map(|i| {
+                preshape(
+                    0.5 + 0.5 * i as f64 / frames.max(1) as f64,
+                    &s,
+                    &open,
+                    grasp,
+                )
+            })
+            .collect()
+    }
+
+    /// Relaxed fingers as [`Self::start`] draws them: every joint flexed by a draw from
+    /// `data.start_flexion_deg`, no abduction.
+    pub fn relaxed(&self, cfg: &DataConfig, rng: &mut SplitMix) -> [f64; 45] {
+        let within = |r: [f64; 2], u: f64| r[0] + (r[1] - r[0]) * u;
+        let flex: [f64; 15] =
+            std::array::from_fn(|_| within(cfg.start_flexion_deg, rng.uniform()).to_radians());
+        self.model.anatomical_pose(&flex, &[0.0; 15])
     }
 
     /// `grasp` with every finger joint extended by `angle` about its rest flexion axis:
@@ -212,6 +231,22 @@ impl<'a> Reach<'a> {
         }
         out
     }
+}
+
+/// The fingers θp at normalised time `tau` of a reach: the start's until half-way, to
+/// `open` between 50 and 80 % of the time, then onto the grasp (minimum-jerk in each
+/// part, linear in θp).
+fn preshape(tau: f64, start: &Pose51, open: &Pose51, grasp: &Pose51) -> [f64; 45] {
+    std::array::from_fn(|j| {
+        let k = 6 + j;
+        if tau < 0.8 {
+            let f = min_jerk((tau - 0.5) / 0.3);
+            start[k] + (open[k] - start[k]) * f
+        } else {
+            let f = min_jerk((tau - 0.8) / 0.2);
+            open[k] + (grasp[k] - open[k]) * f
+        }
+    })
 }
 
 /// A uniformly random unit vector (a normalised Gaussian draw).

@@ -25,7 +25,7 @@
 //! | `samples/approach` | f64 | `[N, F + 1, 51]` | ground-truth approach at `fps` |
 //! | `samples/approach_frames` | u32 | `[N]` | frames of each approach (recorded data differ; the rest repeats the last); absent = all F + 1 |
 //! | `samples/gpv_cm3`, `samples/max_depth_mm`, `samples/lift_cm` | f64 | `[N]` | measured on `gt` |
-//! | `corpus/hand_pose` | f64 | `[M, 45]` | HPoser training poses (pre-shaping to every plausible grasp of train/val objects) |
+//! | `corpus/hand_pose` | f64 | `[M, 45]` | HPoser poses, 21 per plausible grasp of train/val objects (`synth.corpus`: scaled from the flat hand, or a reach's pre-shaping) |
 //! | `corpus/object` | u32 | `[M]` | their object |
 //!
 //! Root attributes: `format`, `version`, `hand_model`, `seed`, `fps`, `config` (the

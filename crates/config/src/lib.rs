@@ -66,6 +66,8 @@ pub struct PlannerConfig {
     pub frames: usize,
     /// σ of the mapping function F (Eq. 1).
     pub sigma: f64,
+    /// F's accelerating term: the paper's x^(1/σ) or its smooth counterpart.
+    pub accel_term: AccelTerm,
     /// (γ0, γ1): weights of the penetration and palm-direction costs (Eq. 6).
     pub gamma: [f64; 2],
     /// C_dir penalises palm normals further than this from the target's; ε = cos(angle).
@@ -97,6 +99,41 @@ pub struct PlannerConfig {
     /// Eq. 5 has it (ours; chosen on the validation split, where decoding the target
     /// cost 13 GSR points). False: Eq. 5.
     pub exact_ends: bool,
+    /// Clearance of the path (ours, not in the paper; 0: the paper's C_ptr): in C_ptr of
+    /// the frames before the target, a vertex counts as penetrating once it is within
+    /// this distance of the surface (metres), the margin shrinking linearly to 0 over the
+    /// last `clearance_ramp` of the approach. Contact that comes before the hand arrives
+    /// pushes the object in the lift test; the paper's C_ptr costs nothing until a
+    /// vertex is inside.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub clearance: f64,
+    /// The fraction of the approach (in normalised time) over which the clearance
+    /// margin shrinks to 0 at the target.
+    pub clearance_ramp: f64,
+    /// Weight of a smoothness term in C_traj (ours, not in the paper; 0: off): the mean
+    /// third difference of the joints, in metres per (approach duration)³.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub smoothness: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
+}
+
+fn default_clearance_ramp() -> f64 {
+    0.2
+}
+
+/// The accelerating (front-loading) term of the mapping function F (Eq. 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AccelTerm {
+    /// x^(1/σ), the paper's: its slope is unbounded at x = 0, so any weight on it
+    /// jolts the first frames.
+    Root,
+    /// 1 − (1 − x)^σ (ours): the decelerating term x^σ mirrored in time — as
+    /// front-loaded, its slope σ at x = 0, its third derivative bounded.
+    EaseOut,
 }
 
 /// Joint target optimisation (Eq. 7).
@@ -164,6 +201,33 @@ pub struct HposerConfig {
     pub min_steps: usize,
     /// Fraction of the pose corpus held out for validation.
     pub val_fraction: f64,
+    /// The hidden layers' nonlinearity.
+    pub activation: Activation,
+}
+
+/// The synthetic benchmark's HPoser corpus: 21 finger poses per plausible grasp of
+/// the train and validation objects.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CorpusKind {
+    /// The grasp scaled from the flat hand by the minimum-jerk weights of a reach's
+    /// second half: copies of one pose along a line through θp = 0.
+    Scaled,
+    /// The fingers of a reach's second half to the grasp: relaxed fingers drawn as a
+    /// start's are, opened past the grasp, closed onto it, clamped into the joint
+    /// ranges (`motion::Reach::preshaping`).
+    Reach,
+}
+
+/// HPoser's hidden nonlinearity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Activation {
+    /// VPoser's LeakyReLU (slope 0.01): the decoder is piecewise linear in Z, so a
+    /// straight latent path bends at every unit it switches, frame to frame.
+    LeakyRelu,
+    /// SiLU, x·sigmoid(x): smooth, so the decoded path is too.
+    Silu,
 }
 
 /// Metrics (paper Sec. IV-C).
@@ -319,6 +383,7 @@ impl Default for PlannerConfig {
         Self {
             frames: 40,
             sigma: 10.0,
+            accel_term: AccelTerm::EaseOut,
             gamma: [15.0, 1.0],
             palm_max_angle_deg: 30.0,
             lr: 2e-2,
@@ -326,8 +391,11 @@ impl Default for PlannerConfig {
             early_stop: 1e-3,
             use_hposer: true,
             init_logit: -4.0,
-            init_logit_accel: Some(-8.0),
+            init_logit_accel: None,
             exact_ends: true,
+            clearance: 0.02,
+            clearance_ramp: default_clearance_ramp(),
+            smoothness: 0.0,
         }
     }
 }
@@ -360,6 +428,7 @@ impl Default for HposerConfig {
             extra_terms_until_epoch: None,
             min_steps: 1300,
             val_fraction: 0.1,
+            activation: Activation::LeakyRelu,
         }
     }
 }
@@ -469,6 +538,9 @@ pub struct SynthConfig {
     /// An object with fewer accepted grasps than this after its rounds is short: it is
     /// given fresh candidate sets (see `redraws`).
     pub min_grasps: usize,
+    /// What the HPoser corpus holds, per plausible grasp of the train and validation
+    /// objects.
+    pub corpus: CorpusKind,
     /// Fresh candidate sets (new draws of directions, rolls, jitter and antipodal
     /// pairs, from a seed derived from the run's) an object short of `min_grasps` is
     /// given, one after another, each in its rounds; it stops after the round that
@@ -506,6 +578,7 @@ impl Default for SynthConfig {
             antipodal_candidates: 16,
             rounds: 3,
             min_grasps: 3,
+            corpus: CorpusKind::Scaled,
             redraws: 1,
             iterations: 150,
             lr: 0.05,
@@ -666,6 +739,17 @@ impl Config {
                 || format!("must be a finite number in [-20, 20], got {a}"),
             );
         }
+        c.check(
+            "planner.clearance",
+            (0.0..=0.05).contains(&p.clearance),
+            || format!("must be in [0, 0.05] m, got {}", p.clearance),
+        );
+        c.non_negative("planner.smoothness", p.smoothness);
+        c.check(
+            "planner.clearance_ramp",
+            p.clearance_ramp > 0.0 && p.clearance_ramp <= 1.0,
+            || format!("must be in (0, 1], got {}", p.clearance_ramp),
+        );
 
         let j = &self.jto;
         for (i, w) in j.omega.iter().enumerate() {

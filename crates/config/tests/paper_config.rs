@@ -75,6 +75,13 @@ fn out_of_range_values_name_their_key() {
             "[planner]\ninit_logit_accel = 30.0\n",
             "planner.init_logit_accel",
         ),
+        ("[planner]\nclearance = -0.01\n", "planner.clearance"),
+        ("[planner]\nclearance = 0.1\n", "planner.clearance"),
+        (
+            "[planner]\nclearance_ramp = 0.0\n",
+            "planner.clearance_ramp",
+        ),
+        ("[hposer]\nactivation = \"relu\"\n", "activation"),
     ];
     for (text, key) in cases {
         match Config::from_toml_str(text, "bad.toml") {

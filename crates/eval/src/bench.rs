@@ -376,7 +376,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         let e = &estimate;
         let g = |mflop: f64| Some(mflop * poses as f64 / 1e3);
         let grp = format!("TPGP iteration stages, B = {b} ({poses} poses)");
-        let f = mapping::trajectory(&s, &t, &a, &l, &x, cfg.planner.sigma);
+        let f = mapping::trajectory(&s, &t, &a, &l, &x, (&cfg.planner).into());
         rec.add(
             &grp,
             "mapping F and frames (Eq. 1–4)",
@@ -385,7 +385,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
             None,
             "",
             || {
-                let _ = mapping::trajectory(&s, &t, &a, &l, &x, cfg.planner.sigma);
+                let _ = mapping::trajectory(&s, &t, &a, &l, &x, (&cfg.planner).into());
                 Ok(())
             },
         )?;

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use benchmark::{Benchmark, Object};
+use benchmark::{Benchmark, Object, Split};
 use grasp_synth::ObjectReport;
 use mano::HandModel;
 use tch::{Device, Kind, Tensor};
@@ -98,13 +98,47 @@ pub fn save_benchmark(bench: &Benchmark, out: &Path) -> Result<(), EvalError> {
     Ok(bench.save(out)?)
 }
 
-/// The HPoser corpus of the benchmark at `path` (`[M, 45]`) and a line saying what it
-/// is; refused when the benchmark was made with another hand.
-pub fn benchmark_corpus(
+/// What an HPoser is trained and measured on.
+pub struct PriorData {
+    /// The poses trained on, `[M, 45]`.
+    pub corpus: Tensor,
+    /// The poses validated on during training (the validation objects' corpus); `None`:
+    /// a random `hposer.val_fraction` of the corpus.
+    pub held_out: Option<Tensor>,
+    /// Named pose sets whose reconstruction error is reported in `quality.json` (e.g. the
+    /// test objects' ground-truth grasps and their noisy input targets).
+    pub checks: Vec<(String, Tensor)>,
+    /// One line saying what the corpus is (recorded in the checkpoint).
+    pub data: String,
+}
+
+impl PriorData {
+    /// A corpus alone: validated on a random share of itself, nothing else reported.
+    pub fn corpus_only(corpus: Tensor, data: String) -> Self {
+        Self {
+            corpus,
+            held_out: None,
+            checks: Vec::new(),
+            data,
+        }
+    }
+}
+
+fn poses(rows: &[[f64; 45]]) -> Tensor {
+    let flat: Vec<f64> = rows.iter().flatten().copied().collect();
+    Tensor::from_slice(&flat).view([rows.len() as i64, 45])
+}
+
+/// The HPoser data of the benchmark at `path`: its train objects' corpus to train on,
+/// its validation objects' corpus held out (where it has one; recorded datasets feed
+/// only train objects into theirs), and its test samples' ground-truth grasps and noisy
+/// targets to report the reconstruction of; refused when the benchmark was made with
+/// another hand.
+pub fn benchmark_prior_data(
     path: &Path,
     model: &HandModel,
     dataset: &str,
-) -> Result<(Tensor, String), EvalError> {
+) -> Result<PriorData, EvalError> {
     let bench = Benchmark::load(path)?;
     if bench.hand_model != model.name {
         return Err(EvalError::File {
@@ -115,23 +149,67 @@ pub fn benchmark_corpus(
             ),
         });
     }
-    let flat: Vec<f64> = bench.corpus.iter().flatten().copied().collect();
-    Ok((
-        Tensor::from_slice(&flat).view([bench.corpus.len() as i64, 45]),
-        format!(
-            "{dataset} corpus: {} poses of {} from {} (seed {})",
-            bench.corpus.len(),
+    let split_of = |o: u32| bench.objects.get(o as usize).map(|o| o.split);
+    let (mut train, mut val) = (Vec::new(), Vec::new());
+    for (p, &o) in bench.corpus.iter().zip(&bench.corpus_object) {
+        if split_of(o) == Some(Split::Val) {
+            val.push(*p);
+        } else {
+            train.push(*p);
+        }
+    }
+    if train.len() < 10 {
+        // Too few train-object poses to train on: the whole corpus, validated at random.
+        train.append(&mut val);
+    }
+    let test = bench.samples_in(Split::Test);
+    let theta = |p: &[f64; 51]| -> [f64; 45] { std::array::from_fn(|k| p[6 + k]) };
+    let mut checks = Vec::new();
+    if !test.is_empty() {
+        let gt: Vec<[f64; 45]> = test.iter().map(|&i| theta(&bench.samples[i].gt)).collect();
+        let noisy: Vec<[f64; 45]> = test
+            .iter()
+            .map(|&i| theta(&bench.samples[i].target))
+            .collect();
+        checks.push(("test grasps (ground truth)".to_owned(), poses(&gt)));
+        checks.push(("test targets (noisy input)".to_owned(), poses(&noisy)));
+    }
+    let held = (!val.is_empty()).then(|| poses(&val));
+    Ok(PriorData {
+        data: format!(
+            "{dataset} corpus: {} poses of {} from {} (seed {}){}",
+            train.len(),
             model.name,
             path.display(),
-            bench.seed
+            bench.seed,
+            if val.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    ", validated on {} poses of its validation objects",
+                    val.len()
+                )
+            }
         ),
-    ))
+        corpus: poses(&train),
+        held_out: held,
+        checks,
+    })
+}
+
+/// What `quality.json` holds: the prior's naturalness ([`hposer::quality`]) and its
+/// reconstruction error (mm per vertex) on the held-out poses and each check set.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Quality {
+    #[serde(flatten)]
+    pub naturalness: hposer::quality::Naturalness,
+    pub reconstruction_mm: std::collections::BTreeMap<String, f64>,
 }
 
 /// A trained (or resumed) HPoser checkpoint with what was measured on it.
 pub struct Trained {
     pub sidecar: hposer::train::Sidecar,
-    pub quality: hposer::quality::Naturalness,
+    pub quality: Quality,
 }
 
 impl Trained {
@@ -144,13 +222,12 @@ impl Trained {
     }
 }
 
-/// Trains (or resumes) one HPoser on `corpus` into `out` with `cfg.hposer`, then writes
-/// its naturalness report to `out/quality.json`. `progress(epoch, batch, batches, loss)`.
+/// Trains (or resumes) one HPoser on `data` into `out` with `cfg.hposer`, then writes
+/// what was measured on it to `out/quality.json`. `progress(epoch, batch, batches, loss)`.
 pub fn train_hposer(
     cfg: &Config,
     model: &HandModel,
-    corpus: &Tensor,
-    data: &str,
+    data: &PriorData,
     out: &Path,
     progress: impl FnMut(usize, usize, usize, f64),
 ) -> Result<Trained, EvalError> {
@@ -158,13 +235,30 @@ pub fn train_hposer(
     let spec = hposer::train::TrainSpec {
         cfg: &cfg.hposer,
         seed: cfg.seed,
-        corpus,
-        data: data.to_owned(),
+        corpus: &data.corpus,
+        held_out: data.held_out.as_ref(),
+        data: data.data.clone(),
         out_dir: out.to_owned(),
         stop_after: None,
     };
     let (prior, sidecar) = hposer::train::train(&spec, &layer, progress)?;
-    let quality = hposer::quality::naturalness(&prior, model, corpus, 2000, cfg.seed)?;
+    let naturalness = hposer::quality::naturalness(&prior, model, &data.corpus, 2000, cfg.seed)?;
+    let mut reconstruction_mm = std::collections::BTreeMap::new();
+    let held = data
+        .held_out
+        .as_ref()
+        .map(|h| ("validation objects (held out)".to_owned(), h));
+    for (name, t) in held
+        .into_iter()
+        .chain(data.checks.iter().map(|(n, t)| (n.clone(), t)))
+    {
+        let mm = hposer::train::reconstruction_mm(&prior, &layer, &t.to_kind(Kind::Float))?;
+        reconstruction_mm.insert(name, mm);
+    }
+    let quality = Quality {
+        naturalness,
+        reconstruction_mm,
+    };
     let qp = out.join("quality.json");
     let text = serde_json::to_string_pretty(&quality).map_err(|e| EvalError::File {
         path: qp.clone(),

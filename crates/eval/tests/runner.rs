@@ -223,7 +223,7 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
     let b = bench(&cfg);
     tch::manual_seed(4);
     // Timing does not depend on training: a fresh network has the same shapes.
-    let prior = hposer::Hposer::new(5, 64, 0.1, Device::Cpu);
+    let prior = hposer::Hposer::new(5, 64, 0.1, tpgp_config::Activation::LeakyRelu, Device::Cpu);
     let spec = eval::bench::BenchSpec {
         bench: &b,
         model: mano::open_hand(),

@@ -11,7 +11,7 @@ use benchmark::recorded::Recorded;
 use benchmark::{BenchObject, Benchmark, Object, Pose51, Sample, Split, motion};
 use judge::GraspQuality;
 use mano::HandModel;
-use tpgp_config::Config;
+use tpgp_config::{Config, CorpusKind};
 
 use crate::{ObjectReport, SynthError, Synthesiser, parts};
 
@@ -67,11 +67,46 @@ pub struct Workers {
     pub sdf_cache: Option<PathBuf>,
 }
 
+/// The 21 (`synth.approach_frames / 2 + 1`) corpus poses of one plausible grasp, by
+/// `synth.corpus`: the grasp scaled from the flat hand by the minimum-jerk weights of a
+/// reach's second half, or that half's fingers — relaxed (drawn from `draws` as a
+/// start's are), opened past the grasp, closed onto it — clamped into the joint
+/// ranges (opening past a lightly flexed grasp can bend a joint backwards beyond them).
+pub fn corpus_poses(
+    cfg: &Config,
+    reach: &motion::Reach<'_>,
+    model: &HandModel,
+    grasp: &Pose51,
+    draws: &mut util::SplitMix,
+) -> Vec<[f64; 45]> {
+    let frames = cfg.synth.approach_frames;
+    match cfg.synth.corpus {
+        CorpusKind::Scaled => (frames / 2..=frames)
+            .map(|i| {
+                let w = motion::min_jerk((i as f64 / frames as f64 - 0.5) / 0.5);
+                std::array::from_fn(|k| grasp[6 + k] * w)
+            })
+            .collect(),
+        CorpusKind::Reach => {
+            let relaxed = reach.relaxed(&cfg.data, draws);
+            reach
+                .preshaping(&relaxed, grasp, frames / 2)
+                .iter()
+                .map(|q| model.clamped_to_ranges(q))
+                .collect()
+        }
+    }
+}
+
+/// Separates the corpus's random draws from the samples' (any odd constant would do).
+const CORPUS_STREAM: u64 = 0x9E37_79B9_7F4A_7C15;
+
 /// Runs the synthesiser on every object and assembles the benchmark: up to `k` diverse
 /// grasps per object become samples (an object's synthesis stops after the round that
 /// reaches `k` accepted grasps, [`Synthesiser::object`]); every plausible candidate of
 /// train and val objects (passed the geometric checks, lifted or not) feeds the corpus
-/// with the finger poses of its pre-shaping, from the open hand to the grasp. Objects run in parallel
+/// with 21 finger poses (`synth.corpus`: the grasp scaled from the flat hand, or a
+/// reach's pre-shaping to it). Objects run in parallel
 /// (`workers.jobs`); objects found in the parts folder are not run again.
 /// `progress(done, report)` is called as each object finishes (or is found), in the
 /// order they finish; the result does not depend on it.
@@ -196,14 +231,13 @@ pub fn synthesise(
             });
         }
         if split[oi] != Split::Test {
-            // The pre-shaping of the approach from the open hand to each plausible grasp.
-            let frames = cfg.synth.approach_frames;
+            // Its own draws: the samples do not depend on the corpus.
+            let mut draws =
+                util::SplitMix(cfg.seed ^ util::hash_str(&o.name).rotate_left(23) ^ CORPUS_STREAM);
             for p in &r.plausible {
-                for i in frames / 2..=frames {
-                    let w = motion::min_jerk((i as f64 / frames as f64 - 0.5) / 0.5);
-                    corpus.push(std::array::from_fn(|k| p[6 + k] * w));
-                    corpus_object.push(oi as u32);
-                }
+                let poses = corpus_poses(cfg, &reach, model, p, &mut draws);
+                corpus_object.extend(std::iter::repeat_n(oi as u32, poses.len()));
+                corpus.extend(poses);
             }
         }
     }

@@ -14,7 +14,7 @@ pub mod assemble;
 pub mod parts;
 pub mod synthesiser;
 
-pub use assemble::{Workers, assemble_recorded, synthesise, target_quality};
+pub use assemble::{Workers, assemble_recorded, corpus_poses, synthesise, target_quality};
 pub use synthesiser::{Grasp, ObjectReport, PHASES, Synthesiser};
 
 /// Errors of synthesis and assembly; each names the object or file concerned.

@@ -175,13 +175,28 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
             .iter()
             .all(|o| Split::parse(o.split.name()) == Some(o.split))
     );
-    // The corpus: finger poses of train/val objects only.
+    // The corpus: finger poses of train/val objects only — for each of their plausible
+    // grasps, in order, its 21 corpus poses (`corpus_poses`, tested below; the default
+    // scales the grasp from the flat hand, ending on it).
     assert!(
         bench
             .corpus_object
             .iter()
             .all(|&o| bench.objects[o as usize].split != Split::Test)
     );
+    let per = cfg.synth.approach_frames / 2 + 1;
+    let grasps: Vec<&[f64; 51]> = reports
+        .iter()
+        .zip(&bench.objects)
+        .filter(|(_, o)| o.split != Split::Test)
+        .flat_map(|(r, _)| &r.plausible)
+        .collect();
+    assert!(!grasps.is_empty());
+    assert_eq!(bench.corpus.len(), grasps.len() * per);
+    for (block, g) in bench.corpus.chunks(per).zip(&grasps) {
+        assert!(block[0].iter().all(|v| v.abs() < 1e-12));
+        assert!((0..45).all(|k| (block[per - 1][k] - g[6 + k]).abs() < 1e-12));
+    }
 
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("synthetic.h5");
@@ -396,6 +411,55 @@ fn procedural_splits_are_per_family_and_kept_across_sizes() {
         let i: usize = o.name.rsplit('_').next().unwrap().parse().unwrap();
         assert_eq!(o.split, eight[i], "{}", o.name);
     }
+}
+
+#[test]
+fn a_reach_corpus_pre_shapes_from_relaxed_fingers_onto_the_grasp_within_the_ranges() {
+    let model = mano::open_hand();
+    let mut cfg = tpgp_config::Config::default();
+    cfg.synth.corpus = tpgp_config::CorpusKind::Reach;
+    let reach = motion::Reach::new(model, &cfg.data);
+    // A grasp: every finger joint flexed 40°, the thumb's 20° (within the ranges).
+    let mut flex = [40f64.to_radians(); 15];
+    for j in [12, 13, 14] {
+        flex[j] = 20f64.to_radians();
+    }
+    let mut grasp = [0.0; 51];
+    grasp[6..].copy_from_slice(&model.anatomical_pose(&flex, &[0.0; 15]));
+    let mut draws = util::SplitMix(5);
+    let poses = grasp_synth::corpus_poses(&cfg, &reach, model, &grasp, &mut draws);
+    let per = cfg.synth.approach_frames / 2 + 1;
+    assert_eq!(poses.len(), per);
+    assert!(
+        poses
+            .iter()
+            .all(|q| model.out_of_range_joints(q).is_empty())
+    );
+    assert!((0..45).all(|k| (poses[per - 1][k] - grasp[6 + k]).abs() < 2e-6));
+    // It starts on relaxed fingers (flexion drawn from `data.start_flexion_deg`, no
+    // abduction): the same draw gives the same start.
+    let relaxed = reach.relaxed(&cfg.data, &mut util::SplitMix(5));
+    let clamped = model.clamped_to_ranges(&relaxed);
+    assert!((0..45).all(|k| (poses[0][k] - clamped[k]).abs() < 1e-12));
+    // At 80 % of the reach (frame 3/5 of the half's) the fingers are the grasp opened
+    // by `data.preshape_open_deg`, then they close onto it.
+    let half = per - 1;
+    assert_eq!(half % 5, 0, "{half} frames: 80 % is no frame");
+    let at = 3 * half / 5;
+    let opened = reach.opened(&grasp, cfg.data.preshape_open_deg.to_radians());
+    let o: [f64; 45] = std::array::from_fn(|k| opened[6 + k]);
+    let o = model.clamped_to_ranges(&o);
+    let off = (0..45)
+        .map(|k| (poses[at][k] - o[k]).abs())
+        .fold(0.0, f64::max);
+    assert!(off < 1e-9, "{off}");
+    assert!(o != poses[per - 1]);
+    // And the default corpus is the grasp scaled from the flat hand, draws untouched.
+    cfg.synth.corpus = tpgp_config::CorpusKind::Scaled;
+    let mut d = util::SplitMix(5);
+    let scaled = grasp_synth::corpus_poses(&cfg, &reach, model, &grasp, &mut d);
+    assert_eq!(d.0, 5);
+    assert!(scaled[0].iter().all(|v| *v == 0.0) && scaled[per - 1][..] == grasp[6..]);
 }
 
 #[test]

@@ -5,6 +5,7 @@ use tch::{Device, Kind, Tensor};
 
 use crate::rotation::{matrix_to_axis_angle, rot6d_to_matrix};
 use mano::HAND_POSE_DIM;
+use tpgp_config::Activation;
 
 /// The network and its variables (a VarStore that also holds BatchNorm statistics).
 pub struct Hposer {
@@ -12,6 +13,7 @@ pub struct Hposer {
     pub dim_z: i64,
     pub hidden: i64,
     pub dropout: f64,
+    pub activation: Activation,
     enc_bn0: nn::BatchNorm,
     enc_l1: nn::Linear,
     enc_bn1: nn::BatchNorm,
@@ -26,7 +28,13 @@ pub struct Hposer {
 
 impl Hposer {
     /// A freshly initialised network (weights drawn from tch's RNG: seed it first).
-    pub fn new(dim_z: i64, hidden: i64, dropout: f64, device: Device) -> Self {
+    pub fn new(
+        dim_z: i64,
+        hidden: i64,
+        dropout: f64,
+        activation: Activation,
+        device: Device,
+    ) -> Self {
         let vs = nn::VarStore::new(device);
         let p = vs.root();
         let d = HAND_POSE_DIM as i64;
@@ -49,6 +57,14 @@ impl Hposer {
             dim_z,
             hidden,
             dropout,
+            activation,
+        }
+    }
+
+    fn act(&self, x: &Tensor) -> Tensor {
+        match self.activation {
+            Activation::LeakyRelu => x.leaky_relu(),
+            Activation::Silu => x.silu(),
         }
     }
 
@@ -56,7 +72,7 @@ impl Hposer {
     /// `train` selects batch statistics and dropout; planning uses `false`.
     pub fn encode(&self, theta: &Tensor, train: bool) -> (Tensor, Tensor) {
         let x = self.enc_bn0.forward_t(theta, train);
-        let x = self.enc_l1.forward(&x).leaky_relu();
+        let x = self.act(&self.enc_l1.forward(&x));
         let x = self
             .enc_bn1
             .forward_t(&x, train)
@@ -71,11 +87,9 @@ impl Hposer {
     /// Rotation matrices `[N, 15, 3, 3]` of latent codes `[N, dz]`.
     pub fn decode_matrices(&self, z: &Tensor, train: bool) -> Tensor {
         let x = self
-            .dec_l1
-            .forward(z)
-            .leaky_relu()
+            .act(&self.dec_l1.forward(z))
             .dropout(self.dropout, train);
-        let x = self.dec_l2.forward(&x).leaky_relu();
+        let x = self.act(&self.dec_l2.forward(&x));
         rot6d_to_matrix(&self.dec_out.forward(&x)).reshape([-1, 15, 3, 3])
     }
 

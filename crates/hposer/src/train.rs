@@ -19,7 +19,7 @@ use crate::rotation::geodesic;
 use mano::layer::rodrigues;
 use mano::{HandLayer, HandParams};
 use tensors::Adam;
-use tpgp_config::HposerConfig;
+use tpgp_config::{Activation, HposerConfig};
 
 pub const WEIGHTS: &str = "hposer.safetensors";
 pub const SIDECAR: &str = "hposer.json";
@@ -52,6 +52,14 @@ pub struct Sidecar {
     /// same one. Absent in older files (not checked then).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub corpus_fnv: Option<String>,
+    /// The hidden nonlinearity the weights were trained with; absent in files from
+    /// before it could be chosen, which all used LeakyReLU.
+    #[serde(default = "legacy_activation")]
+    pub activation: Activation,
+}
+
+fn legacy_activation() -> Activation {
+    Activation::LeakyRelu
 }
 
 impl Sidecar {
@@ -67,10 +75,14 @@ impl Sidecar {
 }
 
 /// Epochs a training runs: the config's, or more so that it makes at least
-/// `min_steps` optimiser steps on a corpus of `n` poses.
-pub fn planned_epochs(cfg: &HposerConfig, n: usize) -> usize {
-    let n_val =
-        ((n as f64 * cfg.val_fraction).round() as usize).clamp(1, n.saturating_sub(2).max(1));
+/// `min_steps` optimiser steps on a corpus of `n` poses (all of them trained on when
+/// `held_out` poses are given, else all but `val_fraction`).
+pub fn planned_epochs(cfg: &HposerConfig, n: usize, held_out: bool) -> usize {
+    let n_val = if held_out {
+        0
+    } else {
+        ((n as f64 * cfg.val_fraction).round() as usize).clamp(1, n.saturating_sub(2).max(1))
+    };
     let batches = (n.saturating_sub(n_val) / cfg.batch_size.max(1)).max(1);
     cfg.epochs.max(cfg.min_steps.div_ceil(batches))
 }
@@ -172,7 +184,13 @@ pub fn read_sidecar(dir: &Path) -> Result<Sidecar, HposerError> {
 /// weight gradients that would pile up unused.
 pub fn load(dir: &Path, device: Device) -> Result<(Hposer, Sidecar), HposerError> {
     let side = read_sidecar(dir)?;
-    let mut model = Hposer::new(side.dim_z, side.hidden, side.dropout, device);
+    let mut model = Hposer::new(
+        side.dim_z,
+        side.hidden,
+        side.dropout,
+        side.activation,
+        device,
+    );
     restore(dir, &model, &mut [])?;
     model.vs.freeze();
     Ok((model, side))
@@ -236,6 +254,9 @@ pub struct TrainSpec<'a> {
     pub seed: u64,
     /// `[N, 45]` finger poses.
     pub corpus: &'a Tensor,
+    /// Poses to validate on instead of a random `val_fraction` of the corpus — e.g.
+    /// other objects' (`[M, 45]`); then the whole corpus is trained on.
+    pub held_out: Option<&'a Tensor>,
     /// One line saying what the corpus is (recorded in the sidecar).
     pub data: String,
     pub out_dir: PathBuf,
@@ -269,23 +290,56 @@ pub fn train(
     })?;
     let device = layer.device();
     let data = spec.corpus.to_kind(Kind::Float).to_device(device);
+    let held = match spec.held_out {
+        Some(h) => {
+            let m = h.size()[0];
+            if h.size() != [m, 45] || m < 1 {
+                return Err(HposerError::Input(format!(
+                    "the held-out poses must be [M ≥ 1, 45], got {:?}",
+                    h.size()
+                )));
+            }
+            if !bool::try_from(h.isfinite().all())? {
+                return Err(HposerError::Input(
+                    "the held-out poses contain NaN or infinite values".into(),
+                ));
+            }
+            Some(h.to_kind(Kind::Float).to_device(device))
+        }
+        None => None,
+    };
     let corpus_fnv = {
         let mut f = util::Fnv::new();
-        f.f64s(&Vec::<f64>::try_from(
-            data.to_device(Device::Cpu)
-                .to_kind(Kind::Double)
-                .flatten(0, -1),
-        )?);
+        for t in std::iter::once(&data).chain(held.as_ref()) {
+            f.f64s(&Vec::<f64>::try_from(
+                t.to_device(Device::Cpu)
+                    .to_kind(Kind::Double)
+                    .flatten(0, -1),
+            )?);
+        }
         f.hex()
     };
-    // The split depends on the seed only.
-    tch::manual_seed(spec.seed as i64);
-    let perm = Tensor::randperm(n, (Kind::Int64, device));
-    let n_val = ((n as f64 * cfg.val_fraction).round() as i64).clamp(1, n - 2);
-    let val = data.index_select(0, &perm.narrow(0, 0, n_val));
-    let tr = data.index_select(0, &perm.narrow(0, n_val, n - n_val));
+    let (val, tr) = match held {
+        Some(h) => (h, data.shallow_clone()),
+        None => {
+            // The split depends on the seed only.
+            tch::manual_seed(spec.seed as i64);
+            let perm = Tensor::randperm(n, (Kind::Int64, device));
+            let n_val = ((n as f64 * cfg.val_fraction).round() as i64).clamp(1, n - 2);
+            (
+                data.index_select(0, &perm.narrow(0, 0, n_val)),
+                data.index_select(0, &perm.narrow(0, n_val, n - n_val)),
+            )
+        }
+    };
     tch::manual_seed(spec.seed as i64 ^ 0x5eed);
-    let model = Hposer::new(cfg.dim_z as i64, cfg.hidden as i64, cfg.dropout, device);
+    let model = Hposer::new(
+        cfg.dim_z as i64,
+        cfg.hidden as i64,
+        cfg.dropout,
+        cfg.activation,
+        device,
+    );
     let vars: Vec<(String, Tensor)> = model
         .named_tensors()
         .into_iter()
@@ -303,14 +357,19 @@ pub fn train(
         seed: spec.seed,
         data: spec.data.clone(),
         epochs_done: 0,
-        epochs_planned: planned_epochs(cfg, n as usize),
+        epochs_planned: planned_epochs(cfg, n as usize, spec.held_out.is_some()),
         stats: Vec::new(),
         config: cfg.clone(),
         corpus_fnv: Some(corpus_fnv),
+        activation: cfg.activation,
     };
     if spec.out_dir.join(SIDECAR).is_file() {
         let prev = read_sidecar(&spec.out_dir)?;
-        if prev.dim_z != side.dim_z || prev.hidden != side.hidden || prev.seed != side.seed {
+        if prev.dim_z != side.dim_z
+            || prev.hidden != side.hidden
+            || prev.seed != side.seed
+            || prev.activation != side.activation
+        {
             return Err(HposerError::Checkpoint {
                 path: spec.out_dir.join(SIDECAR),
                 message: format!(

@@ -52,7 +52,7 @@ fn rotations_round_trip() {
 fn gradients_flow_from_the_decoded_pose_to_the_latent_code() {
     let _rng = rng();
     tch::manual_seed(2);
-    let m = Hposer::new(5, 64, 0.1, Device::Cpu);
+    let m = Hposer::new(5, 64, 0.1, tpgp_config::Activation::LeakyRelu, Device::Cpu);
     let z = Tensor::randn([4, 5], (Kind::Float, Device::Cpu)).set_requires_grad(true);
     let theta = m.decode(&z, false);
     assert_eq!(theta.size(), vec![4, 45]);
@@ -73,6 +73,7 @@ fn training_learns_and_checkpoints_reload_exactly() {
         cfg: &c,
         seed: 7,
         corpus: &data,
+        held_out: None,
         data: "test corpus".into(),
         out_dir: dir.path().into(),
         stop_after: None,
@@ -144,6 +145,7 @@ fn an_interrupted_run_resumes_to_the_same_weights() {
         cfg: &c,
         seed: 11,
         corpus: &data,
+        held_out: None,
         data: "t".into(),
         out_dir: a.path().into(),
         stop_after: None,
@@ -156,6 +158,7 @@ fn an_interrupted_run_resumes_to_the_same_weights() {
             cfg: &c,
             seed: 11,
             corpus: &data,
+            held_out: None,
             data: "t".into(),
             out_dir: a.path().into(),
             stop_after: None,
@@ -201,4 +204,63 @@ fn an_interrupted_run_resumes_to_the_same_weights() {
         assert_eq!(na, nb);
         assert!(ta.equal(tb), "{na} differs after resuming");
     }
+}
+
+#[test]
+fn held_out_poses_are_what_training_validates_on_and_the_activation_is_kept() {
+    let _rng = rng();
+    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Float, true).unwrap();
+    let (data, held) = (corpus(600, 21), corpus(80, 22));
+    let c = HposerConfig {
+        epochs: 2,
+        min_steps: 1,
+        activation: tpgp_config::Activation::Silu,
+        ..cfg()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let spec = TrainSpec {
+        cfg: &c,
+        seed: 3,
+        corpus: &data,
+        held_out: Some(&held),
+        data: "t".into(),
+        out_dir: dir.path().into(),
+        stop_after: None,
+    };
+    let (model, side) = train(&spec, &layer, |_, _, _, _| {}).unwrap();
+    assert_eq!(side.activation, tpgp_config::Activation::Silu);
+    // The whole corpus is trained on: 600 / 128 = 4 batches an epoch, 2 epochs.
+    assert_eq!(side.epochs_planned, 2);
+    let last = side.stats.last().unwrap().val_vertex_mm;
+    let direct = hposer::train::reconstruction_mm(&model, &layer, &held).unwrap();
+    assert!((last - direct).abs() < 1e-9, "{last} vs {direct}");
+    let (back, _) = load(dir.path(), Device::Cpu).unwrap();
+    assert!(model.reconstruct(&held).equal(&back.reconstruct(&held)));
+    // The same weights read as LeakyReLU decode differently: the sidecar's activation
+    // is what makes the reload exact. A sidecar written before it existed reads as
+    // LeakyReLU, what every earlier checkpoint used.
+    let p = dir.path().join(hposer::train::SIDECAR);
+    let mut json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    json.as_object_mut().unwrap().remove("activation");
+    std::fs::write(&p, json.to_string()).unwrap();
+    let (old, side) = load(dir.path(), Device::Cpu).unwrap();
+    assert_eq!(side.activation, tpgp_config::Activation::LeakyRelu);
+    assert!(!old.reconstruct(&held).equal(&model.reconstruct(&held)));
+    // Held-out poses of the wrong shape are refused.
+    let bad = Tensor::zeros([5, 44], (Kind::Float, Device::Cpu));
+    let other = tempfile::tempdir().unwrap();
+    let e = train(
+        &TrainSpec {
+            held_out: Some(&bad),
+            out_dir: other.path().into(),
+            ..spec
+        },
+        &layer,
+        |_, _, _, _| {},
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(e.contains("held-out"), "{e}");
 }

@@ -92,6 +92,31 @@ impl HandModel {
 
     /// The joints (1-based, MANO order) of `hand_pose` outside [`joint_ranges`]; empty
     /// when the pose is within range everywhere.
+    /// `hand_pose` with each joint's flexion, abduction and twist
+    /// ([`Self::anatomical_angles`]) clamped into its range (a microradian inside, so that
+    /// rounding, to f32 too, keeps it there): the nearest pose, in those components, that
+    /// [`Self::out_of_range_joints`] accepts.
+    pub fn clamped_to_ranges(&self, hand_pose: &[f64; HAND_POSE_DIM]) -> [f64; HAND_POSE_DIM] {
+        let ranges = joint_ranges();
+        let frames = self.rest_frames();
+        let angles = self.anatomical_angles(hand_pose);
+        let within = |x: f64, r: [f64; 2]| x.clamp(r[0] + 1e-6, r[1] - 1e-6);
+        let mut out = [0.0; HAND_POSE_DIM];
+        for (j, (a, r)) in angles.iter().zip(&ranges).enumerate() {
+            let c = [
+                within(a[0], r.flexion),
+                within(a[1], r.abduction),
+                within(a[2], r.twist),
+            ];
+            let f = &frames[j];
+            for k in 0..3 {
+                out[3 * j + k] =
+                    c[0] * f.flexion_axis[k] + c[1] * f.abduction_axis[k] + c[2] * f.bone[k];
+            }
+        }
+        out
+    }
+
     pub fn out_of_range_joints(&self, hand_pose: &[f64; HAND_POSE_DIM]) -> Vec<usize> {
         let ranges = joint_ranges();
         let inside = |x: f64, r: [f64; 2]| x >= r[0] && x <= r[1];
@@ -110,6 +135,37 @@ impl HandModel {
 #[cfg(test)]
 mod tests {
     use crate::open_hand;
+
+    #[test]
+    fn clamping_moves_only_the_joints_out_of_range_onto_their_limits() {
+        let h = open_hand();
+        let fist = crate::pose::fist(h);
+        assert!(
+            h.clamped_to_ranges(&fist)
+                .iter()
+                .zip(&fist)
+                .all(|(a, b)| (a - b).abs() < 1e-12)
+        );
+        assert!(
+            h.clamped_to_ranges(&[0.0; 45])
+                .iter()
+                .all(|a| a.abs() < 1e-12)
+        );
+        let mut flex = [0.3; 15];
+        flex[1] = -40f64.to_radians();
+        let mut abd = [0.0; 15];
+        abd[4] = 0.5;
+        let p = h.anatomical_pose(&flex, &abd);
+        assert_eq!(h.out_of_range_joints(&p), vec![2, 5]);
+        let c = h.clamped_to_ranges(&p);
+        assert!(h.out_of_range_joints(&c).is_empty());
+        let a = h.anatomical_angles(&c);
+        assert!((a[1][0] - (-5f64).to_radians()).abs() < 2e-6, "{:?}", a[1]);
+        assert!((a[4][1] - 6f64.to_radians()).abs() < 2e-6, "{:?}", a[4]);
+        // Components in range stay as they were.
+        let before = h.anatomical_angles(&p);
+        assert!((a[4][0] - before[4][0]).abs() < 1e-12 && (a[0][0] - 0.3).abs() < 1e-12);
+    }
 
     #[test]
     fn zero_pose_and_fist_are_in_range_and_a_backward_bend_is_not() {

@@ -11,6 +11,30 @@ pub fn penetration(sdf: &Tensor) -> Tensor {
         .sum_dim_intlist(&[-1i64][..], false, sdf.kind())
 }
 
+/// The clearance margin of each frame (`planner.clearance`), metres: `clearance` up to
+/// normalised time 1 − `ramp`, then linearly down to 0 at the target. `x`: `[F]` → `[F]`.
+pub fn clearance_margin(x: &Tensor, clearance: f64, ramp: f64) -> Tensor {
+    let left: Tensor = (1.0 - x) / ramp;
+    left.clamp(0.0, 1.0) * clearance
+}
+
+/// C_smooth (ours): the mean over windows of four frames and over joints of the third
+/// difference's length, × T³ — SE in metres per (approach duration)³ of normalised
+/// time. `joints`: `[B, T + 1, J, 3]` → `[B]`. (√(‖·‖² + 10⁻¹⁸): a gradient at rest.)
+pub fn smoothness(joints: &Tensor) -> Tensor {
+    let f = joints.size()[1];
+    let t = (f - 1) as f64;
+    let n = f - 3;
+    let d3 = joints.narrow(1, 3, n) - joints.narrow(1, 2, n) * 3.0 + joints.narrow(1, 1, n) * 3.0
+        - joints.narrow(1, 0, n);
+    let len = (d3
+        .square()
+        .sum_dim_intlist(&[-1i64][..], false, joints.kind())
+        + 1e-18)
+        .sqrt();
+    len.mean_dim(&[1i64, 2][..], false, joints.kind()) * t.powi(3)
+}
+
 /// C_dir = max(ε − cos(nⁱ, nᵀ), 0): penalises palm normals turned further than
 /// arccos ε from the target's. The paper prints `max(cos, ε)`, which would reward turning
 /// the palm away; this is its evident intent. `normals`: `[B, T + 1, 3]` unit vectors,

@@ -212,33 +212,39 @@ impl Planner<'_> {
         l: &Tensor,
     ) -> Result<Tensor, PlanError> {
         let x = mapping::times(self.config.frames, a.kind(), a.device());
-        let f = mapping::trajectory(start, target, a, l, &x, self.config.sigma);
-        let (ptr, dir) = self.frame_costs(field, &f)?;
-        Ok(costs::trajectory_cost(
-            &ptr,
-            &dir,
-            &costs::regulariser(a, l),
-            self.config.gamma,
-        ))
+        let f = mapping::trajectory(start, target, a, l, &x, self.config.into());
+        let (_, ptr, dir, joints) = self.frame_terms(field, &f, None)?;
+        let c = costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
+        Ok(match self.smooth_term(&joints) {
+            Some(s) => c + s,
+            None => c,
+        })
     }
 
     /// Per-frame C_ptr and C_dir (`[B, F]` each) of frames `[B, F, dim]` in the planning
     /// space, C_dir against the last frame's palm normal (held constant) — the costs
     /// every planner here is judged by.
     pub fn frame_costs(&self, field: &GridSdf, f: &Tensor) -> Result<(Tensor, Tensor), PlanError> {
-        let (_, ptr, dir) = self.frame_terms(field, f, None)?;
+        let (_, ptr, dir, _) = self.frame_terms(field, f, None)?;
         Ok((ptr, dir))
     }
 
-    /// Signed distances `[B, F, V]`, C_ptr and C_dir (`[B, F]`) of frames `[B, F, dim]`.
+    /// Signed distances `[B, F, V]`, C_ptr and C_dir (`[B, F]`) and joints `[B, F, 16, 3]`
+    /// of frames `[B, F, dim]`.
     fn frame_terms(
         &self,
         field: &GridSdf,
         f: &Tensor,
         residual: Option<&Tensor>,
-    ) -> Result<(Tensor, Tensor, Tensor), PlanError> {
+    ) -> Result<(Tensor, Tensor, Tensor, Tensor), PlanError> {
         let (d, joints) = self.distances(field, f, residual)?;
-        let ptr = costs::penetration(&d);
+        let ptr = if self.config.clearance > 0.0 {
+            let x = mapping::times((f.size()[1] - 1) as usize, d.kind(), d.device());
+            let m = costs::clearance_margin(&x, self.config.clearance, self.config.clearance_ramp);
+            costs::penetration(&(&d - m.view([1, -1, 1])))
+        } else {
+            costs::penetration(&d)
+        };
         let (_, normals) = HandLayer::palm(&joints);
         let last = f.size()[1] - 1;
         let dir = costs::direction(
@@ -246,7 +252,12 @@ impl Planner<'_> {
             &normals.select(1, last).detach(),
             self.config.palm_cos_threshold(),
         );
-        Ok((d, ptr, dir))
+        Ok((d, ptr, dir, joints))
+    }
+
+    /// γ_s·C_smooth of a trajectory's joints (`planner.smoothness`; zero when off).
+    fn smooth_term(&self, joints: &Tensor) -> Option<Tensor> {
+        (self.config.smoothness > 0.0).then(|| costs::smoothness(joints) * self.config.smoothness)
     }
 
     /// C_grasp (Eq. 7) of refined targets against the original ones, planning space.
@@ -288,11 +299,20 @@ impl Planner<'_> {
     ) -> Result<(Tensor, Option<Tensor>), PlanError> {
         let t = self.config.frames as i64;
         let x = mapping::times(self.config.frames, a.kind(), a.device());
-        let f = mapping::trajectory(start, &refined.detach(), a, l, &x, self.config.sigma);
+        let f = mapping::trajectory(start, &refined.detach(), a, l, &x, self.config.into());
         let f = Tensor::cat(&[f.narrow(1, 0, t), refined.unsqueeze(1)], 1);
         let residual = ends.map(|e| e.along(&x));
-        let (d, ptr, dir) = self.frame_terms(field, &f, residual.as_ref())?;
-        let traj = costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
+        let (d, ptr, dir, joints) = self.frame_terms(field, &f, residual.as_ref())?;
+        let mut traj =
+            costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
+        // The target frame's joints enter C_smooth held fixed: JTO sees only C_grasp.
+        let fixed_end = Tensor::cat(
+            &[joints.narrow(1, 0, t), joints.narrow(1, t, 1).detach()],
+            1,
+        );
+        if let Some(s) = self.smooth_term(&fixed_end) {
+            traj += s;
+        }
         let grasp = refine.then(|| {
             let last = d.select(1, t);
             costs::grasp_cost(
@@ -432,7 +452,7 @@ impl Planner<'_> {
                 &al.narrow(1, 0, dim),
                 &al.narrow(1, dim, dim),
                 &x,
-                self.config.sigma,
+                self.config.into(),
             );
             let one = Tensor::ones([1], (kind, dev));
             let along = |w: &Tensor| ends.as_ref().map(|e| e.along(w));

@@ -19,7 +19,7 @@ fn mapping_starts_at_zero_ends_at_one_and_reduces_to_linear() {
     let x = mapping::times(40, Kind::Double, Device::Cpu);
     let a = Tensor::randn([4, 7], O) * 3.0;
     let l = Tensor::randn([4, 7], O) * 3.0;
-    let f = mapping::mapping(&x, &a, &l, 10.0);
+    let f = mapping::mapping(&x, &a, &l, mapping::Shape::paper(10.0));
     assert_eq!(f.size(), vec![4, 41, 7]);
     let first = vals(&f.select(1, 0));
     let last = vals(&f.select(1, 40));
@@ -28,9 +28,17 @@ fn mapping_starts_at_zero_ends_at_one_and_reduces_to_linear() {
     // σ = 1, or S(a) = S(l) = 0: F(x) = x.
     let xs = vals(&x);
     for (f, _) in [
-        (mapping::mapping(&x, &a, &l, 1.0), "σ = 1"),
         (
-            mapping::mapping(&x, &(a.ones_like() * -60.0), &(l.ones_like() * -60.0), 10.0),
+            mapping::mapping(&x, &a, &l, mapping::Shape::paper(1.0)),
+            "σ = 1",
+        ),
+        (
+            mapping::mapping(
+                &x,
+                &(a.ones_like() * -60.0),
+                &(l.ones_like() * -60.0),
+                mapping::Shape::paper(10.0),
+            ),
             "S = 0",
         ),
     ] {
@@ -50,9 +58,38 @@ fn mapping_is_monotone_while_the_linear_weight_is_non_negative() {
     let sa = Tensor::rand([64, 3], O) * 0.999;
     let sl = (1.0 - &sa) * Tensor::rand([64, 3], O);
     let logit = |s: &Tensor| -> Tensor { (s / (s.ones_like() - s)).log() };
-    let f = mapping::mapping(&x, &logit(&sa), &logit(&sl), 10.0);
+    let f = mapping::mapping(&x, &logit(&sa), &logit(&sl), mapping::Shape::paper(10.0));
     let steps = f.narrow(1, 1, 200) - f.narrow(1, 0, 200);
     assert!(f64::try_from(steps.min()).unwrap() >= -1e-12);
+}
+
+#[test]
+fn the_ease_out_term_keeps_the_ends_and_monotony_and_removes_the_first_frames_jolt() {
+    let shape = mapping::Shape {
+        sigma: 10.0,
+        accel: tpgp_config::AccelTerm::EaseOut,
+    };
+    let x = mapping::times(40, Kind::Double, Device::Cpu);
+    // All weight on the accelerating term (S(a) = 1): F = 1 − (1 − x)^σ exactly.
+    let a = Tensor::full([1, 1], 60.0, O);
+    let l = Tensor::full([1, 1], -60.0, O);
+    let f = vals(&mapping::mapping(&x, &a, &l, shape));
+    for (i, v) in f.iter().enumerate() {
+        let xi = i as f64 / 40.0;
+        assert!((v - (1.0 - (1.0 - xi).powi(10))).abs() < 1e-12, "frame {i}");
+    }
+    assert!(f.windows(2).all(|w| w[1] >= w[0]));
+    // The first window's third difference: the paper's root term (x^0.1 at
+    // 0, 1/40, 2/40, 3/40) against ease-out's, which is 10·9·8/40³ ≈ 0.011 up to higher
+    // order.
+    let root = vals(&mapping::mapping(&x, &a, &l, mapping::Shape::paper(10.0)));
+    let third = |v: &[f64]| v[3] - 3.0 * v[2] + 3.0 * v[1] - v[0];
+    let r = (0..4)
+        .map(|i| (i as f64 / 40.0).powf(0.1))
+        .collect::<Vec<_>>();
+    assert!((third(&root) - third(&r)).abs() < 1e-12);
+    assert!(third(&root) > 0.6, "{}", third(&root));
+    assert!(third(&f).abs() < 0.011, "{}", third(&f));
 }
 
 #[test]
@@ -61,7 +98,7 @@ fn trajectory_hits_both_endpoints() {
     let (s, t) = (Tensor::randn([2, 51], O), Tensor::randn([2, 51], O));
     let (a, l) = (Tensor::randn([2, 51], O), Tensor::randn([2, 51], O));
     let x = mapping::times(40, Kind::Double, Device::Cpu);
-    let f = mapping::trajectory(&s, &t, &a, &l, &x, 10.0);
+    let f = mapping::trajectory(&s, &t, &a, &l, &x, mapping::Shape::paper(10.0));
     assert!(f64::try_from((f.select(1, 0) - &s).abs().max()).unwrap() < 1e-12);
     assert!(f64::try_from((f.select(1, 40) - &t).abs().max()).unwrap() < 1e-12);
 }
@@ -84,6 +121,36 @@ fn gradcheck(x: &Tensor, f: impl Fn(&Tensor) -> Tensor) -> f64 {
         worst = worst.max((fd - g[k]).abs() / (1.0 + fd.abs()));
     }
     worst
+}
+
+#[test]
+fn the_clearance_margin_holds_until_the_ramp_then_falls_to_zero_at_the_target() {
+    let x = Tensor::from_slice(&[0.0, 0.5, 0.8, 0.9, 0.95, 1.0]);
+    let m: Vec<f64> = Vec::try_from(costs::clearance_margin(&x, 0.01, 0.2)).unwrap();
+    let expect = [0.01, 0.01, 0.01, 0.005, 0.0025, 0.0];
+    for (a, b) in m.iter().zip(expect) {
+        assert!((a - b).abs() < 1e-15, "{m:?}");
+    }
+}
+
+#[test]
+fn the_smoothness_term_is_the_mean_third_difference_times_t_cubed() {
+    // Joints on cubics in the frame index, x_i = c·i³ (+ lower terms): every third
+    // difference is 6c exactly, so C_smooth = mean_j 6·|c_j|·‖dir_j‖ · T³.
+    let t = 10i64;
+    let i = Tensor::arange(t + 1, O).view([1, -1, 1, 1]);
+    let c = Tensor::from_slice(&[1e-4, -2e-4]).view([1, 1, 2, 1]);
+    let dir = Tensor::from_slice(&[0.6, 0.0, 0.8, 0.0, 1.0, 0.0]).view([1, 1, 2, 3]);
+    let joints = (&i * &i * &i * &c + &i * 0.01 + 0.3) * &dir;
+    let got = f64::try_from(costs::smoothness(&joints).sum(Kind::Double)).unwrap();
+    let expect = (6.0 * 1e-4 + 6.0 * 2e-4) / 2.0 * 1000.0;
+    assert!((got - expect).abs() < 1e-9 * expect, "{got} vs {expect}");
+    // A straight line at constant speed costs nothing (but the 1e-9 m at rest).
+    let line = (&i * 0.01 + 0.3) * &dir;
+    assert!(f64::try_from(costs::smoothness(&line).sum(Kind::Double)).unwrap() < 2e-6);
+    let bent = (&i * &i * &i * &c + 0.1) * &dir;
+    let worst = gradcheck(&bent, costs::smoothness);
+    assert!(worst < 1e-4, "{worst}");
 }
 
 #[test]
@@ -157,7 +224,7 @@ fn trajectory_cost_gradient_flows_from_the_object_to_the_timing_parameters() {
     tch::manual_seed(6);
     let l = Tensor::randn([1, 51], O) * 0.5 - 1.0;
     let cost = |a: &Tensor| {
-        let f = mapping::trajectory(&s, &t, a, &l, &x, 10.0); // [1, 11, 51]
+        let f = mapping::trajectory(&s, &t, a, &l, &x, mapping::Shape::paper(10.0)); // [1, 11, 51]
         let out = layer
             .forward(&HandParams {
                 transl: &f.narrow(2, 0, 3),

@@ -280,7 +280,7 @@ fn jto_reduces_the_targets_penetration_and_nan_samples_fail_alone() {
 /// mechanics; the trained prior's effect is measured on the benchmark.
 fn prior(kind: Kind) -> hposer::Hposer {
     tch::manual_seed(11);
-    let mut p = hposer::Hposer::new(5, 64, 0.1, Device::Cpu);
+    let mut p = hposer::Hposer::new(5, 64, 0.1, tpgp_config::Activation::LeakyRelu, Device::Cpu);
     if kind == Kind::Double {
         p.vs.double();
     }
@@ -588,4 +588,51 @@ fn exact_ends_start_at_the_start_and_end_at_the_target_not_their_reconstructions
         one.history[0].len()
     );
     assert_eq!(many.history[2].len(), one.history[0].len());
+}
+
+#[test]
+fn the_clearance_margin_is_the_object_grown_by_it_before_the_ramp() {
+    // With the ramp one frame long, every frame the trajectory step moves (0..T−1) has
+    // the full margin: C_traj with clearance c equals the paper's C_traj on the signed
+    // distance field lowered by c everywhere (the object grown by c).
+    let c = case();
+    let mut cfg = Config::default();
+    let frames = cfg.planner.frames;
+    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
+    let mut grown = c.grid.clone();
+    let margin = 0.015;
+    for v in &mut grown.values {
+        *v -= margin as f32;
+    }
+    let grown = GridSdf::new(&[&grown], Device::Cpu, Kind::Double).unwrap();
+    let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
+    let (s, t) = (row64(&c.start), row64(&c.target));
+    let a = Tensor::full([1, 51], -3.0, (Kind::Double, Device::Cpu));
+    let l = Tensor::full([1, 51], -1.0, (Kind::Double, Device::Cpu));
+    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    let cost = |cfg: &Config, field: &GridSdf| {
+        let pl = Planner {
+            layer: &layer,
+            ..planner(&c, cfg)
+        };
+        f64::try_from(
+            pl.trajectory_cost(field, &s, &t, &a, &l)
+                .unwrap()
+                .sum(Kind::Double),
+        )
+        .unwrap()
+    };
+    let paper = cost(&cfg, &field);
+    let on_grown = cost(&cfg, &grown);
+    cfg.planner.clearance = margin;
+    cfg.planner.clearance_ramp = 1.0 / frames as f64;
+    let with_margin = cost(&cfg, &field);
+    println!(
+        "C_traj: paper {paper:.4}, with clearance {with_margin:.4}, on the grown field {on_grown:.4}"
+    );
+    assert!(with_margin > paper + 1e-3, "{with_margin} vs {paper}");
+    assert!(
+        (with_margin - on_grown).abs() < 1e-6 * on_grown.max(1.0),
+        "{with_margin} vs {on_grown}"
+    );
 }

@@ -105,8 +105,8 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     let out_root = a.out.clone().unwrap_or(d.hposer);
     let model = mano::load_model(&model_name)
         .with_context(|| format!("loading hand model `{model_name}`"))?;
-    let (corpus, data) = match a.dataset.as_str() {
-        "anatomical" => (
+    let data = match a.dataset.as_str() {
+        "anatomical" => eval::pipeline::PriorData::corpus_only(
             hposer::corpus::anatomical(&model, a.samples, cfg.seed),
             format!(
                 "anatomical corpus: {} poses of {}, seed {}",
@@ -121,7 +121,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
                     d.make.unwrap_or("tpgp data synth --out data/synthetic.h5")
                 );
             }
-            eval::pipeline::benchmark_corpus(&corpus_path, &model, dataset)?
+            eval::pipeline::benchmark_prior_data(&corpus_path, &model, dataset)?
         }
     };
     let sweep = dims.len() > 1;
@@ -135,7 +135,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         } else {
             out_root.clone()
         };
-        let err = train_one(&cfg, &model, &corpus, &data, &out)?;
+        let err = train_one(&cfg, &model, &data, &out)?;
         curve.push((dz as f64, err));
     }
     if sweep {
@@ -157,11 +157,14 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
 fn train_one(
     cfg: &tpgp_config::Config,
     model: &mano::HandModel,
-    corpus: &tch::Tensor,
-    data: &str,
+    data: &eval::pipeline::PriorData,
     out: &std::path::Path,
 ) -> anyhow::Result<f64> {
-    let planned = hposer::train::planned_epochs(&cfg.hposer, corpus.size()[0] as usize);
+    let planned = hposer::train::planned_epochs(
+        &cfg.hposer,
+        data.corpus.size()[0] as usize,
+        data.held_out.is_some(),
+    );
     let bar = ProgressBar::new(0);
     bar.set_style(
         ProgressStyle::with_template(
@@ -169,7 +172,7 @@ fn train_one(
         )
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let t = eval::pipeline::train_hposer(cfg, model, corpus, data, out, |epoch, b, n, loss| {
+    let t = eval::pipeline::train_hposer(cfg, model, data, out, |epoch, b, n, loss| {
         if b == 0 {
             bar.set_length(n as u64);
             bar.set_position(0);
@@ -193,7 +196,7 @@ fn train_one(
             s.val_vertex_mm
         );
     }
-    let q = &t.quality;
+    let q = &t.quality.naturalness;
     for (what, r) in [
         ("random latent samples", &q.latent_samples),
         ("random θp (corpus spread)", &q.random_theta),
@@ -206,6 +209,12 @@ fn train_one(
             100.0 * r.poses,
             100.0 * r.joints,
             r.excess_deg
+        );
+    }
+    for (what, mm) in &t.quality.reconstruction_mm {
+        println!(
+            "dz {}: reconstruction of {what}: {mm:.2} mm per vertex",
+            cfg.hposer.dim_z
         );
     }
     println!(
