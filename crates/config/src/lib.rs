@@ -86,11 +86,11 @@ pub struct PlannerConfig {
     /// at −6 the first cost decrease is below the early-stop threshold and the
     /// variant without JTO stops at once.
     pub init_logit: f64,
-    /// Initial value of every a (the accelerating x^(1/σ) term) where it differs from
-    /// `init_logit` (ours, not in the paper): that term's slope is unbounded at x = 0,
-    /// so a smaller S(a) at the start keeps the first frames smooth while l starts
-    /// where `init_logit` puts it. Absent: `init_logit`. The default, −8 (S ≈ 3·10⁻⁴),
-    /// halved the mean SE on the validation split at no measurable cost in GSR.
+    /// Initial value of every a (the accelerating term) where it differs from
+    /// `init_logit` (ours, not in the paper). With the paper's root term, whose slope is
+    /// unbounded at x = 0, −8 (S ≈ 3·10⁻⁴) halved the mean SE on the validation split;
+    /// with the default ease-out term it is not needed. Absent (the default):
+    /// `init_logit`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub init_logit_accel: Option<f64>,
     /// With HPoser: add back the prior's round-trip error at the start and the input

@@ -81,7 +81,6 @@ fn out_of_range_values_name_their_key() {
             "[planner]\nclearance_ramp = 0.0\n",
             "planner.clearance_ramp",
         ),
-        ("[hposer]\nactivation = \"relu\"\n", "activation"),
     ];
     for (text, key) in cases {
         match Config::from_toml_str(text, "bad.toml") {
@@ -97,6 +96,10 @@ fn wrong_type_is_a_parse_error_naming_the_key() {
     assert!(e.contains("frames"), "{e}");
     let e = err("[planner]\ngamma = [15.0]\n");
     assert!(e.contains("gamma"), "{e}");
+    let e = err("[hposer]\nactivation = \"relu\"\n");
+    assert!(e.contains("relu") && e.contains("silu"), "{e}");
+    let e = err("[planner]\naccel_term = \"sqrt\"\n");
+    assert!(e.contains("sqrt") && e.contains("ease_out"), "{e}");
     let e = err("[jto]\nattraction = \"palm\"\n");
     assert!(e.contains("attraction") && e.contains("fingers"), "{e}");
     for (name, set) in [
@@ -129,14 +132,15 @@ fn partial_config_keeps_the_papers_other_values() {
 
 #[test]
 fn the_accelerating_terms_start_can_differ_from_the_decelerating_ones() {
-    // By default a starts at −8, l at init_logit (−4).
-    let cfg = Config::default();
-    assert_eq!(cfg.planner.initial_logits(2), vec![-8.0, -8.0, -4.0, -4.0]);
-    // Absent (None), every a and l starts at init_logit and the key is not written out.
-    let mut same = Config::default();
-    same.planner.init_logit_accel = None;
+    // By default (absent) every a and l starts at init_logit (−4), and the key is not
+    // written out; set, a starts there.
+    let same = Config::default();
+    assert_eq!(same.planner.init_logit_accel, None);
     assert_eq!(same.planner.initial_logits(2), vec![-4.0; 4]);
     assert!(!same.to_toml_string().contains("init_logit_accel"));
+    let mut low = Config::default();
+    low.planner.init_logit_accel = Some(-8.0);
+    assert_eq!(low.planner.initial_logits(2), vec![-8.0, -8.0, -4.0, -4.0]);
     let cfg = Config::from_toml_str(
         "[planner]\ninit_logit = -2.0\ninit_logit_accel = -8.0\n",
         "t.toml",

@@ -377,7 +377,7 @@ fn knock_overs(records: &[Record], methods: &[&str]) -> Option<String> {
     };
     if !records
         .iter()
-        .any(|r| r.outcome == "KnockedOver" && r.touch_at.is_some())
+        .any(|r| r.outcome == "KnockedOver" && r.se_thirds.is_some())
     {
         return None;
     }
@@ -393,8 +393,22 @@ fn knock_overs(records: &[Record], methods: &[&str]) -> Option<String> {
         "| Method | knocked over | first touch: palm (%) | a finger (%) | thumb (%) | no touch (%) | touched at (median) | moved 1 cm at (median) |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n",
     );
     for m in methods {
-        let k = knocked(m);
+        let all = knocked(m);
+        if all.is_empty() {
+            continue;
+        }
+        // Records from before the timeline carry no SE thirds either (both came in one
+        // change): they are left out, not counted as never touched.
+        let k: Vec<&Record> = all
+            .iter()
+            .copied()
+            .filter(|r| r.se_thirds.is_some())
+            .collect();
         if k.is_empty() {
+            md.push_str(&format!(
+                "| {m} | {} (not recorded) | – | – | – | – | – | – |\n",
+                all.len()
+            ));
             continue;
         }
         let n = k.len() as f64;
@@ -795,6 +809,7 @@ mod tests {
             k[i].touch_part = part.into();
             k[i].touch_at = Some(at);
             k[i].moved_at = Some(moved);
+            k[i].se_thirds = Some([1.0; 3]);
         }
         let t = knock_overs(&k, &["tpgp", "linear"]).expect("a timeline");
         assert!(
@@ -802,6 +817,15 @@ mod tests {
             "{t}"
         );
         assert!(!t.contains("| linear"), "linear knocked nothing over: {t}");
+        // A method whose records predate the timeline says so instead of "no touch".
+        let mut old = k.clone();
+        for x in old.iter_mut().filter(|x| x.method == "tpgp") {
+            x.method = "cem".into();
+            x.se_thirds = None;
+        }
+        old.extend(k.iter().filter(|x| x.method == "tpgp").cloned());
+        let t = knock_overs(&old, &["tpgp", "cem"]).expect("tpgp's timeline");
+        assert!(t.contains("| cem | 2 (not recorded) |"), "{t}");
         let g = per_grasp_type(&r, &["tpgp", "linear"]).expect("types recorded");
         // Sample 0 is a power grasp in both methods' records; the record without a type
         // counts in no row.
