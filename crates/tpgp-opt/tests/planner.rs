@@ -597,6 +597,7 @@ fn the_clearance_margin_is_the_object_grown_by_it_before_the_ramp() {
     // distance field lowered by c everywhere (the object grown by c).
     let c = case();
     let mut cfg = Config::default();
+    cfg.planner.clearance = 0.0; // the paper's C_ptr
     let frames = cfg.planner.frames;
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
     let mut grown = c.grid.clone();
