@@ -120,10 +120,6 @@ fn is_zero(x: &f64) -> bool {
     *x == 0.0
 }
 
-fn default_clearance_ramp() -> f64 {
-    0.2
-}
-
 /// The accelerating (front-loading) term of the mapping function F (Eq. 1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -394,7 +390,7 @@ impl Default for PlannerConfig {
             init_logit_accel: None,
             exact_ends: true,
             clearance: 0.02,
-            clearance_ramp: default_clearance_ramp(),
+            clearance_ramp: 0.2,
             smoothness: 0.0,
         }
     }

@@ -215,9 +215,10 @@ impl Planner<'_> {
         let f = mapping::trajectory(start, target, a, l, &x, self.config.into());
         let (_, ptr, dir, joints) = self.frame_terms(field, &f, None)?;
         let c = costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
-        Ok(match self.smooth_term(&joints) {
-            Some(s) => c + s,
-            None => c,
+        Ok(if self.config.smoothness > 0.0 {
+            c + costs::smoothness(&joints) * self.config.smoothness
+        } else {
+            c
         })
     }
 
@@ -253,11 +254,6 @@ impl Planner<'_> {
             self.config.palm_cos_threshold(),
         );
         Ok((d, ptr, dir, joints))
-    }
-
-    /// γ_s·C_smooth of a trajectory's joints (`planner.smoothness`; zero when off).
-    fn smooth_term(&self, joints: &Tensor) -> Option<Tensor> {
-        (self.config.smoothness > 0.0).then(|| costs::smoothness(joints) * self.config.smoothness)
     }
 
     /// C_grasp (Eq. 7) of refined targets against the original ones, planning space.
@@ -305,13 +301,13 @@ impl Planner<'_> {
         let (d, ptr, dir, joints) = self.frame_terms(field, &f, residual.as_ref())?;
         let mut traj =
             costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
-        // The target frame's joints enter C_smooth held fixed: JTO sees only C_grasp.
-        let fixed_end = Tensor::cat(
-            &[joints.narrow(1, 0, t), joints.narrow(1, t, 1).detach()],
-            1,
-        );
-        if let Some(s) = self.smooth_term(&fixed_end) {
-            traj += s;
+        if self.config.smoothness > 0.0 {
+            // The target frame's joints enter C_smooth held fixed: JTO sees only C_grasp.
+            let fixed_end = Tensor::cat(
+                &[joints.narrow(1, 0, t), joints.narrow(1, t, 1).detach()],
+                1,
+            );
+            traj += costs::smoothness(&fixed_end) * self.config.smoothness;
         }
         let grasp = refine.then(|| {
             let last = d.select(1, t);
