@@ -279,8 +279,10 @@ pub struct SimConfig {
     /// in place is not knocked over; a can tipped 30° or pushed 3 cm is.)
     pub knock_over_shift: f64,
     /// Continuous collision detection on the object's body (rapier's CCD). Off: the
-    /// object moves at most a few millimetres per step here, and on the default
-    /// benchmark's 1370 lift tests CCD changed 2 outcomes and cost a third of the time.
+    /// world has no CCD at all (rapier would still sweep the fast finger links against
+    /// the table, which they never touch). The object moves at most a few millimetres
+    /// per step here; on the default benchmark's 1398 ground-truth and noisy-target lift
+    /// tests, switching the sweeps off changed 1 outcome and saved a quarter of the time.
     pub object_ccd: bool,
     /// The object settles on the table for this long before the approach, seconds.
     pub settle_s: f64,

@@ -63,6 +63,11 @@ pub(crate) fn new_world(cfg: &SimConfig) -> PhysicsWorld {
         integration_parameters: IntegrationParameters {
             dt: cfg.dt as f32,
             contact_recycling: false,
+            // Rapier sweeps every fast dynamic body against fixed colliders whether or not
+            // its CCD is enabled; here that is the finger links against the table, which
+            // they never touch (60 % of a lift test's time, profiled). Without the
+            // object's CCD the world has none.
+            max_ccd_substeps: usize::from(cfg.object_ccd),
             ..IntegrationParameters::default()
         },
         ..PhysicsWorld::default()
@@ -156,6 +161,20 @@ pub fn simulation_displacement(
 mod tests {
     use super::*;
     use mesh::TriMesh;
+
+    #[test]
+    fn a_world_without_the_objects_ccd_has_no_ccd_at_all() {
+        let off = new_world(&SimConfig::default());
+        assert_eq!(off.integration_parameters.max_ccd_substeps, 0);
+        let on = new_world(&SimConfig {
+            object_ccd: true,
+            ..SimConfig::default()
+        });
+        assert_eq!(
+            on.integration_parameters.max_ccd_substeps,
+            IntegrationParameters::default().max_ccd_substeps
+        );
+    }
 
     #[test]
     fn the_object_weighs_what_the_config_says_even_when_decomposed() {
