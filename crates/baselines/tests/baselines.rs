@@ -102,6 +102,7 @@ fn chomp_lowers_its_cost_keeps_the_endpoints_and_is_smoother_than_plain_descent(
         jto: &cfg.jto,
         attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
         prior: None,
+        preshape: None,
     };
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
     let (s, t) = (row(&c.start), row(&c.target));
@@ -148,6 +149,7 @@ fn cem_lowers_its_cost_is_reproducible_and_batch_independent() {
         jto: &cfg.jto,
         attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
         prior: None,
+        preshape: None,
     };
     let cem = Cem {
         tpgp: tpgp(),

@@ -114,6 +114,21 @@ pub struct PlannerConfig {
     /// third difference of the joints, in metres per (approach duration)³.
     #[serde(skip_serializing_if = "is_zero")]
     pub smoothness: f64,
+    /// Pre-shaping (ours, not in the paper; 0: off): on the way in the fingers open this
+    /// far past the target (degrees about each joint's flexion axis), most at 80 % of the
+    /// approach, and close onto it by the end, as the benchmark's ground-truth reach
+    /// does (`data.preshape_open_deg`).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub preshape_open_deg: f64,
+    /// With HPoser (ours, not in the paper; 0: off): the decoded fingers' path θp(x) is
+    /// replaced by its least-squares fit with a polynomial of this degree in time that
+    /// keeps both ends, removing the decoder's curvature along the latent path (≥ 2).
+    #[serde(skip_serializing_if = "is_zero_usize")]
+    pub finger_path_degree: usize,
+}
+
+fn is_zero_usize(x: &usize) -> bool {
+    *x == 0
 }
 
 fn is_zero(x: &f64) -> bool {
@@ -394,6 +409,8 @@ impl Default for PlannerConfig {
             clearance: 0.02,
             clearance_ramp: 0.2,
             smoothness: 0.0,
+            preshape_open_deg: 0.0,
+            finger_path_degree: 0,
         }
     }
 }
@@ -743,6 +760,18 @@ impl Config {
             || format!("must be in [0, 0.05] m, got {}", p.clearance),
         );
         c.non_negative("planner.smoothness", p.smoothness);
+        c.non_negative("planner.preshape_open_deg", p.preshape_open_deg);
+        c.check(
+            "planner.finger_path_degree",
+            p.finger_path_degree == 0
+                || (p.finger_path_degree >= 2 && p.finger_path_degree <= p.frames),
+            || {
+                format!(
+                    "must be 0 (off) or from 2 to planner.frames ({}), got {}",
+                    p.frames, p.finger_path_degree
+                )
+            },
+        );
         c.check(
             "planner.clearance_ramp",
             p.clearance_ramp > 0.0 && p.clearance_ramp <= 1.0,

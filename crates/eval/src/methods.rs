@@ -143,6 +143,8 @@ pub struct PlannerKit<'a> {
     pub priors_by_dz: Vec<(u8, &'a Hposer)>,
     /// The TPGP variants' JTO settings: the config's with `enabled` on and off.
     jto: [JtoConfig; 2],
+    /// TPGP's pre-shaping (`planner.preshape_open_deg`), when on.
+    preshape: Option<tpgp_opt::Preshape>,
 }
 
 impl<'a> PlannerKit<'a> {
@@ -165,6 +167,7 @@ impl<'a> PlannerKit<'a> {
             prior,
             priors_by_dz,
             jto: [jto(false), jto(true)],
+            preshape: tpgp_opt::Preshape::new(model, &cfg.planner),
         }
     }
 
@@ -199,6 +202,7 @@ impl<'a> PlannerKit<'a> {
             jto,
             attraction: self.attraction.shallow_clone(),
             prior,
+            preshape: self.preshape.clone(),
         }
     }
 

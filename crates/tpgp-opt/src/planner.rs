@@ -58,29 +58,121 @@ pub struct Plan {
     pub seconds: f64,
 }
 
-/// HPoser's round-trip error at a problem's two ends: θp − D(E(θp)) of the start and of
-/// the input target, `[B, 45]` each. With `planner.exact_ends` it is added back along
-/// the trajectory, weighted 1 − x and x (linear in time, so it adds no third
-/// difference), so that the trajectory starts exactly at the start and, without JTO,
-/// ends exactly at the input target instead of its reconstruction (ours, not Eq. 5).
+/// What is added to θp along a trajectory besides the planned frames: HPoser's
+/// round-trip error at a problem's two ends, θp − D(E(θp)) of the start and of the input
+/// target (`[B, 45]` each; zero without HPoser or without `planner.exact_ends`), and the
+/// pre-shaping opening ([`Preshape`]). With `planner.exact_ends` the ends' error is added
+/// back weighted 1 − x and x (linear in time, so it adds no third difference), so that
+/// the trajectory starts exactly at the start and, without JTO, ends exactly at the
+/// input target instead of its reconstruction (ours, not Eq. 5).
 pub struct Ends {
     pub start: Tensor,
     pub target: Tensor,
+    /// The opening of the target's fingers (`[B, 45]`), weighted by [`preshape_weight`].
+    pub open: Option<Tensor>,
 }
 
 impl Ends {
     /// The residual at normalised times `x` (`[F]`): `[B, F, 45]`.
     pub fn along(&self, x: &Tensor) -> Tensor {
         let w = x.to_kind(self.start.kind()).view([1, -1, 1]);
-        self.start.unsqueeze(1) * (1.0 - &w) + self.target.unsqueeze(1) * w
+        let ends = self.start.unsqueeze(1) * (1.0 - &w) + self.target.unsqueeze(1) * w;
+        match &self.open {
+            Some(o) => ends + o.unsqueeze(1) * preshape_weight(x).view([1, -1, 1]),
+            None => ends,
+        }
     }
 
     fn rows(&self, idx: &Tensor) -> Ends {
         Ends {
             start: self.start.index_select(0, idx),
             target: self.target.index_select(0, idx),
+            open: self.open.as_ref().map(|o| o.index_select(0, idx)),
         }
     }
+}
+
+/// The pre-shaping of [`PlannerConfig::preshape_open_deg`] (ours, not in the paper):
+/// every finger joint of the target turned back about its rest flexion axis, the
+/// difference added to θp along the way in with [`preshape_weight`] — 0 until half-way,
+/// fully open at 80 %, closed onto the target at the end, as the benchmark's
+/// ground-truth reach pre-shapes.
+#[derive(Debug, Clone)]
+pub struct Preshape {
+    axes: [[f64; 3]; 15],
+    angle: f64,
+}
+
+impl Preshape {
+    /// `None` where `config.preshape_open_deg` is 0.
+    pub fn new(model: &HandModel, config: &PlannerConfig) -> Option<Self> {
+        (config.preshape_open_deg > 0.0).then(|| Self {
+            axes: model.rest_frames().map(|f| f.flexion_axis),
+            angle: config.preshape_open_deg.to_radians(),
+        })
+    }
+
+    /// θp of `poses` (`[B, 51]`) opened, minus θp: `[B, 45]`.
+    pub fn delta(&self, poses: &Tensor) -> Result<Tensor, PlanError> {
+        let v: Vec<f64> = Vec::try_from(poses.to_kind(Kind::Double).flatten(0, -1))?;
+        let out: Vec<f64> = v
+            .chunks(DIM as usize)
+            .flat_map(|t| {
+                (0..15).flat_map(move |j| {
+                    let k = 6 + 3 * j;
+                    let q = [t[k], t[k + 1], t[k + 2]];
+                    let r = mesh::vec3::mat_mul(
+                        &mano::rotation_matrix(q),
+                        &mano::rotation_matrix(self.axes[j].map(|a| -a * self.angle)),
+                    );
+                    let o = mano::axis_angle(r);
+                    [0, 1, 2].map(|c| o[c] - q[c])
+                })
+            })
+            .collect();
+        Ok(Tensor::from_slice(&out)
+            .view([-1, 45])
+            .to_kind(poses.kind())
+            .to_device(poses.device()))
+    }
+}
+
+/// The least-squares fit of a path sampled at `frames + 1` even times x ∈ [0, 1] by a
+/// polynomial of `degree` in x with the path's own ends: `[T + 1, T + 1]` (f64, CPU), to
+/// multiply the path `[…, T + 1, D]` by. The fit is the ends' linear interpolant plus the
+/// projection of the rest onto x(1 − x)·x^k, k < degree − 1 (zero at both ends).
+pub fn finger_path_fit(frames: usize, degree: usize) -> Tensor {
+    let n = frames + 1;
+    let m = degree.saturating_sub(1).max(1);
+    let x: Vec<f64> = (0..n).map(|i| i as f64 / frames.max(1) as f64).collect();
+    let mut ends = vec![0.0; n * n];
+    for (i, &xi) in x.iter().enumerate() {
+        ends[i * n] += 1.0 - xi;
+        ends[i * n + n - 1] += xi;
+    }
+    let basis: Vec<f64> = x
+        .iter()
+        .flat_map(|&xi| (0..m).map(move |k| xi * (1.0 - xi) * xi.powi(k as i32)))
+        .collect();
+    let opts = (Kind::Double, tch::Device::Cpu);
+    let a = Tensor::from_slice(&ends).view([n as i64, n as i64]);
+    let phi = Tensor::from_slice(&basis).view([n as i64, m as i64]);
+    let hat = phi
+        .matmul(&phi.tr().matmul(&phi).inverse())
+        .matmul(&phi.tr());
+    &a + hat.matmul(&(Tensor::eye(n as i64, opts) - &a))
+}
+
+/// The pre-shaping's weight at normalised times `x` (`[F]`): 0 until 0.5, minimum-jerk
+/// up to 1 at 0.8 and back to 0 at 1 (zero velocity and acceleration at each knot).
+pub fn preshape_weight(x: &Tensor) -> Tensor {
+    let mj = |t: Tensor| {
+        let t = t.clamp(0.0, 1.0);
+        &t * &t * &t * (t.square() * 6.0 - &t * 15.0 + 10.0)
+    };
+    let up = mj((x - 0.5) / 0.3);
+    let down = mj((x - 0.8) / 0.2);
+    up - down
 }
 
 /// Plans `B` problems as one tensor program. `start`, `target`: `[B, 51]`; `field`
@@ -93,6 +185,8 @@ pub struct Planner<'a> {
     pub attraction: Tensor,
     /// HPoser: plan in its latent space; `None`: plan on θp ("w/o HPoser").
     pub prior: Option<&'a hposer::Hposer>,
+    /// The fingers' pre-shaping ([`Preshape::new`]); `None`: the paper's trajectory.
+    pub preshape: Option<Preshape>,
 }
 
 impl Planner<'_> {
@@ -149,31 +243,64 @@ impl Planner<'_> {
 
     /// [`Ends`] of the problems `start`, `target` (`[B, 51]` hand parameters) when they
     /// are to be kept exactly (`planner.exact_ends`, with HPoser); else `None`.
-    pub fn ends(&self, start: &Tensor, target: &Tensor) -> Option<Ends> {
-        if self.prior.is_none() || !self.config.exact_ends {
-            return None;
+    pub fn ends(&self, start: &Tensor, target: &Tensor) -> Result<Option<Ends>, PlanError> {
+        let exact = self.prior.is_some() && self.config.exact_ends;
+        if !exact && self.preshape.is_none() {
+            return Ok(None);
         }
         let kind = self.layer.kind();
-        tch::no_grad(|| {
+        let open = match &self.preshape {
+            Some(p) => Some(p.delta(target)?.to_kind(kind)),
+            None => None,
+        };
+        Ok(Some(tch::no_grad(|| {
             let miss = |p: &Tensor| {
                 let p = p.to_kind(kind);
-                (p.narrow(-1, 6, 45) - self.decode(&self.encode(&p)).narrow(-1, 6, 45)).detach()
+                let theta = p.narrow(-1, 6, 45);
+                if exact {
+                    (&theta - self.decode(&self.encode(&p)).narrow(-1, 6, 45)).detach()
+                } else {
+                    theta.zeros_like()
+                }
             };
-            Some(Ends {
+            Ends {
                 start: miss(start),
                 target: miss(target),
-            })
-        })
+                open,
+            }
+        })))
     }
 
     /// Planning-space frames `[B, F, dim]` → hand parameters `[B, F, 51]`: [`Self::decode`],
     /// plus `residual` (`[B, F, 45]`, [`Ends::along`]) on θp where given.
     pub fn hand_params(&self, f: &Tensor, residual: Option<&Tensor>) -> Tensor {
-        let p = self.decode(f);
+        let p = self.fit_fingers(self.decode(f));
         match residual {
             None => p,
             Some(r) => Tensor::cat(&[p.narrow(-1, 0, 6), p.narrow(-1, 6, 45) + r], -1),
         }
+    }
+
+    /// With HPoser and `planner.finger_path_degree`, a whole trajectory's decoded θp
+    /// (`[B, T + 1, 51]`) replaced by its polynomial fit ([`finger_path_fit`]); anything
+    /// else unchanged. The target frame enters the other frames' fit held constant, so
+    /// that JTO sees only C_grasp.
+    fn fit_fingers(&self, p: Tensor) -> Tensor {
+        let degree = self.config.finger_path_degree;
+        let n = p.size()[1];
+        if self.prior.is_none() || degree == 0 || p.dim() != 3 || n != self.config.frames as i64 + 1
+        {
+            return p;
+        }
+        let fit = finger_path_fit(self.config.frames, degree)
+            .to_kind(p.kind())
+            .to_device(p.device());
+        let theta = p.narrow(-1, 6, 45);
+        let t = n - 1;
+        let held = Tensor::cat(&[theta.narrow(1, 0, t), theta.narrow(1, t, 1).detach()], 1);
+        let smooth = fit.matmul(&held);
+        let smooth = Tensor::cat(&[smooth.narrow(1, 0, t), theta.narrow(1, t, 1)], 1);
+        Tensor::cat(&[p.narrow(-1, 0, 6), smooth], -1)
     }
 
     /// The hand layer on poses `[..., 51]` (translation, global orient, θp).
@@ -336,7 +463,7 @@ impl Planner<'_> {
         let kind = self.layer.kind();
         let dev = start.device();
         let dim = self.dim();
-        let ends = self.ends(start, target);
+        let ends = self.ends(start, target)?;
         let (start, original) = tch::no_grad(|| {
             (
                 self.encode(&start.to_kind(kind)).detach(),

@@ -21,6 +21,7 @@ fn planner<'a>(c: &'a Case, cfg: &'a Config) -> Planner<'a> {
         jto: &cfg.jto,
         attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
         prior: None,
+        preshape: None,
     }
 }
 
@@ -376,6 +377,7 @@ fn latent_trajectory_cost_has_the_finite_difference_gradient() {
         jto: &cfg.jto,
         attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
         prior: Some(&hp),
+        preshape: None,
     };
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
     // Both ends 3 cm lower than in `case`: the palm passes through the ball, so the
@@ -557,7 +559,7 @@ fn exact_ends_start_at_the_start_and_end_at_the_target_not_their_reconstructions
     let d0 = max_diff(&frames.get(0), &s.get(0));
     assert!(d0 < 1e-4, "start {d0}");
     // Between the ends the residual blends linearly: at x = 1/2, their mean.
-    let ends = pl.ends(&s, &t).expect("exact ends with a prior");
+    let ends = pl.ends(&s, &t).unwrap().expect("exact ends with a prior");
     let x = Tensor::from_slice(&[0.5f32]);
     let resid = ends.along(&x).get(0).get(0);
     let want = (ends.start.get(0) + ends.target.get(0)) * 0.5;
@@ -566,7 +568,7 @@ fn exact_ends_start_at_the_start_and_end_at_the_target_not_their_reconstructions
     cfg.planner.exact_ends = false;
     let mut eq5 = planner(&c, &cfg);
     eq5.prior = Some(&hp);
-    assert!(eq5.ends(&s, &t).is_none());
+    assert!(eq5.ends(&s, &t).unwrap().is_none());
     let plain = eq5.plan(&field, &s, &t).unwrap();
     let rs = tch::no_grad(|| eq5.decode(&eq5.encode(&s)));
     assert!(max_diff(&plain.frames.get(0).get(0), &rs.get(0)) < 1e-4);
@@ -636,4 +638,148 @@ fn the_clearance_margin_is_the_object_grown_by_it_before_the_ramp() {
         (with_margin - on_grown).abs() < 1e-6 * on_grown.max(1.0),
         "{with_margin} vs {on_grown}"
     );
+}
+
+#[test]
+fn preshaping_opens_each_finger_joint_on_the_way_in_and_keeps_both_ends() {
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.jto.enabled = false;
+    // No iteration: both plans keep the initial (a, l), so they differ by the opening only.
+    cfg.planner.max_iters = 0;
+    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
+    let mut target = c.target.clone();
+    for (x, f) in target[6..].iter_mut().zip(mano::pose::fist(open_hand())) {
+        *x = 0.5 * f;
+    }
+    let (s, t) = (row(&c.start), row(&target));
+    let plain = planner(&c, &cfg)
+        .plan(&field, &s, &t)
+        .unwrap()
+        .frames
+        .get(0);
+    cfg.planner.preshape_open_deg = 20.0;
+    let mut pl = planner(&c, &cfg);
+    pl.preshape = tpgp_opt::Preshape::new(open_hand(), &cfg.planner);
+    let opened = pl.plan(&field, &s, &t).unwrap().frames.get(0);
+    let n = cfg.planner.frames as i64;
+    for k in [0, n] {
+        assert!(max_diff(&opened.get(k), &plain.get(k)) < 1e-6, "frame {k}");
+    }
+    // The weight: nothing before half-way, all of it at 80 %, none at the end.
+    let x = Tensor::from_slice(&[0.0f64, 0.5, 0.65, 0.8, 0.9, 1.0]);
+    let w: Vec<f64> = Vec::try_from(tpgp_opt::preshape_weight(&x)).unwrap();
+    for (got, want) in w.iter().zip([0.0, 0.0, 0.5, 1.0, 0.5, 0.0]) {
+        assert!((got - want).abs() < 1e-12, "weight {w:?}");
+    }
+    // At the frame of 80 % every finger joint is the target's turned back 20° about its
+    // rest flexion axis: R(θ)ᵀ R(θ + δ) = R(−20° · axis).
+    let k = (0.8 * n as f64).round() as i64;
+    assert!(
+        (k as f64 / n as f64 - 0.8).abs() < 1e-12,
+        "{n} frames put no frame at 0.8"
+    );
+    let delta: Vec<f64> =
+        Vec::try_from((opened.get(k) - plain.get(k)).to_kind(Kind::Double)).unwrap();
+    let frames = open_hand().rest_frames();
+    for (j, f) in frames.iter().enumerate() {
+        let q: [f64; 3] = std::array::from_fn(|i| target[6 + 3 * j + i]);
+        let d: [f64; 3] = std::array::from_fn(|i| delta[6 + 3 * j + i]);
+        let (r0, r1) = (
+            mano::rotation_matrix(q),
+            mano::rotation_matrix([0, 1, 2].map(|i| q[i] + d[i])),
+        );
+        let rel: [[f64; 3]; 3] = std::array::from_fn(|a| {
+            std::array::from_fn(|b| (0..3).map(|m| r0[m][a] * r1[m][b]).sum())
+        });
+        let aa = mano::axis_angle(rel);
+        for i in 0..3 {
+            let want = -f.flexion_axis[i] * 20f64.to_radians();
+            // (Float frames: the opening went through single precision.)
+            assert!((aa[i] - want).abs() < 1e-4, "joint {j}: {aa:?}");
+        }
+    }
+    // Before half-way the opening is not there.
+    let early = (0.4 * n as f64).floor() as i64;
+    assert!(max_diff(&opened.get(early), &plain.get(early)) < 1e-6);
+}
+
+#[test]
+fn the_finger_path_fit_keeps_polynomials_of_its_degree_and_the_ends_and_smooths_the_rest() {
+    let n = 40;
+    let fit = tpgp_opt::finger_path_fit(n, 5);
+    let x: Vec<f64> = (0..=n).map(|i| i as f64 / n as f64).collect();
+    let col = |f: &dyn Fn(f64) -> f64| {
+        Tensor::from_slice(&x.iter().map(|&v| f(v)).collect::<Vec<_>>()).view([-1, 1])
+    };
+    let apply = |p: &Tensor| -> Vec<f64> { Vec::try_from(fit.matmul(p).view([-1])).unwrap() };
+    // A quintic is its own fit.
+    let quintic = |v: f64| 0.3 - 1.2 * v + 2.0 * v.powi(3) - 0.7 * v.powi(5);
+    for (got, &v) in apply(&col(&quintic)).iter().zip(&x) {
+        assert!((got - quintic(v)).abs() < 1e-9, "at {v}: {got}");
+    }
+    // A kinked path keeps its ends, and its third difference shrinks.
+    let kinked = |v: f64| {
+        if v < 0.1 {
+            5.0 * v
+        } else {
+            0.5 + 0.2 * (v - 0.1)
+        }
+    };
+    let smooth = apply(&col(&kinked));
+    assert!((smooth[0] - kinked(0.0)).abs() < 1e-12);
+    assert!((smooth[n] - kinked(1.0)).abs() < 1e-12);
+    let jerk = |p: &[f64]| {
+        p.windows(4)
+            .map(|w| (w[3] - 3.0 * w[2] + 3.0 * w[1] - w[0]).abs())
+            .fold(0.0, f64::max)
+    };
+    let raw: Vec<f64> = x.iter().map(|&v| kinked(v)).collect();
+    assert!(
+        jerk(&smooth) < 0.05 * jerk(&raw),
+        "{} vs {}",
+        jerk(&smooth),
+        jerk(&raw)
+    );
+    // A projection: fitting twice is fitting once.
+    let twice = fit.matmul(&fit);
+    let d = f64::try_from((&twice - &fit).abs().max()).unwrap();
+    assert!(d < 1e-9, "{d}");
+}
+
+#[test]
+fn with_the_finger_path_degree_the_planned_fingers_follow_a_polynomial_in_time() {
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.jto.enabled = false;
+    cfg.planner.max_iters = 5;
+    let hp = prior(Kind::Float);
+    let mut target = c.target.clone();
+    for (x, f) in target[6..].iter_mut().zip(mano::pose::fist(open_hand())) {
+        *x = 0.5 * f;
+    }
+    let (s, t) = (row(&c.start), row(&target));
+    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
+    let fit = tpgp_opt::finger_path_fit(cfg.planner.frames, 5).to_kind(Kind::Float);
+    // How far the planned θp is from its own quintic fit.
+    let off_fit = |cfg: &Config| {
+        let mut pl = planner(&c, cfg);
+        pl.prior = Some(&hp);
+        let frames = pl.plan(&field, &s, &t).unwrap().frames;
+        let theta = frames.narrow(-1, 6, 45);
+        assert!(
+            max_diff(&frames.get(0).get(0), &s.get(0)) < 1e-4,
+            "start kept"
+        );
+        max_diff(&fit.matmul(&theta), &theta)
+    };
+    let plain = off_fit(&cfg);
+    cfg.planner.finger_path_degree = 5;
+    // (The exact ends' residual is linear in time: the fit keeps it.)
+    let fitted = off_fit(&cfg);
+    assert!(
+        plain > 1e-2,
+        "the untrained decoder's path must be curved: {plain}"
+    );
+    assert!(fitted < 1e-5, "{fitted}");
 }
