@@ -114,21 +114,17 @@ pub struct PlannerConfig {
     /// third difference of the joints, in metres per (approach duration)³.
     #[serde(skip_serializing_if = "is_zero")]
     pub smoothness: f64,
-    /// Pre-shaping (ours, not in the paper; 0: off): on the way in the fingers open this
-    /// far past the target (degrees about each joint's flexion axis), most at 80 % of the
-    /// approach, and close onto it by the end, as the benchmark's ground-truth reach
-    /// does (`data.preshape_open_deg`).
-    #[serde(skip_serializing_if = "is_zero")]
+    /// Pre-shaping (ours, not in the paper; 0: off, the paper's): on the way in the
+    /// fingers open this far past the target (degrees about each joint's flexion axis),
+    /// most at 80 % of the approach, and close onto it by the end, as the benchmark's
+    /// ground-truth reach does (`data.preshape_open_deg`). 20 by default, chosen on the
+    /// validation split (knock-overs from 30 to 17 %).
     pub preshape_open_deg: f64,
     /// With HPoser (ours, not in the paper; 0: off): the decoded fingers' path θp(x) is
     /// replaced by its least-squares fit with a polynomial of this degree in time that
     /// keeps both ends, removing the decoder's curvature along the latent path (≥ 2).
-    #[serde(skip_serializing_if = "is_zero_usize")]
+    /// 5 by default, chosen on the validation split (SE a third lower, GSR unchanged).
     pub finger_path_degree: usize,
-}
-
-fn is_zero_usize(x: &usize) -> bool {
-    *x == 0
 }
 
 fn is_zero(x: &f64) -> bool {
@@ -409,8 +405,8 @@ impl Default for PlannerConfig {
             clearance: 0.02,
             clearance_ramp: 0.2,
             smoothness: 0.0,
-            preshape_open_deg: 0.0,
-            finger_path_degree: 0,
+            preshape_open_deg: 20.0,
+            finger_path_degree: 5,
         }
     }
 }

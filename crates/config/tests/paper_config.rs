@@ -81,6 +81,18 @@ fn out_of_range_values_name_their_key() {
             "[planner]\nclearance_ramp = 0.0\n",
             "planner.clearance_ramp",
         ),
+        (
+            "[planner]\npreshape_open_deg = -5.0\n",
+            "planner.preshape_open_deg",
+        ),
+        (
+            "[planner]\nfinger_path_degree = 1\n",
+            "planner.finger_path_degree",
+        ),
+        (
+            "[planner]\nfinger_path_degree = 41\n",
+            "planner.finger_path_degree",
+        ),
     ];
     for (text, key) in cases {
         match Config::from_toml_str(text, "bad.toml") {
