@@ -229,14 +229,22 @@ impl<'a> PlannerKit<'a> {
                     .map(|(_, p)| *p);
                 Box::new(self.tpgp(p))
             }
+            // The baselines plan as the paper has them: no pre-shaping (their costs never
+            // used it; this keeps it so).
             Method::Chomp { jto } => Box::new(baselines::Chomp {
-                tpgp: self.tpgp(None),
+                tpgp: Planner {
+                    preshape: None,
+                    ..self.tpgp(None)
+                },
                 cfg: &cfg.chomp,
                 jto,
                 covariant: true,
             }),
             Method::Cem => Box::new(baselines::Cem {
-                tpgp: self.tpgp(None),
+                tpgp: Planner {
+                    preshape: None,
+                    ..self.tpgp(None)
+                },
                 cfg: &cfg.cem,
                 seed,
             }),

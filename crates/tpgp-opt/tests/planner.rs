@@ -753,6 +753,7 @@ fn with_the_finger_path_degree_the_planned_fingers_follow_a_polynomial_in_time()
     let mut cfg = Config::default();
     cfg.jto.enabled = false;
     cfg.planner.max_iters = 5;
+    cfg.planner.finger_path_degree = 0;
     let hp = prior(Kind::Float);
     let mut target = c.target.clone();
     for (x, f) in target[6..].iter_mut().zip(mano::pose::fist(open_hand())) {
