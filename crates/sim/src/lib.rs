@@ -65,7 +65,8 @@ pub(crate) fn new_world(cfg: &SimConfig) -> PhysicsWorld {
             contact_recycling: false,
             // Rapier sweeps every fast dynamic body against fixed colliders whether or not
             // its CCD is enabled; here that is the finger links against the table, which
-            // they never touch (60 % of a lift test's time, profiled). Without the
+            // they never touch (60 % of the synthesiser's lift tests, whose reaches start
+            // 12–25 cm out, profiled). Without the
             // object's CCD the world has none.
             max_ccd_substeps: usize::from(cfg.object_ccd),
             ..IntegrationParameters::default()
