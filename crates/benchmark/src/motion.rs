@@ -221,14 +221,8 @@ impl<'a> Reach<'a> {
     /// the hand opened wider than the grasp, which the reach passes through before closing.
     pub fn opened(&self, grasp: &Pose51, angle: f64) -> Pose51 {
         let mut out = *grasp;
-        for (j, f) in self.model.rest_frames().iter().enumerate() {
-            let k = 6 + 3 * j;
-            let r = mat_mul(
-                &mano::rotation_matrix([grasp[k], grasp[k + 1], grasp[k + 2]]),
-                &mano::rotation_matrix(f.flexion_axis.map(|a| -a * angle)),
-            );
-            out[k..k + 3].copy_from_slice(&mano::axis_angle(r));
-        }
+        let axes = self.model.rest_frames().map(|f| f.flexion_axis);
+        out[6..].copy_from_slice(&mano::open_fingers(&grasp[6..], &axes, angle));
         out
     }
 }

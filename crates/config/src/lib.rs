@@ -738,25 +738,14 @@ impl Config {
             "must be at least 1".into()
         });
         c.non_negative("planner.early_stop", p.early_stop);
-        c.check(
-            "planner.init_logit",
-            p.init_logit.is_finite() && p.init_logit.abs() <= 20.0,
-            || format!("must be a finite number in [-20, 20], got {}", p.init_logit),
-        );
+        c.range_closed("planner.init_logit", p.init_logit, -20.0, 20.0);
         if let Some(a) = p.init_logit_accel {
-            c.check(
-                "planner.init_logit_accel",
-                a.is_finite() && a.abs() <= 20.0,
-                || format!("must be a finite number in [-20, 20], got {a}"),
-            );
+            c.range_closed("planner.init_logit_accel", a, -20.0, 20.0);
         }
-        c.check(
-            "planner.clearance",
-            (0.0..=0.05).contains(&p.clearance),
-            || format!("must be in [0, 0.05] m, got {}", p.clearance),
-        );
+        c.range_closed("planner.clearance", p.clearance, 0.0, 0.05);
         c.non_negative("planner.smoothness", p.smoothness);
-        c.non_negative("planner.preshape_open_deg", p.preshape_open_deg);
+        // As data.preshape_open_deg: more than 60° opens fingers backwards.
+        c.range_closed("planner.preshape_open_deg", p.preshape_open_deg, 0.0, 60.0);
         c.check(
             "planner.finger_path_degree",
             p.finger_path_degree == 0
@@ -827,11 +816,7 @@ impl Config {
         c.non_negative("sim.lift_density", s.lift_density);
         c.positive("sim.lift_max_mass", s.lift_max_mass);
         c.non_negative("sim.friction", s.friction);
-        c.check(
-            "sim.restitution",
-            (0.0..=1.0).contains(&s.restitution),
-            || format!("must be in [0, 1], got {}", s.restitution),
-        );
+        c.range_closed("sim.restitution", s.restitution, 0.0, 1.0);
         c.length("sim.lift_height", s.lift_height, 2.0);
         c.length("sim.success_height", s.success_height, 2.0);
         c.check(
@@ -845,11 +830,7 @@ impl Config {
             },
         );
         c.positive("sim.hold_s", s.hold_s);
-        c.check(
-            "sim.squeeze_deg",
-            s.squeeze_deg.is_finite() && (0.0..=45.0).contains(&s.squeeze_deg),
-            || format!("must be in [0, 45] degrees, got {}", s.squeeze_deg),
-        );
+        c.range_closed("sim.squeeze_deg", s.squeeze_deg, 0.0, 45.0);
         c.positive("sim.close_s", s.close_s);
         c.positive("sim.lift_s", s.lift_s);
         c.length("sim.knock_over_shift", s.knock_over_shift, 1.0);
@@ -876,11 +857,7 @@ impl Config {
                 || format!("must be [lo, hi] with 0 <= lo <= hi <= {max}, got {r:?}"),
             );
         }
-        c.check(
-            "data.preshape_open_deg",
-            (0.0..=60.0).contains(&dd.preshape_open_deg),
-            || format!("must be in [0, 60] degrees, got {}", dd.preshape_open_deg),
-        );
+        c.range_closed("data.preshape_open_deg", dd.preshape_open_deg, 0.0, 60.0);
         c.non_negative("data.noise_global_orient", dd.noise_global_orient);
         c.non_negative("data.noise_transl", dd.noise_transl);
         c.non_negative("data.noise_hand_pose", dd.noise_hand_pose);
@@ -971,6 +948,11 @@ impl Checker {
     fn non_negative(&mut self, key: &str, v: f64) {
         self.check(key, v.is_finite() && v >= 0.0, || {
             format!("must be a finite number >= 0, got {v}")
+        });
+    }
+    fn range_closed(&mut self, key: &str, v: f64, lo: f64, hi: f64) {
+        self.check(key, (lo..=hi).contains(&v), || {
+            format!("must be in [{lo}, {hi}], got {v}")
         });
     }
     fn range_open(&mut self, key: &str, v: f64, lo: f64, hi: f64) {

@@ -86,6 +86,10 @@ fn out_of_range_values_name_their_key() {
             "planner.preshape_open_deg",
         ),
         (
+            "[planner]\npreshape_open_deg = 90.0\n",
+            "planner.preshape_open_deg",
+        ),
+        (
             "[planner]\nfinger_path_degree = 1\n",
             "planner.finger_path_degree",
         ),

@@ -29,7 +29,9 @@ pub mod pose;
 
 pub use layer::{HandLayer, HandOutput, HandParams};
 pub use limits::{JointRange, joint_ranges};
-pub use model::{Finger, HandModel, Mat3, Part, RestFrame, axis_angle, rotation_matrix};
+pub use model::{
+    Finger, HandModel, Mat3, Part, RestFrame, axis_angle, open_fingers, rotation_matrix,
+};
 pub use open_hand::open_hand;
 
 use std::path::PathBuf;

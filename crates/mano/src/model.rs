@@ -146,6 +146,22 @@ pub fn rotation_matrix(aa: [f64; 3]) -> Mat3 {
     r
 }
 
+/// Finger poses θp (15 axis-angles, 45 values) with every joint turned back by `angle`
+/// (radians) about its rest flexion axis `axes[j]`, R(θⱼ)·R(−angle·axisⱼ): the hand
+/// opened wider than the pose (negative `angle` closes it).
+pub fn open_fingers(theta: &[f64], axes: &[[f64; 3]; 15], angle: f64) -> [f64; 45] {
+    let mut out = [0.0; 45];
+    for (j, axis) in axes.iter().enumerate() {
+        let k = 3 * j;
+        let r = mesh::vec3::mat_mul(
+            &rotation_matrix([theta[k], theta[k + 1], theta[k + 2]]),
+            &rotation_matrix(axis.map(|a| -a * angle)),
+        );
+        out[k..k + 3].copy_from_slice(&axis_angle(r));
+    }
+    out
+}
+
 /// Axis-angle vector of a rotation matrix (row-major).
 pub fn axis_angle(r: Mat3) -> [f64; 3] {
     let tr = r[0][0] + r[1][1] + r[2][2];

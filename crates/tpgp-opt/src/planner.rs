@@ -118,16 +118,9 @@ impl Preshape {
         let out: Vec<f64> = v
             .chunks(DIM as usize)
             .flat_map(|t| {
-                (0..15).flat_map(move |j| {
-                    let k = 6 + 3 * j;
-                    let q = [t[k], t[k + 1], t[k + 2]];
-                    let r = mesh::vec3::mat_mul(
-                        &mano::rotation_matrix(q),
-                        &mano::rotation_matrix(self.axes[j].map(|a| -a * self.angle)),
-                    );
-                    let o = mano::axis_angle(r);
-                    [0, 1, 2].map(|c| o[c] - q[c])
-                })
+                let theta = &t[6..];
+                let open = mano::open_fingers(theta, &self.axes, self.angle);
+                (0..45).map(move |k| open[k] - theta[k])
             })
             .collect();
         Ok(Tensor::from_slice(&out)

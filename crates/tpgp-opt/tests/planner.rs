@@ -288,6 +288,16 @@ fn prior(kind: Kind) -> hposer::Hposer {
     p
 }
 
+/// The case's target with a half-closed fist, so that its fingers (and latent code)
+/// differ from the start's.
+fn half_fist_target(c: &Case) -> Vec<f64> {
+    let mut target = c.target.clone();
+    for (x, f) in target[6..].iter_mut().zip(mano::pose::fist(open_hand())) {
+        *x = 0.5 * f;
+    }
+    target
+}
+
 fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
     f64::try_from((a - b).abs().max()).unwrap()
 }
@@ -388,10 +398,7 @@ fn latent_trajectory_cost_has_the_finite_difference_gradient() {
         Tensor::from_slice(&v).view([1, 51])
     };
     // A half-closed fist at the target, so the latent codes of the ends differ too.
-    let mut target = c.target.clone();
-    for (x, f) in target[6..].iter_mut().zip(mano::pose::fist(open_hand())) {
-        *x = 0.5 * f;
-    }
+    let target = half_fist_target(&c);
     let (s, t) = (pl.encode(&row64(&c.start)), pl.encode(&row64(&target)));
     tch::manual_seed(5);
     let a = Tensor::randn([1, 11], (Kind::Double, Device::Cpu)) * 0.5 - 1.0;
@@ -534,10 +541,7 @@ fn exact_ends_start_at_the_start_and_end_at_the_target_not_their_reconstructions
     let hp = prior(Kind::Float);
     let mut pl = planner(&c, &cfg);
     pl.prior = Some(&hp);
-    let mut target = c.target.clone();
-    for (x, f) in target[6..].iter_mut().zip(mano::pose::fist(open_hand())) {
-        *x = 0.5 * f;
-    }
+    let target = half_fist_target(&c);
     let (s, t) = (row(&c.start), row(&target));
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
     let one = pl.plan(&field, &s, &t).unwrap();
@@ -648,10 +652,7 @@ fn preshaping_opens_each_finger_joint_on_the_way_in_and_keeps_both_ends() {
     // No iteration: both plans keep the initial (a, l), so they differ by the opening only.
     cfg.planner.max_iters = 0;
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
-    let mut target = c.target.clone();
-    for (x, f) in target[6..].iter_mut().zip(mano::pose::fist(open_hand())) {
-        *x = 0.5 * f;
-    }
+    let target = half_fist_target(&c);
     let (s, t) = (row(&c.start), row(&target));
     let plain = planner(&c, &cfg)
         .plan(&field, &s, &t)
@@ -755,10 +756,7 @@ fn with_the_finger_path_degree_the_planned_fingers_follow_a_polynomial_in_time()
     cfg.planner.max_iters = 5;
     cfg.planner.finger_path_degree = 0;
     let hp = prior(Kind::Float);
-    let mut target = c.target.clone();
-    for (x, f) in target[6..].iter_mut().zip(mano::pose::fist(open_hand())) {
-        *x = 0.5 * f;
-    }
+    let target = half_fist_target(&c);
     let (s, t) = (row(&c.start), row(&target));
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
     let fit = tpgp_opt::finger_path_fit(cfg.planner.frames, 5).to_kind(Kind::Float);
