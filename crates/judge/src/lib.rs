@@ -284,12 +284,21 @@ impl Scorer<'_> {
         )?)
     }
 
+    /// SE of a posed trajectory (cm/s³ at `metrics.fps`, every keypoint), as [`Self::score`]
+    /// has it.
+    pub fn smooth_error(&self, p: &Posed) -> Result<f64, JudgeError> {
+        Ok(mean(&metrics::jerk_profile(
+            &p.keypoints,
+            self.cfg.metrics.fps,
+        )?))
+    }
+
     /// Every score of a trajectory.
     pub fn score(&self, obj: &ObjectContext, p: &Posed) -> Result<Scores, JudgeError> {
         let pv = self.volumes(obj, p)?;
         let fps = self.cfg.metrics.fps;
         let w = metrics::jerk_profile(&p.keypoints, fps)?;
-        let se = w.iter().sum::<f64>() / w.len() as f64;
+        let se = mean(&w);
         let wrist: Vec<Vec<[f64; 3]>> = p.keypoints.iter().map(|f| vec![f[0]]).collect();
         let se_wrist = metrics::smooth_error(&wrist, fps)?;
         let c = self.contact(obj, p.last());
@@ -355,4 +364,9 @@ fn points(t: &Tensor, per: usize) -> Result<Vec<Vec<[f64; 3]>>, JudgeError> {
     Ok(v.chunks(per * 3)
         .map(|c| c.chunks(3).map(|x| [x[0], x[1], x[2]]).collect())
         .collect())
+}
+
+/// The mean of a non-empty profile ([`metrics::jerk_profile`] has at least one window).
+fn mean(w: &[f64]) -> f64 {
+    w.iter().sum::<f64>() / w.len() as f64
 }

@@ -106,6 +106,46 @@ fn min_grasps(b: &benchmark::Benchmark, path: &Path) -> usize {
         .unwrap_or_else(|_| tpgp_config::Config::default().synth.min_grasps)
 }
 
+/// SE (mean, median over samples) of the benchmark's ground-truth approaches as stored
+/// (`synth.approach_frames`), of the same reach in `planner.frames` (a planner's
+/// duration), and of the straight line from each start to the same grasp in
+/// `planner.frames`: how smooth the reference reach is next to the linear baseline's
+/// kind of motion.
+fn approach_smoothness(
+    b: &benchmark::Benchmark,
+    hand: &mano::HandModel,
+    cfg: &tpgp_config::Config,
+) -> anyhow::Result<[[f64; 2]; 3]> {
+    let judge = judge::Judge::new(hand, cfg)?;
+    let reach = benchmark::motion::Reach::new(hand, &cfg.data);
+    let frames = cfg.planner.frames;
+    let mut se = [Vec::new(), Vec::new(), Vec::new()];
+    for s in &b.samples {
+        let centre = benchmark::objects::bbox_centre(&b.objects[s.object].mesh);
+        let straight: Vec<benchmark::motion::Pose51> = (0..=frames)
+            .map(|i| {
+                let x = i as f64 / frames as f64;
+                std::array::from_fn(|k| s.start[k] + (s.gt[k] - s.start[k]) * x)
+            })
+            .collect();
+        for (v, poses) in se.iter_mut().zip([
+            s.approach.clone(),
+            reach.approach(&s.start, &s.gt, frames, centre),
+            straight,
+        ]) {
+            v.push(judge.smooth_error(&judge.pose_one(&poses)?)?);
+        }
+    }
+    Ok(se.map(|mut v| {
+        v.sort_by(f64::total_cmp);
+        let n = v.len().max(1);
+        [
+            v.iter().sum::<f64>() / n as f64,
+            v.get(v.len() / 2).copied().unwrap_or(0.0),
+        ]
+    }))
+}
+
 fn summary(b: &benchmark::Benchmark, path: &Path) {
     let need = min_grasps(b, path);
     let enough = format!(">= {need} grasps");
@@ -474,6 +514,20 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
                     cfg.planner.palm_max_angle_deg,
                     st.linear_turns_palm,
                     st.samples
+                );
+                let [stored, retimed, line] = approach_smoothness(&b, &hand, &cfg)?;
+                println!(
+                    "smooth error (SE, cm/s³, mean / median over samples): the ground-truth approaches {:.0} / {:.0} ({} frames), the same reach in {f} frames {:.0} / {:.0}, the straight line from the start to the same grasp in {f} frames {:.0} / {:.0}",
+                    stored[0],
+                    stored[1],
+                    b.samples
+                        .first()
+                        .map_or(0, |s| s.approach.len().saturating_sub(1)),
+                    retimed[0],
+                    retimed[1],
+                    line[0],
+                    line[1],
+                    f = cfg.planner.frames,
                 );
                 let q = grasp_synth::target_quality(&b, &syn, &all)?;
                 println!(
