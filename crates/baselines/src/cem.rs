@@ -99,13 +99,12 @@ impl TrajectoryPlanner for Cem<'_> {
         let al = Tensor::stack(&best_al, 0);
         let half = dim / 2;
         let x = mapping::times(p.frames, kind, dev);
-        let frames = mapping::trajectory(
+        let frames = self.tpgp.path(
             &start.to_kind(kind),
             &target.to_kind(kind),
             &al.narrow(1, 0, half),
             &al.narrow(1, half, half),
             &x,
-            p.into(),
         );
         Ok(Plan {
             frames,

@@ -120,11 +120,31 @@ pub struct PlannerConfig {
     /// ground-truth reach does (`data.preshape_open_deg`). 20 by default, chosen on the
     /// validation split (knock-overs from 30 to 17 %).
     pub preshape_open_deg: f64,
+    /// When the pre-shaping opens and closes, in normalised time `[r, p]`: the fingers
+    /// start to open at r, are fully open at p and closed onto the target at 1
+    /// (minimum-jerk in each part; `0 ≤ r < p < 1`). The closing's jerk grows as
+    /// 1 / (1 − p)³.
+    pub preshape_knots: [f64; 2],
     /// With HPoser (ours, not in the paper; 0: off): the decoded fingers' path θp(x) is
     /// replaced by its least-squares fit with a polynomial of this degree in time that
     /// keeps both ends, removing the decoder's curvature along the latent path (≥ 2).
     /// 5 by default, chosen on the validation split (SE a third lower, GSR unchanged).
     pub finger_path_degree: usize,
+    /// What the wrist rotation turns about along the way ([`RotationCentre`]); the
+    /// ends are the same either way. The palm by default, chosen on the validation
+    /// split with `approach_bend`.
+    pub rotation_centre: RotationCentre,
+    /// Bend of the translation's path (ours, not in the paper; 0: the paper's
+    /// straight line): the quadratic Bézier curve from the start to the target through a
+    /// point this many reach lengths beyond the target against its palm normal, so that
+    /// the hand comes in palm first, along the approach direction a grasp planner's
+    /// pre-grasp offset gives (the benchmark's reach uses 0.5 of the object's outward
+    /// direction). Each translation coordinate keeps its own F(x). 0.5 by default (with
+    /// [`RotationCentre::Palm`]), chosen on the validation split.
+    pub approach_bend: f64,
+    /// Where along time F is evaluated ([`TimeBase`]); pre-shaping and the clearance
+    /// stay on x_i.
+    pub time_base: TimeBase,
 }
 
 fn is_zero(x: &f64) -> bool {
@@ -141,6 +161,33 @@ pub enum AccelTerm {
     /// 1 − (1 − x)^σ (ours): the decelerating term x^σ mirrored in time — as
     /// front-loaded, its slope σ at x = 0, its third derivative bounded.
     EaseOut,
+}
+
+/// The point the wrist rotation of TPGP's trajectory turns about, whose position the
+/// mapping function interpolates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RotationCentre {
+    /// The paper's: θt, the root joint's translation, is interpolated and the hand turns
+    /// about the wrist, so the fingers, 10–18 cm out, swing sideways while the wrist
+    /// still turns near the object.
+    Wrist,
+    /// Ours: the palm centre's position is interpolated and the hand turns about it
+    /// (θt = P − R(θg)·(c − j₀), c the rest palm centre, j₀ the wrist), as a person's
+    /// reach transports the palm.
+    Palm,
+}
+
+/// The times the mapping function F is evaluated at along TPGP's trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeBase {
+    /// The paper's x_i = i / T: near the straight line's start (S ≈ 0) the hand moves at
+    /// constant speed and stops at the target at full speed.
+    Uniform,
+    /// Ours: F evaluated at s(x_i) = 10x³ − 15x⁴ + 6x⁵, the minimum-jerk progress of a
+    /// person's reach, so the hand leaves the start and arrives at the target at rest.
+    MinJerk,
 }
 
 /// Joint target optimisation (Eq. 7).
@@ -406,7 +453,11 @@ impl Default for PlannerConfig {
             clearance_ramp: 0.2,
             smoothness: 0.0,
             preshape_open_deg: 20.0,
+            preshape_knots: [0.5, 0.8],
             finger_path_degree: 5,
+            rotation_centre: RotationCentre::Palm,
+            approach_bend: 0.5,
+            time_base: TimeBase::Uniform,
         }
     }
 }
@@ -746,6 +797,13 @@ impl Config {
         c.non_negative("planner.smoothness", p.smoothness);
         // As data.preshape_open_deg: more than 60° opens fingers backwards.
         c.range_closed("planner.preshape_open_deg", p.preshape_open_deg, 0.0, 60.0);
+        c.range_closed("planner.approach_bend", p.approach_bend, 0.0, 2.0);
+        let [r, k] = p.preshape_knots;
+        c.check(
+            "planner.preshape_knots",
+            r.is_finite() && k.is_finite() && 0.0 <= r && r < k && k < 1.0,
+            || format!("must be [r, p] with 0 <= r < p < 1, got [{r}, {k}]"),
+        );
         c.check(
             "planner.finger_path_degree",
             p.finger_path_degree == 0

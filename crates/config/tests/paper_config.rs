@@ -90,6 +90,14 @@ fn out_of_range_values_name_their_key() {
             "planner.preshape_open_deg",
         ),
         (
+            "[planner]\npreshape_knots = [0.8, 0.5]\n",
+            "planner.preshape_knots",
+        ),
+        (
+            "[planner]\npreshape_knots = [0.5, 1.0]\n",
+            "planner.preshape_knots",
+        ),
+        (
             "[planner]\nfinger_path_degree = 1\n",
             "planner.finger_path_degree",
         ),

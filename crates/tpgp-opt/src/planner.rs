@@ -15,7 +15,7 @@ use crate::{Tracker, costs, mapping};
 use mano::{Finger, HandLayer, HandModel, HandParams};
 use sdf::GridSdf;
 use tensors::Adam;
-use tpgp_config::{AttractionSet, JtoConfig, PlannerConfig};
+use tpgp_config::{AttractionSet, JtoConfig, PlannerConfig, RotationCentre, TimeBase};
 
 /// Hand parameters per pose: translation, global orient, θp.
 pub const DIM: i64 = 51;
@@ -70,6 +70,8 @@ pub struct Ends {
     pub target: Tensor,
     /// The opening of the target's fingers (`[B, 45]`), weighted by [`preshape_weight`].
     pub open: Option<Tensor>,
+    /// The opening's knots (`planner.preshape_knots`).
+    pub knots: [f64; 2],
 }
 
 impl Ends {
@@ -78,7 +80,7 @@ impl Ends {
         let w = x.to_kind(self.start.kind()).view([1, -1, 1]);
         let ends = self.start.unsqueeze(1) * (1.0 - &w) + self.target.unsqueeze(1) * w;
         match &self.open {
-            Some(o) => ends + o.unsqueeze(1) * preshape_weight(x).view([1, -1, 1]),
+            Some(o) => ends + o.unsqueeze(1) * preshape_weight(x, self.knots).view([1, -1, 1]),
             None => ends,
         }
     }
@@ -88,19 +90,21 @@ impl Ends {
             start: self.start.index_select(0, idx),
             target: self.target.index_select(0, idx),
             open: self.open.as_ref().map(|o| o.index_select(0, idx)),
+            knots: self.knots,
         }
     }
 }
 
 /// The pre-shaping of [`PlannerConfig::preshape_open_deg`] (ours, not in the paper):
 /// every finger joint of the target turned back about its rest flexion axis, the
-/// difference added to θp along the way in with [`preshape_weight`] — 0 until half-way,
-/// fully open at 80 %, closed onto the target at the end, as the benchmark's
+/// difference added to θp along the way in with [`preshape_weight`] — by default 0 until
+/// half-way, fully open at 80 %, closed onto the target at the end, as the benchmark's
 /// ground-truth reach pre-shapes.
 #[derive(Debug, Clone)]
 pub struct Preshape {
     axes: [[f64; 3]; 15],
     angle: f64,
+    knots: [f64; 2],
 }
 
 impl Preshape {
@@ -109,6 +113,7 @@ impl Preshape {
         (config.preshape_open_deg > 0.0).then(|| Self {
             axes: model.rest_frames().map(|f| f.flexion_axis),
             angle: config.preshape_open_deg.to_radians(),
+            knots: config.preshape_knots,
         })
     }
 
@@ -156,15 +161,34 @@ pub fn finger_path_fit(frames: usize, degree: usize) -> Tensor {
     &a + hat.matmul(&(Tensor::eye(n as i64, opts) - &a))
 }
 
-/// The pre-shaping's weight at normalised times `x` (`[F]`): 0 until 0.5, minimum-jerk
-/// up to 1 at 0.8 and back to 0 at 1 (zero velocity and acceleration at each knot).
-pub fn preshape_weight(x: &Tensor) -> Tensor {
+/// `p` (`[..., dim]`, translation then axis-angle first) with `sign`·R(θg)·`o` added
+/// to its translation: +1 takes θt to the palm centre's position (less j₀), −1 back.
+fn shift_by_rotation(p: &Tensor, o: &Tensor, sign: f64) -> Tensor {
+    let size = p.size();
+    let r = mano::layer::rodrigues(&p.narrow(-1, 3, 3).reshape([-1, 3]));
+    let ro = r
+        .matmul(&o.to_kind(p.kind()).view([1, 3, 1]))
+        .reshape([&size[..size.len() - 1], &[3]].concat());
+    Tensor::cat(
+        &[
+            p.narrow(-1, 0, 3) + ro * sign,
+            p.narrow(-1, 3, size[size.len() - 1] - 3),
+        ],
+        -1,
+    )
+}
+
+/// The pre-shaping's weight at normalised times `x` (`[F]`) for `knots` `[r, p]`
+/// (`planner.preshape_knots`, `0 ≤ r < p < 1`): 0 until r, minimum-jerk up to 1 at p and
+/// back to 0 at 1 (zero velocity and acceleration at each knot).
+pub fn preshape_weight(x: &Tensor, knots: [f64; 2]) -> Tensor {
     let mj = |t: Tensor| {
         let t = t.clamp(0.0, 1.0);
         &t * &t * &t * (t.square() * 6.0 - &t * 15.0 + 10.0)
     };
-    let up = mj((x - 0.5) / 0.3);
-    let down = mj((x - 0.8) / 0.2);
+    let [r, p] = knots;
+    let up = mj((x - r) / (p - r));
+    let down = mj((x - p) / (1.0 - p));
     up - down
 }
 
@@ -242,9 +266,9 @@ impl Planner<'_> {
             return Ok(None);
         }
         let kind = self.layer.kind();
-        let open = match &self.preshape {
-            Some(p) => Some(p.delta(target)?.to_kind(kind)),
-            None => None,
+        let (open, knots) = match &self.preshape {
+            Some(p) => (Some(p.delta(target)?.to_kind(kind)), p.knots),
+            None => (None, [0.5, 0.8]),
         };
         Ok(Some(tch::no_grad(|| {
             let miss = |p: &Tensor| {
@@ -260,6 +284,7 @@ impl Planner<'_> {
                 start: miss(start),
                 target: miss(target),
                 open,
+                knots,
             }
         })))
     }
@@ -294,6 +319,69 @@ impl Planner<'_> {
         let smooth = fit.matmul(&held);
         let smooth = Tensor::cat(&[smooth.narrow(1, 0, t), theta.narrow(1, t, 1)], 1);
         Tensor::cat(&[p.narrow(-1, 0, 6), smooth], -1)
+    }
+
+    /// TPGP's frames in the planning space (`[B, T + 1, dim]`) from `start` to `target`
+    /// (`[B, dim]`) under (a, l): Eq. 2–4 ([`mapping::trajectory`]) on every value, the
+    /// translation being θt's or, with [`RotationCentre::Palm`], the palm centre's; with
+    /// `planner.approach_bend` β > 0 the translation runs along the quadratic Bézier
+    /// curve through a point β·|Δ| beyond the target against its palm normal (each
+    /// coordinate at its own F(x)), so that the hand arrives palm first; F is evaluated
+    /// at `planner.time_base`'s times.
+    pub fn path(
+        &self,
+        start: &Tensor,
+        target: &Tensor,
+        a: &Tensor,
+        l: &Tensor,
+        x: &Tensor,
+    ) -> Tensor {
+        let palm = self.config.rotation_centre == RotationCentre::Palm;
+        let o = palm.then(|| self.palm_offset());
+        let shift = |p: &Tensor, sign: f64| match &o {
+            Some(o) => shift_by_rotation(p, o, sign),
+            None => p.shallow_clone(),
+        };
+        let (s, t) = (shift(start, 1.0), shift(target, 1.0));
+        let m = match self.config.time_base {
+            TimeBase::Uniform => mapping::mapping(x, a, l, self.config.into()),
+            TimeBase::MinJerk => {
+                let s = x * x * x * (x * x * 6.0 - x * 15.0 + 10.0);
+                mapping::mapping(&s, a, l, self.config.into())
+            }
+        };
+        let mut f = (&t - &s).unsqueeze(1) * &m + s.unsqueeze(1);
+        let beta = self.config.approach_bend;
+        if beta > 0.0 {
+            let (s3, t3) = (s.narrow(-1, 0, 3), t.narrow(-1, 0, 3));
+            let reach = (&t3 - &s3).norm_scalaropt_dim(2, [-1], true);
+            let via = &t3 - self.palm_normal(target) * reach * beta;
+            let m3 = m.narrow(-1, 0, 3);
+            let u: Tensor = 1.0 - &m3;
+            let bent = &u * &u * s3.unsqueeze(1)
+                + &u * &m3 * via.unsqueeze(1) * 2.0
+                + &m3 * &m3 * t3.unsqueeze(1);
+            f = Tensor::cat(&[bent, f.narrow(-1, 3, f.size()[2] - 3)], -1);
+        }
+        shift(&f, -1.0)
+    }
+
+    /// c − j₀ of the rest hand (`[3]`): the palm centre (the wrist and the four finger
+    /// MCPs' mean, as [`HandLayer::palm`]) from the wrist.
+    fn palm_offset(&self) -> Tensor {
+        let j = self.layer.rest_joints();
+        let idx = Tensor::from_slice(&[0i64, 1, 4, 7, 10]).to_device(j.device());
+        j.index_select(0, &idx).mean_dim(0, false, j.kind()) - j.get(0)
+    }
+
+    /// The palm normals of `poses` (`[B, dim]`, [`HandLayer::palm`]'s, out of the palm
+    /// side): the rest hand's turned by θg, the finger pose leaving them unchanged.
+    fn palm_normal(&self, poses: &Tensor) -> Tensor {
+        let j = self.layer.rest_joints().unsqueeze(0);
+        let (_, n) = HandLayer::palm(&j);
+        let r = mano::layer::rodrigues(&poses.narrow(-1, 3, 3));
+        r.matmul(&n.to_kind(poses.kind()).view([1, 3, 1]))
+            .squeeze_dim(-1)
     }
 
     /// The hand layer on poses `[..., 51]` (translation, global orient, θp).
@@ -332,7 +420,7 @@ impl Planner<'_> {
         l: &Tensor,
     ) -> Result<Tensor, PlanError> {
         let x = mapping::times(self.config.frames, a.kind(), a.device());
-        let f = mapping::trajectory(start, target, a, l, &x, self.config.into());
+        let f = self.path(start, target, a, l, &x);
         let (_, ptr, dir, joints) = self.frame_terms(field, &f, None)?;
         let c = costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
         Ok(if self.config.smoothness > 0.0 {
@@ -415,7 +503,7 @@ impl Planner<'_> {
     ) -> Result<(Tensor, Option<Tensor>), PlanError> {
         let t = self.config.frames as i64;
         let x = mapping::times(self.config.frames, a.kind(), a.device());
-        let f = mapping::trajectory(start, &refined.detach(), a, l, &x, self.config.into());
+        let f = self.path(start, &refined.detach(), a, l, &x);
         let f = Tensor::cat(&[f.narrow(1, 0, t), refined.unsqueeze(1)], 1);
         let residual = ends.map(|e| e.along(&x));
         let (d, ptr, dir, joints) = self.frame_terms(field, &f, residual.as_ref())?;
@@ -562,13 +650,12 @@ impl Planner<'_> {
         let x = mapping::times(self.config.frames, kind, dev);
         let refined = refiner.refined();
         let (frames, target) = tch::no_grad(|| {
-            let f = mapping::trajectory(
+            let f = self.path(
                 &start,
                 refined,
                 &al.narrow(1, 0, dim),
                 &al.narrow(1, dim, dim),
                 &x,
-                self.config.into(),
             );
             let one = Tensor::ones([1], (kind, dev));
             let along = |w: &Tensor| ends.as_ref().map(|e| e.along(w));

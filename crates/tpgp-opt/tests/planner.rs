@@ -5,7 +5,7 @@ use mano::{HandLayer, open_hand};
 use sdf::GridSdf;
 use sdf::grid::GridData;
 use tch::{Device, Kind, Tensor};
-use tpgp_config::Config;
+use tpgp_config::{Config, RotationCentre, TimeBase};
 use tpgp_opt::{Planner, Status};
 
 use test_fixtures::{Case, case};
@@ -376,9 +376,19 @@ fn with_hposer_the_plan_is_latent_batch_invariant_and_ends_on_the_decoded_target
 
 #[test]
 fn latent_trajectory_cost_has_the_finite_difference_gradient() {
+    latent_gradient(RotationCentre::Wrist);
+}
+
+#[test]
+fn latent_trajectory_cost_about_the_palm_has_the_finite_difference_gradient() {
+    latent_gradient(RotationCentre::Palm);
+}
+
+fn latent_gradient(centre: RotationCentre) {
     // (a, l) → (θt, θg, Z) per frame → decoder → hand layer → grid SDF → C_traj, in f64.
     let c = case();
-    let cfg = Config::default();
+    let mut cfg = Config::default();
+    cfg.planner.rotation_centre = centre;
     let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
     let hp = prior(Kind::Double);
     let pl = Planner {
@@ -397,8 +407,10 @@ fn latent_trajectory_cost_has_the_finite_difference_gradient() {
         v[2] -= 0.03;
         Tensor::from_slice(&v).view([1, 51])
     };
-    // A half-closed fist at the target, so the latent codes of the ends differ too.
-    let target = half_fist_target(&c);
+    // A half-closed fist at the target, so the latent codes of the ends differ too;
+    // turned 40° about x, so that turning about the palm differs from the wrist.
+    let mut target = half_fist_target(&c);
+    target[3] += 40f64.to_radians();
     let (s, t) = (pl.encode(&row64(&c.start)), pl.encode(&row64(&target)));
     tch::manual_seed(5);
     let a = Tensor::randn([1, 11], (Kind::Double, Device::Cpu)) * 0.5 - 1.0;
@@ -485,6 +497,9 @@ fn the_accelerating_and_decelerating_terms_start_from_their_own_logits() {
     cfg.planner.lr = 1e-12;
     cfg.planner.init_logit = -2.0;
     cfg.planner.init_logit_accel = Some(-8.0);
+    // Eq. 2–4 on every value (θt's straight line), as the formula below has it.
+    cfg.planner.rotation_centre = RotationCentre::Wrist;
+    cfg.planner.approach_bend = 0.0;
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
     let (s, t) = (row(&c.start), row(&c.target));
     let first = |cfg: &Config| -> Vec<f64> {
@@ -669,7 +684,8 @@ fn preshaping_opens_each_finger_joint_on_the_way_in_and_keeps_both_ends() {
     }
     // The weight: nothing before half-way, all of it at 80 %, none at the end.
     let x = Tensor::from_slice(&[0.0f64, 0.5, 0.65, 0.8, 0.9, 1.0]);
-    let w: Vec<f64> = Vec::try_from(tpgp_opt::preshape_weight(&x)).unwrap();
+    let w: Vec<f64> =
+        Vec::try_from(tpgp_opt::preshape_weight(&x, cfg.planner.preshape_knots)).unwrap();
     for (got, want) in w.iter().zip([0.0, 0.0, 0.5, 1.0, 0.5, 0.0]) {
         assert!((got - want).abs() < 1e-12, "weight {w:?}");
     }
@@ -781,4 +797,164 @@ fn with_the_finger_path_degree_the_planned_fingers_follow_a_polynomial_in_time()
         "the untrained decoder's path must be curved: {plain}"
     );
     assert!(fitted < 1e-5, "{fitted}");
+}
+
+#[test]
+fn turning_about_the_palm_moves_the_palm_centre_on_the_line_and_keeps_both_ends() {
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.planner.approach_bend = 0.0;
+    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    let x = tpgp_opt::mapping::times(cfg.planner.frames, Kind::Double, Device::Cpu);
+    let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
+    // The target turned 60° about a tilted axis from the start's orientation.
+    let mut target = c.target.to_vec();
+    let axis = [0.6f64, -0.48, 0.64];
+    for k in 0..3 {
+        target[3 + k] = c.start[3 + k] + 60f64.to_radians() * axis[k];
+    }
+    let (s, t) = (row64(&c.start), row64(&target));
+    // One (a, l) for every value, so every value follows the same F(x).
+    let a = Tensor::full([1, 51], -1.0, (Kind::Double, Device::Cpu));
+    let l = Tensor::full([1, 51], -2.0, (Kind::Double, Device::Cpu));
+    let shape = (&cfg.planner).into();
+    let fx: Vec<f64> = Vec::try_from(
+        tpgp_opt::mapping::mapping(&x, &a.narrow(1, 0, 1), &l.narrow(1, 0, 1), shape)
+            .flatten(0, -1),
+    )
+    .unwrap();
+    // (max distance of the palm centre from P0 + F(x)·(P1 − P0), frames) per centre.
+    let mut off_line = Vec::new();
+    for centre in [RotationCentre::Wrist, RotationCentre::Palm] {
+        cfg.planner.rotation_centre = centre;
+        let pl = Planner {
+            layer: &layer,
+            config: &cfg.planner,
+            jto: &cfg.jto,
+            attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
+            prior: None,
+            preshape: None,
+        };
+        let f = pl.path(&s, &t, &a, &l, &x).get(0);
+        let n = cfg.planner.frames as i64;
+        assert!(max_diff(&f.get(0), &s.get(0)) < 1e-12, "{centre:?}: start");
+        assert!(max_diff(&f.get(n), &t.get(0)) < 1e-12, "{centre:?}: end");
+        let (palm, _) = HandLayer::palm(&pl.hand(&f).unwrap().joints);
+        let p: Vec<f64> = Vec::try_from(palm.flatten(0, -1)).unwrap();
+        let p: Vec<[f64; 3]> = p.chunks(3).map(|v| [v[0], v[1], v[2]]).collect();
+        let (p0, p1) = (p[0], p[n as usize]);
+        let worst = p
+            .iter()
+            .zip(&fx)
+            .map(|(q, &w)| {
+                let d: [f64; 3] = std::array::from_fn(|k| q[k] - p0[k] - w * (p1[k] - p0[k]));
+                (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+            })
+            .fold(0.0, f64::max);
+        off_line.push(worst);
+    }
+    // About the wrist the palm swings centimetres off the line; about itself it stays on.
+    assert!(
+        off_line[0] > 0.003,
+        "wrist: palm off the line by {} m",
+        off_line[0]
+    );
+    assert!(
+        off_line[1] < 1e-9,
+        "palm: palm off the line by {} m",
+        off_line[1]
+    );
+}
+
+#[test]
+fn a_bent_approach_arrives_along_the_targets_palm_normal_and_keeps_both_ends() {
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.planner.rotation_centre = RotationCentre::Palm;
+    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    let x = tpgp_opt::mapping::times(cfg.planner.frames, Kind::Double, Device::Cpu);
+    let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
+    let (s, t) = (row64(&c.start), row64(&c.target));
+    let a = Tensor::full([1, 51], -4.0, (Kind::Double, Device::Cpu));
+    let n = cfg.planner.frames as i64;
+    // cos(last step of the palm centre, the target's palm normal) and the path's length.
+    let mut arrival = Vec::new();
+    for bend in [0.0, 0.5] {
+        cfg.planner.approach_bend = bend;
+        let pl = Planner {
+            layer: &layer,
+            config: &cfg.planner,
+            jto: &cfg.jto,
+            attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
+            prior: None,
+            preshape: None,
+        };
+        let f = pl.path(&s, &t, &a, &a, &x).get(0);
+        assert!(max_diff(&f.get(0), &s.get(0)) < 1e-12, "bend {bend}: start");
+        assert!(max_diff(&f.get(n), &t.get(0)) < 1e-12, "bend {bend}: end");
+        let (palm, normal) = HandLayer::palm(&pl.hand(&f).unwrap().joints);
+        let step = palm.get(n) - palm.get(n - 1);
+        let cos = f64::try_from(
+            (&step * normal.get(n)).sum(Kind::Double)
+                / step.norm_scalaropt_dim(2, [0], false).squeeze(),
+        )
+        .unwrap();
+        let steps = palm.narrow(0, 1, n) - palm.narrow(0, 0, n);
+        let length =
+            f64::try_from(steps.norm_scalaropt_dim(2, [1], false).sum(Kind::Double)).unwrap();
+        arrival.push((cos, length));
+    }
+    let ((c0, l0), (c1, l1)) = (arrival[0], arrival[1]);
+    assert!(
+        c1 > 0.999,
+        "bent: last step at acos {c1} from the palm normal"
+    );
+    assert!(
+        c1 > c0 + 0.01,
+        "straight {c0} vs bent {c1}: the bend did not turn the arrival"
+    );
+    assert!(
+        l1 > l0,
+        "the bent path ({l1} m) must be longer than the straight one ({l0} m)"
+    );
+}
+
+#[test]
+fn on_the_minimum_jerk_time_base_the_hand_leaves_and_arrives_at_rest() {
+    let c = case();
+    let mut cfg = Config::default();
+    // Every value on its own F, the translation on a straight line.
+    cfg.planner.rotation_centre = RotationCentre::Wrist;
+    cfg.planner.approach_bend = 0.0;
+    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    let x = tpgp_opt::mapping::times(cfg.planner.frames, Kind::Double, Device::Cpu);
+    let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
+    let (s, t) = (row64(&c.start), row64(&c.target));
+    let a = Tensor::full([1, 51], -30.0, (Kind::Double, Device::Cpu));
+    let n = cfg.planner.frames as i64;
+    let total = max_diff(&t, &s);
+    for base in [TimeBase::Uniform, TimeBase::MinJerk] {
+        cfg.planner.time_base = base;
+        let pl = planner(&c, &cfg);
+        let f = pl.path(&s, &t, &a, &a, &x).get(0);
+        assert!(max_diff(&f.get(0), &s.get(0)) < 1e-12, "{base:?}: start");
+        assert!(max_diff(&f.get(n), &t.get(0)) < 1e-12, "{base:?}: end");
+        // S(a) = S(l) ≈ 0: F is its argument, x itself or s(x) = 10x³ − 15x⁴ + 6x⁵.
+        let (first, last) = (
+            max_diff(&f.get(1), &f.get(0)),
+            max_diff(&f.get(n), &f.get(n - 1)),
+        );
+        let h = 1.0 / n as f64;
+        let want = match base {
+            TimeBase::Uniform => h,
+            TimeBase::MinJerk => h * h * h * (6.0 * h * h - 15.0 * h + 10.0),
+        };
+        for (step, end) in [(first, "first"), (last, "last")] {
+            assert!(
+                (step - want * total).abs() < 1e-9,
+                "{base:?}: {end} step {step} vs {}",
+                want * total
+            );
+        }
+    }
 }
