@@ -188,6 +188,9 @@ pub enum TimeBase {
     /// Ours: F evaluated at s(x_i) = 10x³ − 15x⁴ + 6x⁵, the minimum-jerk progress of a
     /// person's reach, so the hand leaves the start and arrives at the target at rest.
     MinJerk,
+    /// Ours: F evaluated at s(x_i) = 1 − (1 − x_i)², so the hand leaves at twice the
+    /// mean speed and slows down evenly to rest at the target (no jerk of its own).
+    EaseOut,
 }
 
 /// Joint target optimisation (Eq. 7).

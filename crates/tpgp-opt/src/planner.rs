@@ -349,6 +349,11 @@ impl Planner<'_> {
                 let s = x * x * x * (x * x * 6.0 - x * 15.0 + 10.0);
                 mapping::mapping(&s, a, l, self.config.into())
             }
+            TimeBase::EaseOut => {
+                let rest: Tensor = 1.0 - x;
+                let s: Tensor = 1.0 - &rest * &rest;
+                mapping::mapping(&s, a, l, self.config.into())
+            }
         };
         let mut f = (&t - &s).unsqueeze(1) * &m + s.unsqueeze(1);
         let beta = self.config.approach_bend;

@@ -920,20 +920,19 @@ fn a_bent_approach_arrives_along_the_targets_palm_normal_and_keeps_both_ends() {
 }
 
 #[test]
-fn on_the_minimum_jerk_time_base_the_hand_leaves_and_arrives_at_rest() {
+fn each_time_base_moves_the_first_and_last_steps_by_its_own_share() {
     let c = case();
     let mut cfg = Config::default();
     // Every value on its own F, the translation on a straight line.
     cfg.planner.rotation_centre = RotationCentre::Wrist;
     cfg.planner.approach_bend = 0.0;
-    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
     let x = tpgp_opt::mapping::times(cfg.planner.frames, Kind::Double, Device::Cpu);
     let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
     let (s, t) = (row64(&c.start), row64(&c.target));
     let a = Tensor::full([1, 51], -30.0, (Kind::Double, Device::Cpu));
     let n = cfg.planner.frames as i64;
     let total = max_diff(&t, &s);
-    for base in [TimeBase::Uniform, TimeBase::MinJerk] {
+    for base in [TimeBase::Uniform, TimeBase::MinJerk, TimeBase::EaseOut] {
         cfg.planner.time_base = base;
         let pl = planner(&c, &cfg);
         let f = pl.path(&s, &t, &a, &a, &x).get(0);
@@ -945,11 +944,12 @@ fn on_the_minimum_jerk_time_base_the_hand_leaves_and_arrives_at_rest() {
             max_diff(&f.get(n), &f.get(n - 1)),
         );
         let h = 1.0 / n as f64;
-        let want = match base {
-            TimeBase::Uniform => h,
-            TimeBase::MinJerk => h * h * h * (6.0 * h * h - 15.0 * h + 10.0),
+        let s = |x: f64| match base {
+            TimeBase::Uniform => x,
+            TimeBase::MinJerk => x * x * x * (6.0 * x * x - 15.0 * x + 10.0),
+            TimeBase::EaseOut => 1.0 - (1.0 - x) * (1.0 - x),
         };
-        for (step, end) in [(first, "first"), (last, "last")] {
+        for (step, want, end) in [(first, s(h), "first"), (last, 1.0 - s(1.0 - h), "last")] {
             assert!(
                 (step - want * total).abs() < 1e-9,
                 "{base:?}: {end} step {step} vs {}",
