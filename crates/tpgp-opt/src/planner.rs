@@ -68,10 +68,9 @@ pub struct Plan {
 pub struct Ends {
     pub start: Tensor,
     pub target: Tensor,
-    /// The opening of the target's fingers (`[B, 45]`), weighted by [`preshape_weight`].
-    pub open: Option<Tensor>,
-    /// The opening's knots (`planner.preshape_knots`).
-    pub knots: [f64; 2],
+    /// The opening of the target's fingers (`[B, 45]`), weighted by [`preshape_weight`]
+    /// with its knots (`planner.preshape_knots`).
+    pub open: Option<(Tensor, [f64; 2])>,
 }
 
 impl Ends {
@@ -80,7 +79,7 @@ impl Ends {
         let w = x.to_kind(self.start.kind()).view([1, -1, 1]);
         let ends = self.start.unsqueeze(1) * (1.0 - &w) + self.target.unsqueeze(1) * w;
         match &self.open {
-            Some(o) => ends + o.unsqueeze(1) * preshape_weight(x, self.knots).view([1, -1, 1]),
+            Some((o, knots)) => ends + o.unsqueeze(1) * preshape_weight(x, *knots).view([1, -1, 1]),
             None => ends,
         }
     }
@@ -89,8 +88,10 @@ impl Ends {
         Ends {
             start: self.start.index_select(0, idx),
             target: self.target.index_select(0, idx),
-            open: self.open.as_ref().map(|o| o.index_select(0, idx)),
-            knots: self.knots,
+            open: self
+                .open
+                .as_ref()
+                .map(|(o, k)| (o.index_select(0, idx), *k)),
         }
     }
 }
@@ -182,14 +183,16 @@ fn shift_by_rotation(p: &Tensor, o: &Tensor, sign: f64) -> Tensor {
 /// (`planner.preshape_knots`, `0 ≤ r < p < 1`): 0 until r, minimum-jerk up to 1 at p and
 /// back to 0 at 1 (zero velocity and acceleration at each knot).
 pub fn preshape_weight(x: &Tensor, knots: [f64; 2]) -> Tensor {
-    let mj = |t: Tensor| {
-        let t = t.clamp(0.0, 1.0);
-        &t * &t * &t * (t.square() * 6.0 - &t * 15.0 + 10.0)
-    };
     let [r, p] = knots;
-    let up = mj((x - r) / (p - r));
-    let down = mj((x - p) / (1.0 - p));
+    let up = min_jerk(&((x - r) / (p - r)).clamp(0.0, 1.0));
+    let down = min_jerk(&((x - p) / (1.0 - p)).clamp(0.0, 1.0));
     up - down
+}
+
+/// The minimum-jerk progress 10t³ − 15t⁴ + 6t⁵ at `t` in [0, 1]: zero velocity and
+/// acceleration at both ends.
+fn min_jerk(t: &Tensor) -> Tensor {
+    t * t * t * (t.square() * 6.0 - t * 15.0 + 10.0)
 }
 
 /// Plans `B` problems as one tensor program. `start`, `target`: `[B, 51]`; `field`
@@ -266,9 +269,9 @@ impl Planner<'_> {
             return Ok(None);
         }
         let kind = self.layer.kind();
-        let (open, knots) = match &self.preshape {
-            Some(p) => (Some(p.delta(target)?.to_kind(kind)), p.knots),
-            None => (None, [0.5, 0.8]),
+        let open = match &self.preshape {
+            Some(p) => Some((p.delta(target)?.to_kind(kind), p.knots)),
+            None => None,
         };
         Ok(Some(tch::no_grad(|| {
             let miss = |p: &Tensor| {
@@ -284,7 +287,6 @@ impl Planner<'_> {
                 start: miss(start),
                 target: miss(target),
                 open,
-                knots,
             }
         })))
     }
@@ -336,31 +338,30 @@ impl Planner<'_> {
         l: &Tensor,
         x: &Tensor,
     ) -> Tensor {
+        let (centre, normal) = self.rest_palm();
         let palm = self.config.rotation_centre == RotationCentre::Palm;
-        let o = palm.then(|| self.palm_offset());
+        let o = palm.then(|| centre - self.layer.rest_joints().get(0));
         let shift = |p: &Tensor, sign: f64| match &o {
             Some(o) => shift_by_rotation(p, o, sign),
             None => p.shallow_clone(),
         };
         let (s, t) = (shift(start, 1.0), shift(target, 1.0));
-        let m = match self.config.time_base {
-            TimeBase::Uniform => mapping::mapping(x, a, l, self.config.into()),
-            TimeBase::MinJerk => {
-                let s = x * x * x * (x * x * 6.0 - x * 15.0 + 10.0);
-                mapping::mapping(&s, a, l, self.config.into())
-            }
-            TimeBase::EaseOut => {
-                let rest: Tensor = 1.0 - x;
-                let s: Tensor = 1.0 - &rest * &rest;
-                mapping::mapping(&s, a, l, self.config.into())
-            }
+        let times = match self.config.time_base {
+            TimeBase::Uniform => x.shallow_clone(),
+            TimeBase::MinJerk => min_jerk(x),
+            TimeBase::EaseOut => 1.0 - (-x + 1.0).square(),
         };
+        let m = mapping::mapping(&times, a, l, self.config.into());
         let mut f = (&t - &s).unsqueeze(1) * &m + s.unsqueeze(1);
         let beta = self.config.approach_bend;
         if beta > 0.0 {
             let (s3, t3) = (s.narrow(-1, 0, 3), t.narrow(-1, 0, 3));
             let reach = (&t3 - &s3).norm_scalaropt_dim(2, [-1], true);
-            let via = &t3 - self.palm_normal(target) * reach * beta;
+            let r = mano::layer::rodrigues(&target.narrow(-1, 3, 3));
+            let n = r
+                .matmul(&normal.to_kind(target.kind()).view([1, 3, 1]))
+                .squeeze_dim(-1);
+            let via = &t3 - n * reach * beta;
             let m3 = m.narrow(-1, 0, 3);
             let u: Tensor = 1.0 - &m3;
             let bent = &u * &u * s3.unsqueeze(1)
@@ -371,22 +372,12 @@ impl Planner<'_> {
         shift(&f, -1.0)
     }
 
-    /// c − j₀ of the rest hand (`[3]`): the palm centre (the wrist and the four finger
-    /// MCPs' mean, as [`HandLayer::palm`]) from the wrist.
-    fn palm_offset(&self) -> Tensor {
-        let j = self.layer.rest_joints();
-        let idx = Tensor::from_slice(&[0i64, 1, 4, 7, 10]).to_device(j.device());
-        j.index_select(0, &idx).mean_dim(0, false, j.kind()) - j.get(0)
-    }
-
-    /// The palm normals of `poses` (`[B, dim]`, [`HandLayer::palm`]'s, out of the palm
-    /// side): the rest hand's turned by θg, the finger pose leaving them unchanged.
-    fn palm_normal(&self, poses: &Tensor) -> Tensor {
-        let j = self.layer.rest_joints().unsqueeze(0);
-        let (_, n) = HandLayer::palm(&j);
-        let r = mano::layer::rodrigues(&poses.narrow(-1, 3, 3));
-        r.matmul(&n.to_kind(poses.kind()).view([1, 3, 1]))
-            .squeeze_dim(-1)
+    /// The rest hand's palm centre and normal (`[3]` each, [`HandLayer::palm`]'s: the
+    /// wrist and the four MCPs' mean; out of the palm side). The finger pose moves
+    /// neither, so a pose's are these under its θg and θt.
+    fn rest_palm(&self) -> (Tensor, Tensor) {
+        let (c, n) = HandLayer::palm(&self.layer.rest_joints().unsqueeze(0));
+        (c.squeeze_dim(0), n.squeeze_dim(0))
     }
 
     /// The hand layer on poses `[..., 51]` (translation, global orient, θp).

@@ -393,11 +393,8 @@ fn latent_gradient(centre: RotationCentre) {
     let hp = prior(Kind::Double);
     let pl = Planner {
         layer: &layer,
-        config: &cfg.planner,
-        jto: &cfg.jto,
-        attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
         prior: Some(&hp),
-        preshape: None,
+        ..planner(&c, &cfg)
     };
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
     // Both ends 3 cm lower than in `case`: the palm passes through the ball, so the
@@ -827,19 +824,8 @@ fn turning_about_the_palm_moves_the_palm_centre_on_the_line_and_keeps_both_ends(
     let mut off_line = Vec::new();
     for centre in [RotationCentre::Wrist, RotationCentre::Palm] {
         cfg.planner.rotation_centre = centre;
-        let pl = Planner {
-            layer: &layer,
-            config: &cfg.planner,
-            jto: &cfg.jto,
-            attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
-            prior: None,
-            preshape: None,
-        };
-        let f = pl.path(&s, &t, &a, &l, &x).get(0);
         let n = cfg.planner.frames as i64;
-        assert!(max_diff(&f.get(0), &s.get(0)) < 1e-12, "{centre:?}: start");
-        assert!(max_diff(&f.get(n), &t.get(0)) < 1e-12, "{centre:?}: end");
-        let (palm, _) = HandLayer::palm(&pl.hand(&f).unwrap().joints);
+        let (palm, _) = palm_along_path(&c, &layer, &cfg, &s, &t, &a, &l);
         let p: Vec<f64> = Vec::try_from(palm.flatten(0, -1)).unwrap();
         let p: Vec<[f64; 3]> = p.chunks(3).map(|v| [v[0], v[1], v[2]]).collect();
         let (p0, p1) = (p[0], p[n as usize]);
@@ -866,13 +852,36 @@ fn turning_about_the_palm_moves_the_palm_centre_on_the_line_and_keeps_both_ends(
     );
 }
 
+/// The palm centres and normals (`[T + 1, 3]` each) along `Planner::path` under `cfg`
+/// from `s` to `t` (`[1, 51]`), having checked that the path keeps both ends.
+fn palm_along_path(
+    c: &Case,
+    layer: &HandLayer,
+    cfg: &Config,
+    s: &Tensor,
+    t: &Tensor,
+    a: &Tensor,
+    l: &Tensor,
+) -> (Tensor, Tensor) {
+    let pl = Planner {
+        layer,
+        ..planner(c, cfg)
+    };
+    let x = tpgp_opt::mapping::times(cfg.planner.frames, Kind::Double, Device::Cpu);
+    let f = pl.path(s, t, a, l, &x).get(0);
+    let n = cfg.planner.frames as i64;
+    let what = format!("{:?}", cfg.planner);
+    assert!(max_diff(&f.get(0), &s.get(0)) < 1e-12, "{what}: start");
+    assert!(max_diff(&f.get(n), &t.get(0)) < 1e-12, "{what}: end");
+    HandLayer::palm(&pl.hand(&f).unwrap().joints)
+}
+
 #[test]
 fn a_bent_approach_arrives_along_the_targets_palm_normal_and_keeps_both_ends() {
     let c = case();
     let mut cfg = Config::default();
     cfg.planner.rotation_centre = RotationCentre::Palm;
     let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
-    let x = tpgp_opt::mapping::times(cfg.planner.frames, Kind::Double, Device::Cpu);
     let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
     let (s, t) = (row64(&c.start), row64(&c.target));
     let a = Tensor::full([1, 51], -4.0, (Kind::Double, Device::Cpu));
@@ -881,18 +890,7 @@ fn a_bent_approach_arrives_along_the_targets_palm_normal_and_keeps_both_ends() {
     let mut arrival = Vec::new();
     for bend in [0.0, 0.5] {
         cfg.planner.approach_bend = bend;
-        let pl = Planner {
-            layer: &layer,
-            config: &cfg.planner,
-            jto: &cfg.jto,
-            attraction: tpgp_opt::attraction_vertices(open_hand(), cfg.jto.attraction),
-            prior: None,
-            preshape: None,
-        };
-        let f = pl.path(&s, &t, &a, &a, &x).get(0);
-        assert!(max_diff(&f.get(0), &s.get(0)) < 1e-12, "bend {bend}: start");
-        assert!(max_diff(&f.get(n), &t.get(0)) < 1e-12, "bend {bend}: end");
-        let (palm, normal) = HandLayer::palm(&pl.hand(&f).unwrap().joints);
+        let (palm, normal) = palm_along_path(&c, &layer, &cfg, &s, &t, &a, &a);
         let step = palm.get(n) - palm.get(n - 1);
         let cos = f64::try_from(
             (&step * normal.get(n)).sum(Kind::Double)

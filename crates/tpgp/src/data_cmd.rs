@@ -138,10 +138,9 @@ fn approach_smoothness(
     }
     Ok(se.map(|mut v| {
         v.sort_by(f64::total_cmp);
-        let n = v.len().max(1);
         [
-            v.iter().sum::<f64>() / n as f64,
-            v.get(v.len() / 2).copied().unwrap_or(0.0),
+            v.iter().sum::<f64>() / v.len().max(1) as f64,
+            eval::stats::quantile(&v, 0.5),
         ]
     }))
 }
