@@ -205,7 +205,7 @@ pub fn prepare(
     cfg: &Config,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<(Recorded, GrabReport), BenchmarkError> {
-    let r = Reader::open(raw)?;
+    let r = Reader::open_foreign(raw)?;
     let format = r.attr_str("format").unwrap_or_default();
     if format != RAW_FORMAT {
         return Err(err(

@@ -166,8 +166,13 @@ impl RunInputs {
                         ),
                     });
                 }
-                let mut merged = old;
+                // Rewritten only when a new checkpoint joins (a read-only resume writes
+                // nothing here).
+                let mut merged = old.clone();
                 merged.hposer.extend(self.hposer.clone());
+                if merged == old {
+                    return Ok(());
+                }
                 merged.write(dir)
             }
             _ => self.write(dir),

@@ -74,18 +74,39 @@ pub struct Record {
 pub struct Store {
     path: PathBuf,
     pub records: Vec<Record>,
+    /// Held by a store opened for writing: no second writer of the folder meanwhile.
+    _lock: Option<util::lock::Lock>,
 }
 
 impl Store {
     pub const FILE: &'static str = "records.jsonl";
 
-    /// Opens (or creates) the store in `dir`, reading every complete record.
+    /// Opens (or creates) the store in `dir` for writing, reading every complete record:
+    /// the folder is locked while the store lives, so a second writer (another `tpgp
+    /// eval --out` of the same folder) is refused instead of doubling records.
     pub fn open(dir: &Path) -> Result<Self, EvalError> {
         let ferr = |p: &Path, m: String| EvalError::File {
             path: p.to_owned(),
             message: m,
         };
         std::fs::create_dir_all(dir).map_err(|e| ferr(dir, format!("cannot create: {e}")))?;
+        let lock = util::lock::Lock::acquire(dir).map_err(|e| ferr(&e.path, e.message))?;
+        let mut store = Self::load(dir, true)?;
+        store._lock = Some(lock);
+        Ok(store)
+    }
+
+    /// Reads the store in `dir` without writing or locking it (tables, comparisons — also
+    /// of a run still going): a last line cut short is left out, not cut from the file.
+    pub fn read(dir: &Path) -> Result<Self, EvalError> {
+        Self::load(dir, false)
+    }
+
+    fn load(dir: &Path, repair: bool) -> Result<Self, EvalError> {
+        let ferr = |p: &Path, m: String| EvalError::File {
+            path: p.to_owned(),
+            message: m,
+        };
         let path = dir.join(Self::FILE);
         let mut records = Vec::new();
         if path.is_file() {
@@ -99,7 +120,7 @@ impl Store {
                     .map_err(|e| ferr(&path, format!("line {}: {e}", n + 1)))?;
                 records.push(r);
             }
-            if complete < text.len() {
+            if repair && complete < text.len() {
                 // A record cut short by a kill: drop it so the next append starts clean.
                 let f = std::fs::OpenOptions::new()
                     .write(true)
@@ -109,7 +130,17 @@ impl Store {
                     .map_err(|e| ferr(&path, e.to_string()))?;
             }
         }
-        Ok(Self { path, records })
+        Ok(Self {
+            path,
+            records,
+            _lock: None,
+        })
+    }
+
+    /// The same records with the folder's lock released (for a finished writer).
+    pub fn unlocked(mut self) -> Self {
+        self._lock = None;
+        self
     }
 
     pub fn path(&self) -> &Path {
@@ -222,7 +253,7 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<usize, EvalError> {
     let mut seen = dest.done();
     let mut added = 0;
     for dir in shards {
-        let src = Store::open(dir)?;
+        let src = Store::read(dir)?;
         let new: Vec<Record> = src
             .records
             .into_iter()
@@ -268,6 +299,30 @@ mod tests {
     }
 
     #[test]
+    fn a_store_has_one_writer_and_any_number_of_readers() {
+        let d = tempfile::tempdir().unwrap();
+        let mut w = Store::open(d.path()).unwrap();
+        w.append(&[rec("tpgp", 0)]).unwrap();
+        let e = Store::open(d.path()).err().unwrap().to_string();
+        assert!(e.contains("another process is writing"), "{e}");
+        // A reader sees the complete records and leaves a half-written line alone.
+        let path = d.path().join(Store::FILE);
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .unwrap();
+        f.write_all(b"{\"method\":\"tp").unwrap();
+        let len = std::fs::metadata(&path).unwrap().len();
+        assert_eq!(Store::read(d.path()).unwrap().records.len(), 1);
+        assert_eq!(std::fs::metadata(&path).unwrap().len(), len);
+        drop(w);
+        // The next writer cuts the broken line and carries on.
+        let w = Store::open(d.path()).unwrap();
+        assert_eq!(w.records.len(), 1);
+        assert!(std::fs::metadata(&path).unwrap().len() < len);
+    }
+
+    #[test]
     fn shards_parse_and_merge_without_duplicates() {
         assert_eq!(parse_shard("2/8"), Ok((2, 8)));
         for bad in ["0/3", "4/3", "2", "a/b"] {
@@ -284,7 +339,7 @@ mod tests {
             .append(&[rec("tpgp", 1), rec("tpgp", 2)])
             .unwrap();
         assert_eq!(merge(&[a.clone(), b.clone()], &out).unwrap(), 3);
-        let m = Store::open(&out).unwrap();
+        let m = Store::read(&out).unwrap();
         let mut s: Vec<usize> = m.records.iter().map(|r| r.sample).collect();
         s.sort();
         assert_eq!(s, vec![0, 1, 2]);

@@ -62,7 +62,7 @@ fn status_name(s: &Status) -> String {
 }
 
 /// Runs every pending (method, sample) of `spec`, calling `progress` after each record;
-/// returns the store with old and new records.
+/// returns the store with old and new records, its folder no longer locked.
 pub fn run(
     spec: &RunSpec<'_>,
     mut progress: impl FnMut(&Record, usize, usize),
@@ -224,5 +224,5 @@ pub fn run(
             }
         }
     }
-    Ok(store)
+    Ok(store.unlocked())
 }

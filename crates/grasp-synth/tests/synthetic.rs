@@ -344,7 +344,7 @@ fn broken_files_are_errors_naming_file_and_dataset() {
     let garbage = dir.path().join("garbage.h5");
     std::fs::write(&garbage, b"not hdf5 at all").unwrap();
     assert!(
-        msg(&garbage).contains("not a readable HDF5 file"),
+        msg(&garbage).contains("not an HDF5 file"),
         "{}",
         msg(&garbage)
     );
@@ -376,11 +376,20 @@ fn broken_files_are_errors_naming_file_and_dataset() {
         msg(&hand)
     );
 
-    // A truncated copy.
+    // A truncated copy, and one with a changed byte in the middle (its checksum).
     let bytes = std::fs::read(&ok).unwrap();
     let cut = dir.path().join("cut.h5");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    assert!(Benchmark::load(&cut).is_err());
+    assert!(msg(&cut).contains("truncated"), "{}", msg(&cut));
+    let mut flipped = bytes.clone();
+    flipped[bytes.len() / 2] ^= 0x10;
+    let flip = dir.path().join("flip.h5");
+    std::fs::write(&flip, &flipped).unwrap();
+    assert!(
+        msg(&flip).contains("flip.h5") && msg(&flip).contains("damaged"),
+        "{}",
+        msg(&flip)
+    );
 }
 
 #[test]

@@ -288,6 +288,11 @@ pub fn train(
         path: spec.out_dir.clone(),
         message: e.to_string(),
     })?;
+    // One trainer of a checkpoint folder at a time.
+    let _lock = util::lock::Lock::acquire(&spec.out_dir).map_err(|e| HposerError::Checkpoint {
+        path: e.path,
+        message: e.message,
+    })?;
     let device = layer.device();
     let data = spec.corpus.to_kind(Kind::Float).to_device(device);
     let held = match spec.held_out {

@@ -73,7 +73,7 @@ fn write_file(m: &HandModel, w: &util::h5::Writer<'_>) -> hdf5::Result<()> {
 /// Reads and validates a model file; every missing, ill-shaped or non-finite array is an
 /// error naming the file and the dataset.
 pub fn load(path: &Path) -> Result<HandModel, ManoError> {
-    let r = util::h5::Reader::open(path).map_err(|e| ferr(path, e.message))?;
+    let r = util::h5::Reader::open_foreign(path).map_err(|e| ferr(path, e.message))?;
     let fe = |e: util::FileError| ferr(path, e.message);
     let format = r.attr_str("format").unwrap_or_default();
     if format != FORMAT {

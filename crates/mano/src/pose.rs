@@ -71,7 +71,7 @@ impl Pose {
         if let Some(i) = self.transl.iter().position(|t| t.abs() > MAX_TRANSLATION) {
             return Err(format!(
                 "{what}: transl[{i}] is {} m, beyond ±{MAX_TRANSLATION} m",
-                self.transl[i]
+                short(self.transl[i])
             ));
         }
         let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
@@ -95,10 +95,20 @@ impl Pose {
         if let Some(i) = self.betas.iter().position(|b| b.abs() > MAX_BETA) {
             return Err(format!(
                 "{what}: betas[{i}] is {}, beyond ±{MAX_BETA}",
-                self.betas[i]
+                short(self.betas[i])
             ));
         }
         Ok(())
+    }
+}
+
+/// A value for a message: as written when moderate, in exponent form when huge (1e300
+/// would print 301 digits).
+fn short(x: f64) -> String {
+    if x.abs() < 1e6 {
+        x.to_string()
+    } else {
+        format!("{x:.3e}")
     }
 }
 

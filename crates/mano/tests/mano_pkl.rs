@@ -261,20 +261,39 @@ fn bad_model_files_name_the_dataset() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("import-mano"), "{e}");
-    // A model file with a wrong-shaped dataset.
-    let mut m = open_hand().clone();
-    m.num_betas = 0;
-    m.shapedirs.clear();
+    // Our own model file changed after it was written: its checksum says so.
     let p = dir.path().join("ok.h5");
-    file::save(&m, &p).unwrap();
-    {
-        let f = hdf5::File::open_rw(&p).unwrap();
-        f.unlink("weights").unwrap();
-        f.new_dataset::<f64>()
-            .shape([3, 16])
-            .create("weights")
-            .unwrap();
-    }
+    file::save(open_hand(), &p).unwrap();
+    reshape_weights(&p);
     let e = file::load(&p).unwrap_err().to_string();
+    assert!(e.contains("ok.h5") && e.contains("damaged"), "{e}");
+    // A model file another program wrote (h5py, through the importer) has no checksum:
+    // its wrong-shaped dataset is caught by the read's own checks.
+    let Some(py) = python() else { return };
+    let (_, pkl) = exported(&py, dir.path());
+    let foreign = dir.path().join("foreign.h5");
+    let (ok, text) = run_py(
+        &py,
+        &[
+            script().as_ref(),
+            "import".as_ref(),
+            pkl.as_ref(),
+            foreign.as_ref(),
+        ],
+    );
+    assert!(ok, "{text}");
+    assert!(file::load(&foreign).is_ok());
+    reshape_weights(&foreign);
+    let e = file::load(&foreign).unwrap_err().to_string();
     assert!(e.contains("`weights` has shape [3, 16]"), "{e}");
+}
+
+/// Replaces the file's skinning weights by a [3, 16] array, in place.
+fn reshape_weights(p: &Path) {
+    let f = hdf5::File::open_rw(p).unwrap();
+    f.unlink("weights").unwrap();
+    f.new_dataset::<f64>()
+        .shape([3, 16])
+        .create("weights")
+        .unwrap();
 }

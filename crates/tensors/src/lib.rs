@@ -2,9 +2,10 @@
 //!
 //! - [`parse_device`]: `cpu` / `cuda` / `cuda:N` from a config or flag, with an error when
 //!   CUDA is asked for but this libtorch has none (instead of a crash deep inside a kernel).
-//! - [`save`] / [`load`]: safetensors files (readable from PyTorch and numpy) whose
-//!   tensor names and shapes are checked on load, so a wrong or truncated checkpoint gives
-//!   an error naming the file and the tensor.
+//! - [`save`] / [`load`]: safetensors files (readable from PyTorch and numpy) carrying a
+//!   checksum of themselves in their `__metadata__`, verified before a byte is used, and
+//!   whose tensor names and shapes are checked on load, so a damaged, wrong or truncated
+//!   checkpoint gives an error naming the file (and the tensor).
 //!
 //! - [`Adam`]: Adam on plain tensors with a per-sample mask and savable state.
 //!
@@ -87,8 +88,98 @@ pub fn save(path: &Path, tensors: &[(&str, &Tensor)]) -> Result<(), TensorError>
         .iter()
         .map(|(n, t)| (*n, t.detach().to_device(Device::Cpu).contiguous()))
         .collect();
-    util::atomic::write_via(path, |tmp| Tensor::write_safetensors(&cpu, tmp))
-        .map_err(|e| werr(e.message))
+    util::atomic::write_via(path, |tmp| -> Result<(), String> {
+        Tensor::write_safetensors(&cpu, tmp).map_err(|e| e.to_string())?;
+        let plain = std::fs::read(tmp).map_err(|e| e.to_string())?;
+        std::fs::write(tmp, seal(&plain)?).map_err(|e| e.to_string())
+    })
+    .map_err(|e| werr(e.message))
+}
+
+/// The `__metadata__` entry that carries a checkpoint's checksum: its prefix, then 16
+/// hex digits.
+const CHECKSUM_ENTRY: &str = "\"tpgp-rs.checksum\":\"fnv1a64-4 ";
+
+/// The safetensors file `plain` with a checksum of itself in its header's
+/// `__metadata__` ([`util::checksum`] over the whole file, the 16 digits counted as
+/// zeros): any changed byte, header or data, then fails [`verify`]. The data offsets are
+/// relative to the data section, so a longer header moves nothing; it is padded with
+/// spaces to 8 bytes, as safetensors' own writer does.
+fn seal(plain: &[u8]) -> Result<Vec<u8>, String> {
+    let (header, data) = split(plain).ok_or("not a safetensors file")?;
+    let body = header.trim_end();
+    let rest = body
+        .strip_prefix('{')
+        .filter(|_| !body.contains("__metadata__"))
+        .ok_or("unexpected safetensors header")?;
+    let comma = if rest.trim_start().starts_with('}') {
+        ""
+    } else {
+        ","
+    };
+    let mut h = format!(
+        "{{\"__metadata__\":{{{CHECKSUM_ENTRY}{}\"}}{comma}{rest}",
+        "0".repeat(16)
+    );
+    while (h.len() + 8) % 8 != 0 {
+        h.push(' ');
+    }
+    let mut out = (h.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(h.as_bytes());
+    out.extend_from_slice(data);
+    let (sum, _) = util::checksum(&mut out.as_slice()).map_err(|e| e.to_string())?;
+    let at = 8 + h.find(CHECKSUM_ENTRY).ok_or("checksum entry lost")? + CHECKSUM_ENTRY.len();
+    out[at..at + 16].copy_from_slice(format!("{sum:016x}").as_bytes());
+    Ok(out)
+}
+
+/// A safetensors file's header (UTF-8) and data section.
+fn split(bytes: &[u8]) -> Option<(&str, &[u8])> {
+    let n = u64::from_le_bytes(bytes.get(..8)?.try_into().ok()?);
+    let end = usize::try_from(n).ok()?.checked_add(8)?;
+    let header = std::str::from_utf8(bytes.get(8..end)?).ok()?;
+    Some((header, &bytes[end..]))
+}
+
+/// Checks a checkpoint written by [`save`] against the checksum in its header before
+/// anything reads it; a file without one (another program's, or written before
+/// checkpoints carried one) is refused.
+fn verify(path: &Path) -> Result<(), TensorError> {
+    let bad = |message: &str| TensorError::Read {
+        path: path.to_owned(),
+        message: message.to_owned(),
+    };
+    let mut bytes = std::fs::read(path).map_err(|e| bad(&e.to_string()))?;
+    let Some((header, _)) = split(&bytes) else {
+        return Err(bad("not a safetensors file, or damaged in its header"));
+    };
+    let Some(at) = header
+        .find(CHECKSUM_ENTRY)
+        .map(|i| 8 + i + CHECKSUM_ENTRY.len())
+    else {
+        return Err(bad(
+            "has no tpgp-rs checksum (written before checkpoints carried one, by another \
+             program, or damaged in its header); train it again with this version",
+        ));
+    };
+    let stored = bytes
+        .get(at..at + 16)
+        .and_then(|d| std::str::from_utf8(d).ok())
+        .filter(|d| {
+            d.bytes()
+                .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+        })
+        .and_then(|d| u64::from_str_radix(d, 16).ok())
+        .ok_or_else(|| bad("damaged: its checksum entry does not parse"))?;
+    bytes[at..at + 16].fill(b'0');
+    let (sum, _) = util::checksum(&mut bytes.as_slice()).map_err(|e| bad(&e.to_string()))?;
+    if sum != stored {
+        return Err(bad(
+            "damaged: its contents do not match the checksum written with them (the file \
+             changed after it was written)",
+        ));
+    }
+    Ok(())
 }
 
 /// What [`load`] expects of one tensor: its name and shape (`-1` = any size on that axis).
@@ -106,6 +197,7 @@ pub fn load(
     expect: &[Expect<'_>],
     device: Device,
 ) -> Result<Vec<Tensor>, TensorError> {
+    verify(path)?;
     let found = Tensor::read_safetensors(path).map_err(|e| TensorError::Read {
         path: path.to_owned(),
         message: e.to_string(),

@@ -143,3 +143,45 @@ fn devices_parse_and_cuda_is_checked() {
         assert!(matches!(cuda, Err(TensorError::NoCuda { .. })), "{cuda:?}");
     }
 }
+
+#[test]
+fn every_changed_byte_of_a_checkpoint_is_an_error_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("c.safetensors");
+    let t = Tensor::from_slice(&[1.0f32, -2.5, 3.25, 0.0]).view([2, 2]);
+    tensors::save(&path, &[("w", &t)]).unwrap();
+    let expect = [Expect {
+        name: "w",
+        shape: &[2, 2],
+    }];
+    let good = std::fs::read(&path).unwrap();
+    // Still plain safetensors: libtorch's reader sees the tensor and the 8-byte-aligned
+    // header, our checksum inside its `__metadata__`.
+    let n = u64::from_le_bytes(good[..8].try_into().unwrap()) as usize;
+    assert_eq!(n % 8, 0);
+    assert!(
+        std::str::from_utf8(&good[8..8 + n])
+            .unwrap()
+            .contains("__metadata__")
+    );
+    let read = Tensor::read_safetensors(&path).unwrap();
+    assert!(read[0].1.equal(&t));
+    assert!(tensors::load(&path, &expect, Device::Cpu).unwrap()[0].equal(&t));
+    let mut rng = util::SplitMix(5);
+    for at in 0..good.len() {
+        let mut bad = good.clone();
+        bad[at] ^= 1 + (rng.next_u64() % 255) as u8;
+        std::fs::write(&path, &bad).unwrap();
+        let e = match tensors::load(&path, &expect, Device::Cpu) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("byte {at} of {} changed, accepted", good.len()),
+        };
+        assert!(e.contains("c.safetensors"), "{e}");
+    }
+    // A file another program wrote (here libtorch alone) carries no checksum: refused.
+    Tensor::write_safetensors(&[("w", &t)], &path).unwrap();
+    let e = tensors::load(&path, &expect, Device::Cpu)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("no tpgp-rs checksum"), "{e}");
+}

@@ -346,6 +346,11 @@ pub fn synth(
         objs.retain(|o| families.contains(&o.family));
     }
     let n = objs.len();
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    // One writer of the benchmark and its parts at a time.
+    let _lock = util::lock::Lock::acquire(out)?;
     let parts = out.with_extension("parts");
     let bar = ProgressBar::new(n as u64);
     bar.set_style(

@@ -483,7 +483,7 @@ pub fn tables(a: TablesArgs) -> anyhow::Result<()> {
             a.results.display()
         );
     }
-    let store = eval::Store::open(&a.results)?;
+    let store = eval::Store::read(&a.results)?;
     write_tables(&a.results, &store.records)
 }
 
@@ -492,7 +492,7 @@ pub fn compare(a: CompareArgs) -> anyhow::Result<()> {
         if !dir.join(eval::Store::FILE).is_file() {
             bail!("{}: no {} here", dir.display(), eval::Store::FILE);
         }
-        Ok(eval::Store::open(dir)?.records)
+        Ok(eval::Store::read(dir)?.records)
     };
     let (ra, rb) = (open(&a.run_a)?, open(&a.run_b)?);
     let md = eval::tables::compare(&ra, &a.method_a, &rb, &a.method_b)
@@ -521,6 +521,6 @@ pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
         a.shards.len(),
         a.out.display()
     );
-    let store = eval::Store::open(&a.out)?;
+    let store = eval::Store::read(&a.out)?;
     write_tables(&a.out, &store.records)
 }

@@ -82,6 +82,7 @@ enum ConfigCmd {
 
 fn main() -> ExitCode {
     tensors::tune_allocator();
+    report_oversized_writes();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -89,6 +90,18 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// A write past the file-size limit (`ulimit -f`) then fails with an error naming the
+/// file (EFBIG), as a full disk does, instead of the kernel's SIGXFSZ killing the
+/// process mid-record. A no-op outside Unix.
+fn report_oversized_writes() {
+    #[cfg(unix)]
+    // SAFETY: installs the "ignore" disposition for one signal before any thread starts;
+    // no handler code runs.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
     }
 }
 

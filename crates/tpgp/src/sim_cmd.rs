@@ -87,9 +87,10 @@ fn load(a: &SimArgs) -> anyhow::Result<Loaded> {
     })
 }
 
-/// A trajectory written by `tpgp plan --out T.h5`: dataset `frames` `[F, 51]`.
+/// A trajectory written by `tpgp plan --out T.h5` (its checksum verified) or by another
+/// planner (h5py, no checksum): dataset `frames` `[F, 51]`.
 fn read_h5_trajectory(path: &Path) -> anyhow::Result<Vec<Pose>> {
-    let r = util::h5::Reader::open(path)?;
+    let r = util::h5::Reader::open_foreign(path)?;
     let (v, shape) = r.f64s("frames", &[None, Some(51)])?;
     if shape[0] == 0 {
         bail!("{}: dataset `frames` has no frames", path.display());

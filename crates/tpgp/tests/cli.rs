@@ -546,6 +546,96 @@ fn eval_shards_split_the_samples_and_merge_back_to_the_whole_run() {
     assert!(ok, "{text}");
     let all = records(&whole);
     assert!(all.len() >= 2, "{all:?}");
+    // While another process holds the folder (here: this one), a second writer is
+    // refused and the records stay as they were; the benchmark likewise.
+    let held = util::lock::Lock::acquire(&whole).unwrap();
+    let before = std::fs::read(whole.join("records.jsonl")).unwrap();
+    let (ok, text) = run(None, &whole);
+    assert!(!ok && text.contains("another process is writing"), "{text}");
+    assert_eq!(std::fs::read(whole.join("records.jsonl")).unwrap(), before);
+    drop(held);
+    let (ok, text) = run(None, &whole);
+    assert!(ok, "{text}");
+    assert_eq!(std::fs::read(whole.join("records.jsonl")).unwrap(), before);
+    // A file-size limit (what a full disk does to a write) while records are appended:
+    // an error naming the records file, the records before it intact, and the resumed
+    // run equal to the uninterrupted one.
+    let limited = d.path().join("limited");
+    let eval_args = |out: &std::path::Path| {
+        vec![
+            "eval".to_owned(),
+            "--benchmark".into(),
+            s(&bench),
+            "--methods".into(),
+            "linear".into(),
+            "--split".into(),
+            "all".into(),
+            "--renders".into(),
+            "0".into(),
+            "--cache".into(),
+            s(&cache),
+            "--out".into(),
+            s(out),
+        ]
+    };
+    let (ok, text) = tpgp(
+        &[eval_args(&limited), vec!["--limit".into(), "1".into()]]
+            .concat()
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(ok, "{text}");
+    let first = std::fs::read(limited.join("records.jsonl")).unwrap();
+    let cap = first.len() as u64 + 100;
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_tpgp"));
+    cmd.args(eval_args(&limited));
+    // SAFETY: setrlimit is async-signal-safe; it runs in the child between fork and exec.
+    unsafe {
+        use std::os::unix::process::CommandExt;
+        cmd.pre_exec(move || {
+            let lim = libc::rlimit {
+                rlim_cur: cap,
+                rlim_max: cap,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = cmd.output().unwrap();
+    let text = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    assert!(text.contains("records.jsonl"), "{text}");
+    let kept = std::fs::read(limited.join("records.jsonl")).unwrap();
+    assert!(
+        kept.starts_with(&first) && kept.len() as u64 <= cap,
+        "{}",
+        kept.len()
+    );
+    let (ok, text) = tpgp(
+        &eval_args(&limited)
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(ok, "{text}");
+    assert_eq!(records(&limited), all);
+
+    let held = util::lock::Lock::acquire(&bench).unwrap();
+    let (ok, text) = tpgp(&[
+        "data",
+        "synth",
+        "--objects",
+        &s(&objs),
+        "--config",
+        &s(&cfg),
+        "--out",
+        &s(&bench),
+    ]);
+    assert!(!ok && text.contains("another process is writing"), "{text}");
+    drop(held);
     let (one, two) = (d.path().join("s1"), d.path().join("s2"));
     assert!(run(Some("1/2"), &one).0 && run(Some("2/2"), &two).0);
     let (a, b) = (records(&one), records(&two));
@@ -622,4 +712,130 @@ fn contactpose_prepares_through_the_cli_and_missing_datasets_say_how_to_make_the
     );
     let (ok, text) = tpgp(&["eval", "--benchmark", missing.to_str().unwrap()]);
     assert!(!ok && text.contains("no such benchmark file"), "{text}");
+}
+
+/// `copies` damaged copies of `good` (one random byte changed each, at random places),
+/// each read by `read(copy)`: every one must fail with exit code 1 (no crash, no signal)
+/// and a message naming the copy.
+fn damaged_copies_fail_cleanly(
+    good: &std::path::Path,
+    copies: usize,
+    seed: u64,
+    read: impl Fn(&std::path::Path) -> std::process::Output,
+) {
+    let bytes = std::fs::read(good).unwrap();
+    let mut rng = util::SplitMix(seed);
+    for k in 0..copies {
+        let mut bad = bytes.clone();
+        let at = (rng.next_u64() % bytes.len() as u64) as usize;
+        bad[at] ^= 1 + (rng.next_u64() % 255) as u8;
+        let name = format!(
+            "damaged-{k}-{}",
+            good.file_name().unwrap().to_string_lossy()
+        );
+        let copy = good.with_file_name(name);
+        std::fs::write(&copy, &bad).unwrap();
+        let out = read(&copy);
+        let text = String::from_utf8_lossy(&out.stderr).into_owned()
+            + &String::from_utf8_lossy(&out.stdout);
+        assert_eq!(
+            out.status.code(),
+            Some(1),
+            "byte {at} of {} changed: {text}",
+            good.display()
+        );
+        assert!(
+            text.contains(&*copy.file_name().unwrap().to_string_lossy()),
+            "byte {at}: {text}"
+        );
+        std::fs::remove_file(&copy).unwrap();
+    }
+}
+
+#[test]
+fn damaged_benchmarks_hand_models_and_checkpoints_are_errors_naming_the_file() {
+    let d = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_tpgp");
+    let s = |p: &std::path::Path| p.display().to_string();
+    // A benchmark: one ball, few candidates.
+    let objs = d.path().join("objects");
+    std::fs::create_dir(&objs).unwrap();
+    let ball = mesh::primitives::icosphere([0.0, 0.0, 0.05], 0.033, 3);
+    mesh::write::obj(&ball, &objs.join("ball.obj")).unwrap();
+    let cfg = d.path().join("small.toml");
+    std::fs::write(
+        &cfg,
+        "[synth]\ncandidates_per_object = 8\nantipodal_candidates = 4\nmin_grasps = 1\n",
+    )
+    .unwrap();
+    let bench = d.path().join("b.h5");
+    let (ok, text) = tpgp(&[
+        "data",
+        "synth",
+        "--objects",
+        &s(&objs),
+        "--grasps-per-object",
+        "2",
+        "--config",
+        &s(&cfg),
+        "--cache",
+        &s(&d.path().join("cache")),
+        "--out",
+        &s(&bench),
+    ]);
+    assert!(ok, "{text}");
+    damaged_copies_fail_cleanly(&bench, 24, 1, |p| {
+        Command::new(bin)
+            .args(["data", "info", &s(p)])
+            .output()
+            .unwrap()
+    });
+    // A hand model file written by `hand save`.
+    let hand = d.path().join("hand.h5");
+    assert!(tpgp(&["hand", "save", "--out", &s(&hand)]).0);
+    assert!(tpgp(&["hand", "info", "--model", &s(&hand)]).0);
+    damaged_copies_fail_cleanly(&hand, 24, 2, |p| {
+        Command::new(bin)
+            .args(["hand", "info", "--model", &s(p)])
+            .output()
+            .unwrap()
+    });
+    // An HPoser checkpoint: resuming its training reads the weights.
+    let hp = d.path().join("hp");
+    let train = |out: &std::path::Path, epochs: &str| {
+        Command::new(bin)
+            .args([
+                "train-hposer",
+                "--dataset",
+                "anatomical",
+                "--samples",
+                "400",
+                "--epochs",
+                epochs,
+                "--out",
+                &s(out),
+            ])
+            .output()
+            .unwrap()
+    };
+    assert!(train(&hp, "1").status.success());
+    let weights = hp.join("hposer.safetensors");
+    let bytes = std::fs::read(&weights).unwrap();
+    let mut rng = util::SplitMix(3);
+    for k in 0..8 {
+        let copy = d.path().join(format!("hp-{k}"));
+        std::fs::create_dir(&copy).unwrap();
+        std::fs::copy(hp.join("hposer.json"), copy.join("hposer.json")).unwrap();
+        let mut bad = bytes.clone();
+        let at = (rng.next_u64() % bytes.len() as u64) as usize;
+        bad[at] ^= 1 + (rng.next_u64() % 255) as u8;
+        std::fs::write(copy.join("hposer.safetensors"), &bad).unwrap();
+        let out = train(&copy, "2");
+        let text = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "byte {at}: {text}");
+        assert!(
+            text.contains(&format!("hp-{k}")) && text.contains("hposer.safetensors"),
+            "byte {at}: {text}"
+        );
+    }
 }

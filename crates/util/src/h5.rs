@@ -2,7 +2,17 @@
 //! shape and finiteness, writes of whole datasets and scalar attributes, and an atomic
 //! file write. Every failure is a [`FileError`] naming the file and the dataset or
 //! attribute.
+//!
+//! **Checked files.** Every file [`write`] makes starts with a 512-byte HDF5 user block
+//! (libhdf5 and h5py skip it; the superblock follows) holding the length and a 64-bit
+//! checksum of everything after it. [`Reader::open`] verifies both before libhdf5 sees a
+//! byte, so a damaged file is an error naming it — never a crash inside libhdf5 or a
+//! changed value passed on — and any single changed byte is always caught (each step of
+//! the checksum is a bijection of its state). [`Reader::open_foreign`] also takes files
+//! without the block (written by h5py or another program), whose contents are then only
+//! as good as the shape and finiteness checks of each read.
 
+use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use hdf5::H5Type;
@@ -15,13 +25,110 @@ pub fn write(
     path: &Path,
     fill: impl FnOnce(&Writer<'_>) -> hdf5::Result<()>,
 ) -> Result<(), FileError> {
-    crate::atomic::write_via(path, |tmp| -> hdf5::Result<()> {
-        let f = hdf5::File::create(tmp)?;
-        fill(&Writer { file: &f })?;
-        f.flush()?;
-        // An explicit close: a dropped handle may keep the file open (and locked).
-        f.close()
+    crate::atomic::write_via(path, |tmp| -> Result<(), String> {
+        let made = || -> hdf5::Result<()> {
+            let f = hdf5::File::with_options()
+                .with_fcpl(|p| p.userblock(USERBLOCK as u64))
+                .create(tmp)?;
+            fill(&Writer { file: &f })?;
+            f.flush()?;
+            // An explicit close: a dropped handle may keep the file open (and locked).
+            f.close()
+        };
+        made().map_err(|e| e.to_string())?;
+        seal(tmp).map_err(|e| format!("writing its checksum: {e}"))
     })
+}
+
+/// The user block's size: libhdf5's smallest.
+const USERBLOCK: usize = 512;
+/// What a checked file's user block starts with.
+const MAGIC: &[u8] = b"tpgp-rs checked HDF5 v1\n";
+/// Where every HDF5 file without a user block starts.
+const HDF5_SIGNATURE: &[u8] = b"\x89HDF\r\n\x1a\n";
+
+/// Writes the user block of the finished file at `path`: the magic, the checksum and
+/// the length of everything after the block.
+fn seal(path: &Path) -> std::io::Result<()> {
+    let mut f = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(path)?;
+    f.seek(SeekFrom::Start(USERBLOCK as u64))?;
+    let (sum, len) = crate::checksum(&mut std::io::BufReader::new(&mut f))?;
+    f.seek(SeekFrom::Start(0))?;
+    f.write_all(&block(sum, len))
+}
+
+/// The user block recording `sum` and `len`: the magic, two lines, zeros.
+fn block(sum: u64, len: u64) -> Vec<u8> {
+    let mut b = MAGIC.to_vec();
+    b.extend_from_slice(format!("fnv1a64-4 {sum:016x}\nbytes {len}\n").as_bytes());
+    b.resize(USERBLOCK, 0);
+    b
+}
+
+/// What the first bytes of a file say it is.
+enum Kind {
+    /// Ours, its checksum and length verified.
+    Checked,
+    /// HDF5 without our user block (h5py, another program, or tpgp-rs before checksums).
+    Plain,
+}
+
+/// Reads the file's head and, for a checked file, verifies its checksum and length.
+fn verify(path: &Path) -> Result<Kind, FileError> {
+    let err = |m: String| FileError::new(path, m);
+    let mut f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
+    let mut head = vec![0u8; USERBLOCK];
+    let mut got = 0;
+    while got < USERBLOCK {
+        match f.read(&mut head[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) => return Err(err(e.to_string())),
+        }
+    }
+    if head[..got].starts_with(HDF5_SIGNATURE) {
+        return Ok(Kind::Plain);
+    }
+    if !head[..got].starts_with(MAGIC) || got < USERBLOCK {
+        return Err(err(
+            "not an HDF5 file, or damaged in its first 512 bytes (neither an HDF5 signature nor \
+             a tpgp-rs checksum block)"
+                .into(),
+        ));
+    }
+    let text = String::from_utf8_lossy(&head[MAGIC.len()..]);
+    let field = |key: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix(key))
+            .map(str::to_owned)
+    };
+    let parsed = match (field("fnv1a64-4 "), field("bytes ")) {
+        (Some(s), Some(l)) => u64::from_str_radix(&s, 16).ok().zip(l.parse::<u64>().ok()),
+        _ => None,
+    };
+    // Byte for byte as written, padding included: no change to the block goes unseen.
+    let Some((sum, len)) = parsed.filter(|&(s, l)| block(s, l) == head) else {
+        return Err(err("damaged: its checksum block does not parse".into()));
+    };
+    let (found, n) =
+        crate::checksum(&mut std::io::BufReader::new(f)).map_err(|e| err(e.to_string()))?;
+    if n != len {
+        return Err(err(format!(
+            "damaged: {n} bytes after its checksum block where it was written with {len} \
+             (truncated or extended)"
+        )));
+    }
+    if found != sum {
+        return Err(err(
+            "damaged: its contents do not match the checksum written with them (the file \
+             changed after it was written)"
+                .into(),
+        ));
+    }
+    Ok(Kind::Checked)
 }
 
 fn text(s: &str) -> hdf5::Result<VarLenUnicode> {
@@ -86,9 +193,30 @@ pub struct Reader {
 }
 
 impl Reader {
+    /// Opens a file this project wrote ([`write`]), after verifying its checksum; a file
+    /// without one is refused.
     pub fn open(path: &Path) -> Result<Self, FileError> {
+        Self::open_as(path, false)
+    }
+
+    /// Opens a file another program may have written (a hand model from h5py, GRAB's
+    /// conversion): verified when it carries our checksum, else read as it is.
+    pub fn open_foreign(path: &Path) -> Result<Self, FileError> {
+        Self::open_as(path, true)
+    }
+
+    fn open_as(path: &Path, foreign: bool) -> Result<Self, FileError> {
         if !path.is_file() {
             return Err(FileError::new(path, "no such file"));
+        }
+        if let Kind::Plain = verify(path)?
+            && !foreign
+        {
+            return Err(FileError::new(
+                path,
+                "has no tpgp-rs checksum (written before files carried one, or by another \
+                 program); make it again with this version",
+            ));
         }
         let file = hdf5::File::open(path)
             .map_err(|e| FileError::new(path, format!("not a readable HDF5 file ({e})")))?;
@@ -288,5 +416,80 @@ mod tests {
             .unwrap()
             .to_string();
         assert!(e.contains("none.h5") && e.contains("no such file"), "{e}");
+    }
+
+    fn small(p: &Path) {
+        write(p, |w| {
+            w.f64s("a", &[4, 8], &(0..32).map(f64::from).collect::<Vec<_>>())?;
+            w.u32s("i", &[5], &[1, 2, 3, 4, 5])?;
+            w.strings("names", &["can_0".into(), "box_1".into()])?;
+            w.attr_str("format", "test")?;
+            w.attr_u64("seed", 7)
+        })
+        .unwrap();
+    }
+
+    #[test]
+    fn every_changed_byte_of_a_written_file_is_an_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("checked.h5");
+        small(&p);
+        let good = std::fs::read(&p).unwrap();
+        assert!(good.starts_with(MAGIC) && good[USERBLOCK..].starts_with(HDF5_SIGNATURE));
+        Reader::open(&p).unwrap().close().unwrap();
+        let mut rng = crate::SplitMix(3);
+        for at in 0..good.len() {
+            let mut bad = good.clone();
+            // A random non-zero change of this byte.
+            bad[at] ^= 1 + (rng.next_u64() % 255) as u8;
+            std::fs::write(&p, &bad).unwrap();
+            for foreign in [false, true] {
+                let e = Reader::open_as(&p, foreign)
+                    .err()
+                    .unwrap_or_else(|| panic!("byte {at} changed, accepted"))
+                    .to_string();
+                assert!(e.contains("checked.h5"), "{e}");
+            }
+        }
+        // Truncated and extended copies.
+        std::fs::write(&p, &good[..good.len() - 1]).unwrap();
+        let e = Reader::open(&p).err().unwrap().to_string();
+        assert!(e.contains("truncated or extended"), "{e}");
+        std::fs::write(&p, [good.as_slice(), b"x"].concat()).unwrap();
+        assert!(Reader::open(&p).is_err());
+        std::fs::write(&p, &good[..100]).unwrap();
+        assert!(Reader::open(&p).is_err());
+    }
+
+    #[test]
+    fn a_file_without_the_checksum_is_read_only_as_foreign() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("plain.h5");
+        {
+            let f = hdf5::File::create(&p).unwrap();
+            f.new_dataset::<f64>()
+                .shape([2])
+                .create("a")
+                .unwrap()
+                .write_raw(&[1.5, 2.5])
+                .unwrap();
+            f.close().unwrap();
+        }
+        let e = Reader::open(&p).err().unwrap().to_string();
+        assert!(
+            e.contains("plain.h5") && e.contains("no tpgp-rs checksum"),
+            "{e}"
+        );
+        let r = Reader::open_foreign(&p).unwrap();
+        assert_eq!(r.f64s("a", &[Some(2)]).unwrap().0, [1.5, 2.5]);
+        // A checked file reads the same either way.
+        let q = dir.path().join("checked.h5");
+        small(&q);
+        let a = Reader::open(&q).unwrap().f64s("a", &[None, None]).unwrap();
+        let b = Reader::open_foreign(&q)
+            .unwrap()
+            .f64s("a", &[None, None])
+            .unwrap();
+        assert_eq!(a, b);
     }
 }

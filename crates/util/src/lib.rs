@@ -3,7 +3,9 @@
 //! - [`atomic`]: writes that never leave a half-written file under the final name;
 //! - [`h5`]: HDF5 reads checked for presence, shape and finiteness, and typed writes —
 //!   every failure names the file and the dataset;
-//! - [`Fnv`]: 64-bit FNV-1a fingerprints (caches, run inputs, seeds mixed with names);
+//! - [`lock`]: exclusive locks that keep two processes from writing one output;
+//! - [`Fnv`]: 64-bit FNV-1a fingerprints (caches, run inputs, seeds mixed with names) and
+//!   [`checksum`], the checksum checked files carry;
 //! - [`SplitMix`]: the seeded generator behind every random draw of the project.
 //!
 //! **Invariant:** knows nothing of hands, objects, tensors or the paper.
@@ -11,9 +13,10 @@
 pub mod atomic;
 mod fnv;
 pub mod h5;
+pub mod lock;
 mod rng;
 
-pub use fnv::{Fnv, hash_str};
+pub use fnv::{Fnv, checksum, hash_str};
 pub use rng::SplitMix;
 
 use std::path::PathBuf;
