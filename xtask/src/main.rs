@@ -109,6 +109,13 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Mutation-fuzz every file parser and loader (`tpgp-fuzz`; `cargo xtask fuzz --help`),
+    /// seeded with the YCB scans when `../shared/data/ycb/lowpoly` exists.
+    #[command(disable_help_flag = true)]
+    Fuzz {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<OsString>,
+    },
     /// Pass everything after it to the `tpgp` binary (`cargo xtask tpgp --help`).
     #[command(disable_help_flag = true)]
     Tpgp {
@@ -280,6 +287,28 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             let mut c = tpgp(&env, ["data", "contactpose"]);
             c.arg("--dir").arg(&dir).arg("--objects").arg(&objects);
             c.arg("--model").arg(&model).arg("--out").arg(&out);
+            Ok(exit(status(c)?))
+        }
+        Cmd::Fuzz { args } => {
+            let mut c = cargo(
+                &env,
+                [
+                    "run",
+                    "--quiet",
+                    "--release",
+                    "-p",
+                    "fuzz",
+                    "--bin",
+                    "tpgp-fuzz",
+                    "--",
+                ],
+            );
+            let ycb = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/ycb/lowpoly");
+            let asks = |flag: &str| args.iter().any(|a| a.to_str() == Some(flag));
+            if ycb.is_dir() && !asks("--meshes") && !asks("--help") {
+                c.arg("--meshes").arg(&ycb);
+            }
+            c.args(args);
             Ok(exit(status(c)?))
         }
         Cmd::Tpgp { args } | Cmd::External(args) => {

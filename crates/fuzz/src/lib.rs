@@ -1,0 +1,514 @@
+//! Mutation fuzzing of the loaders that read users' files: meshes (OBJ, PLY ascii and
+//! binary, STL), pose JSON, config TOML, a run's `records.jsonl` and `inputs.json`, and
+//! safetensors checkpoints. Each target reads a mutated copy of a real seed file through
+//! the project's own entry point (the function the `tpgp` binary calls), so what is
+//! fuzzed is what a user's file meets.
+//!
+//! A finding is a panic (caught, the input saved) or an input slower than a limit. An
+//! error is the expected answer to a damaged file and counts as a rejection. This is
+//! not coverage-guided (that needs a nightly toolchain and instrumented builds of the
+//! C parsers underneath): the feedback is the outcome — an input that gives an outcome
+//! not seen before (a successful parse, or an error message of a new kind) joins the
+//! target's corpus, so mutations build on inputs that reached new code paths' answers.
+//!
+//! HDF5 files are not fuzzed here: the project's own are refused on a checksum before
+//! libhdf5 sees them (tested byte by byte in `util`), and libhdf5 on damaged foreign
+//! files can crash the process, which an in-process fuzzer cannot survive.
+
+use std::collections::BTreeSet;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use util::SplitMix;
+
+/// One parser under test.
+pub struct Target {
+    pub name: &'static str,
+    /// The file name each mutated input is written to (its extension picks the parser).
+    pub file: &'static str,
+    /// Real files to start from.
+    pub seeds: Vec<Vec<u8>>,
+    /// Reads the file at the path through the project's entry point; `Err` = refused.
+    pub read: fn(&Path) -> Result<(), String>,
+}
+
+/// What one target's run found.
+#[derive(Debug, Clone, Default)]
+pub struct Report {
+    pub execs: u64,
+    /// Inputs read without error.
+    pub accepted: u64,
+    /// Inputs refused with an error (the expected answer to damage).
+    pub rejected: u64,
+    /// Distinct outcomes seen (an accepted parse, or a kind of error).
+    pub outcomes: usize,
+    /// Saved inputs that panicked or ran past the time limit: (file, what happened).
+    pub findings: Vec<(PathBuf, String)>,
+    pub slowest: Duration,
+    pub elapsed: Duration,
+}
+
+/// Byte-level mutations with a few text-aware ones (numbers are what text formats
+/// carry), stacked 1–4 deep.
+pub struct Mutator {
+    rng: SplitMix,
+}
+
+const INTERESTING: &[&str] = &[
+    "0",
+    "-0",
+    "1e308",
+    "-1e308",
+    "1e-320",
+    "nan",
+    "NaN",
+    "inf",
+    "-inf",
+    "4294967295",
+    "4294967296",
+    "-1",
+    "18446744073709551615",
+    "99999999999999999999",
+    "1.5e10",
+    "",
+    "0x10",
+    "2147483647",
+    "-2147483648",
+    "1e999",
+];
+
+impl Mutator {
+    pub fn new(seed: u64) -> Self {
+        Self {
+            rng: SplitMix(seed),
+        }
+    }
+
+    fn below(&mut self, n: usize) -> usize {
+        (self.rng.next_u64() % n.max(1) as u64) as usize
+    }
+
+    /// A mutated copy of `input`; `others` gives material to splice in.
+    pub fn mutate(&mut self, input: &[u8], others: &[Vec<u8>]) -> Vec<u8> {
+        let mut v = input.to_vec();
+        let depth = 1 + self.below(4);
+        for _ in 0..depth {
+            self.once(&mut v, others);
+        }
+        v.truncate(1 << 20);
+        v
+    }
+
+    fn once(&mut self, v: &mut Vec<u8>, others: &[Vec<u8>]) {
+        if v.is_empty() {
+            v.push(self.rng.next_u64() as u8);
+            return;
+        }
+        let n = v.len();
+        match self.below(9) {
+            0 => {
+                let i = self.below(n);
+                v[i] ^= 1 << self.below(8);
+            }
+            1 => {
+                let i = self.below(n);
+                v[i] = self.rng.next_u64() as u8;
+            }
+            2 => {
+                let i = self.below(n);
+                v[i] = *b"\0\xff\x7f\x80-.e9n \n{}[]\",:=#"
+                    .get(self.below(20))
+                    .unwrap_or(&0);
+            }
+            3 => {
+                // Delete a range.
+                let i = self.below(n);
+                let len = 1 + self.below((n - i).min(64));
+                v.drain(i..i + len);
+            }
+            4 => {
+                // Duplicate a range somewhere else.
+                let i = self.below(n);
+                let len = 1 + self.below((n - i).min(256));
+                let piece = v[i..i + len].to_vec();
+                let at = self.below(n + 1);
+                v.splice(at..at, piece);
+            }
+            5 => {
+                // Insert random bytes.
+                let at = self.below(n + 1);
+                let len = 1 + self.below(16);
+                let bytes: Vec<u8> = (0..len).map(|_| self.rng.next_u64() as u8).collect();
+                v.splice(at..at, bytes);
+            }
+            6 => {
+                // Replace a number by an interesting one.
+                let starts: Vec<usize> = (0..n)
+                    .filter(|&i| {
+                        v[i].is_ascii_digit() && (i == 0 || !v[i - 1].is_ascii_alphanumeric())
+                    })
+                    .collect();
+                if starts.is_empty() {
+                    return;
+                }
+                let i = starts[self.below(starts.len())];
+                let mut j = i;
+                while j < n && (v[j].is_ascii_digit() || b".eE-+".contains(&v[j])) {
+                    j += 1;
+                }
+                let with = INTERESTING[self.below(INTERESTING.len())]
+                    .as_bytes()
+                    .to_vec();
+                v.splice(i..j, with);
+            }
+            7 => {
+                // Splice in a piece of another corpus entry.
+                if let Some(o) = others
+                    .get(self.below(others.len()))
+                    .filter(|o| !o.is_empty())
+                {
+                    let i = self.below(o.len());
+                    let len = 1 + self.below((o.len() - i).min(256));
+                    let at = self.below(n + 1);
+                    v.splice(at..at, o[i..i + len].iter().copied());
+                }
+            }
+            _ => {
+                // Cut the end off.
+                let keep = self.below(n);
+                v.truncate(keep);
+            }
+        }
+    }
+}
+
+/// The outcome's kind: `ok`, or the error message with its numbers and paths blanked, so
+/// that one kind of error at many offsets counts once.
+fn outcome_key(r: &Result<(), String>) -> String {
+    match r {
+        Ok(()) => "ok".into(),
+        Err(m) => {
+            let m = m.rsplit_once(": ").map_or(m.as_str(), |(_, tail)| tail);
+            m.chars()
+                .map(|c| if c.is_ascii_digit() { '#' } else { c })
+                .take(80)
+                .collect()
+        }
+    }
+}
+
+/// The last panic's message on a fuzzing thread, captured by [`quiet_panics`]' hook.
+static PANIC: Mutex<String> = Mutex::new(String::new());
+
+thread_local! {
+    static FUZZING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Installs (once) a panic hook that keeps a fuzzing thread's panics quiet and records
+/// their message, and leaves every other thread's panics to the previous hook.
+fn quiet_panics() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if FUZZING.with(|f| f.get()) {
+                if let Ok(mut p) = PANIC.lock() {
+                    *p = info.to_string();
+                }
+            } else {
+                previous(info);
+            }
+        }));
+    });
+}
+
+/// Fuzzes `target` for `execs` inputs from `seed`, writing each input under `scratch` and
+/// every finding into `findings`. Inputs slower than `slow` are findings too.
+pub fn run(
+    target: &Target,
+    execs: u64,
+    seed: u64,
+    scratch: &Path,
+    findings: &Path,
+    slow: Duration,
+) -> std::io::Result<Report> {
+    let dir = scratch.join(target.name);
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join(target.file);
+    let mut corpus = target.seeds.clone();
+    let mut seen = BTreeSet::new();
+    let mut m = Mutator::new(seed ^ util::hash_str(target.name));
+    let mut rep = Report::default();
+    let clock = Instant::now();
+    quiet_panics();
+    for k in 0..execs {
+        let base = &corpus[(k as usize) % corpus.len()];
+        let input = if k < target.seeds.len() as u64 {
+            base.clone()
+        } else {
+            m.mutate(base, &corpus)
+        };
+        std::fs::write(&path, &input)?;
+        let t0 = Instant::now();
+        FUZZING.with(|f| f.set(true));
+        let got = catch_unwind(AssertUnwindSafe(|| (target.read)(&path)));
+        FUZZING.with(|f| f.set(false));
+        let took = t0.elapsed();
+        rep.execs += 1;
+        rep.slowest = rep.slowest.max(took);
+        let finding = match &got {
+            Err(_) => Some(format!(
+                "panic: {}",
+                PANIC.lock().map(|p| p.clone()).unwrap_or_default()
+            )),
+            Ok(_) if took > slow => Some(format!("slow: {:.1} s", took.as_secs_f64())),
+            Ok(_) => None,
+        };
+        if let Some(what) = finding {
+            std::fs::create_dir_all(findings)?;
+            let mut h = util::Fnv::new();
+            h.bytes(&input);
+            let f = findings.join(format!("{}-{}-{}", target.name, h.hex(), target.file));
+            std::fs::write(&f, &input)?;
+            rep.findings.push((f, what));
+            continue;
+        }
+        let Ok(r) = got else { continue };
+        match r {
+            Ok(()) => rep.accepted += 1,
+            Err(_) => rep.rejected += 1,
+        }
+        if seen.insert(outcome_key(&r)) && corpus.len() < 512 && k >= target.seeds.len() as u64 {
+            corpus.push(input);
+        }
+    }
+    rep.outcomes = seen.len();
+    rep.elapsed = clock.elapsed();
+    Ok(rep)
+}
+
+fn e(x: impl std::fmt::Display) -> String {
+    x.to_string()
+}
+
+/// Every target with its seeds: files the project writes, `configs/paper.toml`, and,
+/// where `shared` names a folder of OBJ meshes (e.g. the YCB scans), a few of those.
+pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
+    let tmp = std::env::temp_dir().join(format!("tpgp-fuzz-seeds-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp)?;
+    let ball = mesh::primitives::icosphere([0.0, 0.0, 0.04], 0.03, 1);
+    let can = mesh::primitives::cylinder(0.03, 0.1, 12);
+    let mut objs = Vec::new();
+    let mut plys = Vec::new();
+    for (i, m) in [&ball, &can].into_iter().enumerate() {
+        let o = tmp.join(format!("{i}.obj"));
+        mesh::write::obj(m, &o)?;
+        objs.push(std::fs::read(&o)?);
+        let p = tmp.join(format!("{i}.ply"));
+        mesh::write::ply(m, &p)?;
+        plys.push(std::fs::read(&p)?);
+    }
+    if let Some(dir) = shared.filter(|d| d.is_dir()) {
+        let mut names: Vec<PathBuf> = std::fs::read_dir(dir)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "obj"))
+            .collect();
+        names.sort();
+        for p in names.iter().take(3) {
+            objs.push(std::fs::read(p)?);
+        }
+    }
+    let ascii_ply = [&ball, &can].map(ascii_ply).to_vec();
+    let stls = [&ball, &can].map(binary_stl).to_vec();
+    let ascii_stl = vec![ascii_stl(&ball)];
+    let poses = vec![
+        serde_json::to_vec(&serde_json::json!([{
+            "transl": [0.0, -0.1, 0.05],
+            "global_orient": [0.1, 0.2, -0.3],
+            "hand_pose": (0..45).map(|i| 0.01 * i as f64).collect::<Vec<_>>(),
+            "betas": [0.5, -0.2]
+        }]))?,
+        serde_json::to_vec(&serde_json::json!({
+            "transl": [0, 0, 0], "global_orient": [0, 0, 0], "hand_pose": vec![0; 45]
+        }))?,
+    ];
+    let configs = vec![
+        include_bytes!("../../../configs/paper.toml").to_vec(),
+        b"seed = 3\n[planner]\nmax_iters = 5\nframes = 10\n[jto]\nomega = [1.0, 2.0, 0.5]\n"
+            .to_vec(),
+    ];
+    let record = eval::Record {
+        method: "tpgp".into(),
+        sample: 3,
+        seed: 0,
+        object: "can_0".into(),
+        family: "can".into(),
+        grasp: "power".into(),
+        success: true,
+        outcome: "Success".into(),
+        tpv_cm3: 0.25,
+        gpv_cm3: 1.5,
+        tpv_surface_cm3: Some(0.1),
+        gpv_surface_cm3: Some(0.7),
+        se_cm_s3: 965.0,
+        se_thirds: Some([10.0, 20.0, 30.0]),
+        se_wrist: Some(5.0),
+        in_contact: true,
+        max_depth_mm: 2.5,
+        sd_cm: 0.4,
+        seconds: 0.66,
+        batch: 24,
+        status: "converged".into(),
+        touch_at: Some(0.78),
+        touch_part: "thumb".into(),
+        moved_at: None,
+    };
+    let mut other = record.clone();
+    other.method = "linear".into();
+    other.success = false;
+    other.outcome = "KnockedOver".into();
+    let records = vec![
+        [&record, &other]
+            .iter()
+            .map(|r| serde_json::to_string(r).map(|s| s + "\n"))
+            .collect::<Result<String, _>>()?
+            .into_bytes(),
+    ];
+    let inputs = eval::RunInputs {
+        config: serde_json::to_value(tpgp_config::Config::default())?,
+        benchmark: "0123456789abcdef".into(),
+        hand_model: "open-hand 0123456789abcdef".into(),
+        hposer: [("default".to_owned(), "fedcba9876543210".to_owned())].into(),
+        device: "cpu".into(),
+    };
+    let inputs = vec![serde_json::to_vec_pretty(&inputs)?];
+    let st = tmp.join("w.safetensors");
+    let w = tch::Tensor::from_slice(&[1.0f32, 2.0, 3.0, 4.0, 5.0, 6.0]).view([2, 3]);
+    tensors::save(&st, &[("layer.weight", &w)])?;
+    let checkpoints = vec![std::fs::read(&st)?];
+    let _ = std::fs::remove_dir_all(&tmp);
+
+    Ok(vec![
+        Target {
+            name: "obj",
+            file: "m.obj",
+            seeds: objs,
+            read: |p| mesh::read::read(p).map(|_| ()).map_err(e),
+        },
+        Target {
+            name: "ply-binary",
+            file: "m.ply",
+            seeds: plys,
+            read: |p| mesh::read::read(p).map(|_| ()).map_err(e),
+        },
+        Target {
+            name: "ply-ascii",
+            file: "m.ply",
+            seeds: ascii_ply,
+            read: |p| mesh::read::read(p).map(|_| ()).map_err(e),
+        },
+        Target {
+            name: "stl-binary",
+            file: "m.stl",
+            seeds: stls,
+            read: |p| mesh::read::read(p).map(|_| ()).map_err(e),
+        },
+        Target {
+            name: "stl-ascii",
+            file: "m.stl",
+            seeds: ascii_stl,
+            read: |p| mesh::read::read(p).map(|_| ()).map_err(e),
+        },
+        Target {
+            name: "pose-json",
+            file: "poses.json",
+            seeds: poses,
+            read: |p| mano::pose::load(p).map(|_| ()).map_err(e),
+        },
+        Target {
+            name: "config-toml",
+            file: "config.toml",
+            seeds: configs,
+            read: |p| tpgp_config::Config::from_file(p).map(|_| ()).map_err(e),
+        },
+        Target {
+            name: "records-jsonl",
+            file: "records.jsonl",
+            seeds: records,
+            read: |p| {
+                let dir = p.parent().ok_or("no folder")?;
+                eval::Store::read(dir).map(|_| ()).map_err(e)
+            },
+        },
+        Target {
+            name: "inputs-json",
+            file: "inputs.json",
+            seeds: inputs,
+            read: |p| {
+                let dir = p.parent().ok_or("no folder")?;
+                eval::RunInputs::read(dir).map(|_| ()).map_err(e)
+            },
+        },
+        Target {
+            name: "safetensors",
+            file: "w.safetensors",
+            seeds: checkpoints,
+            read: |p| {
+                let expect = [tensors::Expect {
+                    name: "layer.weight",
+                    shape: &[2, 3],
+                }];
+                tensors::load(p, &expect, tch::Device::Cpu)
+                    .map(|_| ())
+                    .map_err(e)
+            },
+        },
+    ])
+}
+
+fn ascii_ply(m: &mesh::TriMesh) -> Vec<u8> {
+    let mut s = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\n\
+         property float z\nelement face {}\nproperty list uchar int vertex_indices\nend_header\n",
+        m.vertices.len(),
+        m.faces.len()
+    );
+    for v in &m.vertices {
+        s += &format!("{} {} {}\n", v[0], v[1], v[2]);
+    }
+    for f in &m.faces {
+        s += &format!("3 {} {} {}\n", f[0], f[1], f[2]);
+    }
+    s.into_bytes()
+}
+
+fn binary_stl(m: &mesh::TriMesh) -> Vec<u8> {
+    let mut b = vec![0u8; 80];
+    b.extend_from_slice(&(m.faces.len() as u32).to_le_bytes());
+    for f in &m.faces {
+        b.extend_from_slice(&[0u8; 12]);
+        for &i in f {
+            for c in m.vertices[i as usize] {
+                b.extend_from_slice(&(c as f32).to_le_bytes());
+            }
+        }
+        b.extend_from_slice(&[0u8; 2]);
+    }
+    b
+}
+
+fn ascii_stl(m: &mesh::TriMesh) -> Vec<u8> {
+    let mut s = String::from("solid m\n");
+    for f in &m.faces {
+        s += " facet normal 0 0 0\n  outer loop\n";
+        for &i in f {
+            let v = m.vertices[i as usize];
+            s += &format!("   vertex {} {} {}\n", v[0], v[1], v[2]);
+        }
+        s += "  endloop\n endfacet\n";
+    }
+    s += "endsolid m\n";
+    s.into_bytes()
+}
