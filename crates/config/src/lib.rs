@@ -209,6 +209,21 @@ pub struct JtoConfig {
     /// `planner.lr` (1: the paper's one learning rate for everything, which on a
     /// translation in metres is up to 2 cm a step; README, JTO).
     pub translation_step: f64,
+    /// Where the stay-close term ‖P − P̂‖ is measured ([`StaySpace`]).
+    pub stay_space: StaySpace,
+}
+
+/// Where JTO's stay-close term ‖P − P̂‖ (Eq. 7) measures the refined target's distance
+/// from the input one. The two differ only with HPoser.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StaySpace {
+    /// The paper's P: the planning space — with HPoser θt, θg and the latent Z, whose
+    /// units are not radians (a unit of Z can move many joints a long way).
+    Planning,
+    /// Ours: the hand parameters (θt, θg, θp with θp decoded), the same units with and
+    /// without HPoser, so ω2 weighs the same distance in both.
+    Pose,
 }
 
 /// The vertex set of JTO's attraction term C_att (Eq. 7).
@@ -473,6 +488,7 @@ impl Default for JtoConfig {
             iters: 50,
             attraction: AttractionSet::Palmar,
             translation_step: 1.0,
+            stay_space: StaySpace::Planning,
         }
     }
 }

@@ -15,7 +15,7 @@ use crate::{Tracker, costs, mapping};
 use mano::{Finger, HandLayer, HandModel, HandParams};
 use sdf::GridSdf;
 use tensors::Adam;
-use tpgp_config::{AttractionSet, JtoConfig, PlannerConfig, RotationCentre, TimeBase};
+use tpgp_config::{AttractionSet, JtoConfig, PlannerConfig, RotationCentre, StaySpace, TimeBase};
 
 /// Hand parameters per pose: translation, global orient, θp.
 pub const DIM: i64 = 51;
@@ -460,7 +460,8 @@ impl Planner<'_> {
         Ok((d, ptr, dir, joints))
     }
 
-    /// C_grasp (Eq. 7) of refined targets against the original ones, planning space.
+    /// C_grasp (Eq. 7) of refined targets (planning space) against the original ones as
+    /// [`Self::stay_reference`] gives them, without exact ends.
     pub fn grasp_cost(
         &self,
         field: &GridSdf,
@@ -473,10 +474,33 @@ impl Planner<'_> {
         Ok(costs::grasp_cost(
             &costs::penetration(&d),
             &costs::attraction(&att),
-            refined,
+            &self.stay_point(refined, None),
             original,
             self.jto.omega,
         ))
+    }
+
+    /// What C_grasp's stay term measures of a refined target (`[B, dim]`): itself (the
+    /// planning space), or with `jto.stay_space = "pose"` and HPoser its hand parameters
+    /// `[B, 51]` — θp decoded, plus the target's residual of `ends` — to be compared with
+    /// the input target's ([`Self::stay_reference`]).
+    fn stay_point(&self, refined: &Tensor, ends: Option<&Ends>) -> Tensor {
+        if self.prior.is_none() || self.jto.stay_space == StaySpace::Planning {
+            return refined.shallow_clone();
+        }
+        let residual = ends.map(|e| e.target.unsqueeze(1));
+        self.hand_params(&refined.unsqueeze(1), residual.as_ref())
+            .squeeze_dim(1)
+    }
+
+    /// The input target as [`Self::stay_point`] measures it: `original` (planning space)
+    /// or, in pose space, `target` itself (`[B, 51]`).
+    pub fn stay_reference(&self, original: &Tensor, target: &Tensor) -> Tensor {
+        if self.prior.is_none() || self.jto.stay_space == StaySpace::Planning {
+            original.shallow_clone()
+        } else {
+            target.to_kind(original.kind())
+        }
     }
 
     /// C_traj and, when `refine`, C_grasp (`[B]` each) from one pass over the T + 1
@@ -484,7 +508,8 @@ impl Planner<'_> {
     /// frame T is the refined target itself. The trajectory step thus leaves fᵀ
     /// unchanged and JTO sees only C_grasp, exactly as two separate passes would, at
     /// the cost of one. `ends`: [`Self::ends`] of these problems (`None`: Eq. 5's
-    /// decoded ends).
+    /// decoded ends); `original`: the input target as the stay term measures it
+    /// ([`Self::stay_reference`]).
     #[allow(clippy::too_many_arguments)]
     pub fn joint_costs(
         &self,
@@ -518,7 +543,7 @@ impl Planner<'_> {
             costs::grasp_cost(
                 &ptr.select(1, t),
                 &costs::attraction(&last.index_select(1, &self.attraction)),
-                refined,
+                &self.stay_point(refined, ends),
                 original,
                 self.jto.omega,
             )
@@ -547,6 +572,7 @@ impl Planner<'_> {
                 self.encode(&target.to_kind(kind)).detach(),
             )
         });
+        let stay = self.stay_reference(&original, target);
         let mut al = Tensor::from_slice(&self.config.initial_logits(dim as usize))
             .to_kind(kind)
             .to_device(dev)
@@ -589,7 +615,7 @@ impl Planner<'_> {
                 f_now,
                 &pick(&start),
                 &r,
-                &pick(&original),
+                &pick(&stay),
                 &a,
                 &l,
                 refine,

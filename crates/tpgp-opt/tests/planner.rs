@@ -956,3 +956,79 @@ fn each_time_base_moves_the_first_and_last_steps_by_its_own_share() {
         }
     }
 }
+
+#[test]
+fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input() {
+    // With HPoser, `jto.stay_space = "pose"`: ω2·‖P − P̂‖ over (θt, θg, θp) with θp
+    // decoded and the target's exact-ends residual added, so the input target itself
+    // stays at zero and a moved latent code costs the hand-parameter distance it makes.
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.jto.stay_space = tpgp_config::StaySpace::Pose;
+    // Only the stay term: no penetration or attraction weight.
+    cfg.jto.omega = [0.0, 0.0, 1.0];
+    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    let hp = prior(Kind::Double);
+    let pl = Planner {
+        layer: &layer,
+        prior: Some(&hp),
+        ..planner(&c, &cfg)
+    };
+    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
+    let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
+    let (s, t) = (row64(&c.start), row64(&half_fist_target(&c)));
+    let ends = pl.ends(&s, &t).unwrap();
+    let (zs, zt) = (pl.encode(&s), pl.encode(&t));
+    let stay = pl.stay_reference(&zt, &t);
+    assert_eq!(stay.size(), [1, 51]);
+    let a = Tensor::full([1, 11], -4.0, (Kind::Double, Device::Cpu));
+    let grasp = |r: &Tensor| {
+        let (_, g) = pl
+            .joint_costs(&field, &zs, r, &stay, &a, &a, true, ends.as_ref())
+            .unwrap();
+        g.unwrap()
+    };
+    let at_input = f64::try_from(grasp(&zt).sum(Kind::Double)).unwrap();
+    assert!(at_input < 1e-5, "stay term at the input target: {at_input}");
+    // Move the latent code and the translation: the term is the distance of the hand
+    // parameters, computed here independently through the decoder.
+    let dz = Tensor::cat(
+        &[
+            Tensor::from_slice(&[0.01, 0.0, -0.02, 0.0, 0.0, 0.0]).view([1, 6]),
+            Tensor::full([1, 5], 0.3, (Kind::Double, Device::Cpu)),
+        ],
+        1,
+    );
+    let moved = &zt + dz;
+    let e = ends.as_ref().unwrap();
+    let theta = |z: &Tensor| pl.decode(z).narrow(1, 6, 45) + &e.target;
+    let want = Tensor::cat(
+        &[
+            moved.narrow(1, 0, 6) - t.narrow(1, 0, 6),
+            theta(&moved) - t.narrow(1, 6, 45),
+        ],
+        1,
+    )
+    .norm();
+    let got = f64::try_from(grasp(&moved).sum(Kind::Double)).unwrap();
+    let want = f64::try_from(want).unwrap();
+    assert!((got - want).abs() < 1e-9 * want.max(1.0), "{got} vs {want}");
+    // In the planning space the same move costs its latent length instead.
+    let mut planning = cfg.clone();
+    planning.jto.stay_space = tpgp_config::StaySpace::Planning;
+    let pp = Planner {
+        jto: &planning.jto,
+        ..Planner {
+            layer: &layer,
+            prior: Some(&hp),
+            ..planner(&c, &planning)
+        }
+    };
+    let (_, g) = pp
+        .joint_costs(&field, &zs, &moved, &zt, &a, &a, true, ends.as_ref())
+        .unwrap();
+    let latent = f64::try_from(g.unwrap().sum(Kind::Double)).unwrap();
+    let dz_len = (0.01f64.powi(2) + 0.02f64.powi(2) + 5.0 * 0.09).sqrt();
+    assert!((latent - dz_len).abs() < 1e-9, "{latent} vs {dz_len}");
+    assert!((latent - got).abs() > 1e-3, "the two spaces should differ");
+}
