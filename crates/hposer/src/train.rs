@@ -1,9 +1,11 @@
 //! Training, checkpoints and resumption.
 //!
 //! A checkpoint is `hposer.safetensors` (every network variable under its VarStore name,
-//! plus the optimiser's moments under `adam.<name>.{m,v,t}`) and `hposer.json` (the
-//! architecture, data, seed, epochs done and per-epoch losses). Both are written
-//! atomically after every epoch; [`train`] continues from them when they exist. Every
+//! the optimiser's moments under `adam.<name>.{m,v,t}`, and the per-epoch losses under
+//! `checkpoint.stats`) and `hposer.json` (the architecture, data, seed, epochs done and
+//! per-epoch losses). Both are written atomically after every epoch, the weights first;
+//! [`train`] continues from them when they exist, taking the epochs done from the
+//! weights, so a kill between the two writes loses nothing. Every
 //! random draw of epoch e comes from the seed and e alone, so an interrupted run resumed
 //! from its checkpoint ends with the same weights as an uninterrupted one. libtorch's
 //! generator is global to the process: train one model at a time per process.
@@ -23,6 +25,9 @@ use tpgp_config::{Activation, HposerConfig};
 
 pub const WEIGHTS: &str = "hposer.safetensors";
 pub const SIDECAR: &str = "hposer.json";
+/// The checkpoint's per-epoch losses in the weights file, `[epochs done, 3]` f64: epoch,
+/// training loss, held-out vertex error (mm).
+const STATS: &str = "checkpoint.stats";
 
 /// Losses of one epoch.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -155,8 +160,23 @@ fn save(
     for (name, a) in adams {
         named.extend(a.state(&format!("adam.{name}")));
     }
+    // The epochs these weights have seen, with their losses: the sidecar is written after
+    // the weights, so after a kill between the two only this is current.
+    let flat: Vec<f64> = side
+        .stats
+        .iter()
+        .flat_map(|s| [s.epoch as f64, s.train_loss, s.val_vertex_mm])
+        .collect();
+    named.push((
+        STATS.to_owned(),
+        Tensor::from_slice(&flat).view([side.stats.len() as i64, 3]),
+    ));
     let refs: Vec<(&str, &Tensor)> = named.iter().map(|(n, t)| (n.as_str(), t)).collect();
     tensors::save(&dir.join(WEIGHTS), &refs)?;
+    write_sidecar(dir, side)
+}
+
+fn write_sidecar(dir: &Path, side: &Sidecar) -> Result<(), HposerError> {
     let text = serde_json::to_string_pretty(side).map_err(|e| HposerError::Input(e.to_string()))?;
     util::atomic::write_bytes(&dir.join(SIDECAR), text.as_bytes()).map_err(|e| {
         HposerError::Checkpoint {
@@ -196,7 +216,13 @@ pub fn load(dir: &Path, device: Device) -> Result<(Hposer, Sidecar), HposerError
     Ok((model, side))
 }
 
-fn restore(dir: &Path, model: &Hposer, adams: &mut [(String, Adam)]) -> Result<(), HposerError> {
+/// Loads a checkpoint's weights and optimiser state into `model` and `adams`; returns the
+/// per-epoch losses the weights file records (its epochs done are their number).
+fn restore(
+    dir: &Path,
+    model: &Hposer,
+    adams: &mut [(String, Adam)],
+) -> Result<Vec<EpochStats>, HposerError> {
     let path = dir.join(WEIGHTS);
     let vars = model.named_tensors();
     let shapes: Vec<Vec<i64>> = vars.iter().map(|(_, t)| t.size()).collect();
@@ -223,29 +249,54 @@ fn restore(dir: &Path, model: &Hposer, adams: &mut [(String, Adam)]) -> Result<(
     for ((_, var), val) in vars.iter().zip(loaded) {
         var.shallow_clone().copy_(&val);
     }
-    if !adams.is_empty() {
-        let all = Tensor::read_safetensors(&path).map_err(|e| HposerError::Checkpoint {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
-        for ((_, a), (m, v, t)) in adams.iter_mut().zip(&adam_names) {
-            let get = |k: &str| {
-                all.iter()
-                    .find(|(n, _)| n == k)
-                    .map(|(_, t)| t.shallow_clone())
-                    .ok_or_else(|| HposerError::Checkpoint {
-                        path: path.clone(),
-                        message: format!("optimiser tensor `{k}` is missing"),
-                    })
-            };
-            a.set_state(get(m)?, get(v)?, get(t)?)
-                .map_err(|message| HposerError::Checkpoint {
-                    path: path.clone(),
-                    message,
-                })?;
-        }
+    let all = Tensor::read_safetensors(&path).map_err(|e| HposerError::Checkpoint {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    let get = |k: &str| {
+        all.iter()
+            .find(|(n, _)| n == k)
+            .map(|(_, t)| t.shallow_clone())
+            .ok_or_else(|| HposerError::Checkpoint {
+                path: path.clone(),
+                message: format!("tensor `{k}` is missing"),
+            })
+    };
+    for ((_, a), (m, v, t)) in adams.iter_mut().zip(&adam_names) {
+        a.set_state(get(m)?, get(v)?, get(t)?)
+            .map_err(|message| HposerError::Checkpoint {
+                path: path.clone(),
+                message,
+            })?;
     }
-    Ok(())
+    let stats = get(STATS)?;
+    let bad = |message: String| HposerError::Checkpoint {
+        path: path.clone(),
+        message,
+    };
+    if stats.dim() != 2 || stats.size()[1] != 3 || stats.kind() != Kind::Double {
+        return Err(bad(format!(
+            "`{STATS}` must be [epochs, 3] f64, got {:?} {:?}",
+            stats.size(),
+            stats.kind()
+        )));
+    }
+    let flat = Vec::<f64>::try_from(stats.flatten(0, -1))?;
+    flat.chunks(3)
+        .enumerate()
+        .map(|(e, row)| {
+            if row[0] != e as f64 || !row[1].is_finite() {
+                return Err(bad(format!(
+                    "`{STATS}` row {e} is {row:?}: not epoch {e} with a finite loss"
+                )));
+            }
+            Ok(EpochStats {
+                epoch: e,
+                train_loss: row[1],
+                val_vertex_mm: row[2],
+            })
+        })
+        .collect()
 }
 
 /// What to train on and where to keep checkpoints.
@@ -392,9 +443,27 @@ pub fn train(
                 ),
             });
         }
-        restore(&spec.out_dir, &model, &mut adams)?;
-        side.epochs_done = prev.epochs_done;
-        side.stats = prev.stats;
+        // The weights are written before the sidecar: after a kill between the two, the
+        // sidecar is an epoch behind and the weights' own record is the one to go on.
+        let stats = restore(&spec.out_dir, &model, &mut adams)?;
+        if stats.len() < prev.stats.len() || stats[..prev.stats.len()] != prev.stats[..] {
+            return Err(HposerError::Checkpoint {
+                path: spec.out_dir.join(WEIGHTS),
+                message: format!(
+                    "records {} epochs, {} records {}, with other losses: the two files are \
+                     not of one run; use another --out",
+                    stats.len(),
+                    SIDECAR,
+                    prev.stats.len()
+                ),
+            });
+        }
+        let behind = stats.len() > prev.stats.len();
+        side.epochs_done = stats.len();
+        side.stats = stats;
+        if behind {
+            write_sidecar(&spec.out_dir, &side)?;
+        }
     }
     let bs = cfg.batch_size as i64;
     let n_tr = tr.size()[0];

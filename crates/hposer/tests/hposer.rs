@@ -4,7 +4,7 @@ use std::process::Command;
 
 use hposer::Hposer;
 use hposer::rotation::{matrix_to_axis_angle, rot6d_to_matrix};
-use hposer::train::{TrainSpec, load, train};
+use hposer::train::{TrainSpec, load, read_sidecar, train};
 use mano::{HandLayer, open_hand};
 use tch::{Device, Kind, Tensor};
 use tpgp_config::HposerConfig;
@@ -175,6 +175,7 @@ fn an_interrupted_run_resumes_to_the_same_weights() {
     };
     let (_, s1) = train(&first, &layer, |_, _, _, _| {}).unwrap();
     assert_eq!(s1.epochs_done, 1);
+    let sidecar_after_one = std::fs::read(b.path().join("hposer.json")).unwrap();
     let rest = TrainSpec {
         stop_after: None,
         ..first
@@ -203,6 +204,21 @@ fn an_interrupted_run_resumes_to_the_same_weights() {
     for ((na, ta), (nb, tb)) in ma.named_tensors().iter().zip(mb.named_tensors().iter()) {
         assert_eq!(na, nb);
         assert!(ta.equal(tb), "{na} differs after resuming");
+    }
+    // Killed after the second epoch's weights were written but before its sidecar: the
+    // sidecar says one epoch. The resumed run goes on from the weights' own record (two
+    // epochs, nothing left), repairs the sidecar and ends as the uninterrupted run did.
+    std::fs::write(b.path().join("hposer.json"), &sidecar_after_one).unwrap();
+    assert_eq!(read_sidecar(b.path()).unwrap().epochs_done, 1);
+    let (mc, s3) = train(&rest, &layer, |_, _, _, _| {}).unwrap();
+    assert_eq!(s3.epochs_done, 2);
+    assert_eq!(s3.stats, s2.stats);
+    assert_eq!(read_sidecar(b.path()).unwrap().stats, s2.stats);
+    for ((na, ta), (_, tc)) in ma.named_tensors().iter().zip(mc.named_tensors().iter()) {
+        assert!(
+            ta.equal(tc),
+            "{na} differs after a kill between the two writes"
+        );
     }
 }
 

@@ -476,7 +476,7 @@ fn plan_writes_a_trajectory_from_start_to_grasp_and_rejects_bad_input() {
 }
 
 #[test]
-fn eval_shards_split_the_samples_and_merge_back_to_the_whole_run() {
+fn eval_shards_merge_back_survive_kills_and_repeat_bit_for_bit() {
     let d = tempfile::tempdir().unwrap();
     let objs = d.path().join("objects");
     std::fs::create_dir(&objs).unwrap();
@@ -649,6 +649,102 @@ fn eval_shards_split_the_samples_and_merge_back_to_the_whole_run() {
     assert_eq!(records(&merged), all);
     let (ok, text) = run(Some("3/2"), &d.path().join("bad"));
     assert!(!ok && text.contains("3/2"), "{text}");
+
+    // Every field of every record but the timing and the batch size, in sample order.
+    let fields = |dir: &std::path::Path| -> Vec<serde_json::Value> {
+        let mut v: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("records.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let mut r: serde_json::Value = serde_json::from_str(l).unwrap();
+                let o = r.as_object_mut().unwrap();
+                o.remove("seconds");
+                o.remove("batch");
+                r
+            })
+            .collect();
+        v.sort_by_key(|r| (r["method"].to_string(), r["sample"].as_u64()));
+        v
+    };
+    // Killed with SIGKILL at several points — before its first record, after the first
+    // batch (one seed's records), after the second — and started again: the records
+    // equal the uninterrupted run's.
+    let bin = env!("CARGO_BIN_EXE_tpgp");
+    let three = |out: &std::path::Path| {
+        let mut a = eval_args(out);
+        a.extend(["--seeds".into(), "0,1,2".into()]);
+        a
+    };
+    let reference = d.path().join("three-seeds");
+    let (ok, text) = tpgp(
+        &three(&reference)
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(ok, "{text}");
+    let per_batch = all.len();
+    assert_eq!(fields(&reference).len(), 3 * per_batch);
+    let mut mid_run = 0;
+    for k in [0, per_batch, 2 * per_batch] {
+        let out = d.path().join(format!("killed-{k}"));
+        let lines = || {
+            std::fs::read_to_string(out.join("records.jsonl"))
+                .map(|t| t.lines().count())
+                .unwrap_or(0)
+        };
+        let mut child = Command::new(bin)
+            .args(three(&out))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        while child.try_wait().unwrap().is_none() {
+            if (k == 0 && out.join("inputs.json").is_file()) || (k > 0 && lines() >= k) {
+                child.kill().unwrap();
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        child.wait().unwrap();
+        let kept = lines();
+        mid_run += usize::from(kept < 3 * per_batch);
+        let (ok, text) = tpgp(&three(&out).iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(ok, "{text}");
+        assert_eq!(
+            fields(&out),
+            fields(&reference),
+            "killed after {kept} records"
+        );
+    }
+    // A poll could in principle miss a batch's end; the kills must mostly land mid-run.
+    assert!(
+        mid_run >= 2,
+        "only {mid_run} kills landed before the run ended"
+    );
+    // Bit-identical records from one run to the next, with one thread or two (libtorch's
+    // and rayon's): planned with TPGP without HPoser, judged by the same lift test.
+    let planned = |out: &std::path::Path, threads: &str| {
+        let mut a = eval_args(out);
+        a[4] = "tpgp-nohposer".into();
+        a.extend(["--limit".into(), "2".into()]);
+        let out = Command::new(bin)
+            .args(&a)
+            .env("OMP_NUM_THREADS", threads)
+            .env("RAYON_NUM_THREADS", threads)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let (two, one) = (d.path().join("threads-2"), d.path().join("threads-1"));
+    planned(&two, "2");
+    planned(&one, "1");
+    assert_eq!(fields(&two).len(), 2);
+    assert_eq!(fields(&two), fields(&one));
 }
 
 #[test]
