@@ -132,7 +132,8 @@ impl TrajectoryPlanner for Chomp<'_> {
         let bu = b as usize;
         let mut tr = Tracker::new(bu, self.cfg.early_stop);
         let lambda = self.cfg.smoothness;
-        for it in 0..self.cfg.iterations {
+        // `iterations` steps, each evaluated: the last evaluation takes no step.
+        for it in 0..=self.cfg.iterations {
             if !tr.any_active() {
                 break;
             }
@@ -171,6 +172,15 @@ impl TrajectoryPlanner for Chomp<'_> {
                     tr.record(i, cost[i]);
                 }
             }
+            // Stop before the step, and take no step after the last evaluation: the plan
+            // returned is the one its last recorded cost was evaluated at.
+            let jto_on = self.jto && it < self.tpgp.jto.iters;
+            for i in 0..bu {
+                tr.settle(i, cost[i], !jto_on);
+            }
+            if it == self.cfg.iterations {
+                break;
+            }
             let step = ainv.matmul(&grad);
             // η⁻¹ per sample: the largest translation and angle changes within bounds.
             let big = |lo: i64, len: i64| {
@@ -185,12 +195,8 @@ impl TrajectoryPlanner for Chomp<'_> {
                 .clamp_max(1.0);
             let on = tr.mask(dev).to_kind(kind).view([b, 1, 1]);
             interior = (&interior - step * scale.view([b, 1, 1]) * on).detach();
-            let jto_on = self.jto && it < self.tpgp.jto.iters;
             if jto_on {
                 refiner.step(&self.tpgp, field, &mut tr, it)?;
-            }
-            for i in 0..bu {
-                tr.settle(i, cost[i], !jto_on);
             }
         }
         let target = refiner.refined().detach();

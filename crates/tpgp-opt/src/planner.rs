@@ -584,7 +584,8 @@ impl Planner<'_> {
         let mut rows: Vec<i64> = (0..b).collect();
         // The active rows' indices, grids and ends, rebuilt only when the rows change.
         let mut sub: Option<(Tensor, GridSdf, Option<Ends>)> = None;
-        for it in 0..self.config.max_iters {
+        // `max_iters` steps, each evaluated: the last evaluation takes no step.
+        for it in 0..=self.config.max_iters {
             let now = tr.active_rows();
             if now.is_empty() {
                 break;
@@ -651,6 +652,15 @@ impl Planner<'_> {
                     tr.record(i, costs[k]);
                 }
             }
+            // Early stop per sample (once the target is no longer being refined) before
+            // the step, and no step after the last evaluation: what a plan returns is
+            // what its last recorded cost was evaluated at.
+            for (k, &i) in rows.iter().enumerate() {
+                tr.settle(i as usize, costs[k], !refine);
+            }
+            if it == self.config.max_iters {
+                break;
+            }
             let mask = tr.mask(dev);
             let scatter = |g: &Tensor, width: i64| match &sub {
                 Some((idx, ..)) => Tensor::zeros([b, width], (kind, dev)).index_copy(0, idx, g),
@@ -663,10 +673,6 @@ impl Planner<'_> {
             );
             if refine {
                 refiner.apply(&scatter(&grads[1].nan_to_num(0.0, 0.0, 0.0), dim), &mask);
-            }
-            // Early stop per sample, once the target is no longer being refined.
-            for (k, &i) in rows.iter().enumerate() {
-                tr.settle(i as usize, costs[k], !refine);
             }
         }
         let x = mapping::times(self.config.frames, kind, dev);

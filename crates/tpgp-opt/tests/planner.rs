@@ -1032,3 +1032,33 @@ fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input
     assert!((latent - dz_len).abs() < 1e-9, "{latent} vs {dz_len}");
     assert!((latent - got).abs() > 1e-3, "the two spaces should differ");
 }
+
+#[test]
+fn the_plan_returned_is_the_one_its_last_recorded_cost_was_evaluated_at() {
+    // Without JTO, HPoser and pre-shaping the frames are the planning space itself, so
+    // the trajectory cost of the returned frames can be recomputed from them (C_reg is
+    // zero near the straight line): it must equal the last cost in the history, not the
+    // cost of one more optimiser step.
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.jto.enabled = false;
+    for iters in [7, cfg.planner.max_iters] {
+        cfg.planner.max_iters = iters;
+        let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
+        let pl = planner(&c, &cfg);
+        let plan = pl.plan(&field, &row(&c.start), &row(&c.target)).unwrap();
+        let (ptr, dir) = pl.frame_costs(&field, &plan.frames).unwrap();
+        let t = cfg.planner.frames as i64;
+        let cost = tpgp_opt::costs::frame_means(&ptr, &dir, cfg.planner.gamma, 0, t);
+        let cost = f64::try_from(cost.sum(Kind::Double)).unwrap();
+        let last = *plan.history[0].last().unwrap();
+        println!(
+            "{iters} iterations ({:?}): last {last}, recomputed {cost}",
+            plan.status[0]
+        );
+        assert!(
+            (cost - last).abs() <= 1e-5 * last.abs().max(1e-3),
+            "{iters} iterations: last recorded {last}, returned plan's {cost}"
+        );
+    }
+}
