@@ -211,17 +211,18 @@ pub fn load(dir: &Path, device: Device) -> Result<(Hposer, Sidecar), HposerError
         side.activation,
         device,
     );
-    restore(dir, &model, &mut [])?;
+    restore(dir, &model, None)?;
     model.vs.freeze();
     Ok((model, side))
 }
 
-/// Loads a checkpoint's weights and optimiser state into `model` and `adams`; returns the
-/// per-epoch losses the weights file records (its epochs done are their number).
+/// Loads a checkpoint's weights into `model`. To resume training (`adams` given), also
+/// the optimiser state, and returns the per-epoch losses the weights file records (its
+/// epochs done are their number); loading for use reads the weights only.
 fn restore(
     dir: &Path,
     model: &Hposer,
-    adams: &mut [(String, Adam)],
+    adams: Option<&mut [(String, Adam)]>,
 ) -> Result<Vec<EpochStats>, HposerError> {
     let path = dir.join(WEIGHTS);
     let vars = model.named_tensors();
@@ -234,6 +235,14 @@ fn restore(
             shape: s.as_slice(),
         })
         .collect();
+    let loaded = tensors::load(&path, &expect, model.vs.device())?;
+    let _guard = tch::no_grad_guard();
+    for ((_, var), val) in vars.iter().zip(loaded) {
+        var.shallow_clone().copy_(&val);
+    }
+    let Some(adams) = adams else {
+        return Ok(Vec::new());
+    };
     let adam_names: Vec<(String, String, String)> = adams
         .iter()
         .map(|(n, _)| {
@@ -244,11 +253,6 @@ fn restore(
             )
         })
         .collect();
-    let loaded = tensors::load(&path, &expect, model.vs.device())?;
-    let _guard = tch::no_grad_guard();
-    for ((_, var), val) in vars.iter().zip(loaded) {
-        var.shallow_clone().copy_(&val);
-    }
     let all = Tensor::read_safetensors(&path).map_err(|e| HposerError::Checkpoint {
         path: path.clone(),
         message: e.to_string(),
@@ -445,7 +449,7 @@ pub fn train(
         }
         // The weights are written before the sidecar: after a kill between the two, the
         // sidecar is an epoch behind and the weights' own record is the one to go on.
-        let stats = restore(&spec.out_dir, &model, &mut adams)?;
+        let stats = restore(&spec.out_dir, &model, Some(&mut adams))?;
         if stats.len() < prev.stats.len() || stats[..prev.stats.len()] != prev.stats[..] {
             return Err(HposerError::Checkpoint {
                 path: spec.out_dir.join(WEIGHTS),

@@ -220,6 +220,28 @@ fn an_interrupted_run_resumes_to_the_same_weights() {
             "{na} differs after a kill between the two writes"
         );
     }
+    // A checkpoint without that record (as written before it existed) still loads for
+    // use, but resuming its training is an error naming the file.
+    let w = b.path().join("hposer.safetensors");
+    let kept: Vec<(String, Tensor)> = Tensor::read_safetensors(&w)
+        .unwrap()
+        .into_iter()
+        .filter(|(n, _)| n != "checkpoint.stats")
+        .collect();
+    let refs: Vec<(&str, &Tensor)> = kept.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    tensors::save(&w, &refs).unwrap();
+    let (md, _) = load(b.path(), Device::Cpu).unwrap();
+    for ((na, ta), (_, td)) in ma.named_tensors().iter().zip(md.named_tensors().iter()) {
+        assert!(ta.equal(td), "{na} differs after loading");
+    }
+    let e = train(&rest, &layer, |_, _, _, _| {})
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("checkpoint.stats") && e.contains("hposer.safetensors"),
+        "{e}"
+    );
 }
 
 #[test]
