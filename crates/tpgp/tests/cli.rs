@@ -475,21 +475,26 @@ fn plan_writes_a_trajectory_from_start_to_grasp_and_rejects_bad_input() {
     assert!(!ok && text.contains(".json or .h5"), "{text}");
 }
 
-#[test]
-fn eval_shards_merge_back_survive_kills_and_repeat_bit_for_bit() {
-    let d = tempfile::tempdir().unwrap();
-    let objs = d.path().join("objects");
+/// A benchmark of one ball made in `dir` by `tpgp data synth`, with `synth` as the
+/// config's `[synth]` keys and `grasps` samples kept: (objects folder, config, benchmark,
+/// grid cache).
+fn ball_benchmark(
+    dir: &std::path::Path,
+    synth: &str,
+    grasps: usize,
+) -> (
+    std::path::PathBuf,
+    std::path::PathBuf,
+    std::path::PathBuf,
+    std::path::PathBuf,
+) {
+    let objs = dir.join("objects");
     std::fs::create_dir(&objs).unwrap();
     let ball = mesh::primitives::icosphere([0.0, 0.0, 0.05], 0.033, 3);
     mesh::write::obj(&ball, &objs.join("ball.obj")).unwrap();
-    let cfg = d.path().join("small.toml");
-    std::fs::write(
-        &cfg,
-        "[synth]\ncandidates_per_object = 12\nantipodal_candidates = 4\n",
-    )
-    .unwrap();
-    let bench = d.path().join("b.h5");
-    let cache = d.path().join("cache");
+    let cfg = dir.join("small.toml");
+    std::fs::write(&cfg, format!("[synth]\n{synth}")).unwrap();
+    let (bench, cache) = (dir.join("b.h5"), dir.join("cache"));
     let s = |p: &std::path::Path| p.display().to_string();
     let (ok, text) = tpgp(&[
         "data",
@@ -497,7 +502,7 @@ fn eval_shards_merge_back_survive_kills_and_repeat_bit_for_bit() {
         "--objects",
         &s(&objs),
         "--grasps-per-object",
-        "4",
+        &grasps.to_string(),
         "--config",
         &s(&cfg),
         "--cache",
@@ -506,6 +511,18 @@ fn eval_shards_merge_back_survive_kills_and_repeat_bit_for_bit() {
         &s(&bench),
     ]);
     assert!(ok, "{text}");
+    (objs, cfg, bench, cache)
+}
+
+#[test]
+fn eval_shards_merge_back_survive_kills_and_repeat_bit_for_bit() {
+    let d = tempfile::tempdir().unwrap();
+    let (objs, cfg, bench, cache) = ball_benchmark(
+        d.path(),
+        "candidates_per_object = 12\nantipodal_candidates = 4\n",
+        4,
+    );
+    let s = |p: &std::path::Path| p.display().to_string();
     let records = |dir: &std::path::Path| -> Vec<usize> {
         let mut v: Vec<usize> = std::fs::read_to_string(dir.join("records.jsonl"))
             .unwrap()
@@ -854,32 +871,11 @@ fn damaged_benchmarks_hand_models_and_checkpoints_are_errors_naming_the_file() {
     let bin = env!("CARGO_BIN_EXE_tpgp");
     let s = |p: &std::path::Path| p.display().to_string();
     // A benchmark: one ball, few candidates.
-    let objs = d.path().join("objects");
-    std::fs::create_dir(&objs).unwrap();
-    let ball = mesh::primitives::icosphere([0.0, 0.0, 0.05], 0.033, 3);
-    mesh::write::obj(&ball, &objs.join("ball.obj")).unwrap();
-    let cfg = d.path().join("small.toml");
-    std::fs::write(
-        &cfg,
-        "[synth]\ncandidates_per_object = 8\nantipodal_candidates = 4\nmin_grasps = 1\n",
-    )
-    .unwrap();
-    let bench = d.path().join("b.h5");
-    let (ok, text) = tpgp(&[
-        "data",
-        "synth",
-        "--objects",
-        &s(&objs),
-        "--grasps-per-object",
-        "2",
-        "--config",
-        &s(&cfg),
-        "--cache",
-        &s(&d.path().join("cache")),
-        "--out",
-        &s(&bench),
-    ]);
-    assert!(ok, "{text}");
+    let (_, _, bench, _) = ball_benchmark(
+        d.path(),
+        "candidates_per_object = 8\nantipodal_candidates = 4\nmin_grasps = 1\n",
+        2,
+    );
     damaged_copies_fail_cleanly(&bench, 24, 1, |p| {
         Command::new(bin)
             .args(["data", "info", &s(p)])
