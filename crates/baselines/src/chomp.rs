@@ -129,6 +129,11 @@ impl TrajectoryPlanner for Chomp<'_> {
         let lin = tpgp_opt::mapping::linear(&start, &original, p.frames);
         let mut interior = lin.narrow(1, 1, n).detach();
         let mut refiner = TargetRefiner::new(&original, p.lr, self.tpgp.jto.translation_step);
+        let points = if self.jto {
+            self.tpgp.object_points(field, &original)?
+        } else {
+            None
+        };
         let bu = b as usize;
         let mut tr = Tracker::new(bu, self.cfg.early_stop);
         let lambda = self.cfg.smoothness;
@@ -196,7 +201,7 @@ impl TrajectoryPlanner for Chomp<'_> {
             let on = tr.mask(dev).to_kind(kind).view([b, 1, 1]);
             interior = (&interior - step * scale.view([b, 1, 1]) * on).detach();
             if jto_on {
-                refiner.step(&self.tpgp, field, &mut tr, it)?;
+                refiner.step(&self.tpgp, field, points.as_ref(), &mut tr, it)?;
             }
         }
         let target = refiner.refined().detach();

@@ -211,6 +211,11 @@ pub struct JtoConfig {
     pub translation_step: f64,
     /// Where the stay-close term ‖P − P̂‖ is measured ([`StaySpace`]).
     pub stay_space: StaySpace,
+    /// ω_obj (ours, not in the paper): the weight of C_obj, the depth of the object's
+    /// surface points inside the hand, added to C_grasp — the object-side penetration
+    /// test that sees thin walls (bowls, mugs, plates), which C_ptr on the hand's
+    /// vertices alone lets fingers cross. 0: the paper's C_grasp.
+    pub object_penetration: f64,
 }
 
 /// Where JTO's stay-close term ‖P − P̂‖ (Eq. 7) measures the refined target's distance
@@ -489,6 +494,7 @@ impl Default for JtoConfig {
             attraction: AttractionSet::Palmar,
             translation_step: 1.0,
             stay_space: StaySpace::Planning,
+            object_penetration: 0.0,
         }
     }
 }
@@ -844,6 +850,7 @@ impl Config {
         for (i, w) in j.omega.iter().enumerate() {
             c.non_negative(&format!("jto.omega[{i}]"), *w);
         }
+        c.non_negative("jto.object_penetration", j.object_penetration);
         c.check(
             "jto.translation_step",
             j.translation_step > 0.0 && j.translation_step <= 10.0,

@@ -491,7 +491,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         )?;
         // What the planner runs in its first N iterations: C_traj and C_grasp in one pass.
         let r = t.detach().set_requires_grad(true);
-        let pass = || tpgp.joint_costs(&field, &s, &r, &t, &a, &l, true, None);
+        let pass = || tpgp.joint_costs(&field, &s, &r, &t, &a, &l, true, None, None);
         let fwd = rec.add(
             &grp,
             "forward, all stages",
@@ -551,7 +551,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
             None,
             "",
             || {
-                refiner.step(&tpgp, &field, &mut tracker, 0)?;
+                refiner.step(&tpgp, &field, None, &mut tracker, 0)?;
                 tracker.active.iter_mut().for_each(|a| *a = true);
                 Ok(())
             },

@@ -60,6 +60,8 @@ pub struct HandLayer {
     levels: Vec<(Tensor, Tensor)>,
     level_order_inverse: Tensor, // permutation from level-concatenated order to joint order
     parent_idx: Tensor,          // [16] each joint's parent (the wrist its own)
+    /// +1 when the faces wind outward (the rest mesh's signed volume positive), else −1.
+    outward: f64,
 }
 
 fn tensor_f64(data: &[f64], shape: &[i64], device: Device, kind: Kind) -> Tensor {
@@ -158,6 +160,11 @@ impl HandLayer {
             levels,
             level_order_inverse: Tensor::from_slice(&inverse).to_device(device),
             parent_idx: Tensor::from_slice(&PARENTS.map(|p| p.max(0))).to_device(device),
+            outward: if model.rest_mesh().signed_volume() < 0.0 {
+                -1.0
+            } else {
+                1.0
+            },
         })
     }
 
@@ -175,6 +182,23 @@ impl HandLayer {
         &self.faces
     }
     /// `[16, 3]` rest joints of the mean shape.
+    /// Unit outward vertex normals of posed `vertices` (`[..., V, 3]` → `[..., V, 3]`):
+    /// the area-weighted sum of the adjacent faces' normals, turned outward whatever the
+    /// model's winding. Differentiable.
+    pub fn vertex_normals(&self, vertices: &Tensor) -> Tensor {
+        let size = vertices.size();
+        let v = vertices.reshape([-1, self.num_vertices, 3]);
+        let corner = |k: i64| v.index_select(1, &self.faces.select(1, k));
+        let (a, b, c) = (corner(0), corner(1), corner(2));
+        let n = (&b - &a).cross(&(&c - &a), -1) * self.outward;
+        let mut acc = v.zeros_like();
+        for k in 0..3 {
+            acc = acc.index_add(1, &self.faces.select(1, k), &n);
+        }
+        let len = (acc.square().sum_dim_intlist(&[-1i64][..], true, acc.kind()) + 1e-24).sqrt();
+        (acc / len).reshape(size.as_slice())
+    }
+
     pub fn rest_joints(&self) -> &Tensor {
         &self.j_rest
     }

@@ -108,6 +108,73 @@ impl GridData {
         Prepared::new(self).eval(p)
     }
 
+    /// Points on the zero level set inside the box `region` (lower, upper corner): every
+    /// lattice node within 0.9 h of the surface, moved onto it by Newton steps along the
+    /// interpolated gradient, kept where it lands within 0.1 h of it and thinned to one
+    /// point per cube of side `spacing` and facing (the outward normal's main axis and
+    /// sign; the first in lattice order). Both faces of a wall as thin as two cells get
+    /// points, which is what a penetration test of a thin shell needs. Deterministic; `[]` when the region misses the surface.
+    pub fn surface_points(&self, region: ([f64; 3], [f64; 3]), spacing: f64) -> Vec<[f64; 3]> {
+        let (rlo, rhi) = region;
+        if !(spacing.is_finite() && spacing > 0.0) || rlo.iter().chain(&rhi).any(|x| !x.is_finite())
+        {
+            return Vec::new();
+        }
+        let h = self.h;
+        let range = |k: usize| {
+            let a = ((rlo[k] - self.lo[k]) / h).floor().max(0.0) as usize;
+            let b = (((rhi[k] - self.lo[k]) / h).ceil().max(0.0) as usize).min(self.dims[k] - 1);
+            a..=b
+        };
+        let prepared = Prepared::new(self);
+        let mut seen = std::collections::HashSet::new();
+        let mut out = Vec::new();
+        for z in range(2) {
+            for y in range(1) {
+                for x in range(0) {
+                    let v = self.values[x + self.dims[0] * (y + self.dims[1] * z)] as f64;
+                    if v.abs() >= 0.9 * h {
+                        continue;
+                    }
+                    let mut p = [
+                        self.lo[0] + x as f64 * h,
+                        self.lo[1] + y as f64 * h,
+                        self.lo[2] + z as f64 * h,
+                    ];
+                    let mut d = v;
+                    let mut facing = 0;
+                    for _ in 0..3 {
+                        let (_, g) = prepared.eval(p);
+                        let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
+                        if g2 < 1e-6 {
+                            break;
+                        }
+                        // The outward normal's main axis and sign: a wall's two faces
+                        // never share a cube of the thinning.
+                        let k = (0..3)
+                            .max_by(|&i, &j| g[i].abs().total_cmp(&g[j].abs()))
+                            .unwrap_or(0);
+                        facing = if g[k] > 0.0 {
+                            k as i64 + 1
+                        } else {
+                            -(k as i64) - 1
+                        };
+                        p = [0, 1, 2].map(|k| p[k] - d * g[k] / g2);
+                        d = prepared.eval(p).0;
+                    }
+                    if d.abs() > 0.1 * h || (0..3).any(|k| p[k] < rlo[k] || p[k] > rhi[k]) {
+                        continue;
+                    }
+                    let cell = p.map(|c| (c / spacing).floor() as i64);
+                    if seen.insert((cell, facing)) {
+                        out.push(p);
+                    }
+                }
+            }
+        }
+        out
+    }
+
     /// Interpolation error against the exact field on `n` random points within `band`
     /// of the surface (where costs act): (max, mean) |grid − exact|, metres.
     pub fn error_against(&self, exact: &ExactSdf, band: f64, n: usize, seed: u64) -> (f64, f64) {
@@ -454,6 +521,20 @@ impl GridSdf {
                 span: ex(&p.span),
             }),
         })
+    }
+
+    /// [`GridData::surface_points`] of row `i`'s grid.
+    pub fn surface_points(
+        &self,
+        i: usize,
+        region: ([f64; 3], [f64; 3]),
+        spacing: f64,
+    ) -> Result<Vec<[f64; 3]>, SdfError> {
+        let g = self
+            .rows
+            .get(i)
+            .ok_or_else(|| SdfError::Grid(format!("row {i} of a batch of {}", self.batch())))?;
+        Ok(self.grids[*g].surface_points(region, spacing))
     }
 
     /// The rows `idx` of the batch, in that order (a planner drops samples that have

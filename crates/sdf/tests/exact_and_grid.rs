@@ -358,3 +358,88 @@ fn cache_hits_rebuilds_when_corrupt_and_never_mixes_meshes() {
     assert!(matches!(o4, CacheOutcome::Rebuilt { .. }), "{o4:?}");
     assert_eq!(g4, g1);
 }
+
+#[test]
+fn surface_points_lie_on_both_faces_of_a_thin_bowl_wall_and_only_in_the_region() {
+    // A bowl: a spherical shell 5 mm thick about (0, 0, r), cut at its height — at 2 mm
+    // cells the thinnest wall a penetration test has to see from both sides.
+    let object = sdf::objects::family_set(0, 1)
+        .into_iter()
+        .find(|o| o.family == "bowl")
+        .unwrap();
+    let sdf::objects::Kind::Bowl {
+        radius: r,
+        height: h,
+    } = object.kind
+    else {
+        panic!("{:?}", object.kind)
+    };
+    let bowl = object.mesh;
+    let exact = ExactSdf::new(&bowl, "bowl").unwrap();
+    let grid = GridData::sample(&exact, 0.002, 0.02, None).unwrap();
+    let all = ([-1.0; 3], [1.0; 3]);
+    let pts = grid.surface_points(all, 0.003);
+    assert!(pts.len() > 1000, "{} points", pts.len());
+    let (mut outer, mut inner, mut off) = (0usize, 0usize, 0usize);
+    for p in &pts {
+        // On the surface up to trilinear interpolation's error, larger at sharp edges
+        // (the foot's).
+        let d = exact.distance(*p);
+        assert!(d.abs() < 1e-3, "{p:?} is {d} m off the surface");
+        off += usize::from(d.abs() > 3e-4);
+        // The side wall away from the rim and the foot: which face?
+        let c = len3([p[0], p[1], p[2] - r]);
+        if p[2] > 0.02 && p[2] < h - 0.006 {
+            outer += usize::from((c - r).abs() < 1e-3);
+            inner += usize::from((c - (r - 0.005)).abs() < 1e-3);
+        }
+    }
+    assert!(
+        off * 100 < 3 * pts.len(),
+        "{off} of {} more than 0.3 mm off",
+        pts.len()
+    );
+    // Both faces, in proportion to their areas ((r − 5 mm)² / r² = 0.86).
+    let ratio = inner as f64 / outer as f64;
+    assert!(
+        outer > 200 && (0.65..1.05).contains(&ratio),
+        "{outer} outer, {inner} inner"
+    );
+    // About one point per 3 mm cube: the whole surface's area over 9 mm², within a factor.
+    let area: f64 = bowl
+        .faces
+        .iter()
+        .map(|f| {
+            let [a, b, c] = f.map(|i| bowl.vertices[i as usize]);
+            let u = [0, 1, 2].map(|k| b[k] - a[k]);
+            let v = [0, 1, 2].map(|k| c[k] - a[k]);
+            0.5 * len3([
+                u[1] * v[2] - u[2] * v[1],
+                u[2] * v[0] - u[0] * v[2],
+                u[0] * v[1] - u[1] * v[0],
+            ])
+        })
+        .sum();
+    let per_area = pts.len() as f64 / (area / 9e-6);
+    assert!(
+        (0.7..2.5).contains(&per_area),
+        "{} points for {area} m²",
+        pts.len()
+    );
+    // A region: only points inside it; one that misses the object: none; bad input: none.
+    let region = ([0.0, -0.02, 0.0], [0.1, 0.02, 0.06]);
+    let part = grid.surface_points(region, 0.003);
+    assert!(!part.is_empty() && part.len() < pts.len() / 4);
+    assert!(
+        part.iter()
+            .all(|p| (0..3).all(|k| p[k] >= region.0[k] && p[k] <= region.1[k]))
+    );
+    assert!(grid.surface_points(([0.5; 3], [0.6; 3]), 0.003).is_empty());
+    assert!(grid.surface_points(all, f64::NAN).is_empty());
+    // Deterministic.
+    assert_eq!(pts, grid.surface_points(all, 0.003));
+}
+
+fn len3(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}

@@ -78,6 +78,53 @@ pub fn attraction(sdf_att: &Tensor) -> Tensor {
         .sum_dim_intlist(&[-1i64][..], false, sdf_att.kind())
 }
 
+/// Object points deeper than this inside the hand count (metres): the nearest-vertex
+/// test errs by about (vertex spacing)² / (2 × the surface's radius) at a contact, a
+/// fraction of a millimetre on the fingers.
+pub const OBJECT_DEPTH_TOLERANCE: f64 = 0.5e-3;
+
+/// Object points farther than this from their nearest hand vertex are outside the hand
+/// whatever that vertex's normal says (metres; more than a finger's or the palm's
+/// half-thickness).
+pub const OBJECT_REACH: f64 = 0.015;
+
+/// C_obj (ours, not in the paper): the depth of object surface points inside the hand,
+/// summed ([`object_depths`]) — the object-side counterpart of C_ptr, which sees a thin
+/// wall (a bowl's rim, a mug's shell) only while a vertex is inside it: a finger can
+/// cross a 5 mm wall with no vertex deeper than 2.5 mm, and beyond its middle C_ptr
+/// pulls the vertex through. `points`: `[B, K, 3]`, `vertices`, `normals`: `[B, V, 3]`
+/// → `[B]`.
+pub fn object_penetration(points: &Tensor, vertices: &Tensor, normals: &Tensor) -> Tensor {
+    let d = object_depths(points, vertices, normals);
+    d.sum_dim_intlist(&[-1i64][..], false, d.kind())
+}
+
+/// Each object point's depth inside the hand (`[B, K]`, metres, 0 outside): −(o − v)·n
+/// less [`OBJECT_DEPTH_TOLERANCE`] for its nearest hand vertex v with outward unit
+/// normal n (GraspTTA's and ContactOpt's test), where positive and v is within
+/// [`OBJECT_REACH`] (padding far away counts nothing). Differentiable in the vertices
+/// and normals except where the nearest vertex changes.
+pub fn object_depths(points: &Tensor, vertices: &Tensor, normals: &Tensor) -> Tensor {
+    let (near, nearest) = tch::no_grad(|| {
+        let d = Tensor::cdist(points, &vertices.detach(), 2.0, None::<i64>);
+        let (dist, idx) = d.min_dim(-1, false);
+        (dist.lt(OBJECT_REACH), idx)
+    });
+    let pick = |t: &Tensor| {
+        let s = nearest.size();
+        t.gather(
+            1,
+            &nearest.unsqueeze(-1).expand([s[0], s[1], 3], false),
+            false,
+        )
+    };
+    let v = pick(vertices);
+    let n = pick(normals);
+    let depth =
+        ((&v - points) * n).sum_dim_intlist(&[-1i64][..], false, v.kind()) - OBJECT_DEPTH_TOLERANCE;
+    depth.relu() * near.to_kind(v.kind())
+}
+
 /// C_grasp (Eq. 7) = ω0·C_ptr + ω1·C_att + ω2·‖P − P̂‖ for the target pose.
 /// `ptr`, `att`: `[B]`; `refined`, `original`: `[B, D]` → `[B]`.
 pub fn grasp_cost(

@@ -20,6 +20,14 @@ use tpgp_config::{AttractionSet, JtoConfig, PlannerConfig, RotationCentre, StayS
 /// Hand parameters per pose: translation, global orient, θp.
 pub const DIM: i64 = 51;
 
+/// C_obj's object points lie within this of the input target hand (metres): JTO moves a
+/// target by a centimetre or two.
+pub const OBJECT_REGION: f64 = 0.025;
+
+/// About one C_obj point per cube of this side (metres): a finger (≈ 16 mm across)
+/// crossing a wall holds a dozen.
+pub const OBJECT_SPACING: f64 = 0.003;
+
 /// Errors of the planner.
 #[derive(Debug, thiserror::Error)]
 pub enum PlanError {
@@ -390,19 +398,89 @@ impl Planner<'_> {
         })?)
     }
 
-    /// Signed distances of all vertices of `[B, F, dim]` frames → `[B, F, V]`, and joints.
+    /// Signed distances of all vertices of `[B, F, dim]` frames → `[B, F, V]`, joints
+    /// and the vertices `[B, F, V, 3]`.
     fn distances(
         &self,
         field: &GridSdf,
         f: &Tensor,
         residual: Option<&Tensor>,
-    ) -> Result<(Tensor, Tensor), PlanError> {
+    ) -> Result<(Tensor, Tensor, Tensor), PlanError> {
         let out = self.hand(&self.hand_params(f, residual))?;
         let (b, fr) = (f.size()[0], f.size()[1]);
         let d = field
             .lookup(&out.vertices.reshape([b, -1, 3]))?
             .reshape([b, fr, -1]);
-        Ok((d, out.joints))
+        Ok((d, out.joints, out.vertices))
+    }
+
+    /// The object's surface points for C_obj ([`costs::object_penetration`]) near each
+    /// problem's input target (`target`: `[B, 51]` hand parameters): those of its grid
+    /// within [`OBJECT_REGION`] of the target hand's vertices, about one per
+    /// [`OBJECT_SPACING`], `[B, K, 3]` with rows padded by far-away points. `None`
+    /// without JTO or with `jto.object_penetration` = 0.
+    pub fn object_points(
+        &self,
+        field: &GridSdf,
+        target: &Tensor,
+    ) -> Result<Option<Tensor>, PlanError> {
+        if !self.jto.enabled || self.jto.object_penetration == 0.0 {
+            return Ok(None);
+        }
+        let kind = self.layer.kind();
+        let verts = tch::no_grad(|| self.hand(&target.to_kind(kind)))?.vertices;
+        let b = verts.size()[0] as usize;
+        let all: Vec<f64> = Vec::try_from(verts.to_kind(Kind::Double).flatten(0, -1))?;
+        let per = all.len() / b.max(1);
+        let r2 = OBJECT_REGION * OBJECT_REGION;
+        let mut rows = Vec::with_capacity(b);
+        for i in 0..b {
+            let v: Vec<[f64; 3]> = all[i * per..(i + 1) * per]
+                .chunks_exact(3)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect();
+            let mut lo = [f64::INFINITY; 3];
+            let mut hi = [f64::NEG_INFINITY; 3];
+            for p in &v {
+                for k in 0..3 {
+                    lo[k] = lo[k].min(p[k] - OBJECT_REGION);
+                    hi[k] = hi[k].max(p[k] + OBJECT_REGION);
+                }
+            }
+            let near: Vec<[f64; 3]> = field
+                .surface_points(i, (lo, hi), OBJECT_SPACING)?
+                .into_iter()
+                .filter(|o| {
+                    v.iter()
+                        .any(|p| (0..3).map(|k| (p[k] - o[k]).powi(2)).sum::<f64>() < r2)
+                })
+                .collect();
+            rows.push(near);
+        }
+        let k = rows.iter().map(Vec::len).max().unwrap_or(0).max(1);
+        let flat: Vec<f64> = rows
+            .iter()
+            .flat_map(|r| {
+                r.iter()
+                    .copied()
+                    .chain(std::iter::repeat([1e3; 3]))
+                    .take(k)
+                    .flatten()
+            })
+            .collect();
+        Ok(Some(
+            Tensor::from_slice(&flat)
+                .view([b as i64, k as i64, 3])
+                .to_kind(kind)
+                .to_device(target.device()),
+        ))
+    }
+
+    /// ω_obj·C_obj of posed target vertices `[B, V, 3]` against `points`, differentiable
+    /// through the vertices and their normals.
+    fn object_term(&self, vertices: &Tensor, points: &Tensor) -> Tensor {
+        let normals = self.layer.vertex_normals(vertices);
+        costs::object_penetration(points, vertices, &normals) * self.jto.object_penetration
     }
 
     /// C_traj of the trajectory given by (a, l), with `start`, `target`, `a`, `l` in the
@@ -417,7 +495,7 @@ impl Planner<'_> {
     ) -> Result<Tensor, PlanError> {
         let x = mapping::times(self.config.frames, a.kind(), a.device());
         let f = self.path(start, target, a, l, &x);
-        let (_, ptr, dir, joints) = self.frame_terms(field, &f, None)?;
+        let (_, ptr, dir, joints, _) = self.frame_terms(field, &f, None)?;
         let c = costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
         Ok(if self.config.smoothness > 0.0 {
             c + costs::smoothness(&joints) * self.config.smoothness
@@ -430,19 +508,20 @@ impl Planner<'_> {
     /// space, C_dir against the last frame's palm normal (held constant) — the costs
     /// every planner here is judged by.
     pub fn frame_costs(&self, field: &GridSdf, f: &Tensor) -> Result<(Tensor, Tensor), PlanError> {
-        let (_, ptr, dir, _) = self.frame_terms(field, f, None)?;
+        let (_, ptr, dir, _, _) = self.frame_terms(field, f, None)?;
         Ok((ptr, dir))
     }
 
-    /// Signed distances `[B, F, V]`, C_ptr and C_dir (`[B, F]`) and joints `[B, F, 16, 3]`
-    /// of frames `[B, F, dim]`.
+    /// Signed distances `[B, F, V]`, C_ptr and C_dir (`[B, F]`), joints `[B, F, 16, 3]`
+    /// and vertices `[B, F, V, 3]` of frames `[B, F, dim]`.
+    #[allow(clippy::type_complexity)]
     fn frame_terms(
         &self,
         field: &GridSdf,
         f: &Tensor,
         residual: Option<&Tensor>,
-    ) -> Result<(Tensor, Tensor, Tensor, Tensor), PlanError> {
-        let (d, joints) = self.distances(field, f, residual)?;
+    ) -> Result<(Tensor, Tensor, Tensor, Tensor, Tensor), PlanError> {
+        let (d, joints, vertices) = self.distances(field, f, residual)?;
         let ptr = if self.config.clearance > 0.0 {
             let x = mapping::times((f.size()[1] - 1) as usize, d.kind(), d.device());
             let m = costs::clearance_margin(&x, self.config.clearance, self.config.clearance_ramp);
@@ -457,27 +536,33 @@ impl Planner<'_> {
             &normals.select(1, last).detach(),
             self.config.palm_cos_threshold(),
         );
-        Ok((d, ptr, dir, joints))
+        Ok((d, ptr, dir, joints, vertices))
     }
 
     /// C_grasp (Eq. 7) of refined targets (planning space) against the original ones as
-    /// [`Self::stay_reference`] gives them, without exact ends.
+    /// [`Self::stay_reference`] gives them, without exact ends; plus ω_obj·C_obj against
+    /// `points` ([`Self::object_points`]) where given.
     pub fn grasp_cost(
         &self,
         field: &GridSdf,
         refined: &Tensor,
         original: &Tensor,
+        points: Option<&Tensor>,
     ) -> Result<Tensor, PlanError> {
-        let (d, _) = self.distances(field, &refined.unsqueeze(1), None)?;
+        let (d, _, vertices) = self.distances(field, &refined.unsqueeze(1), None)?;
         let d = d.squeeze_dim(1);
         let att = d.index_select(1, &self.attraction);
-        Ok(costs::grasp_cost(
+        let g = costs::grasp_cost(
             &costs::penetration(&d),
             &costs::attraction(&att),
             &self.stay_point(refined, None),
             original,
             self.jto.omega,
-        ))
+        );
+        Ok(match points {
+            Some(o) => g + self.object_term(&vertices.squeeze_dim(1), o),
+            None => g,
+        })
     }
 
     /// What C_grasp's stay term measures of a refined target (`[B, dim]`): itself (the
@@ -509,7 +594,7 @@ impl Planner<'_> {
     /// unchanged and JTO sees only C_grasp, exactly as two separate passes would, at
     /// the cost of one. `ends`: [`Self::ends`] of these problems (`None`: Eq. 5's
     /// decoded ends); `original`: the input target as the stay term measures it
-    /// ([`Self::stay_reference`]).
+    /// ([`Self::stay_reference`]); `points`: C_obj's ([`Self::object_points`]).
     #[allow(clippy::too_many_arguments)]
     pub fn joint_costs(
         &self,
@@ -521,13 +606,14 @@ impl Planner<'_> {
         l: &Tensor,
         refine: bool,
         ends: Option<&Ends>,
+        points: Option<&Tensor>,
     ) -> Result<(Tensor, Option<Tensor>), PlanError> {
         let t = self.config.frames as i64;
         let x = mapping::times(self.config.frames, a.kind(), a.device());
         let f = self.path(start, &refined.detach(), a, l, &x);
         let f = Tensor::cat(&[f.narrow(1, 0, t), refined.unsqueeze(1)], 1);
         let residual = ends.map(|e| e.along(&x));
-        let (d, ptr, dir, joints) = self.frame_terms(field, &f, residual.as_ref())?;
+        let (d, ptr, dir, joints, vertices) = self.frame_terms(field, &f, residual.as_ref())?;
         let mut traj =
             costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
         if self.config.smoothness > 0.0 {
@@ -540,13 +626,17 @@ impl Planner<'_> {
         }
         let grasp = refine.then(|| {
             let last = d.select(1, t);
-            costs::grasp_cost(
+            let g = costs::grasp_cost(
                 &ptr.select(1, t),
                 &costs::attraction(&last.index_select(1, &self.attraction)),
                 &self.stay_point(refined, ends),
                 original,
                 self.jto.omega,
-            )
+            );
+            match points {
+                Some(o) => g + self.object_term(&vertices.select(1, t), o),
+                None => g,
+            }
         });
         Ok((traj, grasp))
     }
@@ -573,6 +663,7 @@ impl Planner<'_> {
             )
         });
         let stay = self.stay_reference(&original, target);
+        let points = self.object_points(field, target)?;
         let mut al = Tensor::from_slice(&self.config.initial_logits(dim as usize))
             .to_kind(kind)
             .to_device(dev)
@@ -621,6 +712,7 @@ impl Planner<'_> {
                 &l,
                 refine,
                 ends_now,
+                points.as_ref().map(pick).as_ref(),
             )?;
             let total = match &g {
                 Some(g) => &c + g,
@@ -766,16 +858,18 @@ impl TargetRefiner {
 
     /// One Adam step on C_grasp for the running samples of `tracker`; a sample whose cost
     /// or gradient is not finite is stopped with a [`Status::Failed`].
+    /// `points`: C_obj's ([`Planner::object_points`]), or `None`.
     pub fn step(
         &mut self,
         planner: &Planner<'_>,
         field: &GridSdf,
+        points: Option<&Tensor>,
         tracker: &mut Tracker,
         it: usize,
     ) -> Result<(), PlanError> {
         let kind = self.refined.kind();
         let r = self.refined.detach().set_requires_grad(true);
-        let g = planner.grasp_cost(field, &r, &self.original)?;
+        let g = planner.grasp_cost(field, &r, &self.original, points)?;
         g.sum(kind).backward();
         let grad = r.grad();
         let bad: Vec<bool> = Vec::try_from(grad.isfinite().logical_not().any_dim(1, false))?;

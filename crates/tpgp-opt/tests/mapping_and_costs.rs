@@ -246,3 +246,122 @@ fn trajectory_cost_gradient_flows_from_the_object_to_the_timing_parameters() {
     let worst = gradcheck(&a, cost);
     assert!(worst < 1e-4, "relative gradient error {worst}");
 }
+
+/// How far to a fist the test hand is flexed: further, the linear-blend skinning folds
+/// the palmar skin at the knuckles into itself and the mesh is no longer a solid.
+const FLEX: f64 = 0.1;
+
+/// The open hand flexed a little, turned and moved: its vertices `[1, V, 3]` (f64) and
+/// the closed mesh.
+fn posed_hand(layer: &HandLayer) -> (Tensor, mesh::TriMesh) {
+    let h = open_hand();
+    let mut p = vec![0.0; 51];
+    p[..6].copy_from_slice(&[0.02, -0.01, 0.03, 0.3, -0.2, 0.1]);
+    p[6..].copy_from_slice(&mano::pose::fist(h).map(|x| FLEX * x));
+    let p = Tensor::from_slice(&p).view([1, 51]);
+    let v = layer
+        .forward(&HandParams {
+            transl: &p.narrow(1, 0, 3),
+            global_orient: &p.narrow(1, 3, 3),
+            hand_pose: &p.narrow(1, 6, 45),
+            betas: None,
+        })
+        .unwrap()
+        .vertices;
+    let flat = vals(&v);
+    let pts: Vec<[f64; 3]> = flat.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+    (v, metrics::closed_hand(h, &pts))
+}
+
+#[test]
+fn vertex_normals_are_unit_and_point_out_of_the_posed_hand() {
+    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    let (v, m) = posed_hand(&layer);
+    let n = layer.vertex_normals(&v);
+    let exact = ExactSdf::new(&m, "posed hand").unwrap();
+    let (pv, pn) = (vals(&v), vals(&n));
+    let (mut out, mut inside) = (0usize, 0usize);
+    let count = pv.len() / 3;
+    for i in 0..count {
+        let p = [0, 1, 2].map(|k| pv[3 * i + k]);
+        let d = [0, 1, 2].map(|k| pn[3 * i + k]);
+        let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        assert!((len - 1.0).abs() < 1e-9, "vertex {i}: |n| = {len}");
+        out += usize::from(exact.distance([0, 1, 2].map(|k| p[k] + 1.5e-3 * d[k])) > 0.0);
+        inside += usize::from(exact.distance([0, 1, 2].map(|k| p[k] - 1.0e-3 * d[k])) < 0.0);
+    }
+    assert!(out * 100 >= 99 * count, "{out} of {count} out along n");
+    assert!(
+        inside * 100 >= 99 * count,
+        "{inside} of {count} in against n"
+    );
+}
+
+#[test]
+fn object_depths_match_the_exact_depth_inside_the_hand_and_their_gradient_fd() {
+    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    let (v, m) = posed_hand(&layer);
+    let n = layer.vertex_normals(&v);
+    let exact = ExactSdf::new(&m, "posed hand").unwrap();
+    let (pv, pn) = (vals(&v), vals(&n));
+    // Points near the surface: a vertex moved by −5…+5 mm along its normal and up to
+    // 1 mm sideways.
+    let mut rng = util::SplitMix(9);
+    let count = pv.len() / 3;
+    let pts: Vec<[f64; 3]> = (0..600)
+        .map(|_| {
+            let i = (rng.uniform() * count as f64) as usize % count;
+            let u = -5e-3 + 1e-2 * rng.uniform();
+            [0, 1, 2].map(|k| pv[3 * i + k] + u * pn[3 * i + k] + 1e-3 * (rng.uniform() - 0.5))
+        })
+        .collect();
+    let o = Tensor::from_slice(&pts.concat()).view([1, -1, 3]);
+    let depth = vals(&costs::object_depths(&o, &v, &n));
+    let (mut inside, mut close, mut outside, mut zero) = (0, 0, 0, 0);
+    for (p, d) in pts.iter().zip(&depth) {
+        let s = exact.distance(*p);
+        let truth = (-s - costs::OBJECT_DEPTH_TOLERANCE).max(0.0);
+        if s < -1e-3 {
+            inside += 1;
+            close += usize::from((d - truth).abs() < 1e-3);
+        } else if s > 1e-3 {
+            outside += 1;
+            zero += usize::from(*d == 0.0);
+        }
+    }
+    assert!(
+        inside > 150 && outside > 150,
+        "{inside} inside, {outside} outside"
+    );
+    assert!(
+        close * 100 >= 95 * inside,
+        "{close} of {inside} within 1 mm"
+    );
+    assert!(
+        zero * 100 >= 98 * outside,
+        "{zero} of {outside} outside count 0"
+    );
+    // Padding far away counts nothing; the sum is C_obj.
+    let far = Tensor::cat(&[&o, &Tensor::full([1, 5, 3], 1e3, O)], 1);
+    let total = f64::try_from(costs::object_penetration(&far, &v, &n).sum(Kind::Double)).unwrap();
+    assert!((total - depth.iter().sum::<f64>()).abs() < 1e-12);
+    // The gradient through the vertices and their normals, from the hand pose.
+    let pose = Tensor::from_slice(&mano::pose::fist(open_hand()).map(|x| FLEX * x)).view([1, 45]);
+    let params = vals(&Tensor::from_slice(&[0.02, -0.01, 0.03, 0.3, -0.2, 0.1]));
+    let cost = |theta: &Tensor| {
+        let g = Tensor::from_slice(&params).view([1, 6]);
+        let v = layer
+            .forward(&HandParams {
+                transl: &g.narrow(1, 0, 3),
+                global_orient: &g.narrow(1, 3, 3),
+                hand_pose: theta,
+                betas: None,
+            })
+            .unwrap()
+            .vertices;
+        costs::object_penetration(&o, &v, &layer.vertex_normals(&v))
+    };
+    assert!(f64::try_from(cost(&pose)).unwrap() > 0.01);
+    let worst = gradcheck(&pose, cost);
+    assert!(worst < 1e-4, "relative gradient error {worst}");
+}

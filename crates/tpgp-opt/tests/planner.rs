@@ -184,7 +184,7 @@ fn one_joint_pass_gives_the_trajectory_and_grasp_costs_of_two_separate_ones() {
         let (a, l) = (al.narrow(1, 0, 51), al.narrow(1, 51, 51));
         let (traj, grasp) = if joint {
             let (c1, g) = planner
-                .joint_costs(&field, &s, &r, &t, &a, &l, true, None)
+                .joint_costs(&field, &s, &r, &t, &a, &l, true, None, None)
                 .unwrap();
             (c1, g.unwrap())
         } else {
@@ -192,7 +192,7 @@ fn one_joint_pass_gives_the_trajectory_and_grasp_costs_of_two_separate_ones() {
                 planner
                     .trajectory_cost(&field, &s, &r.detach(), &a, &l)
                     .unwrap(),
-                planner.grasp_cost(&field, &r, &t).unwrap(),
+                planner.grasp_cost(&field, &r, &t, None).unwrap(),
             )
         };
         (&traj + &grasp).sum(Kind::Double).backward();
@@ -984,7 +984,7 @@ fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input
     let a = Tensor::full([1, 11], -4.0, (Kind::Double, Device::Cpu));
     let grasp = |r: &Tensor| {
         let (_, g) = pl
-            .joint_costs(&field, &zs, r, &stay, &a, &a, true, ends.as_ref())
+            .joint_costs(&field, &zs, r, &stay, &a, &a, true, ends.as_ref(), None)
             .unwrap();
         g.unwrap()
     };
@@ -1025,7 +1025,7 @@ fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input
         }
     };
     let (_, g) = pp
-        .joint_costs(&field, &zs, &moved, &zt, &a, &a, true, ends.as_ref())
+        .joint_costs(&field, &zs, &moved, &zt, &a, &a, true, ends.as_ref(), None)
         .unwrap();
     let latent = f64::try_from(g.unwrap().sum(Kind::Double)).unwrap();
     let dz_len = (0.01f64.powi(2) + 0.02f64.powi(2) + 5.0 * 0.09).sqrt();
@@ -1061,4 +1061,92 @@ fn the_plan_returned_is_the_one_its_last_recorded_cost_was_evaluated_at() {
             "{iters} iterations: last recorded {last}, returned plan's {cost}"
         );
     }
+}
+
+#[test]
+fn c_obj_points_lie_on_the_object_near_the_target_and_jto_pushes_them_out_of_the_hand() {
+    let c = case();
+    let h = open_hand();
+    // The JTO test's target, 3.5 cm down into the ball; a second one 20 cm above it,
+    // whose hand is nowhere near the ball.
+    let mut target = c.target.clone();
+    target[2] -= 0.035;
+    target[6..].copy_from_slice(&mano::pose::fist(h).map(|x| 0.3 * x));
+    let mut far = target.clone();
+    far[2] += 0.2;
+    let t = Tensor::from_slice(&[target.clone(), far].concat())
+        .view([2, 51])
+        .to_kind(Kind::Float);
+    let field = GridSdf::new(&[&c.grid, &c.grid], Device::Cpu, Kind::Float).unwrap();
+    let mut cfg = Config::default();
+    assert!(
+        planner(&c, &cfg)
+            .object_points(&field, &t)
+            .unwrap()
+            .is_none()
+    );
+    cfg.jto.object_penetration = 100.0;
+    let p = planner(&c, &cfg);
+    let pts = p.object_points(&field, &t).unwrap().unwrap();
+    let v = p.hand(&t).unwrap().vertices;
+    let (pv, vv) = (
+        Vec::<f64>::try_from(pts.get(0).to_kind(Kind::Double).flatten(0, -1)).unwrap(),
+        Vec::<f64>::try_from(v.get(0).to_kind(Kind::Double).flatten(0, -1)).unwrap(),
+    );
+    let padded = |q: &[f64]| q.iter().all(|&x| x == 1e3);
+    let real: Vec<&[f64]> = pv.chunks(3).filter(|q| !padded(q)).collect();
+    assert!(real.len() > 100, "{} points", real.len());
+    let exact = sdf::ExactSdf::new(&c.ball, "ball").unwrap();
+    for q in &real {
+        let d = exact.distance([q[0], q[1], q[2]]);
+        assert!(d.abs() < 5e-4, "{q:?}: {d} m off the ball");
+        let near = vv
+            .chunks(3)
+            .map(|w| (0..3).map(|k| (w[k] - q[k]).powi(2)).sum::<f64>().sqrt())
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            near < tpgp_opt::planner::OBJECT_REGION + 1e-6,
+            "{q:?}: {near} m from the hand"
+        );
+    }
+    // The far hand has none: its row is all padding.
+    let second = Vec::<f64>::try_from(pts.get(1).flatten(0, -1).to_kind(Kind::Double)).unwrap();
+    assert!(padded(&second));
+    // C_grasp with the points is C_grasp without them plus ω_obj·C_obj.
+    let with = p.grasp_cost(&field, &t, &t, Some(&pts)).unwrap();
+    let without = p.grasp_cost(&field, &t, &t, None).unwrap();
+    let c_obj = tpgp_opt::costs::object_penetration(&pts, &v, &c.layer.vertex_normals(&v)) * 100.0;
+    let gap = f64::try_from((&with - &without - &c_obj).abs().max()).unwrap();
+    assert!(gap < 1e-3, "{gap}");
+    let before = f64::try_from(c_obj.get(0)).unwrap() / 100.0;
+    assert!(
+        before > 0.05,
+        "the pushed-in target holds the ball's points: {before}"
+    );
+    // JTO with the term leaves almost none of the ball's surface inside the hand.
+    cfg.planner.max_iters = 60;
+    let s = Tensor::from_slice(&[c.start.clone(), c.start.clone()].concat())
+        .view([2, 51])
+        .to_kind(Kind::Float);
+    let left = |cfg: &Config| {
+        let p = planner(&c, cfg);
+        let plan = p.plan(&field, &s, &t).unwrap();
+        let w = p.hand(&plan.target).unwrap().vertices;
+        f64::try_from(
+            tpgp_opt::costs::object_penetration(&pts, &w, &c.layer.vertex_normals(&w)).get(0),
+        )
+        .unwrap()
+    };
+    let after = left(&cfg);
+    cfg.jto.object_penetration = 0.0;
+    let paper = left(&cfg);
+    println!(
+        "C_obj of the pushed-in target {before:.4} → {after:.4} m after JTO ({paper:.4} without the term)"
+    );
+    assert!(after < 0.05 * before, "{before} → {after}");
+    // The paper's C_grasp, on the hand's vertices only, leaves ten times as much.
+    assert!(
+        after < 0.3 * paper,
+        "{after} with the term, {paper} without"
+    );
 }
