@@ -11,9 +11,10 @@
 //! not seen before (a successful parse, or an error message of a new kind) joins the
 //! target's corpus, so mutations build on inputs that reached new code paths' answers.
 //!
-//! HDF5 files are not fuzzed here: the project's own are refused on a checksum before
-//! libhdf5 sees them (tested byte by byte in `util`), and libhdf5 on damaged foreign
-//! files can crash the process, which an in-process fuzzer cannot survive.
+//! HDF5 files are not fuzzed here yet: the project's own are refused on a checksum before
+//! libhdf5 sees them (tested byte by byte in `util`), and foreign ones, on which libhdf5
+//! can crash, are read by `tpgp` in a separate process first (`util::h5::probe`), which a
+//! target would have to start per input.
 
 use std::collections::BTreeSet;
 use std::panic::{AssertUnwindSafe, catch_unwind};

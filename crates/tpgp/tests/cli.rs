@@ -931,3 +931,142 @@ fn damaged_benchmarks_hand_models_and_checkpoints_are_errors_naming_the_file() {
         );
     }
 }
+
+/// A copy of an HDF5 file as another program writes one: the same root datasets and
+/// attributes (floats, integers, strings), no tpgp-rs checksum block.
+fn plain_copy(src: &std::path::Path, dst: &std::path::Path) {
+    use hdf5::types::{TypeDescriptor as T, VarLenUnicode};
+    let from = hdf5::File::open(src).unwrap();
+    let to = hdf5::File::create(dst).unwrap();
+    for name in from.member_names().unwrap() {
+        let ds = from.dataset(&name).unwrap();
+        let shape = ds.shape();
+        match ds.dtype().unwrap().to_descriptor().unwrap() {
+            T::Float(_) => to
+                .new_dataset::<f64>()
+                .shape(shape.clone())
+                .create(name.as_str())
+                .unwrap()
+                .write_raw(&ds.read_raw::<f64>().unwrap())
+                .unwrap(),
+            T::Unsigned(_) => to
+                .new_dataset::<u32>()
+                .shape(shape.clone())
+                .create(name.as_str())
+                .unwrap()
+                .write_raw(&ds.read_raw::<u32>().unwrap())
+                .unwrap(),
+            T::Integer(_) => to
+                .new_dataset::<i64>()
+                .shape(shape.clone())
+                .create(name.as_str())
+                .unwrap()
+                .write_raw(&ds.read_raw::<i64>().unwrap())
+                .unwrap(),
+            other => panic!("{name}: {other:?}"),
+        }
+    }
+    for name in from.attr_names().unwrap() {
+        let a = from.attr(&name).unwrap();
+        match a.dtype().unwrap().to_descriptor().unwrap() {
+            T::VarLenUnicode => {
+                let v: VarLenUnicode = a.read_scalar().unwrap();
+                to.new_attr::<VarLenUnicode>()
+                    .create(name.as_str())
+                    .unwrap()
+                    .write_scalar(&v)
+                    .unwrap();
+            }
+            T::Integer(_) => {
+                let v: i64 = a.read_scalar().unwrap();
+                to.new_attr::<i64>()
+                    .create(name.as_str())
+                    .unwrap()
+                    .write_scalar(&v)
+                    .unwrap();
+            }
+            other => panic!("attribute {name}: {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn foreign_hdf5_files_are_read_in_a_child_first_so_a_crash_or_hang_is_an_error() {
+    let d = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_tpgp");
+    let s = |p: &std::path::Path| p.display().to_string();
+    let ours = d.path().join("hand.h5");
+    assert!(tpgp(&["hand", "save", "--out", &s(&ours)]).0);
+    let plain = d.path().join("plain.h5");
+    plain_copy(&ours, &plain);
+    let (ok, text) = tpgp(&["hand", "info", "--model", &s(&plain)]);
+    assert!(ok && text.contains("1300"), "{text}");
+    let bytes = std::fs::read(&plain).unwrap();
+    // One changed byte in the file's two ends (superblock, object headers, heaps): the
+    // first 24 copies, and three that crash a process reading the whole file with
+    // Ubuntu's libhdf5 1.10.8 (a SIGSEGV inside libhdf5, which killed `hand info` itself
+    // before reads were isolated; a SIGABRT on a damaged length) or send it into an
+    // endless loop.
+    let regressions = [769, 1058, 1341];
+    let mut rng = util::SplitMix(7);
+    let mut refused = 0;
+    for k in 0..=1341 {
+        let r = (rng.next_u64() % 4096) as usize;
+        let at = if k % 2 == 0 { r } else { bytes.len() - 1 - r };
+        let flip = 1 + (rng.next_u64() % 255) as u8;
+        if k >= 24 && !regressions.contains(&k) {
+            continue;
+        }
+        let mut bad = bytes.clone();
+        bad[at] ^= flip;
+        let copy = d.path().join(format!("foreign-{k}.h5"));
+        std::fs::write(&copy, &bad).unwrap();
+        let out = Command::new(bin)
+            .args(["hand", "info", "--model", &s(&copy)])
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(
+            matches!(out.status.code(), Some(0 | 1)),
+            "byte {at}: {:?} {text}",
+            out.status
+        );
+        if out.status.code() == Some(1) {
+            refused += 1;
+            assert!(
+                text.contains(&format!("foreign-{k}.h5")),
+                "byte {at}: {text}"
+            );
+        }
+        if regressions.contains(&k) {
+            // Where this machine's libhdf5 does crash or hang on the file read in full,
+            // the command must have said so.
+            let mut probe = Command::new(bin)
+                .args([util::h5::PROBE_ARG, &s(&copy)])
+                .spawn()
+                .unwrap();
+            let t0 = std::time::Instant::now();
+            let died = loop {
+                if let Some(st) = probe.try_wait().unwrap() {
+                    break st.code().is_none();
+                }
+                if t0.elapsed() > util::h5::probe_timeout(bad.len() as u64) {
+                    probe.kill().unwrap();
+                    probe.wait().unwrap();
+                    break true;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            };
+            println!("copy {k} (byte {at}): libhdf5 crashed or hung: {died}; {text}");
+            if died {
+                assert_eq!(out.status.code(), Some(1), "byte {at}: {text}");
+                assert!(
+                    text.contains("crashed the separate process")
+                        || text.contains("did not finish"),
+                    "byte {at}: {text}"
+                );
+            }
+        }
+    }
+    println!("{refused} of 27 damaged foreign copies refused");
+}

@@ -11,6 +11,13 @@
 //! the checksum is a bijection of its state). [`Reader::open_foreign`] also takes files
 //! without the block (written by h5py or another program), whose contents are then only
 //! as good as the shape and finiteness checks of each read.
+//!
+//! **Foreign files in a child process.** libhdf5 can crash on a damaged file it did not
+//! write (a segmentation fault, which no error handling survives). A program that calls
+//! [`isolate_foreign_reads`] at start (the `tpgp` binary does) has every foreign file
+//! first read in full by a child process — itself, run with [`PROBE_ARG`] — so that a
+//! crash or a hang there becomes a [`FileError`] naming the file, and only a file the
+//! child read to the end is opened in-process.
 
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
@@ -186,6 +193,151 @@ impl Writer<'_> {
     }
 }
 
+/// The argument that makes a program answer as [`probe_main`] (first on its command
+/// line, the file second).
+pub const PROBE_ARG: &str = "__tpgp-h5-probe";
+
+/// How long a child may take to read a foreign file of `len` bytes before it is killed
+/// and the file refused: 20 s and 1 s per 10 MiB (libhdf5 reads hundreds of MiB a
+/// second; a damaged file can send it into an endless loop).
+pub fn probe_timeout(len: u64) -> std::time::Duration {
+    std::time::Duration::from_secs(20 + len / (10 << 20))
+}
+
+/// Groups nested deeper than this are refused (a damaged file's links can make a cycle).
+const PROBE_MAX_DEPTH: usize = 64;
+
+static PROBE_EXE: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+
+/// From now on [`Reader::open_foreign`] has `exe PROBE_ARG FILE` read every foreign file
+/// in a child process before this one opens it. `exe` must call [`probe_main`] when its
+/// first argument is [`PROBE_ARG`]. Set once; later calls change nothing.
+pub fn isolate_foreign_reads(exe: PathBuf) {
+    let _ = PROBE_EXE.set(exe);
+}
+
+/// What a program runs for `PROBE_ARG FILE`: [`probe`] the file; exit code 0 when it
+/// was read to the end, 1 with the error on stderr when not.
+pub fn probe_main(file: &Path) -> std::process::ExitCode {
+    match probe(file) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// Reads every group, dataset (all of its values, as f64, i64, u64, bool or strings —
+/// what this project's readers ask libhdf5 for) and attribute of an HDF5 file: what
+/// libhdf5 does for any read of it, so that a file this survives does not crash a
+/// reader. Other types' values are not read (their metadata is).
+pub fn probe(path: &Path) -> Result<(), FileError> {
+    let err = |e: hdf5::Error| FileError::new(path, format!("not a readable HDF5 file ({e})"));
+    let budget = value_budget(path);
+    let file = hdf5::File::open(path).map_err(err)?;
+    let mut stack = vec![((*file).clone(), 0)];
+    while let Some((g, depth)) = stack.pop() {
+        if depth > PROBE_MAX_DEPTH {
+            return Err(FileError::new(
+                path,
+                format!("groups nested more than {PROBE_MAX_DEPTH} deep (damaged: a cycle?)"),
+            ));
+        }
+        probe_attrs(&g, budget).map_err(err)?;
+        for ds in g.datasets().map_err(err)? {
+            probe_attrs(&ds, budget).map_err(err)?;
+            probe_values(&ds, budget).map_err(err)?;
+        }
+        stack.extend(g.groups().map_err(err)?.into_iter().map(|s| (s, depth + 1)));
+    }
+    file.close().map_err(err)
+}
+
+/// The most bytes of values a read of `path` may allocate: 64 times the file's size
+/// (compression) and at least 256 MiB.
+fn value_budget(path: &Path) -> u64 {
+    let len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    len.saturating_mul(64).max(256 << 20)
+}
+
+fn probe_attrs(loc: &hdf5::Location, budget: u64) -> hdf5::Result<()> {
+    for name in loc.attr_names()? {
+        let a = loc.attr(&name)?;
+        probe_values(&a, budget)?;
+    }
+    Ok(())
+}
+
+fn probe_values(c: &hdf5::Container, budget: u64) -> hdf5::Result<()> {
+    use hdf5::types::{TypeDescriptor as T, VarLenAscii};
+    // A damaged shape can declare terabytes; allocating them would abort the child as if
+    // libhdf5 had crashed. Such a dataset's values are left to the readers, which check
+    // every shape before they read.
+    if (c.size() as u64).saturating_mul(8) > budget {
+        return Ok(());
+    }
+    match c.dtype()?.to_descriptor()? {
+        T::Float(_) => drop(c.read_raw::<f64>()?),
+        T::Integer(_) => drop(c.read_raw::<i64>()?),
+        T::Unsigned(_) => drop(c.read_raw::<u64>()?),
+        T::Boolean => drop(c.read_raw::<bool>()?),
+        T::VarLenUnicode => drop(c.read_raw::<VarLenUnicode>()?),
+        T::VarLenAscii => drop(c.read_raw::<VarLenAscii>()?),
+        _ => {}
+    }
+    Ok(())
+}
+
+/// Has the registered executable ([`isolate_foreign_reads`]) read `path` in a child:
+/// `Ok` when the child read it to the end or stopped at an error libhdf5 reported (the
+/// in-process read then meets the same error, or reads only parts the damage spares), or
+/// when no executable is registered; an error naming the file when the child was killed
+/// by a signal (libhdf5 crashed) or ran past [`probe_timeout`].
+fn probe_in_child(path: &Path) -> Result<(), FileError> {
+    let Some(exe) = PROBE_EXE.get() else {
+        return Ok(());
+    };
+    let err = |m: String| FileError::new(path, m);
+    let mut child = std::process::Command::new(exe)
+        .arg(PROBE_ARG)
+        .arg(path)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .map_err(|e| err(format!("could not start {} to read it: {e}", exe.display())))?;
+    let started = std::time::Instant::now();
+    let limit = probe_timeout(std::fs::metadata(path).map(|m| m.len()).unwrap_or(0));
+    let status = loop {
+        match child.try_wait() {
+            Ok(Some(s)) => break s,
+            Ok(None) if started.elapsed() > limit => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(err(format!(
+                    "libhdf5 did not finish reading it in {} s, in a separate process \
+                     (damaged: an endless loop?)",
+                    limit.as_secs()
+                )));
+            }
+            Ok(None) => std::thread::sleep(std::time::Duration::from_millis(2)),
+            Err(e) => return Err(err(format!("waiting for the reader process: {e}"))),
+        }
+    };
+    match status.code() {
+        Some(0 | 1) => Ok(()),
+        Some(c) => Err(err(format!(
+            "the process reading it ({}) exited with code {c}",
+            exe.display()
+        ))),
+        None => Err(err(format!(
+            "reading it crashed the separate process that tried ({status}): the file is \
+             damaged or not HDF5 as libhdf5 expects"
+        ))),
+    }
+}
+
 /// An open file whose reads name it in every error.
 pub struct Reader {
     pub file: hdf5::File,
@@ -209,14 +361,15 @@ impl Reader {
         if !path.is_file() {
             return Err(FileError::new(path, "no such file"));
         }
-        if let Kind::Plain = verify(path)?
-            && !foreign
-        {
-            return Err(FileError::new(
-                path,
-                "has no tpgp-rs checksum (written before files carried one, or by another \
-                 program); make it again with this version",
-            ));
+        if let Kind::Plain = verify(path)? {
+            if !foreign {
+                return Err(FileError::new(
+                    path,
+                    "has no tpgp-rs checksum (written before files carried one, or by another \
+                     program); make it again with this version",
+                ));
+            }
+            probe_in_child(path)?;
         }
         let file = hdf5::File::open(path)
             .map_err(|e| FileError::new(path, format!("not a readable HDF5 file ({e})")))?;
@@ -265,6 +418,15 @@ impl Reader {
             return Err(self.err(format!(
                 "dataset `{name}` has shape {shape:?}, expected [{}]",
                 want.join(", ")
+            )));
+        }
+        // A damaged shape can declare terabytes, whose allocation would abort the process.
+        let values = shape.iter().fold(1u64, |n, &s| n.saturating_mul(s as u64));
+        let budget = value_budget(&self.path);
+        if values.saturating_mul(8) > budget {
+            return Err(self.err(format!(
+                "dataset `{name}` declares shape {shape:?} ({values} values), more than a file \
+                 of this size can hold (damaged?)"
             )));
         }
         Ok((d, shape))
