@@ -21,7 +21,7 @@ fn plain(path: &Path) {
 }
 
 #[test]
-fn the_childs_crash_error_or_success_decides_and_checked_files_need_no_child() {
+fn a_crash_in_the_child_is_an_error_and_checked_files_need_no_child() {
     let d = tempfile::tempdir().unwrap();
     // In-process, the probe reads a good file and names a bad one.
     let good = d.path().join("good.h5");
@@ -75,9 +75,10 @@ fn the_childs_crash_error_or_success_decides_and_checked_files_need_no_child() {
     let calls = std::fs::read_to_string(&log).unwrap();
     assert_eq!(calls.lines().count(), 3, "{calls}");
     assert!(!calls.contains("crash-ours"), "{calls}");
+    a_declared_shape_larger_than_the_file_can_hold_is_refused_before_reading();
 }
 
-#[test]
+/// Run from the one test: the registered child is process-wide.
 fn a_declared_shape_larger_than_the_file_can_hold_is_refused_before_reading() {
     let d = tempfile::tempdir().unwrap();
     let p = d.path().join("huge.h5");
