@@ -43,7 +43,8 @@ pub enum DataCmd {
         /// is the same for any number.
         #[arg(long)]
         jobs: Option<usize>,
-        /// Finished objects are kept in `<out>.parts/` until the file is written, so a
+        /// Finished objects are kept in `<out>` with the extension `.parts` (a folder:
+        /// `data/synthetic.parts/`) until the file is written, so a
         /// killed run resumes where it stopped.
         #[arg(long, default_value = "data/synthetic.h5")]
         out: PathBuf,

@@ -1070,3 +1070,146 @@ fn foreign_hdf5_files_are_read_in_a_child_first_so_a_crash_or_hang_is_an_error()
     }
     println!("{refused} of 27 damaged foreign copies refused");
 }
+
+/// Runs `args` as `tpgp`, SIGKILLs it once `ready()` holds (polled every 2 ms) and
+/// waits; true when the kill landed before the command finished on its own.
+fn kill_when(args: &[String], ready: impl Fn() -> bool) -> bool {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tpgp"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut killed = false;
+    while child.try_wait().unwrap().is_none() {
+        if ready() {
+            child.kill().unwrap();
+            killed = true;
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    let status = child.wait().unwrap();
+    killed && !status.success()
+}
+
+#[test]
+fn data_synth_and_train_hposer_killed_and_restarted_end_as_an_uninterrupted_run() {
+    let d = tempfile::tempdir().unwrap();
+    let s = |p: &std::path::Path| p.display().to_string();
+    let run = |args: &[String]| {
+        let (ok, text) = tpgp(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(ok, "{text}");
+    };
+    // Synthesis of three objects, one at a time, killed once the first is in its parts
+    // folder and again once the second is: the benchmark file equals the uninterrupted
+    // run's byte for byte.
+    let objs = d.path().join("objects");
+    std::fs::create_dir(&objs).unwrap();
+    for (name, m) in [
+        (
+            "ball",
+            mesh::primitives::icosphere([0.0, 0.0, 0.04], 0.03, 3),
+        ),
+        (
+            "box",
+            mesh::primitives::cuboid([-0.03, -0.025, 0.0], [0.03, 0.025, 0.07]),
+        ),
+        ("can", mesh::primitives::cylinder(0.03, 0.1, 24)),
+    ] {
+        mesh::write::obj(&m, &objs.join(format!("{name}.obj"))).unwrap();
+    }
+    let cfg = d.path().join("small.toml");
+    std::fs::write(
+        &cfg,
+        "[synth]\ncandidates_per_object = 12\nantipodal_candidates = 4\nmin_grasps = 1\n",
+    )
+    .unwrap();
+    let synth = |out: &std::path::Path| -> Vec<String> {
+        [
+            "data",
+            "synth",
+            "--objects",
+            &s(&objs),
+            "--grasps-per-object",
+            "2",
+            "--jobs",
+            "1",
+            "--config",
+            &s(&cfg),
+            "--cache",
+            &s(&d.path().join("cache")),
+            "--out",
+            &s(out),
+        ]
+        .map(str::to_owned)
+        .to_vec()
+    };
+    let reference = d.path().join("reference.h5");
+    run(&synth(&reference));
+    let killed = d.path().join("killed.h5");
+    let parts = d.path().join("killed.parts");
+    let done = |n: usize| {
+        std::fs::read_dir(&parts)
+            .map(|r| {
+                r.filter_map(Result::ok)
+                    .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+                    .count()
+            })
+            .unwrap_or(0)
+            >= n
+    };
+    let mut mid_run = 0;
+    for n in [1, 2] {
+        mid_run += usize::from(kill_when(&synth(&killed), || done(n)));
+        assert!(
+            !killed.exists() || mid_run < n,
+            "the file exists before the run ended"
+        );
+    }
+    run(&synth(&killed));
+    assert!(
+        std::fs::read(&killed).unwrap() == std::fs::read(&reference).unwrap(),
+        "the resumed benchmark differs from the uninterrupted one"
+    );
+    assert!(!parts.exists(), "the parts folder outlived the file");
+    // HPoser training killed once its first epoch's checkpoint is written: the weights
+    // and sidecar equal the uninterrupted run's.
+    let train = |out: &std::path::Path| -> Vec<String> {
+        [
+            "train-hposer",
+            "--dataset",
+            "anatomical",
+            "--samples",
+            "400",
+            "--epochs",
+            "3",
+            "--out",
+            &s(out),
+        ]
+        .map(str::to_owned)
+        .to_vec()
+    };
+    let (hp_ref, hp) = (d.path().join("hp-ref"), d.path().join("hp-killed"));
+    run(&train(&hp_ref));
+    let epochs = || -> u64 {
+        std::fs::read_to_string(hp.join("hposer.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|v| v["epochs_done"].as_u64())
+            .unwrap_or(0)
+    };
+    mid_run += usize::from(kill_when(&train(&hp), || epochs() >= 1));
+    run(&train(&hp));
+    for f in ["hposer.safetensors", "hposer.json"] {
+        assert!(
+            std::fs::read(hp.join(f)).unwrap() == std::fs::read(hp_ref.join(f)).unwrap(),
+            "{f} differs after the kill"
+        );
+    }
+    // A poll could in principle miss the moment; the kills must mostly land mid-run.
+    assert!(
+        mid_run >= 2,
+        "only {mid_run} of 3 kills landed before the run ended"
+    );
+}
