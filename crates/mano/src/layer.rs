@@ -181,7 +181,6 @@ impl HandLayer {
     pub fn faces(&self) -> &Tensor {
         &self.faces
     }
-    /// `[16, 3]` rest joints of the mean shape.
     /// Unit outward vertex normals of posed `vertices` (`[..., V, 3]` → `[..., V, 3]`):
     /// the area-weighted sum of the adjacent faces' normals, turned outward whatever the
     /// model's winding. Differentiable.
@@ -199,6 +198,7 @@ impl HandLayer {
         (acc / len).reshape(size.as_slice())
     }
 
+    /// `[16, 3]` rest joints of the mean shape.
     pub fn rest_joints(&self) -> &Tensor {
         &self.j_rest
     }

@@ -113,7 +113,8 @@ impl GridData {
     /// interpolated gradient, kept where it lands within 0.1 h of it and thinned to one
     /// point per cube of side `spacing` and facing (the outward normal's main axis and
     /// sign; the first in lattice order). Both faces of a wall as thin as two cells get
-    /// points, which is what a penetration test of a thin shell needs. Deterministic; `[]` when the region misses the surface.
+    /// points, which is what a penetration test of a thin shell needs. Deterministic;
+    /// `[]` when the region misses the surface.
     pub fn surface_points(&self, region: ([f64; 3], [f64; 3]), spacing: f64) -> Vec<[f64; 3]> {
         let (rlo, rhi) = region;
         if !(spacing.is_finite() && spacing > 0.0) || rlo.iter().chain(&rhi).any(|x| !x.is_finite())

@@ -476,11 +476,16 @@ impl Planner<'_> {
         ))
     }
 
-    /// ω_obj·C_obj of posed target vertices `[B, V, 3]` against `points`, differentiable
-    /// through the vertices and their normals.
-    fn object_term(&self, vertices: &Tensor, points: &Tensor) -> Tensor {
-        let normals = self.layer.vertex_normals(vertices);
-        costs::object_penetration(points, vertices, &normals) * self.jto.object_penetration
+    /// C_grasp `g` plus ω_obj·C_obj of the posed target vertices `[B, V, 3]` against
+    /// `points` where given, differentiable through the vertices and their normals.
+    fn with_object_term(&self, g: Tensor, vertices: &Tensor, points: Option<&Tensor>) -> Tensor {
+        match points {
+            Some(o) => {
+                let normals = self.layer.vertex_normals(vertices);
+                g + costs::object_penetration(o, vertices, &normals) * self.jto.object_penetration
+            }
+            None => g,
+        }
     }
 
     /// C_traj of the trajectory given by (a, l), with `start`, `target`, `a`, `l` in the
@@ -559,10 +564,7 @@ impl Planner<'_> {
             original,
             self.jto.omega,
         );
-        Ok(match points {
-            Some(o) => g + self.object_term(&vertices.squeeze_dim(1), o),
-            None => g,
-        })
+        Ok(self.with_object_term(g, &vertices.squeeze_dim(1), points))
     }
 
     /// What C_grasp's stay term measures of a refined target (`[B, dim]`): itself (the
@@ -633,10 +635,7 @@ impl Planner<'_> {
                 original,
                 self.jto.omega,
             );
-            match points {
-                Some(o) => g + self.object_term(&vertices.select(1, t), o),
-                None => g,
-            }
+            self.with_object_term(g, &vertices.select(1, t), points)
         });
         Ok((traj, grasp))
     }

@@ -251,35 +251,43 @@ fn trajectory_cost_gradient_flows_from_the_object_to_the_timing_parameters() {
 /// the palmar skin at the knuckles into itself and the mesh is no longer a solid.
 const FLEX: f64 = 0.1;
 
-/// The open hand flexed a little, turned and moved: its vertices `[1, V, 3]` (f64) and
-/// the closed mesh.
-fn posed_hand(layer: &HandLayer) -> (Tensor, mesh::TriMesh) {
-    let h = open_hand();
-    let mut p = vec![0.0; 51];
-    p[..6].copy_from_slice(&[0.02, -0.01, 0.03, 0.3, -0.2, 0.1]);
-    p[6..].copy_from_slice(&mano::pose::fist(h).map(|x| FLEX * x));
-    let p = Tensor::from_slice(&p).view([1, 51]);
-    let v = layer
+/// The test hand's translation and global orientation.
+const PLACE: [f64; 6] = [0.02, -0.01, 0.03, 0.3, -0.2, 0.1];
+
+/// The test hand's finger pose `[1, 45]`: [`FLEX`] of the way to a fist.
+fn test_pose() -> Tensor {
+    Tensor::from_slice(&mano::pose::fist(open_hand()).map(|x| FLEX * x)).view([1, 45])
+}
+
+/// Vertices `[1, V, 3]` of the hand at [`PLACE`] with finger pose `theta`.
+fn placed_vertices(layer: &HandLayer, theta: &Tensor) -> Tensor {
+    let g = Tensor::from_slice(&PLACE).view([1, 6]);
+    layer
         .forward(&HandParams {
-            transl: &p.narrow(1, 0, 3),
-            global_orient: &p.narrow(1, 3, 3),
-            hand_pose: &p.narrow(1, 6, 45),
+            transl: &g.narrow(1, 0, 3),
+            global_orient: &g.narrow(1, 3, 3),
+            hand_pose: theta,
             betas: None,
         })
         .unwrap()
-        .vertices;
-    let flat = vals(&v);
-    let pts: Vec<[f64; 3]> = flat.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
-    (v, metrics::closed_hand(h, &pts))
+        .vertices
+}
+
+/// The test hand (f64): vertices `[1, V, 3]`, their normals, both flattened, and the
+/// exact SDF of its closed mesh.
+fn posed_hand(layer: &HandLayer) -> (Tensor, Tensor, Vec<f64>, Vec<f64>, ExactSdf) {
+    let v = placed_vertices(layer, &test_pose());
+    let n = layer.vertex_normals(&v);
+    let (pv, pn) = (vals(&v), vals(&n));
+    let pts: Vec<[f64; 3]> = pv.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let exact = ExactSdf::new(&metrics::closed_hand(open_hand(), &pts), "posed hand").unwrap();
+    (v, n, pv, pn, exact)
 }
 
 #[test]
 fn vertex_normals_are_unit_and_point_out_of_the_posed_hand() {
     let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
-    let (v, m) = posed_hand(&layer);
-    let n = layer.vertex_normals(&v);
-    let exact = ExactSdf::new(&m, "posed hand").unwrap();
-    let (pv, pn) = (vals(&v), vals(&n));
+    let (_, _, pv, pn, exact) = posed_hand(&layer);
     let (mut out, mut inside) = (0usize, 0usize);
     let count = pv.len() / 3;
     for i in 0..count {
@@ -300,10 +308,7 @@ fn vertex_normals_are_unit_and_point_out_of_the_posed_hand() {
 #[test]
 fn object_depths_match_the_exact_depth_inside_the_hand_and_their_gradient_fd() {
     let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
-    let (v, m) = posed_hand(&layer);
-    let n = layer.vertex_normals(&v);
-    let exact = ExactSdf::new(&m, "posed hand").unwrap();
-    let (pv, pn) = (vals(&v), vals(&n));
+    let (v, n, pv, pn, exact) = posed_hand(&layer);
     // Points near the surface: a vertex moved by −5…+5 mm along its normal and up to
     // 1 mm sideways.
     let mut rng = util::SplitMix(9);
@@ -346,19 +351,9 @@ fn object_depths_match_the_exact_depth_inside_the_hand_and_their_gradient_fd() {
     let total = f64::try_from(costs::object_penetration(&far, &v, &n).sum(Kind::Double)).unwrap();
     assert!((total - depth.iter().sum::<f64>()).abs() < 1e-12);
     // The gradient through the vertices and their normals, from the hand pose.
-    let pose = Tensor::from_slice(&mano::pose::fist(open_hand()).map(|x| FLEX * x)).view([1, 45]);
-    let params = vals(&Tensor::from_slice(&[0.02, -0.01, 0.03, 0.3, -0.2, 0.1]));
+    let pose = test_pose();
     let cost = |theta: &Tensor| {
-        let g = Tensor::from_slice(&params).view([1, 6]);
-        let v = layer
-            .forward(&HandParams {
-                transl: &g.narrow(1, 0, 3),
-                global_orient: &g.narrow(1, 3, 3),
-                hand_pose: theta,
-                betas: None,
-            })
-            .unwrap()
-            .vertices;
+        let v = placed_vertices(&layer, theta);
         costs::object_penetration(&o, &v, &layer.vertex_normals(&v))
     };
     assert!(f64::try_from(cost(&pose)).unwrap() > 0.01);

@@ -938,31 +938,20 @@ fn plain_copy(src: &std::path::Path, dst: &std::path::Path) {
     use hdf5::types::{TypeDescriptor as T, VarLenUnicode};
     let from = hdf5::File::open(src).unwrap();
     let to = hdf5::File::create(dst).unwrap();
+    fn copy<T: hdf5::H5Type>(ds: &hdf5::Dataset, to: &hdf5::File, name: &str) {
+        to.new_dataset::<T>()
+            .shape(ds.shape())
+            .create(name)
+            .unwrap()
+            .write_raw(&ds.read_raw::<T>().unwrap())
+            .unwrap();
+    }
     for name in from.member_names().unwrap() {
         let ds = from.dataset(&name).unwrap();
-        let shape = ds.shape();
         match ds.dtype().unwrap().to_descriptor().unwrap() {
-            T::Float(_) => to
-                .new_dataset::<f64>()
-                .shape(shape.clone())
-                .create(name.as_str())
-                .unwrap()
-                .write_raw(&ds.read_raw::<f64>().unwrap())
-                .unwrap(),
-            T::Unsigned(_) => to
-                .new_dataset::<u32>()
-                .shape(shape.clone())
-                .create(name.as_str())
-                .unwrap()
-                .write_raw(&ds.read_raw::<u32>().unwrap())
-                .unwrap(),
-            T::Integer(_) => to
-                .new_dataset::<i64>()
-                .shape(shape.clone())
-                .create(name.as_str())
-                .unwrap()
-                .write_raw(&ds.read_raw::<i64>().unwrap())
-                .unwrap(),
+            T::Float(_) => copy::<f64>(&ds, &to, &name),
+            T::Unsigned(_) => copy::<u32>(&ds, &to, &name),
+            T::Integer(_) => copy::<i64>(&ds, &to, &name),
             other => panic!("{name}: {other:?}"),
         }
     }

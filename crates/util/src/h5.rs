@@ -16,8 +16,8 @@
 //! write (a segmentation fault, which no error handling survives). A program that calls
 //! [`isolate_foreign_reads`] at start (the `tpgp` binary does) has every foreign file
 //! first read in full by a child process — itself, run with [`PROBE_ARG`] — so that a
-//! crash or a hang there becomes a [`FileError`] naming the file, and only a file the
-//! child read to the end is opened in-process.
+//! crash or a hang there becomes a [`FileError`] naming the file; a file the child read
+//! to the end, or stopped at an error libhdf5 reported, is then opened in-process.
 
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
@@ -342,6 +342,8 @@ fn probe_in_child(path: &Path) -> Result<(), FileError> {
 pub struct Reader {
     pub file: hdf5::File,
     pub path: PathBuf,
+    /// [`value_budget`] of the file, taken once at open.
+    budget: u64,
 }
 
 impl Reader {
@@ -376,6 +378,7 @@ impl Reader {
         Ok(Self {
             file,
             path: path.to_owned(),
+            budget: value_budget(path),
         })
     }
 
@@ -422,8 +425,7 @@ impl Reader {
         }
         // A damaged shape can declare terabytes, whose allocation would abort the process.
         let values = shape.iter().fold(1u64, |n, &s| n.saturating_mul(s as u64));
-        let budget = value_budget(&self.path);
-        if values.saturating_mul(8) > budget {
+        if values.saturating_mul(8) > self.budget {
             return Err(self.err(format!(
                 "dataset `{name}` declares shape {shape:?} ({values} values), more than a file \
                  of this size can hold (damaged?)"
