@@ -142,6 +142,16 @@ pub struct PlannerConfig {
     /// direction). Each translation coordinate keeps its own F(x). 0.5 by default (with
     /// [`RotationCentre::Palm`]), chosen on the validation split.
     pub approach_bend: f64,
+    /// More approach bends to plan from (ours, not in the paper; empty: one plan):
+    /// TPGP's variants plan each problem once per bend (`approach_bend` first, then
+    /// these) and keep, per sample, the plan whose approach frames (0..T−1) penetrate
+    /// the object least (the paper's C_ptr, without the clearance margin; ties keep the
+    /// earlier bend). The baselines plan once.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub extra_bends: Vec<f64>,
+    /// How a bend is chosen among `approach_bend` and `extra_bends` ([`BendChoice`]).
+    #[serde(default, skip_serializing_if = "BendChoice::is_planned")]
+    pub bend_choice: BendChoice,
     /// Where along time F is evaluated ([`TimeBase`]); pre-shaping and the clearance
     /// stay on x_i.
     pub time_base: TimeBase,
@@ -176,6 +186,26 @@ pub enum RotationCentre {
     /// (θt = P − R(θg)·(c − j₀), c the rest palm centre, j₀ the wrist), as a person's
     /// reach transports the palm.
     Palm,
+}
+
+/// How TPGP picks its approach bend per sample when `planner.extra_bends` gives more
+/// than one (ours).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BendChoice {
+    /// Plan under every bend and keep the plan whose approach penetrates least (the
+    /// planning time times the number of bends).
+    #[default]
+    Planned,
+    /// Rank the bends by their initial paths' approach penetration (before any
+    /// optimisation step) and plan under the best one only.
+    Initial,
+}
+
+impl BendChoice {
+    fn is_planned(&self) -> bool {
+        *self == BendChoice::Planned
+    }
 }
 
 /// The times the mapping function F is evaluated at along TPGP's trajectory.
@@ -480,6 +510,8 @@ impl Default for PlannerConfig {
             finger_path_degree: 5,
             rotation_centre: RotationCentre::Palm,
             approach_bend: 0.5,
+            extra_bends: Vec::new(),
+            bend_choice: BendChoice::Planned,
             time_base: TimeBase::Uniform,
         }
     }
@@ -823,6 +855,12 @@ impl Config {
         // As data.preshape_open_deg: more than 60° opens fingers backwards.
         c.range_closed("planner.preshape_open_deg", p.preshape_open_deg, 0.0, 60.0);
         c.range_closed("planner.approach_bend", p.approach_bend, 0.0, 2.0);
+        for (i, &b) in p.extra_bends.iter().enumerate() {
+            c.range_closed(&format!("planner.extra_bends[{i}]"), b, 0.0, 2.0);
+        }
+        c.check("planner.extra_bends", p.extra_bends.len() <= 7, || {
+            format!("at most 7 extra bends, got {}", p.extra_bends.len())
+        });
         let [r, k] = p.preshape_knots;
         c.check(
             "planner.preshape_knots",

@@ -105,6 +105,14 @@ fn out_of_range_values_name_their_key() {
             "[planner]\nfinger_path_degree = 41\n",
             "planner.finger_path_degree",
         ),
+        (
+            "[planner]\nextra_bends = [1.0, 2.5]\n",
+            "planner.extra_bends[1]",
+        ),
+        (
+            "[planner]\nextra_bends = [0.0, 0.1, 0.2, 0.3, 0.4, 0.6, 0.7, 0.8]\n",
+            "planner.extra_bends",
+        ),
     ];
     for (text, key) in cases {
         match Config::from_toml_str(text, "bad.toml") {

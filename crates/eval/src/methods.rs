@@ -5,7 +5,7 @@
 use hposer::Hposer;
 use mano::{HandLayer, HandModel};
 use tch::{Device, Tensor};
-use tpgp_config::{Config, JtoConfig};
+use tpgp_config::{BendChoice, Config, JtoConfig, PlannerConfig};
 use tpgp_opt::{Planner, TrajectoryPlanner};
 
 use crate::EvalError;
@@ -145,6 +145,11 @@ pub struct PlannerKit<'a> {
     jto: [JtoConfig; 2],
     /// TPGP's pre-shaping (`planner.preshape_open_deg`), when on.
     preshape: Option<tpgp_opt::Preshape>,
+    /// The planner config under each `planner.extra_bends` value (empty: one plan),
+    /// and with `bend_choice = "initial"` the config of every bend (`approach_bend`
+    /// first) with no optimisation step, to rank them.
+    bends: Vec<PlannerConfig>,
+    probes: Vec<PlannerConfig>,
 }
 
 impl<'a> PlannerKit<'a> {
@@ -168,6 +173,27 @@ impl<'a> PlannerKit<'a> {
             priors_by_dz,
             jto: [jto(false), jto(true)],
             preshape: tpgp_opt::Preshape::new(model, &cfg.planner),
+            bends: cfg
+                .planner
+                .extra_bends
+                .iter()
+                .map(|&b| PlannerConfig {
+                    approach_bend: b,
+                    ..cfg.planner.clone()
+                })
+                .collect(),
+            probes: match cfg.planner.bend_choice {
+                _ if cfg.planner.extra_bends.is_empty() => Vec::new(),
+                BendChoice::Planned => Vec::new(),
+                BendChoice::Initial => std::iter::once(cfg.planner.approach_bend)
+                    .chain(cfg.planner.extra_bends.iter().copied())
+                    .map(|b| PlannerConfig {
+                        approach_bend: b,
+                        max_iters: 0,
+                        ..cfg.planner.clone()
+                    })
+                    .collect(),
+            },
         }
     }
 
@@ -196,14 +222,45 @@ impl<'a> PlannerKit<'a> {
     }
 
     fn tpgp_with(&self, prior: Option<&'a Hposer>, jto: &'a JtoConfig) -> Planner<'a> {
+        self.tpgp_under(&self.cfg.planner, prior, jto)
+    }
+
+    fn tpgp_under(
+        &self,
+        config: &'a PlannerConfig,
+        prior: Option<&'a Hposer>,
+        jto: &'a JtoConfig,
+    ) -> Planner<'a> {
         Planner {
             layer: self.layer,
-            config: &self.cfg.planner,
+            config,
             jto,
             attraction: self.attraction.shallow_clone(),
             prior,
             preshape: self.preshape.clone(),
         }
+    }
+
+    /// A TPGP variant as the run plans it: once, or once per approach bend
+    /// (`planner.extra_bends`, [`tpgp_opt::MultiStart`]).
+    pub fn tpgp_planner(
+        &'a self,
+        prior: Option<&'a Hposer>,
+        jto: &'a JtoConfig,
+    ) -> Box<dyn TrajectoryPlanner + 'a> {
+        if self.bends.is_empty() {
+            return Box::new(self.tpgp_with(prior, jto));
+        }
+        let planners = std::iter::once(&self.cfg.planner)
+            .chain(&self.bends)
+            .map(|c| self.tpgp_under(c, prior, jto))
+            .collect();
+        let probes = self
+            .probes
+            .iter()
+            .map(|c| self.tpgp_under(c, prior, jto))
+            .collect();
+        Box::new(tpgp_opt::MultiStart { planners, probes })
     }
 
     /// The planner of `method`; `seed` seeds its random draws (CEM's populations).
@@ -219,7 +276,7 @@ impl<'a> PlannerKit<'a> {
                 frames: cfg.planner.frames,
             }),
             Method::Tpgp { hposer, jto } => {
-                Box::new(self.tpgp_with(self.prior.filter(|_| hposer), &self.jto[usize::from(jto)]))
+                self.tpgp_planner(self.prior.filter(|_| hposer), &self.jto[usize::from(jto)])
             }
             Method::TpgpDz(n) => {
                 let p = self
@@ -227,7 +284,7 @@ impl<'a> PlannerKit<'a> {
                     .iter()
                     .find(|(d, _)| *d == n)
                     .map(|(_, p)| *p);
-                Box::new(self.tpgp(p))
+                self.tpgp_planner(p, &self.cfg.jto)
             }
             // The baselines plan as the paper has them: no pre-shaping (their costs never
             // used it; this keeps it so).

@@ -50,7 +50,7 @@ pub fn plan_case(
     let grid = sdf::grid::planner_grid(mesh, name, &cfg.grid, cache)?;
     let layer = HandLayer::new(model, device, Kind::Float, true)?;
     let kit = PlannerKit::new(model, &layer, cfg, prior, Vec::new(), device);
-    let planner = kit.tpgp(prior);
+    let planner = kit.tpgp_planner(prior, &cfg.jto);
     let row = |v: &[f64; 51]| {
         Tensor::from_slice(v)
             .view([1, 51])
@@ -58,7 +58,7 @@ pub fn plan_case(
             .to_device(device)
     };
     let field = sdf::GridSdf::new(&[&grid], device, Kind::Float)?;
-    let plan = planner.plan(&field, &row(start), &row(target))?;
+    let plan = planner.plan_batch(&field, &row(start), &row(target))?;
     let judge = Judge::new(model, cfg)?;
     let ctx = ObjectContext::new(mesh, name, cfg)?;
     let posed = judge.pose(&plan.frames).map_err(|e| {

@@ -15,7 +15,7 @@ pub mod planner;
 pub mod tracker;
 
 pub use planner::{
-    Plan, PlanError, Planner, Preshape, Status, TargetRefiner, TrajectoryPlanner,
+    MultiStart, Plan, PlanError, Planner, Preshape, Status, TargetRefiner, TrajectoryPlanner,
     attraction_vertices, check_problem, finger_path_fit, preshape_weight,
 };
 pub use tracker::Tracker;

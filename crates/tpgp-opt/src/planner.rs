@@ -793,6 +793,27 @@ impl Planner<'_> {
         })
     }
 
+    /// The paper's C_ptr (no clearance margin) of planned frames `[B, T + 1, 51]` (hand
+    /// parameters), averaged over the approach frames 0..T−1: what [`MultiStart`] ranks
+    /// its plans by (`[B]`, metres).
+    pub fn approach_penetration(
+        &self,
+        field: &GridSdf,
+        frames: &Tensor,
+    ) -> Result<Vec<f64>, PlanError> {
+        tch::no_grad(|| {
+            let (b, f) = (frames.size()[0], frames.size()[1]);
+            let v = self.hand(&frames.to_kind(self.layer.kind()))?.vertices;
+            let d = field.lookup(&v.reshape([b, -1, 3]))?.reshape([b, f, -1]);
+            let ptr = costs::penetration(&d).narrow(1, 0, f - 1);
+            Ok(Vec::try_from(ptr.mean_dim(
+                &[1i64][..],
+                false,
+                Kind::Double,
+            ))?)
+        })
+    }
+
     /// The linear-interpolation trajectory between the same endpoints (F(x) = x), for
     /// comparison: `[B, T + 1, 51]`.
     pub fn linear(&self, start: &Tensor, target: &Tensor) -> Tensor {
@@ -915,6 +936,159 @@ impl TrajectoryPlanner for Planner<'_> {
         target: &Tensor,
     ) -> Result<Plan, PlanError> {
         self.plan(field, start, target)
+    }
+}
+
+/// TPGP under several approach bends (`planner.approach_bend`, then
+/// `planner.extra_bends`; ours): `planners` are the same planner under each bend's
+/// config. With `probes` empty (`bend_choice = "planned"`) every bend is planned and per
+/// sample the plan whose approach frames penetrate least
+/// ([`Planner::approach_penetration`]) is kept; with `probes` (the same planners with no
+/// optimisation step, `bend_choice = "initial"`) the bends are ranked by their initial
+/// paths and each sample is planned under its best bend only. Ties keep the earlier
+/// bend; a failed plan never wins. The plan's time is the sum of the planners' and
+/// probes' times.
+pub struct MultiStart<'a> {
+    pub planners: Vec<Planner<'a>>,
+    pub probes: Vec<Planner<'a>>,
+}
+
+/// Per-sample scores with failures (and NaN) ranked last.
+fn ranked(score: Vec<f64>, status: &[Status]) -> Vec<f64> {
+    score
+        .into_iter()
+        .zip(status)
+        .map(|(s, st)| match st {
+            Status::Failed(_) => f64::INFINITY,
+            _ if s.is_nan() => f64::INFINITY,
+            _ => s,
+        })
+        .collect()
+}
+
+/// Per sample, the index of the lowest score (the earlier on a tie).
+fn best_of(scores: &[Vec<f64>]) -> Vec<usize> {
+    (0..scores.first().map_or(0, Vec::len))
+        .map(|i| (0..scores.len()).fold(0, |b, k| if scores[k][i] < scores[b][i] { k } else { b }))
+        .collect()
+}
+
+impl MultiStart<'_> {
+    /// Assembles per-sample rows of `plans` (`pick[i]`: which plan sample i takes).
+    fn assemble(mut plans: Vec<Plan>, pick: &[usize]) -> Plan {
+        let seconds = plans.iter().map(|p| p.seconds).sum();
+        let dev = plans[0].frames.device();
+        let mut frames = plans[0].frames.shallow_clone();
+        let mut target = plans[0].target.shallow_clone();
+        for (k, p) in plans.iter().enumerate().skip(1) {
+            let take: Vec<bool> = pick.iter().map(|&j| j == k).collect();
+            let mask = Tensor::from_slice(&take).to_device(dev);
+            frames = p.frames.where_self(&mask.view([-1, 1, 1]), &frames);
+            target = p.target.where_self(&mask.view([-1, 1]), &target);
+        }
+        let mut history = Vec::with_capacity(pick.len());
+        let mut status = Vec::with_capacity(pick.len());
+        for (i, &k) in pick.iter().enumerate() {
+            history.push(std::mem::take(&mut plans[k].history[i]));
+            status.push(plans[k].status[i].clone());
+        }
+        Plan {
+            frames,
+            target,
+            history,
+            status,
+            seconds,
+        }
+    }
+}
+
+impl TrajectoryPlanner for MultiStart<'_> {
+    fn plan_batch(
+        &self,
+        field: &GridSdf,
+        start: &Tensor,
+        target: &Tensor,
+    ) -> Result<Plan, PlanError> {
+        if self.planners.is_empty()
+            || (!self.probes.is_empty() && self.probes.len() != self.planners.len())
+        {
+            return Err(PlanError::Input(format!(
+                "a multi-start planner needs at least one bend and a probe per bend or none ({} planners, {} probes)",
+                self.planners.len(),
+                self.probes.len()
+            )));
+        }
+        if self.probes.is_empty() {
+            let mut plans = Vec::new();
+            let mut scores = Vec::new();
+            for p in &self.planners {
+                let plan = p.plan(field, start, target)?;
+                scores.push(ranked(
+                    p.approach_penetration(field, &plan.frames)?,
+                    &plan.status,
+                ));
+                plans.push(plan);
+            }
+            return Ok(Self::assemble(plans, &best_of(&scores)));
+        }
+        let mut probed = 0.0;
+        let mut scores = Vec::new();
+        for p in &self.probes {
+            let plan = p.plan(field, start, target)?;
+            probed += plan.seconds;
+            scores.push(ranked(
+                p.approach_penetration(field, &plan.frames)?,
+                &plan.status,
+            ));
+        }
+        let pick = best_of(&scores);
+        let b = start.size()[0];
+        let dev = start.device();
+        let mut frames: Option<Tensor> = None;
+        let mut refined: Option<Tensor> = None;
+        let mut history = vec![Vec::new(); b as usize];
+        let mut status = vec![Status::MaxIterations; b as usize];
+        let mut seconds = probed;
+        for (k, p) in self.planners.iter().enumerate() {
+            let rows: Vec<i64> = (0..b).filter(|&i| pick[i as usize] == k).collect();
+            if rows.is_empty() {
+                continue;
+            }
+            let idx = Tensor::from_slice(&rows).to_device(dev);
+            let sub = field.select_rows(&rows)?;
+            let plan = p.plan(
+                &sub,
+                &start.index_select(0, &idx),
+                &target.index_select(0, &idx),
+            )?;
+            seconds += plan.seconds;
+            let put = |all: Option<Tensor>, part: &Tensor| {
+                let base = all.unwrap_or_else(|| {
+                    let mut shape = part.size();
+                    shape[0] = b;
+                    Tensor::zeros(shape, (part.kind(), dev))
+                });
+                base.index_copy(0, &idx, part)
+            };
+            frames = Some(put(frames, &plan.frames));
+            refined = Some(put(refined, &plan.target));
+            for ((&i, h), st) in rows.iter().zip(plan.history).zip(plan.status) {
+                history[i as usize] = h;
+                status[i as usize] = st;
+            }
+        }
+        match (frames, refined) {
+            (Some(frames), Some(target)) => Ok(Plan {
+                frames,
+                target,
+                history,
+                status,
+                seconds,
+            }),
+            _ => Err(PlanError::Input(
+                "a multi-start planner was given no problems".into(),
+            )),
+        }
     }
 }
 

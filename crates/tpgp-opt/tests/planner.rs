@@ -1150,3 +1150,148 @@ fn c_obj_points_lie_on_the_object_near_the_target_and_jto_pushes_them_out_of_the
         "{after} with the term, {paper} without"
     );
 }
+
+#[test]
+fn multi_start_keeps_per_sample_the_plan_whose_approach_penetrates_least() {
+    use tpgp_opt::{MultiStart, TrajectoryPlanner};
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.jto.enabled = false;
+    cfg.planner.max_iters = 15;
+    // Two problems: the case's, and the same one with the ball moved 50 cm away, where no
+    // bend penetrates and the tie keeps the first.
+    let mut far = c.ball.clone();
+    for v in &mut far.vertices {
+        v[0] += 0.5;
+    }
+    let far_grid = GridData::sample(
+        &sdf::ExactSdf::new(&far, "far ball").unwrap(),
+        0.01,
+        0.05,
+        None,
+    )
+    .unwrap();
+    let s = Tensor::cat(&[row(&c.start), row(&c.start)], 0);
+    let t = Tensor::cat(&[row(&c.target), row(&c.target)], 0);
+    let field = GridSdf::new(&[&c.grid, &far_grid], Device::Cpu, Kind::Float).unwrap();
+    let bends = [0.5, 0.0, 1.0];
+    let configs: Vec<Config> = bends
+        .iter()
+        .map(|&b| {
+            let mut k = cfg.clone();
+            k.planner.approach_bend = b;
+            k
+        })
+        .collect();
+    let singles: Vec<_> = configs
+        .iter()
+        .map(|k| {
+            let p = planner(&c, k);
+            let plan = p.plan(&field, &s, &t).unwrap();
+            let score = p.approach_penetration(&field, &plan.frames).unwrap();
+            (plan, score)
+        })
+        .collect();
+    // The score is the paper's C_ptr over the approach frames: check it against the
+    // exact SDF of the ball on the straight line, which sweeps through it.
+    let p0 = planner(&c, &configs[0]);
+    let line = p0.linear(&s, &t);
+    let score = p0.approach_penetration(&field, &line).unwrap();
+    let exact = sdf::ExactSdf::new(&c.ball, "ball").unwrap();
+    let v: Vec<f64> = Vec::try_from(
+        p0.hand(&line)
+            .unwrap()
+            .vertices
+            .get(0)
+            .to_kind(Kind::Double)
+            .flatten(0, -1),
+    )
+    .unwrap();
+    let nv = open_hand().num_vertices();
+    let frames = cfg.planner.frames;
+    let want: f64 = v
+        .chunks(3 * nv)
+        .take(frames)
+        .map(|f| {
+            let pts: Vec<[f64; 3]> = f.chunks(3).map(|q| [q[0], q[1], q[2]]).collect();
+            exact
+                .distance_many(&pts)
+                .iter()
+                .map(|d| (-d).max(0.0))
+                .sum::<f64>()
+        })
+        .sum::<f64>()
+        / frames as f64;
+    assert!(
+        want > 0.05,
+        "the straight line must sweep through the ball ({want} m)"
+    );
+    assert!(
+        (score[0] - want).abs() < 0.05 * want,
+        "approach C_ptr {} vs the exact SDF's {want}",
+        score[0]
+    );
+    let multi = MultiStart {
+        planners: configs.iter().map(|k| planner(&c, k)).collect(),
+        probes: Vec::new(),
+    };
+    let plan = multi.plan_batch(&field, &s, &t).unwrap();
+    for i in 0..2 {
+        let best = (0..bends.len())
+            .min_by(|&a, &b| singles[a].1[i].total_cmp(&singles[b].1[i]))
+            .unwrap();
+        let (kept, scores) = &singles[best];
+        assert!(
+            max_diff(&plan.frames.get(i as i64), &kept.frames.get(i as i64)) == 0.0,
+            "sample {i}: not the plan of bend {} (scores {:?})",
+            bends[best],
+            singles.iter().map(|s| s.1[i]).collect::<Vec<_>>()
+        );
+        assert_eq!(plan.history[i], kept.history[i]);
+        assert!(scores[i] <= singles[0].1[i]);
+        assert_eq!(best, [2, 0][i], "which bend wins sample {i}");
+    }
+    // Ranked by the initial paths instead: each sample is planned under the bend whose
+    // unoptimised path penetrates least, and only under that one.
+    let probes: Vec<Config> = configs
+        .iter()
+        .map(|k| {
+            let mut k = k.clone();
+            k.planner.max_iters = 0;
+            k
+        })
+        .collect();
+    let initial: Vec<Vec<f64>> = probes
+        .iter()
+        .map(|k| {
+            let p = planner(&c, k);
+            let plan = p.plan(&field, &s, &t).unwrap();
+            assert_eq!(plan.history[0].len(), 1, "a probe evaluates once");
+            p.approach_penetration(&field, &plan.frames).unwrap()
+        })
+        .collect();
+    println!(
+        "approach C_ptr per bend {bends:?}: planned {:?}, initial {initial:?}",
+        singles.iter().map(|s| &s.1).collect::<Vec<_>>()
+    );
+    let multi = MultiStart {
+        planners: configs.iter().map(|k| planner(&c, k)).collect(),
+        probes: probes.iter().map(|k| planner(&c, k)).collect(),
+    };
+    let plan = multi.plan_batch(&field, &s, &t).unwrap();
+    for i in 0..2 {
+        let best = (0..bends.len())
+            .min_by(|&a, &b| initial[a][i].total_cmp(&initial[b][i]))
+            .unwrap();
+        let kept = &singles[best].0;
+        let d = max_diff(&plan.frames.get(i as i64), &kept.frames.get(i as i64));
+        assert!(
+            d < 1e-4,
+            "sample {i}: {d} m from the plan of bend {} (initial scores {:?})",
+            bends[best],
+            initial.iter().map(|s| s[i]).collect::<Vec<_>>()
+        );
+        assert_eq!(plan.history[i].len(), kept.history[i].len());
+        assert_eq!(best, [2, 0][i], "which bend's initial path wins sample {i}");
+    }
+}
