@@ -290,6 +290,15 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             Ok(exit(status(c)?))
         }
         Cmd::Fuzz { args } => {
+            // Both binaries: `tpgp-h5-probe` is the fast child for foreign HDF5 inputs.
+            let build = cargo(
+                &env,
+                ["build", "--quiet", "--release", "-p", "fuzz", "--bins"],
+            );
+            let built = status(build)?;
+            if built != 0 {
+                return Ok(exit(built));
+            }
             let mut c = cargo(
                 &env,
                 [

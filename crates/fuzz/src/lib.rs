@@ -11,10 +11,13 @@
 //! not seen before (a successful parse, or an error message of a new kind) joins the
 //! target's corpus, so mutations build on inputs that reached new code paths' answers.
 //!
-//! HDF5 files are not fuzzed here yet: the project's own are refused on a checksum before
-//! libhdf5 sees them (tested byte by byte in `util`), and foreign ones, on which libhdf5
-//! can crash, are read by `tpgp` in a separate process first (`util::h5::probe`), which a
-//! target would have to start per input.
+//! HDF5: the project's own files are refused on a checksum before libhdf5 sees them
+//! (tested byte by byte in `util`), so the target is a foreign one — a hand model as
+//! h5py writes it (`hand-model-h5`), read through `mano::file::load` as `tpgp` reads it:
+//! each input first by a child process (`tpgp-fuzz` itself, `util::h5::probe`), so a
+//! libhdf5 crash or hang there is the expected error, and a crash of the fuzzer itself
+//! (a file the child passed but the in-process read dies on) is a real finding. About a
+//! hundred inputs a second: run it with fewer `--execs`.
 
 use std::collections::BTreeSet;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -389,6 +392,11 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
     let w = tch::Tensor::from_slice(&[1.0f32, 2.0, 3.0, 4.0, 5.0, 6.0]).view([2, 3]);
     tensors::save(&st, &[("layer.weight", &w)])?;
     let checkpoints = vec![std::fs::read(&st)?];
+    let (ours, plain) = (tmp.join("ours.h5"), tmp.join("plain.h5"));
+    mano::file::save(mano::open_hand(), &ours)?;
+    util::h5::plain_copy(&ours, &plain)
+        .map_err(|e| anyhow::anyhow!("{}: {}", e.path.display(), e.message))?;
+    let hand_models = vec![std::fs::read(&plain)?];
     let _ = std::fs::remove_dir_all(&tmp);
 
     Ok(vec![
@@ -465,6 +473,12 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
                     .map(|_| ())
                     .map_err(e)
             },
+        },
+        Target {
+            name: "hand-model-h5",
+            file: "hand.h5",
+            seeds: hand_models,
+            read: |p| mano::file::load(p).map(|_| ()).map_err(e),
         },
     ])
 }

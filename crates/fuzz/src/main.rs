@@ -30,6 +30,15 @@ struct Args {
 }
 
 fn main() -> ExitCode {
+    // Foreign HDF5 inputs are read first by `tpgp-h5-probe`, built beside this binary
+    // (libhdf5 only, so it starts fast); without it, by this binary itself.
+    if let Some(code) = util::h5::serve_probe() {
+        return code;
+    }
+    if let Ok(exe) = std::env::current_exe() {
+        let probe = exe.with_file_name("tpgp-h5-probe");
+        util::h5::isolate_foreign_reads(if probe.is_file() { probe } else { exe });
+    }
     match run(Args::parse()) {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::FAILURE,

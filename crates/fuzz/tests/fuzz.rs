@@ -41,8 +41,11 @@ fn a_planted_panic_is_found_and_its_input_saved() {
 #[test]
 fn a_short_pass_over_every_target_finds_nothing() {
     let ycb = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/ycb/lowpoly");
+    // As `tpgp-fuzz` does: foreign HDF5 inputs are read by a child process first, so a
+    // libhdf5 crash on a mutated hand model is an error, not the end of this test.
+    util::h5::isolate_foreign_reads(env!("CARGO_BIN_EXE_tpgp-h5-probe").into());
     let targets = fuzz::targets(Some(&ycb)).unwrap();
-    assert_eq!(targets.len(), 10);
+    assert_eq!(targets.len(), 11);
     let d = tempfile::tempdir().unwrap();
     for t in &targets {
         // Every seed is a valid file of its kind: the pass starts from real inputs.

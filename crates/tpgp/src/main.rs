@@ -81,14 +81,9 @@ enum ConfigCmd {
 }
 
 fn main() -> ExitCode {
-    // A child asked to read a foreign HDF5 file (util::h5::isolate_foreign_reads): it
-    // does only that, so that a crash inside libhdf5 takes only it down.
-    let mut args = std::env::args_os().skip(1);
-    if args.next().is_some_and(|a| a == util::h5::PROBE_ARG) {
-        return match args.next() {
-            Some(file) => util::h5::probe_main(std::path::Path::new(&file)),
-            None => ExitCode::FAILURE,
-        };
+    // A child asked to read a foreign HDF5 file (util::h5::isolate_foreign_reads).
+    if let Some(code) = util::h5::serve_probe() {
+        return code;
     }
     tensors::tune_allocator();
     report_oversized_writes();

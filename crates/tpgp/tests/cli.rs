@@ -932,53 +932,6 @@ fn damaged_benchmarks_hand_models_and_checkpoints_are_errors_naming_the_file() {
     }
 }
 
-/// A copy of an HDF5 file as another program writes one: the same root datasets and
-/// attributes (floats, integers, strings), no tpgp-rs checksum block.
-fn plain_copy(src: &std::path::Path, dst: &std::path::Path) {
-    use hdf5::types::{TypeDescriptor as T, VarLenUnicode};
-    let from = hdf5::File::open(src).unwrap();
-    let to = hdf5::File::create(dst).unwrap();
-    fn copy<T: hdf5::H5Type>(ds: &hdf5::Dataset, to: &hdf5::File, name: &str) {
-        to.new_dataset::<T>()
-            .shape(ds.shape())
-            .create(name)
-            .unwrap()
-            .write_raw(&ds.read_raw::<T>().unwrap())
-            .unwrap();
-    }
-    for name in from.member_names().unwrap() {
-        let ds = from.dataset(&name).unwrap();
-        match ds.dtype().unwrap().to_descriptor().unwrap() {
-            T::Float(_) => copy::<f64>(&ds, &to, &name),
-            T::Unsigned(_) => copy::<u32>(&ds, &to, &name),
-            T::Integer(_) => copy::<i64>(&ds, &to, &name),
-            other => panic!("{name}: {other:?}"),
-        }
-    }
-    for name in from.attr_names().unwrap() {
-        let a = from.attr(&name).unwrap();
-        match a.dtype().unwrap().to_descriptor().unwrap() {
-            T::VarLenUnicode => {
-                let v: VarLenUnicode = a.read_scalar().unwrap();
-                to.new_attr::<VarLenUnicode>()
-                    .create(name.as_str())
-                    .unwrap()
-                    .write_scalar(&v)
-                    .unwrap();
-            }
-            T::Integer(_) => {
-                let v: i64 = a.read_scalar().unwrap();
-                to.new_attr::<i64>()
-                    .create(name.as_str())
-                    .unwrap()
-                    .write_scalar(&v)
-                    .unwrap();
-            }
-            other => panic!("attribute {name}: {other:?}"),
-        }
-    }
-}
-
 #[test]
 fn foreign_hdf5_files_are_read_in_a_child_first_so_a_crash_or_hang_is_an_error() {
     let d = tempfile::tempdir().unwrap();
@@ -987,7 +940,8 @@ fn foreign_hdf5_files_are_read_in_a_child_first_so_a_crash_or_hang_is_an_error()
     let ours = d.path().join("hand.h5");
     assert!(tpgp(&["hand", "save", "--out", &s(&ours)]).0);
     let plain = d.path().join("plain.h5");
-    plain_copy(&ours, &plain);
+    // A copy as another program (h5py) writes one: no tpgp-rs checksum block.
+    util::h5::plain_copy(&ours, &plain).unwrap();
     let (ok, text) = tpgp(&["hand", "info", "--model", &s(&plain)]);
     assert!(ok && text.contains("1300"), "{text}");
     let bytes = std::fs::read(&plain).unwrap();

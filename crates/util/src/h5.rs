@@ -204,6 +204,75 @@ pub fn probe_timeout(len: u64) -> std::time::Duration {
     std::time::Duration::from_secs(20 + len / (10 << 20))
 }
 
+/// Copies the root datasets (f64, u32, i64) and root attributes (strings, i64) of `src`
+/// into a new plain HDF5 file at `dst` — no user block, so no checksum: the file another
+/// program (h5py) would write with the same contents. For tests and fuzzing of the
+/// foreign-file path; other types are an error naming them.
+pub fn plain_copy(src: &Path, dst: &Path) -> Result<(), FileError> {
+    use hdf5::types::TypeDescriptor as T;
+    let at = |p: &Path, what: &str| {
+        let p = p.to_path_buf();
+        let what = what.to_owned();
+        move |e: hdf5::Error| FileError::new(&p, format!("{what}: {e}"))
+    };
+    let from = hdf5::File::open(src).map_err(at(src, "open"))?;
+    let to = hdf5::File::create(dst).map_err(at(dst, "create"))?;
+    fn copy<X: H5Type>(ds: &hdf5::Dataset, to: &hdf5::File, name: &str) -> hdf5::Result<()> {
+        to.new_dataset::<X>()
+            .shape(ds.shape())
+            .create(name)?
+            .write_raw(&ds.read_raw::<X>()?)
+    }
+    for name in from.member_names().map_err(at(src, "members"))? {
+        let ds = from.dataset(&name).map_err(at(src, &name))?;
+        let desc = ds
+            .dtype()
+            .and_then(|t| t.to_descriptor())
+            .map_err(at(src, &name))?;
+        match desc {
+            T::Float(_) => copy::<f64>(&ds, &to, &name),
+            T::Unsigned(_) => copy::<u32>(&ds, &to, &name),
+            T::Integer(_) => copy::<i64>(&ds, &to, &name),
+            other => {
+                return Err(FileError::new(
+                    src,
+                    format!("dataset {name}: type {other:?} is not copied"),
+                ));
+            }
+        }
+        .map_err(at(dst, &name))?;
+    }
+    for name in from.attr_names().map_err(at(src, "attributes"))? {
+        let a = from.attr(&name).map_err(at(src, &name))?;
+        let desc = a
+            .dtype()
+            .and_then(|t| t.to_descriptor())
+            .map_err(at(src, &name))?;
+        match desc {
+            T::VarLenUnicode => {
+                let v: VarLenUnicode = a.read_scalar().map_err(at(src, &name))?;
+                to.new_attr::<VarLenUnicode>()
+                    .create(name.as_str())
+                    .and_then(|b| b.write_scalar(&v))
+            }
+            T::Integer(_) => {
+                let v: i64 = a.read_scalar().map_err(at(src, &name))?;
+                to.new_attr::<i64>()
+                    .create(name.as_str())
+                    .and_then(|b| b.write_scalar(&v))
+            }
+            other => {
+                return Err(FileError::new(
+                    src,
+                    format!("attribute {name}: type {other:?} is not copied"),
+                ));
+            }
+        }
+        .map_err(at(dst, &name))?;
+    }
+    to.close().map_err(at(dst, "close"))
+}
+
 /// Groups nested deeper than this are refused (a damaged file's links can make a cycle).
 const PROBE_MAX_DEPTH: usize = 64;
 
@@ -214,6 +283,20 @@ static PROBE_EXE: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
 /// first argument is [`PROBE_ARG`]. Set once; later calls change nothing.
 pub fn isolate_foreign_reads(exe: PathBuf) {
     let _ = PROBE_EXE.set(exe);
+}
+
+/// For a program's `main`, first thing: when this process was started as a probe child
+/// (`exe PROBE_ARG FILE`), [`probe_main`]'s exit code — the process does only that, so a
+/// crash inside libhdf5 takes only it down; otherwise `None`.
+pub fn serve_probe() -> Option<std::process::ExitCode> {
+    let mut args = std::env::args_os().skip(1);
+    if args.next().is_none_or(|a| a != PROBE_ARG) {
+        return None;
+    }
+    Some(match args.next() {
+        Some(file) => probe_main(Path::new(&file)),
+        None => std::process::ExitCode::FAILURE,
+    })
 }
 
 /// What a program runs for `PROBE_ARG FILE`: [`probe`] the file; exit code 0 when it
