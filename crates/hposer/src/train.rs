@@ -38,6 +38,21 @@ pub struct EpochStats {
     pub val_vertex_mm: f64,
 }
 
+impl EpochStats {
+    /// A checkpoint's statistics row (epoch, training loss, held-out error).
+    pub fn from_row(r: &[f64]) -> Self {
+        Self {
+            epoch: r[0] as usize,
+            train_loss: r[1],
+            val_vertex_mm: r[2],
+        }
+    }
+
+    pub fn row(&self) -> Vec<f64> {
+        vec![self.epoch as f64, self.train_loss, self.val_vertex_mm]
+    }
+}
+
 /// The checkpoint's sidecar.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sidecar {
@@ -156,23 +171,16 @@ fn save(
     adams: &[(String, Adam)],
     side: &Sidecar,
 ) -> Result<(), HposerError> {
-    let mut named: Vec<(String, Tensor)> = model.named_tensors();
-    for (name, a) in adams {
-        named.extend(a.state(&format!("adam.{name}")));
-    }
     // The epochs these weights have seen, with their losses: the sidecar is written after
     // the weights, so after a kill between the two only this is current.
-    let flat: Vec<f64> = side
-        .stats
-        .iter()
-        .flat_map(|s| [s.epoch as f64, s.train_loss, s.val_vertex_mm])
-        .collect();
-    named.push((
-        STATS.to_owned(),
-        Tensor::from_slice(&flat).view([side.stats.len() as i64, 3]),
-    ));
-    let refs: Vec<(&str, &Tensor)> = named.iter().map(|(n, t)| (n.as_str(), t)).collect();
-    tensors::save(&dir.join(WEIGHTS), &refs)?;
+    let rows: Vec<Vec<f64>> = side.stats.iter().map(EpochStats::row).collect();
+    tensors::checkpoint::save(
+        &dir.join(WEIGHTS),
+        &model.named_tensors(),
+        adams,
+        STATS,
+        &rows,
+    )?;
     write_sidecar(dir, side)
 }
 
@@ -225,82 +233,12 @@ fn restore(
     adams: Option<&mut [(String, Adam)]>,
 ) -> Result<Vec<EpochStats>, HposerError> {
     let path = dir.join(WEIGHTS);
-    let vars = model.named_tensors();
-    let shapes: Vec<Vec<i64>> = vars.iter().map(|(_, t)| t.size()).collect();
-    let expect: Vec<tensors::Expect<'_>> = vars
-        .iter()
-        .zip(&shapes)
-        .map(|((n, _), s)| tensors::Expect {
-            name: n.as_str(),
-            shape: s.as_slice(),
-        })
-        .collect();
-    let loaded = tensors::load(&path, &expect, model.vs.device())?;
-    let _guard = tch::no_grad_guard();
-    for ((_, var), val) in vars.iter().zip(loaded) {
-        var.shallow_clone().copy_(&val);
-    }
+    tensors::checkpoint::restore_weights(&path, &model.named_tensors())?;
     let Some(adams) = adams else {
         return Ok(Vec::new());
     };
-    let adam_names: Vec<(String, String, String)> = adams
-        .iter()
-        .map(|(n, _)| {
-            (
-                format!("adam.{n}.m"),
-                format!("adam.{n}.v"),
-                format!("adam.{n}.t"),
-            )
-        })
-        .collect();
-    let all = Tensor::read_safetensors(&path).map_err(|e| HposerError::Checkpoint {
-        path: path.clone(),
-        message: e.to_string(),
-    })?;
-    let get = |k: &str| {
-        all.iter()
-            .find(|(n, _)| n == k)
-            .map(|(_, t)| t.shallow_clone())
-            .ok_or_else(|| HposerError::Checkpoint {
-                path: path.clone(),
-                message: format!("tensor `{k}` is missing"),
-            })
-    };
-    for ((_, a), (m, v, t)) in adams.iter_mut().zip(&adam_names) {
-        a.set_state(get(m)?, get(v)?, get(t)?)
-            .map_err(|message| HposerError::Checkpoint {
-                path: path.clone(),
-                message,
-            })?;
-    }
-    let stats = get(STATS)?;
-    let bad = |message: String| HposerError::Checkpoint {
-        path: path.clone(),
-        message,
-    };
-    if stats.dim() != 2 || stats.size()[1] != 3 || stats.kind() != Kind::Double {
-        return Err(bad(format!(
-            "`{STATS}` must be [epochs, 3] f64, got {:?} {:?}",
-            stats.size(),
-            stats.kind()
-        )));
-    }
-    let flat = Vec::<f64>::try_from(stats.flatten(0, -1))?;
-    flat.chunks(3)
-        .enumerate()
-        .map(|(e, row)| {
-            if row[0] != e as f64 || !row[1].is_finite() {
-                return Err(bad(format!(
-                    "`{STATS}` row {e} is {row:?}: not epoch {e} with a finite loss"
-                )));
-            }
-            Ok(EpochStats {
-                epoch: e,
-                train_loss: row[1],
-                val_vertex_mm: row[2],
-            })
-        })
-        .collect()
+    let rows = tensors::checkpoint::restore_state(&path, adams, STATS, 3)?;
+    Ok(rows.iter().map(|r| EpochStats::from_row(r)).collect())
 }
 
 /// What to train on and where to keep checkpoints.
@@ -400,15 +338,7 @@ pub fn train(
         cfg.activation,
         device,
     );
-    let vars: Vec<(String, Tensor)> = model
-        .named_tensors()
-        .into_iter()
-        .filter(|(_, t)| t.requires_grad())
-        .collect();
-    let mut adams: Vec<(String, Adam)> = vars
-        .iter()
-        .map(|(name, t)| (name.clone(), Adam::new(t, cfg.lr)))
-        .collect();
+    let (vars, mut adams) = tensors::trainable(model.named_tensors(), cfg.lr);
     let mut side = Sidecar {
         format: "tpgp-hposer".into(),
         dim_z: cfg.dim_z as i64,
@@ -496,22 +426,11 @@ pub fn train(
                 cfg,
                 cfg.extra_terms_until_epoch.is_none_or(|e| epoch < e),
             )?;
-            for (_, v) in &vars {
-                v.shallow_clone().zero_grad();
-            }
-            l.backward();
-            let lv = f64::try_from(&l)?;
+            let lv = tensors::descend(&vars, &mut adams, &l, 0.0)?;
             if !lv.is_finite() {
                 return Err(HposerError::Input(format!(
                     "the loss became {lv} at epoch {epoch}, batch {b}: training diverged (lower hposer.lr)"
                 )));
-            }
-            let _guard = tch::no_grad_guard();
-            for ((_, v), (_, a)) in vars.iter().zip(adams.iter_mut()) {
-                let g = v.grad();
-                let on = Tensor::ones([v.size()[0]], (Kind::Bool, device));
-                let new = a.step(&v.detach(), &g, &on);
-                v.shallow_clone().copy_(&new);
             }
             sum += lv;
             progress(epoch, b as usize, batches as usize, lv);

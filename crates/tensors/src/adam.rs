@@ -84,6 +84,55 @@ impl Adam {
     }
 }
 
+/// Named tensors (a network's variables, or its optimisers).
+pub type Named<T> = Vec<(String, T)>;
+
+/// The trainable variables of `named` (those that require a gradient) and an Adam with
+/// `lr` for each, in the same order: what [`descend`] steps.
+pub fn trainable(named: Vec<(String, Tensor)>, lr: f64) -> (Named<Tensor>, Named<Adam>) {
+    let vars: Vec<(String, Tensor)> = named
+        .into_iter()
+        .filter(|(_, t)| t.requires_grad())
+        .collect();
+    let adams = vars
+        .iter()
+        .map(|(name, t)| (name.clone(), Adam::new(t, lr)))
+        .collect();
+    (vars, adams)
+}
+
+/// One training step of `vars` (each with its optimiser in `adams`, in the same order)
+/// on `loss`: gradients zeroed, backward, then Adam on every variable, with PyTorch's
+/// coupled L2 `weight_decay` added to the gradient. Returns the loss; when it is not
+/// finite no step is taken (the caller reports the divergence).
+pub fn descend(
+    vars: &[(String, Tensor)],
+    adams: &mut [(String, Adam)],
+    loss: &Tensor,
+    weight_decay: f64,
+) -> Result<f64, tch::TchError> {
+    for (_, v) in vars {
+        v.shallow_clone().zero_grad();
+    }
+    loss.backward();
+    let lv = f64::try_from(loss)?;
+    if !lv.is_finite() {
+        return Ok(lv);
+    }
+    let _guard = tch::no_grad_guard();
+    for ((_, v), (_, a)) in vars.iter().zip(adams.iter_mut()) {
+        let g = if weight_decay > 0.0 {
+            v.grad() + v.detach() * weight_decay
+        } else {
+            v.grad()
+        };
+        let on = Tensor::ones([v.size()[0]], (tch::Kind::Bool, v.device()));
+        let new = a.step(&v.detach(), &g, &on);
+        v.shallow_clone().copy_(&new);
+    }
+    Ok(lv)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

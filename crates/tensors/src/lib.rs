@@ -13,8 +13,9 @@
 //! otherwise, batch dims first (`[B, T, …]`), lengths in metres.
 
 pub mod adam;
+pub mod checkpoint;
 
-pub use adam::Adam;
+pub use adam::{Adam, descend, trainable};
 
 use std::path::{Path, PathBuf};
 
