@@ -495,6 +495,18 @@ impl GridSdf {
         self.backend
     }
 
+    /// The centre of each row's grid box, metres: for a planner grid (the object's
+    /// bounds plus a margin on every side) its bounding box's centre, within half a cell.
+    pub fn box_centres(&self) -> Vec<[f64; 3]> {
+        self.rows
+            .iter()
+            .map(|&g| {
+                let (lo, hi) = (self.grids[g].lo, self.grids[g].hi());
+                [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]))
+            })
+            .collect()
+    }
+
     /// Grid `i` of the batch, `copies` times, without copying the values (for scoring
     /// many candidates of one problem at once).
     pub fn repeat_row(&self, i: i64, copies: i64) -> Result<Self, SdfError> {

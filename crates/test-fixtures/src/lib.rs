@@ -3,10 +3,10 @@
 //! above it, so the straight line sweeps the fingers through the ball. Built from the
 //! embedded defaults only; it panics if they are broken, which their own tests catch.
 
-use mano::{HandLayer, HandModel, open_hand};
+use mano::{HandLayer, HandModel, HandParams, open_hand};
 use sdf::ExactSdf;
 use sdf::grid::GridData;
-use tch::{Device, Kind};
+use tch::{Device, Kind, Tensor};
 
 /// A planning problem with its object.
 pub struct Case {
@@ -61,5 +61,58 @@ pub fn case() -> Case {
         ball,
         start,
         target,
+    }
+}
+
+impl Case {
+    /// The ball's bounding-box centre.
+    pub fn ball_centre(&self) -> [f64; 3] {
+        let (lo, hi) = self.ball.bounds().expect("embedded defaults");
+        [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]))
+    }
+
+    /// The smallest signed distance of the hand's vertices in pose `p` to the ball.
+    pub fn closest(&self, p: &[f64; 51]) -> f64 {
+        let t = Tensor::from_slice(p).view([1, 51]).to_kind(Kind::Float);
+        let v = self
+            .layer
+            .forward(&HandParams {
+                transl: &t.narrow(1, 0, 3),
+                global_orient: &t.narrow(1, 3, 3),
+                hand_pose: &t.narrow(1, 6, 45),
+                betas: None,
+            })
+            .expect("embedded defaults")
+            .vertices;
+        let v: Vec<f32> = Vec::try_from(v.view([-1])).expect("embedded defaults");
+        v.chunks(3)
+            .map(|x| self.grid.value_at([x[0], x[1], x[2]].map(f64::from)))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// The target lowered in 0.5 mm steps until its closest vertex is within 1 mm of the
+    /// ball: a palm-down pose touching its top.
+    pub fn touching(&self) -> [f64; 51] {
+        let mut p: [f64; 51] = std::array::from_fn(|k| self.target[k]);
+        while self.closest(&p) > 0.001 {
+            p[2] -= 0.0005;
+        }
+        p
+    }
+
+    /// Pose `p` turned by `phi` about the ball's vertical axis (orientation and root
+    /// joint alike).
+    pub fn turned(&self, p: &[f64; 51], phi: f64) -> [f64; 51] {
+        let rz = mano::rotation_matrix([0.0, 0.0, phi]);
+        let c = self.ball_centre();
+        let j0 = open_hand().rest_joints()[0];
+        let mut out = *p;
+        let r = mesh::vec3::mat_mul(&rz, &mano::rotation_matrix([p[3], p[4], p[5]]));
+        out[3..6].copy_from_slice(&mano::axis_angle(r));
+        let root = [0, 1, 2].map(|k| p[k] + j0[k] - c[k]);
+        for i in 0..3 {
+            out[i] = (0..3).map(|k| rz[i][k] * root[k]).sum::<f64>() + c[i] - j0[i];
+        }
+        out
     }
 }

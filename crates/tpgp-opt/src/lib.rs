@@ -5,17 +5,20 @@
 //! - [`mapping`]: the mapping function F (Eq. 1) and the trajectory it induces between a
 //!   start and a target parameter vector (Eq. 2–4);
 //! - [`costs`]: C_ptr, C_dir, C_reg and C_traj (Eq. 6), C_att and C_grasp (Eq. 7), per
-//!   sample so that samples of a batch never interact.
+//!   sample so that samples of a batch never interact;
+//! - [`refine`]: the grasp-refiner interface (JTO alone, and refine-then-plan).
 //!
 //! Shapes: `B` samples, `T + 1` frames, `D` parameters per frame, `V` hand vertices.
 
 pub mod costs;
 pub mod mapping;
 pub mod planner;
+pub mod refine;
 pub mod tracker;
 
 pub use planner::{
     MultiStart, Plan, PlanError, Planner, Preshape, Status, TargetRefiner, TrajectoryPlanner,
     attraction_vertices, check_problem, finger_path_fit, preshape_weight,
 };
+pub use refine::{GraspRefiner, RefineThenPlan, Refined};
 pub use tracker::Tracker;

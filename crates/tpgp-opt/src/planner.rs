@@ -887,9 +887,24 @@ impl TargetRefiner {
         tracker: &mut Tracker,
         it: usize,
     ) -> Result<(), PlanError> {
+        let stay = self.original.shallow_clone();
+        self.step_against(planner, field, &stay, points, tracker, it)
+    }
+
+    /// [`Self::step`] with the stay term measured against `stay`
+    /// ([`Planner::stay_reference`]) instead of the input target in the planning space.
+    pub fn step_against(
+        &mut self,
+        planner: &Planner<'_>,
+        field: &GridSdf,
+        stay: &Tensor,
+        points: Option<&Tensor>,
+        tracker: &mut Tracker,
+        it: usize,
+    ) -> Result<(), PlanError> {
         let kind = self.refined.kind();
         let r = self.refined.detach().set_requires_grad(true);
-        let g = planner.grasp_cost(field, &r, &self.original, points)?;
+        let g = planner.grasp_cost(field, &r, stay, points)?;
         g.sum(kind).backward();
         let grad = r.grad();
         let bad: Vec<bool> = Vec::try_from(grad.isfinite().logical_not().any_dim(1, false))?;

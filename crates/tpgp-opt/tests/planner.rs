@@ -1295,3 +1295,45 @@ fn multi_start_keeps_per_sample_the_plan_whose_approach_penetrates_least() {
         assert_eq!(best, [2, 0][i], "which bend's initial path wins sample {i}");
     }
 }
+
+/// JTO alone as a grasp refiner: a palm-down pose sunk 1 cm into the ball comes out
+/// with less than half its depth, one raised 1.5 cm above it with less than half the
+/// gap; a NaN target fails alone and keeps its input.
+#[test]
+fn jto_alone_lifts_a_sunk_grasp_lowers_a_raised_one_and_fails_a_nan_one_alone() {
+    use tpgp_opt::GraspRefiner;
+    let c = test_fixtures::case();
+    let cfg = Config::default();
+    let pl = planner(&c, &cfg);
+    let touching = c.touching();
+    let (mut sunk, mut raised) = (touching, touching);
+    sunk[2] -= 0.01;
+    raised[2] += 0.015;
+    let mut nan = touching;
+    nan[10] = f64::NAN;
+    let rows: Vec<f64> = [sunk, raised, nan].concat();
+    let target = Tensor::from_slice(&rows).view([3, 51]).to_kind(Kind::Float);
+    let field = GridSdf::new(&[&c.grid, &c.grid, &c.grid], Device::Cpu, Kind::Float).unwrap();
+    let r = pl.refine(&field, &target).unwrap();
+    let depth = |p: &[f64; 51]| -> f64 {
+        let t = Tensor::from_slice(p).view([1, 51]).to_kind(Kind::Float);
+        let f1 = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
+        tpgp_opt::refine::grasp_penetration(&pl, &f1, &t).unwrap()[0]
+    };
+    let row = |i: i64| -> [f64; 51] {
+        let v: Vec<f64> = Vec::try_from(r.target.get(i).to_kind(Kind::Double)).unwrap();
+        v.try_into().unwrap()
+    };
+    let (d0, d1) = (depth(&sunk), depth(&row(0)));
+    assert!(d0 > 1e-4 && d1 < 0.5 * d0, "sunk: depth {d0} → {d1}");
+    let (g0, g1) = (c.closest(&raised), c.closest(&row(1)));
+    assert!(g0 > 0.01 && g1 < 0.5 * g0, "raised: gap {g0} → {g1}");
+    assert!(
+        matches!(r.status[2], tpgp_opt::Status::Failed(_)),
+        "{:?}",
+        r.status
+    );
+    assert!(!matches!(r.status[0], tpgp_opt::Status::Failed(_)));
+    let kept: Vec<f64> = Vec::try_from(r.target.get(2).to_kind(Kind::Double)).unwrap();
+    assert!(kept[10].is_nan() && (kept[2] - nan[2]).abs() < 1e-6);
+}

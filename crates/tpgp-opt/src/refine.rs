@@ -1,0 +1,163 @@
+//! Grasp refiners: one interface for everything that moves a target grasp before (or
+//! instead of) planning towards it — JTO alone here, the learned and optimisation-based
+//! refiners of Table II in the `refiners` crate — and [`RefineThenPlan`], which plans
+//! any [`TrajectoryPlanner`] to a refiner's output.
+
+use std::time::Instant;
+
+use sdf::GridSdf;
+use tch::{Kind, Tensor};
+
+use crate::planner::{DIM, Plan, PlanError, Planner, Status, TargetRefiner, TrajectoryPlanner};
+use crate::tracker::Tracker;
+
+/// Refined targets of a batch.
+#[derive(Debug)]
+pub struct Refined {
+    /// `[B, 51]` hand parameters; a failed sample keeps its input target.
+    pub target: Tensor,
+    pub status: Vec<Status>,
+    pub seconds: f64,
+}
+
+/// Refines `B` target grasps against their objects: `target` `[B, 51]` hand parameters,
+/// row b answered by row b of `field` → [`Refined`].
+pub trait GraspRefiner {
+    fn refine(&self, field: &GridSdf, target: &Tensor) -> Result<Refined, PlanError>;
+}
+
+/// `[B, 51]` with one grid per sample, all finite.
+pub fn check_targets(field: &GridSdf, target: &Tensor) -> Result<i64, PlanError> {
+    let s = target.size();
+    if s.len() != 2 || s[1] != DIM || field.batch() != s[0] {
+        return Err(PlanError::Input(format!(
+            "targets must be [B, 51] with one grid per sample; got {s:?} and {} grids",
+            field.batch()
+        )));
+    }
+    Ok(s[0])
+}
+
+/// Rows whose refinement failed (or became non-finite) take their input target back.
+pub fn keep_failed(input: &Tensor, refined: &Tensor, status: &mut [Status]) -> Tensor {
+    let bad: Vec<bool> = status
+        .iter()
+        .map(|s| matches!(s, Status::Failed(_)))
+        .collect();
+    let finite: Vec<bool> = Vec::try_from(refined.isfinite().all_dim(1, false))
+        .unwrap_or_else(|_| vec![false; bad.len()]);
+    let mut keep = Vec::with_capacity(bad.len());
+    for (i, (&b, &f)) in bad.iter().zip(&finite).enumerate() {
+        if !f && !b {
+            status[i] = Status::Failed("refined target not finite".into());
+        }
+        keep.push(b || !f);
+    }
+    let mask = Tensor::from_slice(&keep)
+        .to_device(input.device())
+        .view([-1, 1]);
+    input.to_kind(refined.kind()).where_self(&mask, refined)
+}
+
+/// JTO alone (Eq. 7 without a trajectory): `jto.iters` Adam steps on C_grasp from the
+/// input target, in the planner's space (θ, or HPoser's latent with the prior's
+/// round-trip error of the input added back to θp).
+impl GraspRefiner for Planner<'_> {
+    fn refine(&self, field: &GridSdf, target: &Tensor) -> Result<Refined, PlanError> {
+        let b = check_targets(field, target)? as usize;
+        let clock = Instant::now();
+        let kind = self.layer.kind();
+        let target = target.to_kind(kind).detach();
+        let original = tch::no_grad(|| self.encode(&target)).detach();
+        let stay = self.stay_reference(&original, &target);
+        let points = self.object_points(field, &target)?;
+        let mut refiner = TargetRefiner::new(&original, self.config.lr, self.jto.translation_step);
+        // JTO runs its fixed number of steps; no early stop.
+        let mut tracker = Tracker::new(b, f64::NEG_INFINITY);
+        for it in 0..self.jto.iters {
+            if !tracker.any_active() {
+                break;
+            }
+            refiner.step_against(self, field, &stay, points.as_ref(), &mut tracker, it)?;
+        }
+        let refined = tch::no_grad(|| {
+            let p = self
+                .hand_params(&refiner.refined().unsqueeze(1), None)
+                .squeeze_dim(1);
+            match self.prior {
+                // The prior's reconstruction error of the input, kept (`exact_ends`' idea).
+                Some(_) => {
+                    let miss = target.narrow(1, 6, 45) - self.decode(&original).narrow(1, 6, 45);
+                    Tensor::cat(&[p.narrow(1, 0, 6), p.narrow(1, 6, 45) + miss], 1)
+                }
+                None => p,
+            }
+        });
+        let mut status: Vec<Status> = tracker
+            .status
+            .into_iter()
+            .map(|s| match s {
+                Status::Failed(m) => Status::Failed(m),
+                _ => Status::MaxIterations,
+            })
+            .collect();
+        let target_out = keep_failed(&target, &refined.detach(), &mut status);
+        Ok(Refined {
+            target: target_out,
+            status,
+            seconds: clock.elapsed().as_secs_f64(),
+        })
+    }
+}
+
+/// A refiner's target, then a planner's trajectory to it: the plan's target is the
+/// refined one (the planner's own JTO, if on, refines it further), its time the sum of
+/// both, and a sample whose refinement failed is planned to its input target and marked
+/// failed.
+pub struct RefineThenPlan<'a> {
+    pub refiner: Box<dyn GraspRefiner + 'a>,
+    pub planner: Box<dyn TrajectoryPlanner + 'a>,
+}
+
+impl TrajectoryPlanner for RefineThenPlan<'_> {
+    fn plan_batch(
+        &self,
+        field: &GridSdf,
+        start: &Tensor,
+        target: &Tensor,
+    ) -> Result<Plan, PlanError> {
+        crate::planner::check_problem(field, start, target)?;
+        let r = self.refiner.refine(field, target)?;
+        let refined = r.target.to_kind(target.kind()).to_device(target.device());
+        let mut plan = self.planner.plan_batch(field, start, &refined)?;
+        plan.seconds += r.seconds;
+        for (p, s) in plan.status.iter_mut().zip(r.status) {
+            if let Status::Failed(m) = s {
+                *p = Status::Failed(format!("refiner: {m}"));
+            }
+        }
+        Ok(plan)
+    }
+}
+
+/// Mean C_ptr of a batch's grasps (`[B, 51]`): the depth of the hand's vertices inside
+/// the object, averaged over the vertices (metres, `[B]`); what the refiners' tests
+/// compare before and after.
+pub fn grasp_penetration(
+    planner: &Planner<'_>,
+    field: &GridSdf,
+    grasp: &Tensor,
+) -> Result<Vec<f64>, PlanError> {
+    tch::no_grad(|| {
+        let v = planner
+            .hand(&grasp.to_kind(planner.layer.kind()).unsqueeze(1))?
+            .vertices;
+        let b = grasp.size()[0];
+        let d = field.lookup(&v.reshape([b, -1, 3]))?;
+        Ok(Vec::try_from((-d).clamp_min(0.0).mean_dim(
+            &[1i64][..],
+            false,
+            Kind::Double,
+        ))?)
+    })
+}
