@@ -56,6 +56,11 @@ pub struct Config {
     pub synth: SynthConfig,
     pub chomp: ChompConfig,
     pub cem: CemConfig,
+    /// RefineNet's training (ours: a reimplementation of GrabNet's refiner); left out of
+    /// the written config while it is the default, so that runs recorded before it
+    /// existed still resume.
+    #[serde(skip_serializing_if = "RefinenetConfig::is_default")]
+    pub refinenet: RefinenetConfig,
 }
 
 /// TPGP trajectory optimisation (paper Sec. III-B, IV-A).
@@ -281,6 +286,66 @@ pub enum AttractionSet {
     Pads,
 }
 
+/// RefineNet (GrabNet, Taheri et al. 2020), reimplemented: an MLP on the hand vertices'
+/// signed distances to the object and the hand's 16 rotations (6-D) and translation,
+/// adding an update to them `iters` times; trained on the train split's ground-truth
+/// grasps perturbed with the benchmark's own noise model (`[data]`), drawn afresh each
+/// epoch. GrabNet's sizes, losses and optimiser unless stated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RefinenetConfig {
+    /// Width of each residual block's output (GrabNet 512).
+    pub hidden: usize,
+    /// Width inside each residual block (GrabNet 256).
+    pub neurons: usize,
+    /// Refinement iterations, each recomputing the distances (GrabNet 3).
+    pub iters: usize,
+    pub dropout: f64,
+    pub lr: f64,
+    /// Adam's L2 weight decay, added to the gradient as PyTorch's Adam does (GrabNet 5e-4).
+    pub weight_decay: f64,
+    /// GrabNet trains at 256; 64 here, for a 2-core CPU.
+    pub batch_size: usize,
+    /// Perturbed copies of each training grasp per epoch (ContactOpt's 16), each drawn
+    /// afresh every epoch.
+    pub perturbations: usize,
+    pub epochs: usize,
+    /// Train for at least this many optimiser steps (epochs are added on a small train
+    /// split).
+    pub min_steps: usize,
+    /// Weights of GrabNet's three losses: the per-vertex |distance| to the object against
+    /// the ground truth's (35), the vertices' L1 (20), the mesh edges' lengths' L1 (10).
+    pub distance_weight: f64,
+    pub vertex_weight: f64,
+    pub edge_weight: f64,
+}
+
+impl Default for RefinenetConfig {
+    fn default() -> Self {
+        Self {
+            hidden: 512,
+            neurons: 256,
+            iters: 3,
+            dropout: 0.3,
+            lr: 5e-4,
+            weight_decay: 5e-4,
+            batch_size: 64,
+            perturbations: 16,
+            epochs: 10,
+            min_steps: 1500,
+            distance_weight: 35.0,
+            vertex_weight: 20.0,
+            edge_weight: 10.0,
+        }
+    }
+}
+
+impl RefinenetConfig {
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 /// HPoser, the VAE hand-pose prior (VPoser v2 style).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -483,6 +548,7 @@ impl Default for Config {
             synth: SynthConfig::default(),
             chomp: ChompConfig::default(),
             cem: CemConfig::default(),
+            refinenet: RefinenetConfig::default(),
         }
     }
 }
@@ -917,6 +983,34 @@ impl Config {
         c.non_negative("hposer.geodesic_weight", h.geodesic_weight);
         c.non_negative("hposer.joint_l1_weight", h.joint_l1_weight);
         c.range_open("hposer.val_fraction", h.val_fraction, 0.0, 1.0);
+
+        let r = &self.refinenet;
+        c.check("refinenet.hidden", r.hidden >= 1, || {
+            "must be at least 1".into()
+        });
+        c.check("refinenet.neurons", r.neurons >= 1, || {
+            "must be at least 1".into()
+        });
+        c.check("refinenet.iters", (1..=10).contains(&r.iters), || {
+            format!("must be in 1..=10, got {}", r.iters)
+        });
+        c.check("refinenet.dropout", (0.0..1.0).contains(&r.dropout), || {
+            format!("must be in [0, 1), got {}", r.dropout)
+        });
+        c.positive("refinenet.lr", r.lr);
+        c.non_negative("refinenet.weight_decay", r.weight_decay);
+        c.check("refinenet.batch_size", r.batch_size >= 2, || {
+            "must be at least 2 (BatchNorm needs two samples)".into()
+        });
+        c.check("refinenet.perturbations", r.perturbations >= 1, || {
+            "must be at least 1".into()
+        });
+        c.check("refinenet.epochs", r.epochs >= 1, || {
+            "must be at least 1".into()
+        });
+        c.non_negative("refinenet.distance_weight", r.distance_weight);
+        c.non_negative("refinenet.vertex_weight", r.vertex_weight);
+        c.non_negative("refinenet.edge_weight", r.edge_weight);
 
         let m = &self.metrics;
         c.length("metrics.voxel_size", m.voxel_size, 0.05);

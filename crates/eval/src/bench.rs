@@ -31,6 +31,8 @@ pub struct BenchSpec<'a> {
     pub cfg: &'a Config,
     /// The trained HPoser the planner uses.
     pub prior: &'a hposer::Hposer,
+    /// A trained RefineNet, timed beside JTO alone when given.
+    pub refinenet: Option<&'a refiners::RefineNet>,
     /// Sample indices (the test split); cycled to fill the large batch.
     pub samples: Vec<usize>,
     /// The large batch (64 in the report).
@@ -338,7 +340,8 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let singles = spec.singles.max(1);
     let probs = Problems::new(spec, (big as usize).max(singles))?;
     let layer = mano::HandLayer::new(spec.model, dev, Kind::Float, true)?;
-    let kit = PlannerKit::new(spec.model, &layer, cfg, Some(spec.prior), Vec::new(), dev);
+    let mut kit = PlannerKit::new(spec.model, &layer, cfg, Some(spec.prior), Vec::new(), dev);
+    kit.refinenet = spec.refinenet;
     let nv = spec.model.num_vertices() as i64;
     let frames = cfg.planner.frames as i64 + 1;
     let machine = Machine {
@@ -575,12 +578,22 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let chomp = kit.planner(Method::Chomp { jto: false }, cfg.seed)?;
     let cem = kit.planner(Method::Cem, cfg.seed)?;
     let fixed_name = format!("tpgp ({} iterations)", cfg.planner.max_iters);
-    let settings: [(&str, &dyn TrajectoryPlanner); 4] = [
+    // The grasp refiners, each followed by the straight line (whose cost is nil).
+    let jto = kit.planner(Method::Refined(crate::Refiner::Jto), cfg.seed)?;
+    let refinenet = match spec.refinenet {
+        Some(_) => Some(kit.planner(Method::Refined(crate::Refiner::RefineNet), cfg.seed)?),
+        None => None,
+    };
+    let mut settings: Vec<(&str, &dyn TrajectoryPlanner)> = vec![
         ("tpgp", &tpgp),
         (&fixed_name, &tpgp_fixed),
         ("chomp", chomp.as_ref()),
         ("cem", cem.as_ref()),
+        ("jto alone, then linear", jto.as_ref()),
     ];
+    if let Some(r) = &refinenet {
+        settings.push(("refinenet (reimpl.), then linear", r.as_ref()));
+    }
     for (name, p) in settings {
         {
             // Warm-up, not counted.

@@ -25,12 +25,20 @@ pub struct RunInputs {
     /// FNV-1a of each HPoser checkpoint's weights by use (`default`, `dz3`, …); a run
     /// may add checkpoints (a new `tpgp-dzN` method), never change one.
     pub hposer: BTreeMap<String, String>,
+    /// FNV-1a of each trained refiner's weights by name (`refinenet`); as with HPoser a
+    /// run may add one, never change one. Absent in runs made before refiners existed.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub refiners: BTreeMap<String, String>,
     pub device: String,
 }
 
 fn hposer_hash(h: &hposer::Hposer) -> Result<String, EvalError> {
+    weights_hash(h.named_tensors())
+}
+
+fn weights_hash(named: Vec<(String, tch::Tensor)>) -> Result<String, EvalError> {
     let mut f = Fnv::new();
-    for (name, t) in h.named_tensors() {
+    for (name, t) in named {
         f.bytes(name.as_bytes());
         let v = Vec::<f64>::try_from(t.flatten(0, -1).to_kind(tch::Kind::Double))?;
         f.f64s(&v);
@@ -68,11 +76,16 @@ impl RunInputs {
         for (dz, p) in &spec.priors_by_dz {
             hposer.insert(format!("dz{dz}"), hposer_hash(p)?);
         }
+        let mut refiners = BTreeMap::new();
+        if let Some(r) = spec.refinenet {
+            refiners.insert("refinenet".to_owned(), weights_hash(r.named_tensors())?);
+        }
         Ok(Self {
             config,
             benchmark: b.hex(),
             hand_model: format!("{} {}", spec.model.name, m.hex()),
             hposer,
+            refiners,
             device: format!("{:?}", spec.device),
         })
     }
@@ -134,6 +147,11 @@ impl RunInputs {
                 out.push(format!("HPoser checkpoint `{k}` (other weights)"));
             }
         }
+        for (k, v) in &self.refiners {
+            if old.refiners.get(k).is_some_and(|o| o != v) {
+                out.push(format!("{k} checkpoint (other weights)"));
+            }
+        }
         if self.device != old.device {
             out.push(format!("device {} → {}", old.device, self.device));
         }
@@ -170,6 +188,7 @@ impl RunInputs {
                 // nothing here).
                 let mut merged = old.clone();
                 merged.hposer.extend(self.hposer.clone());
+                merged.refiners.extend(self.refiners.clone());
                 if merged == old {
                     return Ok(());
                 }
@@ -208,6 +227,7 @@ mod tests {
             benchmark: "b".into(),
             hand_model: "open-hand h".into(),
             hposer: BTreeMap::from([("default".to_owned(), "w".to_owned())]),
+            refiners: BTreeMap::new(),
             device: "Cpu".into(),
         }
     }

@@ -18,7 +18,7 @@ pub mod stats;
 pub mod tables;
 
 pub use inputs::RunInputs;
-pub use methods::{Method, PlannerKit};
+pub use methods::{Method, PlannerKit, Refiner};
 pub use records::{Record, Store};
 pub use runner::{RunSpec, fill_grasp_types, run};
 
@@ -45,6 +45,8 @@ pub enum EvalError {
     Sdf(#[from] sdf::SdfError),
     #[error(transparent)]
     Hposer(#[from] hposer::HposerError),
+    #[error(transparent)]
+    Refiner(#[from] refiners::RefinerError),
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
 }

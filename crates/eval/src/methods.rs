@@ -6,7 +6,7 @@ use hposer::Hposer;
 use mano::{HandLayer, HandModel};
 use tch::{Device, Tensor};
 use tpgp_config::{BendChoice, Config, JtoConfig, PlannerConfig};
-use tpgp_opt::{Planner, TrajectoryPlanner};
+use tpgp_opt::{GraspRefiner, Planner, TrajectoryPlanner};
 
 use crate::EvalError;
 
@@ -23,11 +23,28 @@ pub enum Method {
     Cem,
     /// TPGP (HPoser + JTO) with the HPoser of latent size N (Table IV).
     TpgpDz(u8),
+    /// A grasp refiner alone (Table II): the input target refined, then reached by the
+    /// straight line.
+    Refined(Refiner),
+    /// TPGP with HPoser, its JTO replaced by a refiner's target (Table III's extra rows).
+    TpgpRefined(Refiner),
+    /// TPGP with HPoser and JTO, planning to a refiner's target (ours: the refiner
+    /// first, then JTO from its output).
+    TpgpRefinedJto(Refiner),
+}
+
+/// The grasp refiners a run can compare (Table II).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Refiner {
+    /// JTO (Eq. 7) alone on θ: `jto.iters` Adam steps on C_grasp.
+    Jto,
+    /// GrabNet's RefineNet, reimplemented and trained on the benchmark's train split.
+    RefineNet,
 }
 
 impl Method {
     /// Every method this build has, in table order.
-    pub const ALL: [Method; 8] = [
+    pub const ALL: [Method; 12] = [
         Method::Tpgp {
             hposer: true,
             jto: true,
@@ -48,6 +65,10 @@ impl Method {
         Method::Chomp { jto: true },
         Method::Cem,
         Method::Linear,
+        Method::Refined(Refiner::Jto),
+        Method::Refined(Refiner::RefineNet),
+        Method::TpgpRefined(Refiner::RefineNet),
+        Method::TpgpRefinedJto(Refiner::RefineNet),
     ];
 
     pub fn name(self) -> String {
@@ -80,6 +101,12 @@ impl Method {
             Method::Chomp { jto: false } => "chomp",
             Method::Chomp { jto: true } => "chomp-jto",
             Method::Cem => "cem",
+            Method::Refined(Refiner::Jto) => "jto",
+            Method::Refined(Refiner::RefineNet) => "refinenet",
+            Method::TpgpRefined(Refiner::Jto) => "tpgp-refined-jto",
+            Method::TpgpRefined(Refiner::RefineNet) => "tpgp-refinenet",
+            Method::TpgpRefinedJto(Refiner::Jto) => "tpgp-refined-jto-jto",
+            Method::TpgpRefinedJto(Refiner::RefineNet) => "tpgp-refinenet-jto",
         }
     }
 
@@ -105,7 +132,7 @@ impl Method {
                     .chain(std::iter::once("tpgp-dzN".to_owned()))
                     .collect();
                 format!(
-                    "unknown method `{part}`; known: {} (the learned baselines GOAL and TOCH are not implemented yet)",
+                    "unknown method `{part}`; known: {} (GOAL, TOCH, ContactOpt and GraspTTA are not implemented yet)",
                     known.join(", ")
                 )
             })?;
@@ -120,7 +147,20 @@ impl Method {
     }
 
     pub fn uses_hposer(self) -> bool {
-        matches!(self, Method::Tpgp { hposer: true, .. })
+        matches!(
+            self,
+            Method::Tpgp { hposer: true, .. } | Method::TpgpRefined(_) | Method::TpgpRefinedJto(_)
+        )
+    }
+
+    /// Whether the method needs a trained RefineNet.
+    pub fn uses_refinenet(self) -> bool {
+        matches!(
+            self,
+            Method::Refined(Refiner::RefineNet)
+                | Method::TpgpRefined(Refiner::RefineNet)
+                | Method::TpgpRefinedJto(Refiner::RefineNet)
+        )
     }
 
     /// The latent size of the HPoser checkpoint a Table IV variant needs.
@@ -141,6 +181,8 @@ pub struct PlannerKit<'a> {
     pub attraction: Tensor,
     pub prior: Option<&'a Hposer>,
     pub priors_by_dz: Vec<(u8, &'a Hposer)>,
+    /// The trained RefineNet, for the methods that use it.
+    pub refinenet: Option<&'a refiners::RefineNet>,
     /// The TPGP variants' JTO settings: the config's with `enabled` on and off.
     jto: [JtoConfig; 2],
     /// TPGP's pre-shaping (`planner.preshape_open_deg`), when on.
@@ -171,6 +213,7 @@ impl<'a> PlannerKit<'a> {
             attraction: tpgp_opt::attraction_vertices(model, cfg.jto.attraction).to_device(device),
             prior,
             priors_by_dz,
+            refinenet: None,
             jto: [jto(false), jto(true)],
             preshape: tpgp_opt::Preshape::new(model, &cfg.planner),
             bends: cfg
@@ -202,6 +245,11 @@ impl<'a> PlannerKit<'a> {
         if methods.iter().any(|m| m.uses_hposer()) && self.prior.is_none() {
             return Err(EvalError::Input(
                 "a method uses HPoser but no checkpoint was given".into(),
+            ));
+        }
+        if methods.iter().any(|m| m.uses_refinenet()) && self.refinenet.is_none() {
+            return Err(EvalError::Input(
+                "a method uses RefineNet but no trained checkpoint was given".into(),
             ));
         }
         if let Some(n) = methods
@@ -305,6 +353,37 @@ impl<'a> PlannerKit<'a> {
                 cfg: &cfg.cem,
                 seed,
             }),
+            Method::Refined(r) => Box::new(tpgp_opt::RefineThenPlan {
+                refiner: self.refiner(r)?,
+                planner: Box::new(baselines::Linear {
+                    frames: cfg.planner.frames,
+                }),
+            }),
+            Method::TpgpRefined(r) => Box::new(tpgp_opt::RefineThenPlan {
+                refiner: self.refiner(r)?,
+                planner: self.tpgp_planner(self.prior, &self.jto[0]),
+            }),
+            Method::TpgpRefinedJto(r) => Box::new(tpgp_opt::RefineThenPlan {
+                refiner: self.refiner(r)?,
+                planner: self.tpgp_planner(self.prior, &self.jto[1]),
+            }),
+        })
+    }
+
+    /// The grasp refiner `r`: JTO alone on θ (the paper's C_grasp, no pre-shaping), or
+    /// the trained RefineNet.
+    pub fn refiner(&'a self, r: Refiner) -> Result<Box<dyn GraspRefiner + 'a>, EvalError> {
+        Ok(match r {
+            Refiner::Jto => Box::new(Planner {
+                preshape: None,
+                ..self.tpgp_with(None, &self.jto[1])
+            }),
+            Refiner::RefineNet => Box::new(refiners::Refiner {
+                net: self.refinenet.ok_or_else(|| {
+                    EvalError::Input("RefineNet needs a trained checkpoint".into())
+                })?,
+                layer: self.layer,
+            }),
         })
     }
 }
@@ -333,5 +412,57 @@ mod tests {
         assert_eq!(Method::parse("tpgp-dz0"), None);
         let e = Method::parse_list("tpgp,toch").unwrap_err();
         assert!(e.contains("toch") && e.contains("chomp-jto"), "{e}");
+        assert_eq!(
+            Method::parse("refinenet"),
+            Some(Method::Refined(Refiner::RefineNet))
+        );
+        assert!(
+            Method::parse("tpgp-refinenet").is_some_and(|m| m.uses_hposer() && m.uses_refinenet())
+        );
+    }
+
+    /// `jto` is JTO alone, then the straight line: the plan ends at exactly what the
+    /// refiner returns, starts at the start, moves linearly between, and its time
+    /// includes the refinement's; a RefineNet method without a checkpoint is refused.
+    #[test]
+    fn a_refiner_method_plans_the_straight_line_to_the_refined_target() {
+        let c = test_fixtures::case();
+        let cfg = Config::default();
+        let kit = PlannerKit::new(
+            mano::open_hand(),
+            &c.layer,
+            &cfg,
+            None,
+            Vec::new(),
+            Device::Cpu,
+        );
+        let mut touching = c.touching();
+        touching[2] -= 0.01;
+        let start = Tensor::from_slice(&c.start)
+            .view([1, 51])
+            .to_kind(tch::Kind::Float);
+        let target = Tensor::from_slice(&touching)
+            .view([1, 51])
+            .to_kind(tch::Kind::Float);
+        let field = sdf::GridSdf::new(&[&c.grid], Device::Cpu, tch::Kind::Float).unwrap();
+        let plan = kit
+            .planner(Method::Refined(Refiner::Jto), 0)
+            .unwrap()
+            .plan_batch(&field, &start, &target)
+            .unwrap();
+        let refined = kit
+            .refiner(Refiner::Jto)
+            .unwrap()
+            .refine(&field, &target)
+            .unwrap();
+        let t = cfg.planner.frames as i64;
+        let last = plan.frames.select(1, t);
+        assert!(last.allclose(&refined.target, 1e-6, 1e-6, false));
+        assert!(plan.frames.select(1, 0).allclose(&start, 1e-6, 1e-6, false));
+        let mid = plan.frames.select(1, t / 2);
+        assert!(mid.allclose(&((&start + &refined.target) * 0.5), 1e-5, 1e-5, false));
+        assert!(f64::try_from((&refined.target - &target).abs().max()).unwrap() > 1e-3);
+        assert!(plan.seconds >= refined.seconds);
+        assert!(kit.planner(Method::Refined(Refiner::RefineNet), 0).is_err());
     }
 }

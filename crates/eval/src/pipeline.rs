@@ -285,3 +285,122 @@ pub fn reconstruction_curve(curve: &[(f64, f64)], hand: &str) -> (String, String
     );
     (csv, svg)
 }
+
+/// What RefineNet trains on: each train and validation object's planner grid (one row
+/// per object) and its ground-truth grasps.
+pub struct RefinerData {
+    pub field: sdf::GridSdf,
+    pub train: refiners::train::Grasps,
+    pub val: refiners::train::Grasps,
+    pub data: String,
+}
+
+/// RefineNet's data from the benchmark at `path`: the train objects' ground-truth
+/// grasps to train on, the validation objects' to validate on (the test objects are
+/// never seen); grids from `cache` (made there when missing). Refused when the benchmark
+/// was made with another hand.
+pub fn benchmark_refiner_data(
+    path: &Path,
+    model: &HandModel,
+    cfg: &Config,
+    cache: Option<&Path>,
+) -> Result<RefinerData, EvalError> {
+    let bench = Benchmark::load(path)?;
+    if bench.hand_model != model.name {
+        return Err(EvalError::File {
+            path: path.to_owned(),
+            message: format!(
+                "its grasps were made with hand `{}`, not `{}`",
+                bench.hand_model, model.name
+            ),
+        });
+    }
+    let mut rows: Vec<usize> = Vec::new();
+    let (mut train, mut val) = (
+        refiners::train::Grasps::default(),
+        refiners::train::Grasps::default(),
+    );
+    for s in &bench.samples {
+        let set = match bench.objects[s.object].split {
+            Split::Train => &mut train,
+            Split::Val => &mut val,
+            Split::Test => continue,
+        };
+        let row = match rows.iter().position(|&o| o == s.object) {
+            Some(r) => r,
+            None => {
+                rows.push(s.object);
+                rows.len() - 1
+            }
+        };
+        set.gt.push(s.gt);
+        set.object.push(row);
+    }
+    if train.gt.len() < 2 {
+        return Err(EvalError::File {
+            path: path.to_owned(),
+            message: format!(
+                "has {} grasps on train objects; RefineNet needs at least 2",
+                train.gt.len()
+            ),
+        });
+    }
+    let grids = rows
+        .iter()
+        .map(|&o| {
+            let obj = &bench.objects[o];
+            sdf::grid::planner_grid(&obj.mesh, &obj.name, &cfg.grid, cache)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let refs: Vec<&sdf::grid::GridData> = grids.iter().collect();
+    let field = sdf::GridSdf::new(&refs, Device::Cpu, Kind::Float)?;
+    let objects = |g: &refiners::train::Grasps| {
+        let mut o = g.object.clone();
+        o.sort_unstable();
+        o.dedup();
+        o.len()
+    };
+    Ok(RefinerData {
+        data: format!(
+            "{} ground-truth grasps of {} train objects from {} (seed {}), validated on {} of {} validation objects",
+            train.gt.len(),
+            objects(&train),
+            path.display(),
+            bench.seed,
+            val.gt.len(),
+            objects(&val)
+        ),
+        field,
+        train,
+        val,
+    })
+}
+
+/// Trains (or resumes) RefineNet on `data` into `out` with `cfg.refinenet`, perturbing
+/// with `cfg.data`'s noise model; `progress(epoch, batch, batches, loss)`.
+pub fn train_refinenet(
+    cfg: &Config,
+    model: &HandModel,
+    data: &RefinerData,
+    out: &Path,
+    progress: impl FnMut(usize, usize, usize, f64),
+) -> Result<refiners::train::Sidecar, EvalError> {
+    let layer = mano::HandLayer::new(model, Device::Cpu, Kind::Float, true)?;
+    let td = refiners::train::TrainData {
+        field: &data.field,
+        train: data.train.clone(),
+        val: data.val.clone(),
+        noise: &cfg.data,
+        data: data.data.clone(),
+    };
+    let spec = refiners::train::TrainSpec {
+        cfg: &cfg.refinenet,
+        seed: cfg.seed,
+        data: &td,
+        hand_model: model.name.clone(),
+        out_dir: out.to_owned(),
+        stop_after: None,
+    };
+    let (_, side) = refiners::train::train(&spec, &layer, progress)?;
+    Ok(side)
+}

@@ -25,6 +25,8 @@ pub struct RunSpec<'a> {
     pub prior: Option<&'a hposer::Hposer>,
     /// HPoser checkpoints by latent size, for the Table IV variants (`tpgp-dzN`).
     pub priors_by_dz: Vec<(u8, &'a hposer::Hposer)>,
+    /// The trained RefineNet, required when a method uses it.
+    pub refinenet: Option<&'a refiners::RefineNet>,
     /// Grid-SDF cache folder.
     pub cache: Option<&'a Path>,
     /// The run's folder (holds `records.jsonl`).
@@ -70,7 +72,7 @@ pub fn run(
     let cfg = spec.cfg;
     let bench = spec.bench;
     let layer = HandLayer::new(spec.model, spec.device, Kind::Float, true)?;
-    let kit = PlannerKit::new(
+    let mut kit = PlannerKit::new(
         spec.model,
         &layer,
         cfg,
@@ -78,6 +80,7 @@ pub fn run(
         spec.priors_by_dz.clone(),
         spec.device,
     );
+    kit.refinenet = spec.refinenet;
     kit.check(&spec.methods)?;
     if let Some(&bad) = spec.samples.iter().find(|&&i| i >= bench.samples.len()) {
         return Err(EvalError::Input(format!(

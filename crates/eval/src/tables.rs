@@ -488,8 +488,38 @@ const PAPER_TABLE4: [(&str, f64, f64, f64, f64); 5] = [
     ("20", 69.25, 1.37, 1.74, 7.14),
 ];
 
+/// The methods that refine a grasp (Table II's refiner rows), with what each row is.
+const REFINER_ROWS: [(&str, &str); 4] = [
+    (
+        "jto",
+        "JTO (Eq. 7) alone on the input target, reached by the straight line",
+    ),
+    (
+        "refinenet",
+        "RefineNet (our reimplementation of GrabNet's, trained on this benchmark's train split), reached by the straight line",
+    ),
+    (
+        "tpgp-refinenet",
+        "TPGP with HPoser planning to RefineNet's target instead of its own JTO",
+    ),
+    (
+        "tpgp-refinenet-jto",
+        "TPGP with HPoser and JTO planning to RefineNet's target (ours: JTO starts from RefineNet's output)",
+    ),
+];
+
+/// The method key of a Table II row this build has (`None`: not implemented yet).
+fn implemented(paper_row: &str) -> Option<&'static str> {
+    match paper_row {
+        "RefineNet" => Some("refinenet"),
+        _ => None,
+    }
+}
+
 /// Methods of the paper's tables this build does not have.
 const MISSING_TABLE1: [&str; 2] = ["GOAL", "TOCH"];
+/// Table II's refiner rows of the paper (those this build has are run as methods,
+/// see [`implemented`]).
 const MISSING_TABLE2: [&str; 4] = ["RefineNet", "ContactOpt", "GraspTTA", "TOCH"];
 
 /// The tables as text: Markdown and CSV.
@@ -546,7 +576,29 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
         ));
     }
     for m in MISSING_TABLE2 {
-        md.push_str(&format!("| {m} | – | not implemented yet | | | |\n"));
+        if let Some(key) = implemented(m) {
+            if methods.contains(&key) {
+                continue;
+            }
+            md.push_str(&format!(
+                "| {m} | – | not in this run (method `{key}`) | | | |\n"
+            ));
+        } else {
+            md.push_str(&format!("| {m} | – | not implemented yet | | | |\n"));
+        }
+    }
+    if methods
+        .iter()
+        .any(|m| REFINER_ROWS.iter().any(|(k, _)| k == m))
+    {
+        md.push_str("\nRefiner rows: ");
+        let notes: Vec<String> = REFINER_ROWS
+            .iter()
+            .filter(|(k, _)| methods.contains(k))
+            .map(|(k, what)| format!("`{k}` = {what}"))
+            .collect();
+        md.push_str(&notes.join("; "));
+        md.push_str(".\n");
     }
     md.push_str("\nThe paper's Table II (ContactPose, its numbers — not ours):\n\n| Method | SD (cm) ↓ | GPV (cm³) ↓ | CR (%) ↑ |\n| --- | --- | --- | --- |\n");
     for (m, sd, g, c) in PAPER_TABLE2 {
@@ -624,6 +676,12 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
         ("chomp", "CHOMP", "×", "-"),
         ("chomp-jto", "CHOMP", "✓", "-"),
         ("linear", "Baseline", "-", "-"),
+        (
+            "tpgp-refinenet",
+            "TPGP, RefineNet's target (ours)",
+            "×",
+            "✓",
+        ),
     ];
     if three.iter().filter(|t| methods.contains(&t.0)).count() > 1 {
         md.push_str("\n**Table III — ablation**\n\n| Method | JTO | HPoser | n | GSR (%) ↑ | TPV (cm³) ↓ | SE (cm/s³) ↓ |\n| --- | --- | --- | --- | --- | --- | --- |\n");

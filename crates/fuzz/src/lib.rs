@@ -385,6 +385,7 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
         benchmark: "0123456789abcdef".into(),
         hand_model: "open-hand 0123456789abcdef".into(),
         hposer: [("default".to_owned(), "fedcba9876543210".to_owned())].into(),
+        refiners: Default::default(),
         device: "cpu".into(),
     };
     let inputs = vec![serde_json::to_vec_pretty(&inputs)?];

@@ -36,7 +36,14 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         device,
         model,
         prior,
-    } = a.inputs.load(true)?;
+        refinenet,
+        ..
+    } = {
+        // RefineNet is timed when the refiners' folder holds a trained one.
+        let dir = crate::refine_cmd::refinenet_dir(&a.inputs.refiners()?);
+        let trained = refiners::train::read_sidecar(&dir).is_ok_and(|s| s.is_complete());
+        a.inputs.load(true, trained)?
+    };
     let prior = prior.context("the benchmark needs the HPoser checkpoint")?;
     let samples = bench.samples_in(benchmark::Split::Test);
     let spec = eval::bench::BenchSpec {
@@ -44,6 +51,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         model: &model,
         cfg: &cfg,
         prior: &prior,
+        refinenet: refinenet.as_ref(),
         samples,
         batch: a.batch,
         singles: a.singles,

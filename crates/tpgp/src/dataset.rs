@@ -8,6 +8,8 @@ use anyhow::bail;
 pub struct Defaults {
     pub benchmark: PathBuf,
     pub hposer: PathBuf,
+    /// The trained refiners' folder (RefineNet's checkpoint; data/refiners/{dataset}).
+    pub refiners: PathBuf,
     pub model: String,
     /// The command that makes the benchmark when it is missing (`None`: made on the fly).
     pub make: Option<&'static str>,
@@ -21,6 +23,7 @@ pub fn defaults(dataset: &str) -> anyhow::Result<Defaults> {
         "synthetic" => Defaults {
             benchmark: "data/synthetic.h5".into(),
             hposer: "data/hposer/dz5".into(),
+            refiners: "data/refiners/synthetic".into(),
             model: "open".into(),
             make: None,
         },
@@ -29,12 +32,14 @@ pub fn defaults(dataset: &str) -> anyhow::Result<Defaults> {
             // Its own corpus's prior: sharing data/hposer/dz5 with the synthetic set let
             // whichever ran first train the other's checkpoint.
             hposer: "data/hposer/ycb-dz5".into(),
+            refiners: "data/refiners/ycb".into(),
             model: "open".into(),
             make: Some("cargo xtask data synth --objects PATH/TO/ycb --out data/ycb.h5"),
         },
         "grab" => Defaults {
             benchmark: "data/grab.h5".into(),
             hposer: "data/hposer/grab-dz5".into(),
+            refiners: "data/refiners/grab".into(),
             model: mano,
             make: Some(
                 "cargo xtask prepare-grab --grab-dir PATH/TO/grab --mano PATH/TO/MANO_RIGHT.pkl",
@@ -43,6 +48,7 @@ pub fn defaults(dataset: &str) -> anyhow::Result<Defaults> {
         "contactpose" => Defaults {
             benchmark: "data/contactpose.h5".into(),
             hposer: "data/hposer/contactpose-dz5".into(),
+            refiners: "data/refiners/contactpose".into(),
             model: mano,
             make: Some(
                 "cargo xtask prepare-contactpose --dir PATH/TO/contactpose_data --mano PATH/TO/MANO_RIGHT.pkl",

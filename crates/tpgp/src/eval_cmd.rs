@@ -23,6 +23,11 @@ pub struct Inputs {
     /// trained on its corpus when missing).
     #[arg(long)]
     hposer: Option<PathBuf>,
+    /// The trained refiners' folder (RefineNet in REFINERS/refinenet, for the methods
+    /// that use it; default: the dataset's data/refiners/{dataset}, trained on its train
+    /// split when missing).
+    #[arg(long)]
+    refiners: Option<PathBuf>,
     /// `open` or a hand-model .h5 file, the one the benchmark was made with (default: the
     /// dataset's).
     #[arg(long)]
@@ -46,6 +51,7 @@ pub struct Loaded {
     pub device: tch::Device,
     pub model: mano::HandModel,
     pub prior: Option<hposer::Hposer>,
+    pub refinenet: Option<refiners::RefineNet>,
 }
 
 impl Inputs {
@@ -69,6 +75,14 @@ impl Inputs {
         })
     }
 
+    /// The refiners' folder: `--refiners`, else the dataset's.
+    pub fn refiners(&self) -> anyhow::Result<PathBuf> {
+        Ok(match &self.refiners {
+            Some(r) => r.clone(),
+            None => self.defaults()?.refiners,
+        })
+    }
+
     /// The hand model: `--model`, else the dataset's.
     pub fn model(&self) -> anyhow::Result<String> {
         Ok(match &self.model {
@@ -77,10 +91,10 @@ impl Inputs {
         })
     }
 
-    /// Makes the default benchmark and HPoser when missing, then loads everything and
-    /// checks that the hand is the benchmark's.
-    pub fn load(&self, needs_hposer: bool) -> anyhow::Result<Loaded> {
-        prepare(self, needs_hposer)?;
+    /// Makes the default benchmark, HPoser and (when `needs_refinenet`) RefineNet when
+    /// missing, then loads everything and checks that the hand is the benchmark's.
+    pub fn load(&self, needs_hposer: bool, needs_refinenet: bool) -> anyhow::Result<Loaded> {
+        prepare(self, needs_hposer, needs_refinenet)?;
         let (bench_path, hposer_path, model_name) =
             (self.benchmark()?, self.hposer()?, self.model()?);
         let bench = benchmark::Benchmark::load(&bench_path)?;
@@ -122,12 +136,33 @@ impl Inputs {
         } else {
             None
         };
+        let refinenet = if needs_refinenet {
+            let dir = crate::refine_cmd::refinenet_dir(&self.refiners()?);
+            let layer = mano::HandLayer::new(&model, device, tch::Kind::Float, true)?;
+            let (net, side) = refiners::train::load(&dir, &layer, &model.name).with_context(|| {
+                format!(
+                    "loading RefineNet from {} (train it with `cargo xtask train-refiners --benchmark {}`)",
+                    dir.display(),
+                    bench_path.display()
+                )
+            })?;
+            eprintln!(
+                "RefineNet (reimpl.): {} epochs from {} ({})",
+                side.epochs_done,
+                dir.display(),
+                side.data
+            );
+            Some(net)
+        } else {
+            None
+        };
         Ok(Loaded {
             bench,
             cfg,
             device,
             model,
             prior,
+            refinenet,
         })
     }
 }
@@ -137,8 +172,10 @@ pub struct EvalArgs {
     #[command(flatten)]
     inputs: Inputs,
     /// Comma-separated methods: tpgp, tpgp-nojto, tpgp-nohposer, tpgp-nojto-nohposer,
-    /// chomp, chomp-jto, cem, linear, tpgp-dzN (default: tpgp,linear for eval; Table
-    /// III's for ablate).
+    /// chomp, chomp-jto, cem, linear, tpgp-dzN; the grasp refiners of Table II, each
+    /// then reached by the straight line: jto, refinenet (reimpl.); and tpgp-refinenet
+    /// (TPGP to RefineNet's target, without JTO). Default: tpgp,linear for eval; Table
+    /// III's for ablate.
     #[arg(long)]
     methods: Option<String>,
     /// Latent sizes for Table IV (e.g. 3,5,8,20): adds tpgp-dzN per size, training
@@ -242,7 +279,7 @@ fn write_tables(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
 
 /// The default benchmark and HPoser checkpoint, made when missing (the main command on
 /// a fresh machine).
-fn prepare(a: &Inputs, needs_hposer: bool) -> anyhow::Result<()> {
+fn prepare(a: &Inputs, needs_hposer: bool, needs_refinenet: bool) -> anyhow::Result<()> {
     let d = a.defaults()?;
     let (bench, hposer, model) = (a.benchmark()?, a.hposer()?, a.model()?);
     if !bench.is_file() {
@@ -294,11 +331,36 @@ fn prepare(a: &Inputs, needs_hposer: bool) -> anyhow::Result<()> {
             bench.display()
         );
         crate::train_cmd::run(crate::train_cmd::TrainArgs::on_corpus(
-            bench,
+            bench.clone(),
             hposer,
-            model,
+            model.clone(),
             a.config.clone(),
         ))?;
+    }
+    let refiners_dir = a.refiners()?;
+    let dir = crate::refine_cmd::refinenet_dir(&refiners_dir);
+    let trained = refiners::train::read_sidecar(&dir).is_ok_and(|s| s.is_complete());
+    if needs_refinenet && !trained {
+        if refiners_dir != d.refiners {
+            bail!(
+                "{}: no trained RefineNet (train one with `cargo xtask train-refiners --out {}`)",
+                dir.display(),
+                refiners_dir.display()
+            );
+        }
+        eprintln!(
+            "no trained RefineNet at {}: training it on {}'s train split",
+            dir.display(),
+            bench.display()
+        );
+        crate::refine_cmd::run(crate::refine_cmd::RefineArgs {
+            dataset: a.dataset.clone(),
+            benchmark: Some(bench),
+            model: Some(model),
+            config: a.config.clone(),
+            cache: a.cache.clone(),
+            out: Some(refiners_dir),
+        })?;
     }
     Ok(())
 }
@@ -336,6 +398,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     }
     let methods = eval::Method::parse_list(&list).map_err(anyhow::Error::msg)?;
     let needs_hposer = methods.iter().any(|m| m.uses_hposer());
+    let needs_refinenet = methods.iter().any(|m| m.uses_refinenet());
     let (bench_path, hposer_path, model_name) =
         (a.inputs.benchmark()?, a.inputs.hposer()?, a.inputs.model()?);
     let Loaded {
@@ -344,7 +407,8 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         device,
         model,
         prior,
-    } = a.inputs.load(needs_hposer)?;
+        refinenet,
+    } = a.inputs.load(needs_hposer, needs_refinenet)?;
     let mut by_dz = Vec::new();
     for n in methods.iter().filter_map(|m| m.dim_z()) {
         let dir = dz_dir(&hposer_path, n);
@@ -440,6 +504,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         samples,
         prior: prior.as_ref(),
         priors_by_dz: loaded_dz.iter().map(|(n, p)| (*n, p)).collect(),
+        refinenet: refinenet.as_ref(),
         cache: Some(&a.inputs.cache),
         out: &a.out,
         device,

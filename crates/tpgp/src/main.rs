@@ -14,6 +14,7 @@ mod eval_cmd;
 mod hand;
 mod mesh_cmd;
 mod plan_cmd;
+mod refine_cmd;
 mod sim_cmd;
 mod train_cmd;
 
@@ -64,6 +65,9 @@ enum Cmd {
     Bench(bench_cmd::BenchArgs),
     /// Train the HPoser pose prior (checkpoints every epoch; resumes from --out).
     TrainHposer(train_cmd::TrainArgs),
+    /// Train the learned grasp refiners of Table II (RefineNet, reimplemented) on a
+    /// benchmark's train split (checkpoints every epoch; resumes from --out).
+    TrainRefiners(refine_cmd::RefineArgs),
 }
 
 #[derive(Subcommand)]
@@ -145,6 +149,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Cmd::Merge(a) => eval_cmd::merge(a)?,
         Cmd::Ablate(a) => eval_cmd::ablate(a)?,
         Cmd::TrainHposer(a) => train_cmd::run(a)?,
+        Cmd::TrainRefiners(a) => refine_cmd::run(a)?,
     }
     Ok(())
 }
