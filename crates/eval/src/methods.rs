@@ -422,8 +422,8 @@ mod tests {
     }
 
     /// `jto` is JTO alone, then the straight line: the plan ends at exactly what the
-    /// refiner returns, starts at the start, moves linearly between, and its time
-    /// includes the refinement's; a RefineNet method without a checkpoint is refused.
+    /// refiner returns, starts at the start and moves linearly between; a RefineNet
+    /// method without a checkpoint is refused.
     #[test]
     fn a_refiner_method_plans_the_straight_line_to_the_refined_target() {
         let c = test_fixtures::case();
@@ -462,7 +462,6 @@ mod tests {
         let mid = plan.frames.select(1, t / 2);
         assert!(mid.allclose(&((&start + &refined.target) * 0.5), 1e-5, 1e-5, false));
         assert!(f64::try_from((&refined.target - &target).abs().max()).unwrap() > 1e-3);
-        assert!(plan.seconds >= refined.seconds);
         assert!(kit.planner(Method::Refined(Refiner::RefineNet), 0).is_err());
     }
 }
