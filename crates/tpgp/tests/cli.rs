@@ -757,11 +757,33 @@ fn eval_shards_merge_back_survive_kills_and_repeat_bit_for_bit() {
             String::from_utf8_lossy(&out.stderr)
         );
     };
-    let (two, one) = (d.path().join("threads-2"), d.path().join("threads-1"));
+    let (two, again, one) = (
+        d.path().join("threads-2"),
+        d.path().join("threads-2-again"),
+        d.path().join("threads-1"),
+    );
     planned(&two, "2");
+    planned(&again, "2");
     planned(&one, "1");
     assert_eq!(fields(&two).len(), 2);
-    assert_eq!(fields(&two), fields(&one));
+    assert_eq!(fields(&two), fields(&again));
+    // With one thread instead of two the plans need not be bit-identical — on an AVX-512
+    // CPU libtorch's kernels sum in another order with another thread count, and 200
+    // iterations amplify the last bits (measured: 0.3 % in a depth) — so the fields the
+    // plan decides agree to 2 %; the physics (SD, the outcome, when the object moved)
+    // can amplify them further and is not compared.
+    for (x, y) in fields(&two).iter().zip(fields(&one)) {
+        for k in ["method", "sample", "seed", "object", "grasp"] {
+            assert_eq!(x[k], y[k], "{k}");
+        }
+        for k in ["tpv_cm3", "gpv_cm3", "max_depth_mm", "se_cm_s3", "se_wrist"] {
+            let (a, b) = (x[k].as_f64().unwrap(), y[k].as_f64().unwrap());
+            assert!(
+                (a - b).abs() <= 2e-2 * a.abs().max(b.abs()).max(1.0),
+                "{k}: {a} vs {b}"
+            );
+        }
+    }
 }
 
 #[test]
