@@ -6,7 +6,7 @@
 use std::time::Instant;
 
 use sdf::GridSdf;
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
 use crate::planner::{DIM, Plan, PlanError, Planner, Status, TargetRefiner, TrajectoryPlanner};
 use crate::tracker::Tracker;
@@ -138,26 +138,4 @@ impl TrajectoryPlanner for RefineThenPlan<'_> {
         }
         Ok(plan)
     }
-}
-
-/// Mean C_ptr of a batch's grasps (`[B, 51]`): the depth of the hand's vertices inside
-/// the object, averaged over the vertices (metres, `[B]`); what the refiners' tests
-/// compare before and after.
-pub fn grasp_penetration(
-    planner: &Planner<'_>,
-    field: &GridSdf,
-    grasp: &Tensor,
-) -> Result<Vec<f64>, PlanError> {
-    tch::no_grad(|| {
-        let v = planner
-            .hand(&grasp.to_kind(planner.layer.kind()).unsqueeze(1))?
-            .vertices;
-        let b = grasp.size()[0];
-        let d = field.lookup(&v.reshape([b, -1, 3]))?;
-        Ok(Vec::try_from((-d).clamp_min(0.0).mean_dim(
-            &[1i64][..],
-            false,
-            Kind::Double,
-        ))?)
-    })
 }

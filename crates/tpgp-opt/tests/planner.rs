@@ -1315,10 +1315,13 @@ fn jto_alone_lifts_a_sunk_grasp_lowers_a_raised_one_and_fails_a_nan_one_alone() 
     let target = Tensor::from_slice(&rows).view([3, 51]).to_kind(Kind::Float);
     let field = GridSdf::new(&[&c.grid, &c.grid, &c.grid], Device::Cpu, Kind::Float).unwrap();
     let r = pl.refine(&field, &target).unwrap();
+    // Mean depth of the hand's vertices inside the ball (C_ptr of the grasp), metres.
     let depth = |p: &[f64; 51]| -> f64 {
-        let t = Tensor::from_slice(p).view([1, 51]).to_kind(Kind::Float);
+        let t = Tensor::from_slice(p).view([1, 1, 51]).to_kind(Kind::Float);
+        let v = pl.hand(&t).unwrap().vertices.reshape([1, -1, 3]);
         let f1 = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
-        tpgp_opt::refine::grasp_penetration(&pl, &f1, &t).unwrap()[0]
+        let d = f1.lookup(&v).unwrap();
+        f64::try_from((-d).clamp_min(0.0).mean(Kind::Double)).unwrap()
     };
     let row = |i: i64| -> [f64; 51] {
         let v: Vec<f64> = Vec::try_from(r.target.get(i).to_kind(Kind::Double)).unwrap();
