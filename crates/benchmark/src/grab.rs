@@ -174,12 +174,7 @@ fn keypoints(
 ) -> Result<Vec<Vec<[f64; 3]>>, BenchmarkError> {
     let flat: Vec<f64> = poses.iter().flatten().copied().collect();
     let p = Tensor::from_slice(&flat).view([poses.len() as i64, 51]);
-    let out = layer.forward(&mano::HandParams {
-        transl: &p.narrow(1, 0, 3),
-        global_orient: &p.narrow(1, 3, 3),
-        hand_pose: &p.narrow(1, 6, 45),
-        betas: None,
-    })?;
+    let out = layer.forward_pose(&p)?;
     let k: Vec<f64> = Vec::try_from(out.keypoints.flatten(0, -1))?;
     Ok(k.chunks(63).map(rows::<3>).collect())
 }

@@ -35,7 +35,7 @@ use std::time::Instant;
 
 use benchmark::{DIM, GraspType, Object, Pose51, motion};
 use judge::{GraspQuality, Judge, ObjectContext};
-use mano::{Finger, HandLayer, HandModel, HandParams, Part};
+use mano::{Finger, HandLayer, HandModel, Part};
 use mesh::vec3::{cross, dot, mat_vec, unit};
 use rayon::prelude::*;
 use tch::{Device, Kind, Tensor};
@@ -765,12 +765,7 @@ impl<'a> Synthesiser<'a> {
     }
 
     fn forward(layer: &HandLayer, p: &Tensor) -> Result<mano::HandOutput, SynthError> {
-        Ok(layer.forward(&HandParams {
-            transl: &p.narrow(-1, 0, 3),
-            global_orient: &p.narrow(-1, 3, 3),
-            hand_pose: &p.narrow(-1, 6, 45),
-            betas: None,
-        })?)
+        Ok(layer.forward_pose(p)?)
     }
 
     /// Unit outward normals of the grid SDF at points `[B, K, 3]` (central differences,

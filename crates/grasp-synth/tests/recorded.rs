@@ -288,14 +288,7 @@ fn grab_sequences_become_samples_with_toch_frames_and_row_vector_objects() {
         // The start: the first 30-fps frame with a keypoint within 15 cm of the object.
         let kp = |p: &Pose51| -> f64 {
             let t = Tensor::from_slice(p);
-            let out = layer
-                .forward(&mano::HandParams {
-                    transl: &t.narrow(0, 0, 3),
-                    global_orient: &t.narrow(0, 3, 3),
-                    hand_pose: &t.narrow(0, 6, 45),
-                    betas: None,
-                })
-                .unwrap();
+            let out = layer.forward_pose(&t).unwrap();
             let k: Vec<f64> = Vec::try_from(out.keypoints.flatten(0, -1)).unwrap();
             k.chunks(3)
                 .flat_map(|q| {

@@ -52,14 +52,7 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
     let (c, n) = mano::HandModel::palm_of(&j);
     let vertices = |pose: &[f64; 51]| -> Vec<[f64; 3]> {
         let p = tch::Tensor::from_slice(pose);
-        let out = layer
-            .forward(&mano::HandParams {
-                transl: &p.narrow(0, 0, 3),
-                global_orient: &p.narrow(0, 3, 3),
-                hand_pose: &p.narrow(0, 6, 45),
-                betas: None,
-            })
-            .unwrap();
+        let out = layer.forward_pose(&p).unwrap();
         let v: Vec<f64> = Vec::try_from(out.vertices.flatten(0, -1)).unwrap();
         v.chunks(3).map(|x| [x[0], x[1], x[2]]).collect()
     };

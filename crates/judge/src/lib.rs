@@ -19,7 +19,7 @@ use std::sync::OnceLock;
 
 pub use sim::Outcome;
 
-use mano::{HandLayer, HandModel, HandParams};
+use mano::{HandLayer, HandModel};
 use rayon::prelude::*;
 use tch::{Device, Kind, Tensor};
 use tpgp_config::{Config, SimConfig};
@@ -189,12 +189,7 @@ impl<'a> Judge<'a> {
         }
         let (b, fr) = (s[0] as usize, s[1] as usize);
         let nv = self.model.num_vertices();
-        let out = self.layer.forward(&HandParams {
-            transl: &t.narrow(-1, 0, 3),
-            global_orient: &t.narrow(-1, 3, 3),
-            hand_pose: &t.narrow(-1, 6, 45),
-            betas: None,
-        })?;
+        let out = self.layer.forward_pose(&t)?;
         let verts = points(&out.vertices, nv * fr)?;
         let keys = points(&out.keypoints, 21 * fr)?;
         let rot: Vec<f64> = Vec::try_from(out.joint_rotations.flatten(0, -1))?;

@@ -248,6 +248,18 @@ impl HandLayer {
         }
     }
 
+    /// [`Self::forward`] on the project's 51-value pose layout `[..., 51]`: translation
+    /// (3), global orient (3), θp (45); mean shape.
+    pub fn forward_pose(&self, pose: &Tensor) -> Result<HandOutput, ManoError> {
+        self.check("pose (transl, global_orient, hand_pose)", pose, 51, None)?;
+        self.forward(&HandParams {
+            transl: &pose.narrow(-1, 0, 3),
+            global_orient: &pose.narrow(-1, 3, 3),
+            hand_pose: &pose.narrow(-1, 6, 45),
+            betas: None,
+        })
+    }
+
     /// The forward pass. Shapes are checked (an error, never a panic); values are not
     /// (NaN in → NaN out: callers that take user input check finiteness first).
     pub fn forward(&self, p: &HandParams<'_>) -> Result<HandOutput, ManoError> {

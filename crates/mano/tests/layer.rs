@@ -399,3 +399,33 @@ fn joint_transforms_move_each_link_rigidly() {
     }
     assert!(checked > 300, "{checked}");
 }
+
+#[test]
+fn forward_pose_is_forward_on_the_51_value_layout() {
+    let l = layer(Kind::Double);
+    let v: Vec<f64> = (0..2 * 3 * 51)
+        .map(|i| ((i * 37) % 23) as f64 * 0.01 - 0.1)
+        .collect();
+    let p = t(&v, &[2, 3, 51]);
+    let a = l.forward_pose(&p).unwrap();
+    let b = run(
+        &l,
+        &p.narrow(-1, 0, 3),
+        &p.narrow(-1, 3, 3),
+        &p.narrow(-1, 6, 45),
+    );
+    assert_eq!(
+        a.vertices.size(),
+        vec![2, 3, open_hand().num_vertices() as i64, 3]
+    );
+    assert_eq!(max_abs_diff(&a.vertices, &b.vertices), 0.0);
+    assert_eq!(max_abs_diff(&a.keypoints, &b.keypoints), 0.0);
+    let e = l
+        .forward_pose(&Tensor::zeros([2, 50], (Kind::Double, Device::Cpu)))
+        .err()
+        .expect("a 50-value pose accepted");
+    assert!(
+        e.to_string().contains("pose") && e.to_string().contains("51"),
+        "{e}"
+    );
+}

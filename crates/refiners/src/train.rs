@@ -18,7 +18,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use mano::{HandLayer, HandParams};
+use mano::HandLayer;
 use sdf::GridSdf;
 use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
@@ -130,14 +130,7 @@ pub fn losses(
 /// Hand vertices `[B, V, 3]` of hand parameters `[B, 51]`.
 fn hand_vertices(layer: &HandLayer, pose: &Tensor) -> Result<Tensor, RefinerError> {
     let p = pose.to_kind(layer.kind()).to_device(layer.device());
-    Ok(layer
-        .forward(&HandParams {
-            transl: &p.narrow(1, 0, 3),
-            global_orient: &p.narrow(1, 3, 3),
-            hand_pose: &p.narrow(1, 6, 45),
-            betas: None,
-        })?
-        .vertices)
+    Ok(layer.forward_pose(&p)?.vertices)
 }
 
 /// How often each vertex of the train grasps touches the object → weights `[V]` in

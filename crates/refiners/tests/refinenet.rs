@@ -2,7 +2,7 @@
 //! hand-computed values, exact resume and reload, and what a trained one does to a sunk
 //! and a lifted grasp.
 
-use mano::{HandLayer, HandParams, open_hand};
+use mano::{HandLayer, open_hand};
 use refiners::refinenet::{edges, pose_vertices, to_pose, to_rot6d};
 use refiners::train::{self, Grasps, TrainData, TrainSpec};
 use sdf::GridSdf;
@@ -17,15 +17,7 @@ fn layer(kind: Kind) -> HandLayer {
 }
 
 fn vertices(layer: &HandLayer, p: &Tensor) -> Tensor {
-    layer
-        .forward(&HandParams {
-            transl: &p.narrow(1, 0, 3),
-            global_orient: &p.narrow(1, 3, 3),
-            hand_pose: &p.narrow(1, 6, 45),
-            betas: None,
-        })
-        .unwrap()
-        .vertices
+    layer.forward_pose(p).unwrap().vertices
 }
 
 /// libtorch's generator (dropout) is global to the process: one training at a time.

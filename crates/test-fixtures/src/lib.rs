@@ -3,7 +3,7 @@
 //! above it, so the straight line sweeps the fingers through the ball. Built from the
 //! embedded defaults only; it panics if they are broken, which their own tests catch.
 
-use mano::{HandLayer, HandModel, HandParams, open_hand};
+use mano::{HandLayer, HandModel, open_hand};
 use sdf::ExactSdf;
 use sdf::grid::GridData;
 use tch::{Device, Kind, Tensor};
@@ -76,12 +76,7 @@ impl Case {
         let t = Tensor::from_slice(p).view([1, 51]).to_kind(Kind::Float);
         let v = self
             .layer
-            .forward(&HandParams {
-                transl: &t.narrow(1, 0, 3),
-                global_orient: &t.narrow(1, 3, 3),
-                hand_pose: &t.narrow(1, 6, 45),
-                betas: None,
-            })
+            .forward_pose(&t)
             .expect("embedded defaults")
             .vertices;
         let v: Vec<f32> = Vec::try_from(v.view([-1])).expect("embedded defaults");

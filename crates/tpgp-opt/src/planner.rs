@@ -12,7 +12,7 @@ use std::time::Instant;
 use tch::{Kind, Tensor};
 
 use crate::{Tracker, costs, mapping};
-use mano::{Finger, HandLayer, HandModel, HandParams};
+use mano::{Finger, HandLayer, HandModel};
 use sdf::GridSdf;
 use tensors::Adam;
 use tpgp_config::{AttractionSet, JtoConfig, PlannerConfig, RotationCentre, StaySpace, TimeBase};
@@ -390,12 +390,7 @@ impl Planner<'_> {
 
     /// The hand layer on poses `[..., 51]` (translation, global orient, θp).
     pub fn hand(&self, f: &Tensor) -> Result<mano::HandOutput, PlanError> {
-        Ok(self.layer.forward(&HandParams {
-            transl: &f.narrow(-1, 0, 3),
-            global_orient: &f.narrow(-1, 3, 3),
-            hand_pose: &f.narrow(-1, 6, 45),
-            betas: None,
-        })?)
+        Ok(self.layer.forward_pose(f)?)
     }
 
     /// Signed distances of all vertices of `[B, F, dim]` frames → `[B, F, V]`, joints

@@ -225,14 +225,7 @@ fn trajectory_cost_gradient_flows_from_the_object_to_the_timing_parameters() {
     let l = Tensor::randn([1, 51], O) * 0.5 - 1.0;
     let cost = |a: &Tensor| {
         let f = mapping::trajectory(&s, &t, a, &l, &x, mapping::Shape::paper(10.0)); // [1, 11, 51]
-        let out = layer
-            .forward(&HandParams {
-                transl: &f.narrow(2, 0, 3),
-                global_orient: &f.narrow(2, 3, 3),
-                hand_pose: &f.narrow(2, 6, 45),
-                betas: None,
-            })
-            .unwrap();
+        let out = layer.forward_pose(&f).unwrap();
         let v = out.vertices.reshape([1, -1, 3]);
         let d = field.lookup(&v).unwrap().reshape([1, 11, -1]);
         let ptr = costs::penetration(&d);
