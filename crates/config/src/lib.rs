@@ -284,6 +284,9 @@ pub enum AttractionSet {
     /// The palmar side of their last phalanges: the finger pads, like GraspTTA's
     /// fingertip contact regions.
     Pads,
+    /// Ours: the palmar side of all five fingers — the ring and little finger close on
+    /// an object too in a power grasp.
+    Five,
 }
 
 /// RefineNet (GrabNet, Taheri et al. 2020), reimplemented: an MLP on the hand vertices'

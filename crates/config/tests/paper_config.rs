@@ -139,6 +139,7 @@ fn wrong_type_is_a_parse_error_naming_the_key() {
         ("tips", AttractionSet::Tips),
         ("palmar", AttractionSet::Palmar),
         ("pads", AttractionSet::Pads),
+        ("five", AttractionSet::Five),
     ] {
         let text = format!("[jto]\nattraction = \"{name}\"\n");
         let cfg = Config::from_toml_str(&text, "t.toml").unwrap();

@@ -819,10 +819,11 @@ impl Planner<'_> {
 /// JTO's attraction vertices (C_att, Eq. 7) as vertex ids for [`Planner::attraction`]:
 /// of the thumb, index and middle finger, their palmar side
 /// ([`HandModel::palmar_vertices`]), every vertex ([`HandModel::finger_vertices`]), their
-/// last phalanges, or those phalanges' palmar side.
+/// last phalanges, or those phalanges' palmar side; or the palmar side of all five.
 pub fn attraction_vertices(model: &HandModel, set: AttractionSet) -> Tensor {
     let fingers = [Finger::Thumb, Finger::Index, Finger::Middle];
     let ids: Vec<i64> = match set {
+        AttractionSet::Five => model.palmar_vertices(&Finger::ALL, false),
         AttractionSet::Fingers => model.finger_vertices(&fingers),
         AttractionSet::Tips => model.fingertip_vertices(&fingers),
         AttractionSet::Palmar => model.palmar_vertices(&fingers, false),
@@ -1157,6 +1158,12 @@ mod tests {
         let (palmar, pads) = (ids(AttractionSet::Palmar), ids(AttractionSet::Pads));
         assert!(palmar.iter().all(|i| fingers.contains(i)) && palmar.len() < fingers.len());
         assert!(pads.iter().all(|i| palmar.contains(i) && tips.contains(i)));
+        // All five fingers' palmar side: the three's and the ring and little finger's.
+        let five = ids(AttractionSet::Five);
+        assert!(palmar.iter().all(|i| five.contains(i)));
+        let others = model.palmar_vertices(&[Finger::Ring, Finger::Little], false);
+        assert_eq!(five.len(), palmar.len() + others.len());
+        assert!(others.iter().all(|&i| five.contains(&i64::from(i))));
         // Three fingers of the open hand: about a third of its vertices; their last
         // phalanges a fraction of that.
         let n = model.num_vertices();
