@@ -12,6 +12,7 @@ use std::time::Instant;
 use benchmark::Benchmark;
 use judge::{Judge, ObjectContext};
 use mano::HandModel;
+use rayon::prelude::*;
 use serde::Serialize;
 use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
@@ -107,7 +108,39 @@ pub struct Report {
     pub machine: Machine,
     pub entries: Vec<Entry>,
     pub estimate: Estimate,
+    /// Peak resident memory per configuration (empty where `/proc` cannot be read).
+    pub memory: Vec<Memory>,
     pub checks: Vec<Check>,
+}
+
+/// The process's peak resident memory while one configuration ran, the heap's free
+/// memory returned and the peak reset just before it: what that configuration needs
+/// on top of `baseline_bytes` (libtorch, the benchmark, the grids, the prior), both
+/// included in `peak_bytes`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Memory {
+    pub name: String,
+    pub peak_bytes: u64,
+    pub baseline_bytes: u64,
+}
+
+/// [`Memory`] of `f`; `None` where the peak cannot be reset or read (not Linux).
+fn peak_memory<F>(name: &str, f: F) -> Result<Option<Memory>, EvalError>
+where
+    F: FnOnce() -> Result<(), EvalError>,
+{
+    tensors::release_free_memory();
+    let baseline = util::mem::rss_bytes();
+    let reset = util::mem::reset_peak();
+    f()?;
+    Ok(match (reset, baseline, util::mem::peak_rss_bytes()) {
+        (true, Some(b), Some(p)) => Some(Memory {
+            name: name.into(),
+            peak_bytes: p,
+            baseline_bytes: b,
+        }),
+        _ => None,
+    })
 }
 
 /// Median and minimum seconds of `f` after one warm-up call.
@@ -208,6 +241,8 @@ struct Problems {
     grids: Vec<sdf::grid::GridData>,
     /// Which grid answers each problem.
     grid_of: Vec<usize>,
+    /// Each problem's object (index into the benchmark's objects).
+    object_of: Vec<usize>,
 }
 
 impl Problems {
@@ -221,6 +256,7 @@ impl Problems {
         let mut grids = Vec::new();
         let mut by_object = std::collections::BTreeMap::new();
         let mut grid_of = Vec::new();
+        let mut object_of = Vec::new();
         let (mut s, mut t) = (Vec::new(), Vec::new());
         for k in 0..n {
             let i = spec.samples[k % spec.samples.len()];
@@ -240,6 +276,7 @@ impl Problems {
                 }
             };
             grid_of.push(g);
+            object_of.push(smp.object);
             s.extend_from_slice(&smp.start);
             t.extend_from_slice(&smp.target);
         }
@@ -254,6 +291,7 @@ impl Problems {
             target: rows(&t),
             grids,
             grid_of,
+            object_of,
         })
     }
 
@@ -566,6 +604,8 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let mut fixed = cfg.clone();
     fixed.planner.early_stop = f64::NEG_INFINITY;
     let mut per_traj = std::collections::BTreeMap::<String, (f64, f64)>::new();
+    // TPGP's batch of plans, judged below as the evaluation judges them.
+    let mut tpgp_batch: Option<Tensor> = None;
     let fixed_kit = PlannerKit::new(
         spec.model,
         &layer,
@@ -632,6 +672,9 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         let field = probs.field(0..big as usize, dev)?;
         let (s, t) = probs.rows(0..big as usize);
         let plan = p.plan_batch(&field, &s, &t)?;
+        if name == "tpgp" {
+            tpgp_batch = Some(plan.frames.shallow_clone());
+        }
         let it = plan.history.iter().map(Vec::len).max().unwrap_or(0);
         let sum: usize = plan.history.iter().map(Vec::len).sum();
         let e = Entry {
@@ -712,7 +755,94 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         },
     )?;
 
-    let checks = checks(
+    // Lift episodes as the evaluation runs them: many trajectories in parallel over the
+    // rayon threads, each object's collision shapes built once beforehand (not timed).
+    let lift_rate = match &tpgp_batch {
+        Some(frames) => {
+            let posed = judge.pose(frames)?;
+            let mut ctxs = std::collections::BTreeMap::new();
+            for &o in &probs.object_of[..posed.len()] {
+                if let std::collections::btree_map::Entry::Vacant(v) = ctxs.entry(o) {
+                    let obj = &spec.bench.objects[o];
+                    let c = ObjectContext::new(&obj.mesh, &obj.name, cfg)?;
+                    c.shape()?;
+                    v.insert(c);
+                }
+            }
+            let jobs: Vec<(&ObjectContext, &judge::Posed)> = posed
+                .iter()
+                .zip(&probs.object_of)
+                .map(|(p, o)| (&ctxs[o], p))
+                .collect();
+            let scorer = judge.scorer();
+            let clock = Instant::now();
+            jobs.par_iter()
+                .map(|(c, p)| scorer.lift(c, p).map(|_| ()))
+                .collect::<Result<Vec<()>, _>>()?;
+            let secs = clock.elapsed().as_secs_f64();
+            let rate = jobs.len() as f64 / secs.max(1e-12);
+            rec.push(Entry {
+                group: "judging many trajectories (parallel)".into(),
+                name: format!(
+                    "GSR lift episodes, {} on {} threads",
+                    jobs.len(),
+                    rayon::current_num_threads()
+                ),
+                batch: jobs.len() as i64,
+                reps: 1,
+                median_s: secs,
+                min_s: secs,
+                per_trajectory_s: Some(secs / jobs.len() as f64),
+                gflop: None,
+                note: format!(
+                    "{rate:.1} episodes/s; TPGP's B = {big} plans on {} objects",
+                    ctxs.len()
+                ),
+            });
+            Some(rate)
+        }
+        None => None,
+    };
+
+    // Peak memory: one plan, one batch at the paper's fixed iterations, and the grasp
+    // synthesiser on one object (its candidate batch, optimised and lift-tested).
+    let mut memory = Vec::new();
+    let one = peak_memory("TPGP, B = 1", || {
+        let field = probs.field(0..1, dev)?;
+        let (s, t) = probs.rows(0..1);
+        tpgp.plan_batch(&field, &s, &t).map(|_| ())?;
+        Ok(())
+    })?;
+    let many = peak_memory(&format!("TPGP, B = {big}, {fixed_name}"), || {
+        let field = probs.field(0..big as usize, dev)?;
+        let (s, t) = probs.rows(0..big as usize);
+        tpgp_fixed.plan_batch(&field, &s, &t).map(|_| ())?;
+        Ok(())
+    })?;
+    let b = &spec.bench.objects[probs.object_of[0]];
+    let syn_obj = benchmark::Object {
+        name: b.name.clone(),
+        source: b.source.clone(),
+        family: b.family.clone(),
+        split: b.split,
+        offset: b.offset,
+        mesh: b.mesh.clone(),
+    };
+    let mut tried = 0;
+    let mut synth = peak_memory("grasp synthesis", || {
+        let syn = grasp_synth::Synthesiser::new(spec.model, cfg, spec.cache)?;
+        tried = syn.object(&syn_obj, cfg.seed, 0)?.candidates;
+        Ok(())
+    })?;
+    if let Some(m) = &mut synth {
+        m.name = format!(
+            "grasp synthesis of one object ({}, {tried} candidates in {} rounds)",
+            syn_obj.name, cfg.synth.rounds
+        );
+    }
+    memory.extend([one, many, synth].into_iter().flatten());
+
+    let mut checks = checks(
         &per_traj,
         &fixed_name,
         &estimate,
@@ -721,10 +851,37 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         big,
         &rec.entries,
     );
+    if let Some(rate) = lift_rate {
+        checks.push(Check {
+            what: format!(
+                "lift test throughput on {} threads",
+                rayon::current_num_threads()
+            ),
+            measured: format!("{rate:.1} episodes/s"),
+            target: "≥ 30 episodes/s on two threads".into(),
+            met: Some(rate >= 30.0),
+        });
+    }
+    if let Some(m) = memory
+        .iter()
+        .find(|m| m.name.starts_with("TPGP, B = ") && !m.name.starts_with("TPGP, B = 1"))
+    {
+        checks.push(Check {
+            what: format!("peak resident memory, {}", m.name),
+            measured: format!(
+                "{:.2} GB (the process before it: {:.2} GB)",
+                m.peak_bytes as f64 / 1e9,
+                m.baseline_bytes as f64 / 1e9
+            ),
+            target: "< 4 GB".into(),
+            met: Some(m.peak_bytes < 4_000_000_000),
+        });
+    }
     Ok(Report {
         machine,
         entries: rec.entries,
         estimate,
+        memory,
         checks,
     })
 }
@@ -879,6 +1036,17 @@ impl Report {
             m.matmul_gflops,
             fmt_s(e.mflop_per_iteration / 1e3 / m.matmul_gflops)
         );
+        if !self.memory.is_empty() {
+            s += "\n## Peak resident memory\n\nThe process's peak while each configuration ran, its heap's free memory returned and the peak reset just before (`/proc/self/status` VmHWM); the process before it (libtorch, the benchmark, grids, the prior) is included.\n\n| configuration | peak | the process before it |\n|---|---:|---:|\n";
+            for m in &self.memory {
+                s += &format!(
+                    "| {} | {:.0} MB | {:.0} MB |\n",
+                    m.name,
+                    m.peak_bytes as f64 / 1e6,
+                    m.baseline_bytes as f64 / 1e6
+                );
+            }
+        }
         s += &format!(
             "\n## Targets\n\nThe paper, for reference (RTX 3090, their code): TPGP {PAPER_TPGP_S} s, CHOMP {PAPER_CHOMP_S} s per trajectory.\n\n| target | measured | wanted | met |\n|---|---|---|---|\n"
         );

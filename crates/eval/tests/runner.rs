@@ -276,7 +276,28 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
     );
     assert!((it - it.round()).abs() < 1e-6);
     assert!(r.machine.matmul_gflops > 0.1 && r.machine.logical_cores >= 1);
-    assert_eq!(r.checks.len(), 5);
+    // Lift episodes in parallel: one per plan of the batch.
+    let lifts = r
+        .entries
+        .iter()
+        .find(|e| e.name.starts_with("GSR lift episodes, 3 on "))
+        .unwrap_or_else(|| panic!("no parallel lift entry: {names:?}"));
+    assert!(lifts.note.contains("episodes/s"), "{lifts:?}");
+    // Peak memory of one plan, a batch and a synthesis, each at least the process
+    // before it and all of it resident (Linux reads /proc).
+    if cfg!(target_os = "linux") {
+        assert_eq!(r.memory.len(), 3, "{:?}", r.memory);
+        for m in &r.memory {
+            assert!(m.peak_bytes >= m.baseline_bytes, "{m:?}");
+            assert!(
+                m.baseline_bytes > 50_000_000,
+                "libtorch alone is larger: {m:?}"
+            );
+        }
+        assert!(r.memory[2].name.contains("candidates"), "{:?}", r.memory[2]);
+        assert!(r.markdown().contains("Peak resident memory"));
+    }
+    assert_eq!(r.checks.len(), 5 + 1 + usize::from(!r.memory.is_empty()));
     let why = r.checks.iter().find(|c| c.met.is_none()).unwrap();
     assert!(
         why.measured.contains("grid-SDF lookup forward + backward"),

@@ -255,3 +255,15 @@ pub fn tune_allocator() {
         libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
     }
 }
+
+/// Hands the heap's free memory back to the kernel now — what [`tune_allocator`] keeps
+/// for reuse — so that a peak-memory reading taken next starts from what is in use.
+/// A no-op outside glibc.
+pub fn release_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only returns free pages of the heap; live allocations are
+    // untouched and it is safe to call from any thread.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}

@@ -4,6 +4,7 @@
 //! - [`h5`]: HDF5 reads checked for presence, shape and finiteness, and typed writes —
 //!   every failure names the file and the dataset;
 //! - [`lock`]: exclusive locks that keep two processes from writing one output;
+//! - [`mem`]: the process's resident memory and its peak, for the performance report;
 //! - [`Fnv`]: 64-bit FNV-1a fingerprints (caches, run inputs, seeds mixed with names) and
 //!   [`checksum`], the checksum checked files carry;
 //! - [`SplitMix`]: the seeded generator behind every random draw of the project.
@@ -14,6 +15,7 @@ pub mod atomic;
 mod fnv;
 pub mod h5;
 pub mod lock;
+pub mod mem;
 mod rng;
 
 pub use fnv::{Fnv, checksum, hash_str};
