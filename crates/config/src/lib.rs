@@ -160,6 +160,22 @@ pub struct PlannerConfig {
     /// Where along time F is evaluated ([`TimeBase`]); pre-shaping and the clearance
     /// stay on x_i.
     pub time_base: TimeBase,
+    /// Frames of the closing segment of the methods that plan to a pre-grasp and then
+    /// close onto a grasp refined from it (`tpgp-refinenet-close`, ours): poses added
+    /// after the plan, on a minimum-jerk profile. Unused by every other method.
+    #[serde(
+        default = "default_close_frames",
+        skip_serializing_if = "is_default_close"
+    )]
+    pub close_frames: usize,
+}
+
+fn default_close_frames() -> usize {
+    5
+}
+
+fn is_default_close(k: &usize) -> bool {
+    *k == default_close_frames()
 }
 
 fn is_zero(x: &f64) -> bool {
@@ -582,6 +598,7 @@ impl Default for PlannerConfig {
             extra_bends: Vec::new(),
             bend_choice: BendChoice::Planned,
             time_base: TimeBase::Uniform,
+            close_frames: default_close_frames(),
         }
     }
 }
@@ -927,6 +944,11 @@ impl Config {
         for (i, &b) in p.extra_bends.iter().enumerate() {
             c.range_closed(&format!("planner.extra_bends[{i}]"), b, 0.0, 2.0);
         }
+        c.check(
+            "planner.close_frames",
+            (1..=60).contains(&p.close_frames),
+            || "must be 1 to 60".into(),
+        );
         c.check("planner.extra_bends", p.extra_bends.len() <= 7, || {
             format!("at most 7 extra bends, got {}", p.extra_bends.len())
         });

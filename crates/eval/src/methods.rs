@@ -31,6 +31,10 @@ pub enum Method {
     /// TPGP with HPoser and JTO, planning to a refiner's target (ours: the refiner
     /// first, then JTO from its output).
     TpgpRefinedJto(Refiner),
+    /// Ours: TPGP with HPoser (its JTO off) to a refiner's target as a pre-grasp, then
+    /// `planner.close_frames` more poses closing onto JTO alone from it
+    /// ([`tpgp_opt::PlanThenClose`]).
+    TpgpRefinedClose(Refiner),
 }
 
 /// The grasp refiners a run can compare (Table II).
@@ -44,7 +48,7 @@ pub enum Refiner {
 
 impl Method {
     /// Every method this build has, in table order.
-    pub const ALL: [Method; 12] = [
+    pub const ALL: [Method; 13] = [
         Method::Tpgp {
             hposer: true,
             jto: true,
@@ -69,6 +73,7 @@ impl Method {
         Method::Refined(Refiner::RefineNet),
         Method::TpgpRefined(Refiner::RefineNet),
         Method::TpgpRefinedJto(Refiner::RefineNet),
+        Method::TpgpRefinedClose(Refiner::RefineNet),
     ];
 
     pub fn name(self) -> String {
@@ -107,6 +112,8 @@ impl Method {
             Method::TpgpRefined(Refiner::RefineNet) => "tpgp-refinenet",
             Method::TpgpRefinedJto(Refiner::Jto) => "tpgp-refined-jto-jto",
             Method::TpgpRefinedJto(Refiner::RefineNet) => "tpgp-refinenet-jto",
+            Method::TpgpRefinedClose(Refiner::Jto) => "tpgp-refined-jto-close",
+            Method::TpgpRefinedClose(Refiner::RefineNet) => "tpgp-refinenet-close",
         }
     }
 
@@ -149,7 +156,10 @@ impl Method {
     pub fn uses_hposer(self) -> bool {
         matches!(
             self,
-            Method::Tpgp { hposer: true, .. } | Method::TpgpRefined(_) | Method::TpgpRefinedJto(_)
+            Method::Tpgp { hposer: true, .. }
+                | Method::TpgpRefined(_)
+                | Method::TpgpRefinedJto(_)
+                | Method::TpgpRefinedClose(_)
         )
     }
 
@@ -160,6 +170,7 @@ impl Method {
             Method::Refined(Refiner::RefineNet)
                 | Method::TpgpRefined(Refiner::RefineNet)
                 | Method::TpgpRefinedJto(Refiner::RefineNet)
+                | Method::TpgpRefinedClose(Refiner::RefineNet)
         )
     }
 
@@ -366,6 +377,14 @@ impl<'a> PlannerKit<'a> {
             Method::TpgpRefinedJto(r) => Box::new(tpgp_opt::RefineThenPlan {
                 refiner: self.refiner(r)?,
                 planner: self.tpgp_planner(self.prior, &self.jto[1]),
+            }),
+            Method::TpgpRefinedClose(r) => Box::new(tpgp_opt::PlanThenClose {
+                planner: Box::new(tpgp_opt::RefineThenPlan {
+                    refiner: self.refiner(r)?,
+                    planner: self.tpgp_planner(self.prior, &self.jto[0]),
+                }),
+                closer: self.refiner(Refiner::Jto)?,
+                frames: cfg.planner.close_frames,
             }),
         })
     }

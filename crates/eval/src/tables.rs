@@ -489,7 +489,7 @@ const PAPER_TABLE4: [(&str, f64, f64, f64, f64); 5] = [
 ];
 
 /// The methods that refine a grasp (Table II's refiner rows), with what each row is.
-const REFINER_ROWS: [(&str, &str); 4] = [
+const REFINER_ROWS: [(&str, &str); 5] = [
     (
         "jto",
         "JTO (Eq. 7) alone on the input target, reached by the straight line",
@@ -505,6 +505,10 @@ const REFINER_ROWS: [(&str, &str); 4] = [
     (
         "tpgp-refinenet-jto",
         "TPGP with HPoser and JTO planning to RefineNet's target (ours: JTO starts from RefineNet's output)",
+    ),
+    (
+        "tpgp-refinenet-close",
+        "TPGP with HPoser planning to RefineNet's target as a pre-grasp, then closing onto JTO's refinement of it in `planner.close_frames` more frames (ours)",
     ),
 ];
 

@@ -20,5 +20,5 @@ pub use planner::{
     MultiStart, Plan, PlanError, Planner, Preshape, Status, TargetRefiner, TrajectoryPlanner,
     attraction_vertices, check_problem, finger_path_fit, preshape_weight,
 };
-pub use refine::{GraspRefiner, RefineThenPlan, Refined};
+pub use refine::{GraspRefiner, PlanThenClose, RefineThenPlan, Refined, closing_segment};
 pub use tracker::Tracker;

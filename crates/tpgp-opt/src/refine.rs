@@ -139,3 +139,64 @@ impl TrajectoryPlanner for RefineThenPlan<'_> {
         Ok(plan)
     }
 }
+
+/// A plan to a pre-grasp, then the hand closes onto a grasp refined from it (ours, not
+/// in the paper): `planner`'s trajectory ends at the pre-grasp; `closer` refines that
+/// into the grasp; `frames` more poses move from the one to the other on the
+/// minimum-jerk profile s(τ) = 10τ³ − 15τ⁴ + 6τ⁵, τ = i / frames, every value of the 51
+/// interpolated alike (the two differ by a refinement, a few degrees). The fingers
+/// then meet the object together at the end instead of one by one on the way in. The
+/// plan's target is the closed grasp, its time both steps'; a sample whose closing
+/// refinement failed keeps its pre-grasp (the segment stands still) and is marked
+/// failed.
+pub struct PlanThenClose<'a> {
+    pub planner: Box<dyn TrajectoryPlanner + 'a>,
+    pub closer: Box<dyn GraspRefiner + 'a>,
+    pub frames: usize,
+}
+
+/// `[B, k, 51]`: poses from `from` to `to` (`[B, 51]` each) at s(i / k), i = 1..=k,
+/// ending exactly at `to`.
+pub fn closing_segment(from: &Tensor, to: &Tensor, k: usize) -> Tensor {
+    let s: Vec<f64> = (1..=k)
+        .map(|i| {
+            let t = i as f64 / k as f64;
+            t * t * t * (10.0 - 15.0 * t + 6.0 * t * t)
+        })
+        .collect();
+    let s = Tensor::from_slice(&s)
+        .to_kind(from.kind())
+        .to_device(from.device())
+        .view([1, -1, 1]);
+    let (a, b) = (from.unsqueeze(1), to.to_kind(from.kind()).unsqueeze(1));
+    &a + (b - &a) * s
+}
+
+impl TrajectoryPlanner for PlanThenClose<'_> {
+    fn plan_batch(
+        &self,
+        field: &GridSdf,
+        start: &Tensor,
+        target: &Tensor,
+    ) -> Result<Plan, PlanError> {
+        crate::planner::check_problem(field, start, target)?;
+        if self.frames == 0 {
+            return Err(PlanError::Input("the closing segment needs a frame".into()));
+        }
+        let mut plan = self.planner.plan_batch(field, start, target)?;
+        let last = plan.frames.size()[1] - 1;
+        let pre = plan.frames.select(1, last).detach();
+        let r = self.closer.refine(field, &pre)?;
+        let grasp = r.target.to_kind(pre.kind()).to_device(pre.device());
+        let segment = closing_segment(&pre, &grasp, self.frames);
+        plan.frames = Tensor::cat(&[plan.frames.detach(), segment], 1);
+        plan.target = grasp;
+        plan.seconds += r.seconds;
+        for (p, s) in plan.status.iter_mut().zip(r.status) {
+            if let Status::Failed(m) = s {
+                *p = Status::Failed(format!("closing: {m}"));
+            }
+        }
+        Ok(plan)
+    }
+}

@@ -1340,3 +1340,62 @@ fn jto_alone_lifts_a_sunk_grasp_lowers_a_raised_one_and_fails_a_nan_one_alone() 
     let kept: Vec<f64> = Vec::try_from(r.target.get(2).to_kind(Kind::Double)).unwrap();
     assert!(kept[10].is_nan() && (kept[2] - nan[2]).abs() < 1e-6);
 }
+
+/// The closing segment: exact ends, the minimum-jerk profile between them.
+#[test]
+fn the_closing_segment_runs_the_minimum_jerk_profile_to_the_grasp() {
+    let from = Tensor::zeros([2, 51], (Kind::Double, Device::Cpu));
+    let to = Tensor::ones([2, 51], (Kind::Double, Device::Cpu)) * 2.0;
+    let seg = tpgp_opt::closing_segment(&from, &to, 4);
+    assert_eq!(seg.size(), vec![2, 4, 51]);
+    let s: Vec<f64> = Vec::try_from(seg.select(0, 1).select(1, 7)).unwrap();
+    // s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ at τ = 1/4, 1/2, 3/4, 1, times the distance 2.
+    let want = [0.103_515_625, 0.5, 0.896_484_375, 1.0].map(|x| 2.0 * x);
+    for (a, b) in s.iter().zip(want) {
+        assert!((a - b).abs() < 1e-12, "{s:?}");
+    }
+}
+
+/// Plan to a pre-grasp raised 1.5 cm above the ball, then close: the first T + 1 frames
+/// are the plan alone, `close_frames` more end on JTO's refinement of the pre-grasp,
+/// which has closed most of the gap; the plan's target is that grasp.
+#[test]
+fn plan_then_close_appends_a_closing_onto_the_refined_pre_grasp() {
+    use tpgp_opt::{GraspRefiner, PlanThenClose, TrajectoryPlanner};
+    let c = test_fixtures::case();
+    let mut cfg = Config::default();
+    cfg.jto.enabled = false;
+    cfg.planner.max_iters = 20;
+    let mut jto_cfg = Config::default();
+    jto_cfg.jto.iters = 40;
+    let mut raised = c.touching();
+    raised[2] += 0.015;
+    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
+    let (s, t) = (row(&c.start), row(&raised));
+    let alone = planner(&c, &cfg).plan_batch(&field, &s, &t).unwrap();
+    let k = 5;
+    let both = PlanThenClose {
+        planner: Box::new(planner(&c, &cfg)),
+        closer: Box::new(planner(&c, &jto_cfg)),
+        frames: k,
+    }
+    .plan_batch(&field, &s, &t)
+    .unwrap();
+    let n = cfg.planner.frames as i64 + 1;
+    assert_eq!(both.frames.size(), vec![1, n + k as i64, 51]);
+    assert_eq!(
+        max_diff(&both.frames.narrow(1, 0, n), &alone.frames),
+        0.0,
+        "the plan's own frames changed"
+    );
+    let pre = alone.frames.select(1, n - 1);
+    let grasp = planner(&c, &jto_cfg).refine(&field, &pre).unwrap().target;
+    let last = both.frames.select(1, n + k as i64 - 1);
+    assert!(max_diff(&last, &grasp) < 1e-6 && max_diff(&both.target, &grasp) < 1e-6);
+    let pose = |x: &Tensor| -> [f64; 51] {
+        let v: Vec<f64> = Vec::try_from(x.get(0).to_kind(Kind::Double)).unwrap();
+        v.try_into().unwrap()
+    };
+    let (g0, g1) = (c.closest(&pose(&pre)), c.closest(&pose(&last)));
+    assert!(g0 > 0.01 && g1 < 0.5 * g0, "gap {g0} → {g1}");
+}
