@@ -605,25 +605,8 @@ fn eval_shards_merge_back_survive_kills_and_repeat_bit_for_bit() {
     assert!(ok, "{text}");
     let first = std::fs::read(limited.join("records.jsonl")).unwrap();
     let cap = first.len() as u64 + 100;
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_tpgp"));
-    cmd.args(eval_args(&limited));
-    // SAFETY: setrlimit is async-signal-safe; it runs in the child between fork and exec.
-    unsafe {
-        use std::os::unix::process::CommandExt;
-        cmd.pre_exec(move || {
-            let lim = libc::rlimit {
-                rlim_cur: cap,
-                rlim_max: cap,
-            };
-            if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
-    let out = cmd.output().unwrap();
-    let text = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert_eq!(out.status.code(), Some(1), "{text}");
+    let (code, text) = under_file_size_limit(&eval_args(&limited), cap);
+    assert_eq!(code, Some(1), "{text}");
     assert!(text.contains("records.jsonl"), "{text}");
     let kept = std::fs::read(limited.join("records.jsonl")).unwrap();
     assert!(
@@ -1036,6 +1019,32 @@ fn foreign_hdf5_files_are_read_in_a_child_first_so_a_crash_or_hang_is_an_error()
     println!("{refused} of 27 damaged foreign copies refused");
 }
 
+/// Runs `args` as `tpgp` with a file-size limit of `cap` bytes (what a full disk does to
+/// a write: EFBIG, which the binary turns into an error) → (exit code, stderr).
+fn under_file_size_limit(args: &[String], cap: u64) -> (Option<i32>, String) {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_tpgp"));
+    cmd.args(args);
+    // SAFETY: setrlimit is async-signal-safe; it runs in the child between fork and exec.
+    unsafe {
+        use std::os::unix::process::CommandExt;
+        cmd.pre_exec(move || {
+            let lim = libc::rlimit {
+                rlim_cur: cap,
+                rlim_max: cap,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = cmd.output().unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
 /// Runs `args` as `tpgp`, SIGKILLs it once `ready()` holds (polled every 2 ms) and
 /// waits; true when the kill landed before the command finished on its own.
 fn kill_when(args: &[String], ready: impl Fn() -> bool) -> bool {
@@ -1138,6 +1147,20 @@ fn data_synth_and_train_hposer_killed_and_restarted_end_as_an_uninterrupted_run(
         "the resumed benchmark differs from the uninterrupted one"
     );
     assert!(!parts.exists(), "the parts folder outlived the file");
+    // A file-size limit below the benchmark's size (a full disk as the file is written):
+    // an error naming the file, no file under its name, and the rerun without the limit
+    // byte for byte the uninterrupted run's.
+    let full = d.path().join("full.h5");
+    let size = std::fs::metadata(&reference).unwrap().len();
+    let (code, text) = under_file_size_limit(&synth(&full), size / 2);
+    assert_eq!(code, Some(1), "{text}");
+    assert!(text.contains("full.h5"), "{text}");
+    assert!(!full.exists(), "a cut-short benchmark under the final name");
+    run(&synth(&full));
+    assert!(
+        std::fs::read(&full).unwrap() == std::fs::read(&reference).unwrap(),
+        "the benchmark after a full disk differs from the uninterrupted one"
+    );
     // HPoser training killed once its first epoch's checkpoint is written: the weights
     // and sidecar equal the uninterrupted run's.
     let train = |out: &std::path::Path| -> Vec<String> {
@@ -1166,11 +1189,24 @@ fn data_synth_and_train_hposer_killed_and_restarted_end_as_an_uninterrupted_run(
     };
     mid_run += usize::from(kill_when(&train(&hp), || epochs() >= 1));
     run(&train(&hp));
-    for f in ["hposer.safetensors", "hposer.json"] {
-        assert!(
-            std::fs::read(hp.join(f)).unwrap() == std::fs::read(hp_ref.join(f)).unwrap(),
-            "{f} differs after the kill"
-        );
+    // The same training with a file-size limit below the checkpoint's size: an error
+    // naming it, and the rerun's files the uninterrupted run's.
+    let hp_full = d.path().join("hp-full");
+    let weights = std::fs::metadata(hp_ref.join("hposer.safetensors"))
+        .unwrap()
+        .len();
+    let (code, text) = under_file_size_limit(&train(&hp_full), weights / 2);
+    assert_eq!(code, Some(1), "{text}");
+    assert!(text.contains("hposer.safetensors"), "{text}");
+    run(&train(&hp_full));
+    for dir in [&hp, &hp_full] {
+        for f in ["hposer.safetensors", "hposer.json"] {
+            assert!(
+                std::fs::read(dir.join(f)).unwrap() == std::fs::read(hp_ref.join(f)).unwrap(),
+                "{f} differs after the kill or the full disk ({})",
+                dir.display()
+            );
+        }
     }
     // A poll could in principle miss the moment; the kills must mostly land mid-run.
     assert!(
