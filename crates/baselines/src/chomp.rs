@@ -128,7 +128,7 @@ impl TrajectoryPlanner for Chomp<'_> {
         let original = target.to_kind(kind).detach();
         let lin = tpgp_opt::mapping::linear(&start, &original, p.frames);
         let mut interior = lin.narrow(1, 1, n).detach();
-        let mut refiner = TargetRefiner::new(&original, p.lr, self.tpgp.jto.translation_step);
+        let mut refiner = TargetRefiner::new(&original, p.lr, self.tpgp.jto.steps());
         let points = if self.jto {
             self.tpgp.object_points(field, &original)?
         } else {

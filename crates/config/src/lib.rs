@@ -178,6 +178,14 @@ fn is_default_close(k: &usize) -> bool {
     *k == default_close_frames()
 }
 
+fn one() -> f64 {
+    1.0
+}
+
+fn is_one(x: &f64) -> bool {
+    *x == 1.0
+}
+
 fn is_zero(x: &f64) -> bool {
     *x == 0.0
 }
@@ -260,6 +268,10 @@ pub struct JtoConfig {
     /// `planner.lr` (1: the paper's one learning rate for everything, which on a
     /// translation in metres is up to 2 cm a step; README, JTO).
     pub translation_step: f64,
+    /// Ours: the same for the target's global orientation θg (1 = the paper's); with a
+    /// small value JTO leaves the wrist's orientation where the input had it.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub orient_step: f64,
     /// Where the stay-close term ‖P − P̂‖ is measured ([`StaySpace`]).
     pub stay_space: StaySpace,
     /// ω_obj (ours, not in the paper): the weight of C_obj, the depth of the object's
@@ -603,6 +615,13 @@ impl Default for PlannerConfig {
     }
 }
 
+impl JtoConfig {
+    /// The scales of JTO's Adam step on θt and θg: `[translation_step, orient_step]`.
+    pub fn steps(&self) -> [f64; 2] {
+        [self.translation_step, self.orient_step]
+    }
+}
+
 impl Default for JtoConfig {
     fn default() -> Self {
         Self {
@@ -611,6 +630,7 @@ impl Default for JtoConfig {
             iters: 50,
             attraction: AttractionSet::Palmar,
             translation_step: 1.0,
+            orient_step: 1.0,
             stay_space: StaySpace::Planning,
             object_penetration: 0.0,
         }
@@ -984,6 +1004,11 @@ impl Config {
             "jto.translation_step",
             j.translation_step > 0.0 && j.translation_step <= 10.0,
             || format!("must be in (0, 10], got {}", j.translation_step),
+        );
+        c.check(
+            "jto.orient_step",
+            j.orient_step > 0.0 && j.orient_step <= 10.0,
+            || format!("must be in (0, 10], got {}", j.orient_step),
         );
 
         let h = &self.hposer;

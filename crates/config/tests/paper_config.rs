@@ -18,6 +18,7 @@ fn paper_toml_states_the_papers_values() {
     assert_eq!(cfg.jto.iters, 50);
     assert_eq!(cfg.jto.attraction, AttractionSet::Palmar);
     assert_eq!(cfg.jto.translation_step, 1.0);
+    assert_eq!(cfg.jto.steps(), [1.0, 1.0]);
     assert_eq!(cfg.planner.lr, 2e-2);
     assert_eq!(cfg.planner.max_iters, 200);
     assert_eq!(cfg.planner.early_stop, 1e-3);
@@ -66,6 +67,8 @@ fn out_of_range_values_name_their_key() {
         ("[hposer]\ndropout = 1.0\n", "hposer.dropout"),
         ("[jto]\nomega = [100.0, -1.0, 0.2]\n", "jto.omega[1]"),
         ("[jto]\ntranslation_step = 0.0\n", "jto.translation_step"),
+        ("[jto]\norient_step = 0.0\n", "jto.orient_step"),
+        ("[planner]\nclose_frames = 0\n", "planner.close_frames"),
         ("[metrics]\nvoxel_size = 0.5\n", "metrics.voxel_size"),
         ("[sim]\ndt = 0.0166\n", "sim.dt"),
         ("[sim]\nsuccess_height = 0.3\n", "sim.success_height"),

@@ -581,8 +581,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
             let _ = adam.step(&p0, &grad, &mask);
             Ok(())
         })?;
-        let mut refiner =
-            tpgp_opt::TargetRefiner::new(&t, cfg.planner.lr, cfg.jto.translation_step);
+        let mut refiner = tpgp_opt::TargetRefiner::new(&t, cfg.planner.lr, cfg.jto.steps());
         let mut tracker = tpgp_opt::Tracker::new(b as usize, cfg.planner.early_stop);
         rec.add(
             &grp,

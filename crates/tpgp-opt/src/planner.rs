@@ -663,7 +663,7 @@ impl Planner<'_> {
             .to_device(dev)
             .view([1, 2 * dim])
             .repeat([b, 1]);
-        let mut refiner = TargetRefiner::new(&original, self.config.lr, self.jto.translation_step);
+        let mut refiner = TargetRefiner::new(&original, self.config.lr, self.jto.steps());
         let mut opt_al = Adam::new(&al, self.config.lr);
         let mut tr = Tracker::new(b as usize, self.config.early_stop);
         let mut rows: Vec<i64> = (0..b).collect();
@@ -846,14 +846,15 @@ pub struct TargetRefiner {
 }
 
 impl TargetRefiner {
-    /// Starts at `original` (`[B, dim]`, planning space, θt first); Adam with `lr`, its
-    /// steps on θt scaled by `translation_step` (`jto.translation_step`).
-    pub fn new(original: &Tensor, lr: f64, translation_step: f64) -> Self {
+    /// Starts at `original` (`[B, dim]`, planning space, θt then θg first); Adam with
+    /// `lr`, its steps on θt and θg scaled by `steps` (`jto.translation_step`,
+    /// `jto.orient_step`: [`JtoConfig::steps`]).
+    pub fn new(original: &Tensor, lr: f64, steps: [f64; 2]) -> Self {
         let original = original.detach();
-        let step = (translation_step != 1.0).then(|| {
+        let step = (steps != [1.0; 2]).then(|| {
             let mut w = vec![1.0; original.size()[1] as usize];
-            for x in w.iter_mut().take(3) {
-                *x = translation_step;
+            for (k, x) in w.iter_mut().take(6).enumerate() {
+                *x = steps[k / 3];
             }
             Tensor::from_slice(&w)
                 .view([1, -1])
@@ -1125,18 +1126,22 @@ mod tests {
     }
 
     #[test]
-    fn translation_step_scales_only_the_targets_translation() {
+    fn translation_and_orient_steps_scale_only_their_values() {
         let original = Tensor::zeros([2, 8], (Kind::Double, tch::Device::Cpu));
         let mask = Tensor::from_slice(&[true, false]);
         let grad = Tensor::ones([2, 8], (Kind::Double, tch::Device::Cpu));
-        for s in [1.0, 0.1] {
-            let mut r = TargetRefiner::new(&original, 0.02, s);
+        for steps in [[1.0, 1.0], [0.1, 1.0], [1.0, 0.01], [0.5, 0.2]] {
+            let mut r = TargetRefiner::new(&original, 0.02, steps);
             r.apply(&grad, &mask);
             let moved = Vec::<f64>::try_from(r.refined().get(0)).unwrap();
             // Adam's first step is lr against the gradient's sign in every value.
             for (k, m) in moved.iter().enumerate() {
-                let want = if k < 3 { -0.02 * s } else { -0.02 };
-                assert!((m - want).abs() < 1e-9, "s {s}, value {k}: {m}");
+                let want = match k {
+                    0..3 => -0.02 * steps[0],
+                    3..6 => -0.02 * steps[1],
+                    _ => -0.02,
+                };
+                assert!((m - want).abs() < 1e-9, "{steps:?}, value {k}: {m}");
             }
             let idle = Vec::<f64>::try_from(r.refined().get(1)).unwrap();
             assert!(idle.iter().all(|&m| m == 0.0), "masked sample moved");

@@ -71,7 +71,7 @@ impl GraspRefiner for Planner<'_> {
         let original = tch::no_grad(|| self.encode(&target)).detach();
         let stay = self.stay_reference(&original, &target);
         let points = self.object_points(field, &target)?;
-        let mut refiner = TargetRefiner::new(&original, self.config.lr, self.jto.translation_step);
+        let mut refiner = TargetRefiner::new(&original, self.config.lr, self.jto.steps());
         // JTO runs its fixed number of steps; no early stop.
         let mut tracker = Tracker::new(b, f64::NEG_INFINITY);
         for it in 0..self.jto.iters {
