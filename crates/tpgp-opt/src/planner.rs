@@ -199,7 +199,7 @@ pub fn preshape_weight(x: &Tensor, knots: [f64; 2]) -> Tensor {
 
 /// The minimum-jerk progress 10t³ − 15t⁴ + 6t⁵ at `t` in [0, 1]: zero velocity and
 /// acceleration at both ends.
-fn min_jerk(t: &Tensor) -> Tensor {
+pub(crate) fn min_jerk(t: &Tensor) -> Tensor {
     t * t * t * (t.square() * 6.0 - t * 15.0 + 10.0)
 }
 

@@ -130,12 +130,7 @@ impl TrajectoryPlanner for RefineThenPlan<'_> {
         let r = self.refiner.refine(field, target)?;
         let refined = r.target.to_kind(target.kind()).to_device(target.device());
         let mut plan = self.planner.plan_batch(field, start, &refined)?;
-        plan.seconds += r.seconds;
-        for (p, s) in plan.status.iter_mut().zip(r.status) {
-            if let Status::Failed(m) = s {
-                *p = Status::Failed(format!("refiner: {m}"));
-            }
-        }
+        absorb(&mut plan, r, "refiner");
         Ok(plan)
     }
 }
@@ -158,18 +153,21 @@ pub struct PlanThenClose<'a> {
 /// `[B, k, 51]`: poses from `from` to `to` (`[B, 51]` each) at s(i / k), i = 1..=k,
 /// ending exactly at `to`.
 pub fn closing_segment(from: &Tensor, to: &Tensor, k: usize) -> Tensor {
-    let s: Vec<f64> = (1..=k)
-        .map(|i| {
-            let t = i as f64 / k as f64;
-            t * t * t * (10.0 - 15.0 * t + 6.0 * t * t)
-        })
-        .collect();
-    let s = Tensor::from_slice(&s)
-        .to_kind(from.kind())
-        .to_device(from.device())
-        .view([1, -1, 1]);
+    let tau = Tensor::arange_start(1, k as i64 + 1, (from.kind(), from.device())) / k as f64;
+    let s = crate::planner::min_jerk(&tau).view([1, -1, 1]);
     let (a, b) = (from.unsqueeze(1), to.to_kind(from.kind()).unsqueeze(1));
     &a + (b - &a) * s
+}
+
+/// Adds a refinement's time to `plan` and marks failed the samples it failed, naming
+/// the step (`what`).
+fn absorb(plan: &mut Plan, r: Refined, what: &str) {
+    plan.seconds += r.seconds;
+    for (p, s) in plan.status.iter_mut().zip(r.status) {
+        if let Status::Failed(m) = s {
+            *p = Status::Failed(format!("{what}: {m}"));
+        }
+    }
 }
 
 impl TrajectoryPlanner for PlanThenClose<'_> {
@@ -191,12 +189,7 @@ impl TrajectoryPlanner for PlanThenClose<'_> {
         let segment = closing_segment(&pre, &grasp, self.frames);
         plan.frames = Tensor::cat(&[plan.frames.detach(), segment], 1);
         plan.target = grasp;
-        plan.seconds += r.seconds;
-        for (p, s) in plan.status.iter_mut().zip(r.status) {
-            if let Status::Failed(m) = s {
-                *p = Status::Failed(format!("closing: {m}"));
-            }
-        }
+        absorb(&mut plan, r, "closing");
         Ok(plan)
     }
 }
