@@ -61,6 +61,10 @@ pub struct Config {
     /// existed still resume.
     #[serde(skip_serializing_if = "RefinenetConfig::is_default")]
     pub refinenet: RefinenetConfig,
+    /// GraspTTA's ContactNet and test-time adaptation (ours: a reimplementation); left
+    /// out of the written config while it is the default, as `refinenet` is.
+    #[serde(skip_serializing_if = "GraspttaConfig::is_default")]
+    pub grasptta: GraspttaConfig,
 }
 
 /// TPGP trajectory optimisation (paper Sec. III-B, IV-A).
@@ -377,6 +381,61 @@ impl RefinenetConfig {
     }
 }
 
+/// GraspTTA (Jiang et al. 2021), reimplemented: ContactNet, which predicts the contact
+/// map a grasp should make on the object's surface points from those points and the
+/// current hand, and the test-time adaptation that moves the hand towards it
+/// (1 · contact + 1 · consistency + 7 · penetration, SGD with momentum).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GraspttaConfig {
+    /// Surface points sampled on each object (GraspTTA 3000; fewer here, for a 2-core
+    /// CPU). The sums over points of the consistency and penetration terms are scaled
+    /// by 3000 / points, so that their weights mean what GraspTTA's mean.
+    pub points: usize,
+    /// Width of PointNet's global feature (GraspTTA 1024).
+    pub global: usize,
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub batch_size: usize,
+    /// Perturbed copies of each training grasp per epoch, each drawn afresh.
+    pub perturbations: usize,
+    pub epochs: usize,
+    /// Train for at least this many optimiser steps.
+    pub min_steps: usize,
+    /// Test-time adaptation: SGD steps (GraspTTA 300), learning rate (6.25e-6) and
+    /// momentum (0.8).
+    pub tta_iters: usize,
+    pub tta_lr: f64,
+    pub tta_momentum: f64,
+    /// The weights of the contact, consistency and penetration terms (GraspTTA 1, 1, 7).
+    pub weights: [f64; 3],
+}
+
+impl Default for GraspttaConfig {
+    fn default() -> Self {
+        Self {
+            points: 1024,
+            global: 256,
+            lr: 1e-3,
+            weight_decay: 0.0,
+            batch_size: 32,
+            perturbations: 8,
+            epochs: 10,
+            min_steps: 1500,
+            tta_iters: 300,
+            tta_lr: 6.25e-6,
+            tta_momentum: 0.8,
+            weights: [1.0, 1.0, 7.0],
+        }
+    }
+}
+
+impl GraspttaConfig {
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 /// HPoser, the VAE hand-pose prior (VPoser v2 style).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -580,6 +639,7 @@ impl Default for Config {
             chomp: ChompConfig::default(),
             cem: CemConfig::default(),
             refinenet: RefinenetConfig::default(),
+            grasptta: GraspttaConfig::default(),
         }
     }
 }
@@ -1047,20 +1107,39 @@ impl Config {
         c.check("refinenet.dropout", (0.0..1.0).contains(&r.dropout), || {
             format!("must be in [0, 1), got {}", r.dropout)
         });
-        c.positive("refinenet.lr", r.lr);
-        c.non_negative("refinenet.weight_decay", r.weight_decay);
-        c.check("refinenet.batch_size", r.batch_size >= 2, || {
-            "must be at least 2 (BatchNorm needs two samples)".into()
-        });
-        c.check("refinenet.perturbations", r.perturbations >= 1, || {
-            "must be at least 1".into()
-        });
-        c.check("refinenet.epochs", r.epochs >= 1, || {
-            "must be at least 1".into()
-        });
+        c.learner(
+            "refinenet",
+            [r.lr, r.weight_decay],
+            [r.batch_size, r.perturbations, r.epochs],
+        );
         c.non_negative("refinenet.distance_weight", r.distance_weight);
         c.non_negative("refinenet.vertex_weight", r.vertex_weight);
         c.non_negative("refinenet.edge_weight", r.edge_weight);
+
+        let g = &self.grasptta;
+        c.check("grasptta.points", (16..=20_000).contains(&g.points), || {
+            format!("must be in 16..=20000, got {}", g.points)
+        });
+        c.check("grasptta.global", g.global >= 1, || {
+            "must be at least 1".into()
+        });
+        c.learner(
+            "grasptta",
+            [g.lr, g.weight_decay],
+            [g.batch_size, g.perturbations, g.epochs],
+        );
+        c.check("grasptta.tta_iters", g.tta_iters <= 10_000, || {
+            format!("must be at most 10000, got {}", g.tta_iters)
+        });
+        c.positive("grasptta.tta_lr", g.tta_lr);
+        c.check(
+            "grasptta.tta_momentum",
+            (0.0..1.0).contains(&g.tta_momentum),
+            || format!("must be in [0, 1), got {}", g.tta_momentum),
+        );
+        for w in g.weights {
+            c.non_negative("grasptta.weights", w);
+        }
 
         let m = &self.metrics;
         c.length("metrics.voxel_size", m.voxel_size, 0.05);
@@ -1204,6 +1283,20 @@ impl Checker {
     fn check(&mut self, key: &str, ok: bool, msg: impl FnOnce() -> String) {
         if !ok && self.err.is_none() {
             self.err = Some((key.to_owned(), msg()));
+        }
+    }
+    /// A learned refiner's training schedule in section `sec`: [lr, weight_decay] and
+    /// [batch_size, perturbations, epochs].
+    fn learner(&mut self, sec: &str, [lr, decay]: [f64; 2], [batch, copies, epochs]: [usize; 3]) {
+        self.positive(&format!("{sec}.lr"), lr);
+        self.non_negative(&format!("{sec}.weight_decay"), decay);
+        self.check(&format!("{sec}.batch_size"), batch >= 2, || {
+            "must be at least 2 (BatchNorm needs two samples)".into()
+        });
+        for (k, v) in [("perturbations", copies), ("epochs", epochs)] {
+            self.check(&format!("{sec}.{k}"), v >= 1, || {
+                "must be at least 1".into()
+            });
         }
     }
     fn positive(&mut self, key: &str, v: f64) {

@@ -34,6 +34,8 @@ pub struct BenchSpec<'a> {
     pub prior: &'a hposer::Hposer,
     /// A trained RefineNet, timed beside JTO alone when given.
     pub refinenet: Option<&'a refiners::RefineNet>,
+    /// A trained ContactNet: GraspTTA is timed when given.
+    pub contactnet: Option<&'a refiners::ContactNet>,
     /// Sample indices (the test split); cycled to fill the large batch.
     pub samples: Vec<usize>,
     /// The large batch (64 in the report).
@@ -380,6 +382,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let layer = mano::HandLayer::new(spec.model, dev, Kind::Float, true)?;
     let mut kit = PlannerKit::new(spec.model, &layer, cfg, Some(spec.prior), Vec::new(), dev);
     kit.refinenet = spec.refinenet;
+    kit.contactnet = spec.contactnet;
     let nv = spec.model.num_vertices() as i64;
     let frames = cfg.planner.frames as i64 + 1;
     let machine = Machine {
@@ -632,6 +635,13 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     ];
     if let Some(r) = &refinenet {
         settings.push(("refinenet (reimpl.), then linear", r.as_ref()));
+    }
+    let grasptta = match spec.contactnet {
+        Some(_) => Some(kit.planner(Method::Refined(crate::Refiner::GraspTta), cfg.seed)?),
+        None => None,
+    };
+    if let Some(r) = &grasptta {
+        settings.push(("grasptta (reimpl.), then linear", r.as_ref()));
     }
     for (name, p) in settings {
         {

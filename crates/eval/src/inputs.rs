@@ -4,6 +4,7 @@
 //! inputs, so records made under another config (or with another benchmark or
 //! prior) never end up in one table with new ones.
 
+use refiners::train::Learner;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -25,7 +26,7 @@ pub struct RunInputs {
     /// FNV-1a of each HPoser checkpoint's weights by use (`default`, `dz3`, …); a run
     /// may add checkpoints (a new `tpgp-dzN` method), never change one.
     pub hposer: BTreeMap<String, String>,
-    /// FNV-1a of each trained refiner's weights by name (`refinenet`); as with HPoser a
+    /// FNV-1a of each trained refiner's weights by name (`refinenet`, `contactnet`); as with HPoser a
     /// run may add one, never change one. Absent in runs made before refiners existed.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub refiners: BTreeMap<String, String>,
@@ -79,6 +80,9 @@ impl RunInputs {
         let mut refiners = BTreeMap::new();
         if let Some(r) = spec.refinenet {
             refiners.insert("refinenet".to_owned(), weights_hash(r.named_tensors())?);
+        }
+        if let Some(r) = spec.contactnet {
+            refiners.insert("contactnet".to_owned(), weights_hash(r.named_tensors())?);
         }
         Ok(Self {
             config,

@@ -44,11 +44,14 @@ pub enum Refiner {
     Jto,
     /// GrabNet's RefineNet, reimplemented and trained on the benchmark's train split.
     RefineNet,
+    /// GraspTTA's test-time adaptation to its ContactNet's contact map, reimplemented
+    /// and ContactNet trained on the benchmark's train split.
+    GraspTta,
 }
 
 impl Method {
     /// Every method this build has, in table order.
-    pub const ALL: [Method; 13] = [
+    pub const ALL: [Method; 17] = [
         Method::Tpgp {
             hposer: true,
             jto: true,
@@ -74,6 +77,10 @@ impl Method {
         Method::TpgpRefined(Refiner::RefineNet),
         Method::TpgpRefinedJto(Refiner::RefineNet),
         Method::TpgpRefinedClose(Refiner::RefineNet),
+        Method::Refined(Refiner::GraspTta),
+        Method::TpgpRefined(Refiner::GraspTta),
+        Method::TpgpRefinedJto(Refiner::GraspTta),
+        Method::TpgpRefinedClose(Refiner::GraspTta),
     ];
 
     pub fn name(self) -> String {
@@ -114,6 +121,10 @@ impl Method {
             Method::TpgpRefinedJto(Refiner::RefineNet) => "tpgp-refinenet-jto",
             Method::TpgpRefinedClose(Refiner::Jto) => "tpgp-refined-jto-close",
             Method::TpgpRefinedClose(Refiner::RefineNet) => "tpgp-refinenet-close",
+            Method::Refined(Refiner::GraspTta) => "grasptta",
+            Method::TpgpRefined(Refiner::GraspTta) => "tpgp-grasptta",
+            Method::TpgpRefinedJto(Refiner::GraspTta) => "tpgp-grasptta-jto",
+            Method::TpgpRefinedClose(Refiner::GraspTta) => "tpgp-grasptta-close",
         }
     }
 
@@ -139,7 +150,7 @@ impl Method {
                     .chain(std::iter::once("tpgp-dzN".to_owned()))
                     .collect();
                 format!(
-                    "unknown method `{part}`; known: {} (GOAL, TOCH, ContactOpt and GraspTTA are not implemented yet)",
+                    "unknown method `{part}`; known: {} (GOAL, TOCH and ContactOpt are not implemented yet)",
                     known.join(", ")
                 )
             })?;
@@ -163,15 +174,25 @@ impl Method {
         )
     }
 
+    /// The refiner the method uses, if any.
+    pub fn refiner(self) -> Option<Refiner> {
+        match self {
+            Method::Refined(r)
+            | Method::TpgpRefined(r)
+            | Method::TpgpRefinedJto(r)
+            | Method::TpgpRefinedClose(r) => Some(r),
+            _ => None,
+        }
+    }
+
     /// Whether the method needs a trained RefineNet.
     pub fn uses_refinenet(self) -> bool {
-        matches!(
-            self,
-            Method::Refined(Refiner::RefineNet)
-                | Method::TpgpRefined(Refiner::RefineNet)
-                | Method::TpgpRefinedJto(Refiner::RefineNet)
-                | Method::TpgpRefinedClose(Refiner::RefineNet)
-        )
+        self.refiner() == Some(Refiner::RefineNet)
+    }
+
+    /// Whether the method needs a trained ContactNet (GraspTTA).
+    pub fn uses_contactnet(self) -> bool {
+        self.refiner() == Some(Refiner::GraspTta)
     }
 
     /// The latent size of the HPoser checkpoint a Table IV variant needs.
@@ -194,6 +215,10 @@ pub struct PlannerKit<'a> {
     pub priors_by_dz: Vec<(u8, &'a Hposer)>,
     /// The trained RefineNet, for the methods that use it.
     pub refinenet: Option<&'a refiners::RefineNet>,
+    /// The trained ContactNet, for GraspTTA's methods.
+    pub contactnet: Option<&'a refiners::ContactNet>,
+    /// GraspTTA's contact vertices of the hand, on the planning device.
+    contact: Tensor,
     /// The TPGP variants' JTO settings: the config's with `enabled` on and off.
     jto: [JtoConfig; 2],
     /// TPGP's pre-shaping (`planner.preshape_open_deg`), when on.
@@ -225,6 +250,8 @@ impl<'a> PlannerKit<'a> {
             prior,
             priors_by_dz,
             refinenet: None,
+            contactnet: None,
+            contact: refiners::grasptta::contact_vertices(model).to_device(device),
             jto: [jto(false), jto(true)],
             preshape: tpgp_opt::Preshape::new(model, &cfg.planner),
             bends: cfg
@@ -261,6 +288,11 @@ impl<'a> PlannerKit<'a> {
         if methods.iter().any(|m| m.uses_refinenet()) && self.refinenet.is_none() {
             return Err(EvalError::Input(
                 "a method uses RefineNet but no trained checkpoint was given".into(),
+            ));
+        }
+        if methods.iter().any(|m| m.uses_contactnet()) && self.contactnet.is_none() {
+            return Err(EvalError::Input(
+                "a method uses GraspTTA but no trained ContactNet was given".into(),
             ));
         }
         if let Some(n) = methods
@@ -389,8 +421,8 @@ impl<'a> PlannerKit<'a> {
         })
     }
 
-    /// The grasp refiner `r`: JTO alone on θ (the paper's C_grasp, no pre-shaping), or
-    /// the trained RefineNet.
+    /// The grasp refiner `r`: JTO alone on θ (the paper's C_grasp, no pre-shaping), the
+    /// trained RefineNet, or GraspTTA's adaptation with the trained ContactNet.
     pub fn refiner(&'a self, r: Refiner) -> Result<Box<dyn GraspRefiner + 'a>, EvalError> {
         Ok(match r {
             Refiner::Jto => Box::new(Planner {
@@ -402,6 +434,14 @@ impl<'a> PlannerKit<'a> {
                     EvalError::Input("RefineNet needs a trained checkpoint".into())
                 })?,
                 layer: self.layer,
+            }),
+            Refiner::GraspTta => Box::new(refiners::grasptta::Tta {
+                net: self.contactnet.ok_or_else(|| {
+                    EvalError::Input("GraspTTA needs a trained ContactNet".into())
+                })?,
+                layer: self.layer,
+                contact: self.contact.shallow_clone(),
+                cfg: &self.cfg.grasptta,
             }),
         })
     }

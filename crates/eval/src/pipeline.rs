@@ -286,7 +286,7 @@ pub fn reconstruction_curve(curve: &[(f64, f64)], hand: &str) -> (String, String
     (csv, svg)
 }
 
-/// What RefineNet trains on: each train and validation object's planner grid (one row
+/// What the learned refiners train on: each train and validation object's planner grid (one row
 /// per object) and its ground-truth grasps.
 pub struct RefinerData {
     pub field: sdf::GridSdf,
@@ -295,7 +295,7 @@ pub struct RefinerData {
     pub data: String,
 }
 
-/// RefineNet's data from the benchmark at `path`: the train objects' ground-truth
+/// The learned refiners' data from the benchmark at `path`: the train objects' ground-truth
 /// grasps to train on, the validation objects' to validate on (the test objects are
 /// never seen); grids from `cache` (made there when missing). Refused when the benchmark
 /// was made with another hand.
@@ -340,7 +340,7 @@ pub fn benchmark_refiner_data(
         return Err(EvalError::File {
             path: path.to_owned(),
             message: format!(
-                "has {} grasps on train objects; RefineNet needs at least 2",
+                "has {} grasps on train objects; the learned refiners need at least 2",
                 train.gt.len()
             ),
         });
@@ -376,15 +376,17 @@ pub fn benchmark_refiner_data(
     })
 }
 
-/// Trains (or resumes) RefineNet on `data` into `out` with `cfg.refinenet`, perturbing
-/// with `cfg.data`'s noise model; `progress(epoch, batch, batches, loss)`.
-pub fn train_refinenet(
+/// Trains (or resumes) a learned refiner `L` (RefineNet, ContactNet) on `data` into
+/// `out` with its config section `section`, perturbing with `cfg.data`'s noise model and
+/// seeded by `cfg.seed`; `progress(epoch, batch, batches, loss)`.
+pub fn train_refiner<L: refiners::train::Learner>(
     cfg: &Config,
+    section: &L::Config,
     model: &HandModel,
     data: &RefinerData,
     out: &Path,
     progress: impl FnMut(usize, usize, usize, f64),
-) -> Result<refiners::train::Sidecar, EvalError> {
+) -> Result<refiners::train::Sidecar<L::Config>, EvalError> {
     let layer = mano::HandLayer::new(model, Device::Cpu, Kind::Float, true)?;
     let td = refiners::train::TrainData {
         field: &data.field,
@@ -394,13 +396,13 @@ pub fn train_refinenet(
         data: data.data.clone(),
     };
     let spec = refiners::train::TrainSpec {
-        cfg: &cfg.refinenet,
+        cfg: section,
         seed: cfg.seed,
         data: &td,
         hand_model: model.name.clone(),
         out_dir: out.to_owned(),
         stop_after: None,
     };
-    let (_, side) = refiners::train::train(&spec, &layer, progress)?;
+    let (_, side) = refiners::train::fit::<L>(&spec, &layer, progress)?;
     Ok(side)
 }

@@ -27,6 +27,8 @@ pub struct RunSpec<'a> {
     pub priors_by_dz: Vec<(u8, &'a hposer::Hposer)>,
     /// The trained RefineNet, required when a method uses it.
     pub refinenet: Option<&'a refiners::RefineNet>,
+    /// The trained ContactNet, required when a method uses GraspTTA.
+    pub contactnet: Option<&'a refiners::ContactNet>,
     /// Grid-SDF cache folder.
     pub cache: Option<&'a Path>,
     /// The run's folder (holds `records.jsonl`).
@@ -81,6 +83,7 @@ pub fn run(
         spec.device,
     );
     kit.refinenet = spec.refinenet;
+    kit.contactnet = spec.contactnet;
     kit.check(&spec.methods)?;
     if let Some(&bad) = spec.samples.iter().find(|&&i| i >= bench.samples.len()) {
         return Err(EvalError::Input(format!(

@@ -489,7 +489,7 @@ const PAPER_TABLE4: [(&str, f64, f64, f64, f64); 5] = [
 ];
 
 /// The methods that refine a grasp (Table II's refiner rows), with what each row is.
-const REFINER_ROWS: [(&str, &str); 5] = [
+const REFINER_ROWS: [(&str, &str); 9] = [
     (
         "jto",
         "JTO (Eq. 7) alone on the input target, reached by the straight line",
@@ -510,12 +510,29 @@ const REFINER_ROWS: [(&str, &str); 5] = [
         "tpgp-refinenet-close",
         "TPGP with HPoser planning to RefineNet's target as a pre-grasp, then closing onto JTO's refinement of it in `planner.close_frames` more frames (ours)",
     ),
+    (
+        "grasptta",
+        "GraspTTA's test-time adaptation (our reimplementation; its ContactNet trained on this benchmark's train split), reached by the straight line",
+    ),
+    (
+        "tpgp-grasptta",
+        "TPGP with HPoser planning to GraspTTA's target instead of its own JTO",
+    ),
+    (
+        "tpgp-grasptta-jto",
+        "TPGP with HPoser and JTO planning to GraspTTA's target (ours: JTO starts from GraspTTA's output)",
+    ),
+    (
+        "tpgp-grasptta-close",
+        "TPGP with HPoser planning to GraspTTA's target as a pre-grasp, then closing onto JTO's refinement of it (ours)",
+    ),
 ];
 
 /// The method key of a Table II row this build has (`None`: not implemented yet).
 fn implemented(paper_row: &str) -> Option<&'static str> {
     match paper_row {
         "RefineNet" => Some("refinenet"),
+        "GraspTTA" => Some("grasptta"),
         _ => None,
     }
 }
@@ -686,6 +703,7 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
             "×",
             "✓",
         ),
+        ("tpgp-grasptta", "TPGP, GraspTTA's target (ours)", "×", "✓"),
     ];
     if three.iter().filter(|t| methods.contains(&t.0)).count() > 1 {
         md.push_str("\n**Table III — ablation**\n\n| Method | JTO | HPoser | n | GSR (%) ↑ | TPV (cm³) ↓ | SE (cm/s³) ↓ |\n| --- | --- | --- | --- | --- | --- | --- |\n");

@@ -443,24 +443,7 @@ impl HandModel {
     /// bone, [`Self::rest_frames`]), sorted. The counterpart of GraspTTA's finger contact
     /// regions for any MANO-topology model.
     pub fn palmar_vertices(&self, fingers: &[Finger], distal_only: bool) -> Vec<u32> {
-        let mut normals = vec![[0.0; 3]; self.num_vertices()];
-        for f in &self.faces {
-            let [a, b, c] = f.map(|i| self.v_template[i as usize]);
-            // Area-weighted: the unnormalised cross product.
-            let n = cross(sub(b, a), sub(c, a));
-            for &i in f {
-                for k in 0..3 {
-                    normals[i as usize][k] += n[k];
-                }
-            }
-        }
-        // Faces wound inward (the closed rest mesh's volume negative) turn every normal
-        // round; the set must not depend on the file's winding.
-        let outward = if self.rest_mesh().signed_volume() < 0.0 {
-            -1.0
-        } else {
-            1.0
-        };
+        let normals = self.rest_normals();
         let frames = self.rest_frames();
         let links = self.dominant_joints();
         let parts = self.part_labels();
@@ -484,10 +467,57 @@ impl HandModel {
                 let palmar = cross(fr.flexion_axis, fr.bone);
                 let n = normals[i];
                 let (ln, lp) = (dot(n, n).sqrt(), dot(palmar, palmar).sqrt());
-                ln > 0.0 && lp > 0.0 && outward * dot(n, palmar) >= cos_max * ln * lp
+                ln > 0.0 && lp > 0.0 && dot(n, palmar) >= cos_max * ln * lp
             })
             .map(|i| i as u32)
             .collect()
+    }
+
+    /// The middle of the palm's palmar face: palm vertices within `radius` (metres) of
+    /// the rest palm centre whose rest-pose normal lies within 45° of the palm normal,
+    /// sorted — with [`Self::palmar_vertices`] of all fingers, the counterpart of
+    /// GraspTTA's hand contact regions (its five finger sets and eight palm vertices).
+    pub fn palm_contact_vertices(&self, radius: f64) -> Vec<u32> {
+        let normals = self.rest_normals();
+        let (centre, palm) = Self::palm_of(&self.rest_joints());
+        let parts = self.part_labels();
+        let cos_max = 45f64.to_radians().cos();
+        (0..self.num_vertices())
+            .filter(|&i| {
+                let (v, n) = (self.v_template[i], normals[i]);
+                let r = sub(v, centre);
+                let ln = dot(n, n).sqrt();
+                parts[i] == Part::Palm
+                    && dot(r, r).sqrt() <= radius
+                    && ln > 0.0
+                    && dot(n, palm) >= cos_max * ln
+            })
+            .map(|i| i as u32)
+            .collect()
+    }
+
+    /// Area-weighted rest-pose vertex normals (unnormalised), pointing out of the hand
+    /// whatever the file's winding.
+    fn rest_normals(&self) -> Vec<[f64; 3]> {
+        let mut normals = vec![[0.0; 3]; self.num_vertices()];
+        for f in &self.faces {
+            let [a, b, c] = f.map(|i| self.v_template[i as usize]);
+            // Area-weighted: the unnormalised cross product.
+            let n = cross(sub(b, a), sub(c, a));
+            for &i in f {
+                for k in 0..3 {
+                    normals[i as usize][k] += n[k];
+                }
+            }
+        }
+        // Faces wound inward (the closed rest mesh's volume negative) turn every normal
+        // round; the set must not depend on the file's winding.
+        if self.rest_mesh().signed_volume() < 0.0 {
+            for n in &mut normals {
+                *n = n.map(|x| -x);
+            }
+        }
+        normals
     }
 
     /// The rest mesh, closed at the wrist when the model is open there (one centre

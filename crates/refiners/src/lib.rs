@@ -4,18 +4,22 @@
 //! line) or as the target TPGP plans to.
 //!
 //! - [`refinenet`]: GrabNet's RefineNet (Taheri et al. 2020) — the network;
-//! - [`train`]: its training on a benchmark's train split (validated on other objects),
+//! - [`grasptta`]: GraspTTA (Jiang et al. 2021) — ContactNet and the test-time
+//!   adaptation of a grasp to the contact map it predicts ([`grasptta::Tta`]);
+//! - [`train`]: the learned parts' training on a benchmark's train split (validated on other objects),
 //!   checkpoints as safetensors + JSON sidecar, exact resume, and [`train::Refiner`],
 //!   the trained network as a refiner.
 //!
 //! These are our reimplementations trained on our data, not the authors' models: label
 //! their numbers so.
 
+pub mod grasptta;
 pub mod refinenet;
 pub mod train;
 
 use std::path::PathBuf;
 
+pub use grasptta::ContactNet;
 pub use refinenet::RefineNet;
 pub use train::Refiner;
 

@@ -64,6 +64,8 @@ pub struct RefineNet {
     pub vertices: i64,
     pub iters: usize,
     pub dropout: f64,
+    /// The config it was made with (its loss weights train it).
+    pub config: RefinenetConfig,
     bn_d: nn::BatchNorm,
     blocks: [ResBlock; 3],
     out_p: nn::Linear,
@@ -111,14 +113,8 @@ impl RefineNet {
             vertices,
             iters: cfg.iters,
             dropout: cfg.dropout,
+            config: cfg.clone(),
         }
-    }
-
-    /// Every variable with its name, sorted (weights and BatchNorm statistics).
-    pub fn named_tensors(&self) -> Vec<(String, Tensor)> {
-        let mut v: Vec<(String, Tensor)> = self.vs.variables().into_iter().collect();
-        v.sort_by(|a, b| a.0.cmp(&b.0));
-        v
     }
 
     /// `iters` refinements of hand parameters `pose` (`[B, 51]`) against the rows of

@@ -1,6 +1,10 @@
-//! RefineNet's training, checkpoints and use as a refiner.
+//! The learned refiners' training, checkpoints and, for RefineNet, its use as a refiner.
 //!
-//! The training pairs are the train split's ground-truth grasps, each perturbed afresh
+//! [`fit`] trains any [`Learner`] (RefineNet here, ContactNet in [`crate::grasptta`]) on
+//! perturbed ground-truth grasps with the same data, schedule, checkpoint and resume
+//! rules; each learner brings its network, loss and validation error.
+//!
+//! RefineNet's training pairs are the train split's ground-truth grasps, each perturbed afresh
 //! every epoch with the benchmark's own noise model (`[data]`: what the test targets
 //! are made with); GrabNet's losses compare the refined hand with the ground truth's
 //! (per-vertex |signed distance| to the object, the vertices, the mesh's edge vectors),
@@ -9,8 +13,8 @@
 //! validation objects' grasps under one fixed perturbation, the refined hand's mean
 //! vertex error against the ground truth (mm), beside the unrefined input's.
 //!
-//! A checkpoint is `refinenet.safetensors` (the variables, Adam's moments, the per-epoch
-//! losses) and `refinenet.json`, both written atomically after every epoch, the weights
+//! A checkpoint is `<name>.safetensors` (the variables, Adam's moments, the per-epoch
+//! losses) and `<name>.json`, both written atomically after every epoch, the weights
 //! first. Every random draw of epoch e — the order, the perturbations, dropout — comes
 //! from the seed and e, so a resumed run ends with the same weights as an uninterrupted
 //! one. libtorch's generator is global: one training per process.
@@ -20,6 +24,7 @@ use std::time::Instant;
 
 use mano::HandLayer;
 use sdf::GridSdf;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 use tpgp_config::{DataConfig, RefinenetConfig};
@@ -33,7 +38,7 @@ use crate::refinenet::{self, RefineNet};
 pub const WEIGHTS: &str = "refinenet.safetensors";
 pub const SIDECAR: &str = "refinenet.json";
 /// The per-epoch losses in the weights file, `[epochs done, 3]` f64: epoch, training
-/// loss, validation vertex error (mm).
+/// loss, validation error.
 const STATS: &str = "checkpoint.stats";
 /// A vertex within this distance of the object's surface touches it (metres).
 const CONTACT: f64 = 0.005;
@@ -49,7 +54,7 @@ pub struct Grasps {
     pub object: Vec<usize>,
 }
 
-/// What RefineNet trains and validates on.
+/// What a refiner trains and validates on.
 pub struct TrainData<'a> {
     /// One row per object (`Grasps::object` indexes it).
     pub field: &'a GridSdf,
@@ -62,13 +67,38 @@ pub struct TrainData<'a> {
     pub data: String,
 }
 
-/// Losses of one epoch (`val_vertex_mm`: the refined validation grasps' mean vertex
-/// error against the ground truth, mm).
-pub use hposer::train::EpochStats;
-
-/// The checkpoint's sidecar.
+/// Losses of one epoch: the training loss and the validation error (what it measures:
+/// the sidecar's `val_metric`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Sidecar {
+pub struct EpochStats {
+    pub epoch: usize,
+    pub train_loss: f64,
+    /// Read from `val_vertex_mm` too: RefineNet's sidecars named it so.
+    #[serde(alias = "val_vertex_mm")]
+    pub val_error: f64,
+}
+
+impl EpochStats {
+    fn from_row(r: &[f64]) -> Self {
+        Self {
+            epoch: r[0] as usize,
+            train_loss: r[1],
+            val_error: r[2],
+        }
+    }
+
+    fn row(&self) -> Vec<f64> {
+        vec![self.epoch as f64, self.train_loss, self.val_error]
+    }
+}
+
+fn vertex_mm() -> String {
+    RefineNet::VAL_METRIC.into()
+}
+
+/// A checkpoint's sidecar (`C`: the learner's config section).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sidecar<C = RefinenetConfig> {
     pub format: String,
     pub hand_model: String,
     pub vertices: i64,
@@ -79,27 +109,123 @@ pub struct Sidecar {
     pub data_fnv: String,
     pub epochs_done: usize,
     pub epochs_planned: usize,
-    /// The unrefined validation inputs' mean vertex error, mm (what refining improves on).
-    pub val_input_vertex_mm: f64,
+    /// What `val_error` and `val_input_error` measure.
+    #[serde(default = "vertex_mm")]
+    pub val_metric: String,
+    /// The unrefined validation inputs' error (what the learner improves on).
+    #[serde(alias = "val_input_vertex_mm")]
+    pub val_input_error: f64,
     pub stats: Vec<EpochStats>,
-    pub config: RefinenetConfig,
+    pub config: C,
 }
 
-impl Sidecar {
+impl<C> Sidecar<C> {
     pub fn is_complete(&self) -> bool {
         self.epochs_done >= self.epochs_planned
     }
 }
 
 /// What to train and where to keep the checkpoint.
-pub struct TrainSpec<'a> {
-    pub cfg: &'a RefinenetConfig,
+pub struct TrainSpec<'a, C = RefinenetConfig> {
+    pub cfg: &'a C,
     pub seed: u64,
     pub data: &'a TrainData<'a>,
     pub hand_model: String,
     pub out_dir: PathBuf,
     /// Stop after this many epochs in this call (None: all); for interruption tests.
     pub stop_after: Option<usize>,
+}
+
+/// How a learner is optimised: Adam's rate and coupled L2 decay, the batch, the
+/// perturbed copies of each grasp per epoch, and the epochs (at least `min_steps`
+/// optimiser steps).
+#[derive(Debug, Clone, Copy)]
+pub struct Schedule {
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub batch_size: usize,
+    pub perturbations: usize,
+    pub epochs: usize,
+    pub min_steps: usize,
+}
+
+impl Schedule {
+    /// Epochs a training runs: the config's, or more so that it makes at least
+    /// `min_steps` optimiser steps over `n` training grasps.
+    pub fn planned_epochs(&self, n: usize) -> usize {
+        let batches = (n * self.perturbations / self.batch_size.max(1)).max(1);
+        self.epochs.max(self.min_steps.div_ceil(batches))
+    }
+}
+
+/// The [`Schedule`] of a config section with fields of its names.
+macro_rules! schedule_of {
+    ($c:expr) => {
+        $crate::train::Schedule {
+            lr: $c.lr,
+            weight_decay: $c.weight_decay,
+            batch_size: $c.batch_size,
+            perturbations: $c.perturbations,
+            epochs: $c.epochs,
+            min_steps: $c.min_steps,
+        }
+    };
+}
+pub(crate) use schedule_of;
+
+/// A network [`fit`] trains on perturbed ground-truth grasps.
+pub trait Learner: Sized {
+    /// Its config section.
+    type Config: Clone + PartialEq + Serialize + DeserializeOwned;
+    /// What it computes once per training from the data (weights, point sets).
+    type Aux;
+    /// Its name in messages ("RefineNet").
+    const NAME: &'static str;
+    /// The sidecar's `format`.
+    const FORMAT: &'static str;
+    const WEIGHTS: &'static str;
+    const SIDECAR: &'static str;
+    /// What the validation error measures.
+    const VAL_METRIC: &'static str;
+
+    fn schedule(cfg: &Self::Config) -> Schedule;
+    /// Whether two configs train the same network (a resumed run must): by default
+    /// equality; a section that also holds settings of the network's use overrides it.
+    fn same_training(a: &Self::Config, b: &Self::Config) -> bool {
+        a == b
+    }
+    /// Fresh weights for `layer`'s hand (from tch's generator: seeded by the caller).
+    fn create(cfg: &Self::Config, layer: &HandLayer) -> Self;
+    /// The network's variables (weights and BatchNorm statistics).
+    fn var_store(&self) -> &tch::nn::VarStore;
+    fn var_store_mut(&mut self) -> &mut tch::nn::VarStore;
+    /// Every variable with its name, sorted.
+    fn named_tensors(&self) -> Vec<(String, Tensor)> {
+        let mut v: Vec<(String, Tensor)> = self.var_store().variables().into_iter().collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    }
+    fn freeze(&mut self) {
+        self.var_store_mut().freeze();
+    }
+    fn aux(&self, layer: &HandLayer, data: &TrainData<'_>) -> Result<Self::Aux, RefinerError>;
+    /// The training loss of perturbed `input` (`[b, 51]`) of ground truths `gt`
+    /// (`[b, 51]`) on `field`'s rows `rows` (`f` holds them).
+    fn loss(&self, aux: &Self::Aux, batch: &Batch<'_>) -> Result<Tensor, RefinerError>;
+    /// The validation error summed over a batch (eval mode), and the unrefined
+    /// input's.
+    fn val_error(&self, aux: &Self::Aux, batch: &Batch<'_>) -> Result<(f64, f64), RefinerError>;
+}
+
+/// One batch of (perturbed input, ground truth) pairs on their objects.
+pub struct Batch<'a> {
+    pub layer: &'a HandLayer,
+    /// The objects' rows of the training field, one per pair.
+    pub rows: &'a [i64],
+    /// Those rows of the training field.
+    pub field: &'a GridSdf,
+    pub input: &'a Tensor,
+    pub gt: &'a Tensor,
 }
 
 /// GrabNet's three losses (each already weighted) of refined vertices `v` against the
@@ -128,7 +254,7 @@ pub fn losses(
 }
 
 /// Hand vertices `[B, V, 3]` of hand parameters `[B, 51]`.
-fn hand_vertices(layer: &HandLayer, pose: &Tensor) -> Result<Tensor, RefinerError> {
+pub(crate) fn hand_vertices(layer: &HandLayer, pose: &Tensor) -> Result<Tensor, RefinerError> {
     let p = pose.to_kind(layer.kind()).to_device(layer.device());
     Ok(layer.forward_pose(&p)?.vertices)
 }
@@ -188,10 +314,11 @@ fn perturbed(
     Tensor::from_slice(&flat).view([rows.len() as i64, 51])
 }
 
-/// Mean vertex error (mm) of `net`'s refinement of perturbed `g` (a fixed draw) and of
-/// the unrefined inputs.
-fn validation_mm(
-    net: &RefineNet,
+/// `L`'s mean validation error on the validation grasps under one fixed perturbation,
+/// and the unrefined inputs'.
+fn validation<L: Learner>(
+    net: &L,
+    aux: &L::Aux,
     layer: &HandLayer,
     data: &TrainData<'_>,
     seed: u64,
@@ -213,21 +340,21 @@ fn validation_mm(
             seed,
             u64::MAX,
         );
-        let v_gt = hand_vertices(layer, &poses(&data.val.gt, chunk))?;
-        let out = net.forward(layer, &f, &p, false)?;
-        let err = |v: &Tensor| -> Result<f64, RefinerError> {
-            let e = (v - &v_gt)
-                .square()
-                .sum_dim_intlist(&[-1i64][..], false, Kind::Double)
-                .sqrt()
-                .mean_dim(&[1i64][..], false, Kind::Double)
-                .sum(Kind::Double);
-            Ok(f64::try_from(e)?)
-        };
-        refined += err(&out.vertices)?;
-        input += err(&hand_vertices(layer, &p)?)?;
+        let gt = poses(&data.val.gt, chunk);
+        let (r, i) = net.val_error(
+            aux,
+            &Batch {
+                layer,
+                rows: &rows,
+                field: &f,
+                input: &p,
+                gt: &gt,
+            },
+        )?;
+        refined += r;
+        input += i;
     }
-    Ok((refined / n as f64 * 1000.0, input / n as f64 * 1000.0))
+    Ok((refined / n as f64, input / n as f64))
 }
 
 fn data_fnv(data: &TrainData<'_>) -> String {
@@ -247,50 +374,58 @@ fn data_fnv(data: &TrainData<'_>) -> String {
     f.hex()
 }
 
-/// Epochs a training runs: the config's, or more so that it makes at least
+/// Epochs a RefineNet training runs: the config's, or more so that it makes at least
 /// `min_steps` optimiser steps over `n` training grasps (`perturbations` copies each).
 pub fn planned_epochs(cfg: &RefinenetConfig, n: usize) -> usize {
-    let batches = (n * cfg.perturbations / cfg.batch_size.max(1)).max(1);
-    cfg.epochs.max(cfg.min_steps.div_ceil(batches))
+    RefineNet::schedule(cfg).planned_epochs(n)
 }
 
-fn checkpoint_err(path: &Path, message: impl Into<String>) -> RefinerError {
+pub(crate) fn checkpoint_err(path: &Path, message: impl Into<String>) -> RefinerError {
     RefinerError::Checkpoint {
         path: path.to_owned(),
         message: message.into(),
     }
 }
 
-fn write_sidecar(dir: &Path, side: &Sidecar) -> Result<(), RefinerError> {
+fn write_sidecar<C: Serialize>(
+    dir: &Path,
+    name: &str,
+    side: &Sidecar<C>,
+) -> Result<(), RefinerError> {
     let text =
         serde_json::to_string_pretty(side).map_err(|e| RefinerError::Input(e.to_string()))?;
-    util::atomic::write_bytes(&dir.join(SIDECAR), text.as_bytes())
+    util::atomic::write_bytes(&dir.join(name), text.as_bytes())
         .map_err(|e| checkpoint_err(&e.path, e.message))
 }
 
-/// Reads a checkpoint's sidecar.
-pub fn read_sidecar(dir: &Path) -> Result<Sidecar, RefinerError> {
-    let p = dir.join(SIDECAR);
+/// Reads `L`'s checkpoint sidecar in `dir`.
+pub fn read_learner_sidecar<L: Learner>(dir: &Path) -> Result<Sidecar<L::Config>, RefinerError> {
+    let p = dir.join(L::SIDECAR);
     let text = std::fs::read_to_string(&p).map_err(|e| checkpoint_err(&p, e.to_string()))?;
-    let side: Sidecar =
+    let side: Sidecar<L::Config> =
         serde_json::from_str(&text).map_err(|e| checkpoint_err(&p, e.to_string()))?;
-    if side.format != "tpgp-refinenet" {
+    if side.format != L::FORMAT {
         return Err(checkpoint_err(
             &p,
-            format!("format `{}`, not `tpgp-refinenet`", side.format),
+            format!("format `{}`, not `{}`", side.format, L::FORMAT),
         ));
     }
     Ok(side)
 }
 
-/// Loads a trained RefineNet for `layer`'s hand (named `hand_model`), frozen.
-pub fn load(
+/// Reads a RefineNet checkpoint's sidecar.
+pub fn read_sidecar(dir: &Path) -> Result<Sidecar, RefinerError> {
+    read_learner_sidecar::<RefineNet>(dir)
+}
+
+/// Loads a trained `L` for `layer`'s hand (named `hand_model`), frozen.
+pub fn load_learner<L: Learner>(
     dir: &Path,
     layer: &HandLayer,
     hand_model: &str,
-) -> Result<(RefineNet, Sidecar), RefinerError> {
-    let side = read_sidecar(dir)?;
-    let p = dir.join(SIDECAR);
+) -> Result<(L, Sidecar<L::Config>), RefinerError> {
+    let side = read_learner_sidecar::<L>(dir)?;
+    let p = dir.join(L::SIDECAR);
     if side.hand_model != hand_model || side.vertices != layer.num_vertices() {
         return Err(checkpoint_err(
             &p,
@@ -311,10 +446,19 @@ pub fn load(
             ),
         ));
     }
-    let mut net = RefineNet::new(&side.config, side.vertices, layer.device());
-    tensors::checkpoint::restore_weights(&dir.join(WEIGHTS), &net.named_tensors())?;
-    net.vs.freeze();
+    let mut net = L::create(&side.config, layer);
+    tensors::checkpoint::restore_weights(&dir.join(L::WEIGHTS), &net.named_tensors())?;
+    net.freeze();
     Ok((net, side))
+}
+
+/// Loads a trained RefineNet for `layer`'s hand (named `hand_model`), frozen.
+pub fn load(
+    dir: &Path,
+    layer: &HandLayer,
+    hand_model: &str,
+) -> Result<(RefineNet, Sidecar), RefinerError> {
+    load_learner::<RefineNet>(dir, layer, hand_model)
 }
 
 /// Trains (or resumes) a RefineNet into `spec.out_dir`; `progress(epoch, batch, batches,
@@ -322,14 +466,26 @@ pub fn load(
 pub fn train(
     spec: &TrainSpec<'_>,
     layer: &HandLayer,
-    mut progress: impl FnMut(usize, usize, usize, f64),
+    progress: impl FnMut(usize, usize, usize, f64),
 ) -> Result<(RefineNet, Sidecar), RefinerError> {
+    fit::<RefineNet>(spec, layer, progress)
+}
+
+/// Trains (or resumes) an `L` into `spec.out_dir`; `progress(epoch, batch, batches,
+/// loss)` after every batch. Returns the model and the sidecar written last.
+pub fn fit<L: Learner>(
+    spec: &TrainSpec<'_, L::Config>,
+    layer: &HandLayer,
+    mut progress: impl FnMut(usize, usize, usize, f64),
+) -> Result<(L, Sidecar<L::Config>), RefinerError> {
     let cfg = spec.cfg;
+    let sched = L::schedule(cfg);
     let data = spec.data;
     let n = data.train.gt.len();
     if n < 2 || data.train.object.len() != n || data.val.object.len() != data.val.gt.len() {
         return Err(RefinerError::Input(format!(
-            "RefineNet needs at least 2 training grasps, each with its object; got {n} grasps and {} objects",
+            "{} needs at least 2 training grasps, each with its object; got {n} grasps and {} objects",
+            L::NAME,
             data.train.object.len()
         )));
     }
@@ -350,29 +506,30 @@ pub fn train(
         .map_err(|e| checkpoint_err(&spec.out_dir, e.to_string()))?;
     let _lock =
         util::lock::Lock::acquire(&spec.out_dir).map_err(|e| checkpoint_err(&e.path, e.message))?;
-    let device = layer.device();
     tch::manual_seed(spec.seed as i64 ^ 0x5eed_4ef1);
-    let net = RefineNet::new(cfg, layer.num_vertices(), device);
-    let (vars, mut adams) = tensors::trainable(net.named_tensors(), cfg.lr);
-    let (_, input_mm) = validation_mm(&net, layer, data, spec.seed)?;
+    let net = L::create(cfg, layer);
+    let (vars, mut adams) = tensors::trainable(net.named_tensors(), sched.lr);
+    let aux = net.aux(layer, data)?;
+    let (_, input_err) = validation(&net, &aux, layer, data, spec.seed)?;
     let mut side = Sidecar {
-        format: "tpgp-refinenet".into(),
+        format: L::FORMAT.into(),
         hand_model: spec.hand_model.clone(),
         vertices: layer.num_vertices(),
         seed: spec.seed,
         data: data.data.clone(),
         data_fnv: data_fnv(data),
         epochs_done: 0,
-        epochs_planned: planned_epochs(cfg, n),
-        val_input_vertex_mm: input_mm,
+        epochs_planned: sched.planned_epochs(n),
+        val_metric: L::VAL_METRIC.into(),
+        val_input_error: input_err,
         stats: Vec::new(),
         config: cfg.clone(),
     };
-    let weights = spec.out_dir.join(WEIGHTS);
-    if spec.out_dir.join(SIDECAR).is_file() {
-        let prev = read_sidecar(&spec.out_dir)?;
-        let sp = spec.out_dir.join(SIDECAR);
-        if prev.config != side.config
+    let weights = spec.out_dir.join(L::WEIGHTS);
+    if spec.out_dir.join(L::SIDECAR).is_file() {
+        let prev = read_learner_sidecar::<L>(&spec.out_dir)?;
+        let sp = spec.out_dir.join(L::SIDECAR);
+        if !L::same_training(&prev.config, &side.config)
             || prev.seed != side.seed
             || prev.hand_model != side.hand_model
             || prev.data_fnv != side.data_fnv
@@ -380,8 +537,10 @@ pub fn train(
             return Err(checkpoint_err(
                 &sp,
                 format!(
-                    "holds a RefineNet of another config, seed, hand or data ({}); this run's is {}: use another --out",
-                    prev.data, side.data
+                    "holds a {} of another config, seed, hand or data ({}); this run's is {}: use another --out",
+                    L::NAME,
+                    prev.data,
+                    side.data
                 ),
             ));
         }
@@ -392,8 +551,9 @@ pub fn train(
             return Err(checkpoint_err(
                 &weights,
                 format!(
-                    "records {} epochs, {SIDECAR} {}, with other losses: not one run's files; use another --out",
+                    "records {} epochs, {} {}, with other losses: not one run's files; use another --out",
                     stats.len(),
+                    L::SIDECAR,
                     prev.stats.len()
                 ),
             ));
@@ -401,13 +561,11 @@ pub fn train(
         side.epochs_done = stats.len();
         side.stats = stats;
         if side.epochs_done > prev.epochs_done {
-            write_sidecar(&spec.out_dir, &side)?;
+            write_sidecar(&spec.out_dir, L::SIDECAR, &side)?;
         }
     }
-    let w = contact_weights(layer, data)?;
-    let edges = refinenet::edges(layer.faces())?.to_device(device);
-    let bs = cfg.batch_size;
-    let pairs = n * cfg.perturbations;
+    let bs = sched.batch_size;
+    let pairs = n * sched.perturbations;
     let batches = (pairs / bs).max(1);
     for (ran, epoch) in (side.epochs_done..side.epochs_planned).enumerate() {
         if spec.stop_after.is_some_and(|s| ran >= s) {
@@ -430,46 +588,115 @@ pub fn train(
             let picked = &order[b * bs..((b + 1) * bs).min(pairs)];
             let chunk: Vec<usize> = picked.iter().map(|j| j % n).collect();
             let copy: Vec<usize> = picked.iter().map(|j| j / n).collect();
-            let chunk = chunk.as_slice();
             let rows: Vec<i64> = chunk.iter().map(|&i| data.train.object[i] as i64).collect();
             let f = data.field.select_rows(&rows)?;
             let input = perturbed(
                 &data.train,
-                chunk,
+                &chunk,
                 &copy,
                 data.noise,
                 spec.seed,
                 epoch as u64,
             );
-            let (v_gt, d_gt) = tch::no_grad(|| -> Result<_, RefinerError> {
-                let v = hand_vertices(layer, &poses(&data.train.gt, chunk))?;
-                let d = f.lookup(&v)?;
-                Ok((v, d))
-            })?;
-            let out = net.forward(layer, &f, &input, true)?;
-            let d = f.lookup(&out.vertices)?;
-            let [l1, l2, l3] = losses(&out.vertices, &v_gt, &d, &d_gt, &w, &edges, cfg);
-            let lv = tensors::descend(&vars, &mut adams, &(l1 + l2 + l3), cfg.weight_decay)?;
+            let gt = poses(&data.train.gt, &chunk);
+            let loss = net.loss(
+                &aux,
+                &Batch {
+                    layer,
+                    rows: &rows,
+                    field: &f,
+                    input: &input,
+                    gt: &gt,
+                },
+            )?;
+            let lv = tensors::descend(&vars, &mut adams, &loss, sched.weight_decay)?;
             if !lv.is_finite() {
                 return Err(RefinerError::Input(format!(
-                    "the loss became {lv} at epoch {epoch}, batch {b}: training diverged (lower refinenet.lr)"
+                    "the loss became {lv} at epoch {epoch}, batch {b}: training diverged (lower the {} learning rate)",
+                    L::NAME
                 )));
             }
             sum += lv;
             progress(epoch, b, batches, lv);
         }
-        let (val_mm, _) = validation_mm(&net, layer, data, spec.seed)?;
+        let (val, _) = validation(&net, &aux, layer, data, spec.seed)?;
         side.stats.push(EpochStats {
             epoch,
             train_loss: sum / batches as f64,
-            val_vertex_mm: val_mm,
+            val_error: val,
         });
         side.epochs_done = epoch + 1;
         let rows: Vec<Vec<f64>> = side.stats.iter().map(EpochStats::row).collect();
         tensors::checkpoint::save(&weights, &net.named_tensors(), &adams, STATS, &rows)?;
-        write_sidecar(&spec.out_dir, &side)?;
+        write_sidecar(&spec.out_dir, L::SIDECAR, &side)?;
     }
     Ok((net, side))
+}
+
+/// Mean vertex distance (metres) of `v` to `v_gt` (`[B, V, 3]`), summed over the batch.
+fn vertex_error_sum(v: &Tensor, v_gt: &Tensor) -> Result<f64, RefinerError> {
+    let e = (v - v_gt)
+        .square()
+        .sum_dim_intlist(&[-1i64][..], false, Kind::Double)
+        .sqrt()
+        .mean_dim(&[1i64][..], false, Kind::Double)
+        .sum(Kind::Double);
+    Ok(f64::try_from(e)?)
+}
+
+impl Learner for RefineNet {
+    type Config = RefinenetConfig;
+    /// GrabNet's per-vertex contact weights `[V]` and the mesh's edges `[E, 2]`.
+    type Aux = (Tensor, Tensor);
+    const NAME: &'static str = "RefineNet";
+    const FORMAT: &'static str = "tpgp-refinenet";
+    const WEIGHTS: &'static str = WEIGHTS;
+    const SIDECAR: &'static str = SIDECAR;
+    const VAL_METRIC: &'static str = "mean vertex error against the ground truth, mm per vertex";
+
+    fn schedule(cfg: &RefinenetConfig) -> Schedule {
+        schedule_of!(cfg)
+    }
+
+    fn create(cfg: &RefinenetConfig, layer: &HandLayer) -> Self {
+        RefineNet::new(cfg, layer.num_vertices(), layer.device())
+    }
+
+    fn var_store(&self) -> &tch::nn::VarStore {
+        &self.vs
+    }
+
+    fn var_store_mut(&mut self) -> &mut tch::nn::VarStore {
+        &mut self.vs
+    }
+
+    fn aux(&self, layer: &HandLayer, data: &TrainData<'_>) -> Result<Self::Aux, RefinerError> {
+        Ok((
+            contact_weights(layer, data)?,
+            refinenet::edges(layer.faces())?.to_device(layer.device()),
+        ))
+    }
+
+    fn loss(&self, (w, edges): &Self::Aux, b: &Batch<'_>) -> Result<Tensor, RefinerError> {
+        let (v_gt, d_gt) = tch::no_grad(|| -> Result<_, RefinerError> {
+            let v = hand_vertices(b.layer, b.gt)?;
+            let d = b.field.lookup(&v)?;
+            Ok((v, d))
+        })?;
+        let out = self.forward(b.layer, b.field, b.input, true)?;
+        let d = b.field.lookup(&out.vertices)?;
+        let [l1, l2, l3] = losses(&out.vertices, &v_gt, &d, &d_gt, w, edges, &self.config);
+        Ok(l1 + l2 + l3)
+    }
+
+    fn val_error(&self, _: &Self::Aux, b: &Batch<'_>) -> Result<(f64, f64), RefinerError> {
+        let v_gt = hand_vertices(b.layer, b.gt)?;
+        let out = self.forward(b.layer, b.field, b.input, false)?;
+        Ok((
+            vertex_error_sum(&out.vertices, &v_gt)? * 1000.0,
+            vertex_error_sum(&hand_vertices(b.layer, b.input)?, &v_gt)? * 1000.0,
+        ))
+    }
 }
 
 /// A trained RefineNet as a [`GraspRefiner`]: its `iters` refinements in eval mode.
@@ -493,5 +720,35 @@ impl GraspRefiner for Refiner<'_> {
             status,
             seconds: clock.elapsed().as_secs_f64(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A RefineNet sidecar written before the learners shared one format (its error
+    /// fields named in millimetres, no `val_metric`) still reads, with the same values.
+    #[test]
+    fn a_sidecar_of_the_earlier_format_still_reads() {
+        let cfg = serde_json::to_string(&RefinenetConfig::default()).unwrap();
+        let old = format!(
+            r#"{{"format": "tpgp-refinenet", "hand_model": "open-hand", "vertices": 1300,
+            "seed": 0, "data": "d", "data_fnv": "42", "epochs_done": 2, "epochs_planned": 2,
+            "val_input_vertex_mm": 17.5,
+            "stats": [{{"epoch": 0, "train_loss": 1.25, "val_vertex_mm": 18.5}},
+                      {{"epoch": 1, "train_loss": 0.5, "val_vertex_mm": 16.75}}],
+            "config": {cfg}}}"#
+        );
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join(SIDECAR), old).unwrap();
+        let side = read_sidecar(dir.path()).unwrap();
+        assert_eq!(side.val_input_error, 17.5);
+        assert_eq!(side.stats[1].val_error, 16.75);
+        assert_eq!(side.val_metric, RefineNet::VAL_METRIC);
+        assert!(side.is_complete());
+        // ContactNet reads its own file name, not this one.
+        let e = read_learner_sidecar::<crate::ContactNet>(dir.path());
+        assert!(e.is_err());
     }
 }

@@ -4,10 +4,11 @@
 
 use mano::{HandLayer, open_hand};
 use refiners::refinenet::{edges, pose_vertices, to_pose, to_rot6d};
-use refiners::train::{self, Grasps, TrainData, TrainSpec};
-use sdf::GridSdf;
-use sdf::grid::GridData;
+use refiners::train::{self, Learner, TrainSpec};
 use tch::{Device, Kind, Tensor};
+mod common;
+
+use test_fixtures::Ball;
 use tpgp_config::{DataConfig, RefinenetConfig};
 use tpgp_opt::GraspRefiner;
 use util::SplitMix;
@@ -19,9 +20,6 @@ fn layer(kind: Kind) -> HandLayer {
 fn vertices(layer: &HandLayer, p: &Tensor) -> Tensor {
     layer.forward_pose(p).unwrap().vertices
 }
-
-/// libtorch's generator (dropout) is global to the process: one training at a time.
-static TRAINING: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn max_abs(a: &Tensor, b: &Tensor) -> f64 {
     f64::try_from((a - b).abs().max()).unwrap()
@@ -111,61 +109,6 @@ fn the_three_losses_match_hand_computed_values() {
     assert_eq!(got, vec![0, 1, 0, 2, 1, 2, 1, 3, 2, 3]);
 }
 
-/// The fixture's ball, its grid and hand, and its palm-down pose touching the ball.
-struct Ball {
-    case: test_fixtures::Case,
-    grid: GridData,
-    layer: HandLayer,
-    touching: [f64; 51],
-}
-
-fn ball() -> Ball {
-    let case = test_fixtures::case();
-    let touching = case.touching();
-    Ball {
-        grid: case.grid.clone(),
-        layer: HandLayer::new(open_hand(), Device::Cpu, Kind::Float, true).unwrap(),
-        touching,
-        case,
-    }
-}
-
-impl Ball {
-    fn turned(&self, phi: f64) -> [f64; 51] {
-        self.case.turned(&self.touching, phi)
-    }
-
-    fn field(&self, rows: usize) -> GridSdf {
-        let refs: Vec<&GridData> = (0..rows).map(|_| &self.grid).collect();
-        GridSdf::new(&refs, Device::Cpu, Kind::Float).unwrap()
-    }
-
-    /// (mean depth of the vertices inside the ball, closest vertex's distance), metres.
-    fn contact(&self, p: &Tensor) -> Vec<(f64, f64)> {
-        let v = vertices(&self.layer, &p.to_kind(Kind::Float));
-        let n = p.size()[0];
-        let d = self.field(n as usize).lookup(&v).unwrap();
-        (0..n)
-            .map(|i| {
-                let row = d.get(i);
-                (
-                    f64::try_from((-&row).clamp_min(0.0).mean(Kind::Double)).unwrap(),
-                    f64::try_from(row.min()).unwrap(),
-                )
-            })
-            .collect()
-    }
-}
-
-fn grasps(b: &Ball, n: usize) -> Grasps {
-    Grasps {
-        gt: (0..n)
-            .map(|k| b.turned(std::f64::consts::TAU * k as f64 / n as f64))
-            .collect(),
-        object: vec![0; n],
-    }
-}
-
 fn small() -> RefinenetConfig {
     RefinenetConfig {
         hidden: 16,
@@ -181,38 +124,20 @@ fn small() -> RefinenetConfig {
 
 #[test]
 fn training_resumes_exactly_and_a_reloaded_checkpoint_refines_the_same() {
-    let b = ball();
-    let field = b.field(1);
-    let noise = DataConfig::default();
-    let data = TrainData {
-        field: &field,
-        train: grasps(&b, 8),
-        val: Grasps {
-            gt: vec![b.turned(0.3), b.turned(2.0)],
-            object: vec![0, 0],
-        },
-        noise: &noise,
-        data: "ball".into(),
-    };
+    let b = Ball::default();
+    let (field, noise) = (b.case.field(1), DataConfig::default());
+    let data = common::ball_data(&b, &field, &noise, 8, &[0.3, 2.0]);
     let cfg = small();
-    let _one = TRAINING.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = common::one_training();
     let tmp = tempfile::tempdir().unwrap();
-    let spec = |dir: &str, stop_after| TrainSpec {
-        cfg: &cfg,
-        seed: 3,
-        data: &data,
-        hand_model: "open-hand".into(),
-        out_dir: tmp.path().join(dir),
-        stop_after,
-    };
-    let (whole, side) = train::train(&spec("a", None), &b.layer, |_, _, _, _| {}).unwrap();
+    let spec =
+        |dir: &str, stop_after| common::spec(&cfg, 3, &data, tmp.path().join(dir), stop_after);
+    let (whole, side) = train::train(&spec("a", None), b.layer(), |_, _, _, _| {}).unwrap();
     assert_eq!((side.epochs_done, side.stats.len()), (3, 3));
-    assert!(
-        side.val_input_vertex_mm > 1.0 && side.stats.iter().all(|s| s.val_vertex_mm.is_finite())
-    );
-    let (_, part) = train::train(&spec("b", Some(1)), &b.layer, |_, _, _, _| {}).unwrap();
+    assert!(side.val_input_error > 1.0 && side.stats.iter().all(|s| s.val_error.is_finite()));
+    let (_, part) = train::train(&spec("b", Some(1)), b.layer(), |_, _, _, _| {}).unwrap();
     assert_eq!(part.epochs_done, 1);
-    let (resumed, side_b) = train::train(&spec("b", None), &b.layer, |_, _, _, _| {}).unwrap();
+    let (resumed, side_b) = train::train(&spec("b", None), b.layer(), |_, _, _, _| {}).unwrap();
     assert_eq!(side_b.stats, side.stats);
     for ((n, x), (_, y)) in whole.named_tensors().iter().zip(resumed.named_tensors()) {
         assert!(x.equal(&y), "{n} differs after resuming");
@@ -222,25 +147,25 @@ fn training_resumes_exactly_and_a_reloaded_checkpoint_refines_the_same() {
         seed: 4,
         ..spec("a", None)
     };
-    let e = train::train(&other, &b.layer, |_, _, _, _| {})
+    let e = train::train(&other, b.layer(), |_, _, _, _| {})
         .err()
         .unwrap();
     assert!(e.to_string().contains("use another --out"), "{e}");
 
-    let (loaded, _) = train::load(&tmp.path().join("a"), &b.layer, "open-hand").unwrap();
+    let (loaded, _) = train::load(&tmp.path().join("a"), b.layer(), "open-hand").unwrap();
     let inputs = Tensor::from_slice(&[b.turned(0.5), b.turned(1.5)].concat())
         .view([2, 51])
         .to_kind(Kind::Float);
-    let f2 = b.field(2);
+    let f2 = b.case.field(2);
     let r1 = refiners::Refiner {
         net: &whole,
-        layer: &b.layer,
+        layer: b.layer(),
     }
     .refine(&f2, &inputs)
     .unwrap();
     let r2 = refiners::Refiner {
         net: &loaded,
-        layer: &b.layer,
+        layer: b.layer(),
     }
     .refine(&f2, &inputs)
     .unwrap();
@@ -250,7 +175,7 @@ fn training_resumes_exactly_and_a_reloaded_checkpoint_refines_the_same() {
         "the refiner moved nothing"
     );
     // A checkpoint for another hand is refused by name.
-    let e = train::load(&tmp.path().join("a"), &b.layer, "mano")
+    let e = train::load(&tmp.path().join("a"), b.layer(), "mano")
         .err()
         .unwrap();
     assert!(e.to_string().contains("open-hand"), "{e}");
@@ -258,16 +183,9 @@ fn training_resumes_exactly_and_a_reloaded_checkpoint_refines_the_same() {
 
 #[test]
 fn a_trained_refinenet_lifts_a_sunk_grasp_and_lowers_a_raised_one() {
-    let b = ball();
-    let field = b.field(1);
-    let noise = DataConfig::default();
-    let data = TrainData {
-        field: &field,
-        train: grasps(&b, 24),
-        val: Grasps::default(),
-        noise: &noise,
-        data: "ball".into(),
-    };
+    let b = Ball::default();
+    let (field, noise) = (b.case.field(1), DataConfig::default());
+    let data = common::ball_data(&b, &field, &noise, 24, &[]);
     let cfg = RefinenetConfig {
         hidden: 64,
         neurons: 32,
@@ -277,52 +195,16 @@ fn a_trained_refinenet_lifts_a_sunk_grasp_and_lowers_a_raised_one() {
         min_steps: 200,
         ..RefinenetConfig::default()
     };
-    let _one = TRAINING.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = common::one_training();
     let tmp = tempfile::tempdir().unwrap();
-    let spec = TrainSpec {
-        cfg: &cfg,
-        seed: 0,
-        data: &data,
-        hand_model: "open-hand".into(),
-        out_dir: tmp.path().to_owned(),
-        stop_after: None,
-    };
-    let (net, _) = train::train(&spec, &b.layer, |_, _, _, _| {}).unwrap();
-    // Turns the network never saw, 1 cm into the ball and 1.5 cm above it.
-    let mut probes = Vec::new();
-    for phi in [0.13, 1.7, 4.0] {
-        let mut sunk = b.turned(phi);
-        sunk[2] -= 0.01;
-        let mut raised = b.turned(phi);
-        raised[2] += 0.015;
-        probes.push(sunk);
-        probes.push(raised);
-    }
-    let inputs = Tensor::from_slice(probes.as_flattened())
-        .view([6, 51])
-        .to_kind(Kind::Float);
+    let spec = common::spec(&cfg, 0, &data, tmp.path().to_owned(), None);
+    let (net, _) = train::train(&spec, b.layer(), |_, _, _, _| {}).unwrap();
+    let inputs = common::sunk_and_raised(&b);
     let out = refiners::Refiner {
         net: &net,
-        layer: &b.layer,
+        layer: b.layer(),
     }
-    .refine(&b.field(6), &inputs)
+    .refine(&b.case.field(6), &inputs)
     .unwrap();
-    let before = b.contact(&inputs);
-    let after = b.contact(&out.target);
-    for k in 0..3 {
-        let (s0, s1) = (before[2 * k], after[2 * k]);
-        assert!(
-            s1.0 < 0.5 * s0.0,
-            "sunk grasp {k}: depth {:?} → {:?}",
-            s0,
-            s1
-        );
-        let (r0, r1) = (before[2 * k + 1], after[2 * k + 1]);
-        assert!(
-            r1.1 < 0.5 * r0.1,
-            "raised grasp {k}: gap {:?} → {:?}",
-            r0,
-            r1
-        );
-    }
+    common::assert_lifted_and_lowered(&b, &inputs, &out.target);
 }

@@ -4,8 +4,8 @@
 //! embedded defaults only; it panics if they are broken, which their own tests catch.
 
 use mano::{HandLayer, HandModel, open_hand};
-use sdf::ExactSdf;
 use sdf::grid::GridData;
+use sdf::{ExactSdf, GridSdf};
 use tch::{Device, Kind, Tensor};
 
 /// A planning problem with its object.
@@ -109,5 +109,69 @@ impl Case {
             out[i] = (0..3).map(|k| rz[i][k] * root[k]).sum::<f64>() + c[i] - j0[i];
         }
         out
+    }
+
+    /// The ball's grid as a batch of `rows` rows.
+    pub fn field(&self, rows: usize) -> GridSdf {
+        let refs: Vec<&GridData> = (0..rows).map(|_| &self.grid).collect();
+        GridSdf::new(&refs, Device::Cpu, Kind::Float).expect("embedded defaults")
+    }
+
+    /// Per pose of `p` (`[B, 51]`): the mean depth of the hand's vertices inside the
+    /// ball (0 for those outside) and the closest vertex's signed distance, metres.
+    pub fn contact(&self, p: &Tensor) -> Vec<(f64, f64)> {
+        let v = self
+            .layer
+            .forward_pose(&p.to_kind(Kind::Float))
+            .expect("a [B, 51] pose")
+            .vertices;
+        let n = p.size()[0];
+        let d = self
+            .field(n as usize)
+            .lookup(&v)
+            .expect("one grid per pose");
+        (0..n)
+            .map(|i| {
+                let row = d.get(i);
+                let depth = f64::try_from((-&row).clamp_min(0.0).mean(Kind::Double));
+                let closest = f64::try_from(row.min());
+                (depth.unwrap_or(f64::NAN), closest.unwrap_or(f64::NAN))
+            })
+            .collect()
+    }
+}
+
+/// The case with its touching pose found once: grasps on the ball for the refiners'
+/// tests.
+pub struct Ball {
+    pub case: Case,
+    pub touching: [f64; 51],
+}
+
+impl Default for Ball {
+    fn default() -> Self {
+        let case = case();
+        Self {
+            touching: case.touching(),
+            case,
+        }
+    }
+}
+
+impl Ball {
+    pub fn layer(&self) -> &HandLayer {
+        &self.case.layer
+    }
+
+    /// The touching pose turned by `phi` about the ball's vertical axis.
+    pub fn turned(&self, phi: f64) -> [f64; 51] {
+        self.case.turned(&self.touching, phi)
+    }
+
+    /// `n` touching grasps turned by equal steps round the ball.
+    pub fn turns(&self, n: usize) -> Vec<[f64; 51]> {
+        (0..n)
+            .map(|k| self.turned(std::f64::consts::TAU * k as f64 / n as f64))
+            .collect()
     }
 }

@@ -37,12 +37,25 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         model,
         prior,
         refinenet,
+        contactnet,
         ..
     } = {
-        // RefineNet is timed when the refiners' folder holds a trained one.
-        let dir = crate::refine_cmd::refinenet_dir(&a.inputs.refiners()?);
-        let trained = refiners::train::read_sidecar(&dir).is_ok_and(|s| s.is_complete());
-        a.inputs.load(true, trained)?
+        // Each learned refiner is timed when the refiners' folder holds a trained one.
+        let dir = a.inputs.refiners()?;
+        let mut learned = Vec::new();
+        if refiners::train::read_sidecar(&crate::refine_cmd::refinenet_dir(&dir))
+            .is_ok_and(|s| s.is_complete())
+        {
+            learned.push(eval::Refiner::RefineNet);
+        }
+        if refiners::train::read_learner_sidecar::<refiners::ContactNet>(
+            &crate::refine_cmd::grasptta_dir(&dir),
+        )
+        .is_ok_and(|s| s.is_complete())
+        {
+            learned.push(eval::Refiner::GraspTta);
+        }
+        a.inputs.load(true, &learned)?
     };
     let prior = prior.context("the benchmark needs the HPoser checkpoint")?;
     let samples = bench.samples_in(benchmark::Split::Test);
@@ -52,6 +65,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         cfg: &cfg,
         prior: &prior,
         refinenet: refinenet.as_ref(),
+        contactnet: contactnet.as_ref(),
         samples,
         batch: a.batch,
         singles: a.singles,

@@ -23,8 +23,8 @@ pub struct Inputs {
     /// trained on its corpus when missing).
     #[arg(long)]
     hposer: Option<PathBuf>,
-    /// The trained refiners' folder (RefineNet in REFINERS/refinenet, for the methods
-    /// that use it; default: the dataset's data/refiners/{dataset}, trained on its train
+    /// The trained refiners' folder (RefineNet in REFINERS/refinenet, GraspTTA's
+    /// ContactNet in REFINERS/grasptta, for the methods that use them; default: the dataset's data/refiners/{dataset}, trained on its train
     /// split when missing).
     #[arg(long)]
     refiners: Option<PathBuf>,
@@ -52,6 +52,7 @@ pub struct Loaded {
     pub model: mano::HandModel,
     pub prior: Option<hposer::Hposer>,
     pub refinenet: Option<refiners::RefineNet>,
+    pub contactnet: Option<refiners::ContactNet>,
 }
 
 impl Inputs {
@@ -91,10 +92,11 @@ impl Inputs {
         })
     }
 
-    /// Makes the default benchmark, HPoser and (when `needs_refinenet`) RefineNet when
-    /// missing, then loads everything and checks that the hand is the benchmark's.
-    pub fn load(&self, needs_hposer: bool, needs_refinenet: bool) -> anyhow::Result<Loaded> {
-        prepare(self, needs_hposer, needs_refinenet)?;
+    /// Makes the default benchmark, HPoser and the learned refiners in `learned`
+    /// (RefineNet, GraspTTA's ContactNet) when missing, then loads everything and checks
+    /// that the hand is the benchmark's.
+    pub fn load(&self, needs_hposer: bool, learned: &[eval::Refiner]) -> anyhow::Result<Loaded> {
+        prepare(self, needs_hposer, learned)?;
         let (bench_path, hposer_path, model_name) =
             (self.benchmark()?, self.hposer()?, self.model()?);
         let bench = benchmark::Benchmark::load(&bench_path)?;
@@ -136,23 +138,25 @@ impl Inputs {
         } else {
             None
         };
-        let refinenet = if needs_refinenet {
-            let dir = crate::refine_cmd::refinenet_dir(&self.refiners()?);
-            let layer = mano::HandLayer::new(&model, device, tch::Kind::Float, true)?;
-            let (net, side) = refiners::train::load(&dir, &layer, &model.name).with_context(|| {
-                format!(
-                    "loading RefineNet from {} (train it with `cargo xtask train-refiners --benchmark {}`)",
-                    dir.display(),
-                    bench_path.display()
-                )
-            })?;
-            eprintln!(
-                "RefineNet (reimpl.): {} epochs from {} ({})",
-                side.epochs_done,
-                dir.display(),
-                side.data
-            );
-            Some(net)
+        let layer = mano::HandLayer::new(&model, device, tch::Kind::Float, true)?;
+        let refiners_dir = self.refiners()?;
+        let refinenet = if learned.contains(&eval::Refiner::RefineNet) {
+            Some(load_learned::<refiners::RefineNet>(
+                &crate::refine_cmd::refinenet_dir(&refiners_dir),
+                &layer,
+                &model.name,
+                &bench_path,
+            )?)
+        } else {
+            None
+        };
+        let contactnet = if learned.contains(&eval::Refiner::GraspTta) {
+            Some(load_learned::<refiners::ContactNet>(
+                &crate::refine_cmd::grasptta_dir(&refiners_dir),
+                &layer,
+                &model.name,
+                &bench_path,
+            )?)
         } else {
             None
         };
@@ -163,8 +167,34 @@ impl Inputs {
             model,
             prior,
             refinenet,
+            contactnet,
         })
     }
+}
+
+/// Loads a trained learned refiner `L` from `dir`, saying what it was trained on.
+fn load_learned<L: refiners::train::Learner>(
+    dir: &Path,
+    layer: &mano::HandLayer,
+    hand: &str,
+    bench: &Path,
+) -> anyhow::Result<L> {
+    let (net, side) = refiners::train::load_learner::<L>(dir, layer, hand).with_context(|| {
+        format!(
+            "loading {} from {} (train it with `cargo xtask train-refiners --benchmark {}`)",
+            L::NAME,
+            dir.display(),
+            bench.display()
+        )
+    })?;
+    eprintln!(
+        "{} (reimpl.): {} epochs from {} ({})",
+        L::NAME,
+        side.epochs_done,
+        dir.display(),
+        side.data
+    );
+    Ok(net)
 }
 
 #[derive(Args)]
@@ -279,7 +309,7 @@ fn write_tables(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
 
 /// The default benchmark and HPoser checkpoint, made when missing (the main command on
 /// a fresh machine).
-fn prepare(a: &Inputs, needs_hposer: bool, needs_refinenet: bool) -> anyhow::Result<()> {
+fn prepare(a: &Inputs, needs_hposer: bool, learned: &[eval::Refiner]) -> anyhow::Result<()> {
     let d = a.defaults()?;
     let (bench, hposer, model) = (a.benchmark()?, a.hposer()?, a.model()?);
     if !bench.is_file() {
@@ -338,28 +368,49 @@ fn prepare(a: &Inputs, needs_hposer: bool, needs_refinenet: bool) -> anyhow::Res
         ))?;
     }
     let refiners_dir = a.refiners()?;
-    let dir = crate::refine_cmd::refinenet_dir(&refiners_dir);
-    let trained = refiners::train::read_sidecar(&dir).is_ok_and(|s| s.is_complete());
-    if needs_refinenet && !trained {
+    for (r, only, dir, trained) in [
+        (
+            eval::Refiner::RefineNet,
+            "refinenet",
+            crate::refine_cmd::refinenet_dir(&refiners_dir),
+            refiners::train::read_learner_sidecar::<refiners::RefineNet>(
+                &crate::refine_cmd::refinenet_dir(&refiners_dir),
+            )
+            .is_ok_and(|s| s.is_complete()),
+        ),
+        (
+            eval::Refiner::GraspTta,
+            "grasptta",
+            crate::refine_cmd::grasptta_dir(&refiners_dir),
+            refiners::train::read_learner_sidecar::<refiners::ContactNet>(
+                &crate::refine_cmd::grasptta_dir(&refiners_dir),
+            )
+            .is_ok_and(|s| s.is_complete()),
+        ),
+    ] {
+        if !learned.contains(&r) || trained {
+            continue;
+        }
         if refiners_dir != d.refiners {
             bail!(
-                "{}: no trained RefineNet (train one with `cargo xtask train-refiners --out {}`)",
+                "{}: no trained {only} (train one with `cargo xtask train-refiners --only {only} --out {}`)",
                 dir.display(),
                 refiners_dir.display()
             );
         }
         eprintln!(
-            "no trained RefineNet at {}: training it on {}'s train split",
+            "no trained {only} at {}: training it on {}'s train split",
             dir.display(),
             bench.display()
         );
         crate::refine_cmd::run(crate::refine_cmd::RefineArgs {
             dataset: a.dataset.clone(),
-            benchmark: Some(bench),
-            model: Some(model),
+            benchmark: Some(bench.clone()),
+            model: Some(model.clone()),
             config: a.config.clone(),
             cache: a.cache.clone(),
-            out: Some(refiners_dir),
+            out: Some(refiners_dir.clone()),
+            only: Some(only.into()),
         })?;
     }
     Ok(())
@@ -398,7 +449,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     }
     let methods = eval::Method::parse_list(&list).map_err(anyhow::Error::msg)?;
     let needs_hposer = methods.iter().any(|m| m.uses_hposer());
-    let needs_refinenet = methods.iter().any(|m| m.uses_refinenet());
+    let learned: Vec<eval::Refiner> = methods.iter().filter_map(|m| m.refiner()).collect();
     let (bench_path, hposer_path, model_name) =
         (a.inputs.benchmark()?, a.inputs.hposer()?, a.inputs.model()?);
     let Loaded {
@@ -408,7 +459,8 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         model,
         prior,
         refinenet,
-    } = a.inputs.load(needs_hposer, needs_refinenet)?;
+        contactnet,
+    } = a.inputs.load(needs_hposer, &learned)?;
     let mut by_dz = Vec::new();
     for n in methods.iter().filter_map(|m| m.dim_z()) {
         let dir = dz_dir(&hposer_path, n);
@@ -505,6 +557,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         prior: prior.as_ref(),
         priors_by_dz: loaded_dz.iter().map(|(n, p)| (*n, p)).collect(),
         refinenet: refinenet.as_ref(),
+        contactnet: contactnet.as_ref(),
         cache: Some(&a.inputs.cache),
         out: &a.out,
         device,

@@ -1,7 +1,8 @@
-//! `tpgp train-refiners`: train the learned grasp refiners of Table II (RefineNet) on a
-//! benchmark's train split, with a progress bar; resumes from `--out`.
+//! `tpgp train-refiners`: train the learned grasp refiners of Table II (RefineNet, and
+//! GraspTTA's ContactNet) on a benchmark's train split, with a progress bar; resumes
+//! from `--out`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::Args;
@@ -19,21 +20,30 @@ pub struct RefineArgs {
     /// `open` or a hand-model .h5 file, the benchmark's (default: the dataset's).
     #[arg(long)]
     pub model: Option<String>,
-    /// Experiment config (its [refinenet] and [data] sections and seed); default: ours.
+    /// Experiment config (its [refinenet], [grasptta] and [data] sections and seed);
+    /// default: ours.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Grid-SDF cache folder.
     #[arg(long, default_value = "data/cache/sdf")]
     pub cache: PathBuf,
-    /// Checkpoint folder (RefineNet's files go into OUT/refinenet); training resumes
-    /// from it (default: data/refiners/{dataset}).
+    /// Checkpoint folder (RefineNet's files go into OUT/refinenet, ContactNet's into
+    /// OUT/grasptta); training resumes from it (default: data/refiners/{dataset}).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Train only `refinenet` or `grasptta` (default: both; a complete one is kept).
+    #[arg(long, value_parser = ["refinenet", "grasptta"])]
+    pub only: Option<String>,
 }
 
 /// The RefineNet folder inside a refiners folder.
-pub fn refinenet_dir(refiners: &std::path::Path) -> PathBuf {
+pub fn refinenet_dir(refiners: &Path) -> PathBuf {
     refiners.join("refinenet")
+}
+
+/// GraspTTA's (ContactNet's) folder inside a refiners folder.
+pub fn grasptta_dir(refiners: &Path) -> PathBuf {
+    refiners.join("grasptta")
 }
 
 pub fn run(a: RefineArgs) -> anyhow::Result<()> {
@@ -44,7 +54,7 @@ pub fn run(a: RefineArgs) -> anyhow::Result<()> {
     let d = crate::dataset::defaults(&a.dataset)?;
     let bench = a.benchmark.clone().unwrap_or(d.benchmark);
     let model_name = a.model.clone().unwrap_or(d.model);
-    let out = refinenet_dir(&a.out.clone().unwrap_or(d.refiners));
+    let out = a.out.clone().unwrap_or(d.refiners);
     if !bench.is_file() {
         bail!(
             "{}: no such benchmark file; make it first with `{}`",
@@ -56,12 +66,36 @@ pub fn run(a: RefineArgs) -> anyhow::Result<()> {
     let model = mano::load_model(&model_name)
         .with_context(|| format!("loading hand model `{model_name}`"))?;
     eprintln!(
-        "RefineNet: reading {} and its objects' grids",
+        "learned refiners: reading {} and its objects' grids",
         bench.display()
     );
     let data = eval::pipeline::benchmark_refiner_data(&bench, &model, &cfg, Some(&a.cache))?;
-    let planned = refiners::train::planned_epochs(&cfg.refinenet, data.train.gt.len());
-    eprintln!("RefineNet (reimpl.): {}; {planned} epochs", data.data);
+    if a.only.as_deref().is_none_or(|o| o == "refinenet") {
+        train_one::<refiners::RefineNet>(
+            &cfg,
+            &cfg.refinenet,
+            &model,
+            &data,
+            &refinenet_dir(&out),
+        )?;
+    }
+    if a.only.as_deref().is_none_or(|o| o == "grasptta") {
+        train_one::<refiners::ContactNet>(&cfg, &cfg.grasptta, &model, &data, &grasptta_dir(&out))?;
+    }
+    Ok(())
+}
+
+/// Trains (or resumes) one learned refiner into `dir` with a progress bar, then prints
+/// its per-epoch losses.
+fn train_one<L: refiners::train::Learner>(
+    cfg: &tpgp_config::Config,
+    section: &L::Config,
+    model: &mano::HandModel,
+    data: &eval::pipeline::RefinerData,
+    dir: &Path,
+) -> anyhow::Result<()> {
+    let planned = L::schedule(section).planned_epochs(data.train.gt.len());
+    eprintln!("{} (reimpl.): {}; {planned} epochs", L::NAME, data.data);
     let bar = ProgressBar::new(0);
     bar.set_style(
         ProgressStyle::with_template(
@@ -69,15 +103,16 @@ pub fn run(a: RefineArgs) -> anyhow::Result<()> {
         )
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let side = eval::pipeline::train_refinenet(&cfg, &model, &data, &out, |epoch, b, n, loss| {
-        if b == 0 {
-            bar.set_length(n as u64);
-            bar.set_position(0);
-            bar.set_prefix(format!("RefineNet epoch {}/{planned}", epoch + 1));
-        }
-        bar.set_position(b as u64 + 1);
-        bar.set_message(format!("{loss:.4}"));
-    })?;
+    let side =
+        eval::pipeline::train_refiner::<L>(cfg, section, model, data, dir, |epoch, b, n, loss| {
+            if b == 0 {
+                bar.set_length(n as u64);
+                bar.set_position(0);
+                bar.set_prefix(format!("{} epoch {}/{planned}", L::NAME, epoch + 1));
+            }
+            bar.set_position(b as u64 + 1);
+            bar.set_message(format!("{loss:.4}"));
+        })?;
     bar.finish_and_clear();
     let every = (side.stats.len() / 10).max(1);
     for s in side
@@ -86,21 +121,24 @@ pub fn run(a: RefineArgs) -> anyhow::Result<()> {
         .filter(|s| s.epoch % every == 0 || s.epoch + 1 == side.stats.len())
     {
         println!(
-            "RefineNet: epoch {}: train loss {:.4}, validation {:.2} mm per vertex",
+            "{}: epoch {}: train loss {:.4}, validation {:.4}",
+            L::NAME,
             s.epoch + 1,
             s.train_loss,
-            s.val_vertex_mm
+            s.val_error
         );
     }
     println!(
-        "RefineNet: the validation objects' noisy inputs are {:.2} mm per vertex from their ground truth",
-        side.val_input_vertex_mm
+        "{}: validation: {}; the validation objects' noisy inputs give {:.4}",
+        L::NAME,
+        side.val_metric,
+        side.val_input_error
     );
     println!(
         "checkpoint: {}/{{{}, {}}}",
-        out.display(),
-        refiners::train::WEIGHTS,
-        refiners::train::SIDECAR
+        dir.display(),
+        L::WEIGHTS,
+        L::SIDECAR
     );
     Ok(())
 }
