@@ -203,9 +203,10 @@ pub struct EvalArgs {
     inputs: Inputs,
     /// Comma-separated methods: tpgp, tpgp-nojto, tpgp-nohposer, tpgp-nojto-nohposer,
     /// chomp, chomp-jto, cem, linear, tpgp-dzN; the grasp refiners of Table II, each
-    /// then reached by the straight line: jto, refinenet (reimpl.); and tpgp-refinenet
-    /// (TPGP to RefineNet's target, without JTO). Default: tpgp,linear for eval; Table
-    /// III's for ablate.
+    /// then reached by the straight line: jto, refinenet, grasptta (both reimpl.); and
+    /// for each learned refiner R, tpgp-R (TPGP to its target, without JTO), tpgp-R-jto
+    /// (with JTO from it) and tpgp-R-close. Default: tpgp,linear for eval; Table III's
+    /// for ablate.
     #[arg(long)]
     methods: Option<String>,
     /// Latent sizes for Table IV (e.g. 3,5,8,20): adds tpgp-dzN per size, training
