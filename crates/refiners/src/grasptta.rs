@@ -53,6 +53,9 @@ const SURFACE_SPACING: f64 = 0.002;
 const PALM_RADIUS: f64 = 0.02;
 /// Rows adapted at once (the nearest-vertex search holds `[rows, N, V]`).
 const CHUNK: usize = 32;
+/// An adaptation that moves the wrist further than this from its input (metres) has
+/// diverged: the objects are smaller than it by far, the targets' noise by more.
+const DIVERGED: f64 = 0.5;
 
 /// GraspTTA's pseudo contact map of distances `d` (metres): 1 − 2 (σ(2 · 100 d) − 0.5),
 /// 1 at contact, ≈ 0.01 at 3 cm.
@@ -445,7 +448,25 @@ impl GraspRefiner for Tta<'_> {
         let pose = Tensor::cat(&parts, 0)
             .to_kind(target.kind())
             .to_device(target.device());
-        let mut status = vec![Status::MaxIterations; b];
+        let moved: Vec<f64> = Vec::try_from(
+            (pose.narrow(1, 0, 3) - target.narrow(1, 0, 3).to_kind(pose.kind()))
+                .norm_scalaropt_dim(2, [1], false)
+                .to_kind(Kind::Double),
+        )
+        .map_err(RefinerError::from)?;
+        let status: Vec<Status> = moved
+            .iter()
+            .map(|&m| {
+                if m.is_finite() && m <= DIVERGED {
+                    Status::MaxIterations
+                } else {
+                    Status::Failed(format!(
+                        "GraspTTA's adaptation diverged (the wrist moved {m:.3} m; lower grasptta.tta_lr)"
+                    ))
+                }
+            })
+            .collect();
+        let mut status = status;
         let target = keep_failed(target, &pose, &mut status);
         Ok(Refined {
             target,

@@ -183,6 +183,26 @@ fn contactnet_resumes_exactly_and_a_reloaded_one_adapts_the_same() {
     assert!(r1.target.equal(&r2.target));
     let moved = f64::try_from((&r1.target - &inputs).abs().max()).unwrap();
     assert!(moved > 1e-4, "the adaptation moved nothing");
+    // A step far too large: the rows that fly off are failures, with their input back.
+    let wild = GraspttaConfig {
+        tta_lr: 1.0,
+        ..cfg.clone()
+    };
+    let r = Tta {
+        net: &loaded,
+        layer: b.layer(),
+        contact: contact.shallow_clone(),
+        cfg: &wild,
+    }
+    .refine(&f2, &inputs)
+    .unwrap();
+    for (i, st) in r.status.iter().enumerate() {
+        let tpgp_opt::Status::Failed(why) = st else {
+            panic!("row {i}: {st:?}");
+        };
+        assert!(why.contains("diverged"), "{why}");
+        assert!(r.target.get(i as i64).equal(&inputs.get(i as i64)));
+    }
     let e = train::load_learner::<ContactNet>(&tmp.path().join("a"), b.layer(), "mano")
         .err()
         .unwrap();
