@@ -92,11 +92,7 @@ pub fn object_points(field: &GridSdf, n: usize, kind: Kind) -> Result<Tensor, Re
 
 /// Each row's grid-box centre `[B, 1, 3]`.
 fn centres(field: &GridSdf, kind: Kind, device: Device) -> Tensor {
-    let c: Vec<f64> = field.box_centres().into_iter().flatten().collect();
-    Tensor::from_slice(&c)
-        .view([-1, 1, 3])
-        .to_kind(kind)
-        .to_device(device)
+    crate::refinenet::centres(field, kind, device).unsqueeze(1)
 }
 
 /// For each point of `a` (`[B, N, 3]`) the index of its nearest point of `b`
@@ -454,7 +450,7 @@ impl GraspRefiner for Tta<'_> {
                 .to_kind(Kind::Double),
         )
         .map_err(RefinerError::from)?;
-        let status: Vec<Status> = moved
+        let mut status: Vec<Status> = moved
             .iter()
             .map(|&m| {
                 if m.is_finite() && m <= DIVERGED {
@@ -466,7 +462,6 @@ impl GraspRefiner for Tta<'_> {
                 }
             })
             .collect();
-        let mut status = status;
         let target = keep_failed(target, &pose, &mut status);
         Ok(Refined {
             target,

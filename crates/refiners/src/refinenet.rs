@@ -182,7 +182,7 @@ impl RefineNet {
 }
 
 /// Each row's grid-box centre `[B, 3]` (the object's bounding-box centre).
-fn centres(field: &GridSdf, kind: Kind, device: Device) -> Tensor {
+pub(crate) fn centres(field: &GridSdf, kind: Kind, device: Device) -> Tensor {
     let c: Vec<f64> = field.box_centres().into_iter().flatten().collect();
     Tensor::from_slice(&c)
         .view([-1, 3])

@@ -369,26 +369,22 @@ fn prepare(a: &Inputs, needs_hposer: bool, learned: &[eval::Refiner]) -> anyhow:
         ))?;
     }
     let refiners_dir = a.refiners()?;
-    for (r, only, dir, trained) in [
-        (
-            eval::Refiner::RefineNet,
-            "refinenet",
-            crate::refine_cmd::refinenet_dir(&refiners_dir),
-            refiners::train::read_learner_sidecar::<refiners::RefineNet>(
-                &crate::refine_cmd::refinenet_dir(&refiners_dir),
-            )
-            .is_ok_and(|s| s.is_complete()),
-        ),
-        (
-            eval::Refiner::GraspTta,
-            "grasptta",
-            crate::refine_cmd::grasptta_dir(&refiners_dir),
-            refiners::train::read_learner_sidecar::<refiners::ContactNet>(
-                &crate::refine_cmd::grasptta_dir(&refiners_dir),
-            )
-            .is_ok_and(|s| s.is_complete()),
-        ),
+    for (r, only) in [
+        (eval::Refiner::RefineNet, "refinenet"),
+        (eval::Refiner::GraspTta, "grasptta"),
     ] {
+        let (dir, trained) = match r {
+            eval::Refiner::GraspTta => {
+                let dir = crate::refine_cmd::grasptta_dir(&refiners_dir);
+                let side = refiners::train::read_learner_sidecar::<refiners::ContactNet>(&dir);
+                (dir, side.is_ok_and(|s| s.is_complete()))
+            }
+            _ => {
+                let dir = crate::refine_cmd::refinenet_dir(&refiners_dir);
+                let side = refiners::train::read_sidecar(&dir);
+                (dir, side.is_ok_and(|s| s.is_complete()))
+            }
+        };
         if !learned.contains(&r) || trained {
             continue;
         }
