@@ -65,6 +65,10 @@ pub struct Config {
     /// out of the written config while it is the default, as `refinenet` is.
     #[serde(skip_serializing_if = "GraspttaConfig::is_default")]
     pub grasptta: GraspttaConfig,
+    /// ContactOpt's DeepContact and grasp optimisation (ours: a reimplementation); left
+    /// out of the written config while it is the default, as `refinenet` is.
+    #[serde(skip_serializing_if = "ContactoptConfig::is_default")]
+    pub contactopt: ContactoptConfig,
 }
 
 /// TPGP trajectory optimisation (paper Sec. III-B, IV-A).
@@ -436,6 +440,80 @@ impl GraspttaConfig {
     }
 }
 
+/// ContactOpt (Grady et al. 2021), reimplemented: DeepContact, a PointNet++ that
+/// predicts the contact a grasp should make on the hand's vertices and the object's
+/// surface points (10 bins), and the optimisation of the hand (Adam with AMSGrad on
+/// 15 pose PCA coefficients, the global rotation and the translation, from random
+/// restarts) towards that contact under ContactOpt's capsule contact model, with its
+/// asymmetric contact loss and 600 · penetration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ContactoptConfig {
+    /// Surface points sampled on each object (ContactOpt 2048; fewer here, for a
+    /// 2-core CPU).
+    pub points: usize,
+    /// The first layer's width; every layer of PointNet++ scales with it (ContactOpt
+    /// 64, its global feature 16 × this).
+    pub width: usize,
+    /// The most neighbours a set-abstraction centre pools (ContactOpt 64).
+    pub neighbours: usize,
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub batch_size: usize,
+    /// Perturbed copies of each training grasp per epoch, each drawn afresh
+    /// (ContactOpt 16, drawn once).
+    pub perturbations: usize,
+    pub epochs: usize,
+    /// Train for at least this many optimiser steps.
+    pub min_steps: usize,
+    /// The optimisation: Adam (AMSGrad) steps (ContactOpt 250) and rate (0.01).
+    pub opt_iters: usize,
+    pub opt_lr: f64,
+    /// Random restarts, each from the input with its rotation turned by
+    /// N(0, `restart_rot_deg`) Euler angles and its translation moved by
+    /// N(0, `restart_transl`) metres; the restart with the lowest final loss wins
+    /// (ContactOpt 8, 5°, 4 cm).
+    pub restarts: usize,
+    pub restart_rot_deg: f64,
+    pub restart_transl: f64,
+    /// The hand contact's weight beside the object's 1 (ContactOpt 2).
+    pub hand_weight: f64,
+    /// Missing contact costs 1 + this times extra contact (ContactOpt 2).
+    pub asymmetry: f64,
+    /// The penetration term's weight (ContactOpt 600).
+    pub penetration_weight: f64,
+}
+
+impl Default for ContactoptConfig {
+    fn default() -> Self {
+        Self {
+            points: 1024,
+            width: 32,
+            neighbours: 32,
+            lr: 1e-3,
+            weight_decay: 0.0,
+            batch_size: 16,
+            perturbations: 16,
+            epochs: 4,
+            min_steps: 0,
+            opt_iters: 250,
+            opt_lr: 0.01,
+            restarts: 8,
+            restart_rot_deg: 5.0,
+            restart_transl: 0.04,
+            hand_weight: 2.0,
+            asymmetry: 2.0,
+            penetration_weight: 600.0,
+        }
+    }
+}
+
+impl ContactoptConfig {
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 /// HPoser, the VAE hand-pose prior (VPoser v2 style).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -640,6 +718,7 @@ impl Default for Config {
             cem: CemConfig::default(),
             refinenet: RefinenetConfig::default(),
             grasptta: GraspttaConfig::default(),
+            contactopt: ContactoptConfig::default(),
         }
     }
 }
@@ -1139,6 +1218,44 @@ impl Config {
         );
         for w in g.weights {
             c.non_negative("grasptta.weights", w);
+        }
+
+        let o = &self.contactopt;
+        c.check(
+            "contactopt.points",
+            (16..=20_000).contains(&o.points),
+            || format!("must be in 16..=20000, got {}", o.points),
+        );
+        c.check("contactopt.width", (2..=512).contains(&o.width), || {
+            format!("must be in 2..=512, got {}", o.width)
+        });
+        c.check(
+            "contactopt.neighbours",
+            (1..=256).contains(&o.neighbours),
+            || format!("must be in 1..=256, got {}", o.neighbours),
+        );
+        c.learner(
+            "contactopt",
+            [o.lr, o.weight_decay],
+            [o.batch_size, o.perturbations, o.epochs],
+        );
+        c.check("contactopt.opt_iters", o.opt_iters <= 10_000, || {
+            format!("must be at most 10000, got {}", o.opt_iters)
+        });
+        c.check(
+            "contactopt.restarts",
+            (1..=64).contains(&o.restarts),
+            || format!("must be in 1..=64, got {}", o.restarts),
+        );
+        c.positive("contactopt.opt_lr", o.opt_lr);
+        c.range_closed("contactopt.restart_rot_deg", o.restart_rot_deg, 0.0, 90.0);
+        c.range_closed("contactopt.restart_transl", o.restart_transl, 0.0, 0.5);
+        for (k, w) in [
+            ("hand_weight", o.hand_weight),
+            ("asymmetry", o.asymmetry),
+            ("penetration_weight", o.penetration_weight),
+        ] {
+            c.non_negative(&format!("contactopt.{k}"), w);
         }
 
         let m = &self.metrics;

@@ -32,10 +32,9 @@ pub struct BenchSpec<'a> {
     pub cfg: &'a Config,
     /// The trained HPoser the planner uses.
     pub prior: &'a hposer::Hposer,
-    /// A trained RefineNet, timed beside JTO alone when given.
-    pub refinenet: Option<&'a refiners::RefineNet>,
-    /// A trained ContactNet: GraspTTA is timed when given.
-    pub contactnet: Option<&'a refiners::ContactNet>,
+    /// The learned refiners' trained networks: each refiner given is timed beside JTO
+    /// alone.
+    pub trained: crate::Trained<'a>,
     /// Sample indices (the test split); cycled to fill the large batch.
     pub samples: Vec<usize>,
     /// The large batch (64 in the report).
@@ -381,8 +380,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let probs = Problems::new(spec, (big as usize).max(singles))?;
     let layer = mano::HandLayer::new(spec.model, dev, Kind::Float, true)?;
     let mut kit = PlannerKit::new(spec.model, &layer, cfg, Some(spec.prior), Vec::new(), dev);
-    kit.refinenet = spec.refinenet;
-    kit.contactnet = spec.contactnet;
+    kit.trained = spec.trained;
     let nv = spec.model.num_vertices() as i64;
     let frames = cfg.planner.frames as i64 + 1;
     let machine = Machine {
@@ -622,10 +620,15 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let fixed_name = format!("tpgp ({} iterations)", cfg.planner.max_iters);
     // The grasp refiners, each followed by the straight line (whose cost is nil).
     let jto = kit.planner(Method::Refined(crate::Refiner::Jto), cfg.seed)?;
-    let refinenet = match spec.refinenet {
-        Some(_) => Some(kit.planner(Method::Refined(crate::Refiner::RefineNet), cfg.seed)?),
-        None => None,
-    };
+    let learned = crate::Refiner::LEARNED
+        .into_iter()
+        .filter(|&r| spec.trained.has(r))
+        .map(|r| Ok((r, kit.planner(Method::Refined(r), cfg.seed)?)))
+        .collect::<Result<Vec<_>, EvalError>>()?;
+    let names: Vec<String> = learned
+        .iter()
+        .map(|(r, _)| format!("{} (reimpl.), then linear", Method::Refined(*r).name()))
+        .collect();
     let mut settings: Vec<(&str, &dyn TrajectoryPlanner)> = vec![
         ("tpgp", &tpgp),
         (&fixed_name, &tpgp_fixed),
@@ -633,15 +636,8 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         ("cem", cem.as_ref()),
         ("jto alone, then linear", jto.as_ref()),
     ];
-    if let Some(r) = &refinenet {
-        settings.push(("refinenet (reimpl.), then linear", r.as_ref()));
-    }
-    let grasptta = match spec.contactnet {
-        Some(_) => Some(kit.planner(Method::Refined(crate::Refiner::GraspTta), cfg.seed)?),
-        None => None,
-    };
-    if let Some(r) = &grasptta {
-        settings.push(("grasptta (reimpl.), then linear", r.as_ref()));
+    for ((_, p), name) in learned.iter().zip(&names) {
+        settings.push((name, p.as_ref()));
     }
     for (name, p) in settings {
         {

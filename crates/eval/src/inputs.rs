@@ -4,7 +4,6 @@
 //! inputs, so records made under another config (or with another benchmark or
 //! prior) never end up in one table with new ones.
 
-use refiners::train::Learner;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -78,11 +77,8 @@ impl RunInputs {
             hposer.insert(format!("dz{dz}"), hposer_hash(p)?);
         }
         let mut refiners = BTreeMap::new();
-        if let Some(r) = spec.refinenet {
-            refiners.insert("refinenet".to_owned(), weights_hash(r.named_tensors())?);
-        }
-        if let Some(r) = spec.contactnet {
-            refiners.insert("contactnet".to_owned(), weights_hash(r.named_tensors())?);
+        for (name, vars) in spec.trained.named() {
+            refiners.insert(name.to_owned(), weights_hash(vars)?);
         }
         Ok(Self {
             config,

@@ -47,11 +47,67 @@ pub enum Refiner {
     /// GraspTTA's test-time adaptation to its ContactNet's contact map, reimplemented
     /// and ContactNet trained on the benchmark's train split.
     GraspTta,
+    /// ContactOpt's optimisation towards its DeepContact's contact, reimplemented and
+    /// DeepContact trained on the benchmark's train split.
+    ContactOpt,
+}
+
+impl Refiner {
+    /// The learned refiners, in table order.
+    pub const LEARNED: [Refiner; 3] = [Refiner::RefineNet, Refiner::GraspTta, Refiner::ContactOpt];
+
+    /// The name of its trained network (`None`: JTO has none).
+    pub fn network(self) -> Option<&'static str> {
+        match self {
+            Refiner::Jto => None,
+            Refiner::RefineNet => Some("RefineNet"),
+            Refiner::GraspTta => Some("GraspTTA's ContactNet"),
+            Refiner::ContactOpt => Some("ContactOpt's DeepContact"),
+        }
+    }
+}
+
+/// The trained networks of the learned refiners a run was given.
+#[derive(Clone, Copy, Default)]
+pub struct Trained<'a> {
+    pub refinenet: Option<&'a refiners::RefineNet>,
+    /// GraspTTA's.
+    pub contactnet: Option<&'a refiners::ContactNet>,
+    /// ContactOpt's.
+    pub deepcontact: Option<&'a refiners::DeepContact>,
+}
+
+impl Trained<'_> {
+    /// Whether `r`'s network is here (JTO needs none).
+    pub fn has(&self, r: Refiner) -> bool {
+        match r {
+            Refiner::Jto => true,
+            Refiner::RefineNet => self.refinenet.is_some(),
+            Refiner::GraspTta => self.contactnet.is_some(),
+            Refiner::ContactOpt => self.deepcontact.is_some(),
+        }
+    }
+
+    /// Every network given, by its record name, with its variables.
+    pub fn named(&self) -> Vec<(&'static str, Vec<(String, Tensor)>)> {
+        use refiners::train::Learner;
+        let mut out = Vec::new();
+        if let Some(r) = self.refinenet {
+            out.push(("refinenet", r.named_tensors()));
+        }
+        if let Some(r) = self.contactnet {
+            out.push(("contactnet", r.named_tensors()));
+        }
+        if let Some(r) = self.deepcontact {
+            out.push(("deepcontact", r.named_tensors()));
+        }
+        out
+    }
 }
 
 impl Method {
     /// Every method this build has, in table order.
-    pub const ALL: [Method; 17] = [
+    pub const ALL: [Method; 21] = [
         Method::Tpgp {
             hposer: true,
             jto: true,
@@ -81,6 +137,10 @@ impl Method {
         Method::TpgpRefined(Refiner::GraspTta),
         Method::TpgpRefinedJto(Refiner::GraspTta),
         Method::TpgpRefinedClose(Refiner::GraspTta),
+        Method::Refined(Refiner::ContactOpt),
+        Method::TpgpRefined(Refiner::ContactOpt),
+        Method::TpgpRefinedJto(Refiner::ContactOpt),
+        Method::TpgpRefinedClose(Refiner::ContactOpt),
     ];
 
     pub fn name(self) -> String {
@@ -125,6 +185,10 @@ impl Method {
             Method::TpgpRefined(Refiner::GraspTta) => "tpgp-grasptta",
             Method::TpgpRefinedJto(Refiner::GraspTta) => "tpgp-grasptta-jto",
             Method::TpgpRefinedClose(Refiner::GraspTta) => "tpgp-grasptta-close",
+            Method::Refined(Refiner::ContactOpt) => "contactopt",
+            Method::TpgpRefined(Refiner::ContactOpt) => "tpgp-contactopt",
+            Method::TpgpRefinedJto(Refiner::ContactOpt) => "tpgp-contactopt-jto",
+            Method::TpgpRefinedClose(Refiner::ContactOpt) => "tpgp-contactopt-close",
         }
     }
 
@@ -150,7 +214,7 @@ impl Method {
                     .chain(std::iter::once("tpgp-dzN".to_owned()))
                     .collect();
                 format!(
-                    "unknown method `{part}`; known: {} (GOAL, TOCH and ContactOpt are not implemented yet)",
+                    "unknown method `{part}`; known: {} (GOAL and TOCH are not implemented yet)",
                     known.join(", ")
                 )
             })?;
@@ -190,11 +254,6 @@ impl Method {
         self.refiner() == Some(Refiner::RefineNet)
     }
 
-    /// Whether the method needs a trained ContactNet (GraspTTA).
-    pub fn uses_contactnet(self) -> bool {
-        self.refiner() == Some(Refiner::GraspTta)
-    }
-
     /// The latent size of the HPoser checkpoint a Table IV variant needs.
     pub fn dim_z(self) -> Option<u8> {
         match self {
@@ -213,10 +272,8 @@ pub struct PlannerKit<'a> {
     pub attraction: Tensor,
     pub prior: Option<&'a Hposer>,
     pub priors_by_dz: Vec<(u8, &'a Hposer)>,
-    /// The trained RefineNet, for the methods that use it.
-    pub refinenet: Option<&'a refiners::RefineNet>,
-    /// The trained ContactNet, for GraspTTA's methods.
-    pub contactnet: Option<&'a refiners::ContactNet>,
+    /// The learned refiners' trained networks, for the methods that use them.
+    pub trained: Trained<'a>,
     /// GraspTTA's contact vertices of the hand, on the planning device.
     contact: Tensor,
     /// The TPGP variants' JTO settings: the config's with `enabled` on and off.
@@ -249,8 +306,7 @@ impl<'a> PlannerKit<'a> {
             attraction: tpgp_opt::attraction_vertices(model, cfg.jto.attraction).to_device(device),
             prior,
             priors_by_dz,
-            refinenet: None,
-            contactnet: None,
+            trained: Trained::default(),
             contact: refiners::grasptta::contact_vertices(model).to_device(device),
             jto: [jto(false), jto(true)],
             preshape: tpgp_opt::Preshape::new(model, &cfg.planner),
@@ -285,15 +341,12 @@ impl<'a> PlannerKit<'a> {
                 "a method uses HPoser but no checkpoint was given".into(),
             ));
         }
-        if methods.iter().any(|m| m.uses_refinenet()) && self.refinenet.is_none() {
-            return Err(EvalError::Input(
-                "a method uses RefineNet but no trained checkpoint was given".into(),
-            ));
-        }
-        if methods.iter().any(|m| m.uses_contactnet()) && self.contactnet.is_none() {
-            return Err(EvalError::Input(
-                "a method uses GraspTTA but no trained ContactNet was given".into(),
-            ));
+        for r in methods.iter().filter_map(|m| m.refiner()) {
+            if let (false, Some(net)) = (self.trained.has(r), r.network()) {
+                return Err(EvalError::Input(format!(
+                    "a method uses {net} but no trained checkpoint was given"
+                )));
+            }
         }
         if let Some(n) = methods
             .iter()
@@ -422,7 +475,9 @@ impl<'a> PlannerKit<'a> {
     }
 
     /// The grasp refiner `r`: JTO alone on θ (the paper's C_grasp, no pre-shaping), the
-    /// trained RefineNet, or GraspTTA's adaptation with the trained ContactNet.
+    /// trained RefineNet, GraspTTA's adaptation with the trained ContactNet, or
+    /// ContactOpt's optimisation with the trained DeepContact (its restarts seeded by
+    /// the config's seed).
     pub fn refiner(&'a self, r: Refiner) -> Result<Box<dyn GraspRefiner + 'a>, EvalError> {
         Ok(match r {
             Refiner::Jto => Box::new(Planner {
@@ -430,21 +485,31 @@ impl<'a> PlannerKit<'a> {
                 ..self.tpgp_with(None, &self.jto[1])
             }),
             Refiner::RefineNet => Box::new(refiners::Refiner {
-                net: self.refinenet.ok_or_else(|| {
-                    EvalError::Input("RefineNet needs a trained checkpoint".into())
-                })?,
+                net: self.trained.refinenet.ok_or_else(|| missing(r))?,
                 layer: self.layer,
             }),
             Refiner::GraspTta => Box::new(refiners::grasptta::Tta {
-                net: self.contactnet.ok_or_else(|| {
-                    EvalError::Input("GraspTTA needs a trained ContactNet".into())
-                })?,
+                net: self.trained.contactnet.ok_or_else(|| missing(r))?,
                 layer: self.layer,
                 contact: self.contact.shallow_clone(),
                 cfg: &self.cfg.grasptta,
             }),
+            Refiner::ContactOpt => Box::new(refiners::contactopt::ContactOpt {
+                net: self.trained.deepcontact.ok_or_else(|| missing(r))?,
+                layer: self.layer,
+                cfg: &self.cfg.contactopt,
+                seed: self.cfg.seed,
+            }),
         })
     }
+}
+
+/// The error of a learned refiner built without its network.
+fn missing(r: Refiner) -> EvalError {
+    EvalError::Input(format!(
+        "{} needs a trained checkpoint",
+        r.network().unwrap_or("this refiner")
+    ))
 }
 
 #[cfg(test)]

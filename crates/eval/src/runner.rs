@@ -25,10 +25,8 @@ pub struct RunSpec<'a> {
     pub prior: Option<&'a hposer::Hposer>,
     /// HPoser checkpoints by latent size, for the Table IV variants (`tpgp-dzN`).
     pub priors_by_dz: Vec<(u8, &'a hposer::Hposer)>,
-    /// The trained RefineNet, required when a method uses it.
-    pub refinenet: Option<&'a refiners::RefineNet>,
-    /// The trained ContactNet, required when a method uses GraspTTA.
-    pub contactnet: Option<&'a refiners::ContactNet>,
+    /// The learned refiners' trained networks, each required when a method uses it.
+    pub trained: crate::Trained<'a>,
     /// Grid-SDF cache folder.
     pub cache: Option<&'a Path>,
     /// The run's folder (holds `records.jsonl`).
@@ -82,8 +80,7 @@ pub fn run(
         spec.priors_by_dz.clone(),
         spec.device,
     );
-    kit.refinenet = spec.refinenet;
-    kit.contactnet = spec.contactnet;
+    kit.trained = spec.trained;
     kit.check(&spec.methods)?;
     if let Some(&bad) = spec.samples.iter().find(|&&i| i >= bench.samples.len()) {
         return Err(EvalError::Input(format!(

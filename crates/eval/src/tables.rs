@@ -489,7 +489,7 @@ const PAPER_TABLE4: [(&str, f64, f64, f64, f64); 5] = [
 ];
 
 /// The methods that refine a grasp (Table II's refiner rows), with what each row is.
-const REFINER_ROWS: [(&str, &str); 9] = [
+const REFINER_ROWS: [(&str, &str); 13] = [
     (
         "jto",
         "JTO (Eq. 7) alone on the input target, reached by the straight line",
@@ -526,6 +526,22 @@ const REFINER_ROWS: [(&str, &str); 9] = [
         "tpgp-grasptta-close",
         "TPGP with HPoser planning to GraspTTA's target as a pre-grasp, then closing onto JTO's refinement of it (ours)",
     ),
+    (
+        "contactopt",
+        "ContactOpt's optimisation towards its DeepContact's contact (our reimplementation; DeepContact trained on this benchmark's train split), reached by the straight line",
+    ),
+    (
+        "tpgp-contactopt",
+        "TPGP with HPoser planning to ContactOpt's target instead of its own JTO",
+    ),
+    (
+        "tpgp-contactopt-jto",
+        "TPGP with HPoser and JTO planning to ContactOpt's target (ours: JTO starts from ContactOpt's output)",
+    ),
+    (
+        "tpgp-contactopt-close",
+        "TPGP with HPoser planning to ContactOpt's target as a pre-grasp, then closing onto JTO's refinement of it (ours)",
+    ),
 ];
 
 /// The method key of a Table II row this build has (`None`: not implemented yet).
@@ -533,6 +549,7 @@ fn implemented(paper_row: &str) -> Option<&'static str> {
     match paper_row {
         "RefineNet" => Some("refinenet"),
         "GraspTTA" => Some("grasptta"),
+        "ContactOpt" => Some("contactopt"),
         _ => None,
     }
 }
@@ -541,7 +558,7 @@ fn implemented(paper_row: &str) -> Option<&'static str> {
 const MISSING_TABLE1: [&str; 2] = ["GOAL", "TOCH"];
 /// Table II's refiner rows of the paper (those this build has are run as methods,
 /// see [`implemented`]).
-const MISSING_TABLE2: [&str; 4] = ["RefineNet", "ContactOpt", "GraspTTA", "TOCH"];
+const PAPER_REFINER_ROWS: [&str; 4] = ["RefineNet", "ContactOpt", "GraspTTA", "TOCH"];
 
 /// The tables as text: Markdown and CSV.
 pub struct Tables {
@@ -596,7 +613,7 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
             show(&r.gpv_surface, 2)
         ));
     }
-    for m in MISSING_TABLE2 {
+    for m in PAPER_REFINER_ROWS {
         if let Some(key) = implemented(m) {
             if methods.contains(&key) {
                 continue;
@@ -704,6 +721,12 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
             "✓",
         ),
         ("tpgp-grasptta", "TPGP, GraspTTA's target (ours)", "×", "✓"),
+        (
+            "tpgp-contactopt",
+            "TPGP, ContactOpt's target (ours)",
+            "×",
+            "✓",
+        ),
     ];
     if three.iter().filter(|t| methods.contains(&t.0)).count() > 1 {
         md.push_str("\n**Table III — ablation**\n\n| Method | JTO | HPoser | n | GSR (%) ↑ | TPV (cm³) ↓ | SE (cm/s³) ↓ |\n| --- | --- | --- | --- | --- | --- | --- |\n");
@@ -992,6 +1015,23 @@ mod tests {
         let row: Vec<&str> = out.csv.lines().nth(1).unwrap_or("").split(',').collect();
         assert_eq!(header.len(), row.len());
         assert_eq!(header.last(), Some(&"gpv_surface_hi"));
+        // The paper's refiners this build has are named by their method; TOCH is not here.
+        for (paper, key) in [
+            ("RefineNet", "refinenet"),
+            ("ContactOpt", "contactopt"),
+            ("GraspTTA", "grasptta"),
+        ] {
+            let line = format!("| {paper} | – | not in this run (method `{key}`) |");
+            assert!(out.markdown.contains(&line), "{line}");
+        }
+        assert!(out.markdown.contains("| TOCH | – | not implemented yet |"));
+        let with = tables(&[rec("contactopt", true)], &["contactopt"], "test");
+        assert!(with.markdown.contains("| contactopt | 1 / 1 / 1 |"));
+        assert!(!with.markdown.contains("| ContactOpt | – |"));
+        assert!(
+            with.markdown
+                .contains("`contactopt` = ContactOpt's optimisation")
+        );
     }
 
     #[test]

@@ -97,7 +97,7 @@ fn centres(field: &GridSdf, kind: Kind, device: Device) -> Tensor {
 
 /// For each point of `a` (`[B, N, 3]`) the index of its nearest point of `b`
 /// (`[B, M, 3]`), `[B, N]` (no gradient).
-fn nearest(a: &Tensor, b: &Tensor) -> Tensor {
+pub(crate) fn nearest(a: &Tensor, b: &Tensor) -> Tensor {
     let _g = tch::no_grad_guard();
     let d2 = a.square().sum_dim_intlist(&[-1i64][..], true, a.kind())
         + b.square()
@@ -108,7 +108,7 @@ fn nearest(a: &Tensor, b: &Tensor) -> Tensor {
 }
 
 /// Rows `idx` (`[B, N]`) of `x` (`[B, M, C]`) → `[B, N, C]`.
-fn gather_rows(x: &Tensor, idx: &Tensor) -> Tensor {
+pub(crate) fn gather_rows(x: &Tensor, idx: &Tensor) -> Tensor {
     let c = x.size()[2];
     x.gather(1, &idx.unsqueeze(-1).expand([-1, -1, c], false), false)
 }

@@ -4,6 +4,8 @@
 //! line) or as the target TPGP plans to.
 //!
 //! - [`refinenet`]: GrabNet's RefineNet (Taheri et al. 2020) — the network;
+//! - [`contactopt`]: ContactOpt (Grady et al. 2021) — DeepContact and the optimisation
+//!   of a grasp towards the contact it predicts ([`contactopt::ContactOpt`]);
 //! - [`grasptta`]: GraspTTA (Jiang et al. 2021) — ContactNet and the test-time
 //!   adaptation of a grasp to the contact map it predicts ([`grasptta::Tta`]);
 //! - [`train`]: the learned parts' training on a benchmark's train split (validated on other objects),
@@ -13,12 +15,14 @@
 //! These are our reimplementations trained on our data, not the authors' models: label
 //! their numbers so.
 
+pub mod contactopt;
 pub mod grasptta;
 pub mod refinenet;
 pub mod train;
 
 use std::path::PathBuf;
 
+pub use contactopt::DeepContact;
 pub use grasptta::ContactNet;
 pub use refinenet::RefineNet;
 pub use train::Refiner;

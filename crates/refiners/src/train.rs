@@ -284,7 +284,7 @@ fn contact_weights(layer: &HandLayer, data: &TrainData<'_>) -> Result<Tensor, Re
 }
 
 /// `[n, 51]` f64 of the chosen rows.
-fn poses(all: &[[f64; 51]], rows: &[usize]) -> Tensor {
+pub(crate) fn poses(all: &[[f64; 51]], rows: &[usize]) -> Tensor {
     let flat: Vec<f64> = rows.iter().flat_map(|&i| all[i]).collect();
     Tensor::from_slice(&flat).view([rows.len() as i64, 51])
 }

@@ -36,25 +36,16 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         device,
         model,
         prior,
-        refinenet,
-        contactnet,
+        nets,
         ..
     } = {
         // Each learned refiner is timed when the refiners' folder holds a trained one.
         let dir = a.inputs.refiners()?;
-        let mut learned = Vec::new();
-        if refiners::train::read_sidecar(&crate::refine_cmd::refinenet_dir(&dir))
-            .is_ok_and(|s| s.is_complete())
-        {
-            learned.push(eval::Refiner::RefineNet);
-        }
-        if refiners::train::read_learner_sidecar::<refiners::ContactNet>(
-            &crate::refine_cmd::grasptta_dir(&dir),
-        )
-        .is_ok_and(|s| s.is_complete())
-        {
-            learned.push(eval::Refiner::GraspTta);
-        }
+        let learned: Vec<eval::Refiner> = crate::refine_cmd::LEARNED
+            .iter()
+            .map(|(r, _)| *r)
+            .filter(|&r| crate::refine_cmd::is_trained(&dir, r))
+            .collect();
         a.inputs.load(true, &learned)?
     };
     let prior = prior.context("the benchmark needs the HPoser checkpoint")?;
@@ -64,8 +55,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         model: &model,
         cfg: &cfg,
         prior: &prior,
-        refinenet: refinenet.as_ref(),
-        contactnet: contactnet.as_ref(),
+        trained: nets.trained(),
         samples,
         batch: a.batch,
         singles: a.singles,

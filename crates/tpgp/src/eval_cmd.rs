@@ -24,8 +24,9 @@ pub struct Inputs {
     #[arg(long)]
     hposer: Option<PathBuf>,
     /// The trained refiners' folder (RefineNet in REFINERS/refinenet, GraspTTA's
-    /// ContactNet in REFINERS/grasptta, for the methods that use them; default: the dataset's data/refiners/{dataset}, trained on its train
-    /// split when missing).
+    /// ContactNet in REFINERS/grasptta, ContactOpt's DeepContact in
+    /// REFINERS/contactopt, for the methods that use them; default: the dataset's
+    /// data/refiners/{dataset}, trained on its train split when missing).
     #[arg(long)]
     refiners: Option<PathBuf>,
     /// `open` or a hand-model .h5 file, the one the benchmark was made with (default: the
@@ -51,8 +52,25 @@ pub struct Loaded {
     pub device: tch::Device,
     pub model: mano::HandModel,
     pub prior: Option<hposer::Hposer>,
+    pub nets: Nets,
+}
+
+/// The learned refiners' trained networks, loaded.
+#[derive(Default)]
+pub struct Nets {
     pub refinenet: Option<refiners::RefineNet>,
     pub contactnet: Option<refiners::ContactNet>,
+    pub deepcontact: Option<refiners::DeepContact>,
+}
+
+impl Nets {
+    pub fn trained(&self) -> eval::Trained<'_> {
+        eval::Trained {
+            refinenet: self.refinenet.as_ref(),
+            contactnet: self.contactnet.as_ref(),
+            deepcontact: self.deepcontact.as_ref(),
+        }
+    }
 }
 
 impl Inputs {
@@ -93,7 +111,7 @@ impl Inputs {
     }
 
     /// Makes the default benchmark, HPoser and the learned refiners in `learned`
-    /// (RefineNet, GraspTTA's ContactNet) when missing, then loads everything and checks
+    /// (RefineNet, GraspTTA's ContactNet, ContactOpt's DeepContact) when missing, then loads everything and checks
     /// that the hand is the benchmark's.
     pub fn load(&self, needs_hposer: bool, learned: &[eval::Refiner]) -> anyhow::Result<Loaded> {
         prepare(self, needs_hposer, learned)?;
@@ -140,34 +158,30 @@ impl Inputs {
         };
         let layer = mano::HandLayer::new(&model, device, tch::Kind::Float, true)?;
         let refiners_dir = self.refiners()?;
-        let refinenet = if learned.contains(&eval::Refiner::RefineNet) {
-            Some(load_learned::<refiners::RefineNet>(
-                &crate::refine_cmd::refinenet_dir(&refiners_dir),
-                &layer,
-                &model.name,
-                &bench_path,
-            )?)
-        } else {
-            None
-        };
-        let contactnet = if learned.contains(&eval::Refiner::GraspTta) {
-            Some(load_learned::<refiners::ContactNet>(
-                &crate::refine_cmd::grasptta_dir(&refiners_dir),
-                &layer,
-                &model.name,
-                &bench_path,
-            )?)
-        } else {
-            None
-        };
+        let mut nets = Nets::default();
+        for &r in learned {
+            let dir = crate::refine_cmd::learner_dir(&refiners_dir, r);
+            let (l, m, b) = (&layer, model.name.as_str(), bench_path.as_path());
+            match r {
+                eval::Refiner::RefineNet if nets.refinenet.is_none() => {
+                    nets.refinenet = Some(load_learned(&dir, l, m, b)?);
+                }
+                eval::Refiner::GraspTta if nets.contactnet.is_none() => {
+                    nets.contactnet = Some(load_learned(&dir, l, m, b)?);
+                }
+                eval::Refiner::ContactOpt if nets.deepcontact.is_none() => {
+                    nets.deepcontact = Some(load_learned(&dir, l, m, b)?);
+                }
+                _ => {}
+            }
+        }
         Ok(Loaded {
             bench,
             cfg,
             device,
             model,
             prior,
-            refinenet,
-            contactnet,
+            nets,
         })
     }
 }
@@ -203,7 +217,8 @@ pub struct EvalArgs {
     inputs: Inputs,
     /// Comma-separated methods: tpgp, tpgp-nojto, tpgp-nohposer, tpgp-nojto-nohposer,
     /// chomp, chomp-jto, cem, linear, tpgp-dzN; the grasp refiners of Table II, each
-    /// then reached by the straight line: jto, refinenet, grasptta (both reimpl.); and
+    /// then reached by the straight line: jto, refinenet, grasptta, contactopt (the last
+    /// three reimpl.); and
     /// for each learned refiner R, tpgp-R (TPGP to its target, without JTO), tpgp-R-jto
     /// (with JTO from it) and tpgp-R-close. Default: tpgp,linear for eval; Table III's
     /// for ablate.
@@ -369,23 +384,9 @@ fn prepare(a: &Inputs, needs_hposer: bool, learned: &[eval::Refiner]) -> anyhow:
         ))?;
     }
     let refiners_dir = a.refiners()?;
-    for (r, only) in [
-        (eval::Refiner::RefineNet, "refinenet"),
-        (eval::Refiner::GraspTta, "grasptta"),
-    ] {
-        let (dir, trained) = match r {
-            eval::Refiner::GraspTta => {
-                let dir = crate::refine_cmd::grasptta_dir(&refiners_dir);
-                let side = refiners::train::read_learner_sidecar::<refiners::ContactNet>(&dir);
-                (dir, side.is_ok_and(|s| s.is_complete()))
-            }
-            _ => {
-                let dir = crate::refine_cmd::refinenet_dir(&refiners_dir);
-                let side = refiners::train::read_sidecar(&dir);
-                (dir, side.is_ok_and(|s| s.is_complete()))
-            }
-        };
-        if !learned.contains(&r) || trained {
+    for (r, only) in crate::refine_cmd::LEARNED {
+        let dir = crate::refine_cmd::learner_dir(&refiners_dir, r);
+        if !learned.contains(&r) || crate::refine_cmd::is_trained(&refiners_dir, r) {
             continue;
         }
         if refiners_dir != d.refiners {
@@ -455,8 +456,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         device,
         model,
         prior,
-        refinenet,
-        contactnet,
+        nets,
     } = a.inputs.load(needs_hposer, &learned)?;
     let mut by_dz = Vec::new();
     for n in methods.iter().filter_map(|m| m.dim_z()) {
@@ -553,8 +553,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         samples,
         prior: prior.as_ref(),
         priors_by_dz: loaded_dz.iter().map(|(n, p)| (*n, p)).collect(),
-        refinenet: refinenet.as_ref(),
-        contactnet: contactnet.as_ref(),
+        trained: nets.trained(),
         cache: Some(&a.inputs.cache),
         out: &a.out,
         device,

@@ -65,8 +65,9 @@ enum Cmd {
     Bench(bench_cmd::BenchArgs),
     /// Train the HPoser pose prior (checkpoints every epoch; resumes from --out).
     TrainHposer(train_cmd::TrainArgs),
-    /// Train the learned grasp refiners of Table II (RefineNet, reimplemented) on a
-    /// benchmark's train split (checkpoints every epoch; resumes from --out).
+    /// Train the learned grasp refiners of Table II (RefineNet, GraspTTA's ContactNet,
+    /// ContactOpt's DeepContact; reimplemented) on a benchmark's train split
+    /// (checkpoints every epoch; resumes from --out).
     TrainRefiners(refine_cmd::RefineArgs),
 }
 

@@ -1,6 +1,6 @@
-//! `tpgp train-refiners`: train the learned grasp refiners of Table II (RefineNet, and
-//! GraspTTA's ContactNet) on a benchmark's train split, with a progress bar; resumes
-//! from `--out`.
+//! `tpgp train-refiners`: train the learned grasp refiners of Table II (RefineNet,
+//! GraspTTA's ContactNet, ContactOpt's DeepContact) on a benchmark's train split, with a
+//! progress bar; resumes from `--out`.
 
 use std::path::{Path, PathBuf};
 
@@ -20,7 +20,8 @@ pub struct RefineArgs {
     /// `open` or a hand-model .h5 file, the benchmark's (default: the dataset's).
     #[arg(long)]
     pub model: Option<String>,
-    /// Experiment config (its [refinenet], [grasptta] and [data] sections and seed);
+    /// Experiment config (its [refinenet], [grasptta], [contactopt] and [data] sections
+    /// and seed);
     /// default: ours.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -28,22 +29,52 @@ pub struct RefineArgs {
     #[arg(long, default_value = "data/cache/sdf")]
     pub cache: PathBuf,
     /// Checkpoint folder (RefineNet's files go into OUT/refinenet, ContactNet's into
-    /// OUT/grasptta); training resumes from it (default: data/refiners/{dataset}).
+    /// OUT/grasptta, DeepContact's into OUT/contactopt); training resumes from it
+    /// (default: data/refiners/{dataset}).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Train only `refinenet` or `grasptta` (default: both; a complete one is kept).
-    #[arg(long, value_parser = ["refinenet", "grasptta"])]
+    /// Train only `refinenet`, `grasptta` or `contactopt` (default: all; a complete one
+    /// is kept).
+    #[arg(long, value_parser = ["refinenet", "grasptta", "contactopt"])]
     pub only: Option<String>,
 }
 
-/// The RefineNet folder inside a refiners folder.
-pub fn refinenet_dir(refiners: &Path) -> PathBuf {
-    refiners.join("refinenet")
+/// The learned refiners, each with its `--only` name (also its folder's).
+pub const LEARNED: [(eval::Refiner, &str); 3] = [
+    (eval::Refiner::RefineNet, "refinenet"),
+    (eval::Refiner::GraspTta, "grasptta"),
+    (eval::Refiner::ContactOpt, "contactopt"),
+];
+
+/// The `--only` name of learned refiner `r` (JTO's "jto").
+pub fn name_of(r: eval::Refiner) -> &'static str {
+    LEARNED
+        .iter()
+        .find(|(x, _)| *x == r)
+        .map_or("jto", |(_, n)| n)
 }
 
-/// GraspTTA's (ContactNet's) folder inside a refiners folder.
-pub fn grasptta_dir(refiners: &Path) -> PathBuf {
-    refiners.join("grasptta")
+/// Refiner `r`'s folder inside a refiners folder.
+pub fn learner_dir(refiners: &Path, r: eval::Refiner) -> PathBuf {
+    refiners.join(name_of(r))
+}
+
+/// Whether `refiners` holds a complete training of `r` (JTO needs none).
+pub fn is_trained(refiners: &Path, r: eval::Refiner) -> bool {
+    use refiners::train::read_learner_sidecar as side;
+    let dir = learner_dir(refiners, r);
+    match r {
+        eval::Refiner::Jto => true,
+        eval::Refiner::RefineNet => {
+            side::<refiners::RefineNet>(&dir).is_ok_and(|s| s.is_complete())
+        }
+        eval::Refiner::GraspTta => {
+            side::<refiners::ContactNet>(&dir).is_ok_and(|s| s.is_complete())
+        }
+        eval::Refiner::ContactOpt => {
+            side::<refiners::DeepContact>(&dir).is_ok_and(|s| s.is_complete())
+        }
+    }
 }
 
 pub fn run(a: RefineArgs) -> anyhow::Result<()> {
@@ -70,17 +101,23 @@ pub fn run(a: RefineArgs) -> anyhow::Result<()> {
         bench.display()
     );
     let data = eval::pipeline::benchmark_refiner_data(&bench, &model, &cfg, Some(&a.cache))?;
-    if a.only.as_deref().is_none_or(|o| o == "refinenet") {
-        train_one::<refiners::RefineNet>(
-            &cfg,
-            &cfg.refinenet,
-            &model,
-            &data,
-            &refinenet_dir(&out),
-        )?;
-    }
-    if a.only.as_deref().is_none_or(|o| o == "grasptta") {
-        train_one::<refiners::ContactNet>(&cfg, &cfg.grasptta, &model, &data, &grasptta_dir(&out))?;
+    for (r, name) in LEARNED {
+        if a.only.as_deref().is_some_and(|o| o != name) {
+            continue;
+        }
+        let dir = learner_dir(&out, r);
+        match r {
+            eval::Refiner::RefineNet => {
+                train_one::<refiners::RefineNet>(&cfg, &cfg.refinenet, &model, &data, &dir)?
+            }
+            eval::Refiner::GraspTta => {
+                train_one::<refiners::ContactNet>(&cfg, &cfg.grasptta, &model, &data, &dir)?
+            }
+            eval::Refiner::ContactOpt => {
+                train_one::<refiners::DeepContact>(&cfg, &cfg.contactopt, &model, &data, &dir)?
+            }
+            eval::Refiner::Jto => {}
+        }
     }
     Ok(())
 }
