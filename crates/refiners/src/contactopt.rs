@@ -106,31 +106,135 @@ pub fn capsule_contact(q: &Tensor, c: &Tensor, n: &Tensor) -> Tensor {
     (s + 1e-4).reciprocal().clamp(0.0, 1.0)
 }
 
+/// SIMD lanes of the nearest-point search.
+const LANES: usize = 8;
+
 /// Each row of `a` (`[B, N, 3]`)'s nearest point of `b` (`[B, M, 3]`) and each of `b`'s
-/// of `a`: `([B, N], [B, M])` indices, from one distance matrix (no gradient).
-fn nearest_both(a: &Tensor, b: &Tensor) -> (Tensor, Tensor) {
-    let _g = tch::no_grad_guard();
-    let d2 = a.square().sum_dim_intlist(&[-1i64][..], true, a.kind())
-        + b.square()
-            .sum_dim_intlist(&[-1i64][..], false, b.kind())
-            .unsqueeze(1)
-        - a.matmul(&b.transpose(1, 2)) * 2.0;
-    (d2.argmin(-1, false), d2.argmin(1, false))
+/// of `a`: `([B, N], [B, M])` indices (no gradient; the first of equals). One pass over
+/// the exact squared distances in f32 finds both, lane-wise so that it vectorises, the
+/// batch rows in parallel — libtorch's batched matmul with an inner size of 3 took
+/// twenty times longer, and it is most of ContactOpt's step.
+fn nearest_both(a: &Tensor, b: &Tensor) -> Result<(Tensor, Tensor), RefinerError> {
+    use rayon::prelude::*;
+    let (sa, sb) = (a.size(), b.size());
+    let (rows, n, m) = (sa[0] as usize, sa[1] as usize, sb[1] as usize);
+    let flat = |t: &Tensor| -> Result<Vec<f32>, RefinerError> {
+        Ok(Vec::try_from(
+            t.detach()
+                .to_kind(Kind::Float)
+                .to_device(Device::Cpu)
+                .contiguous()
+                .reshape([-1]),
+        )?)
+    };
+    let (av, bv) = (flat(a)?, flat(b)?);
+    // b's coordinates by axis, padded to whole lanes with points that never win.
+    let mp = m.div_ceil(LANES) * LANES;
+    let found: Vec<(Vec<i64>, Vec<i64>)> = (0..rows)
+        .into_par_iter()
+        .map(|r| {
+            let (pa, pb) = (
+                &av[r * n * 3..(r + 1) * n * 3],
+                &bv[r * m * 3..(r + 1) * m * 3],
+            );
+            let mut axes = [vec![f32::MAX; mp], vec![f32::MAX; mp], vec![f32::MAX; mp]];
+            for (j, p) in pb.chunks_exact(3).enumerate() {
+                for k in 0..3 {
+                    axes[k][j] = p[k];
+                }
+            }
+            #[cfg(target_arch = "x86_64")]
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2, checked just above.
+                return unsafe { scan_avx2(pa, &axes, m) };
+            }
+            scan(pa, &axes, m)
+        })
+        .collect();
+    let (mut ab, mut ba) = (Vec::with_capacity(rows * n), Vec::with_capacity(rows * m));
+    for (x, y) in found {
+        ab.extend(x);
+        ba.extend(y);
+    }
+    let dev = a.device();
+    Ok((
+        Tensor::from_slice(&ab)
+            .view([rows as i64, n as i64])
+            .to_device(dev),
+        Tensor::from_slice(&ba)
+            .view([rows as i64, m as i64])
+            .to_device(dev),
+    ))
+}
+
+/// [`nearest_both`] of one row: points `pa` (`[N × 3]`) against `axes` (b's x, y and z,
+/// padded to whole lanes), the first `m` of them real.
+#[inline(always)]
+fn scan(pa: &[f32], axes: &[Vec<f32>; 3], m: usize) -> (Vec<i64>, Vec<i64>) {
+    let mp = axes[0].len();
+    let (mut col, mut col_at) = (vec![f32::INFINITY; mp], vec![0u32; mp]);
+    let [ax, ay, az] = axes;
+    let (ax, ay, az) = (
+        ax.as_chunks::<LANES>().0,
+        ay.as_chunks::<LANES>().0,
+        az.as_chunks::<LANES>().0,
+    );
+    let mut to_b = Vec::with_capacity(pa.len() / 3);
+    for (i, p) in pa.chunks_exact(3).enumerate() {
+        let (x, y, z) = (p[0], p[1], p[2]);
+        let (mut best, mut at) = ([f32::INFINITY; LANES], [0u32; LANES]);
+        let cols = col.as_chunks_mut::<LANES>().0.iter_mut();
+        let ats = col_at.as_chunks_mut::<LANES>().0.iter_mut();
+        for (c, (((xs, ys), zs), (cm, ca))) in
+            ax.iter().zip(ay).zip(az).zip(cols.zip(ats)).enumerate()
+        {
+            for l in 0..LANES {
+                let d = (x - xs[l]).powi(2) + (y - ys[l]).powi(2) + (z - zs[l]).powi(2);
+                let j = (c * LANES + l) as u32;
+                let closer = d < best[l];
+                best[l] = if closer { d } else { best[l] };
+                at[l] = if closer { j } else { at[l] };
+                let nearer = d < cm[l];
+                cm[l] = if nearer { d } else { cm[l] };
+                ca[l] = if nearer { i as u32 } else { ca[l] };
+            }
+        }
+        let mut k = 0;
+        for l in 1..LANES {
+            if best[l] < best[k] || (best[l] == best[k] && at[l] < at[k]) {
+                k = l;
+            }
+        }
+        to_b.push(i64::from(at[k]));
+    }
+    (to_b, col_at[..m].iter().map(|&i| i64::from(i)).collect())
+}
+
+/// [`scan`] compiled for AVX2 (eight lanes a step; no FMA, so the distances round as
+/// the portable build's do and the nearest points are the same).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn scan_avx2(pa: &[f32], axes: &[Vec<f32>; 3], m: usize) -> (Vec<i64>, Vec<i64>) {
+    scan(pa, axes, m)
 }
 
 /// ContactOpt's contact maps of hand vertices `v` (`[B, V, 3]`) on object points `o`
 /// with outward normals `n_o` (`[B, N, 3]`): `(object [B, N], hand [B, V])`,
 /// differentiable with respect to `v` (the nearest points are chosen without a
 /// gradient).
-pub fn contact_maps(v: &Tensor, o: &Tensor, n_o: &Tensor) -> (Tensor, Tensor) {
-    let (to_hand, to_object) = nearest_both(o, v);
+pub fn contact_maps(
+    v: &Tensor,
+    o: &Tensor,
+    n_o: &Tensor,
+) -> Result<(Tensor, Tensor), RefinerError> {
+    let (to_hand, to_object) = nearest_both(o, v)?;
     let object = capsule_contact(&gather_rows(v, &to_hand), o, n_o);
     let hand = capsule_contact(
         v,
         &gather_rows(o, &to_object),
         &gather_rows(n_o, &to_object),
     );
-    (object, hand)
+    Ok((object, hand))
 }
 
 /// ContactOpt's asymmetric L1 contact loss per row: mean over points of
@@ -186,10 +290,10 @@ pub fn features(
     kp: &Tensor,
     o: &Tensor,
     n_o: &Tensor,
-) -> (Tensor, Tensor) {
+) -> Result<(Tensor, Tensor), RefinerError> {
     let _g = tch::no_grad_guard();
     let kind = v.kind();
-    let (to_object, to_hand) = nearest_both(v, o);
+    let (to_object, to_hand) = nearest_both(v, o)?;
     let side = |p: &Tensor, n: &Tensor, other: &Tensor, idx: &Tensor, flag: f64| {
         let dot = |a: &Tensor, b: &Tensor| (a * b).sum_dim_intlist(&[-1i64][..], true, kind);
         let centroid = other.mean_dim(&[1i64][..], true, kind);
@@ -207,10 +311,10 @@ pub fn features(
             -1,
         )
     };
-    (
+    Ok((
         side(v, n_v, o, &to_object, 1.0),
         side(o, n_o, v, &to_hand, 0.0),
-    )
+    ))
 }
 
 /// ContactOpt's frame for the cloud `[B, M, 3]` of hand vertices `v` and object points
@@ -543,7 +647,7 @@ impl DeepContact {
         let (x, pos) = tch::no_grad(|| -> Result<(Tensor, Tensor), RefinerError> {
             let out = layer.forward_pose(&pose.to_kind(layer.kind()))?;
             let v = out.vertices;
-            let (fh, fo) = features(&v, &layer.vertex_normals(&v), &out.keypoints, o, n_o);
+            let (fh, fo) = features(&v, &layer.vertex_normals(&v), &out.keypoints, o, n_o)?;
             let (r, origin) = frame(&v, o, roll);
             let pos = (Tensor::cat(&[&v, o], 1) - origin).matmul(&r.transpose(1, 2));
             Ok((Tensor::cat(&[fh, fo], 1), pos))
@@ -622,7 +726,7 @@ fn true_bins(
     n_o: &Tensor,
 ) -> Result<(Tensor, Tensor), RefinerError> {
     let _g = tch::no_grad_guard();
-    let (obj, hand) = contact_maps(&hand_vertices(layer, gt)?, o, n_o);
+    let (obj, hand) = contact_maps(&hand_vertices(layer, gt)?, o, n_o)?;
     Ok((val_to_class(&hand), val_to_class(&obj)))
 }
 
@@ -729,11 +833,11 @@ impl Learner for DeepContact {
     fn val_error(&self, aux: &Aux, b: &Batch<'_>) -> Result<(f64, f64), RefinerError> {
         let (o, n_o) = aux.rows(b.rows);
         let kind = o.kind();
-        let (obj_gt, hand_gt) = contact_maps(&hand_vertices(b.layer, b.gt)?, &o, &n_o);
+        let (obj_gt, hand_gt) = contact_maps(&hand_vertices(b.layer, b.gt)?, &o, &n_o)?;
         let pose = b.input.to_kind(kind).to_device(o.device());
         let v = hand_vertices(b.layer, &pose)?;
         let (lh, lo) = self.forward(b.layer, &pose, &o, &n_o, &upright_roll(&v, &o), false)?;
-        let (obj_in, hand_in) = contact_maps(&v, &o, &n_o);
+        let (obj_in, hand_in) = contact_maps(&v, &o, &n_o)?;
         let err = |h: &Tensor, ob: &Tensor| -> Result<f64, RefinerError> {
             let all = Tensor::cat(&[(h - &hand_gt).abs(), (ob - &obj_gt).abs()], 1);
             Ok(f64::try_from(
@@ -845,7 +949,7 @@ impl ContactOpt<'_> {
     ) -> Result<Tensor, RefinerError> {
         let cfg = self.cfg;
         let v = self.layer.forward_pose(pose)?.vertices;
-        let (co, ch) = contact_maps(&v, o, n_o);
+        let (co, ch) = contact_maps(&v, o, n_o)?;
         Ok(contact_loss(obj_t, &co, cfg.asymmetry)
             + contact_loss(hand_t, &ch, cfg.asymmetry) * cfg.hand_weight
             + penetration(&field.lookup(&v)?) * cfg.penetration_weight)
@@ -996,6 +1100,29 @@ mod tests {
         let (idx, w) = three_nearest(&src, &[[0.4, 0.0, 0.0]]);
         assert_eq!(idx[0], 1);
         assert!((w[0] - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_nearest_points_both_ways_are_the_brute_force_argmins() {
+        // Sizes that leave a partial lane; libtorch's argmin over the exact squared
+        // distances is the reference (both take the first of equal distances).
+        tch::manual_seed(3);
+        let a = Tensor::randn([3, 37, 3], (Kind::Float, Device::Cpu));
+        let b = Tensor::randn([3, 21, 3], (Kind::Float, Device::Cpu));
+        let (x, y) = nearest_both(&a, &b).unwrap();
+        let d2 = (a.unsqueeze(2) - b.unsqueeze(1)).square().sum_dim_intlist(
+            &[-1i64][..],
+            false,
+            Kind::Float,
+        );
+        assert!(x.equal(&d2.argmin(-1, false)));
+        assert!(y.equal(&d2.argmin(1, false)));
+        // A duplicated point: the first copy wins, both ways.
+        let a = Tensor::from_slice(&[0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0]).view([1, 2, 3]);
+        let b = Tensor::from_slice(&[0.5f32, 0.0, 0.0, 0.5, 0.0, 0.0]).view([1, 2, 3]);
+        let (x, y) = nearest_both(&a, &b).unwrap();
+        assert_eq!(Vec::<i64>::try_from(x.reshape([-1])).unwrap(), [0, 0]);
+        assert_eq!(Vec::<i64>::try_from(y.reshape([-1])).unwrap(), [0, 0]);
     }
 
     #[test]

@@ -47,7 +47,7 @@ fn the_contact_model_and_losses_match_hand_computed_values() {
     let o = t3(&[[0.0, 0.0, 0.0], [0.05, 0.0, 0.0]]);
     let n_o = t3(&[[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]);
     let v = t3(&[[0.0, 0.0, 0.003], [0.052, 0.0, 0.0]]);
-    let (obj, hand) = contact_maps(&v, &o, &n_o);
+    let (obj, hand) = contact_maps(&v, &o, &n_o).unwrap();
     let (s0, s1) = (2.5, 1.5);
     for (got, want) in [
         (values(&obj), [1.0 / (s0 + 1e-4), 1.0 / (s1 + 1e-4)]),
@@ -92,7 +92,7 @@ fn the_contact_maps_gradient_matches_finite_differences() {
     ];
     let w = Tensor::from_slice(&[0.3, -0.7, 1.1, 0.5, 0.9, -0.2]).view([1, 6]);
     let f = |v: &Tensor| {
-        let (a, b) = contact_maps(v, &o, &n_o);
+        let (a, b) = contact_maps(v, &o, &n_o).unwrap();
         (Tensor::cat(&[a, b], 1) * &w).sum(Kind::Double)
     };
     let v = t3(&v0).set_requires_grad(true);
@@ -123,7 +123,7 @@ fn features_and_normals_match_hand_computed_values() {
     let n_o = t3(&[[0.0, 1.0, 0.0], [0.0, 0.0, -1.0]]);
     let mut kp = [[0.0; 3]; 21];
     kp[1] = [0.0, 0.0, 0.02];
-    let (fh, fo) = features(&v, &n_v, &t3(&kp), &o, &n_o);
+    let (fh, fo) = features(&v, &n_v, &t3(&kp), &o, &n_o).unwrap();
     assert_eq!(fh.size(), [1, 2, 25]);
     let (fh, fo) = (values(&fh), values(&fo));
     // Vertex 0: flag 1; (v − object centroid (0.015, 0, 0.005)) · n = −0.005; its nearest
@@ -356,7 +356,7 @@ fn towards_the_true_contact_the_optimisation_lifts_a_sunk_grasp_and_lowers_a_rai
         .view([6, 51])
         .to_kind(Kind::Float);
     let v = b.layer().forward_pose(&truth).unwrap().vertices;
-    let (obj_t, hand_t) = contact_maps(&v, &o, &n_o);
+    let (obj_t, hand_t) = contact_maps(&v, &o, &n_o).unwrap();
     let out = opt
         .towards(&f, &inputs, (&o, &n_o), &hand_t, &obj_t)
         .unwrap();
