@@ -174,6 +174,10 @@ fn runs_resume_without_redoing_or_losing_work() {
     }];
     let e = eval::run(&s, |_, _, _| {}).err().unwrap().to_string();
     assert!(e.contains("HPoser"), "{e}");
+    // So is a learned refiner without its network, named.
+    s.methods = vec![Method::parse("contactopt").unwrap()];
+    let e = eval::run(&s, |_, _, _| {}).err().unwrap().to_string();
+    assert!(e.contains("ContactOpt's DeepContact"), "{e}");
 
     // Records are only extended by a run with the same inputs: another config is refused
     // naming the key and both values, and so is a folder whose inputs.json is gone.
