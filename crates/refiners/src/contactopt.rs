@@ -388,8 +388,9 @@ fn balls(p: &[[f32; 3]], centres: &[usize], r: f64, k: usize) -> Vec<i64> {
                 out.push(i as i64);
             }
         }
-        // The centre is its own neighbour, so the ball is never empty.
-        let first = out[start];
+        // The centre is its own neighbour (unless its coordinates are not finite: then
+        // itself, and the row's output is not finite either).
+        let first = out.get(start).copied().unwrap_or(c as i64);
         out.resize(start + k, first);
     }
     out

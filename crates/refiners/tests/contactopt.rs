@@ -259,6 +259,31 @@ fn deepcontact_resumes_exactly_and_a_reloaded_one_optimises_the_same() {
         assert!(why.contains("diverged"), "{why}");
         assert!(r.target.get(i as i64).equal(&inputs.get(i as i64)));
     }
+    // A row that is not finite fails alone; the other is refined as before.
+    let mut bad = [b.turned(0.5), b.turned(1.5)];
+    bad[0][7] = f64::NAN;
+    let bad = Tensor::from_slice(bad.as_flattened())
+        .view([2, 51])
+        .to_kind(Kind::Float);
+    let r = ContactOpt {
+        net: &loaded,
+        layer: b.layer(),
+        cfg: &cfg,
+        seed: 7,
+    }
+    .refine(&f2, &bad)
+    .unwrap();
+    assert!(
+        matches!(r.status[0], tpgp_opt::Status::Failed(_)),
+        "{:?}",
+        r.status
+    );
+    assert!(matches!(r.status[1], tpgp_opt::Status::MaxIterations));
+    assert!(
+        r.target
+            .get(1)
+            .allclose(&r2.target.get(1), 1e-4, 1e-5, false)
+    );
     let e = train::load_learner::<DeepContact>(&tmp.path().join("a"), b.layer(), "mano")
         .err()
         .unwrap();
