@@ -39,8 +39,6 @@
 //! neighbours beyond the limit are the first by index, as PyTorch Geometric's, and a
 //! ball with fewer repeats its first (max pooling is unchanged by it).
 
-use std::time::Instant;
-
 use hposer::rotation::matrix_to_axis_angle;
 use mano::HandLayer;
 use mano::layer::rodrigues;
@@ -48,8 +46,7 @@ use sdf::GridSdf;
 use tch::nn::{self, Module, ModuleT};
 use tch::{Device, Kind, Reduction, Tensor};
 use tpgp_config::ContactoptConfig;
-use tpgp_opt::refine::{check_targets, keep_failed};
-use tpgp_opt::{GraspRefiner, PlanError, Refined, Status};
+use tpgp_opt::{GraspRefiner, PlanError, Refined};
 use util::SplitMix;
 
 use crate::RefinerError;
@@ -80,11 +77,6 @@ pub const PCA: i64 = 15;
 /// Set abstraction: the fraction of points kept as centres and the ball radius
 /// (metres), per level (ContactOpt's `Net`).
 const SA: [(f64, f64); 2] = [(0.2, 0.1), (0.25, 0.2)];
-/// Rows (samples × restarts) optimised at once: the nearest-point search holds
-/// `[rows, N, V]`.
-const CHUNK: usize = 32;
-/// A row whose wrist moves further than this from its input (metres) has diverged.
-const DIVERGED: f64 = 0.5;
 /// Adam's constants (PyTorch's defaults, as ContactOpt's).
 const BETAS: (f64, f64) = (0.9, 0.999);
 const EPS: f64 = 1e-8;
@@ -1029,49 +1021,17 @@ impl ContactOpt<'_> {
 }
 
 impl GraspRefiner for ContactOpt<'_> {
+    /// Each chunk holds as many samples as fit [`crate::CHUNK_ROWS`] rows with their
+    /// restarts.
     fn refine(&self, field: &GridSdf, target: &Tensor) -> Result<Refined, PlanError> {
-        let b = check_targets(field, target)? as usize;
-        let clock = Instant::now();
-        let kind = self.layer.kind();
-        let per = (CHUNK / self.cfg.restarts.max(1)).max(1);
-        let mut parts = Vec::new();
-        for start in (0..b).step_by(per) {
-            let len = per.min(b - start);
-            let rows: Vec<i64> = (start as i64..(start + len) as i64).collect();
-            let f = field.select_rows(&rows).map_err(RefinerError::from)?;
-            let t = target
-                .narrow(0, start as i64, len as i64)
-                .to_kind(kind)
-                .to_device(self.layer.device());
-            parts.push(self.optimise(&f, &t)?);
-        }
-        let pose = Tensor::cat(&parts, 0)
-            .to_kind(target.kind())
-            .to_device(target.device());
-        let moved: Vec<f64> = Vec::try_from(
-            (pose.narrow(1, 0, 3) - target.narrow(1, 0, 3).to_kind(pose.kind()))
-                .norm_scalaropt_dim(2, [1], false)
-                .to_kind(Kind::Double),
-        )
-        .map_err(RefinerError::from)?;
-        let mut status: Vec<Status> = moved
-            .iter()
-            .map(|&m| {
-                if m.is_finite() && m <= DIVERGED {
-                    Status::MaxIterations
-                } else {
-                    Status::Failed(format!(
-                        "ContactOpt's optimisation diverged (the wrist moved {m:.3} m; lower contactopt.opt_lr)"
-                    ))
-                }
-            })
-            .collect();
-        let target = keep_failed(target, &pose, &mut status);
-        Ok(Refined {
+        crate::refine_in_chunks(
+            self.layer,
+            field,
             target,
-            status,
-            seconds: clock.elapsed().as_secs_f64(),
-        })
+            crate::CHUNK_ROWS / self.cfg.restarts.max(1),
+            ("ContactOpt's optimisation", "contactopt.opt_lr"),
+            |f, t| self.optimise(f, t),
+        )
     }
 }
 

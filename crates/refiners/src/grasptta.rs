@@ -21,15 +21,12 @@
 //! one grasp at a time; a batch mean would shrink every sample's step by the batch
 //! size), and the shape parameters stay fixed (the benchmark's hand has one shape).
 
-use std::time::Instant;
-
 use mano::{Finger, HandLayer, HandModel};
 use sdf::GridSdf;
 use tch::nn::{self, Module, ModuleT};
 use tch::{Device, Kind, Tensor};
 use tpgp_config::GraspttaConfig;
-use tpgp_opt::refine::{check_targets, keep_failed};
-use tpgp_opt::{GraspRefiner, PlanError, Refined, Status};
+use tpgp_opt::{GraspRefiner, PlanError, Refined};
 
 use crate::RefinerError;
 use crate::train::{Batch, Learner, Schedule, TrainData, hand_vertices};
@@ -51,11 +48,6 @@ const SURFACE_SPACING: f64 = 0.002;
 /// Palm vertices within this distance of the rest palm centre count as contact
 /// vertices (metres; GraspTTA's eight palm vertices lie within about 2 cm).
 const PALM_RADIUS: f64 = 0.02;
-/// Rows adapted at once (the nearest-vertex search holds `[rows, N, V]`).
-const CHUNK: usize = 32;
-/// An adaptation that moves the wrist further than this from its input (metres) has
-/// diverged: the objects are smaller than it by far, the targets' noise by more.
-const DIVERGED: f64 = 0.5;
 
 /// GraspTTA's pseudo contact map of distances `d` (metres): 1 − 2 (σ(2 · 100 d) − 0.5),
 /// 1 at contact, ≈ 0.01 at 3 cm.
@@ -427,46 +419,13 @@ impl Tta<'_> {
 
 impl GraspRefiner for Tta<'_> {
     fn refine(&self, field: &GridSdf, target: &Tensor) -> Result<Refined, PlanError> {
-        let b = check_targets(field, target)? as usize;
-        let clock = Instant::now();
-        let kind = self.layer.kind();
-        let mut parts = Vec::new();
-        for start in (0..b).step_by(CHUNK) {
-            let len = CHUNK.min(b - start);
-            let rows: Vec<i64> = (start as i64..(start + len) as i64).collect();
-            let f = field.select_rows(&rows).map_err(RefinerError::from)?;
-            let t = target
-                .narrow(0, start as i64, len as i64)
-                .to_kind(kind)
-                .to_device(self.layer.device());
-            parts.push(self.adapt(&f, &t)?);
-        }
-        let pose = Tensor::cat(&parts, 0)
-            .to_kind(target.kind())
-            .to_device(target.device());
-        let moved: Vec<f64> = Vec::try_from(
-            (pose.narrow(1, 0, 3) - target.narrow(1, 0, 3).to_kind(pose.kind()))
-                .norm_scalaropt_dim(2, [1], false)
-                .to_kind(Kind::Double),
-        )
-        .map_err(RefinerError::from)?;
-        let mut status: Vec<Status> = moved
-            .iter()
-            .map(|&m| {
-                if m.is_finite() && m <= DIVERGED {
-                    Status::MaxIterations
-                } else {
-                    Status::Failed(format!(
-                        "GraspTTA's adaptation diverged (the wrist moved {m:.3} m; lower grasptta.tta_lr)"
-                    ))
-                }
-            })
-            .collect();
-        let target = keep_failed(target, &pose, &mut status);
-        Ok(Refined {
+        crate::refine_in_chunks(
+            self.layer,
+            field,
             target,
-            status,
-            seconds: clock.elapsed().as_secs_f64(),
-        })
+            crate::CHUNK_ROWS,
+            ("GraspTTA's adaptation", "grasptta.tta_lr"),
+            |f, t| self.adapt(f, t),
+        )
     }
 }
