@@ -7,7 +7,7 @@ use refiners::contactopt::{
     features, penetration, surface_normals, val_to_class,
 };
 use refiners::grasptta::object_points;
-use refiners::train::{self, Learner, TrainSpec};
+use refiners::train;
 use tch::{Kind, Tensor};
 mod common;
 
@@ -179,51 +179,27 @@ fn deepcontact_resumes_exactly_and_a_reloaded_one_optimises_the_same() {
     let cfg = small();
     let _one = common::one_training();
     let tmp = tempfile::tempdir().unwrap();
-    let spec =
-        |dir: &str, stop_after| common::spec(&cfg, 3, &data, tmp.path().join(dir), stop_after);
-    let fit = |s: &TrainSpec<'_, ContactoptConfig>| {
-        train::fit::<DeepContact>(s, b.layer(), |_, _, _, _| {})
-    };
-    let (mut whole, side) = fit(&spec("a", None)).unwrap();
-    assert_eq!((side.epochs_done, side.stats.len()), (3, 3));
-    assert_eq!(side.format, "tpgp-deepcontact");
-    assert!(side.val_input_error > 0.0 && side.stats.iter().all(|s| s.val_error.is_finite()));
-    // The pose basis was fit: 15 orthonormal rows (the 8 grasps span at most 7).
-    let pca = &whole.pca;
-    let gram = pca.matmul(&pca.transpose(0, 1)).to_kind(Kind::Double);
-    let diag = values(&gram.diagonal(0, 0, 1));
-    assert!(diag[..7].iter().all(|d| (d - 1.0).abs() < 1e-4), "{diag:?}");
-    let (_, part) = fit(&spec("b", Some(1))).unwrap();
-    assert_eq!(part.epochs_done, 1);
-    let (resumed, side_b) = fit(&spec("b", None)).unwrap();
-    assert_eq!(side_b.stats, side.stats);
-    for ((n, x), (_, y)) in whole.named_tensors().iter().zip(resumed.named_tensors()) {
-        assert!(x.equal(&y), "{n} differs after resuming");
-    }
     // The optimisation's settings do not change the network; a network setting does.
     let other = ContactoptConfig {
         opt_iters: 5,
         restarts: 3,
         ..cfg.clone()
     };
-    let (_, again) = fit(&TrainSpec {
-        cfg: &other,
-        ..spec("a", None)
-    })
-    .unwrap();
-    assert_eq!(again.stats, side.stats);
     let wider = ContactoptConfig {
         width: 16,
         ..cfg.clone()
     };
-    let e = fit(&TrainSpec {
-        cfg: &wider,
-        ..spec("a", None)
-    })
-    .err()
-    .unwrap();
-    assert!(e.to_string().contains("use another --out"), "{e}");
-
+    let (mut whole, _) = common::assert_resumes_exactly::<DeepContact>(
+        &b,
+        &data,
+        tmp.path(),
+        [&cfg, &other, &wider],
+    );
+    // The pose basis was fit: 15 orthonormal rows (the 8 grasps span at most 7).
+    let pca = &whole.pca;
+    let gram = pca.matmul(&pca.transpose(0, 1)).to_kind(Kind::Double);
+    let diag = values(&gram.diagonal(0, 0, 1));
+    assert!(diag[..7].iter().all(|d| (d - 1.0).abs() < 1e-4), "{diag:?}");
     let (loaded, _) =
         train::load_learner::<DeepContact>(&tmp.path().join("a"), b.layer(), "open-hand").unwrap();
     assert!(loaded.pca.equal(&whole.pca));

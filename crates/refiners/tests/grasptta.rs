@@ -4,7 +4,7 @@
 
 use mano::{Part, open_hand};
 use refiners::grasptta::{self, ContactNet, Tta, contact_vertices, object_points, pseudo_cmap};
-use refiners::train::{self, Learner, TrainSpec};
+use refiners::train;
 use tch::{Kind, Tensor};
 mod common;
 
@@ -117,45 +117,18 @@ fn contactnet_resumes_exactly_and_a_reloaded_one_adapts_the_same() {
     let cfg = small();
     let _one = common::one_training();
     let tmp = tempfile::tempdir().unwrap();
-    let spec =
-        |dir: &str, stop_after| common::spec(&cfg, 3, &data, tmp.path().join(dir), stop_after);
-    let fit =
-        |s: &TrainSpec<'_, GraspttaConfig>| train::fit::<ContactNet>(s, b.layer(), |_, _, _, _| {});
-    let (mut whole, side) = fit(&spec("a", None)).unwrap();
-    assert_eq!((side.epochs_done, side.stats.len()), (3, 3));
-    assert_eq!(side.format, "tpgp-contactnet");
-    assert!(side.val_input_error > 0.0 && side.stats.iter().all(|s| s.val_error.is_finite()));
-    let (_, part) = fit(&spec("b", Some(1))).unwrap();
-    assert_eq!(part.epochs_done, 1);
-    let (resumed, side_b) = fit(&spec("b", None)).unwrap();
-    assert_eq!(side_b.stats, side.stats);
-    for ((n, x), (_, y)) in whole.named_tensors().iter().zip(resumed.named_tensors()) {
-        assert!(x.equal(&y), "{n} differs after resuming");
-    }
-    // The adaptation's settings do not change the network: the folder is still this
-    // run's; a network setting makes it another's.
+    // The adaptation's settings do not change the network; a network setting does.
     let tta = GraspttaConfig {
         tta_iters: 5,
         weights: [1.0, 0.0, 2.0],
         ..cfg.clone()
     };
-    let (_, again) = fit(&TrainSpec {
-        cfg: &tta,
-        ..spec("a", None)
-    })
-    .unwrap();
-    assert_eq!(again.stats, side.stats);
     let wider = GraspttaConfig {
         global: 16,
         ..cfg.clone()
     };
-    let e = fit(&TrainSpec {
-        cfg: &wider,
-        ..spec("a", None)
-    })
-    .err()
-    .unwrap();
-    assert!(e.to_string().contains("use another --out"), "{e}");
+    let (mut whole, _) =
+        common::assert_resumes_exactly::<ContactNet>(&b, &data, tmp.path(), [&cfg, &tta, &wider]);
     // RefineNet's loader refuses ContactNet's folder by its sidecar's name.
     assert!(train::load(&tmp.path().join("a"), b.layer(), "open-hand").is_err());
 

@@ -4,7 +4,7 @@
 
 use mano::{HandLayer, open_hand};
 use refiners::refinenet::{edges, pose_vertices, to_pose, to_rot6d};
-use refiners::train::{self, Learner, TrainSpec};
+use refiners::train::{self, TrainSpec};
 use tch::{Device, Kind, Tensor};
 mod common;
 
@@ -132,16 +132,18 @@ fn training_resumes_exactly_and_a_reloaded_checkpoint_refines_the_same() {
     let tmp = tempfile::tempdir().unwrap();
     let spec =
         |dir: &str, stop_after| common::spec(&cfg, 3, &data, tmp.path().join(dir), stop_after);
-    let (whole, side) = train::train(&spec("a", None), b.layer(), |_, _, _, _| {}).unwrap();
-    assert_eq!((side.epochs_done, side.stats.len()), (3, 3));
-    assert!(side.val_input_error > 1.0 && side.stats.iter().all(|s| s.val_error.is_finite()));
-    let (_, part) = train::train(&spec("b", Some(1)), b.layer(), |_, _, _, _| {}).unwrap();
-    assert_eq!(part.epochs_done, 1);
-    let (resumed, side_b) = train::train(&spec("b", None), b.layer(), |_, _, _, _| {}).unwrap();
-    assert_eq!(side_b.stats, side.stats);
-    for ((n, x), (_, y)) in whole.named_tensors().iter().zip(resumed.named_tensors()) {
-        assert!(x.equal(&y), "{n} differs after resuming");
-    }
+    // RefineNet's config is all network: the same one resumes, another is refused.
+    let deeper = RefinenetConfig {
+        hidden: 8,
+        ..cfg.clone()
+    };
+    let (whole, side) = common::assert_resumes_exactly::<refiners::RefineNet>(
+        &b,
+        &data,
+        tmp.path(),
+        [&cfg, &cfg, &deeper],
+    );
+    assert!(side.val_input_error > 1.0);
     // Another seed refuses to continue this folder.
     let other = TrainSpec {
         seed: 4,

@@ -91,3 +91,40 @@ pub fn assert_lifted_and_lowered(b: &Ball, inputs: &tch::Tensor, refined: &tch::
         assert!(r1.1 < 0.5 * r0.1, "raised grasp {k}: gap {r0:?} → {r1:?}");
     }
 }
+
+/// Trains `cfg` (3 epochs, seed 3) on `data` into `dir/a` whole and into `dir/b` stopped
+/// after one epoch and resumed, and checks the resume rules every learner keeps: the
+/// sidecar's format and finite validation errors, the resumed run's losses and weights
+/// the uninterrupted one's, a config differing only in the network's use (`use_only`)
+/// resuming `dir/a`, one differing in the network (`network`) refused. Returns the
+/// whole run's network and sidecar.
+pub fn assert_resumes_exactly<L: refiners::train::Learner>(
+    b: &Ball,
+    data: &TrainData<'_>,
+    dir: &std::path::Path,
+    [cfg, use_only, network]: [&L::Config; 3],
+) -> (L, refiners::train::Sidecar<L::Config>) {
+    let fit = |c: &L::Config, sub: &str, stop_after| {
+        refiners::train::fit::<L>(
+            &spec(c, 3, data, dir.join(sub), stop_after),
+            b.layer(),
+            |_, _, _, _| {},
+        )
+    };
+    let (whole, side) = fit(cfg, "a", None).unwrap();
+    assert_eq!((side.epochs_done, side.stats.len()), (3, 3));
+    assert_eq!(side.format, L::FORMAT);
+    assert!(side.val_input_error > 0.0 && side.stats.iter().all(|s| s.val_error.is_finite()));
+    let (_, part) = fit(cfg, "b", Some(1)).unwrap();
+    assert_eq!(part.epochs_done, 1);
+    let (resumed, side_b) = fit(cfg, "b", None).unwrap();
+    assert_eq!(side_b.stats, side.stats);
+    for ((n, x), (_, y)) in whole.named_tensors().iter().zip(resumed.named_tensors()) {
+        assert!(x.equal(&y), "{n} differs after resuming");
+    }
+    let (_, again) = fit(use_only, "a", None).unwrap();
+    assert_eq!(again.stats, side.stats);
+    let e = fit(network, "a", None).err().unwrap();
+    assert!(e.to_string().contains("use another --out"), "{e}");
+    (whole, side)
+}
