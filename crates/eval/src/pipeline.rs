@@ -335,6 +335,7 @@ pub fn benchmark_refiner_data(
         };
         set.gt.push(s.gt);
         set.object.push(row);
+        set.approach.push(s.approach.clone());
     }
     if train.gt.len() < 2 {
         return Err(EvalError::File {

@@ -25,7 +25,7 @@ pub const ROT6D: i64 = 16 * 6;
 
 /// GrabNet's residual block: LeakyReLU(0.2)(BN(fc2(LeakyReLU(BN(fc1 x)))) + skip), the
 /// skip LeakyReLU(fc3 x) when the widths differ.
-struct ResBlock {
+pub struct ResBlock {
     fc1: nn::Linear,
     bn1: nn::BatchNorm,
     fc2: nn::Linear,
@@ -33,12 +33,12 @@ struct ResBlock {
     fc3: Option<nn::Linear>,
 }
 
-fn leaky(x: &Tensor) -> Tensor {
+pub fn leaky(x: &Tensor) -> Tensor {
     x.maximum(&(x * 0.2))
 }
 
 impl ResBlock {
-    fn new(p: nn::Path<'_>, fin: i64, fout: i64, neurons: i64) -> Self {
+    pub fn new(p: nn::Path<'_>, fin: i64, fout: i64, neurons: i64) -> Self {
         Self {
             fc1: nn::linear(&p / "fc1", fin, neurons, Default::default()),
             bn1: nn::batch_norm1d(&p / "bn1", neurons, Default::default()),
@@ -48,7 +48,7 @@ impl ResBlock {
         }
     }
 
-    fn forward(&self, x: &Tensor, train: bool) -> Tensor {
+    pub fn forward(&self, x: &Tensor, train: bool) -> Tensor {
         let skip = match &self.fc3 {
             Some(f) => leaky(&f.forward(x)),
             None => x.shallow_clone(),
@@ -182,7 +182,7 @@ impl RefineNet {
 }
 
 /// Each row's grid-box centre `[B, 3]` (the object's bounding-box centre).
-pub(crate) fn centres(field: &GridSdf, kind: Kind, device: Device) -> Tensor {
+pub fn centres(field: &GridSdf, kind: Kind, device: Device) -> Tensor {
     let c: Vec<f64> = field.box_centres().into_iter().flatten().collect();
     Tensor::from_slice(&c)
         .view([-1, 3])

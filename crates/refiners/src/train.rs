@@ -52,6 +52,9 @@ const DISTANCE_WEIGHT_POWER: f64 = 1.0 / 2.5;
 pub struct Grasps {
     pub gt: Vec<[f64; 51]>,
     pub object: Vec<usize>,
+    /// Each grasp's ground-truth approach, from its start to the grasp (what a motion
+    /// learner trains on); empty when the data have none.
+    pub approach: Vec<Vec<[f64; 51]>>,
 }
 
 /// What a refiner trains and validates on.
@@ -158,7 +161,9 @@ impl Schedule {
     }
 }
 
-/// The [`Schedule`] of a config section with fields of its names.
+/// The [`Schedule`] of a config section with fields of its names (every learner's,
+/// here and in other crates).
+#[macro_export]
 macro_rules! schedule_of {
     ($c:expr) => {
         $crate::train::Schedule {
@@ -171,7 +176,7 @@ macro_rules! schedule_of {
         }
     };
 }
-pub(crate) use schedule_of;
+pub use schedule_of;
 
 /// A network [`fit`] trains on perturbed ground-truth grasps.
 pub trait Learner: Sized {
@@ -187,6 +192,9 @@ pub trait Learner: Sized {
     const SIDECAR: &'static str;
     /// What the validation error measures.
     const VAL_METRIC: &'static str;
+    /// Whether it trains on the grasps' approaches (a motion learner), which the data
+    /// must then hold.
+    const USES_APPROACHES: bool = false;
 
     fn schedule(cfg: &Self::Config) -> Schedule;
     /// Whether two configs train the same network (a resumed run must): by default
@@ -220,6 +228,10 @@ pub trait Learner: Sized {
 /// One batch of (perturbed input, ground truth) pairs on their objects.
 pub struct Batch<'a> {
     pub layer: &'a HandLayer,
+    /// The pairs' grasps: their indices into `split` (for what else it holds of them,
+    /// their approaches).
+    pub items: &'a [usize],
+    pub split: &'a Grasps,
     /// The objects' rows of the training field, one per pair.
     pub rows: &'a [i64],
     /// Those rows of the training field.
@@ -254,7 +266,7 @@ pub fn losses(
 }
 
 /// Hand vertices `[B, V, 3]` of hand parameters `[B, 51]`.
-pub(crate) fn hand_vertices(layer: &HandLayer, pose: &Tensor) -> Result<Tensor, RefinerError> {
+pub fn hand_vertices(layer: &HandLayer, pose: &Tensor) -> Result<Tensor, RefinerError> {
     let p = pose.to_kind(layer.kind()).to_device(layer.device());
     Ok(layer.forward_pose(&p)?.vertices)
 }
@@ -345,6 +357,8 @@ fn validation<L: Learner>(
             aux,
             &Batch {
                 layer,
+                items: chunk,
+                split: &data.val,
                 rows: &rows,
                 field: &f,
                 input: &p,
@@ -357,11 +371,18 @@ fn validation<L: Learner>(
     Ok((refined / n as f64, input / n as f64))
 }
 
-fn data_fnv(data: &TrainData<'_>) -> String {
+/// The fingerprint of what a learner trains on: the approaches count only for one that
+/// uses them (`approaches`), so the grasp learners' checkpoints resume whether or not
+/// the data carry them.
+fn data_fnv(data: &TrainData<'_>, approaches: bool) -> String {
     let mut f = util::Fnv::new();
     for g in [&data.train, &data.val] {
         f.f64s(g.gt.as_flattened());
         f.u32s(&g.object.iter().map(|&o| o as u32).collect::<Vec<_>>());
+        for a in g.approach.iter().filter(|_| approaches) {
+            f.u32s(&[a.len() as u32]);
+            f.f64s(a.as_flattened());
+        }
     }
     for c in data.field.box_centres() {
         f.f64s(&c);
@@ -501,6 +522,31 @@ pub fn fit<L: Learner>(
                 "a ground-truth grasp is not finite".into(),
             ));
         }
+        if L::USES_APPROACHES && g.approach.iter().any(|a| a.len() < 2) {
+            return Err(RefinerError::Input(format!(
+                "{} trains on approaches of at least 2 poses, one per grasp; the data have {} for {} grasps",
+                L::NAME,
+                g.approach.len(),
+                g.gt.len()
+            )));
+        }
+        if (L::USES_APPROACHES || !g.approach.is_empty()) && g.approach.len() != g.gt.len() {
+            return Err(RefinerError::Input(format!(
+                "{} approaches for {} grasps: give each grasp its approach, or none",
+                g.approach.len(),
+                g.gt.len()
+            )));
+        }
+        if g.approach
+            .iter()
+            .flatten()
+            .flatten()
+            .any(|x| !x.is_finite())
+        {
+            return Err(RefinerError::Input(
+                "a ground-truth approach is not finite".into(),
+            ));
+        }
     }
     std::fs::create_dir_all(&spec.out_dir)
         .map_err(|e| checkpoint_err(&spec.out_dir, e.to_string()))?;
@@ -517,7 +563,7 @@ pub fn fit<L: Learner>(
         vertices: layer.num_vertices(),
         seed: spec.seed,
         data: data.data.clone(),
-        data_fnv: data_fnv(data),
+        data_fnv: data_fnv(data, L::USES_APPROACHES),
         epochs_done: 0,
         epochs_planned: sched.planned_epochs(n),
         val_metric: L::VAL_METRIC.into(),
@@ -603,6 +649,8 @@ pub fn fit<L: Learner>(
                 &aux,
                 &Batch {
                     layer,
+                    items: &chunk,
+                    split: &data.train,
                     rows: &rows,
                     field: &f,
                     input: &input,

@@ -20,6 +20,7 @@ pub fn grasps(b: &Ball, n: usize) -> Grasps {
     Grasps {
         gt: b.turns(n),
         object: vec![0; n],
+        approach: Vec::new(),
     }
 }
 
@@ -38,6 +39,7 @@ pub fn ball_data<'a>(
         val: Grasps {
             gt: val.iter().map(|&phi| b.turned(phi)).collect(),
             object: vec![0; val.len()],
+            approach: Vec::new(),
         },
         noise,
         data: "ball".into(),
