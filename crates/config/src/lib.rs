@@ -69,6 +69,10 @@ pub struct Config {
     /// out of the written config while it is the default, as `refinenet` is.
     #[serde(skip_serializing_if = "ContactoptConfig::is_default")]
     pub contactopt: ContactoptConfig,
+    /// GOAL's motion network MNet, its hand part (ours: a reimplementation); left out of
+    /// the written config while it is the default, as `refinenet` is.
+    #[serde(skip_serializing_if = "GoalConfig::is_default")]
+    pub goal: GoalConfig,
 }
 
 /// TPGP trajectory optimisation (paper Sec. III-B, IV-A).
@@ -514,6 +518,89 @@ impl ContactoptConfig {
     }
 }
 
+/// GOAL (Taheri et al. 2022), its motion network MNet on the hand alone, reimplemented:
+/// from the last `past` frames (the 16 rotations in the 6-D form and the translation),
+/// the current frame's sampled vertices, their velocity and their offsets to the goal
+/// grasp's, and the object seen from `basis` points around the hand (each point's offset
+/// to the nearest surface), four residual blocks predict the next `future` frames'
+/// rotations (as offsets of the current ones), translations, vertices and offsets to
+/// the goal; rolled out from the start, then (as GOAL's MNetOpt does once the hand is
+/// within `reach` of the goal) the hand moves straight to the goal at the network's own
+/// speed and stays there. Trained on the train split's ground-truth approaches with
+/// GOAL's losses.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GoalConfig {
+    /// Frames of history the network sees (GOAL 5) and frames it predicts (GOAL 10).
+    pub past: usize,
+    pub future: usize,
+    /// Hand vertices it sees and predicts, evenly spaced over the mesh (GOAL 99 of the
+    /// right hand).
+    pub vertices: usize,
+    /// Basis points around the hand (turning with it) and their ball's radius (metres).
+    pub basis: usize,
+    pub basis_radius: f64,
+    /// Width of the residual blocks' outputs (GOAL 2048; less here, for a 2-core CPU)
+    /// and inside them (GOAL 256).
+    pub hidden: usize,
+    pub neurons: usize,
+    pub dropout: f64,
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub batch_size: usize,
+    /// Windows drawn from each training approach per epoch, afresh every epoch.
+    pub perturbations: usize,
+    pub epochs: usize,
+    /// Train for at least this many optimiser steps.
+    pub min_steps: usize,
+    /// GOAL's loss weights: the posed vertices' L1 (10), the predicted vertices' L1
+    /// (13), both again near the goal (7), the rotation matrices' L2 (10), the
+    /// translation's L1 (5), the offsets to the goal's L1 (10).
+    pub vertex_weight: f64,
+    pub xyz_weight: f64,
+    pub near_weight: f64,
+    pub pose_weight: f64,
+    pub transl_weight: f64,
+    pub goal_weight: f64,
+    /// Within this distance of the goal (its nearest vertex, metres) the hand goes
+    /// straight to it (GOAL's MNetOpt: 0.1).
+    pub reach: f64,
+}
+
+impl Default for GoalConfig {
+    fn default() -> Self {
+        Self {
+            past: 5,
+            future: 10,
+            vertices: 99,
+            basis: 128,
+            basis_radius: 0.15,
+            hidden: 512,
+            neurons: 256,
+            dropout: 0.3,
+            lr: 1e-4,
+            weight_decay: 0.0,
+            batch_size: 32,
+            perturbations: 8,
+            epochs: 10,
+            min_steps: 0,
+            vertex_weight: 10.0,
+            xyz_weight: 13.0,
+            near_weight: 7.0,
+            pose_weight: 10.0,
+            transl_weight: 5.0,
+            goal_weight: 10.0,
+            reach: 0.1,
+        }
+    }
+}
+
+impl GoalConfig {
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 /// HPoser, the VAE hand-pose prior (VPoser v2 style).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -719,6 +806,7 @@ impl Default for Config {
             refinenet: RefinenetConfig::default(),
             grasptta: GraspttaConfig::default(),
             contactopt: ContactoptConfig::default(),
+            goal: GoalConfig::default(),
         }
     }
 }
@@ -1257,6 +1345,40 @@ impl Config {
         ] {
             c.non_negative(&format!("contactopt.{k}"), w);
         }
+
+        let g = &self.goal;
+        for (k, v, hi) in [
+            ("past", g.past, 64),
+            ("future", g.future, 64),
+            ("vertices", g.vertices, 4096),
+            ("basis", g.basis, 4096),
+            ("hidden", g.hidden, 8192),
+            ("neurons", g.neurons, 8192),
+        ] {
+            c.check(&format!("goal.{k}"), (2..=hi).contains(&v), || {
+                format!("must be in 2..={hi}, got {v}")
+            });
+        }
+        c.range_open("goal.basis_radius", g.basis_radius, 0.0, 1.0);
+        c.check("goal.dropout", (0.0..1.0).contains(&g.dropout), || {
+            format!("must be in [0, 1), got {}", g.dropout)
+        });
+        c.learner(
+            "goal",
+            [g.lr, g.weight_decay],
+            [g.batch_size, g.perturbations, g.epochs],
+        );
+        for (k, w) in [
+            ("vertex_weight", g.vertex_weight),
+            ("xyz_weight", g.xyz_weight),
+            ("near_weight", g.near_weight),
+            ("pose_weight", g.pose_weight),
+            ("transl_weight", g.transl_weight),
+            ("goal_weight", g.goal_weight),
+        ] {
+            c.non_negative(&format!("goal.{k}"), w);
+        }
+        c.range_open("goal.reach", g.reach, 0.0, 1.0);
 
         let m = &self.metrics;
         c.length("metrics.voxel_size", m.voxel_size, 0.05);

@@ -622,7 +622,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     let jto = kit.planner(Method::Refined(crate::Refiner::Jto), cfg.seed)?;
     let learned = crate::Refiner::LEARNED
         .into_iter()
-        .filter(|&r| spec.trained.has(r))
+        .filter(|&r| r.network().is_some_and(|n| spec.trained.has(n)))
         .map(|r| Ok((r, kit.planner(Method::Refined(r), cfg.seed)?)))
         .collect::<Result<Vec<_>, EvalError>>()?;
     let names: Vec<String> = learned
@@ -638,6 +638,14 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     ];
     for ((_, p), name) in learned.iter().zip(&names) {
         settings.push((name, p.as_ref()));
+    }
+    // GOAL's roll-out, when its network is here.
+    let goal = match spec.trained.mnet {
+        Some(_) => Some(kit.planner(Method::Goal { jto: false }, cfg.seed)?),
+        None => None,
+    };
+    if let Some(g) = &goal {
+        settings.push(("goal (reimpl.)", g.as_ref()));
     }
     for (name, p) in settings {
         {

@@ -18,7 +18,7 @@ pub mod stats;
 pub mod tables;
 
 pub use inputs::RunInputs;
-pub use methods::{Method, PlannerKit, Refiner, Trained};
+pub use methods::{Method, Network, PlannerKit, Refiner, Trained};
 pub use records::{Record, Store};
 pub use runner::{RunSpec, fill_grasp_types, run};
 

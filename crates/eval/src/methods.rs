@@ -21,6 +21,9 @@ pub enum Method {
     Chomp { jto: bool },
     /// The cross-entropy method over TPGP's (a, l).
     Cem,
+    /// GOAL's MNet rolled out from the start to the target (or, with `jto`, to JTO's
+    /// refined target), reimplemented and trained on the benchmark's train split.
+    Goal { jto: bool },
     /// TPGP (HPoser + JTO) with the HPoser of latent size N (Table IV).
     TpgpDz(u8),
     /// A grasp refiner alone (Table II): the input target refined, then reached by the
@@ -56,13 +59,56 @@ impl Refiner {
     /// The learned refiners, in table order.
     pub const LEARNED: [Refiner; 3] = [Refiner::RefineNet, Refiner::GraspTta, Refiner::ContactOpt];
 
-    /// The name of its trained network (`None`: JTO has none).
-    pub fn network(self) -> Option<&'static str> {
+    /// Its trained network (`None`: JTO has none).
+    pub fn network(self) -> Option<Network> {
         match self {
             Refiner::Jto => None,
-            Refiner::RefineNet => Some("RefineNet"),
-            Refiner::GraspTta => Some("GraspTTA's ContactNet"),
-            Refiner::ContactOpt => Some("ContactOpt's DeepContact"),
+            Refiner::RefineNet => Some(Network::RefineNet),
+            Refiner::GraspTta => Some(Network::ContactNet),
+            Refiner::ContactOpt => Some(Network::DeepContact),
+        }
+    }
+}
+
+/// The networks the learned methods train on a benchmark's train split (our
+/// reimplementations).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Network {
+    RefineNet,
+    /// GraspTTA's.
+    ContactNet,
+    /// ContactOpt's.
+    DeepContact,
+    /// GOAL's motion network.
+    Mnet,
+}
+
+impl Network {
+    /// Every network, in table order.
+    pub const ALL: [Network; 4] = [
+        Network::RefineNet,
+        Network::ContactNet,
+        Network::DeepContact,
+        Network::Mnet,
+    ];
+
+    /// Its name in messages.
+    pub fn label(self) -> &'static str {
+        match self {
+            Network::RefineNet => "RefineNet",
+            Network::ContactNet => "GraspTTA's ContactNet",
+            Network::DeepContact => "ContactOpt's DeepContact",
+            Network::Mnet => "GOAL's MNet",
+        }
+    }
+
+    /// Its short name: the method's (`--only`) and its checkpoint folder's.
+    pub fn short(self) -> &'static str {
+        match self {
+            Network::RefineNet => "refinenet",
+            Network::ContactNet => "grasptta",
+            Network::DeepContact => "contactopt",
+            Network::Mnet => "goal",
         }
     }
 }
@@ -75,16 +121,18 @@ pub struct Trained<'a> {
     pub contactnet: Option<&'a refiners::ContactNet>,
     /// ContactOpt's.
     pub deepcontact: Option<&'a refiners::DeepContact>,
+    /// GOAL's.
+    pub mnet: Option<&'a motion_nets::Mnet>,
 }
 
 impl Trained<'_> {
-    /// Whether `r`'s network is here (JTO needs none).
-    pub fn has(&self, r: Refiner) -> bool {
-        match r {
-            Refiner::Jto => true,
-            Refiner::RefineNet => self.refinenet.is_some(),
-            Refiner::GraspTta => self.contactnet.is_some(),
-            Refiner::ContactOpt => self.deepcontact.is_some(),
+    /// Whether network `n` is here.
+    pub fn has(&self, n: Network) -> bool {
+        match n {
+            Network::RefineNet => self.refinenet.is_some(),
+            Network::ContactNet => self.contactnet.is_some(),
+            Network::DeepContact => self.deepcontact.is_some(),
+            Network::Mnet => self.mnet.is_some(),
         }
     }
 
@@ -101,13 +149,16 @@ impl Trained<'_> {
         if let Some(r) = self.deepcontact {
             out.push(("deepcontact", r.named_tensors()));
         }
+        if let Some(r) = self.mnet {
+            out.push(("mnet", r.named_tensors()));
+        }
         out
     }
 }
 
 impl Method {
     /// Every method this build has, in table order.
-    pub const ALL: [Method; 21] = [
+    pub const ALL: [Method; 23] = [
         Method::Tpgp {
             hposer: true,
             jto: true,
@@ -127,6 +178,8 @@ impl Method {
         Method::Chomp { jto: false },
         Method::Chomp { jto: true },
         Method::Cem,
+        Method::Goal { jto: false },
+        Method::Goal { jto: true },
         Method::Linear,
         Method::Refined(Refiner::Jto),
         Method::Refined(Refiner::RefineNet),
@@ -173,6 +226,8 @@ impl Method {
             Method::Chomp { jto: false } => "chomp",
             Method::Chomp { jto: true } => "chomp-jto",
             Method::Cem => "cem",
+            Method::Goal { jto: false } => "goal",
+            Method::Goal { jto: true } => "goal-jto",
             Method::Refined(Refiner::Jto) => "jto",
             Method::Refined(Refiner::RefineNet) => "refinenet",
             Method::TpgpRefined(Refiner::Jto) => "tpgp-refined-jto",
@@ -214,7 +269,7 @@ impl Method {
                     .chain(std::iter::once("tpgp-dzN".to_owned()))
                     .collect();
                 format!(
-                    "unknown method `{part}`; known: {} (GOAL and TOCH are not implemented yet)",
+                    "unknown method `{part}`; known: {} (TOCH is not implemented yet)",
                     known.join(", ")
                 )
             })?;
@@ -246,6 +301,14 @@ impl Method {
             | Method::TpgpRefinedJto(r)
             | Method::TpgpRefinedClose(r) => Some(r),
             _ => None,
+        }
+    }
+
+    /// The trained network the method needs, if any.
+    pub fn network(self) -> Option<Network> {
+        match self {
+            Method::Goal { .. } => Some(Network::Mnet),
+            m => m.refiner().and_then(Refiner::network),
         }
     }
 
@@ -341,10 +404,11 @@ impl<'a> PlannerKit<'a> {
                 "a method uses HPoser but no checkpoint was given".into(),
             ));
         }
-        for r in methods.iter().filter_map(|m| m.refiner()) {
-            if let (false, Some(net)) = (self.trained.has(r), r.network()) {
+        for n in methods.iter().filter_map(|m| m.network()) {
+            if !self.trained.has(n) {
                 return Err(EvalError::Input(format!(
-                    "a method uses {net} but no trained checkpoint was given"
+                    "a method uses {} but no trained checkpoint was given",
+                    n.label()
                 )));
             }
         }
@@ -449,6 +513,23 @@ impl<'a> PlannerKit<'a> {
                 cfg: &cfg.cem,
                 seed,
             }),
+            Method::Goal { jto } => {
+                let goal = Box::new(motion_nets::GoalPlanner {
+                    net: self.trained.mnet.ok_or_else(|| {
+                        EvalError::Input("GOAL's MNet needs a trained checkpoint".into())
+                    })?,
+                    layer: self.layer,
+                    frames: cfg.planner.frames,
+                });
+                if jto {
+                    Box::new(tpgp_opt::RefineThenPlan {
+                        refiner: self.refiner(Refiner::Jto)?,
+                        planner: goal,
+                    })
+                } else {
+                    goal
+                }
+            }
             Method::Refined(r) => Box::new(tpgp_opt::RefineThenPlan {
                 refiner: self.refiner(r)?,
                 planner: Box::new(baselines::Linear {
@@ -508,7 +589,7 @@ impl<'a> PlannerKit<'a> {
 fn missing(r: Refiner) -> EvalError {
     EvalError::Input(format!(
         "{} needs a trained checkpoint",
-        r.network().unwrap_or("this refiner")
+        r.network().map_or("this refiner", Network::label)
     ))
 }
 
@@ -535,6 +616,8 @@ mod tests {
         assert_eq!(Method::TpgpDz(8).name(), "tpgp-dz8");
         assert_eq!(Method::parse("tpgp-dz0"), None);
         let e = Method::parse_list("tpgp,toch").unwrap_err();
+        assert_eq!(Method::parse("goal-jto"), Some(Method::Goal { jto: true }));
+        assert_eq!(Method::Goal { jto: false }.network(), Some(Network::Mnet));
         assert!(e.contains("toch") && e.contains("chomp-jto"), "{e}");
         assert_eq!(
             Method::parse("refinenet"),

@@ -554,8 +554,29 @@ fn implemented(paper_row: &str) -> Option<&'static str> {
     }
 }
 
-/// Methods of the paper's tables this build does not have.
-const MISSING_TABLE1: [&str; 2] = ["GOAL", "TOCH"];
+/// Table I's learned motion rows of the paper (those this build has are run as
+/// methods, see [`implemented_motion`]).
+const PAPER_MOTION_ROWS: [&str; 2] = ["GOAL", "TOCH"];
+
+/// The method key of a Table I learned row this build has (`None`: not implemented yet).
+fn implemented_motion(paper_row: &str) -> Option<&'static str> {
+    match paper_row {
+        "GOAL" => Some("goal"),
+        _ => None,
+    }
+}
+
+/// What the learned motion methods' rows are.
+const MOTION_ROWS: [(&str, &str); 2] = [
+    (
+        "goal",
+        "GOAL's MNet on the hand (reimpl., trained on this benchmark's train split), rolled out from the start to the input target",
+    ),
+    (
+        "goal-jto",
+        "the same roll-out to JTO's refinement of the input target (ours)",
+    ),
+];
 /// Table II's refiner rows of the paper (those this build has are run as methods,
 /// see [`implemented`]).
 const PAPER_REFINER_ROWS: [&str; 4] = ["RefineNet", "ContactOpt", "GraspTTA", "TOCH"];
@@ -592,8 +613,22 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
             show(&r.seconds, 3)
         ));
     }
-    for m in MISSING_TABLE1 {
-        md.push_str(&format!("| {m} | – | not implemented yet | | | |\n"));
+    for m in PAPER_MOTION_ROWS {
+        match implemented_motion(m) {
+            Some(key) if methods.contains(&key) => {}
+            Some(key) => md.push_str(&format!(
+                "| {m} | – | not in this run (method `{key}`) | | | |\n"
+            )),
+            None => md.push_str(&format!("| {m} | – | not implemented yet | | | |\n")),
+        }
+    }
+    let motion: Vec<String> = MOTION_ROWS
+        .iter()
+        .filter(|(k, _)| methods.contains(k))
+        .map(|(k, what)| format!("`{k}` = {what}"))
+        .collect();
+    if !motion.is_empty() {
+        md.push_str(&format!("\nLearned motion rows: {}.\n", motion.join("; ")));
     }
     md.push_str("\nThe paper's Table I (its numbers, real MANO, RaiSim, RTX 3090 — not ours):\n\n| Dataset | Method | GSR (%) ↑ | TPV (cm³) ↓ | SE (cm/s³) ↓ | Time (s) ↓ |\n| --- | --- | --- | --- | --- | --- |\n");
     for (d, m, g, t, s, tm) in PAPER_TABLE1 {
@@ -1025,6 +1060,14 @@ mod tests {
             assert!(out.markdown.contains(&line), "{line}");
         }
         assert!(out.markdown.contains("| TOCH | – | not implemented yet |"));
+        assert!(
+            out.markdown
+                .contains("| GOAL | – | not in this run (method `goal`) |")
+        );
+        let goal = tables(&[rec("goal", false)], &["goal"], "test");
+        assert!(goal.markdown.contains("| goal | 1 / 1 / 1 | 0.0 [0.0, 0.0] |"));
+        assert!(!goal.markdown.contains("| GOAL | – |"));
+        assert!(goal.markdown.contains("`goal` = GOAL's MNet on the hand (reimpl."));
         let with = tables(&[rec("contactopt", true)], &["contactopt"], "test");
         assert!(with.markdown.contains("| contactopt | 1 / 1 / 1 |"));
         assert!(!with.markdown.contains("| ContactOpt | – |"));

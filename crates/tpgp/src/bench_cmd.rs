@@ -39,12 +39,11 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         nets,
         ..
     } = {
-        // Each learned refiner is timed when the refiners' folder holds a trained one.
+        // Each learned method is timed when the refiners' folder holds its trained network.
         let dir = a.inputs.refiners()?;
-        let learned: Vec<eval::Refiner> = crate::refine_cmd::LEARNED
-            .iter()
-            .map(|(r, _)| *r)
-            .filter(|&r| crate::refine_cmd::is_trained(&dir, r))
+        let learned: Vec<eval::Network> = eval::Network::ALL
+            .into_iter()
+            .filter(|&n| crate::refine_cmd::is_trained(&dir, n))
             .collect();
         a.inputs.load(true, &learned)?
     };

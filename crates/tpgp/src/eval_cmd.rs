@@ -23,10 +23,11 @@ pub struct Inputs {
     /// trained on its corpus when missing).
     #[arg(long)]
     hposer: Option<PathBuf>,
-    /// The trained refiners' folder (RefineNet in REFINERS/refinenet, GraspTTA's
+    /// The learned baselines' folder (RefineNet in REFINERS/refinenet, GraspTTA's
     /// ContactNet in REFINERS/grasptta, ContactOpt's DeepContact in
-    /// REFINERS/contactopt, for the methods that use them; default: the dataset's
-    /// data/refiners/{dataset}, trained on its train split when missing).
+    /// REFINERS/contactopt, GOAL's MNet in REFINERS/goal, for the methods that use them;
+    /// default: the dataset's data/refiners/{dataset}, trained on its train split when
+    /// missing).
     #[arg(long)]
     refiners: Option<PathBuf>,
     /// `open` or a hand-model .h5 file, the one the benchmark was made with (default: the
@@ -55,12 +56,13 @@ pub struct Loaded {
     pub nets: Nets,
 }
 
-/// The learned refiners' trained networks, loaded.
+/// The learned methods' trained networks, loaded.
 #[derive(Default)]
 pub struct Nets {
     pub refinenet: Option<refiners::RefineNet>,
     pub contactnet: Option<refiners::ContactNet>,
     pub deepcontact: Option<refiners::DeepContact>,
+    pub mnet: Option<motion_nets::Mnet>,
 }
 
 impl Nets {
@@ -69,6 +71,7 @@ impl Nets {
             refinenet: self.refinenet.as_ref(),
             contactnet: self.contactnet.as_ref(),
             deepcontact: self.deepcontact.as_ref(),
+            mnet: self.mnet.as_ref(),
         }
     }
 }
@@ -110,10 +113,10 @@ impl Inputs {
         })
     }
 
-    /// Makes the default benchmark, HPoser and the learned refiners in `learned`
-    /// (RefineNet, GraspTTA's ContactNet, ContactOpt's DeepContact) when missing, then loads everything and checks
-    /// that the hand is the benchmark's.
-    pub fn load(&self, needs_hposer: bool, learned: &[eval::Refiner]) -> anyhow::Result<Loaded> {
+    /// Makes the default benchmark, HPoser and the learned methods' networks in
+    /// `learned` when missing, then loads everything and checks that the hand is the
+    /// benchmark's.
+    pub fn load(&self, needs_hposer: bool, learned: &[eval::Network]) -> anyhow::Result<Loaded> {
         prepare(self, needs_hposer, learned)?;
         let (bench_path, hposer_path, model_name) =
             (self.benchmark()?, self.hposer()?, self.model()?);
@@ -159,18 +162,21 @@ impl Inputs {
         let layer = mano::HandLayer::new(&model, device, tch::Kind::Float, true)?;
         let refiners_dir = self.refiners()?;
         let mut nets = Nets::default();
-        for &r in learned {
-            let dir = crate::refine_cmd::learner_dir(&refiners_dir, r);
+        for &n in learned {
+            let dir = crate::refine_cmd::learner_dir(&refiners_dir, n);
             let (l, m, b) = (&layer, model.name.as_str(), bench_path.as_path());
-            match r {
-                eval::Refiner::RefineNet if nets.refinenet.is_none() => {
+            match n {
+                eval::Network::RefineNet if nets.refinenet.is_none() => {
                     nets.refinenet = Some(load_learned(&dir, l, m, b)?);
                 }
-                eval::Refiner::GraspTta if nets.contactnet.is_none() => {
+                eval::Network::ContactNet if nets.contactnet.is_none() => {
                     nets.contactnet = Some(load_learned(&dir, l, m, b)?);
                 }
-                eval::Refiner::ContactOpt if nets.deepcontact.is_none() => {
+                eval::Network::DeepContact if nets.deepcontact.is_none() => {
                     nets.deepcontact = Some(load_learned(&dir, l, m, b)?);
+                }
+                eval::Network::Mnet if nets.mnet.is_none() => {
+                    nets.mnet = Some(load_learned(&dir, l, m, b)?);
                 }
                 _ => {}
             }
@@ -216,7 +222,8 @@ pub struct EvalArgs {
     #[command(flatten)]
     inputs: Inputs,
     /// Comma-separated methods: tpgp, tpgp-nojto, tpgp-nohposer, tpgp-nojto-nohposer,
-    /// chomp, chomp-jto, cem, linear, tpgp-dzN; the grasp refiners of Table II, each
+    /// chomp, chomp-jto, cem, linear, tpgp-dzN; GOAL's MNet rolled out to the target or
+    /// to JTO's: goal, goal-jto (reimpl.); the grasp refiners of Table II, each
     /// then reached by the straight line: jto, refinenet, grasptta, contactopt (the last
     /// three reimpl.); and
     /// for each learned refiner R, tpgp-R (TPGP to its target, without JTO), tpgp-R-jto
@@ -325,7 +332,7 @@ fn write_tables(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
 
 /// The default benchmark and HPoser checkpoint, made when missing (the main command on
 /// a fresh machine).
-fn prepare(a: &Inputs, needs_hposer: bool, learned: &[eval::Refiner]) -> anyhow::Result<()> {
+fn prepare(a: &Inputs, needs_hposer: bool, learned: &[eval::Network]) -> anyhow::Result<()> {
     let d = a.defaults()?;
     let (bench, hposer, model) = (a.benchmark()?, a.hposer()?, a.model()?);
     if !bench.is_file() {
@@ -384,7 +391,8 @@ fn prepare(a: &Inputs, needs_hposer: bool, learned: &[eval::Refiner]) -> anyhow:
         ))?;
     }
     let refiners_dir = a.refiners()?;
-    for (r, only) in crate::refine_cmd::LEARNED {
+    for r in eval::Network::ALL {
+        let only = r.short();
         let dir = crate::refine_cmd::learner_dir(&refiners_dir, r);
         if !learned.contains(&r) || crate::refine_cmd::is_trained(&refiners_dir, r) {
             continue;
@@ -447,7 +455,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     }
     let methods = eval::Method::parse_list(&list).map_err(anyhow::Error::msg)?;
     let needs_hposer = methods.iter().any(|m| m.uses_hposer());
-    let learned: Vec<eval::Refiner> = methods.iter().filter_map(|m| m.refiner()).collect();
+    let learned: Vec<eval::Network> = methods.iter().filter_map(|m| m.network()).collect();
     let (bench_path, hposer_path, model_name) =
         (a.inputs.benchmark()?, a.inputs.hposer()?, a.inputs.model()?);
     let Loaded {

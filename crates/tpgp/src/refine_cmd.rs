@@ -1,6 +1,7 @@
-//! `tpgp train-refiners`: train the learned grasp refiners of Table II (RefineNet,
-//! GraspTTA's ContactNet, ContactOpt's DeepContact) on a benchmark's train split, with a
-//! progress bar; resumes from `--out`.
+//! `tpgp train-refiners`: train the learned baselines' networks — Table II's grasp
+//! refiners (RefineNet, GraspTTA's ContactNet, ContactOpt's DeepContact) and Table I's
+//! GOAL (its MNet) — on a benchmark's train split, with a progress bar; resumes from
+//! `--out`.
 
 use std::path::{Path, PathBuf};
 
@@ -20,8 +21,8 @@ pub struct RefineArgs {
     /// `open` or a hand-model .h5 file, the benchmark's (default: the dataset's).
     #[arg(long)]
     pub model: Option<String>,
-    /// Experiment config (its [refinenet], [grasptta], [contactopt] and [data] sections
-    /// and seed);
+    /// Experiment config (its [refinenet], [grasptta], [contactopt], [goal] and [data]
+    /// sections and seed);
     /// default: ours.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -29,51 +30,36 @@ pub struct RefineArgs {
     #[arg(long, default_value = "data/cache/sdf")]
     pub cache: PathBuf,
     /// Checkpoint folder (RefineNet's files go into OUT/refinenet, ContactNet's into
-    /// OUT/grasptta, DeepContact's into OUT/contactopt); training resumes from it
-    /// (default: data/refiners/{dataset}).
+    /// OUT/grasptta, DeepContact's into OUT/contactopt, MNet's into OUT/goal); training
+    /// resumes from it (default: data/refiners/{dataset}).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Train only `refinenet`, `grasptta` or `contactopt` (default: all; a complete one
-    /// is kept).
-    #[arg(long, value_parser = ["refinenet", "grasptta", "contactopt"])]
+    /// Train only `refinenet`, `grasptta`, `contactopt` or `goal` (default: all; a
+    /// complete one is kept).
+    #[arg(long, value_parser = ["refinenet", "grasptta", "contactopt", "goal"])]
     pub only: Option<String>,
 }
 
-/// The learned refiners, each with its `--only` name (also its folder's).
-pub const LEARNED: [(eval::Refiner, &str); 3] = [
-    (eval::Refiner::RefineNet, "refinenet"),
-    (eval::Refiner::GraspTta, "grasptta"),
-    (eval::Refiner::ContactOpt, "contactopt"),
-];
-
-/// The `--only` name of learned refiner `r` (JTO's "jto").
-pub fn name_of(r: eval::Refiner) -> &'static str {
-    LEARNED
-        .iter()
-        .find(|(x, _)| *x == r)
-        .map_or("jto", |(_, n)| n)
+/// Network `n`'s folder inside a refiners folder (its `--only` name).
+pub fn learner_dir(refiners: &Path, n: eval::Network) -> PathBuf {
+    refiners.join(n.short())
 }
 
-/// Refiner `r`'s folder inside a refiners folder.
-pub fn learner_dir(refiners: &Path, r: eval::Refiner) -> PathBuf {
-    refiners.join(name_of(r))
-}
-
-/// Whether `refiners` holds a complete training of `r` (JTO needs none).
-pub fn is_trained(refiners: &Path, r: eval::Refiner) -> bool {
+/// Whether `refiners` holds a complete training of `n`.
+pub fn is_trained(refiners: &Path, n: eval::Network) -> bool {
     use refiners::train::read_learner_sidecar as side;
-    let dir = learner_dir(refiners, r);
-    match r {
-        eval::Refiner::Jto => true,
-        eval::Refiner::RefineNet => {
+    let dir = learner_dir(refiners, n);
+    match n {
+        eval::Network::RefineNet => {
             side::<refiners::RefineNet>(&dir).is_ok_and(|s| s.is_complete())
         }
-        eval::Refiner::GraspTta => {
+        eval::Network::ContactNet => {
             side::<refiners::ContactNet>(&dir).is_ok_and(|s| s.is_complete())
         }
-        eval::Refiner::ContactOpt => {
+        eval::Network::DeepContact => {
             side::<refiners::DeepContact>(&dir).is_ok_and(|s| s.is_complete())
         }
+        eval::Network::Mnet => side::<motion_nets::Mnet>(&dir).is_ok_and(|s| s.is_complete()),
     }
 }
 
@@ -101,22 +87,24 @@ pub fn run(a: RefineArgs) -> anyhow::Result<()> {
         bench.display()
     );
     let data = eval::pipeline::benchmark_refiner_data(&bench, &model, &cfg, Some(&a.cache))?;
-    for (r, name) in LEARNED {
-        if a.only.as_deref().is_some_and(|o| o != name) {
+    for n in eval::Network::ALL {
+        if a.only.as_deref().is_some_and(|o| o != n.short()) {
             continue;
         }
-        let dir = learner_dir(&out, r);
-        match r {
-            eval::Refiner::RefineNet => {
+        let dir = learner_dir(&out, n);
+        match n {
+            eval::Network::RefineNet => {
                 train_one::<refiners::RefineNet>(&cfg, &cfg.refinenet, &model, &data, &dir)?
             }
-            eval::Refiner::GraspTta => {
+            eval::Network::ContactNet => {
                 train_one::<refiners::ContactNet>(&cfg, &cfg.grasptta, &model, &data, &dir)?
             }
-            eval::Refiner::ContactOpt => {
+            eval::Network::DeepContact => {
                 train_one::<refiners::DeepContact>(&cfg, &cfg.contactopt, &model, &data, &dir)?
             }
-            eval::Refiner::Jto => {}
+            eval::Network::Mnet => {
+                train_one::<motion_nets::Mnet>(&cfg, &cfg.goal, &model, &data, &dir)?
+            }
         }
     }
     Ok(())

@@ -1,0 +1,14 @@
+//! Table I's learned motion baselines, reimplemented and trained in this workspace, each
+//! a [`tpgp_opt::TrajectoryPlanner`] (the interface TPGP, CHOMP and CEM answer):
+//!
+//! - [`goal`]: GOAL's motion network MNet (Taheri et al. 2022) on the hand alone —
+//!   [`goal::Mnet`], trained on the benchmark's ground-truth approaches, and
+//!   [`goal::GoalPlanner`], its roll-out from the start to a goal grasp.
+//!
+//! They train through [`refiners::train::fit`], with the grasp refiners' data, schedule,
+//! checkpoint and resume rules. These are our reimplementations trained on our data,
+//! not the authors' models: label their numbers so.
+
+pub mod goal;
+
+pub use goal::{GoalPlanner, Mnet};
