@@ -582,7 +582,7 @@ impl Default for GoalConfig {
             weight_decay: 0.0,
             batch_size: 32,
             perturbations: 8,
-            epochs: 10,
+            epochs: 40,
             min_steps: 0,
             vertex_weight: 10.0,
             xyz_weight: 13.0,
