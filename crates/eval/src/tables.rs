@@ -1065,9 +1065,15 @@ mod tests {
                 .contains("| GOAL | – | not in this run (method `goal`) |")
         );
         let goal = tables(&[rec("goal", false)], &["goal"], "test");
-        assert!(goal.markdown.contains("| goal | 1 / 1 / 1 | 0.0 [0.0, 0.0] |"));
+        assert!(
+            goal.markdown
+                .contains("| goal | 1 / 1 / 1 | 0.0 [0.0, 0.0] |")
+        );
         assert!(!goal.markdown.contains("| GOAL | – |"));
-        assert!(goal.markdown.contains("`goal` = GOAL's MNet on the hand (reimpl."));
+        assert!(
+            goal.markdown
+                .contains("`goal` = GOAL's MNet on the hand (reimpl.")
+        );
         let with = tables(&[rec("contactopt", true)], &["contactopt"], "test");
         assert!(with.markdown.contains("| contactopt | 1 / 1 / 1 |"));
         assert!(!with.markdown.contains("| ContactOpt | – |"));
