@@ -65,9 +65,11 @@ enum Cmd {
     Bench(bench_cmd::BenchArgs),
     /// Train the HPoser pose prior (checkpoints every epoch; resumes from --out).
     TrainHposer(train_cmd::TrainArgs),
-    /// Train the learned grasp refiners of Table II (RefineNet, GraspTTA's ContactNet,
-    /// ContactOpt's DeepContact; reimplemented) on a benchmark's train split
-    /// (checkpoints every epoch; resumes from --out).
+    /// Train the learned baselines' networks — Table II's refiners (RefineNet, GraspTTA's
+    /// ContactNet, ContactOpt's DeepContact) and Table I's GOAL (its MNet);
+    /// reimplemented — on a benchmark's train split (checkpoints every epoch; resumes
+    /// from --out). Also `train-baselines`.
+    #[command(alias = "train-baselines")]
     TrainRefiners(refine_cmd::RefineArgs),
 }
 
