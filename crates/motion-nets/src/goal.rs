@@ -1,18 +1,20 @@
 //! GOAL's motion network MNet (Taheri et al., CVPR 2022), its hand part, reimplemented
 //! on this hand layer, and its roll-out as a planner.
 //!
-//! **Input** (one sample): the last `past` frames' 16 rotations in the 6-D form and
-//! translations (relative to the object's grid centre), the current frame's `vertices`
+//! **Input** (one sample), all in GOAL's body-centred [`Frame`] (here the table plane
+//! under the current hand, turned to the wrist's heading): the last `past` frames' 16
+//! rotations in the 6-D form and root-joint positions, the current frame's `vertices`
 //! sampled hand vertices, their velocity (one frame's displacement), their offsets to the
 //! goal grasp's and exp(−5 ‖offset‖) of each (GOAL's `use_exp`), and the object seen from
 //! `basis` points around the hand — fixed points in a ball about the sampled vertices'
 //! centroid, turning with the wrist — each point's offset to the nearest surface
-//! (−d ∇d/‖∇d‖ of the signed distance: GOAL's basis-point "deltas", from the field
-//! instead of the object's vertices). BatchNorm'd, then GOAL's four residual blocks
-//! (the second also sees the input again) with dropout.
+//! (−d ∇d/‖∇d‖ of the signed distance; GOAL encodes the hand from basis points around the
+//! object, ours the object from points around the hand). BatchNorm'd, then GOAL's four
+//! residual blocks (the second also sees the input again) with dropout.
 //!
-//! **Output**: the next `future` frames' rotations, as rotation offsets applied to the
-//! current ones, their translations as offsets of the current one, the sampled
+//! **Output**, in the same frame: the next `future` frames' rotations, as rotation
+//! offsets applied to the current ones, their root positions as offsets of the current
+//! one, the sampled
 //! vertices (offsets in centimetres from the current ones) and the vertices' offsets to
 //! the goal's (likewise). Ours: the four heads start at zero (the identity rotation's
 //! bias), so an untrained network predicts a hand that stays still.
@@ -20,7 +22,7 @@
 //! **Losses** (GOAL's MNet, its body terms on the hand): L1 of the posed vertices (10)
 //! and of the predicted ones (13) against the ground truth's, both again weighted by
 //! nearness to the goal (1[d < 0.3 m] + e^(−10 d), 7 and 3.5), L2 of the rotation
-//! matrices (10), L1 of the translation (5), L1 of the predicted offsets to the goal
+//! matrices (10), L1 of the root (5), L1 of the predicted offsets to the goal
 //! weighted per frame by 1[d < 0.4 m] + e^(−10 d) (10). GOAL's weight annealing over
 //! its first epochs is left out. Training windows are drawn uniformly over each
 //! ground-truth approach, frames before its start repeating the start and frames after
