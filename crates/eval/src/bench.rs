@@ -640,10 +640,11 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         settings.push((name, p.as_ref()));
     }
     // GOAL's roll-out, when its network is here.
-    let goal = match spec.trained.mnet {
-        Some(_) => Some(kit.planner(Method::Goal { jto: false }, cfg.seed)?),
-        None => None,
-    };
+    let goal = spec
+        .trained
+        .mnet
+        .map(|_| kit.planner(Method::Goal { jto: false }, cfg.seed))
+        .transpose()?;
     if let Some(g) = &goal {
         settings.push(("goal (reimpl.)", g.as_ref()));
     }

@@ -544,9 +544,11 @@ const REFINER_ROWS: [(&str, &str); 13] = [
     ),
 ];
 
-/// The method key of a Table II row this build has (`None`: not implemented yet).
+/// The method key of a paper's learned row (Tables I and II) this build has (`None`:
+/// not implemented yet).
 fn implemented(paper_row: &str) -> Option<&'static str> {
     match paper_row {
+        "GOAL" => Some("goal"),
         "RefineNet" => Some("refinenet"),
         "GraspTTA" => Some("grasptta"),
         "ContactOpt" => Some("contactopt"),
@@ -554,17 +556,36 @@ fn implemented(paper_row: &str) -> Option<&'static str> {
     }
 }
 
-/// Table I's learned motion rows of the paper (those this build has are run as
-/// methods, see [`implemented_motion`]).
-const PAPER_MOTION_ROWS: [&str; 2] = ["GOAL", "TOCH"];
-
-/// The method key of a Table I learned row this build has (`None`: not implemented yet).
-fn implemented_motion(paper_row: &str) -> Option<&'static str> {
-    match paper_row {
-        "GOAL" => Some("goal"),
-        _ => None,
+/// A table line for each of the paper's learned rows that `methods` did not run: "not in
+/// this run" with the method to ask for, or "not implemented yet".
+fn absent_rows(md: &mut String, paper_rows: &[&str], methods: &[&str]) {
+    for m in paper_rows {
+        match implemented(m) {
+            Some(key) if methods.contains(&key) => {}
+            Some(key) => md.push_str(&format!(
+                "| {m} | – | not in this run (method `{key}`) | | | |\n"
+            )),
+            None => md.push_str(&format!("| {m} | – | not implemented yet | | | |\n")),
+        }
     }
 }
+
+/// "`key` = what it is" for each of `rows` that `methods` ran, after `heading`, as a
+/// paragraph (nothing when none ran).
+fn row_notes(md: &mut String, heading: &str, rows: &[(&str, &str)], methods: &[&str]) {
+    let notes: Vec<String> = rows
+        .iter()
+        .filter(|(k, _)| methods.contains(k))
+        .map(|(k, what)| format!("`{k}` = {what}"))
+        .collect();
+    if !notes.is_empty() {
+        md.push_str(&format!("\n{heading}: {}.\n", notes.join("; ")));
+    }
+}
+
+/// Table I's learned motion rows of the paper (those this build has are run as
+/// methods, see [`implemented`]).
+const PAPER_MOTION_ROWS: [&str; 2] = ["GOAL", "TOCH"];
 
 /// What the learned motion methods' rows are.
 const MOTION_ROWS: [(&str, &str); 2] = [
@@ -613,23 +634,8 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
             show(&r.seconds, 3)
         ));
     }
-    for m in PAPER_MOTION_ROWS {
-        match implemented_motion(m) {
-            Some(key) if methods.contains(&key) => {}
-            Some(key) => md.push_str(&format!(
-                "| {m} | – | not in this run (method `{key}`) | | | |\n"
-            )),
-            None => md.push_str(&format!("| {m} | – | not implemented yet | | | |\n")),
-        }
-    }
-    let motion: Vec<String> = MOTION_ROWS
-        .iter()
-        .filter(|(k, _)| methods.contains(k))
-        .map(|(k, what)| format!("`{k}` = {what}"))
-        .collect();
-    if !motion.is_empty() {
-        md.push_str(&format!("\nLearned motion rows: {}.\n", motion.join("; ")));
-    }
+    absent_rows(&mut md, &PAPER_MOTION_ROWS, methods);
+    row_notes(&mut md, "Learned motion rows", &MOTION_ROWS, methods);
     md.push_str("\nThe paper's Table I (its numbers, real MANO, RaiSim, RTX 3090 — not ours):\n\n| Dataset | Method | GSR (%) ↑ | TPV (cm³) ↓ | SE (cm/s³) ↓ | Time (s) ↓ |\n| --- | --- | --- | --- | --- | --- |\n");
     for (d, m, g, t, s, tm) in PAPER_TABLE1 {
         md.push_str(&format!(
@@ -648,31 +654,8 @@ pub fn tables(records: &[Record], methods: &[&str], provenance: &str) -> Tables 
             show(&r.gpv_surface, 2)
         ));
     }
-    for m in PAPER_REFINER_ROWS {
-        if let Some(key) = implemented(m) {
-            if methods.contains(&key) {
-                continue;
-            }
-            md.push_str(&format!(
-                "| {m} | – | not in this run (method `{key}`) | | | |\n"
-            ));
-        } else {
-            md.push_str(&format!("| {m} | – | not implemented yet | | | |\n"));
-        }
-    }
-    if methods
-        .iter()
-        .any(|m| REFINER_ROWS.iter().any(|(k, _)| k == m))
-    {
-        md.push_str("\nRefiner rows: ");
-        let notes: Vec<String> = REFINER_ROWS
-            .iter()
-            .filter(|(k, _)| methods.contains(k))
-            .map(|(k, what)| format!("`{k}` = {what}"))
-            .collect();
-        md.push_str(&notes.join("; "));
-        md.push_str(".\n");
-    }
+    absent_rows(&mut md, &PAPER_REFINER_ROWS, methods);
+    row_notes(&mut md, "Refiner rows", &REFINER_ROWS, methods);
     md.push_str("\nThe paper's Table II (ContactPose, its numbers — not ours):\n\n| Method | SD (cm) ↓ | GPV (cm³) ↓ | CR (%) ↑ |\n| --- | --- | --- | --- |\n");
     for (m, sd, g, c) in PAPER_TABLE2 {
         md.push_str(&format!("| {m} | {sd:.2} | {g:.2} | {c:.2} |\n"));

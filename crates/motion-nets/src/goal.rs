@@ -44,7 +44,7 @@ use hposer::rotation::rot6d_to_matrix;
 use mano::HandLayer;
 use mano::layer::rodrigues;
 use refiners::RefinerError;
-use refiners::refinenet::{ResBlock, pose_vertices, to_pose, to_rot6d};
+use refiners::refinenet::{ResBlock, pose_vertices, to_pose, to_rot6d, zero};
 use refiners::train::{Batch, Learner, Schedule, TrainData, hand_vertices};
 use sdf::GridSdf;
 use tch::nn::{self, Module, ModuleT};
@@ -145,6 +145,13 @@ impl Frame {
         };
         r.unsqueeze(1).matmul(g)
     }
+
+    /// A hand's 16 rotations `[B, N, 16, 3, 3]` into the frame (`back`: from it): the
+    /// global one turns, the fingers' are relative to their parents and do not.
+    pub fn hand(&self, rots: &Tensor, back: bool) -> Tensor {
+        let global = self.rotation(&rots.select(2, 0), back).unsqueeze(2);
+        Tensor::cat(&[global, rots.narrow(2, 1, 15)], 2)
+    }
 }
 
 /// One prediction of `F` frames for a batch of `B`, in the current frame's [`Frame`].
@@ -171,25 +178,13 @@ impl Output {
     pub fn world_poses(&self) -> Result<Tensor, RefinerError> {
         let s = self.rot.size();
         let (b, f) = (s[0], s[1]);
-        let global = self
-            .frame
-            .rotation(&self.rot.select(2, 0), true)
-            .unsqueeze(2);
-        let all = Tensor::cat(&[global, self.rot.narrow(2, 1, 15)], 2);
+        let all = self.frame.hand(&self.rot, true);
         let transl = self.frame.point_back(&self.root) - self.rest_root.unsqueeze(1);
         Ok(to_pose(
             &all.narrow(-1, 0, 2).reshape([b * f, ROT6D]),
             &transl.reshape([b * f, 3]),
         )?
         .view([b, f, 51]))
-    }
-}
-
-fn zero() -> nn::LinearConfig {
-    nn::LinearConfig {
-        ws_init: nn::Init::Const(0.0),
-        bs_init: Some(nn::Init::Const(0.0)),
-        bias: true,
     }
 }
 
@@ -297,13 +292,7 @@ impl Mnet {
             let centroid = vc.mean_dim(&[1i64][..], false, kind);
             let g_now = rots.select(1, p - 1).select(1, 0);
             let frame = Frame::new(&g_now, &centroid);
-            let rots = Tensor::cat(
-                &[
-                    frame.rotation(&rots.select(2, 0), false).unsqueeze(2),
-                    rots.narrow(2, 1, 15),
-                ],
-                2,
-            );
+            let rots = frame.hand(&rots, false);
             let roots = frame.point(&(past.narrow(2, 0, 3) + rest_root.unsqueeze(0)));
             let to_goal = frame.vector(&(&vc - &vg));
             let near = (to_goal.norm_scalaropt_dim(2, [-1], false) * -5.0).exp();
@@ -547,13 +536,7 @@ impl Mnet {
         tch::no_grad(|| {
             let v = self.sampled(layer, &future.reshape([n * f, 51]))?;
             let r = rodrigues(&future.narrow(2, 3, 48).reshape([-1, 3])).view([n, f, 16, 3, 3]);
-            let r = Tensor::cat(
-                &[
-                    out.frame.rotation(&r.select(2, 0), false).unsqueeze(2),
-                    r.narrow(2, 1, 15),
-                ],
-                2,
-            );
+            let r = out.frame.hand(&r, false);
             let root = out
                 .frame
                 .point(&(future.narrow(2, 0, 3) + out.rest_root.unsqueeze(0)));
@@ -693,13 +676,9 @@ impl Learner for Mnet {
             let out = self.forward(b.layer, one.field, &past, &goal, false)?;
             let s = fut.size();
             let (n, f) = (s[0], s[1]);
-            let e_net = vertex_error(
-                &self.posed(b.layer, &out)?,
-                &self.truth(b.layer, &out, &fut)?.0,
-            );
-            let v_gt = self
-                .sampled(b.layer, &fut.reshape([n * f, 51]))?
-                .view([n, f, -1, 3]);
+            // Both errors in the prediction's frame (a rigid motion: the same distances).
+            let v_gt = self.truth(b.layer, &out, &fut)?.0;
+            let e_net = vertex_error(&self.posed(b.layer, &out)?, &v_gt);
             // The straight line from the current frame, arriving with the ground truth.
             let cur = past.select(1, past.size()[1] - 1);
             let w: Vec<f64> = starts
@@ -710,9 +689,11 @@ impl Learner for Mnet {
                 .collect();
             let w = Tensor::from_slice(&w).view([n, f, 1]).to_kind(cur.kind());
             let lin = cur.unsqueeze(1) + (&goal - &cur).unsqueeze(1) * w;
-            let v_lin = self
-                .sampled(b.layer, &lin.reshape([n * f, 51]))?
-                .view([n, f, -1, 3]);
+            let v_lin = out.frame.point(
+                &self
+                    .sampled(b.layer, &lin.reshape([n * f, 51]))?
+                    .view([n, f, -1, 3]),
+            );
             let e_lin = vertex_error(&v_lin, &v_gt);
             net += f64::try_from(e_net.mean(Kind::Double))? * 1000.0;
             line += f64::try_from(e_lin.mean(Kind::Double))? * 1000.0;

@@ -76,7 +76,7 @@ pub struct RefineNet {
 /// and training starts from the identity (GrabNet's default initialisation moves an
 /// untrained hand by up to a metre, which the few thousand steps a CPU affords here
 /// spend undoing).
-fn zero() -> nn::LinearConfig {
+pub fn zero() -> nn::LinearConfig {
     nn::LinearConfig {
         ws_init: nn::Init::Const(0.0),
         bs_init: Some(nn::Init::Const(0.0)),
