@@ -73,6 +73,10 @@ pub struct Config {
     /// the written config while it is the default, as `refinenet` is.
     #[serde(skip_serializing_if = "GoalConfig::is_default")]
     pub goal: GoalConfig,
+    /// TOCH's correspondence-field denoiser and its fitting (ours: a reimplementation);
+    /// left out of the written config while it is the default, as `refinenet` is.
+    #[serde(skip_serializing_if = "TochConfig::is_default")]
+    pub toch: TochConfig,
 }
 
 /// TPGP trajectory optimisation (paper Sec. III-B, IV-A).
@@ -595,6 +599,99 @@ impl Default for GoalConfig {
     }
 }
 
+/// TOCH (Zhou et al. 2022), reimplemented: each frame's object surface points carry an
+/// object-to-hand correspondence (whether a ray along the object's normal meets the hand
+/// within `threshold`, the hand point it meets on the hand at rest, the signed distance),
+/// a spatio-temporal PointNet with bidirectional GRUs over time denoises that field of
+/// the input motion, and the motion is fitted to the denoised correspondences (a coarse
+/// stage on the wrist, then every parameter with temporal-smoothness and pose terms).
+/// The input motion is the straight line from the start to the input target.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TochConfig {
+    /// Frames of a training window (TOCH 30): the ground-truth approaches are retimed to
+    /// it; the default is `planner.frames` + 1, the length of a planned motion.
+    pub window: usize,
+    /// Object surface points per frame the encoder sees and the decoder predicts at
+    /// (TOCH 2000 each), drawn from `pool` surface points of each object (TOCH 8000).
+    pub points: usize,
+    pub decoder_points: usize,
+    pub pool: usize,
+    /// Channels of the first PointNet block; the others are 2, 4 and 8 times it and the
+    /// GRUs 8 and 4 times it (TOCH 32, 256, 128).
+    pub width: usize,
+    /// The latent code per frame (TOCH 64).
+    pub latent: usize,
+    /// A correspondence farther than this is none (metres; TOCH 0.1).
+    pub threshold: f64,
+    /// The canonical hand points are the rest hand less its centroid in units of this
+    /// many metres (it sets how much the hand points' MSE weighs against the mask's BCE).
+    pub canonical_scale: f64,
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub batch_size: usize,
+    /// Noisy copies of each training approach per epoch, afresh every epoch.
+    pub perturbations: usize,
+    pub epochs: usize,
+    pub min_steps: usize,
+    /// TOCH's loss: BCE on the mask (positive weight 6) + 20 · MSE of the hand points
+    /// + 5 · weighted MSE of the distances.
+    pub pos_weight: f64,
+    pub corr_weight: f64,
+    pub dist_weight: f64,
+    /// The fitting: Adam steps and rates of the coarse (wrist) and fine (all parameters)
+    /// stages, the fine rate halved halfway (TOCH 100 at 0.1 and 2000 at 0.1 halved
+    /// after 1000, from a random start; ours start from the input motion).
+    pub coarse_iters: usize,
+    pub coarse_lr: f64,
+    pub fine_iters: usize,
+    pub fine_lr: f64,
+    /// The fitting's weights (TOCH's): correspondence 20, finger-pose smoothness 0.05,
+    /// joint acceleration 1, finger-pose prior 1e-4.
+    pub fit_corr_weight: f64,
+    pub smooth_weight: f64,
+    pub accel_weight: f64,
+    pub prior_weight: f64,
+}
+
+impl Default for TochConfig {
+    fn default() -> Self {
+        Self {
+            window: 41,
+            points: 128,
+            decoder_points: 128,
+            pool: 1024,
+            width: 8,
+            latent: 64,
+            threshold: 0.1,
+            canonical_scale: 1.0,
+            lr: 2e-3,
+            weight_decay: 0.0,
+            batch_size: 8,
+            perturbations: 2,
+            epochs: 12,
+            min_steps: 0,
+            pos_weight: 6.0,
+            corr_weight: 20.0,
+            dist_weight: 5.0,
+            coarse_iters: 50,
+            coarse_lr: 0.005,
+            fine_iters: 150,
+            fine_lr: 0.002,
+            fit_corr_weight: 20.0,
+            smooth_weight: 0.05,
+            accel_weight: 1.0,
+            prior_weight: 1e-4,
+        }
+    }
+}
+
+impl TochConfig {
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 impl GoalConfig {
     pub fn is_default(&self) -> bool {
         *self == Self::default()
@@ -807,6 +904,7 @@ impl Default for Config {
             grasptta: GraspttaConfig::default(),
             contactopt: ContactoptConfig::default(),
             goal: GoalConfig::default(),
+            toch: TochConfig::default(),
         }
     }
 }
@@ -1379,6 +1477,50 @@ impl Config {
             c.non_negative(&format!("goal.{k}"), w);
         }
         c.range_open("goal.reach", g.reach, 0.0, 1.0);
+
+        let t = &self.toch;
+        for (k, v, lo, hi) in [
+            ("window", t.window, 3, 1024),
+            ("points", t.points, 8, 1 << 16),
+            ("decoder_points", t.decoder_points, 8, 1 << 16),
+            ("pool", t.pool, 8, 1 << 20),
+            ("width", t.width, 2, 1024),
+            ("latent", t.latent, 1, 4096),
+        ] {
+            c.check(&format!("toch.{k}"), (lo..=hi).contains(&v), || {
+                format!("must be in {lo}..={hi}, got {v}")
+            });
+        }
+        c.check(
+            "toch.pool",
+            t.pool >= t.points.max(t.decoder_points),
+            || {
+                format!(
+                    "must hold the encoder's and the decoder's points ({} and {}), got {}",
+                    t.points, t.decoder_points, t.pool
+                )
+            },
+        );
+        c.range_open("toch.threshold", t.threshold, 0.0, 1.0);
+        c.range_open("toch.canonical_scale", t.canonical_scale, 0.0, 10.0);
+        c.learner(
+            "toch",
+            [t.lr, t.weight_decay],
+            [t.batch_size, t.perturbations, t.epochs],
+        );
+        for (k, w) in [
+            ("pos_weight", t.pos_weight),
+            ("corr_weight", t.corr_weight),
+            ("dist_weight", t.dist_weight),
+            ("coarse_lr", t.coarse_lr),
+            ("fine_lr", t.fine_lr),
+            ("fit_corr_weight", t.fit_corr_weight),
+            ("smooth_weight", t.smooth_weight),
+            ("accel_weight", t.accel_weight),
+            ("prior_weight", t.prior_weight),
+        ] {
+            c.non_negative(&format!("toch.{k}"), w);
+        }
 
         let m = &self.metrics;
         c.length("metrics.voxel_size", m.voxel_size, 0.05);

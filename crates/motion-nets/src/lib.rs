@@ -4,11 +4,16 @@
 //! - [`goal`]: GOAL's motion network MNet (Taheri et al. 2022) on the hand alone —
 //!   [`goal::Mnet`], trained on the benchmark's ground-truth approaches, and
 //!   [`goal::GoalPlanner`], its roll-out from the start to a goal grasp.
+//! - [`toch`]: TOCH's correspondence-field denoiser (Zhou et al. 2022) — [`toch::Toch`],
+//!   trained on the same approaches against the straight line to a noisy grasp, and
+//!   [`toch::TochPlanner`], which fits the straight line to its denoised field.
 //!
 //! They train through [`refiners::train::fit`], with the grasp refiners' data, schedule,
 //! checkpoint and resume rules. These are our reimplementations trained on our data,
 //! not the authors' models: label their numbers so.
 
 pub mod goal;
+pub mod toch;
 
 pub use goal::{GoalPlanner, Mnet};
+pub use toch::{HandGeometry, Toch, TochPlanner};

@@ -31,6 +31,11 @@ impl Adam {
         }
     }
 
+    /// Sets the learning rate of the steps to come (a schedule's).
+    pub fn set_lr(&mut self, lr: f64) {
+        self.lr = lr;
+    }
+
     /// The state as named tensors (`{prefix}.m`, `.v`, `.t`), for checkpoints.
     pub fn state(&self, prefix: &str) -> Vec<(String, Tensor)> {
         vec![
