@@ -648,6 +648,15 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     if let Some(g) = &goal {
         settings.push(("goal (reimpl.)", g.as_ref()));
     }
+    // TOCH's denoising and fitting, when its network is here.
+    let toch = spec
+        .trained
+        .toch
+        .map(|_| kit.planner(Method::Toch, cfg.seed))
+        .transpose()?;
+    if let Some(t) = &toch {
+        settings.push(("toch (reimpl.)", t.as_ref()));
+    }
     for (name, p) in settings {
         {
             // Warm-up, not counted.

@@ -24,6 +24,10 @@ pub enum Method {
     /// GOAL's MNet rolled out from the start to the target (or, with `jto`, to JTO's
     /// refined target), reimplemented and trained on the benchmark's train split.
     Goal { jto: bool },
+    /// TOCH's denoised correspondence field of the straight line from the start to the
+    /// target, the motion fitted to it; reimplemented and trained on the benchmark's
+    /// train split.
+    Toch,
     /// TPGP (HPoser + JTO) with the HPoser of latent size N (Table IV).
     TpgpDz(u8),
     /// A grasp refiner alone (Table II): the input target refined, then reached by the
@@ -81,15 +85,18 @@ pub enum Network {
     DeepContact,
     /// GOAL's motion network.
     Mnet,
+    /// TOCH's correspondence-field denoiser.
+    Toch,
 }
 
 impl Network {
     /// Every network, in table order.
-    pub const ALL: [Network; 4] = [
+    pub const ALL: [Network; 5] = [
         Network::RefineNet,
         Network::ContactNet,
         Network::DeepContact,
         Network::Mnet,
+        Network::Toch,
     ];
 
     /// Its name in messages.
@@ -99,6 +106,7 @@ impl Network {
             Network::ContactNet => "GraspTTA's ContactNet",
             Network::DeepContact => "ContactOpt's DeepContact",
             Network::Mnet => "GOAL's MNet",
+            Network::Toch => "TOCH",
         }
     }
 
@@ -109,6 +117,7 @@ impl Network {
             Network::ContactNet => "grasptta",
             Network::DeepContact => "contactopt",
             Network::Mnet => "goal",
+            Network::Toch => "toch",
         }
     }
 }
@@ -123,6 +132,7 @@ pub struct Trained<'a> {
     pub deepcontact: Option<&'a refiners::DeepContact>,
     /// GOAL's.
     pub mnet: Option<&'a motion_nets::Mnet>,
+    pub toch: Option<&'a motion_nets::Toch>,
 }
 
 impl Trained<'_> {
@@ -133,6 +143,7 @@ impl Trained<'_> {
             Network::ContactNet => self.contactnet.is_some(),
             Network::DeepContact => self.deepcontact.is_some(),
             Network::Mnet => self.mnet.is_some(),
+            Network::Toch => self.toch.is_some(),
         }
     }
 
@@ -152,13 +163,16 @@ impl Trained<'_> {
         if let Some(r) = self.mnet {
             out.push(("mnet", r.named_tensors()));
         }
+        if let Some(r) = self.toch {
+            out.push(("toch", r.named_tensors()));
+        }
         out
     }
 }
 
 impl Method {
     /// Every method this build has, in table order.
-    pub const ALL: [Method; 23] = [
+    pub const ALL: [Method; 24] = [
         Method::Tpgp {
             hposer: true,
             jto: true,
@@ -180,6 +194,7 @@ impl Method {
         Method::Cem,
         Method::Goal { jto: false },
         Method::Goal { jto: true },
+        Method::Toch,
         Method::Linear,
         Method::Refined(Refiner::Jto),
         Method::Refined(Refiner::RefineNet),
@@ -228,6 +243,7 @@ impl Method {
             Method::Cem => "cem",
             Method::Goal { jto: false } => "goal",
             Method::Goal { jto: true } => "goal-jto",
+            Method::Toch => "toch",
             Method::Refined(Refiner::Jto) => "jto",
             Method::Refined(Refiner::RefineNet) => "refinenet",
             Method::TpgpRefined(Refiner::Jto) => "tpgp-refined-jto",
@@ -268,10 +284,7 @@ impl Method {
                     .map(|m| m.name())
                     .chain(std::iter::once("tpgp-dzN".to_owned()))
                     .collect();
-                format!(
-                    "unknown method `{part}`; known: {} (TOCH is not implemented yet)",
-                    known.join(", ")
-                )
+                format!("unknown method `{part}`; known: {}", known.join(", "))
             })?;
             if !out.contains(&m) {
                 out.push(m);
@@ -308,6 +321,7 @@ impl Method {
     pub fn network(self) -> Option<Network> {
         match self {
             Method::Goal { .. } => Some(Network::Mnet),
+            Method::Toch => Some(Network::Toch),
             m => m.refiner().and_then(Refiner::network),
         }
     }
@@ -529,6 +543,22 @@ impl<'a> PlannerKit<'a> {
                 } else {
                     goal
                 }
+            }
+            Method::Toch => {
+                let net = self
+                    .trained
+                    .toch
+                    .ok_or_else(|| EvalError::Input("TOCH needs a trained checkpoint".into()))?;
+                // The checkpoint's canonical frame, the one its network was trained in.
+                let geom = motion_nets::HandGeometry::new(self.layer, net.config.canonical_scale)
+                    .map_err(|e| EvalError::Input(format!("TOCH's hand geometry: {e}")))?;
+                Box::new(motion_nets::TochPlanner {
+                    net,
+                    layer: self.layer,
+                    geom,
+                    frames: cfg.planner.frames,
+                    cfg: &cfg.toch,
+                })
             }
             Method::Refined(r) => Box::new(tpgp_opt::RefineThenPlan {
                 refiner: self.refiner(r)?,

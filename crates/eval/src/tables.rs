@@ -549,6 +549,7 @@ const REFINER_ROWS: [(&str, &str); 13] = [
 fn implemented(paper_row: &str) -> Option<&'static str> {
     match paper_row {
         "GOAL" => Some("goal"),
+        "TOCH" => Some("toch"),
         "RefineNet" => Some("refinenet"),
         "GraspTTA" => Some("grasptta"),
         "ContactOpt" => Some("contactopt"),
@@ -588,7 +589,7 @@ fn row_notes(md: &mut String, heading: &str, rows: &[(&str, &str)], methods: &[&
 const PAPER_MOTION_ROWS: [&str; 2] = ["GOAL", "TOCH"];
 
 /// What the learned motion methods' rows are.
-const MOTION_ROWS: [(&str, &str); 2] = [
+const MOTION_ROWS: [(&str, &str); 3] = [
     (
         "goal",
         "GOAL's MNet on the hand (reimpl., trained on this benchmark's train split), rolled out from the start to the input target",
@@ -596,6 +597,10 @@ const MOTION_ROWS: [(&str, &str); 2] = [
     (
         "goal-jto",
         "the same roll-out to JTO's refinement of the input target (ours)",
+    ),
+    (
+        "toch",
+        "TOCH (reimpl., trained on this benchmark's train split): the straight line to the input target, its correspondence field denoised and the motion fitted to it",
     ),
 ];
 /// Table II's refiner rows of the paper (those this build has are run as methods,
@@ -1033,16 +1038,20 @@ mod tests {
         let row: Vec<&str> = out.csv.lines().nth(1).unwrap_or("").split(',').collect();
         assert_eq!(header.len(), row.len());
         assert_eq!(header.last(), Some(&"gpv_surface_hi"));
-        // The paper's refiners this build has are named by their method; TOCH is not here.
+        // Every learned row of the paper's is named by its method; none is missing.
         for (paper, key) in [
             ("RefineNet", "refinenet"),
             ("ContactOpt", "contactopt"),
             ("GraspTTA", "grasptta"),
+            ("TOCH", "toch"),
         ] {
             let line = format!("| {paper} | – | not in this run (method `{key}`) |");
             assert!(out.markdown.contains(&line), "{line}");
         }
-        assert!(out.markdown.contains("| TOCH | – | not implemented yet |"));
+        assert!(!out.markdown.contains("not implemented yet"));
+        let toch = tables(&[rec("toch", false)], &["toch"], "test");
+        assert!(!toch.markdown.contains("| TOCH | – |"));
+        assert!(toch.markdown.contains("`toch` = TOCH (reimpl."));
         assert!(
             out.markdown
                 .contains("| GOAL | – | not in this run (method `goal`) |")

@@ -152,7 +152,7 @@ fn runs_resume_without_redoing_or_losing_work() {
     let t = eval::tables::tables(&store.records, &["tpgp-nohposer", "linear"], "test run");
     for needle in [
         "| linear | ",
-        "not implemented yet",
+        "not in this run (method `toch`)",
         "CHOMP",
         "GraspTTA",
         "The paper's Table I",

@@ -25,7 +25,8 @@ pub struct Inputs {
     hposer: Option<PathBuf>,
     /// The learned baselines' folder (RefineNet in REFINERS/refinenet, GraspTTA's
     /// ContactNet in REFINERS/grasptta, ContactOpt's DeepContact in
-    /// REFINERS/contactopt, GOAL's MNet in REFINERS/goal, for the methods that use them;
+    /// REFINERS/contactopt, GOAL's MNet in REFINERS/goal, TOCH in REFINERS/toch, for the
+    /// methods that use them;
     /// default: the dataset's data/refiners/{dataset}, trained on its train split when
     /// missing).
     #[arg(long)]
@@ -63,6 +64,7 @@ pub struct Nets {
     pub contactnet: Option<refiners::ContactNet>,
     pub deepcontact: Option<refiners::DeepContact>,
     pub mnet: Option<motion_nets::Mnet>,
+    pub toch: Option<motion_nets::Toch>,
 }
 
 impl Nets {
@@ -72,6 +74,7 @@ impl Nets {
             contactnet: self.contactnet.as_ref(),
             deepcontact: self.deepcontact.as_ref(),
             mnet: self.mnet.as_ref(),
+            toch: self.toch.as_ref(),
         }
     }
 }
@@ -178,6 +181,9 @@ impl Inputs {
                 eval::Network::Mnet if nets.mnet.is_none() => {
                     nets.mnet = Some(load_learned(&dir, l, m, b)?);
                 }
+                eval::Network::Toch if nets.toch.is_none() => {
+                    nets.toch = Some(load_learned(&dir, l, m, b)?);
+                }
                 _ => {}
             }
         }
@@ -223,7 +229,8 @@ pub struct EvalArgs {
     inputs: Inputs,
     /// Comma-separated methods: tpgp, tpgp-nojto, tpgp-nohposer, tpgp-nojto-nohposer,
     /// chomp, chomp-jto, cem, linear, tpgp-dzN; GOAL's MNet rolled out to the target or
-    /// to JTO's: goal, goal-jto (reimpl.); the grasp refiners of Table II, each
+    /// to JTO's: goal, goal-jto (reimpl.); TOCH's denoised field of the straight line,
+    /// the motion fitted to it: toch (reimpl.); the grasp refiners of Table II, each
     /// then reached by the straight line: jto, refinenet, grasptta, contactopt (the last
     /// three reimpl.); and
     /// for each learned refiner R, tpgp-R (TPGP to its target, without JTO), tpgp-R-jto

@@ -66,7 +66,8 @@ enum Cmd {
     /// Train the HPoser pose prior (checkpoints every epoch; resumes from --out).
     TrainHposer(train_cmd::TrainArgs),
     /// Train the learned baselines' networks — Table II's refiners (RefineNet, GraspTTA's
-    /// ContactNet, ContactOpt's DeepContact) and Table I's GOAL (its MNet);
+    /// ContactNet, ContactOpt's DeepContact; TOCH's last frame too) and Table I's GOAL (its
+    /// MNet) and TOCH;
     /// reimplemented — on a benchmark's train split (checkpoints every epoch; resumes
     /// from --out). Also `train-baselines`.
     #[command(alias = "train-baselines")]

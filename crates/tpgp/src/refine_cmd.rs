@@ -21,7 +21,7 @@ pub struct RefineArgs {
     /// `open` or a hand-model .h5 file, the benchmark's (default: the dataset's).
     #[arg(long)]
     pub model: Option<String>,
-    /// Experiment config (its [refinenet], [grasptta], [contactopt], [goal] and [data]
+    /// Experiment config (its [refinenet], [grasptta], [contactopt], [goal], [toch] and [data]
     /// sections and seed);
     /// default: ours.
     #[arg(long)]
@@ -30,13 +30,14 @@ pub struct RefineArgs {
     #[arg(long, default_value = "data/cache/sdf")]
     pub cache: PathBuf,
     /// Checkpoint folder (RefineNet's files go into OUT/refinenet, ContactNet's into
-    /// OUT/grasptta, DeepContact's into OUT/contactopt, MNet's into OUT/goal); training
+    /// OUT/grasptta, DeepContact's into OUT/contactopt, MNet's into OUT/goal, TOCH's
+    /// into OUT/toch); training
     /// resumes from it (default: data/refiners/{dataset}).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Train only `refinenet`, `grasptta`, `contactopt` or `goal` (default: all; a
-    /// complete one is kept).
-    #[arg(long, value_parser = ["refinenet", "grasptta", "contactopt", "goal"])]
+    /// Train only `refinenet`, `grasptta`, `contactopt`, `goal` or `toch` (default: all;
+    /// a complete one is kept).
+    #[arg(long, value_parser = ["refinenet", "grasptta", "contactopt", "goal", "toch"])]
     pub only: Option<String>,
 }
 
@@ -60,6 +61,7 @@ pub fn is_trained(refiners: &Path, n: eval::Network) -> bool {
             side::<refiners::DeepContact>(&dir).is_ok_and(|s| s.is_complete())
         }
         eval::Network::Mnet => side::<motion_nets::Mnet>(&dir).is_ok_and(|s| s.is_complete()),
+        eval::Network::Toch => side::<motion_nets::Toch>(&dir).is_ok_and(|s| s.is_complete()),
     }
 }
 
@@ -104,6 +106,9 @@ pub fn run(a: RefineArgs) -> anyhow::Result<()> {
             }
             eval::Network::Mnet => {
                 train_one::<motion_nets::Mnet>(&cfg, &cfg.goal, &model, &data, &dir)?
+            }
+            eval::Network::Toch => {
+                train_one::<motion_nets::Toch>(&cfg, &cfg.toch, &model, &data, &dir)?
             }
         }
     }
