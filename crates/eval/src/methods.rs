@@ -645,10 +645,15 @@ mod tests {
         assert_eq!(Method::parse("tpgp-dz8"), Some(Method::TpgpDz(8)));
         assert_eq!(Method::TpgpDz(8).name(), "tpgp-dz8");
         assert_eq!(Method::parse("tpgp-dz0"), None);
-        let e = Method::parse_list("tpgp,toch").unwrap_err();
+        let e = Method::parse_list("tpgp,gnet").unwrap_err();
         assert_eq!(Method::parse("goal-jto"), Some(Method::Goal { jto: true }));
         assert_eq!(Method::Goal { jto: false }.network(), Some(Network::Mnet));
-        assert!(e.contains("toch") && e.contains("chomp-jto"), "{e}");
+        assert_eq!(Method::parse("toch"), Some(Method::Toch));
+        assert_eq!(Method::Toch.network(), Some(Network::Toch));
+        assert!(
+            e.contains("`gnet`") && e.contains("chomp-jto") && e.contains("toch"),
+            "{e}"
+        );
         assert_eq!(
             Method::parse("refinenet"),
             Some(Method::Refined(Refiner::RefineNet))

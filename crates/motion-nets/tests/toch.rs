@@ -232,8 +232,17 @@ fn the_fitting_recovers_a_known_motion_from_its_exact_field() {
     };
     let start = rows(&truth[..1]);
     let line = tpgp_opt::mapping::linear(&start, &rows(&[grasp]), frames);
-    let (fitted, ok) = planner.fit(&line, &p).unwrap();
-    assert_eq!(ok, [true]);
+    let fit = planner.fit(&line, &p).unwrap();
+    let fitted = fit.frames;
+    assert_eq!(fit.finite, [true]);
+    let h = &fit.history[0];
+    assert_eq!(h.len(), 200);
+    assert!(
+        h[199] < 0.1 * h[0],
+        "the fitting cost {} → {}",
+        h[0],
+        h[199]
+    );
     let verts = |m: &Tensor| layer.forward_pose(&m.reshape([-1, 51])).unwrap().vertices;
     let err = |m: &Tensor| -> Vec<f64> {
         Vec::try_from(

@@ -552,6 +552,14 @@ pub struct Pins {
     goal: Vec<[f64; 3]>,
 }
 
+/// A fit's result: the motions `[B, T + 1, 51]`, per row whether every step was finite,
+/// and per row its cost at every step.
+pub struct Fitted {
+    pub frames: Tensor,
+    pub finite: Vec<bool>,
+    pub history: Vec<Vec<f64>>,
+}
+
 /// A trained TOCH as a planner: the straight line from each start to its target,
 /// denoised and fitted (`frames` frames, `planner.frames`). A row whose fit is not
 /// finite fails, with the straight line in its place.
@@ -653,8 +661,9 @@ impl TochPlanner<'_> {
     }
 
     /// Fits motions to their pins from `line` (`[B, T + 1, 51]`, the layer's kind);
-    /// frame 0 is held. Returns the motions and, per row, whether every step was finite.
-    pub fn fit(&self, line: &Tensor, pins: &[Pins]) -> Result<(Tensor, Vec<bool>), RefinerError> {
+    /// frame 0 is held. Returns the motions, per row whether every step was finite, and
+    /// per row the fitting cost at every step.
+    pub fn fit(&self, line: &Tensor, pins: &[Pins]) -> Result<Fitted, RefinerError> {
         let cfg = self.cfg;
         let s = line.size();
         let (b, t1) = (s[0], s[1]);
@@ -686,6 +695,7 @@ impl TochPlanner<'_> {
         let start = line.select(1, 0).unsqueeze(1).to_kind(kind).to_device(dev);
         let mut x = line.narrow(1, 1, t1 - 1).to_kind(kind).to_device(dev);
         let mut ok = vec![true; b as usize];
+        let mut history = vec![Vec::new(); b as usize];
         let on = Tensor::ones([b], (Kind::Bool, dev));
         let wrist = Tensor::cat(
             &[
@@ -732,12 +742,21 @@ impl TochPlanner<'_> {
                 for (o, f) in ok.iter_mut().zip(&finite) {
                     *o &= *f;
                 }
+                let costs =
+                    Vec::<f64>::try_from(loss.to_kind(Kind::Double).to_device(Device::Cpu))?;
+                for (h, c) in history.iter_mut().zip(costs) {
+                    h.push(c);
+                }
                 let active = Tensor::from_slice(&ok).to_device(dev).logical_and(&on);
                 let g = g.nan_to_num(0.0, 0.0, 0.0);
                 x = adam.step(&x, &g, &active);
             }
         }
-        Ok((Tensor::cat(&[&start, &x], 1), ok))
+        Ok(Fitted {
+            frames: Tensor::cat(&[&start, &x], 1),
+            finite: ok,
+            history,
+        })
     }
 
     /// Each motion's fitting cost `[B]` (TOCH's terms, each a mean over its motion).
@@ -797,7 +816,11 @@ impl TrajectoryPlanner for TochPlanner<'_> {
             self.frames,
         );
         let pins = self.denoised_pins(field, &line)?;
-        let (fitted, ok) = self.fit(&line, &pins)?;
+        let Fitted {
+            frames: fitted,
+            finite: ok,
+            history,
+        } = self.fit(&line, &pins)?;
         let fitted = fitted.to_kind(start.kind()).to_device(start.device());
         let fallback = mapping::linear(start, target, self.frames);
         let keep = Tensor::from_slice(&ok)
@@ -818,7 +841,7 @@ impl TrajectoryPlanner for TochPlanner<'_> {
         Ok(Plan {
             frames,
             target: last,
-            history: vec![Vec::new(); b],
+            history,
             status,
             seconds: clock.elapsed().as_secs_f64(),
         })
