@@ -155,6 +155,16 @@ fn the_field_of_a_box_hand_is_what_the_rays_give() {
         }
     }
     assert!(hits > 100, "only {hits} rays hit");
+    // An exploded hand (a diverged pose) gets a bounded grid, not a panic or an
+    // unbounded allocation; a non-finite one corresponds to nothing.
+    let huge: Vec<[f64; 3]> = v.iter().map(|p| p.map(|x| x * 1e6)).collect();
+    assert_eq!(frame_field(&geom, &huge, &points, &normals, 0.1).len(), 6);
+    let nan = vec![[f64::NAN; 3]; v.len()];
+    assert!(
+        frame_field(&geom, &nan, &points, &normals, 0.1)
+            .iter()
+            .all(Option::is_none)
+    );
 }
 
 /// The first t > 0 where p + t d meets a triangle (every triangle tested).

@@ -23,6 +23,8 @@ use tch::{Device, Kind, Tensor};
 
 /// The grid cell of the ray cast (metres).
 const CELL: f64 = 0.01;
+/// The most cells along each axis of the ray cast's grid.
+const MAX_CELLS: usize = 64;
 /// A ray sample this far on the wrong side of the object's surface marks a concave hit.
 const CONCAVE_TOLERANCE: f64 = 0.001;
 
@@ -199,7 +201,11 @@ impl<'a> Buckets<'a> {
                 hi[k] = hi[k].max(v[k] + grow);
             }
         }
-        let dims = [0, 1, 2].map(|k| (((hi[k] - lo[k]) / CELL).ceil() as usize).clamp(1, 512));
+        // A hand spans about 25 cells; an absurd pose (a collapsed or exploded mesh) is
+        // clamped to a bounded grid instead of an unbounded allocation (its far triangles
+        // land in the edge cells, where rays may miss them).
+        let dims =
+            [0, 1, 2].map(|k| (((hi[k] - lo[k]) / CELL).ceil() as usize).clamp(1, MAX_CELLS));
         let mut cells = vec![Vec::new(); dims[0] * dims[1] * dims[2]];
         let cell_of =
             |x: f64, k: usize| (((x - lo[k]) / CELL).floor().max(0.0) as usize).min(dims[k] - 1);
