@@ -50,7 +50,7 @@ use sdf::GridSdf;
 use tch::nn::{self, Module, ModuleT};
 use tch::{Device, Kind, Tensor};
 use tpgp_config::GoalConfig;
-use tpgp_opt::{Plan, PlanError, Status, TrajectoryPlanner, check_problem, mapping};
+use tpgp_opt::{Plan, PlanError, TrajectoryPlanner, check_problem};
 use util::SplitMix;
 
 /// The 16 rotations of one hand in the 6-D form.
@@ -732,21 +732,14 @@ impl TrajectoryPlanner for GoalPlanner<'_> {
         ))
         .map_err(RefinerError::from)?;
         let finite: Vec<bool> = bad.iter().map(|&n| n == 0).collect();
-        let line = mapping::linear(start, target, self.frames);
-        let ok = Tensor::from_slice(&finite)
-            .view([b as i64, 1, 1])
-            .to_device(start.device());
-        let frames = rolled.where_self(&ok, &line);
-        let status = finite
-            .iter()
-            .map(|&f| {
-                if f {
-                    Status::Converged
-                } else {
-                    Status::Failed("GOAL's roll-out is not finite".into())
-                }
-            })
-            .collect();
+        let (frames, status) = crate::keep_finite(
+            &rolled,
+            &finite,
+            start,
+            target,
+            self.frames,
+            "GOAL's roll-out",
+        );
         Ok(Plan {
             frames,
             target: target.shallow_clone(),

@@ -16,4 +16,35 @@ pub mod goal;
 pub mod toch;
 
 pub use goal::{GoalPlanner, Mnet};
+
+use tch::Tensor;
+use tpgp_opt::{Status, mapping};
+
+/// A learned planner's motions `[B, T + 1, 51]` (`start`'s kind and device) with each row
+/// that is not `finite` replaced by the straight line from its start to its target, and
+/// the rows' statuses (a replaced row fails: "`what` is not finite").
+fn keep_finite(
+    motions: &Tensor,
+    finite: &[bool],
+    start: &Tensor,
+    target: &Tensor,
+    frames: usize,
+    what: &str,
+) -> (Tensor, Vec<Status>) {
+    let line = mapping::linear(start, target, frames);
+    let ok = Tensor::from_slice(finite)
+        .view([finite.len() as i64, 1, 1])
+        .to_device(start.device());
+    let status = finite
+        .iter()
+        .map(|&f| {
+            if f {
+                Status::Converged
+            } else {
+                Status::Failed(format!("{what} is not finite"))
+            }
+        })
+        .collect();
+    (motions.where_self(&ok, &line), status)
+}
 pub use toch::{HandGeometry, Toch, TochPlanner};

@@ -5,10 +5,11 @@
 #[path = "../../refiners/tests/common/mod.rs"]
 #[allow(dead_code)]
 mod common;
+mod reaches;
 
 use motion_nets::toch::field::{Corr, HandGeometry, frame_field};
 use motion_nets::toch::{Toch, TochPlanner, correspondence, pins};
-use refiners::train::{Grasps, TrainData};
+use reaches::{reach, reach_data, rows};
 use tch::{Kind, Tensor};
 use test_fixtures::Ball;
 use tpgp_config::{DataConfig, TochConfig};
@@ -29,35 +30,6 @@ fn small() -> TochConfig {
         fine_iters: 40,
         ..TochConfig::default()
     }
-}
-
-/// A reach to grasp `g` over 30 frames: from its palm 15 cm higher and 5 cm out with
-/// flat fingers, minimum-jerk in time, straight in the parameters.
-fn reach(g: &[f64; 51]) -> Vec<[f64; 51]> {
-    let mut s = *g;
-    s[0] += 0.05;
-    s[2] += 0.15;
-    s[6..].fill(0.0);
-    (0..=30)
-        .map(|k| {
-            let w = benchmark::motion::min_jerk(k as f64 / 30.0);
-            std::array::from_fn(|i| s[i] + (g[i] - s[i]) * w)
-        })
-        .collect()
-}
-
-fn with_reaches(gt: Vec<[f64; 51]>) -> Grasps {
-    Grasps {
-        object: vec![0; gt.len()],
-        approach: gt.iter().map(reach).collect(),
-        gt,
-    }
-}
-
-fn rows(p: &[[f64; 51]]) -> Tensor {
-    Tensor::from_slice(p.as_flattened())
-        .view([p.len() as i64, 51])
-        .to_kind(Kind::Float)
 }
 
 /// A 2 cm cube [0.02, 0.04]³ as a hand, faces wound outward, its canonical points the
@@ -277,22 +249,6 @@ fn the_fitting_recovers_a_known_motion_from_its_exact_field() {
         start.to_kind(Kind::Double),
         "the start is held"
     );
-}
-
-fn reach_data<'a>(
-    b: &Ball,
-    field: &'a sdf::GridSdf,
-    noise: &'a DataConfig,
-    n: usize,
-    val: &[f64],
-) -> TrainData<'a> {
-    TrainData {
-        field,
-        train: with_reaches(b.turns(n)),
-        val: with_reaches(val.iter().map(|&phi| b.turned(phi)).collect()),
-        noise,
-        data: "ball reaches".into(),
-    }
 }
 
 #[test]

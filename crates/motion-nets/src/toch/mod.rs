@@ -45,7 +45,7 @@ use sdf::GridSdf;
 use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 use tpgp_config::TochConfig;
-use tpgp_opt::{Plan, PlanError, Status, TrajectoryPlanner, check_problem, mapping};
+use tpgp_opt::{Plan, PlanError, TrajectoryPlanner, check_problem, mapping};
 
 pub use field::{HandGeometry, correspondence};
 
@@ -807,7 +807,7 @@ impl TrajectoryPlanner for TochPlanner<'_> {
         start: &Tensor,
         target: &Tensor,
     ) -> Result<Plan, PlanError> {
-        let b = check_problem(field, start, target)? as usize;
+        check_problem(field, start, target)?;
         let clock = Instant::now();
         let kind = self.layer.kind();
         let line = mapping::linear(
@@ -822,22 +822,9 @@ impl TrajectoryPlanner for TochPlanner<'_> {
             history,
         } = self.fit(&line, &pins)?;
         let fitted = fitted.to_kind(start.kind()).to_device(start.device());
-        let fallback = mapping::linear(start, target, self.frames);
-        let keep = Tensor::from_slice(&ok)
-            .view([b as i64, 1, 1])
-            .to_device(start.device());
-        let frames = fitted.where_self(&keep, &fallback);
+        let (frames, status) =
+            crate::keep_finite(&fitted, &ok, start, target, self.frames, "TOCH's fitting");
         let last = frames.select(1, self.frames as i64);
-        let status = ok
-            .iter()
-            .map(|&f| {
-                if f {
-                    Status::Converged
-                } else {
-                    Status::Failed("TOCH's fitting is not finite".into())
-                }
-            })
-            .collect();
         Ok(Plan {
             frames,
             target: last,
