@@ -9,9 +9,11 @@ pub mod bench;
 pub mod figures;
 pub mod inputs;
 pub mod methods;
+pub mod motion;
 pub mod pipeline;
 pub mod records;
 pub mod render;
+pub mod report;
 pub mod runner;
 pub mod single;
 pub mod stats;
@@ -49,4 +51,6 @@ pub enum EvalError {
     Refiner(#[from] refiners::RefinerError),
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
+    #[error(transparent)]
+    Gltf(#[from] motion_gltf::GltfError),
 }

@@ -36,6 +36,10 @@ pub struct RunSpec<'a> {
     /// `{out}/renders/{sample:05}_{method}.png` (see [`crate::render`]), for the first
     /// seed.
     pub renders: usize,
+    /// Write the first this many samples of `samples` for every method as animated glTF,
+    /// `{out}/motions/{sample:05}_{method}.glb` (the straight line beside the plan; see
+    /// [`crate::motion`]), for the first seed.
+    pub gltf: usize,
     /// Evaluation seeds ([`benchmark::Benchmark::target_for_seed`]); empty = the
     /// benchmark's own seed only (its stored targets).
     pub seeds: Vec<u64>,
@@ -61,6 +65,52 @@ fn status_name(s: &Status) -> String {
         Status::MaxIterations => "max-iterations".into(),
         Status::Failed(why) => format!("failed: {why}"),
     }
+}
+
+/// `{out}/motions/{sample:05}_{method}.glb`: the straight line from the same start to the
+/// same input target (row `j` of `start` / `target`) beside the method's plan.
+#[allow(clippy::too_many_arguments)]
+fn write_motion(
+    spec: &RunSpec<'_>,
+    judge: &Judge<'_>,
+    ctx: &ObjectContext,
+    object: &mesh::TriMesh,
+    m: Method,
+    sample: usize,
+    planned: &judge::Posed,
+    start: &Tensor,
+    target: &Tensor,
+    j: usize,
+) -> Result<(), EvalError> {
+    let dir = spec.out.join("motions");
+    std::fs::create_dir_all(&dir).map_err(|e| EvalError::File {
+        path: dir.clone(),
+        message: e.to_string(),
+    })?;
+    let mut motions = Vec::new();
+    if m != Method::Linear {
+        let row = |t: &Tensor| t.get(j as i64).unsqueeze(0).to_device(tch::Device::Cpu);
+        // `linear` gives frames + 1 poses (both ends).
+        let frames = planned.vertices.len().saturating_sub(1);
+        let line = tpgp_opt::mapping::linear(&row(start), &row(target), frames);
+        let line = judge.pose(&line)?;
+        if let Some(l) = line.first() {
+            motions.push(crate::motion::motion(
+                spec.model,
+                ctx,
+                &l.vertices,
+                "straight line",
+            )?);
+        }
+    }
+    motions.push(crate::motion::motion(
+        spec.model,
+        ctx,
+        &planned.vertices,
+        &m.name(),
+    )?);
+    let path = dir.join(format!("{sample:05}_{}.glb", m.name()));
+    crate::motion::write(&path, spec.model, object, motions, spec.cfg.data.fps)
 }
 
 /// Runs every pending (method, sample) of `spec`, calling `progress` after each record;
@@ -202,12 +252,18 @@ pub fn run(
                     moved_at: sc.moved_at,
                 })
                 .collect();
-            let shown: Vec<usize> = if seed == seeds[0] {
-                spec.samples.iter().copied().take(spec.renders).collect()
-            } else {
-                Vec::new()
+            let first = |k: usize| -> Vec<usize> {
+                if seed == seeds[0] {
+                    spec.samples.iter().copied().take(k).collect()
+                } else {
+                    Vec::new()
+                }
             };
-            for (p, &i) in posed.iter().zip(&todo) {
+            let (shown, animated) = (first(spec.renders), first(spec.gltf));
+            for (j, (p, &i)) in posed.iter().zip(&todo).enumerate() {
+                if animated.contains(&i) {
+                    write_motion(spec, &judge, &ctx, &obj.mesh, m, i, p, &start, &target, j)?;
+                }
                 if shown.contains(&i) {
                     let dir = spec.out.join("renders");
                     std::fs::create_dir_all(&dir).map_err(|e| EvalError::File {

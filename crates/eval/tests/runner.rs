@@ -18,6 +18,71 @@ fn bench(cfg: &tpgp_config::Config) -> benchmark::Benchmark {
         .0
 }
 
+/// The run's `report.html` (its tables, renders and motions) in headless Chromium: no
+/// console or page errors, no network requests, the tables and images there, the
+/// viewer's canvas drawn. Skipped without node, playwright-core and Chromium (`cargo
+/// xtask test` installs them). Screenshots go to `TPGP_SCREENSHOT_DIR` when set.
+fn report_opens_in_a_browser(run: &std::path::Path, records: &[eval::Record]) {
+    let names = ["linear", "tpgp-nohposer"];
+    let t = eval::tables::tables(records, &names, "a test run");
+    let page = eval::report::write(run, "tpgp evaluation: a test run", &t.markdown).unwrap();
+    let html = std::fs::read_to_string(&page).unwrap();
+    assert!(html.contains("<table>") && html.contains("class=\"motion\""));
+    assert!(
+        !html.contains("src=\"http") && !html.contains("src=\"//"),
+        "nothing is fetched"
+    );
+    let Some(node_path) = std::env::var_os("TPGP_NODE_PATH") else {
+        assert!(
+            std::env::var("TPGP_REQUIRE_BROWSER_CHECKS").is_err(),
+            "TPGP_REQUIRE_BROWSER_CHECKS is set but TPGP_NODE_PATH is not"
+        );
+        eprintln!("skipped the browser check: no TPGP_NODE_PATH (cargo xtask test installs it)");
+        return;
+    };
+    let shots = std::env::var_os("TPGP_SCREENSHOT_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| run.to_owned());
+    std::fs::create_dir_all(&shots).unwrap();
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/js/report_check.js");
+    let out = std::process::Command::new("node")
+        .arg(&script)
+        .arg(&page)
+        .arg(&shots)
+        .env("NODE_PATH", node_path)
+        .env("TPGP_REPORT_TIME", "0.9")
+        .output()
+        .expect("running node");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
+    assert_eq!(v["errors"], serde_json::json!([]), "{text}");
+    assert_eq!(v["requests"], serde_json::json!([]), "{text}");
+    assert!(v["tables"].as_u64().unwrap() >= 3, "{text}");
+    assert_eq!(v["motions"].as_u64().unwrap(), 2, "{text}");
+    assert_eq!(v["images"].as_u64().unwrap(), 2, "{text}");
+    let (painted, pixels) = (
+        v["painted"].as_u64().unwrap(),
+        v["pixels"].as_u64().unwrap(),
+    );
+    assert!(
+        painted * 100 > pixels,
+        "the viewer drew {painted} of {pixels} pixels: {text}"
+    );
+    for k in ["page", "viewer"] {
+        let png = std::path::PathBuf::from(v["shots"][k].as_str().unwrap());
+        assert!(
+            std::fs::metadata(&png).unwrap().len() > 1000,
+            "{}",
+            png.display()
+        );
+    }
+}
+
 #[test]
 fn runs_resume_without_redoing_or_losing_work() {
     let mut cfg = tpgp_config::Config::default();
@@ -62,6 +127,7 @@ fn runs_resume_without_redoing_or_losing_work() {
             out,
             device: Device::Cpu,
             renders: 1,
+            gltf: 1,
             seeds: Vec::new(),
         }
     }
@@ -97,6 +163,23 @@ fn runs_resume_without_redoing_or_losing_work() {
         std::fs::read_dir(full.join("renders")).unwrap().count(),
         methods.len()
     );
+    // One motion per method for the first sample: the straight line beside the plan
+    // (linear alone for linear), at the planner's frame count.
+    for (m, names) in [
+        ("linear", vec!["linear"]),
+        ("tpgp-nohposer", vec!["straight line", "tpgp-nohposer"]),
+    ] {
+        let glb = full.join(format!("motions/{:05}_{m}.glb", samples[0]));
+        let shown = motion_gltf::read::read(&std::fs::read(&glb).unwrap()).unwrap();
+        let got: Vec<&str> = shown.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(got, names, "{}", glb.display());
+        assert!(
+            shown
+                .iter()
+                .all(|s| s.frames.len() == cfg.planner.frames + 1)
+        );
+    }
+    report_opens_in_a_browser(&full, &store.records);
     // The linear baseline ends exactly on the noisy target: its GPV is the target's.
     // JTO lowers the penetration of the same targets on average.
     let mean = |m: &str| {
@@ -407,6 +490,7 @@ fn seeds_redraw_the_targets_and_resume_per_seed() {
         out: &out,
         device: Device::Cpu,
         renders: 0,
+        gltf: 0,
         seeds,
     };
     let store = eval::run(&spec(vec![b.seed, 7]), |_, _, total| assert_eq!(total, 2)).unwrap();

@@ -252,6 +252,11 @@ pub struct EvalArgs {
     /// penetrating triangles red) into OUT/renders/.
     #[arg(long, default_value_t = 2)]
     renders: usize,
+    /// Write the first N samples for every method as animated glTF 2.0 (the straight
+    /// line beside the plan, penetrating frames red) into OUT/motions/; `report.html`
+    /// plays them.
+    #[arg(long, default_value_t = 2)]
+    gltf: usize,
     /// Evaluation seeds, comma-separated (e.g. 0,1,2): each draws the input targets' noise
     /// afresh (the benchmark's own seed keeps its stored targets) and seeds CEM; the
     /// tables pool every (sample, seed). Default: the benchmark's seed.
@@ -327,12 +332,15 @@ fn write_tables(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
     let t = eval::tables::tables(records, &names, &provenance(out));
     write(&out.join("tables.md"), &t.markdown)?;
     write(&out.join("tables.csv"), &t.csv)?;
+    let title = format!("tpgp evaluation: {}", out.display());
+    let page = eval::report::write(out, &title, &t.markdown)?;
     println!("{}", t.markdown);
     println!(
-        "tables: {}/tables.md and tables.csv; records: {}/{}",
+        "tables: {}/tables.md and tables.csv; records: {}/{}; report: {}",
         out.display(),
         out.display(),
-        eval::Store::FILE
+        eval::Store::FILE,
+        page.display()
     );
     Ok(())
 }
@@ -573,6 +581,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         out: &a.out,
         device,
         renders: a.renders,
+        gltf: a.gltf,
         seeds: seeds.clone(),
     };
     let bar = ProgressBar::new((spec.methods.len() * spec.samples.len() * spec.seeds.len()) as u64);

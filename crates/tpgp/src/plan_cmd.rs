@@ -29,6 +29,10 @@ pub struct PlanArgs {
     /// object, six frames of each, hand triangles inside the object in red.
     #[arg(long)]
     render: Option<PathBuf>,
+    /// Also write the straight line and the plan side by side as an animated glTF 2.0
+    /// file (`.glb`: Blender, three.js, any glTF viewer), penetrating frames in red.
+    #[arg(long)]
+    gltf: Option<PathBuf>,
     /// HPoser checkpoint; `none` plans on θp directly ("w/o HPoser").
     #[arg(long, default_value = "data/hposer/dz5")]
     hposer: String,
@@ -163,6 +167,18 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         eprintln!(
             "wrote {} (left: straight line, right: the plan)",
             png.display()
+        );
+    }
+    if let Some(glb) = &a.gltf {
+        let ctx = &plan.object;
+        let motions = vec![
+            eval::motion::motion(&model, ctx, &plan.linear_vertices, "straight line")?,
+            eval::motion::motion(&model, ctx, &plan.vertices, "plan")?,
+        ];
+        eval::motion::write(glb, &model, &obj, motions, cfg.data.fps)?;
+        eprintln!(
+            "wrote {} (animated: the straight line and the plan side by side)",
+            glb.display()
         );
     }
     println!(

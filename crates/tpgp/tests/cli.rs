@@ -389,11 +389,14 @@ fn plan_writes_a_trajectory_from_start_to_grasp_and_rejects_bad_input() {
     let run = |a: Vec<String>| tpgp(&a.iter().map(String::as_str).collect::<Vec<_>>());
     let mut args = base(&out, &grasp);
     let fig = d.path().join("fig.png");
+    let glb = d.path().join("motion.glb");
     args.extend([
         "--export-meshes".to_owned(),
         frames.display().to_string(),
         "--render".into(),
         fig.display().to_string(),
+        "--gltf".into(),
+        glb.display().to_string(),
     ]);
     let (ok, text) = run(args);
     assert!(ok, "{text}");
@@ -436,6 +439,36 @@ fn plan_writes_a_trajectory_from_start_to_grasp_and_rejects_bad_input() {
     assert_eq!(std::fs::read_dir(&frames).unwrap().count(), 41);
     let png = std::fs::read(&fig).unwrap();
     assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 10_000);
+    // The glTF motion: the straight line and the plan; the plan's keyframes are the
+    // hand of the exported OBJ frames (written by another path, 9 digits).
+    let shown = motion_gltf::read::read(&std::fs::read(&glb).unwrap()).unwrap();
+    let names: Vec<&str> = shown.iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(names, ["straight line", "plan"]);
+    let ball_vertices = mesh::validate::load(&obj, &Default::default())
+        .unwrap()
+        .mesh
+        .vertices
+        .len();
+    let mut worst = 0f64;
+    for (k, f) in shown[1].frames.iter().enumerate() {
+        let text = std::fs::read_to_string(frames.join(format!("frame_{k:04}.obj"))).unwrap();
+        let v: Vec<[f64; 3]> = text
+            .lines()
+            .filter_map(|l| l.strip_prefix("v "))
+            .map(|l| {
+                let x: Vec<f64> = l.split_whitespace().map(|t| t.parse().unwrap()).collect();
+                [x[0], x[1], x[2]]
+            })
+            .collect();
+        let hand = &v[ball_vertices..];
+        assert_eq!(hand.len(), f.len(), "frame {k}");
+        for (a, b) in f.iter().zip(hand) {
+            for c in 0..3 {
+                worst = worst.max((a[c] - b[c]).abs());
+            }
+        }
+    }
+    assert!(worst < 1e-5, "glTF against OBJ frames: {worst} m");
     // HDF5 output.
     let h5 = d.path().join("traj.h5");
     let (ok, text) = run(base(&h5, &grasp));
