@@ -29,6 +29,8 @@ pub struct Env {
     libtorch: PathBuf,
     /// Folders of Python packages (numpy, h5py; torch and smplx for parity), if set up.
     pub python_path: Vec<PathBuf>,
+    /// The browser cross-checks' Node packages (`node_modules`) and Chromium, if set up.
+    pub web: Option<(PathBuf, PathBuf)>,
 }
 
 impl Env {
@@ -61,6 +63,12 @@ impl Env {
             // Tests that cross-check against h5py / numpy must run here, not skip.
             v.push(("TPGP_REQUIRE_PYTHON_CHECKS", "1".into()));
         }
+        if let Some((modules, chromium)) = &self.web {
+            v.push(("TPGP_NODE_PATH", modules.display().to_string()));
+            v.push(("TPGP_CHROMIUM", chromium.display().to_string()));
+            // The glTF validator and browser checks must run here, not skip.
+            v.push(("TPGP_REQUIRE_BROWSER_CHECKS", "1".into()));
+        }
         v
     }
 
@@ -79,6 +87,7 @@ pub fn ensure_all(verbose: bool) -> Result<Env, String> {
     Ok(Env {
         libtorch,
         python_path: Vec::new(),
+        web: None,
     })
 }
 
@@ -177,6 +186,86 @@ pub fn ensure_python_deps(env: &mut Env, verbose: bool) -> Result<(), String> {
     }
     env.python_path.push(dest);
     Ok(())
+}
+
+/// npm packages of the browser cross-checks: the Khronos glTF validator and Playwright's
+/// browser driver (it drives Debian's Chromium; no browser download).
+const NPM_PACKAGES: [&str; 2] = ["gltf-validator@2.0.0-dev.3.10", "playwright-core@1.64.1"];
+const NPM_DEPS_DIR: &str = "npm-gltf-validator2.0.0-dev.3.10-playwright-core1.64.1";
+const CHROMIUM: &str = "/usr/bin/chromium";
+
+/// Node packages into the cache (once) and Debian's Chromium (when root) for the glTF
+/// and report checks. Not fatal: without them those tests skip and say why.
+pub fn ensure_web_deps(env: &mut Env, verbose: bool) {
+    match web_deps(verbose) {
+        Ok(w) => env.web = Some(w),
+        Err(e) => eprintln!(
+            "xtask: warning: {e}; the glTF-validator and browser checks of the report will be skipped"
+        ),
+    }
+}
+
+fn web_deps(verbose: bool) -> Result<(PathBuf, PathBuf), String> {
+    if !have("node", &["--version"]) || !have("npm", &["--version"]) {
+        return Err("Node.js and npm are not installed".into());
+    }
+    let dest = cache_dir()?.join(NPM_DEPS_DIR);
+    if !dest.join(COMPLETE_MARKER).is_file() {
+        say(
+            verbose,
+            &format!(
+                "installing {} into {}",
+                NPM_PACKAGES.join(" "),
+                dest.display()
+            ),
+        );
+        let parent = dest.parent().ok_or("install folder has no parent")?;
+        fs::create_dir_all(parent)
+            .map_err(|e| format!("cannot create {}: {e}", parent.display()))?;
+        remove_stale_partials(parent);
+        let tmp = parent.join(format!(".{NPM_DEPS_DIR}.partial-{}", std::process::id()));
+        fs::create_dir_all(&tmp).map_err(|e| format!("cannot create {}: {e}", tmp.display()))?;
+        let st = Command::new("npm")
+            .args([
+                "install",
+                "--no-audit",
+                "--no-fund",
+                "--no-save",
+                "--silent",
+                "--prefix",
+            ])
+            .arg(&tmp)
+            .args(NPM_PACKAGES)
+            .env("PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD", "1")
+            .status()
+            .map_err(|e| format!("cannot run npm: {e}"))?;
+        if !st.success() {
+            let _ = fs::remove_dir_all(&tmp);
+            return Err(format!(
+                "`npm install {}` failed ({st})",
+                NPM_PACKAGES.join(" ")
+            ));
+        }
+        fs::write(tmp.join(COMPLETE_MARKER), NPM_PACKAGES.join("\n"))
+            .map_err(|e| format!("cannot write to {}: {e}", tmp.display()))?;
+        if dest.exists() {
+            fs::remove_dir_all(&dest)
+                .map_err(|e| format!("cannot remove {}: {e}", dest.display()))?;
+        }
+        fs::rename(&tmp, &dest)
+            .map_err(|e| format!("cannot move {} to {}: {e}", tmp.display(), dest.display()))?;
+    }
+    if !Path::new(CHROMIUM).is_file() {
+        apt_install(
+            verbose,
+            "Chromium (for the report's browser check)",
+            &["chromium"],
+        )?;
+    }
+    if !have(CHROMIUM, &["--version"]) {
+        return Err(format!("{CHROMIUM} does not run"));
+    }
+    Ok((dest.join("node_modules"), PathBuf::from(CHROMIUM)))
 }
 
 /// torch and smplx for the parity check against smplx's MANO layer (≈ 4.7 GB: torch

@@ -158,6 +158,9 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
     ) {
         deps::ensure_python_deps(&mut env, true)?;
     }
+    if matches!(cmd, Cmd::Test { .. }) {
+        deps::ensure_web_deps(&mut env, true);
+    }
     if matches!(cmd, Cmd::Parity) {
         deps::ensure_parity_deps(&mut env, true)?;
     }
