@@ -225,7 +225,7 @@ pub fn html(out: &Path, title: &str, markdown: &str) -> Result<String, EvalError
              <select id=\"speed\" aria-label=\"speed\"><option value=\"0.25\">¼×</option>\
              <option value=\"0.5\">½×</option><option value=\"1\" selected>1×</option></select>\
              <span id=\"frame\"></span></div>\n\
-             <canvas id=\"viewer\" width=\"960\" height=\"540\"></canvas>\n\
+             <canvas id=\"viewer\" width=\"800\" height=\"450\"></canvas>\n\
              <p class=\"muted\"><span id=\"tracks\"></span> — left to right. The hand is red in \
              frames where it overlaps the object (the frame's term of TPV above zero). Drag to \
              turn, wheel to zoom; each file is also in <code>motions/</code> as glTF 2.0 for \

@@ -15,7 +15,7 @@ const { chromium } = require('playwright-core');
   });
   const errors = [];
   const requests = [];
-  const page = await browser.newPage({ viewport: { width: 1280, height: 900 } });
+  const page = await browser.newPage({ viewport: { width: 1280, height: 1280 } });
   page.on('console', (m) => { if (m.type() === 'error') errors.push(`console: ${m.text()}`); });
   page.on('pageerror', (e) => errors.push(`page: ${e.message}`));
   page.on('request', (r) => { if (!r.url().startsWith('file:') && !r.url().startsWith('data:')) requests.push(r.url()); });
@@ -40,6 +40,17 @@ const { chromium } = require('playwright-core');
   const shots = { page: path.join(outDir, 'report.png'), viewer: path.join(outDir, 'report-viewer.png') };
   await page.screenshot({ path: shots.page, fullPage: false });
   await page.locator('#viewer').screenshot({ path: shots.viewer });
+  // Plays (the frame advances), pauses, and scrubs (back to the first frame).
+  const frame = () => page.locator('#frame').textContent();
+  const paused = await frame();
+  await page.click('#play');
+  await page.waitForTimeout(700);
+  const playing = await frame();
+  await page.click('#play');
+  await page.locator('#scrub').fill('0');
+  const scrubbed = await frame();
+  state.played = playing !== paused;
+  state.scrubbed = scrubbed.startsWith('frame 1 /');
   await browser.close();
   console.log(JSON.stringify({ errors, requests, ...state, shots }));
 })().catch((e) => {
