@@ -73,6 +73,11 @@ fn report_opens_in_a_browser(run: &std::path::Path, records: &[eval::Record]) {
         painted * 100 > pixels,
         "the viewer drew {painted} of {pixels} pixels: {text}"
     );
+    assert_eq!(v["played"], true, "play did not advance the frame: {text}");
+    assert_eq!(
+        v["scrubbed"], true,
+        "the slider did not go back to frame 1: {text}"
+    );
     for k in ["page", "viewer"] {
         let png = std::path::PathBuf::from(v["shots"][k].as_str().unwrap());
         assert!(
