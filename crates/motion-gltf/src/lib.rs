@@ -31,7 +31,7 @@ use mesh::TriMesh;
 pub enum GltfError {
     #[error("glTF motion: {0}")]
     Input(String),
-    #[error("{0}")]
+    #[error(transparent)]
     File(#[from] util::FileError),
 }
 

@@ -596,6 +596,44 @@ fn eval_shards_merge_back_survive_kills_and_repeat_bit_for_bit() {
     assert!(ok, "{text}");
     let all = records(&whole);
     assert!(all.len() >= 2, "{all:?}");
+    // A cluster's preparation job plans nothing; its shards (--no-prepare) refuse to
+    // train the default HPoser they lack instead of building it (run in an empty folder,
+    // where the default data/hposer/dz5 does not exist).
+    let in_dir = |args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_tpgp"))
+            .args(args)
+            .current_dir(d.path())
+            .output()
+            .unwrap();
+        let text =
+            String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+        (o.status.success(), text)
+    };
+    let prep = d.path().join("prep");
+    let common = [
+        "eval",
+        "--benchmark",
+        &s(&bench),
+        "--cache",
+        &s(&cache),
+        "--out",
+        &s(&prep),
+    ];
+    let (ok, text) = in_dir(&[&common[..], &["--methods", "linear", "--prepare-only"]].concat());
+    assert!(ok && text.contains("prepared"), "{text}");
+    assert!(
+        !prep.join("records.jsonl").exists(),
+        "--prepare-only ran samples"
+    );
+    let (ok, text) = in_dir(&[&common[..], &["--methods", "tpgp", "--no-prepare"]].concat());
+    assert!(
+        !ok && text.contains("--no-prepare") && text.contains("HPoser"),
+        "{text}"
+    );
+    assert!(
+        !d.path().join("data/hposer").exists(),
+        "--no-prepare trained HPoser"
+    );
     // While another process holds the folder (here: this one), a second writer is
     // refused and the records stay as they were; the benchmark likewise.
     let held = util::lock::Lock::acquire(&whole).unwrap();
@@ -621,6 +659,8 @@ fn eval_shards_merge_back_survive_kills_and_repeat_bit_for_bit() {
             "--split".into(),
             "all".into(),
             "--renders".into(),
+            "0".into(),
+            "--gltf".into(),
             "0".into(),
             "--cache".into(),
             s(&cache),
