@@ -45,6 +45,11 @@ pub struct Inputs {
     /// Grid-SDF cache folder.
     #[arg(long, default_value = "data/cache/sdf")]
     pub cache: PathBuf,
+    /// Never make a missing benchmark, HPoser or learned network: refuse, naming it (a
+    /// cluster job's shards, which must not race to build what the preparation job
+    /// makes once; see scripts/slurm).
+    #[arg(long)]
+    pub no_prepare: bool,
 }
 
 /// The loaded [`Inputs`].
@@ -269,6 +274,10 @@ pub struct EvalArgs {
     /// The run's folder: records.jsonl (resumed when present), tables.md, tables.csv.
     #[arg(long, default_value = "results/synthetic")]
     out: PathBuf,
+    /// Make what the run needs (the default benchmark, HPoser, learned networks) and
+    /// stop before planning: a cluster's preparation job, run once before the shards.
+    #[arg(long, conflicts_with = "no_prepare")]
+    prepare_only: bool,
 }
 
 #[derive(Args)]
@@ -350,10 +359,22 @@ fn write_tables(out: &Path, records: &[eval::Record]) -> anyhow::Result<()> {
 fn prepare(a: &Inputs, needs_hposer: bool, learned: &[eval::Network]) -> anyhow::Result<()> {
     let d = a.defaults()?;
     let (bench, hposer, model) = (a.benchmark()?, a.hposer()?, a.model()?);
+    let refuse = |what: &Path, which: &str| -> anyhow::Result<()> {
+        if a.no_prepare {
+            bail!(
+                "{}: no {which}, and --no-prepare says not to make it here; run the \
+                 preparation first (`tpgp eval --prepare-only` with the same arguments, \
+                 scripts/slurm/prepare.sbatch on a cluster)",
+                what.display()
+            );
+        }
+        Ok(())
+    };
     if !bench.is_file() {
         if bench != d.benchmark {
             bail!("{}: no such benchmark file", bench.display());
         }
+        refuse(&bench, "benchmark")?;
         if let Some(make) = d.make {
             bail!(
                 "{}: no {} benchmark yet; make it with `{make}`",
@@ -393,6 +414,7 @@ fn prepare(a: &Inputs, needs_hposer: bool, learned: &[eval::Network]) -> anyhow:
                 hposer.display()
             );
         }
+        refuse(&hposer, "trained HPoser checkpoint")?;
         eprintln!(
             "no trained HPoser at {}: training it on {}'s corpus",
             hposer.display(),
@@ -419,6 +441,7 @@ fn prepare(a: &Inputs, needs_hposer: bool, learned: &[eval::Network]) -> anyhow:
                 refiners_dir.display()
             );
         }
+        refuse(&dir, &format!("trained {only}"))?;
         eprintln!(
             "no trained {only} at {}: training it on {}'s train split",
             dir.display(),
@@ -485,6 +508,13 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     for n in methods.iter().filter_map(|m| m.dim_z()) {
         let dir = dz_dir(&hposer_path, n);
         if !hposer::train::read_sidecar(&dir).is_ok_and(|s| s.is_complete()) {
+            if a.inputs.no_prepare {
+                bail!(
+                    "{}: no trained HPoser with dz {n}, and --no-prepare says not to make it \
+                     here; run `tpgp eval --prepare-only` with the same arguments first",
+                    dir.display()
+                );
+            }
             eprintln!(
                 "no trained HPoser with dz {n} at {}: training it",
                 dir.display()
@@ -499,6 +529,13 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
             crate::train_cmd::run(t)?;
         }
         by_dz.push((n, dir));
+    }
+    if a.prepare_only {
+        eprintln!(
+            "prepared: {} and what its methods need (HPoser, learned networks); no samples run",
+            bench_path.display()
+        );
+        return Ok(());
     }
     let samples: Vec<usize> = match a.split.as_str() {
         "all" => (0..bench.samples.len()).collect(),
