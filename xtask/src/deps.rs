@@ -366,7 +366,7 @@ fn is_root() -> bool {
 }
 
 /// Installs Debian packages when we are root and have apt; otherwise says what to run.
-fn apt_install(verbose: bool, what: &str, packages: &[&str]) -> Result<(), String> {
+pub fn apt_install(verbose: bool, what: &str, packages: &[&str]) -> Result<(), String> {
     let cmd = format!("apt-get install -y {}", packages.join(" "));
     if !(is_root() && have("apt-get", &["--version"])) {
         return Err(format!(

@@ -6,6 +6,7 @@
 //! environment: the test suite, lints, or the `tpgp` binary in release mode.
 
 mod deps;
+mod slurm;
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -117,6 +118,11 @@ enum Cmd {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<OsString>,
     },
+    /// Run the sharded evaluation under a real SLURM: a one-node cluster on this machine
+    /// (slurm-wlm + munge, installed through apt when missing), scripts/slurm's job array
+    /// and merge against a single-process run, then a shard cancelled mid-run and
+    /// resubmitted. Needs root; takes minutes; not part of `test`.
+    SlurmTest,
     /// Pass everything after it to the `tpgp` binary (`cargo xtask tpgp --help`).
     #[command(disable_help_flag = true)]
     Tpgp {
@@ -323,6 +329,12 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             }
             c.args(args);
             Ok(exit(status(c)?))
+        }
+        Cmd::SlurmTest => {
+            let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+            let root = root.canonicalize().unwrap_or(root);
+            slurm::run(&env, &root)?;
+            Ok(ExitCode::SUCCESS)
         }
         Cmd::Tpgp { args } | Cmd::External(args) => {
             let mut c = tpgp(&env, []);
