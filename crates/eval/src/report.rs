@@ -283,6 +283,36 @@ pub fn html(out: &Path, title: &str, markdown: &str) -> Result<String, EvalError
     Ok(page)
 }
 
+/// Copies the shards' `motions/*.glb` and `renders/*.png` into `out`'s folders of the
+/// same names, so a merged run's page shows them (names are `{sample}_{method}`: shards
+/// hold disjoint samples; a file already in `out` is left as it is). Returns how many
+/// files were copied.
+pub fn gather(shards: &[PathBuf], out: &Path) -> Result<usize, EvalError> {
+    let mut n = 0;
+    for (sub, ext) in [("motions", "glb"), ("renders", "png")] {
+        let dest = out.join(sub);
+        for shard in shards {
+            for f in files(&shard.join(sub), ext)? {
+                let Some(name) = f.file_name() else { continue };
+                let to = dest.join(name);
+                if to.exists() {
+                    continue;
+                }
+                std::fs::create_dir_all(&dest).map_err(|e| EvalError::File {
+                    path: dest.clone(),
+                    message: e.to_string(),
+                })?;
+                util::atomic::write_bytes(&to, &read(&f)?).map_err(|e| EvalError::File {
+                    path: e.path,
+                    message: e.message,
+                })?;
+                n += 1;
+            }
+        }
+    }
+    Ok(n)
+}
+
 /// Writes `out/report.html` (atomically) and returns its path.
 pub fn write(out: &Path, title: &str, markdown: &str) -> Result<PathBuf, EvalError> {
     let page = html(out, title, markdown)?;

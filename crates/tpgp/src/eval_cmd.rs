@@ -691,8 +691,9 @@ pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
                 .with_context(|| format!("copying {}", prov.display()))?;
         }
     }
+    let files = eval::report::gather(&a.shards, &a.out)?;
     eprintln!(
-        "merged {n} records from {} shards into {}",
+        "merged {n} records from {} shards into {} (and {files} motion and render files)",
         a.shards.len(),
         a.out.display()
     );

@@ -720,6 +720,21 @@ fn eval_shards_merge_back_survive_kills_and_repeat_bit_for_bit() {
     let (ok, text) = tpgp(&["merge", "--out", &s(&merged), &s(&one), &s(&two)]);
     assert!(ok, "{text}");
     assert_eq!(records(&merged), all);
+    // The shards' motions and renders (the first two samples of each, the defaults) are
+    // gathered into the merged folder, and its report embeds every motion.
+    let count = |dir: &std::path::Path, sub: &str| {
+        std::fs::read_dir(dir.join(sub)).map_or(0, |r| r.count())
+    };
+    for sub in ["motions", "renders"] {
+        let want = count(&one, sub) + count(&two, sub);
+        assert!(want >= 2, "{sub}: {want}");
+        assert_eq!(count(&merged, sub), want, "{sub}");
+    }
+    let page = std::fs::read_to_string(merged.join("report.html")).unwrap();
+    assert_eq!(
+        page.matches("class=\"motion\"").count(),
+        count(&merged, "motions")
+    );
     let (ok, text) = run(Some("3/2"), &d.path().join("bad"));
     assert!(!ok && text.contains("3/2"), "{text}");
 
