@@ -219,41 +219,30 @@ fn web_deps(verbose: bool) -> Result<(PathBuf, PathBuf), String> {
                 dest.display()
             ),
         );
-        let parent = dest.parent().ok_or("install folder has no parent")?;
-        fs::create_dir_all(parent)
-            .map_err(|e| format!("cannot create {}: {e}", parent.display()))?;
-        remove_stale_partials(parent);
-        let tmp = parent.join(format!(".{NPM_DEPS_DIR}.partial-{}", std::process::id()));
-        fs::create_dir_all(&tmp).map_err(|e| format!("cannot create {}: {e}", tmp.display()))?;
-        let st = Command::new("npm")
-            .args([
-                "install",
-                "--no-audit",
-                "--no-fund",
-                "--no-save",
-                "--silent",
-                "--prefix",
-            ])
-            .arg(&tmp)
-            .args(NPM_PACKAGES)
-            .env("PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD", "1")
-            .status()
-            .map_err(|e| format!("cannot run npm: {e}"))?;
-        if !st.success() {
-            let _ = fs::remove_dir_all(&tmp);
-            return Err(format!(
-                "`npm install {}` failed ({st})",
-                NPM_PACKAGES.join(" ")
-            ));
-        }
-        fs::write(tmp.join(COMPLETE_MARKER), NPM_PACKAGES.join("\n"))
-            .map_err(|e| format!("cannot write to {}: {e}", tmp.display()))?;
-        if dest.exists() {
-            fs::remove_dir_all(&dest)
-                .map_err(|e| format!("cannot remove {}: {e}", dest.display()))?;
-        }
-        fs::rename(&tmp, &dest)
-            .map_err(|e| format!("cannot move {} to {}: {e}", tmp.display(), dest.display()))?;
+        install_atomic(&NPM_PACKAGES, &dest, |tmp| {
+            let st = Command::new("npm")
+                .args([
+                    "install",
+                    "--no-audit",
+                    "--no-fund",
+                    "--no-save",
+                    "--silent",
+                    "--prefix",
+                ])
+                .arg(tmp)
+                .args(NPM_PACKAGES)
+                .env("PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD", "1")
+                .status()
+                .map_err(|e| format!("cannot run npm: {e}"))?;
+            if st.success() {
+                Ok(())
+            } else {
+                Err(format!(
+                    "`npm install {}` failed ({st})",
+                    NPM_PACKAGES.join(" ")
+                ))
+            }
+        })?;
     }
     if !Path::new(CHROMIUM).is_file() {
         apt_install(
@@ -291,6 +280,42 @@ pub fn ensure_parity_deps(env: &mut Env, verbose: bool) -> Result<(), String> {
 /// `pip install --target` into a temporary folder beside `dest`, renamed into place
 /// only when complete (so an interrupted install is never mistaken for a finished one).
 pub fn pip_install_atomic(packages: &[&str], dest: &Path, no_deps: bool) -> Result<(), String> {
+    install_atomic(packages, dest, |tmp| {
+        let py = python();
+        let mut pip = Command::new(&py);
+        pip.args([
+            "-m",
+            "pip",
+            "install",
+            "--no-cache-dir",
+            "--disable-pip-version-check",
+            "--quiet",
+        ]);
+        if no_deps {
+            pip.arg("--no-deps");
+        }
+        pip.arg("--target").arg(tmp).args(packages);
+        let st = pip
+            .status()
+            .map_err(|e| format!("cannot run `{py} -m pip` ({e}); install Python 3 with pip"))?;
+        if st.success() {
+            Ok(())
+        } else {
+            Err(format!(
+                "`{py} -m pip install {}` failed ({st})",
+                packages.join(" ")
+            ))
+        }
+    })
+}
+
+/// Runs `install` into a temporary folder beside `dest` and renames it into place only
+/// when it succeeded, with a marker listing `packages`; a failed install leaves nothing.
+fn install_atomic(
+    packages: &[&str],
+    dest: &Path,
+    install: impl FnOnce(&Path) -> Result<(), String>,
+) -> Result<(), String> {
     let parent = dest.parent().ok_or("install folder has no parent")?;
     fs::create_dir_all(parent).map_err(|e| format!("cannot create {}: {e}", parent.display()))?;
     remove_stale_partials(parent);
@@ -299,29 +324,10 @@ pub fn pip_install_atomic(packages: &[&str], dest: &Path, no_deps: bool) -> Resu
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
-    let py = python();
-    let mut pip = Command::new(&py);
-    pip.args([
-        "-m",
-        "pip",
-        "install",
-        "--no-cache-dir",
-        "--disable-pip-version-check",
-        "--quiet",
-    ]);
-    if no_deps {
-        pip.arg("--no-deps");
-    }
-    pip.arg("--target").arg(&tmp).args(packages);
-    let st = pip
-        .status()
-        .map_err(|e| format!("cannot run `{py} -m pip` ({e}); install Python 3 with pip"))?;
-    if !st.success() {
+    fs::create_dir_all(&tmp).map_err(|e| format!("cannot create {}: {e}", tmp.display()))?;
+    if let Err(e) = install(&tmp) {
         let _ = fs::remove_dir_all(&tmp);
-        return Err(format!(
-            "`{py} -m pip install {}` failed ({st})",
-            packages.join(" ")
-        ));
+        return Err(e);
     }
     fs::write(tmp.join(COMPLETE_MARKER), packages.join("\n"))
         .map_err(|e| format!("cannot write to {}: {e}", tmp.display()))?;

@@ -207,33 +207,40 @@ impl Cluster {
         Ok(cluster)
     }
 
-    /// `JobState` of a job (an array task as `ID_K`), `None` once forgotten.
-    fn state(&self, job: &str) -> Option<String> {
-        let o = self
+    /// `JobState` of every task of a job (one for a plain job or an array task `ID_K`);
+    /// empty once forgotten or when scontrol cannot be run.
+    fn states(&self, job: &str) -> Vec<String> {
+        let Ok(o) = self
             .slurm("scontrol")
             .args(["show", "job", "-o", job])
             .output()
-            .ok()?;
-        let text = String::from_utf8_lossy(&o.stdout).into_owned();
-        text.split_whitespace()
-            .find_map(|w| w.strip_prefix("JobState="))
+        else {
+            return Vec::new();
+        };
+        String::from_utf8_lossy(&o.stdout)
+            .split_whitespace()
+            .filter_map(|w| w.strip_prefix("JobState="))
             .map(str::to_owned)
+            .collect()
+    }
+
+    fn state(&self, job: &str) -> Option<String> {
+        self.states(job).into_iter().next()
     }
 
     /// Waits until every task of `job` has ended; Err unless all COMPLETED.
     fn wait_done(&self, job: &str, limit: Duration, logs: &Path) -> Result<(), String> {
         let mut last = String::new();
         wait_for(&format!("job {job}"), limit, || {
-            let o = output(self.slurm("scontrol").args(["show", "job", "-o", job]))?;
-            let states: Vec<&str> = o
-                .split_whitespace()
-                .filter_map(|w| w.strip_prefix("JobState="))
-                .collect();
+            let states = self.states(job);
             last = states.join(",");
             Ok(!states.is_empty()
-                && states
-                    .iter()
-                    .all(|s| !matches!(*s, "PENDING" | "RUNNING" | "CONFIGURING" | "COMPLETING")))
+                && states.iter().all(|s| {
+                    !matches!(
+                        s.as_str(),
+                        "PENDING" | "RUNNING" | "CONFIGURING" | "COMPLETING"
+                    )
+                }))
         })
         .map_err(|e| format!("{e} (last state {last})"))?;
         if last.split(',').all(|s| s == "COMPLETED") {
@@ -323,8 +330,17 @@ fn same(a: &Path, b: &Path) -> Result<usize, String> {
     Ok(ra.len())
 }
 
-fn lines(p: &Path) -> usize {
-    fs::read_to_string(p).map_or(0, |t| t.lines().filter(|l| l.ends_with('}')).count())
+/// The whole records of a `records.jsonl` (a line cut short by a kill left out).
+fn whole_lines(p: &Path) -> Vec<String> {
+    fs::read_to_string(p).map_or_else(
+        |_| Vec::new(),
+        |t| {
+            t.lines()
+                .filter(|l| l.ends_with('}'))
+                .map(str::to_owned)
+                .collect()
+        },
+    )
 }
 
 pub fn run(env: &deps::Env, root: &Path) -> Result<(), String> {
@@ -441,7 +457,8 @@ pub fn run(env: &deps::Env, root: &Path) -> Result<(), String> {
     let victim = format!("{}_{VICTIM}", ids[1]);
     let rec = dir.join(format!("cancel/shard-{VICTIM}/records.jsonl"));
     wait_for(&format!("shard {VICTIM}'s first records"), limit, || {
-        Ok(lines(&rec) > 0 || cluster.state(&victim).is_some_and(|s| s == "COMPLETED"))
+        Ok(!whole_lines(&rec).is_empty()
+            || cluster.state(&victim).is_some_and(|s| s == "COMPLETED"))
     })?;
     output(cluster.slurm("scancel").arg(&victim))?;
     wait_for(
@@ -459,10 +476,10 @@ pub fn run(env: &deps::Env, root: &Path) -> Result<(), String> {
             "shard {VICTIM} ended {how} before it could be cancelled mid-run; the workload is too small for this machine"
         ));
     }
-    let kept = fs::read(&rec).unwrap_or_default();
+    let kept = whole_lines(&rec);
     eprintln!(
         "slurm-test: cancelled shard {VICTIM} mid-run with {} records written",
-        lines(&rec)
+        kept.len()
     );
     // Its merge can never run now (afterok): cancel it, as a user would.
     let _ = cluster.slurm("scancel").arg(&ids[2]).status();
@@ -472,7 +489,7 @@ pub fn run(env: &deps::Env, root: &Path) -> Result<(), String> {
     let again = submit(&second, Some(VICTIM))?;
     cluster.wait_done(&again[1], limit, &logs)?;
     cluster.wait_done(&again[2], limit, &logs)?;
-    let now = fs::read(&rec).map_err(|e| format!("{}: {e}", rec.display()))?;
+    let now = whole_lines(&rec);
     if !now.starts_with(&kept) {
         return Err(format!(
             "{}: the resubmitted shard rewrote the records it had",
@@ -482,8 +499,8 @@ pub fn run(env: &deps::Env, root: &Path) -> Result<(), String> {
     let n = same(&dir.join("cancel/all"), &dir.join("single"))?;
     eprintln!(
         "slurm-test: shard {VICTIM} kept its {} records and the resubmission added {}; the merged run equals the single-process run ({n} records)",
-        kept.iter().filter(|&&b| b == b'\n').count(),
-        lines(&rec) - kept.iter().filter(|&&b| b == b'\n').count(),
+        kept.len(),
+        now.len() - kept.len(),
     );
     drop(cluster);
     eprintln!(

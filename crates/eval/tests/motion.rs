@@ -63,30 +63,5 @@ fn a_hand_motion_reads_back_as_the_hand_layer_posed_it() {
     );
 
     // The Khronos validator on this hand's file (skipped without node + gltf-validator).
-    let Some(node_path) = std::env::var_os("TPGP_NODE_PATH") else {
-        assert!(
-            std::env::var("TPGP_REQUIRE_BROWSER_CHECKS").is_err(),
-            "TPGP_REQUIRE_BROWSER_CHECKS is set but TPGP_NODE_PATH is not"
-        );
-        eprintln!("skipped the validator: no TPGP_NODE_PATH (cargo xtask test installs it)");
-        return;
-    };
-    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../motion-gltf/tests/js/validate.js");
-    let out = std::process::Command::new("node")
-        .arg(&script)
-        .arg(&path)
-        .env("NODE_PATH", node_path)
-        .output()
-        .expect("running node");
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        text.contains("\"errors\":0") && text.contains("\"warnings\":0"),
-        "{text}"
-    );
+    test_fixtures::node::assert_valid_gltf(&path);
 }

@@ -32,12 +32,7 @@ fn report_opens_in_a_browser(run: &std::path::Path, records: &[eval::Record]) {
         !html.contains("src=\"http") && !html.contains("src=\"//"),
         "nothing is fetched"
     );
-    let Some(node_path) = std::env::var_os("TPGP_NODE_PATH") else {
-        assert!(
-            std::env::var("TPGP_REQUIRE_BROWSER_CHECKS").is_err(),
-            "TPGP_REQUIRE_BROWSER_CHECKS is set but TPGP_NODE_PATH is not"
-        );
-        eprintln!("skipped the browser check: no TPGP_NODE_PATH (cargo xtask test installs it)");
+    let Some(node_path) = test_fixtures::node::node_path("the browser check") else {
         return;
     };
     let shots = std::env::var_os("TPGP_SCREENSHOT_DIR")
@@ -45,19 +40,11 @@ fn report_opens_in_a_browser(run: &std::path::Path, records: &[eval::Record]) {
         .unwrap_or_else(|| run.to_owned());
     std::fs::create_dir_all(&shots).unwrap();
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/js/report_check.js");
-    let out = std::process::Command::new("node")
-        .arg(&script)
-        .arg(&page)
-        .arg(&shots)
-        .env("NODE_PATH", node_path)
-        .env("TPGP_REPORT_TIME", "0.9")
-        .output()
-        .expect("running node");
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
+    let text = test_fixtures::node::run(
+        &node_path,
+        &script,
+        &[&page, &shots],
+        &[("TPGP_REPORT_TIME", "0.9")],
     );
     let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
     assert_eq!(v["errors"], serde_json::json!([]), "{text}");

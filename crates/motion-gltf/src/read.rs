@@ -32,35 +32,10 @@ type Mat = [[f64; 4]; 4];
 /// whether it is visible at each.
 type HandNode = (bool, Vec<Vec<[f64; 3]>>, Vec<bool>);
 
+/// The node's local transform (the gltf crate composes T·R·S), row-major.
 fn trs(node: &gltf::Node<'_>) -> Mat {
-    let (t, r, s) = node.transform().decomposed();
-    let [x, y, z, w] = r.map(f64::from);
-    let rot = [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - z * w),
-            2.0 * (x * z + y * w),
-        ],
-        [
-            2.0 * (x * y + z * w),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - x * w),
-        ],
-        [
-            2.0 * (x * z - y * w),
-            2.0 * (y * z + x * w),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ];
-    let mut m = [[0.0; 4]; 4];
-    for i in 0..3 {
-        for j in 0..3 {
-            m[i][j] = rot[i][j] * f64::from(s[j]);
-        }
-        m[i][3] = f64::from(t[i]);
-    }
-    m[3][3] = 1.0;
-    m
+    let m = node.transform().matrix(); // column-major
+    std::array::from_fn(|i| std::array::from_fn(|j| f64::from(m[j][i])))
 }
 
 fn mul(a: &Mat, b: &Mat) -> Mat {

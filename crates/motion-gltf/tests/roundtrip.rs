@@ -116,10 +116,12 @@ fn between_keyframes_the_hand_moves_linearly() {
     let doc = gltf::Gltf::from_slice(&bytes).unwrap();
     let anim = doc.animations().next().unwrap();
     let blob = doc.blob.as_deref();
-    let ch = anim
-        .channels()
-        .find(|c| c.target().property() == gltf::animation::Property::MorphTargetWeights)
-        .unwrap();
+    let channel = |p: gltf::animation::Property| {
+        anim.channels()
+            .find(|c| c.target().property() == p)
+            .unwrap()
+    };
+    let ch = channel(gltf::animation::Property::MorphTargetWeights);
     assert_eq!(
         ch.sampler().interpolation(),
         gltf::animation::Interpolation::Linear
@@ -133,12 +135,10 @@ fn between_keyframes_the_hand_moves_linearly() {
         .flat_map(|k| (0..4).map(move |i| if k > 0 && i == k - 1 { 1.0 } else { 0.0 }))
         .collect();
     assert_eq!(w, want);
-    let scale = anim
-        .channels()
-        .find(|c| c.target().property() == gltf::animation::Property::Scale)
-        .unwrap();
     assert_eq!(
-        scale.sampler().interpolation(),
+        channel(gltf::animation::Property::Scale)
+            .sampler()
+            .interpolation(),
         gltf::animation::Interpolation::Step
     );
 }
@@ -187,14 +187,6 @@ fn bad_motions_are_refused_with_the_reason() {
 /// `gltf-validator`, which `cargo xtask test` installs; skipped without them).
 #[test]
 fn the_khronos_validator_finds_no_errors() {
-    let Some(node_path) = std::env::var_os("TPGP_NODE_PATH") else {
-        assert!(
-            std::env::var("TPGP_REQUIRE_BROWSER_CHECKS").is_err(),
-            "TPGP_REQUIRE_BROWSER_CHECKS is set but TPGP_NODE_PATH is not"
-        );
-        eprintln!("skipped: no TPGP_NODE_PATH with gltf-validator (cargo xtask test installs it)");
-        return;
-    };
     let object = mesh::primitives::cuboid([-0.03, -0.03, 0.0], [0.03, 0.03, 0.12]);
     let (hand, plan) = moving_sphere(40);
     let scene = Scene {
@@ -217,16 +209,5 @@ fn the_khronos_validator_finds_no_errors() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("motion.glb");
     motion_gltf::write(&path, &scene).unwrap();
-    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/js/validate.js");
-    let out = std::process::Command::new("node")
-        .arg(&script)
-        .arg(&path)
-        .env("NODE_PATH", node_path)
-        .output()
-        .expect("running node");
-    let text = String::from_utf8_lossy(&out.stdout);
-    eprintln!("{text}{}", String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "the validator reports errors: {text}");
-    assert!(text.contains("\"errors\":0"), "{text}");
-    assert!(text.contains("\"warnings\":0"), "{text}");
+    test_fixtures::node::assert_valid_gltf(&path);
 }

@@ -2,6 +2,9 @@
 //! a ball on the table, the open hand starting low on one side and ending palm down just
 //! above it, so the straight line sweeps the fingers through the ball. Built from the
 //! embedded defaults only; it panics if they are broken, which their own tests catch.
+//! [`node`]: the Node.js cross-checks' skip-or-require rule and the glTF validator.
+
+pub mod node;
 
 use mano::{HandLayer, HandModel, open_hand};
 use sdf::grid::GridData;

@@ -3,8 +3,14 @@
 use std::process::Command;
 
 fn tpgp(args: &[&str]) -> (bool, String) {
+    tpgp_at(std::path::Path::new("."), args)
+}
+
+/// [`tpgp`] run in `dir` (where relative default paths such as data/hposer/dz5 resolve).
+fn tpgp_at(dir: &std::path::Path, args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_tpgp"))
         .args(args)
+        .current_dir(dir)
         .output()
         .unwrap();
     (
@@ -599,16 +605,7 @@ fn eval_shards_merge_back_survive_kills_and_repeat_bit_for_bit() {
     // A cluster's preparation job plans nothing; its shards (--no-prepare) refuse to
     // train the default HPoser they lack instead of building it (run in an empty folder,
     // where the default data/hposer/dz5 does not exist).
-    let in_dir = |args: &[&str]| {
-        let o = Command::new(env!("CARGO_BIN_EXE_tpgp"))
-            .args(args)
-            .current_dir(d.path())
-            .output()
-            .unwrap();
-        let text =
-            String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
-        (o.status.success(), text)
-    };
+    let in_dir = |args: &[&str]| tpgp_at(d.path(), args);
     let prep = d.path().join("prep");
     let common = [
         "eval",
