@@ -141,7 +141,7 @@ fn read_sequence(
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| group.replace('/', "_"));
-    Ok(Sequence {
+    let seq = Sequence {
         name: format!("{object}@{subject}_{stem}"),
         object,
         framerate,
@@ -152,7 +152,71 @@ fn read_sequence(
         hand_pose,
         obj_orient: rows(&oo),
         obj_transl: rows(&ot),
-    })
+    };
+    seq.check()
+        .map_err(|m| err(&r.path, format!("{group} ({file}): {m}")))?;
+    Ok(seq)
+}
+
+impl Sequence {
+    /// Frames, frame rate and every recorded pose within physical ranges (those of a
+    /// pose file, [`mano::pose::Pose::validate`]); the message names the frame and field.
+    fn check(&self) -> Result<(), String> {
+        if self.hand_transl.is_empty() {
+            return Err("no frames".into());
+        }
+        if !(self.framerate.is_finite() && self.framerate > 0.0 && self.framerate <= 10_000.0) {
+            return Err(format!(
+                "frame rate {} is not a frame rate (expected 0 < fps ≤ 10000)",
+                self.framerate
+            ));
+        }
+        for f in 0..self.hand_transl.len() {
+            mano::pose::Pose {
+                transl: self.hand_transl[f],
+                global_orient: self.hand_orient[f],
+                hand_pose: self.hand_pose[f].to_vec(),
+                betas: Vec::new(),
+            }
+            .validate(&format!("right hand, frame {f}"))?;
+            mano::pose::Pose {
+                transl: self.obj_transl[f],
+                global_orient: self.obj_orient[f],
+                hand_pose: vec![0.0; 45],
+                betas: Vec::new(),
+            }
+            .validate(&format!("object, frame {f}"))?;
+        }
+        Ok(())
+    }
+}
+
+/// The raw file opened, its format checked, and its sequences' groups in order.
+fn open_raw(raw: &Path) -> Result<(Reader, Vec<String>), BenchmarkError> {
+    let r = Reader::open_foreign(raw)?;
+    let format = r.attr_str("format").unwrap_or_default();
+    if format != RAW_FORMAT {
+        return Err(err(
+            raw,
+            format!(
+                "attribute `format` is {format:?}, expected {RAW_FORMAT:?} (make it with `cargo xtask prepare-grab`)"
+            ),
+        ));
+    }
+    let mut groups = r.members("seq")?;
+    groups.sort_by_key(|g| g.parse::<u64>().unwrap_or(u64::MAX));
+    Ok((r, groups))
+}
+
+/// Reads and checks every sequence of a raw file as [`prepare`] does, without the
+/// meshes and templates it names; returns how many it holds. Every problem is an error
+/// naming the file, the sequence and the dataset or frame.
+pub fn check_raw(raw: &Path, model: &HandModel) -> Result<usize, BenchmarkError> {
+    let (r, groups) = open_raw(raw)?;
+    for g in &groups {
+        read_sequence(&r, &format!("seq/{g}"), Path::new(""), model)?;
+    }
+    Ok(groups.len())
 }
 
 /// Object vertices at one frame: `Rᵀ v + t` (GRAB's `v @ R + t`).
@@ -200,18 +264,7 @@ pub fn prepare(
     cfg: &Config,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<(Recorded, GrabReport), BenchmarkError> {
-    let r = Reader::open_foreign(raw)?;
-    let format = r.attr_str("format").unwrap_or_default();
-    if format != RAW_FORMAT {
-        return Err(err(
-            raw,
-            format!(
-                "attribute `format` is {format:?}, expected {RAW_FORMAT:?} (make it with `cargo xtask prepare-grab`)"
-            ),
-        ));
-    }
-    let mut groups = r.members("seq")?;
-    groups.sort_by_key(|g| g.parse::<u64>().unwrap_or(u64::MAX));
+    let (r, groups) = open_raw(raw)?;
     let layer = mano::HandLayer::new(model, Device::Cpu, Kind::Double, true)?;
     let model_root = model.rest_joints()[0];
     let mut report = GrabReport {
@@ -374,4 +427,65 @@ pub fn prepare(
         corpus_object,
     };
     Ok((recorded, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn recorded_values_out_of_physical_range_are_refused_naming_sequence_frame_and_field() {
+        assert_eq!(RAW_FORMAT, test_fixtures::grab::RAW_FORMAT);
+        let d = tempfile::tempdir().unwrap();
+        let ok = d.path().join("ok.h5");
+        test_fixtures::grab::raw(&ok, 4, |_, _| {}).unwrap();
+        assert_eq!(check_raw(&ok, mano::open_hand()).unwrap(), 1);
+        // (dataset, row-major index, value, what the message must say)
+        let cases = [
+            (
+                "rhand_transl",
+                7,
+                1e3,
+                "right hand, frame 2: transl[1] is 1000 m",
+            ),
+            (
+                "object_global_orient",
+                3,
+                50.0,
+                "object, frame 1: global_orient turns",
+            ),
+            (
+                "rhand_fullpose",
+                45 * 3 + 4,
+                20.0,
+                "frame 3: hand_pose[3..6] (joint 2)",
+            ),
+            (
+                "object_transl",
+                0,
+                -11.0,
+                "object, frame 0: transl[0] is -11 m",
+            ),
+        ];
+        for (k, (name, at, value, expect)) in cases.into_iter().enumerate() {
+            let p = d.path().join(format!("bad{k}.h5"));
+            test_fixtures::grab::raw(&p, 4, |n, v| {
+                if n == name {
+                    v[at] = value;
+                }
+            })
+            .unwrap();
+            let e = check_raw(&p, mano::open_hand()).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("bad{k}.h5")) && e.contains("seq/0") && e.contains(expect),
+                "{name}: {e}"
+            );
+        }
+        let empty = d.path().join("empty.h5");
+        test_fixtures::grab::raw(&empty, 0, |_, _| {}).unwrap();
+        let e = check_raw(&empty, mano::open_hand())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("empty.h5") && e.contains("no frames"), "{e}");
+    }
 }

@@ -482,15 +482,45 @@ impl Benchmark {
             .map(|x| std::array::from_fn(|k| x[k]))
             .collect();
         let (corpus_object, _) = r.u32s("corpus/object", &[Some(corpus.len())])?;
-        Ok(Self {
+        let fps = r.attr_f64("fps")?;
+        if !(fps.is_finite() && fps > 0.0 && fps <= 10_000.0) {
+            return Err(err(
+                path,
+                format!("attribute `fps` is {fps}, expected 0 < fps ≤ 10000"),
+            ));
+        }
+        let b = Self {
             hand_model: r.attr_str("hand_model")?,
             seed: r.attr_u64("seed")?,
-            fps: r.attr_f64("fps")?,
+            fps,
             config: r.attr_str("config")?,
             objects,
             samples,
             corpus,
             corpus_object,
-        })
+        };
+        b.check_ranges().map_err(|m| err(path, m))?;
+        Ok(b)
+    }
+
+    /// Every pose within the physical ranges a pose file must respect
+    /// ([`mano::pose::Pose::validate`]): a value no synthesis makes is refused, naming
+    /// the dataset, the sample and the frame.
+    fn check_ranges(&self) -> Result<(), String> {
+        let check = |p: &Pose51, what: String| mano::pose::Pose::from_flat(p).validate(&what);
+        for (i, s) in self.samples.iter().enumerate() {
+            check(&s.gt, format!("samples/gt[{i}]"))?;
+            check(&s.target, format!("samples/target[{i}]"))?;
+            check(&s.start, format!("samples/start[{i}]"))?;
+            for (f, p) in s.approach.iter().enumerate() {
+                check(p, format!("samples/approach[{i}] frame {f}"))?;
+            }
+        }
+        for (i, c) in self.corpus.iter().enumerate() {
+            let mut p = [0.0; DIM];
+            p[6..].copy_from_slice(c);
+            check(&p, format!("corpus/hand_pose[{i}]"))?;
+        }
+        Ok(())
     }
 }

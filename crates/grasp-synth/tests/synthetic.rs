@@ -342,6 +342,36 @@ fn broken_files_are_errors_naming_file_and_dataset() {
         msg(&garbage)
     );
 
+    // Values no synthesis makes are refused, naming the dataset, sample and frame.
+    for (k, (edit, expect)) in [
+        (
+            (|b: &mut Benchmark| b.samples[0].target[1] = 1e6) as fn(&mut Benchmark),
+            "samples/target[0]: transl[1] is 1.000e6 m",
+        ),
+        (
+            |b: &mut Benchmark| b.samples[0].approach[2][4] = 30.0,
+            "samples/approach[0] frame 2: global_orient turns",
+        ),
+        (
+            |b: &mut Benchmark| b.corpus[0][44] = -20.0,
+            "corpus/hand_pose[0]: hand_pose[42..45] (joint 15)",
+        ),
+        (|b: &mut Benchmark| b.fps = 0.0, "attribute `fps` is 0"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut b = tiny();
+        edit(&mut b);
+        let p = dir.path().join(format!("range{k}.h5"));
+        b.save(&p).unwrap();
+        let m = msg(&p);
+        assert!(
+            m.contains(&format!("range{k}.h5")) && m.contains(expect),
+            "{m}"
+        );
+    }
+
     // A NaN in the targets is refused, naming the dataset.
     let mut b = tiny();
     b.samples[0].target[7] = f64::NAN;

@@ -45,6 +45,17 @@ impl Pose {
         }
     }
 
+    /// The pose from 51 values `(transl 3, global_orient 3, hand_pose 45)`: the layout of
+    /// benchmark files and trajectories. No betas.
+    pub fn from_flat(v: &[f64; 51]) -> Self {
+        Self {
+            transl: [v[0], v[1], v[2]],
+            global_orient: [v[3], v[4], v[5]],
+            hand_pose: v[6..].to_vec(),
+            betas: Vec::new(),
+        }
+    }
+
     /// Checks lengths, finiteness and physical ranges; `what` names the pose in errors,
     /// which also name the field and index.
     pub fn validate(&self, what: &str) -> Result<(), String> {
@@ -141,6 +152,57 @@ pub fn load(path: &Path) -> Result<Vec<Pose>, ManoError> {
     Ok(poses)
 }
 
+/// Writes a trajectory as HDF5 (atomically, with the project's checksum): dataset
+/// `frames` `[F, 51]` (one [`Pose::from_flat`] row per frame), `start` and `target` `[51]`.
+pub fn write_trajectory(
+    path: &Path,
+    frames: &[[f64; 51]],
+    start: &[f64; 51],
+    target: &[f64; 51],
+) -> Result<(), ManoError> {
+    let flat: Vec<f64> = frames.iter().flatten().copied().collect();
+    util::h5::write(path, |w| {
+        w.f64s("frames", &[frames.len(), 51], &flat)?;
+        w.f64s("start", &[51], start)?;
+        w.f64s("target", &[51], target)
+    })
+    .map_err(|e| ManoError::PoseFile {
+        path: e.path,
+        message: e.message,
+    })
+}
+
+/// Reads a trajectory: one written by [`write_trajectory`] (its checksum verified) or by
+/// another program (h5py: dataset `frames` `[F, 51]`, read as a foreign file). Every
+/// frame is checked as [`Pose::validate`] checks a pose; errors name the file and frame.
+pub fn read_trajectory(path: &Path) -> Result<Vec<Pose>, ManoError> {
+    let fe = |e: util::FileError| ManoError::PoseFile {
+        path: e.path,
+        message: e.message,
+    };
+    let r = util::h5::Reader::open_foreign(path).map_err(fe)?;
+    let (v, shape) = r.f64s("frames", &[None, Some(51)]).map_err(fe)?;
+    r.close().map_err(fe)?;
+    if shape[0] == 0 {
+        return Err(ManoError::PoseFile {
+            path: path.to_owned(),
+            message: "dataset `frames` has no frames".into(),
+        });
+    }
+    let poses: Vec<Pose> = v
+        .chunks_exact(51)
+        .map(|c| Pose::from_flat(&std::array::from_fn(|k| c[k])))
+        .collect();
+    for (i, p) in poses.iter().enumerate() {
+        p.validate(&format!("frame {i}"))
+            .map_err(|message| ManoError::PoseFile {
+                path: path.to_owned(),
+                message,
+            })?;
+    }
+    Ok(poses)
+}
+
 /// A closed fist for any model, built from anatomical angles in its rest frames
 /// (fingers: MCP 80°, PIP 95°, DIP 55°; the thumb folds over them).
 pub fn fist(model: &crate::HandModel) -> [f64; HAND_POSE_DIM] {
@@ -232,5 +294,37 @@ mod tests {
         assert!(e.contains("wrong"), "{e}");
         let (_d, p) = write("[]");
         assert!(load(&p).is_err());
+    }
+
+    #[test]
+    fn trajectories_round_trip_ours_and_h5py_style_and_bad_frames_are_named() {
+        let d = tempfile::tempdir().unwrap();
+        let frames: Vec<[f64; 51]> = (0..4)
+            .map(|k| std::array::from_fn(|i| 0.001 * (k * 51 + i) as f64))
+            .collect();
+        let ours = d.path().join("t.h5");
+        write_trajectory(&ours, &frames, &frames[0], &frames[3]).unwrap();
+        let back = read_trajectory(&ours).unwrap();
+        assert_eq!(back.len(), 4);
+        assert_eq!(back[2], Pose::from_flat(&frames[2]));
+        assert_eq!(back[2].hand_pose[44], 0.001 * (2 * 51 + 50) as f64);
+        // Without our checksum block, as h5py writes it: read as a foreign file.
+        let plain = d.path().join("plain.h5");
+        util::h5::plain_copy(&ours, &plain).unwrap();
+        assert_eq!(read_trajectory(&plain).unwrap(), back);
+
+        let mut bad = frames.clone();
+        bad[3][4] = 40.0;
+        let p = d.path().join("bad.h5");
+        write_trajectory(&p, &bad, &bad[0], &bad[3]).unwrap();
+        let e = read_trajectory(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("bad.h5") && e.contains("frame 3: global_orient turns"),
+            "{e}"
+        );
+        let empty = d.path().join("empty.h5");
+        write_trajectory(&empty, &[], &frames[0], &frames[0]).unwrap();
+        let e = read_trajectory(&empty).unwrap_err().to_string();
+        assert!(e.contains("empty.h5") && e.contains("no frames"), "{e}");
     }
 }

@@ -3,7 +3,9 @@
 //! above it, so the straight line sweeps the fingers through the ball. Built from the
 //! embedded defaults only; it panics if they are broken, which their own tests catch.
 //! [`node`]: the Node.js cross-checks' skip-or-require rule and the glTF validator.
+//! [`grab`]: a raw GRAB file as h5py writes it.
 
+pub mod grab;
 pub mod node;
 
 use mano::{HandLayer, HandModel, open_hand};

@@ -123,23 +123,17 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         Some(&a.cache),
         device,
     )?;
-    let frames: Vec<f64> = plan.frames.iter().flatten().copied().collect();
     let poses: Vec<mano::pose::Pose> = plan
         .frames
         .iter()
-        .map(|f| mano::pose::Pose {
-            transl: [f[0], f[1], f[2]],
-            global_orient: [f[3], f[4], f[5]],
-            hand_pose: f[6..].to_vec(),
-            betas: Vec::new(),
-        })
+        .map(mano::pose::Pose::from_flat)
         .collect();
     match a.out.extension().and_then(|e| e.to_str()) {
         Some("json") => {
             let text = serde_json::to_string_pretty(&poses)?;
             util::atomic::write_bytes(&a.out, text.as_bytes())?;
         }
-        Some("h5") => write_h5(&a.out, &frames, &start, &target)?,
+        Some("h5") => mano::pose::write_trajectory(&a.out, &plan.frames, &start, &target)?,
         _ => bail!("--out {}: use a .json or .h5 file", a.out.display()),
     }
     if let Some(dir) = &a.export_meshes {
@@ -191,20 +185,5 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         plan.tpv_cm3,
         plan.tpv_linear_cm3
     );
-    Ok(())
-}
-
-/// The trajectory as HDF5 (atomically): `frames` `[F, 51]`, `start` and `target` `[51]`.
-fn write_h5(
-    path: &Path,
-    frames: &[f64],
-    start: &[f64; 51],
-    target: &[f64; 51],
-) -> anyhow::Result<()> {
-    util::h5::write(path, |w| {
-        w.f64s("frames", &[frames.len() / 51, 51], frames)?;
-        w.f64s("start", &[51], start)?;
-        w.f64s("target", &[51], target)
-    })?;
     Ok(())
 }

@@ -64,7 +64,7 @@ fn load(a: &SimArgs) -> anyhow::Result<Loaded> {
     let model =
         mano::load_model(&a.model).with_context(|| format!("loading hand model `{}`", a.model))?;
     let poses = if a.trajectory.extension().and_then(|e| e.to_str()) == Some("h5") {
-        read_h5_trajectory(&a.trajectory)?
+        mano::pose::read_trajectory(&a.trajectory)?
     } else {
         mano::pose::load(&a.trajectory)?
     };
@@ -85,30 +85,6 @@ fn load(a: &SimArgs) -> anyhow::Result<Loaded> {
         object,
         cfg,
     })
-}
-
-/// A trajectory written by `tpgp plan --out T.h5` (its checksum verified) or by another
-/// planner (h5py, no checksum): dataset `frames` `[F, 51]`.
-fn read_h5_trajectory(path: &Path) -> anyhow::Result<Vec<Pose>> {
-    let r = util::h5::Reader::open_foreign(path)?;
-    let (v, shape) = r.f64s("frames", &[None, Some(51)])?;
-    if shape[0] == 0 {
-        bail!("{}: dataset `frames` has no frames", path.display());
-    }
-    let poses: Vec<Pose> = v
-        .chunks(51)
-        .map(|c| Pose {
-            transl: [c[0], c[1], c[2]],
-            global_orient: [c[3], c[4], c[5]],
-            hand_pose: c[6..].to_vec(),
-            betas: Vec::new(),
-        })
-        .collect();
-    for (i, p) in poses.iter().enumerate() {
-        p.validate(&format!("frame {i}"))
-            .map_err(|m| anyhow::anyhow!("{}: {m}", path.display()))?;
-    }
-    Ok(poses)
 }
 
 fn frames(layer: &HandLayer, poses: &[Pose]) -> anyhow::Result<Vec<(Vec<[f64; 3]>, HandFrame)>> {
