@@ -1257,12 +1257,16 @@ impl Config {
         });
 
         let p = &self.planner;
-        c.check("planner.frames", p.frames >= 2, || {
-            format!(
-                "must be at least 2 (T + 1 poses from start to target), got {}",
-                p.frames
-            )
-        });
+        c.check(
+            "planner.frames",
+            (2..=MAX_FRAMES).contains(&p.frames),
+            || {
+                format!(
+                    "must be in 2..={MAX_FRAMES} (T + 1 poses from start to target), got {}",
+                    p.frames
+                )
+            },
+        );
         c.positive("planner.sigma", p.sigma);
         c.non_negative("planner.gamma[0]", p.gamma[0]);
         c.non_negative("planner.gamma[1]", p.gamma[1]);
@@ -1273,9 +1277,7 @@ impl Config {
             180.0,
         );
         c.positive("planner.lr", p.lr);
-        c.check("planner.max_iters", p.max_iters >= 1, || {
-            "must be at least 1".into()
-        });
+        c.count("planner.max_iters", p.max_iters, 1, MAX_STEPS);
         c.non_negative("planner.early_stop", p.early_stop);
         c.range_closed("planner.init_logit", p.init_logit, -20.0, 20.0);
         if let Some(a) = p.init_logit_accel {
@@ -1340,19 +1342,24 @@ impl Config {
         c.check("hposer.dim_z", (1..=45).contains(&h.dim_z), || {
             format!("must be in 1..=45 (θp has 45 values), got {}", h.dim_z)
         });
-        c.check("hposer.hidden", h.hidden >= 1, || {
-            "must be at least 1".into()
+        c.check("hposer.hidden", (1..=8192).contains(&h.hidden), || {
+            format!("must be in 1..=8192, got {}", h.hidden)
         });
         c.check("hposer.dropout", (0.0..1.0).contains(&h.dropout), || {
             format!("must be in [0, 1), got {}", h.dropout)
         });
         c.positive("hposer.lr", h.lr);
-        c.check("hposer.batch_size", h.batch_size >= 2, || {
-            "must be at least 2 (BatchNorm needs two samples)".into()
-        });
-        c.check("hposer.epochs", h.epochs >= 1, || {
-            "must be at least 1".into()
-        });
+        c.check(
+            "hposer.batch_size",
+            (2..=MAX_BATCH).contains(&h.batch_size),
+            || {
+                format!(
+                    "must be in 2..={MAX_BATCH} (BatchNorm needs two samples), got {}",
+                    h.batch_size
+                )
+            },
+        );
+        c.count("hposer.epochs", h.epochs, 1, MAX_STEPS);
         c.non_negative("hposer.kl_weight", h.kl_weight);
         c.non_negative("hposer.vertex_l1_weight", h.vertex_l1_weight);
         c.non_negative("hposer.geodesic_weight", h.geodesic_weight);
@@ -1360,11 +1367,11 @@ impl Config {
         c.range_open("hposer.val_fraction", h.val_fraction, 0.0, 1.0);
 
         let r = &self.refinenet;
-        c.check("refinenet.hidden", r.hidden >= 1, || {
-            "must be at least 1".into()
+        c.check("refinenet.hidden", (1..=8192).contains(&r.hidden), || {
+            format!("must be in 1..=8192, got {}", r.hidden)
         });
-        c.check("refinenet.neurons", r.neurons >= 1, || {
-            "must be at least 1".into()
+        c.check("refinenet.neurons", (1..=8192).contains(&r.neurons), || {
+            format!("must be in 1..=8192, got {}", r.neurons)
         });
         c.check("refinenet.iters", (1..=10).contains(&r.iters), || {
             format!("must be in 1..=10, got {}", r.iters)
@@ -1385,8 +1392,8 @@ impl Config {
         c.check("grasptta.points", (16..=20_000).contains(&g.points), || {
             format!("must be in 16..=20000, got {}", g.points)
         });
-        c.check("grasptta.global", g.global >= 1, || {
-            "must be at least 1".into()
+        c.check("grasptta.global", (1..=8192).contains(&g.global), || {
+            format!("must be in 1..=8192, got {}", g.global)
         });
         c.learner(
             "grasptta",
@@ -1524,6 +1531,7 @@ impl Config {
 
         let m = &self.metrics;
         c.length("metrics.voxel_size", m.voxel_size, 0.05);
+        c.resolution("metrics.voxel_size", m.voxel_size);
         c.length("metrics.contact_tolerance", m.contact_tolerance, 0.05);
         c.positive("metrics.fps", m.fps);
 
@@ -1534,9 +1542,7 @@ impl Config {
                 s.dt
             )
         });
-        c.check("sim.sd_steps", s.sd_steps >= 1, || {
-            "must be at least 1".into()
-        });
+        c.count("sim.sd_steps", s.sd_steps, 1, MAX_STEPS);
         c.positive("sim.sd_hold_s", s.sd_hold_s);
         c.positive("sim.object_mass", s.object_mass);
         c.non_negative("sim.lift_density", s.lift_density);
@@ -1591,21 +1597,15 @@ impl Config {
         c.length("data.move_threshold", dd.move_threshold, 0.5);
 
         let ch = &self.chomp;
-        c.check("chomp.iterations", ch.iterations >= 1, || {
-            "must be at least 1".into()
-        });
+        c.count("chomp.iterations", ch.iterations, 1, MAX_STEPS);
         c.non_negative("chomp.smoothness", ch.smoothness);
         c.positive("chomp.max_step[0]", ch.max_step[0]);
         c.positive("chomp.max_step[1]", ch.max_step[1]);
         c.non_negative("chomp.early_stop", ch.early_stop);
         let ce = &self.cem;
-        c.check("cem.population", ce.population >= 2, || {
-            "must be at least 2".into()
-        });
+        c.count("cem.population", ce.population, 2, MAX_BATCH);
         c.range_open("cem.elite_fraction", ce.elite_fraction, 0.0, 1.0);
-        c.check("cem.iterations", ce.iterations >= 1, || {
-            "must be at least 1".into()
-        });
+        c.count("cem.iterations", ce.iterations, 1, MAX_STEPS);
         c.positive("cem.init_std", ce.init_std);
         c.check(
             "cem.smoothing",
@@ -1613,19 +1613,17 @@ impl Config {
             || format!("must be in (0, 1], got {}", ce.smoothing),
         );
         c.length("grid.cell", self.grid.cell, 0.02);
+        c.resolution("grid.cell", self.grid.cell);
         c.length("grid.margin", self.grid.margin, 0.5);
         let y = &self.synth;
-        c.check(
+        c.count(
             "synth.candidates_per_object",
-            y.candidates_per_object >= 1,
-            || "must be at least 1".into(),
+            y.candidates_per_object,
+            1,
+            MAX_BATCH,
         );
-        c.check("synth.rounds", y.rounds >= 1, || {
-            "must be at least 1".into()
-        });
-        c.check("synth.iterations", y.iterations >= 1, || {
-            "must be at least 1".into()
-        });
+        c.count("synth.rounds", y.rounds, 1, MAX_STEPS);
+        c.count("synth.iterations", y.iterations, 1, MAX_STEPS);
         c.positive("synth.lr", y.lr);
         c.check(
             "synth.elevation_deg",
@@ -1647,12 +1645,19 @@ impl Config {
         c.length("synth.max_depth", y.max_depth, 0.05);
         c.non_negative("synth.max_gpv_cm3", y.max_gpv_cm3);
         c.length("synth.contact_distance", y.contact_distance, 0.05);
-        c.check("synth.approach_frames", y.approach_frames >= 3, || {
-            "must be at least 3".into()
-        });
+        c.count("synth.approach_frames", y.approach_frames, 3, MAX_FRAMES);
         c.finish()
     }
 }
+
+/// The most poses in a trajectory or approach (a minute at 30 fps is 1800).
+const MAX_FRAMES: usize = 10_000;
+/// The largest batch, population or candidate count.
+const MAX_BATCH: usize = 1 << 20;
+/// The most iterations, epochs or simulation steps.
+const MAX_STEPS: usize = 10_000_000;
+/// The finest voxel or grid cell, metres.
+const MIN_CELL: f64 = 1e-4;
 
 /// Collects the first failed check.
 #[derive(Default)]
@@ -1671,14 +1676,28 @@ impl Checker {
     fn learner(&mut self, sec: &str, [lr, decay]: [f64; 2], [batch, copies, epochs]: [usize; 3]) {
         self.positive(&format!("{sec}.lr"), lr);
         self.non_negative(&format!("{sec}.weight_decay"), decay);
-        self.check(&format!("{sec}.batch_size"), batch >= 2, || {
-            "must be at least 2 (BatchNorm needs two samples)".into()
+        self.check(
+            &format!("{sec}.batch_size"),
+            (2..=MAX_BATCH).contains(&batch),
+            || format!("must be in 2..={MAX_BATCH} (BatchNorm needs two samples), got {batch}"),
+        );
+        self.count(&format!("{sec}.perturbations"), copies, 1, 10_000);
+        self.count(&format!("{sec}.epochs"), epochs, 1, MAX_STEPS);
+    }
+    /// A count in `lo..=hi`: the upper bounds keep a typo (an extra three zeros) from
+    /// asking for an allocation that aborts, or a run of years.
+    fn count(&mut self, key: &str, v: usize, lo: usize, hi: usize) {
+        self.check(key, (lo..=hi).contains(&v), || {
+            format!("must be in {lo}..={hi}, got {v}")
         });
-        for (k, v) in [("perturbations", copies), ("epochs", epochs)] {
-            self.check(&format!("{sec}.{k}"), v >= 1, || {
-                "must be at least 1".into()
-            });
-        }
+    }
+    /// A grid's cell: at least 0.1 mm, so that a grid over an object stays allocatable.
+    fn resolution(&mut self, key: &str, v: f64) {
+        self.check(key, v >= MIN_CELL, || {
+            format!(
+                "is {v} m, finer than {MIN_CELL} m (a grid over an object would not fit in memory)"
+            )
+        });
     }
     fn positive(&mut self, key: &str, v: f64) {
         self.check(key, v.is_finite() && v > 0.0, || {

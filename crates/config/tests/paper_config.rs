@@ -60,6 +60,17 @@ fn unknown_key_is_rejected_by_name() {
 fn out_of_range_values_name_their_key() {
     let cases = [
         ("[planner]\nlr = -0.1\n", "planner.lr"),
+        // Sizes a typo makes absurd: refused before anything is allocated.
+        ("[planner]\nframes = 1000000000\n", "planner.frames"),
+        ("[hposer]\nhidden = 3000000000\n", "hposer.hidden"),
+        ("[metrics]\nvoxel_size = 1e-9\n", "metrics.voxel_size"),
+        ("[grid]\ncell = 1e-7\n", "grid.cell"),
+        ("[cem]\npopulation = 100000000\n", "cem.population"),
+        (
+            "[refinenet]\nbatch_size = 10000000\n",
+            "refinenet.batch_size",
+        ),
+        ("[grasptta]\nglobal = 100000\n", "grasptta.global"),
         ("[planner]\nframes = 1\n", "planner.frames"),
         ("[planner]\nsigma = 0.0\n", "planner.sigma"),
         ("[hposer]\nlr = 0.0\n", "hposer.lr"),

@@ -201,10 +201,31 @@ pub fn read_sidecar(dir: &Path) -> Result<Sidecar, HposerError> {
         path: p.clone(),
         message: e.to_string(),
     })?;
-    serde_json::from_str(&text).map_err(|e| HposerError::Checkpoint {
-        path: p,
+    let side: Sidecar = serde_json::from_str(&text).map_err(|e| HposerError::Checkpoint {
+        path: p.clone(),
         message: e.to_string(),
-    })
+    })?;
+    // What the network is built from, checked as a config file's values are: a damaged
+    // sidecar must not ask for a network of absurd size.
+    let c = tpgp_config::Config {
+        hposer: side.config.clone(),
+        ..Default::default()
+    };
+    let sizes_ok = (1..=45).contains(&side.dim_z)
+        && (1..=8192).contains(&side.hidden)
+        && (0.0..1.0).contains(&side.dropout);
+    let checked = c.validate().map_err(|(k, m)| format!("config `{k}` {m}"));
+    match checked.and_then(|()| {
+        sizes_ok.then_some(()).ok_or_else(|| {
+            format!(
+                "dim_z {}, hidden {}, dropout {}: expected 1..=45, 1..=8192, [0, 1)",
+                side.dim_z, side.hidden, side.dropout
+            )
+        })
+    }) {
+        Ok(()) => Ok(side),
+        Err(message) => Err(HposerError::Checkpoint { path: p, message }),
+    }
 }
 
 /// Loads a trained model (eval use) from a checkpoint folder, its weights frozen: a

@@ -92,6 +92,28 @@ fn training_learns_and_checkpoints_reload_exactly() {
         "reloaded model differs"
     );
 
+    // A damaged sidecar that asks for an absurd network is refused before anything is
+    // built (it was an allocation panic: 540 GB for hidden = 3e9).
+    let side_path = dir.path().join("hposer.json");
+    let good = std::fs::read_to_string(&side_path).unwrap();
+    for (edit, expect) in [
+        (
+            ("\"hidden\": 128", "\"hidden\": 3000000000"),
+            "hidden 3000000000",
+        ),
+        (("\"dim_z\": ", "\"dim_z\": 9"), "dim_z 9"),
+        (("\"dropout\": ", "\"dropout\": 7"), "dropout 7"),
+    ] {
+        assert!(good.contains(edit.0), "{good}");
+        std::fs::write(&side_path, good.replacen(edit.0, edit.1, 1)).unwrap();
+        let e = load(dir.path(), Device::Cpu)
+            .map(|_| ())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("hposer.json") && e.contains(expect), "{e}");
+    }
+    std::fs::write(&side_path, &good).unwrap();
+
     // The weights file is standard safetensors: parse it with plain Python + numpy.
     let py = std::env::var("TPGP_PYTHON").unwrap_or_else(|_| "python3".into());
     let have = Command::new(&py)

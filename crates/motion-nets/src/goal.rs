@@ -606,6 +606,9 @@ impl Learner for Mnet {
     fn schedule(c: &GoalConfig) -> Schedule {
         refiners::schedule_of!(c)
     }
+    fn check_config(c: &GoalConfig) -> Result<(), (String, String)> {
+        refiners::train::check_section(|full| full.goal = c.clone())
+    }
 
     /// `reach` is the roll-out's, not the network's.
     fn same_training(a: &GoalConfig, b: &GoalConfig) -> bool {

@@ -735,6 +735,9 @@ impl Learner for DeepContact {
     fn schedule(cfg: &ContactoptConfig) -> Schedule {
         crate::train::schedule_of!(cfg)
     }
+    fn check_config(cfg: &ContactoptConfig) -> Result<(), (String, String)> {
+        crate::train::check_section(|c| c.contactopt = cfg.clone())
+    }
 
     /// The optimisation's settings do not change the network.
     fn same_training(a: &ContactoptConfig, b: &ContactoptConfig) -> bool {

@@ -295,6 +295,9 @@ impl Learner for ContactNet {
     fn schedule(cfg: &GraspttaConfig) -> Schedule {
         crate::train::schedule_of!(cfg)
     }
+    fn check_config(cfg: &GraspttaConfig) -> Result<(), (String, String)> {
+        crate::train::check_section(|c| c.grasptta = cfg.clone())
+    }
 
     /// The adaptation's settings do not change the network.
     fn same_training(a: &GraspttaConfig, b: &GraspttaConfig) -> bool {

@@ -178,6 +178,14 @@ macro_rules! schedule_of {
 }
 pub use schedule_of;
 
+/// [`tpgp_config::Config::validate`] of the default config with one section set by
+/// `set`: how a [`Learner`] checks the section its sidecar holds.
+pub fn check_section(set: impl FnOnce(&mut tpgp_config::Config)) -> Result<(), (String, String)> {
+    let mut c = tpgp_config::Config::default();
+    set(&mut c);
+    c.validate()
+}
+
 /// A network [`fit`] trains on perturbed ground-truth grasps.
 pub trait Learner: Sized {
     /// Its config section.
@@ -197,6 +205,10 @@ pub trait Learner: Sized {
     const USES_APPROACHES: bool = false;
 
     fn schedule(cfg: &Self::Config) -> Schedule;
+    /// Checks the section as a config file's would be ([`tpgp_config::Config::validate`]):
+    /// a damaged sidecar must not build a network of absurd size. The error is (key,
+    /// what is wrong with it).
+    fn check_config(cfg: &Self::Config) -> Result<(), (String, String)>;
     /// Whether two configs train the same network (a resumed run must): by default
     /// equality; a section that also holds settings of the network's use overrides it.
     fn same_training(a: &Self::Config, b: &Self::Config) -> bool {
@@ -429,6 +441,14 @@ pub fn read_learner_sidecar<L: Learner>(dir: &Path) -> Result<Sidecar<L::Config>
         return Err(checkpoint_err(
             &p,
             format!("format `{}`, not `{}`", side.format, L::FORMAT),
+        ));
+    }
+    L::check_config(&side.config)
+        .map_err(|(k, m)| checkpoint_err(&p, format!("config `{k}` {m}")))?;
+    if !(1..=1_000_000).contains(&side.vertices) {
+        return Err(checkpoint_err(
+            &p,
+            format!("`vertices` is {}, not a hand's", side.vertices),
         ));
     }
     Ok(side)
@@ -705,6 +725,9 @@ impl Learner for RefineNet {
     fn schedule(cfg: &RefinenetConfig) -> Schedule {
         schedule_of!(cfg)
     }
+    fn check_config(cfg: &RefinenetConfig) -> Result<(), (String, String)> {
+        crate::train::check_section(|c| c.refinenet = cfg.clone())
+    }
 
     fn create(cfg: &RefinenetConfig, layer: &HandLayer) -> Self {
         RefineNet::new(cfg, layer.num_vertices(), layer.device())
@@ -798,5 +821,43 @@ mod tests {
         // ContactNet reads its own file name, not this one.
         let e = read_learner_sidecar::<crate::ContactNet>(dir.path());
         assert!(e.is_err());
+    }
+
+    #[test]
+    fn a_sidecar_asking_for_an_absurd_network_is_refused_before_one_is_built() {
+        let dir = tempfile::tempdir().unwrap();
+        let write = |cfg: &RefinenetConfig, vertices: i64| {
+            let side = Sidecar {
+                format: RefineNet::FORMAT.into(),
+                hand_model: "open-hand".into(),
+                vertices,
+                seed: 0,
+                data: "d".into(),
+                data_fnv: "42".into(),
+                epochs_done: 1,
+                epochs_planned: 1,
+                val_metric: RefineNet::VAL_METRIC.into(),
+                val_input_error: 1.0,
+                stats: Vec::new(),
+                config: cfg.clone(),
+            };
+            let text = serde_json::to_string(&side).unwrap();
+            std::fs::write(dir.path().join(SIDECAR), text).unwrap();
+        };
+        write(&RefinenetConfig::default(), 1300);
+        assert!(read_sidecar(dir.path()).is_ok());
+        let huge = RefinenetConfig {
+            hidden: 3_000_000_000,
+            ..RefinenetConfig::default()
+        };
+        write(&huge, 1300);
+        let e = read_sidecar(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.contains(SIDECAR) && e.contains("refinenet.hidden") && e.contains("3000000000"),
+            "{e}"
+        );
+        write(&RefinenetConfig::default(), -4);
+        let e = read_sidecar(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("`vertices` is -4"), "{e}");
     }
 }

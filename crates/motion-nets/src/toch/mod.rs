@@ -412,6 +412,9 @@ impl Learner for Toch {
     fn schedule(c: &TochConfig) -> Schedule {
         refiners::schedule_of!(c)
     }
+    fn check_config(c: &TochConfig) -> Result<(), (String, String)> {
+        refiners::train::check_section(|full| full.toch = c.clone())
+    }
 
     /// The fitting's settings are the planner's, not the network's.
     fn same_training(a: &TochConfig, b: &TochConfig) -> bool {
