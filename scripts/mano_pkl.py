@@ -15,6 +15,7 @@ Exit status 2 with a message naming the file and the key on any malformed input.
 """
 import io
 import pickle
+import pickletools
 import sys
 
 import numpy as np
@@ -44,11 +45,38 @@ class _Stub:
             self._state = state
 
 
+# What a MANO pickle (Python 2, chumpy, scipy) and our export refer to: numpy's array
+# reconstruction and a few inert builtins. A pickle can name any callable and have it
+# called while loading, so anything else is refused before it is imported.
+_ALLOWED = {
+    ("numpy", "ndarray"),
+    ("numpy", "dtype"),
+    ("numpy.core.multiarray", "_reconstruct"),
+    ("numpy.core.multiarray", "scalar"),
+    ("numpy._core.multiarray", "_reconstruct"),
+    ("numpy._core.multiarray", "scalar"),
+    ("numpy.core.numeric", "_frombuffer"),
+    ("numpy._core.numeric", "_frombuffer"),
+    ("copyreg", "_reconstructor"),
+    ("copy_reg", "_reconstructor"),
+    ("builtins", "object"),
+    ("__builtin__", "object"),
+    ("builtins", "set"),
+    ("builtins", "frozenset"),
+    ("builtins", "bytearray"),
+    ("builtins", "complex"),
+    ("_codecs", "encode"),
+}
+
+
 class _Unpickler(pickle.Unpickler):
     def find_class(self, module, name):
         if module.startswith("chumpy") or module.startswith("scipy.sparse"):
             cls = type(name, (_Stub,), {"_module": module})
             return cls
+        if (module, name) not in _ALLOWED:
+            raise Fail(f"refers to {module}.{name}, which a MANO model file never holds "
+                       "(refused: loading a pickle can run the code it names)")
         return super().find_class(module, name)
 
 
@@ -59,17 +87,7 @@ def to_array(value, key):
     if isinstance(value, _Stub):
         d = value.__dict__
         if {"data", "indices", "indptr"} <= d.keys():
-            shape = d.get("_shape", d.get("shape"))
-            data, indices, indptr = (np.asarray(d[k]) for k in ("data", "indices", "indptr"))
-            dense = np.zeros(shape, dtype=np.float64)
-            csc = type(value).__name__.startswith("csc")
-            for col_or_row in range(len(indptr) - 1):
-                lo, hi = indptr[col_or_row], indptr[col_or_row + 1]
-                if csc:
-                    dense[indices[lo:hi], col_or_row] = data[lo:hi]
-                else:
-                    dense[col_or_row, indices[lo:hi]] = data[lo:hi]
-            return dense
+            return sparse_to_dense(value, d, key)
         if "x" in d and isinstance(d["x"], np.ndarray):
             return d["x"]
         arrays = [v for v in d.values() if isinstance(v, np.ndarray)]
@@ -84,14 +102,72 @@ def to_array(value, key):
         raise Fail(f"`{key}` is not an array ({type(value).__name__}: {e})")
 
 
+# The most values one array may hold when it is built here (MANO's largest, posedirs,
+# holds 315 090): a damaged shape must not allocate gigabytes.
+MAX_VALUES = 50_000_000
+
+
+def sparse_to_dense(value, d, key):
+    """The dense array of a scipy CSC/CSR stand-in, every field checked first."""
+    shape = d.get("_shape", d.get("shape"))
+    try:
+        rows, cols = (int(x) for x in shape)
+        data, indices, indptr = (np.asarray(d[k]) for k in ("data", "indices", "indptr"))
+    except Exception as e:  # noqa: BLE001
+        raise Fail(f"`{key}` is a sparse matrix with unreadable fields ({type(e).__name__}: {e})")
+    if rows < 0 or cols < 0 or rows * cols > MAX_VALUES:
+        raise Fail(f"`{key}` is a sparse matrix of shape {rows} x {cols}")
+    csc = type(value).__name__.startswith("csc")
+    outer, inner = (cols, rows) if csc else (rows, cols)
+    ok = (
+        data.ndim == 1 and indices.ndim == 1 and indptr.ndim == 1
+        and indices.dtype.kind in "iu" and indptr.dtype.kind in "iu"
+        and data.dtype.kind in "biuf"
+        and len(indptr) == outer + 1 and len(indices) == len(data)
+        and (len(indptr) == 0 or (indptr[0] == 0 and indptr[-1] == len(data)))
+        and bool(np.all(np.diff(indptr.astype(np.int64)) >= 0))
+        and bool(np.all((indices >= 0) & (indices < inner)))
+    )
+    if not ok:
+        raise Fail(f"`{key}` is a sparse matrix whose index arrays do not fit its shape {rows} x {cols}")
+    dense = np.zeros((rows, cols), dtype=np.float64)
+    for k in range(outer):
+        lo, hi = int(indptr[k]), int(indptr[k + 1])
+        if csc:
+            dense[indices[lo:hi], k] = data[lo:hi]
+        else:
+            dense[k, indices[lo:hi]] = data[lo:hi]
+    return dense
+
+
+_MEMO_OPS = {"PUT", "BINPUT", "LONG_BINPUT", "GET", "BINGET", "LONG_BINGET"}
+
+
+def check_opcodes(raw):
+    """Walks the pickle's opcodes before it is loaded. CPython's unpickler grows its memo
+    to the largest index an opcode names, so five bytes could claim gigabytes: an index
+    beyond the file's length (more than any real pickle can use) is refused."""
+    try:
+        for op, arg, _ in pickletools.genops(raw):
+            if op.name in _MEMO_OPS and isinstance(arg, int) and not 0 <= arg <= len(raw):
+                raise Fail(f"not a readable pickle (memo index {arg} in a {len(raw)}-byte file)")
+    except Fail:
+        raise
+    except Exception as e:  # noqa: BLE001
+        raise Fail(f"not a readable pickle ({type(e).__name__}: {e})")
+
+
 def read_pickle(path):
     try:
         with open(path, "rb") as f:
             raw = f.read()
     except OSError as e:
         raise Fail(f"cannot read: {e}")
+    check_opcodes(raw)
     try:
         data = _Unpickler(io.BytesIO(raw), encoding="latin1").load()
+    except Fail:
+        raise
     except Exception as e:  # noqa: BLE001
         raise Fail(f"not a readable pickle ({type(e).__name__}: {e})")
     if not isinstance(data, dict):
@@ -109,6 +185,16 @@ def need(data, key, ndim, shape=None):
     if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
         raise Fail(f"`{key}` contains NaN or infinite values")
     return a
+
+
+def vertex_ids(value, key, nv):
+    """A 1-D list of vertex indices, each within the mesh's nv vertices."""
+    a = to_array(value, key)
+    if a.ndim != 1 or (a.size and a.dtype.kind not in "iu"):
+        raise Fail(f"`{key}` is not a list of vertex indices (shape {list(a.shape)}, {a.dtype})")
+    if a.size and (a.min() < 0 or a.max() >= nv):
+        raise Fail(f"`{key}` refers to vertex {a.max() if a.max() >= nv else a.min()}, but v_template has {nv}")
+    return [int(t) for t in a]
 
 
 def cmd_import(src, dst):
@@ -133,11 +219,13 @@ def cmd_import(src, dst):
     mean = need(d, "hands_mean", 1, [45]).astype(np.float64)
     tips = TIPS if nv == 778 else None
     if "tip_ids" in d:
-        tips = [int(t) for t in to_array(d["tip_ids"], "tip_ids")]
+        tips = vertex_ids(d["tip_ids"], "tip_ids", nv)
     if tips is None:
         raise Fail(f"not the 778-vertex MANO mesh ({nv} vertices) and no `tip_ids` key")
-    ring = WRIST_RING if nv == 778 else [int(t) for t in to_array(d.get("wrist_ring", np.zeros(0)), "wrist_ring")]
-    name = "mano-right" if nv == 778 else str(d.get("name", "imported"))
+    ring = WRIST_RING if nv == 778 else vertex_ids(d.get("wrist_ring", np.zeros(0, dtype=np.int64)), "wrist_ring", nv)
+    name = "mano-right" if nv == 778 else d.get("name", "imported")
+    if not isinstance(name, str) or not 0 < len(name) <= 200 or not name.isprintable():
+        raise Fail("`name` is not a short printable string")
     tmp = dst + ".tmp"
     with h5py.File(tmp, "w") as h:
         h["v_template"] = v

@@ -198,6 +198,11 @@ fn malformed_pickles_are_refused_naming_the_key() {
             "`v_template` has shape",
         ),
         ("d['hands_mean'] = d['hands_mean'] * np.nan", "NaN"),
+        // Found by the atheris fuzzer: an out-of-range id crashed the h5py write.
+        (
+            "d['tip_ids'] = np.array([-864691128455135229, 1, 2, 3, 4])",
+            "`tip_ids` refers to vertex -864691128455135229",
+        ),
     ];
     for (k, (edit, expect)) in cases.iter().enumerate() {
         let bad = dir.path().join(format!("bad{k}.pkl"));
@@ -238,6 +243,58 @@ fn malformed_pickles_are_refused_naming_the_key() {
         ],
     );
     assert!(!ok && text.contains("junk.pkl"), "{text}");
+
+    // Found by the atheris fuzzer: 71 bytes whose LONG_BINPUT names memo slot 175 726 962,
+    // which CPython's unpickler grows its memo to (1.4 GB) before failing.
+    let memo = dir.path().join("memo.pkl");
+    std::fs::write(
+        &memo,
+        b"\x80\x02\x7d\x71\x00\x28\x58\x0a\x00\x00\x00\x76\x5f\x74\x65\x6d\x70\x6c\x61\x74\
+          \x61\x72\x72\x61\x79\x0a\x71\x03\x4b\x00\x85\x71\x04\x63\x5f\x63\x6f\x64\x65\x63\
+          \x73\x0a\x01\x00\x00\x00\x00\x00\x00\x00\x05\x58\x01\x00\x00\x00\x62\x71\x06\x58\
+          \x06\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00",
+    )
+    .unwrap();
+    assert_eq!(std::fs::metadata(&memo).unwrap().len(), 71);
+    let (ok, text) = run_py(
+        &py,
+        &[
+            script().as_ref(),
+            "import".as_ref(),
+            memo.as_ref(),
+            dir.path().join("x.h5").as_ref(),
+        ],
+    );
+    assert!(
+        !ok && text.contains("memo.pkl") && text.contains("memo index 175726962"),
+        "{text}"
+    );
+
+    // A pickle that would run a command while loading: refused before anything runs.
+    let evil = dir.path().join("evil.pkl");
+    let marker = dir.path().join("ran");
+    let code = format!(
+        "import os, pickle\nclass E:\n    def __reduce__(self): return (os.system, ('touch ' + {:?},))\npickle.dump({{'v_template': E()}}, open({:?}, 'wb'), protocol=2)",
+        marker.display().to_string(),
+        evil.display().to_string()
+    );
+    let (ok, text) = run_py(&py, &["-c".as_ref(), code.as_ref()]);
+    assert!(ok, "{text}");
+    let (ok, text) = run_py(
+        &py,
+        &[
+            script().as_ref(),
+            "import".as_ref(),
+            evil.as_ref(),
+            dir.path().join("x.h5").as_ref(),
+        ],
+    );
+    assert!(!ok, "accepted: {text}");
+    assert!(
+        text.contains("evil.pkl") && text.contains("system") && text.contains("refused"),
+        "{text}"
+    );
+    assert!(!marker.exists(), "the pickle's command ran");
 }
 
 #[test]
@@ -296,4 +353,39 @@ fn reshape_weights(p: &Path) {
         .shape([3, 16])
         .create("weights")
         .unwrap();
+}
+
+#[test]
+fn the_pickle_fuzzers_seeds_are_valid_models_of_their_size() {
+    let _guard = serial();
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let harness = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/fuzz_mano_pkl.py");
+    let seeds = dir.path().join("seeds");
+    let (ok, text) = run_py(
+        &py,
+        &[harness.as_ref(), "--write-seeds".as_ref(), seeds.as_ref()],
+    );
+    assert!(ok, "{text}");
+    let mut names: Vec<PathBuf> = std::fs::read_dir(&seeds)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    names.sort();
+    assert_eq!(names.len(), 3);
+    for (seed, vertices) in names.iter().zip([8, 8, 5]) {
+        let out = seed.with_extension("h5");
+        let (ok, text) = run_py(
+            &py,
+            &[
+                script().as_ref(),
+                "import".as_ref(),
+                seed.as_ref(),
+                out.as_ref(),
+            ],
+        );
+        assert!(ok, "{}: {text}", seed.display());
+        let m = file::load(&out).unwrap_or_else(|e| panic!("{}: {e}", seed.display()));
+        assert_eq!(m.num_vertices(), vertices, "{}", seed.display());
+    }
 }
