@@ -259,6 +259,22 @@ fn web_deps(verbose: bool) -> Result<(PathBuf, PathBuf), String> {
 
 /// torch and smplx for the parity check against smplx's MANO layer (≈ 4.7 GB: torch
 /// brings its CUDA libraries), installed once into the cache.
+/// atheris (libFuzzer for Python) into the cache (once), for the coverage-guided fuzzing
+/// of the MANO pickle importer; numpy and h5py come from [`ensure_python_deps`].
+pub fn ensure_fuzz_python_deps(env: &mut Env, verbose: bool) -> Result<(), String> {
+    const PACKAGES: [&str; 1] = ["atheris==2.3.0"];
+    let dest = cache_dir()?.join("pyfuzz-atheris2.3.0");
+    if !dest.join(COMPLETE_MARKER).is_file() {
+        say(
+            verbose,
+            &format!("installing {} into {}", PACKAGES[0], dest.display()),
+        );
+        pip_install_atomic(&PACKAGES, &dest, true)?;
+    }
+    env.python_path.push(dest);
+    Ok(())
+}
+
 pub fn ensure_parity_deps(env: &mut Env, verbose: bool) -> Result<(), String> {
     const PACKAGES: [&str; 2] = ["torch==2.13.0", "smplx==0.1.28"];
     let dest = cache_dir()?.join("parity-torch2.13.0-smplx0.1.28");

@@ -6,6 +6,7 @@
 //! environment: the test suite, lints, or the `tpgp` binary in release mode.
 
 mod deps;
+mod fuzz;
 mod slurm;
 
 use std::ffi::OsString;
@@ -63,7 +64,8 @@ enum Cmd {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<OsString>,
     },
-    /// `cargo fmt --check` and `cargo clippy --workspace --all-targets -- -D warnings`.
+    /// `cargo fmt --check` and `cargo clippy --workspace --all-targets -- -D warnings`
+    /// (and the fuzz crate's libFuzzer binary with its `coverage` feature).
     Lint,
     /// Build the workspace in release mode (what the other commands run).
     Build,
@@ -112,7 +114,9 @@ enum Cmd {
         out: PathBuf,
     },
     /// Mutation-fuzz every file parser and loader (`tpgp-fuzz`; `cargo xtask fuzz --help`),
-    /// seeded with the YCB scans when `../shared/data/ycb/lowpoly` exists.
+    /// seeded with the YCB scans when `../shared/data/ycb/lowpoly` exists. With
+    /// `--coverage`: coverage-guided under libFuzzer (a nightly toolchain, installed
+    /// through rustup when missing) and the MANO pickle importer under atheris.
     #[command(disable_help_flag = true)]
     Fuzz {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
@@ -211,7 +215,26 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                     "warnings",
                 ],
             );
-            Ok(exit(status(clippy)?))
+            let code = status(clippy)?;
+            if code != 0 {
+                return Ok(exit(code));
+            }
+            // The libFuzzer binary, which only `fuzz --coverage` builds.
+            let coverage = cargo(
+                &env,
+                [
+                    "clippy",
+                    "-p",
+                    "fuzz",
+                    "--features",
+                    "coverage",
+                    "--all-targets",
+                    "--",
+                    "-D",
+                    "warnings",
+                ],
+            );
+            Ok(exit(status(coverage)?))
         }
         Cmd::Build => Ok(exit(status(cargo(
             &env,
@@ -299,37 +322,7 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             c.arg("--model").arg(&model).arg("--out").arg(&out);
             Ok(exit(status(c)?))
         }
-        Cmd::Fuzz { args } => {
-            // Both binaries: `tpgp-h5-probe` is the fast child for foreign HDF5 inputs.
-            let build = cargo(
-                &env,
-                ["build", "--quiet", "--release", "-p", "fuzz", "--bins"],
-            );
-            let built = status(build)?;
-            if built != 0 {
-                return Ok(exit(built));
-            }
-            let mut c = cargo(
-                &env,
-                [
-                    "run",
-                    "--quiet",
-                    "--release",
-                    "-p",
-                    "fuzz",
-                    "--bin",
-                    "tpgp-fuzz",
-                    "--",
-                ],
-            );
-            let ycb = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/ycb/lowpoly");
-            let asks = |flag: &str| args.iter().any(|a| a.to_str() == Some(flag));
-            if ycb.is_dir() && !asks("--meshes") && !asks("--help") {
-                c.arg("--meshes").arg(&ycb);
-            }
-            c.args(args);
-            Ok(exit(status(c)?))
-        }
+        Cmd::Fuzz { args } => Ok(exit(fuzz::run(&mut env, &args)?)),
         Cmd::SlurmTest => {
             let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
             let root = root.canonicalize().unwrap_or(root);

@@ -1,23 +1,28 @@
-//! Mutation fuzzing of the loaders that read users' files: meshes (OBJ, PLY ascii and
-//! binary, STL), pose JSON, config TOML, a run's `records.jsonl` and `inputs.json`, and
-//! safetensors checkpoints. Each target reads a mutated copy of a real seed file through
-//! the project's own entry point (the function the `tpgp` binary calls), so what is
-//! fuzzed is what a user's file meets.
+//! Fuzzing of the loaders that read users' files: meshes (OBJ, PLY ascii and binary,
+//! STL), pose JSON, config TOML, a run's `records.jsonl` and `inputs.json`, safetensors
+//! checkpoints, and HDF5 — a hand model and a trajectory as h5py writes them, a raw GRAB
+//! conversion, and a benchmark. Each target reads an input through the project's own
+//! entry point (the function the `tpgp` binary calls), so what is fuzzed is what a
+//! user's file meets. A finding is a panic or an input slower than a limit; an error is
+//! the expected answer to a damaged file and counts as a rejection.
 //!
-//! A finding is a panic (caught, the input saved) or an input slower than a limit. An
-//! error is the expected answer to a damaged file and counts as a rejection. This is
-//! not coverage-guided (that needs a nightly toolchain and instrumented builds of the
-//! C parsers underneath): the feedback is the outcome — an input that gives an outcome
-//! not seen before (a successful parse, or an error message of a new kind) joins the
-//! target's corpus, so mutations build on inputs that reached new code paths' answers.
+//! Two drivers share the targets. [`run`] mutates real seed files with outcome feedback:
+//! an input that gives an outcome not seen before (a successful parse, or an error
+//! message of a new kind) joins the target's corpus. It needs no special build and runs
+//! in the test suite. [`coverage`] runs each target under libFuzzer, coverage-guided
+//! (`tpgp-cov-fuzz`, a nightly build with SanitizerCoverage: `cargo xtask fuzz
+//! --coverage`), beside an atheris harness of the MANO pickle importer.
 //!
 //! HDF5: the project's own files are refused on a checksum before libhdf5 sees them
-//! (tested byte by byte in `util`), so the target is a foreign one — a hand model as
-//! h5py writes it (`hand-model-h5`), read through `mano::file::load` as `tpgp` reads it:
-//! each input first by a child process (`tpgp-fuzz` itself, `util::h5::probe`), so a
+//! (tested byte by byte in `util`). The foreign targets are read as `tpgp` reads a
+//! foreign file: first by a child process (`tpgp-h5-probe`, `util::h5::probe`), so a
 //! libhdf5 crash or hang there is the expected error, and a crash of the fuzzer itself
-//! (a file the child passed but the in-process read dies on) is a real finding. About a
-//! hundred inputs a second: run it with fewer `--execs`.
+//! (a file the child passed but the in-process read dies on) is a real finding. The
+//! benchmark target writes a checksum that vouches for each input, so the reader's own
+//! checks of every dataset are what is fuzzed ([`read_resealed_benchmark`]'s note).
+//! About a hundred HDF5 inputs a second: run them with fewer `--execs`.
+
+pub mod coverage;
 
 use std::collections::BTreeSet;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -398,6 +403,43 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
     util::h5::plain_copy(&ours, &plain)
         .map_err(|e| anyhow::anyhow!("{}: {}", e.path.display(), e.message))?;
     let hand_models = vec![std::fs::read(&plain)?];
+    let bench = tmp.join("bench.h5");
+    tiny_benchmark().save(&bench)?;
+    let benchmarks = vec![std::fs::read(&bench)?[util::h5::USERBLOCK..].to_vec()];
+    let (traj, plain_traj) = (tmp.join("traj.h5"), tmp.join("plain-traj.h5"));
+    let frames: Vec<[f64; 51]> = (0..3).map(|k| [0.01 * k as f64; 51]).collect();
+    mano::pose::write_trajectory(&traj, &frames, &frames[0], &frames[2])?;
+    util::h5::plain_copy(&traj, &plain_traj)
+        .map_err(|e| anyhow::anyhow!("{}: {}", e.path.display(), e.message))?;
+    let trajectories = vec![std::fs::read(&plain_traj)?];
+    // A trained (one epoch, narrow) HPoser checkpoint: the input is its sidecar, read
+    // beside these weights.
+    let hp = tmp.join("hposer");
+    let layer = mano::HandLayer::new(mano::open_hand(), tch::Device::Cpu, tch::Kind::Float, true)?;
+    let hcfg = tpgp_config::HposerConfig {
+        hidden: 16,
+        epochs: 1,
+        min_steps: 0,
+        ..Default::default()
+    };
+    hposer::train::train(
+        &hposer::train::TrainSpec {
+            cfg: &hcfg,
+            seed: 1,
+            corpus: &hposer::corpus::anatomical(mano::open_hand(), 64, 1),
+            held_out: None,
+            data: "fuzz seed".into(),
+            out_dir: hp.clone(),
+            stop_after: None,
+        },
+        &layer,
+        |_, _, _, _| {},
+    )?;
+    let _ = HPOSER_WEIGHTS.set(std::fs::read(hp.join(hposer::train::WEIGHTS))?);
+    let sidecars = vec![std::fs::read(hp.join(hposer::train::SIDECAR))?];
+    let grab = tmp.join("grab.h5");
+    test_fixtures::grab::raw(&grab, 3, |_, _| {})?;
+    let grabs = vec![std::fs::read(&grab)?];
     let _ = std::fs::remove_dir_all(&tmp);
 
     Ok(vec![
@@ -481,7 +523,103 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
             seeds: hand_models,
             read: |p| mano::file::load(p).map(|_| ()).map_err(e),
         },
+        Target {
+            name: "trajectory-h5",
+            file: "trajectory.h5",
+            seeds: trajectories,
+            read: |p| mano::pose::read_trajectory(p).map(|_| ()).map_err(e),
+        },
+        Target {
+            name: "grab-h5",
+            file: "grab.h5",
+            seeds: grabs,
+            read: |p| {
+                benchmark::grab::check_raw(p, mano::open_hand())
+                    .map(|_| ())
+                    .map_err(e)
+            },
+        },
+        Target {
+            name: "hposer-sidecar",
+            file: "hposer.json",
+            seeds: sidecars,
+            read: read_hposer_checkpoint,
+        },
+        Target {
+            name: "benchmark-h5",
+            file: "benchmark.h5",
+            seeds: benchmarks,
+            read: read_resealed_benchmark,
+        },
     ])
+}
+
+/// The benchmark target. A damaged benchmark never reaches libhdf5 (its checksum fails
+/// first, tested byte by byte in `util`), so mutating a whole file would only fuzz the
+/// checksum. The input is instead the file after its checksum block, and a block that
+/// vouches for it is written in front: a file as a faulty writer would leave it, whose
+/// every dataset the reader's own checks must judge. libhdf5 reads it in a child first;
+/// a crash there is libhdf5's on a file no damage can bring to it, so it counts as a
+/// refusal, not a finding.
+pub fn read_resealed_benchmark(p: &Path) -> Result<(), String> {
+    let sealed = p.with_extension("sealed.h5");
+    let mut bytes = vec![0u8; util::h5::USERBLOCK];
+    bytes.extend(std::fs::read(p).map_err(e)?);
+    std::fs::write(&sealed, &bytes).map_err(e)?;
+    util::h5::reseal(&sealed).map_err(e)?;
+    util::h5::probe_isolated(&sealed).map_err(e)?;
+    benchmark::Benchmark::load(&sealed).map(|_| ()).map_err(e)
+}
+
+/// The seed checkpoint's weights, which every `hposer-sidecar` input is read beside.
+static HPOSER_WEIGHTS: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+
+/// The HPoser target: the input is the sidecar of a checkpoint whose weights are the
+/// seed's, loaded as `tpgp` loads a prior (`hposer::train::load`).
+fn read_hposer_checkpoint(p: &Path) -> Result<(), String> {
+    let dir = p.parent().ok_or("no folder")?;
+    let w = dir.join(hposer::train::WEIGHTS);
+    if !w.is_file() {
+        std::fs::write(&w, HPOSER_WEIGHTS.get().ok_or("no seed weights")?).map_err(e)?;
+    }
+    hposer::train::load(dir, tch::Device::Cpu)
+        .map(|_| ())
+        .map_err(e)
+}
+
+/// One object, one sample: the smallest benchmark `Benchmark::load` accepts.
+fn tiny_benchmark() -> benchmark::Benchmark {
+    use benchmark::{BenchObject, GraspType, Sample, Split};
+    let pose = [0.01; 51];
+    benchmark::Benchmark {
+        hand_model: "open-hand".into(),
+        seed: 3,
+        fps: 30.0,
+        config: "seed = 3\n".into(),
+        objects: vec![BenchObject {
+            name: "cube".into(),
+            source: "procedural".into(),
+            family: "cube".into(),
+            split: Split::Test,
+            offset: [0.0; 3],
+            mesh: mesh::primitives::cuboid([-0.02, -0.02, 0.0], [0.02, 0.02, 0.04]),
+            candidates: 2,
+            accepted: 1,
+        }],
+        samples: vec![Sample {
+            object: 0,
+            kind: Some(GraspType::Power),
+            gt: pose,
+            target: pose,
+            start: pose,
+            approach: vec![pose; 3],
+            gpv_cm3: 0.5,
+            max_depth_mm: 1.0,
+            lift_cm: 20.0,
+        }],
+        corpus: vec![[0.1; 45]],
+        corpus_object: vec![0],
+    }
 }
 
 fn ascii_ply(m: &mesh::TriMesh) -> Vec<u8> {

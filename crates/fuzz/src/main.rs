@@ -1,5 +1,6 @@
 //! `tpgp-fuzz`: runs every fuzz target (or those named) and prints a table; exits
-//! non-zero when anything was found. `cargo xtask fuzz` builds and runs it.
+//! non-zero when anything was found. `cargo xtask fuzz` builds and runs it; with
+//! `--coverage`, each target runs under libFuzzer instead (`cargo xtask fuzz --coverage`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -27,6 +28,24 @@ struct Args {
     /// An input slower than this many seconds is a finding.
     #[arg(long, default_value_t = 5.0)]
     slow_s: f64,
+    /// Write every target's seed files to DIR/<target>/ and stop.
+    #[arg(long, value_name = "DIR")]
+    write_seeds: Option<PathBuf>,
+    /// Coverage-guided instead: run this libFuzzer build of the targets
+    /// (`tpgp-cov-fuzz`, made by `cargo xtask fuzz --coverage`) per target, for
+    /// `--execs` inputs or `--seconds`, whichever first.
+    #[arg(long, value_name = "TPGP_COV_FUZZ")]
+    coverage: Option<PathBuf>,
+    /// With --coverage: seconds per target.
+    #[arg(long, default_value_t = 60)]
+    seconds: u64,
+    /// With --coverage: the corpus folders (one per target), grown from run to run.
+    #[arg(long, default_value = "results/fuzz/corpus")]
+    corpus: PathBuf,
+    /// With --coverage: also run this atheris harness of the MANO pickle importer
+    /// (`scripts/fuzz_mano_pkl.py`) as target `mano-pkl`, with $TPGP_PYTHON.
+    #[arg(long, value_name = "SCRIPT")]
+    python_fuzzer: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -39,6 +58,9 @@ fn main() -> ExitCode {
         let probe = exe.with_file_name("tpgp-h5-probe");
         util::h5::isolate_foreign_reads(if probe.is_file() { probe } else { exe });
     }
+    // The inputs are kilobytes, read in milliseconds: a child still reading after 2 s is
+    // in one of libhdf5's endless loops, refused as such (the default waits 20 s).
+    util::h5::limit_probe_time(Duration::from_secs(2));
     match run(Args::parse()) {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::FAILURE,
@@ -51,9 +73,27 @@ fn main() -> ExitCode {
 
 fn run(a: Args) -> anyhow::Result<bool> {
     let all = fuzz::targets(a.meshes.as_deref())?;
-    if let Some(bad) = a.targets.iter().find(|t| !all.iter().any(|x| x.name == *t)) {
-        let names: Vec<&str> = all.iter().map(|t| t.name).collect();
+    let python = a.coverage.is_some() && a.python_fuzzer.is_some();
+    if let Some(bad) = a
+        .targets
+        .iter()
+        .find(|t| !(all.iter().any(|x| x.name == *t) || python && *t == "mano-pkl"))
+    {
+        let mut names: Vec<&str> = all.iter().map(|t| t.name).collect();
+        if python {
+            names.push("mano-pkl");
+        }
         anyhow::bail!("no target `{bad}` (targets: {})", names.join(", "));
+    }
+    if let Some(dir) = &a.write_seeds {
+        for t in &all {
+            write_seeds(t, &dir.join(t.name))?;
+        }
+        println!("seeds of {} targets in {}", all.len(), dir.display());
+        return Ok(true);
+    }
+    if let Some(cov) = &a.coverage {
+        return coverage(&a, &all, cov);
     }
     let scratch = tempfile::tempdir()?;
     println!(
@@ -92,5 +132,102 @@ fn run(a: Args) -> anyhow::Result<bool> {
         found += r.findings.len();
     }
     println!("\n{total} executions, {found} findings");
+    Ok(found == 0)
+}
+
+fn write_seeds(t: &fuzz::Target, dir: &std::path::Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    for (k, seed) in t.seeds.iter().enumerate() {
+        std::fs::write(dir.join(format!("seed-{k}-{}", t.file)), seed)?;
+    }
+    Ok(())
+}
+
+/// Every chosen target under libFuzzer, one after another; a table of the runs.
+fn coverage(a: &Args, all: &[fuzz::Target], cov: &std::path::Path) -> anyhow::Result<bool> {
+    use anyhow::Context;
+    use std::process::Command;
+    let cov = std::fs::canonicalize(cov).with_context(|| format!("{}", cov.display()))?;
+    let probe = std::env::current_exe()?.with_file_name("tpgp-h5-probe");
+    anyhow::ensure!(
+        probe.is_file(),
+        "{} is missing (cargo build --release -p fuzz --bins)",
+        probe.display()
+    );
+    let chosen = |name: &str| a.targets.is_empty() || a.targets.iter().any(|n| n == name);
+    let scratch = tempfile::tempdir()?;
+    let logs = a.findings.join("logs");
+    println!(
+        "| target | seeds | execs | seconds | execs/s | coverage | features | corpus | peak RSS (MB) | findings |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    let (mut total, mut found) = (0u64, 0usize);
+    let mut jobs: Vec<(String, usize, Command)> = Vec::new();
+    for t in all.iter().filter(|t| chosen(t.name)) {
+        write_seeds(t, &scratch.path().join(t.name))?;
+        let mut c = Command::new(&cov);
+        c.env("TPGP_FUZZ_TARGET", t.name)
+            .env("TPGP_H5_PROBE", &probe);
+        jobs.push((t.name.to_owned(), t.seeds.len(), c));
+    }
+    if let Some(script) = a.python_fuzzer.as_ref().filter(|_| chosen("mano-pkl")) {
+        let py = std::env::var("TPGP_PYTHON").unwrap_or_else(|_| "python3".into());
+        let seeds = scratch.path().join("mano-pkl");
+        let st = Command::new(&py)
+            .arg(script)
+            .arg("--write-seeds")
+            .arg(&seeds)
+            .status()
+            .with_context(|| format!("running {py} {}", script.display()))?;
+        anyhow::ensure!(
+            st.success(),
+            "{} --write-seeds failed ({st})",
+            script.display()
+        );
+        let n = std::fs::read_dir(&seeds)?.count();
+        let mut c = Command::new(&py);
+        c.arg(script);
+        jobs.push(("mano-pkl".into(), n, c));
+    }
+    for (name, seeds, c) in jobs {
+        let r = fuzz::coverage::run(
+            c,
+            [
+                &a.corpus.join(&name),
+                &scratch.path().join(&name),
+                &a.findings.join(format!("coverage-{name}")),
+                &logs.join(format!("{name}.log")),
+            ],
+            fuzz::coverage::Limits {
+                runs: a.execs,
+                seconds: a.seconds,
+                timeout_s: a.slow_s.ceil() as u64,
+            },
+        )?;
+        let failed = r.findings.is_empty() && !r.finished;
+        println!(
+            "| {name} | {seeds} | {} | {:.0} | {:.0} | {} | {} | {} | {} | {} |",
+            r.execs,
+            r.seconds,
+            r.execs as f64 / r.seconds.max(1e-9),
+            r.coverage,
+            r.features,
+            r.corpus,
+            r.peak_rss_mb,
+            r.findings.len()
+        );
+        for f in &r.findings {
+            eprintln!("  finding: {}", f.display());
+        }
+        if failed {
+            eprintln!(
+                "  {name}: the fuzzer stopped without finishing; see {}",
+                logs.join(format!("{name}.log")).display()
+            );
+        }
+        total += r.execs;
+        found += r.findings.len() + usize::from(failed);
+    }
+    println!("\n{total} executions, {found} findings (coverage-guided)");
     Ok(found == 0)
 }

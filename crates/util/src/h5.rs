@@ -48,7 +48,7 @@ pub fn write(
 }
 
 /// The user block's size: libhdf5's smallest.
-const USERBLOCK: usize = 512;
+pub const USERBLOCK: usize = 512;
 /// What a checked file's user block starts with.
 const MAGIC: &[u8] = b"tpgp-rs checked HDF5 v1\n";
 /// Where every HDF5 file without a user block starts.
@@ -65,6 +65,14 @@ fn seal(path: &Path) -> std::io::Result<()> {
     let (sum, len) = crate::checksum(&mut std::io::BufReader::new(&mut f))?;
     f.seek(SeekFrom::Start(0))?;
     f.write_all(&block(sum, len))
+}
+
+/// Rewrites the checksum block of a file [`write`] made so that it vouches for the
+/// file's current contents, whatever they are. For fuzzing and tests that need a file
+/// whose contents changed while its checksum still holds (what a faulty writer would
+/// leave); never for users' files.
+pub fn reseal(path: &Path) -> std::io::Result<()> {
+    seal(path)
 }
 
 /// The user block recording `sum` and `len`: the magic, two lines, zeros.
@@ -201,7 +209,19 @@ pub const PROBE_ARG: &str = "__tpgp-h5-probe";
 /// and the file refused: 20 s and 1 s per 10 MiB (libhdf5 reads hundreds of MiB a
 /// second; a damaged file can send it into an endless loop).
 pub fn probe_timeout(len: u64) -> std::time::Duration {
-    std::time::Duration::from_secs(20 + len / (10 << 20))
+    PROBE_LIMIT
+        .get()
+        .copied()
+        .unwrap_or_else(|| std::time::Duration::from_secs(20 + len / (10 << 20)))
+}
+
+static PROBE_LIMIT: std::sync::OnceLock<std::time::Duration> = std::sync::OnceLock::new();
+
+/// From now on a probe child may take at most `limit` whatever the file's size, instead
+/// of [`probe_timeout`]'s default: for the fuzzer, whose small inputs read in
+/// milliseconds, so that libhdf5's endless loops are refused quickly. Set once.
+pub fn limit_probe_time(limit: std::time::Duration) {
+    let _ = PROBE_LIMIT.set(limit);
 }
 
 /// Copies the root datasets (f64, u32, i64) and root attributes (strings, i64) of `src`
@@ -372,6 +392,13 @@ fn probe_values(c: &hdf5::Container, budget: u64) -> hdf5::Result<()> {
     Ok(())
 }
 
+/// [`probe`]s `path` in a child process, as [`Reader::open_foreign`] does before it opens
+/// a foreign file (`Ok` when no executable is registered): a crash or hang of libhdf5
+/// becomes an error naming the file.
+pub fn probe_isolated(path: &Path) -> Result<(), FileError> {
+    probe_in_child(path)
+}
+
 /// Has the registered executable ([`isolate_foreign_reads`]) read `path` in a child:
 /// `Ok` when the child read it to the end or stopped at an error libhdf5 reported (the
 /// in-process read then meets the same error, or reads only parts the damage spares), or
@@ -401,7 +428,7 @@ fn probe_in_child(path: &Path) -> Result<(), FileError> {
                 return Err(err(format!(
                     "libhdf5 did not finish reading it in {} s, in a separate process \
                      (damaged: an endless loop?)",
-                    limit.as_secs()
+                    limit.as_secs_f64()
                 )));
             }
             Ok(None) => std::thread::sleep(std::time::Duration::from_millis(2)),
