@@ -9,7 +9,8 @@ use tch::{Device, Kind, Tensor};
 
 #[derive(Subcommand)]
 pub enum HandCmd {
-    /// Counts, closedness and dimensions of a hand model.
+    /// Counts, closedness and dimensions of a hand model; for a URDF robot hand
+    /// (`--model hand.urdf`), its joints, limits, links and collision solids.
     Info(ModelArg),
     /// Write posed hand meshes (closed at the wrist) as OBJ or PLY.
     Export {
@@ -43,7 +44,8 @@ pub enum HandCmd {
 
 #[derive(Args)]
 pub struct ModelArg {
-    /// `open` (the built-in open hand) or a hand-model .h5 file.
+    /// `open` (the built-in open hand), a hand-model .h5 file, or (`hand info` only, for
+    /// now) a URDF robot hand.
     #[arg(long, default_value = "open")]
     model: String,
     /// Add the model's hands_mean to θp (ContactPose fits); default: flat hand (GRAB, TOCH).
@@ -52,7 +54,18 @@ pub struct ModelArg {
 }
 
 impl ModelArg {
+    fn urdf(&self) -> Option<&Path> {
+        let p = Path::new(&self.model);
+        p.extension().is_some_and(|e| e == "urdf").then_some(p)
+    }
+
     fn load(&self) -> anyhow::Result<HandModel> {
+        if let Some(p) = self.urdf() {
+            bail!(
+                "{}: a URDF robot hand; `tpgp hand info` reads it, the other commands need a MANO-family model (robot hands in the planner are not built yet)",
+                p.display()
+            );
+        }
         mano::load_model(&self.model)
             .with_context(|| format!("loading hand model `{}`", self.model))
     }
@@ -118,6 +131,11 @@ fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
 pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
     match cmd {
         HandCmd::Info(arg) => {
+            if let Some(p) = arg.urdf() {
+                let h = robot_hand::RobotHand::load(p)?;
+                print!("{}", h.describe());
+                return Ok(());
+            }
             let m = arg.load()?;
             let mesh = m.rest_mesh();
             let t = mesh.topology();

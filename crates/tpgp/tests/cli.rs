@@ -39,6 +39,59 @@ fn config_check_accepts_the_paper_and_names_bad_keys() {
 }
 
 #[test]
+fn hand_info_reads_a_urdf_robot_hand_and_names_a_broken_link() {
+    let leap = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/robot-hands/leap_hand/leap_hand_right.urdf");
+    if leap.is_file() {
+        let (ok, text) = tpgp(&["hand", "info", "--model", leap.to_str().unwrap()]);
+        assert!(ok, "{text}");
+        for x in [
+            "16 degrees of freedom",
+            "a pose has 22 values",
+            "palm_lower",
+            "10 boxes",
+            "3 boxes + 1 mesh (white_tip.obj)",
+            "limits [-18.0, 127.8]",
+            "size at zero angles",
+        ] {
+            assert!(text.contains(x), "`{x}` not in:\n{text}");
+        }
+        // The other hand commands say what they cannot do yet.
+        let (ok, text) = tpgp(&[
+            "hand",
+            "export",
+            "--model",
+            leap.to_str().unwrap(),
+            "--out",
+            "x.obj",
+        ]);
+        assert!(!ok && text.contains("a URDF robot hand"), "{text}");
+    } else {
+        eprintln!("skipped the bundled hand: {} not found", leap.display());
+    }
+    let d = tempfile::tempdir().unwrap();
+    std::fs::write(
+        d.path().join("shell.obj"),
+        "v 0 0 0\nv 0.02 0 0\nv 0 0.02 0\nf 1 2 3\n",
+    )
+    .unwrap();
+    let urdf = d.path().join("hand.urdf");
+    std::fs::write(
+        &urdf,
+        r#"<robot name="h"><link name="palm"><collision><geometry><mesh filename="shell.obj"/></geometry></collision></link></robot>"#,
+    )
+    .unwrap();
+    let (ok, text) = tpgp(&["hand", "info", "--model", urdf.to_str().unwrap()]);
+    assert!(!ok, "{text}");
+    assert!(
+        text.contains("hand.urdf")
+            && text.contains("link `palm`")
+            && text.contains("not a closed solid"),
+        "{text}"
+    );
+}
+
+#[test]
 fn hand_export_writes_a_closed_fist_and_bad_pose_files_fail_cleanly() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("fist.ply");
