@@ -16,7 +16,8 @@ pub enum HandCmd {
     Export {
         #[command(flatten)]
         model: ModelArg,
-        /// `rest`, `fist`, or a pose JSON file (a list of {transl, global_orient, hand_pose, betas}).
+        /// `rest`, `fist`, or a pose JSON file (a list of {transl, global_orient, hand_pose, betas});
+        /// for a URDF hand `zero` (= `rest`) or `mid` (halfway between each joint's limits).
         #[arg(long, default_value = "rest")]
         pose: String,
         /// Output .obj or .ply; with several poses, files are numbered (X_000.obj, …).
@@ -44,8 +45,8 @@ pub enum HandCmd {
 
 #[derive(Args)]
 pub struct ModelArg {
-    /// `open` (the built-in open hand), a hand-model .h5 file, or (`hand info` only, for
-    /// now) a URDF robot hand.
+    /// `open` (the built-in open hand), a hand-model .h5 file, or (`hand info` and
+    /// `hand export` only, for now) a URDF robot hand.
     #[arg(long, default_value = "open")]
     model: String,
     /// Add the model's hands_mean to θp (ContactPose fits); default: flat hand (GRAB, TOCH).
@@ -62,7 +63,7 @@ impl ModelArg {
     fn load(&self) -> anyhow::Result<HandModel> {
         if let Some(p) = self.urdf() {
             bail!(
-                "{}: a URDF robot hand; `tpgp hand info` reads it, the other commands need a MANO-family model (robot hands in the planner are not built yet)",
+                "{}: a URDF robot hand; `tpgp hand info` and `hand export` read it, the other commands need a MANO-family model (robot hands in the planner are not built yet)",
                 p.display()
             );
         }
@@ -187,6 +188,27 @@ pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
             );
         }
         HandCmd::Export { model, pose, out } => {
+            if let Some(p) = model.urdf() {
+                // A robot hand: its collision solids at zero angles or halfway between
+                // every joint's limits, in the root link's frame.
+                let h = robot_hand::RobotHand::load(p)?;
+                let q = match pose.as_str() {
+                    "rest" | "zero" => vec![0.0; h.num_dofs()],
+                    "mid" => h.mid_pose(),
+                    other => bail!(
+                        "--pose {other}: a URDF hand takes `zero` (or `rest`) or `mid` (halfway between each joint's limits)"
+                    ),
+                };
+                let mesh = h.mesh_at(&q);
+                mesh::write::by_extension(&mesh, &out)?;
+                println!(
+                    "wrote {} ({} vertices, {} faces: every link's collision solids)",
+                    out.display(),
+                    mesh.vertices.len(),
+                    mesh.faces.len()
+                );
+                return Ok(());
+            }
             let m = model.load()?;
             let ps = poses(&pose, &m)?;
             let posed = forward(&m, &model, &ps)?;

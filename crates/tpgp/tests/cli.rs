@@ -56,14 +56,33 @@ fn hand_info_reads_a_urdf_robot_hand_and_names_a_broken_link() {
         ] {
             assert!(text.contains(x), "`{x}` not in:\n{text}");
         }
-        // The other hand commands say what they cannot do yet.
+        // Its collision solids, posed halfway between the limits, as one closed mesh.
+        let d = tempfile::tempdir().unwrap();
+        let out = d.path().join("leap.ply");
         let (ok, text) = tpgp(&[
             "hand",
             "export",
             "--model",
             leap.to_str().unwrap(),
+            "--pose",
+            "mid",
             "--out",
-            "x.obj",
+            out.to_str().unwrap(),
+        ]);
+        assert!(ok, "{text}");
+        let m = mesh::read(&out).unwrap();
+        assert_eq!(m.vertices.len(), 25592, "{text}");
+        assert!(m.topology().is_closed_manifold());
+        // The other hand commands say what they cannot do yet.
+        let (ok, text) = tpgp(&[
+            "hand",
+            "pose",
+            "--model",
+            leap.to_str().unwrap(),
+            "--pose",
+            "rest",
+            "--out",
+            "x.json",
         ]);
         assert!(!ok && text.contains("a URDF robot hand"), "{text}");
     } else {
