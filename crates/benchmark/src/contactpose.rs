@@ -241,6 +241,16 @@ pub fn prepare(
                 .map(|i| pose[3 + i] * comps[i * 45 + d])
                 .sum::<f64>();
         }
+        // Physical ranges, as for a pose file: the fit's wrist, fingers, shape and the
+        // object-to-camera translation.
+        mano::pose::Pose {
+            transl: t,
+            global_orient: [pose[0], pose[1], pose[2]],
+            hand_pose: hand_pose.to_vec(),
+            betas: betas.clone(),
+        }
+        .validate("right hand")
+        .map_err(|m| err(&fits, m))?;
         let nb = model.num_betas.min(10);
         let b = Tensor::from_slice(&betas[..nb]).unsqueeze(0);
         let z3 = Tensor::zeros([1, 3], (Kind::Double, Device::Cpu));

@@ -177,6 +177,42 @@ pub struct Benchmark {
 }
 
 impl Benchmark {
+    /// The smallest benchmark [`Benchmark::load`] accepts: one 5 cm cube (test split),
+    /// one power-grasp sample whose poses are all 0.01 with a four-frame approach, one
+    /// corpus pose. For tests and the fuzzer's seed.
+    pub fn minimal() -> Self {
+        let pose = [0.01; DIM];
+        Self {
+            hand_model: "open-hand".into(),
+            seed: 3,
+            fps: 30.0,
+            config: tpgp_config::Config::default().to_toml_string(),
+            objects: vec![BenchObject {
+                name: "cube".into(),
+                source: "test".into(),
+                family: "cube".into(),
+                split: Split::Test,
+                offset: [0.0; 3],
+                mesh: mesh::primitives::cuboid([-0.025, -0.025, 0.0], [0.025, 0.025, 0.05]),
+                candidates: 2,
+                accepted: 1,
+            }],
+            samples: vec![Sample {
+                object: 0,
+                kind: Some(GraspType::Power),
+                gt: pose,
+                target: pose,
+                start: pose,
+                approach: vec![pose; 4],
+                gpv_cm3: 0.0,
+                max_depth_mm: 0.0,
+                lift_cm: 20.0,
+            }],
+            corpus: vec![[0.0; 45]],
+            corpus_object: vec![0],
+        }
+    }
+
     /// The input target of sample `i` for evaluation seed `seed`: the stored one for the
     /// benchmark's own seed, otherwise the ground truth with a fresh draw of the same
     /// noise model (seeded by `seed`, the object's name and `i`), so repeated seeds are

@@ -404,7 +404,7 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
         .map_err(|e| anyhow::anyhow!("{}: {}", e.path.display(), e.message))?;
     let hand_models = vec![std::fs::read(&plain)?];
     let bench = tmp.join("bench.h5");
-    tiny_benchmark().save(&bench)?;
+    benchmark::Benchmark::minimal().save(&bench)?;
     let benchmarks = vec![std::fs::read(&bench)?[util::h5::USERBLOCK..].to_vec()];
     let (traj, plain_traj) = (tmp.join("traj.h5"), tmp.join("plain-traj.h5"));
     let frames: Vec<[f64; 51]> = (0..3).map(|k| [0.01 * k as f64; 51]).collect();
@@ -585,41 +585,6 @@ fn read_hposer_checkpoint(p: &Path) -> Result<(), String> {
     hposer::train::load(dir, tch::Device::Cpu)
         .map(|_| ())
         .map_err(e)
-}
-
-/// One object, one sample: the smallest benchmark `Benchmark::load` accepts.
-fn tiny_benchmark() -> benchmark::Benchmark {
-    use benchmark::{BenchObject, GraspType, Sample, Split};
-    let pose = [0.01; 51];
-    benchmark::Benchmark {
-        hand_model: "open-hand".into(),
-        seed: 3,
-        fps: 30.0,
-        config: "seed = 3\n".into(),
-        objects: vec![BenchObject {
-            name: "cube".into(),
-            source: "procedural".into(),
-            family: "cube".into(),
-            split: Split::Test,
-            offset: [0.0; 3],
-            mesh: mesh::primitives::cuboid([-0.02, -0.02, 0.0], [0.02, 0.02, 0.04]),
-            candidates: 2,
-            accepted: 1,
-        }],
-        samples: vec![Sample {
-            object: 0,
-            kind: Some(GraspType::Power),
-            gt: pose,
-            target: pose,
-            start: pose,
-            approach: vec![pose; 3],
-            gpv_cm3: 0.5,
-            max_depth_mm: 1.0,
-            lift_cm: 20.0,
-        }],
-        corpus: vec![[0.1; 45]],
-        corpus_object: vec![0],
-    }
 }
 
 fn ascii_ply(m: &mesh::TriMesh) -> Vec<u8> {

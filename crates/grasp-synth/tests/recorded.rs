@@ -503,6 +503,25 @@ fn contactpose_fits_map_into_the_object_frame_with_pca_mean_and_htm() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("full5_use") && e.contains("not JSON"), "{e}");
+    // A shape far outside MANO's space is refused, naming the file and the field.
+    write(
+        "full5_use",
+        "mug",
+        json!([
+            null,
+            hand(
+                json!({"translation": [0, 0, 0.5], "rotation": [1, 0, 0, 0]}),
+                40.0
+            )
+        ]),
+    );
+    let e = contactpose::prepare(&data, &objects, &model, &cfg)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("full5_use") && e.contains("right hand: betas[0] is 40"),
+        "{e}"
+    );
     // The open hand has no PCA basis: refused with the reason.
     let e = contactpose::prepare(&data, &objects, open_hand(), &cfg)
         .unwrap_err()

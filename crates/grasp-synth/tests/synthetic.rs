@@ -4,7 +4,7 @@
 
 use std::process::Command;
 
-use benchmark::{BenchObject, Benchmark, GraspType, Sample, Split, motion};
+use benchmark::{Benchmark, GraspType, Split, motion};
 use grasp_synth::{Synthesiser, Workers, synthesise, target_quality};
 
 /// One test at a time: the h5py child would inherit HDF5 file locks of another thread.
@@ -289,37 +289,7 @@ fn kept_grasps_hold_up_under_independent_checks_and_the_file_round_trips() {
 }
 
 fn tiny() -> Benchmark {
-    let mesh = mesh::primitives::cuboid([-0.025, -0.025, 0.0], [0.025, 0.025, 0.05]);
-    let pose = [0.01; 51];
-    Benchmark {
-        hand_model: "open-hand".into(),
-        seed: 3,
-        fps: 30.0,
-        config: tpgp_config::Config::default().to_toml_string(),
-        objects: vec![BenchObject {
-            name: "cube".into(),
-            source: "test".into(),
-            family: "cube".into(),
-            split: Split::Test,
-            offset: [0.0; 3],
-            mesh,
-            candidates: 2,
-            accepted: 1,
-        }],
-        samples: vec![Sample {
-            object: 0,
-            kind: Some(GraspType::Power),
-            gt: pose,
-            target: pose,
-            start: pose,
-            approach: vec![pose; 4],
-            gpv_cm3: 0.0,
-            max_depth_mm: 0.0,
-            lift_cm: 20.0,
-        }],
-        corpus: vec![[0.0; 45]],
-        corpus_object: vec![0],
-    }
+    Benchmark::minimal()
 }
 
 #[test]

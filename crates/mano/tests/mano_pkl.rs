@@ -55,6 +55,19 @@ fn exported(py: &str, dir: &Path) -> (PathBuf, PathBuf) {
     (h5, pkl)
 }
 
+/// `mano_pkl.py import SRC DST`.
+fn import(py: &str, src: &Path, dst: &Path) -> (bool, String) {
+    run_py(
+        py,
+        &[
+            script().as_ref(),
+            "import".as_ref(),
+            src.as_ref(),
+            dst.as_ref(),
+        ],
+    )
+}
+
 fn run_py(py: &str, args: &[&std::ffi::OsStr]) -> (bool, String) {
     let out = Command::new(py).args(args).output().unwrap();
     let text =
@@ -103,15 +116,7 @@ fn open_hand_survives_export_to_mano_pickle_and_import_back() {
     let dir = tempfile::tempdir().unwrap();
     let (_, pkl) = exported(&py, dir.path());
     let back = dir.path().join("back.h5");
-    let (ok, text) = run_py(
-        &py,
-        &[
-            script().as_ref(),
-            "import".as_ref(),
-            pkl.as_ref(),
-            back.as_ref(),
-        ],
-    );
+    let (ok, text) = import(&py, &pkl, &back);
     assert!(ok, "{text}");
     let m = file::load(&back).unwrap();
     let h = open_hand();
@@ -162,15 +167,7 @@ pickle.dump(d, open({pkl:?}, 'wb'), protocol=2)
     );
     let (ok, text) = run_py(&py, &["-c".as_ref(), code.as_ref()]);
     assert!(ok, "{text}");
-    let (ok, text) = run_py(
-        &py,
-        &[
-            script().as_ref(),
-            "import".as_ref(),
-            pkl.as_ref(),
-            out.as_ref(),
-        ],
-    );
+    let (ok, text) = import(&py, &pkl, &out);
     assert!(ok, "{text}");
     let m = file::load(&out).unwrap();
     let h = open_hand();
@@ -214,15 +211,7 @@ fn malformed_pickles_are_refused_naming_the_key() {
         let (ok, text) = run_py(&py, &["-c".as_ref(), code.as_ref()]);
         assert!(ok, "{text}");
         let out = dir.path().join("never.h5");
-        let (ok, text) = run_py(
-            &py,
-            &[
-                script().as_ref(),
-                "import".as_ref(),
-                bad.as_ref(),
-                out.as_ref(),
-            ],
-        );
+        let (ok, text) = import(&py, &bad, &out);
         assert!(!ok, "{edit}: accepted");
         assert!(
             text.contains(expect) && text.contains(&format!("bad{k}.pkl")),
@@ -233,15 +222,7 @@ fn malformed_pickles_are_refused_naming_the_key() {
     // Not a pickle at all.
     let junk = dir.path().join("junk.pkl");
     std::fs::write(&junk, b"\x00\x01 not a pickle").unwrap();
-    let (ok, text) = run_py(
-        &py,
-        &[
-            script().as_ref(),
-            "import".as_ref(),
-            junk.as_ref(),
-            dir.path().join("x.h5").as_ref(),
-        ],
-    );
+    let (ok, text) = import(&py, &junk, &dir.path().join("x.h5"));
     assert!(!ok && text.contains("junk.pkl"), "{text}");
 
     // Found by the atheris fuzzer: 71 bytes whose LONG_BINPUT names memo slot 175 726 962,
@@ -256,15 +237,7 @@ fn malformed_pickles_are_refused_naming_the_key() {
     )
     .unwrap();
     assert_eq!(std::fs::metadata(&memo).unwrap().len(), 71);
-    let (ok, text) = run_py(
-        &py,
-        &[
-            script().as_ref(),
-            "import".as_ref(),
-            memo.as_ref(),
-            dir.path().join("x.h5").as_ref(),
-        ],
-    );
+    let (ok, text) = import(&py, &memo, &dir.path().join("x.h5"));
     assert!(
         !ok && text.contains("memo.pkl") && text.contains("memo index 175726962"),
         "{text}"
@@ -280,15 +253,7 @@ fn malformed_pickles_are_refused_naming_the_key() {
     );
     let (ok, text) = run_py(&py, &["-c".as_ref(), code.as_ref()]);
     assert!(ok, "{text}");
-    let (ok, text) = run_py(
-        &py,
-        &[
-            script().as_ref(),
-            "import".as_ref(),
-            evil.as_ref(),
-            dir.path().join("x.h5").as_ref(),
-        ],
-    );
+    let (ok, text) = import(&py, &evil, &dir.path().join("x.h5"));
     assert!(!ok, "accepted: {text}");
     assert!(
         text.contains("evil.pkl") && text.contains("system") && text.contains("refused"),
@@ -329,15 +294,7 @@ fn bad_model_files_name_the_dataset() {
     let Some(py) = python() else { return };
     let (_, pkl) = exported(&py, dir.path());
     let foreign = dir.path().join("foreign.h5");
-    let (ok, text) = run_py(
-        &py,
-        &[
-            script().as_ref(),
-            "import".as_ref(),
-            pkl.as_ref(),
-            foreign.as_ref(),
-        ],
-    );
+    let (ok, text) = import(&py, &pkl, &foreign);
     assert!(ok, "{text}");
     assert!(file::load(&foreign).is_ok());
     reshape_weights(&foreign);
@@ -375,15 +332,7 @@ fn the_pickle_fuzzers_seeds_are_valid_models_of_their_size() {
     assert_eq!(names.len(), 3);
     for (seed, vertices) in names.iter().zip([8, 8, 5]) {
         let out = seed.with_extension("h5");
-        let (ok, text) = run_py(
-            &py,
-            &[
-                script().as_ref(),
-                "import".as_ref(),
-                seed.as_ref(),
-                out.as_ref(),
-            ],
-        );
+        let (ok, text) = import(&py, seed, &out);
         assert!(ok, "{}: {text}", seed.display());
         let m = file::load(&out).unwrap_or_else(|e| panic!("{}: {e}", seed.display()));
         assert_eq!(m.num_vertices(), vertices, "{}", seed.display());
