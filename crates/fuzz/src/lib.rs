@@ -437,6 +437,14 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
     )?;
     let _ = HPOSER_WEIGHTS.set(std::fs::read(hp.join(hposer::train::WEIGHTS))?);
     let sidecars = vec![std::fs::read(hp.join(hposer::train::SIDECAR))?];
+    let cfg = tpgp_config::Config::default();
+    let learners = vec![
+        learner_sidecar::<refiners::RefineNet>(cfg.refinenet.clone())?,
+        learner_sidecar::<refiners::ContactNet>(cfg.grasptta.clone())?,
+        learner_sidecar::<refiners::DeepContact>(cfg.contactopt.clone())?,
+        learner_sidecar::<motion_nets::Mnet>(cfg.goal.clone())?,
+        learner_sidecar::<motion_nets::Toch>(cfg.toch.clone())?,
+    ];
     let grab = tmp.join("grab.h5");
     test_fixtures::grab::raw(&grab, 3, |_, _| {})?;
     let grabs = vec![std::fs::read(&grab)?];
@@ -546,6 +554,12 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
             read: read_hposer_checkpoint,
         },
         Target {
+            name: "learner-sidecar",
+            file: "sidecar.json",
+            seeds: learners,
+            read: read_learner_sidecars,
+        },
+        Target {
             name: "benchmark-h5",
             file: "benchmark.h5",
             seeds: benchmarks,
@@ -569,6 +583,59 @@ pub fn read_resealed_benchmark(p: &Path) -> Result<(), String> {
     util::h5::reseal(&sealed).map_err(e)?;
     util::h5::probe_isolated(&sealed).map_err(e)?;
     benchmark::Benchmark::load(&sealed).map(|_| ()).map_err(e)
+}
+
+/// A learned baseline's sidecar as its training writes it (one epoch done of one).
+fn learner_sidecar<L: refiners::train::Learner>(config: L::Config) -> anyhow::Result<Vec<u8>> {
+    let side = refiners::train::Sidecar {
+        format: L::FORMAT.into(),
+        hand_model: "open-hand".into(),
+        vertices: 1300,
+        seed: 0,
+        data: "fuzz seed".into(),
+        data_fnv: "0123456789abcdef".into(),
+        epochs_done: 1,
+        epochs_planned: 1,
+        val_metric: L::VAL_METRIC.into(),
+        val_input_error: 1.5,
+        stats: vec![refiners::train::EpochStats {
+            epoch: 0,
+            train_loss: 0.25,
+            val_error: 1.25,
+        }],
+        config,
+    };
+    Ok(serde_json::to_vec_pretty(&side)?)
+}
+
+/// The learned baselines' sidecars: the input is read as each of the five learners'
+/// (what decides the network built before its weights are read); each must refuse what
+/// is not its own. Accepted when one reader takes it.
+fn read_learner_sidecars(p: &Path) -> Result<(), String> {
+    use refiners::train::{Learner, read_learner_sidecar};
+    fn one<L: Learner>(dir: &Path, bytes: &[u8]) -> Result<(), String> {
+        std::fs::write(dir.join(L::SIDECAR), bytes).map_err(e)?;
+        read_learner_sidecar::<L>(dir).map(|_| ()).map_err(e)
+    }
+    let dir = p.parent().ok_or("no folder")?;
+    let bytes = std::fs::read(p).map_err(e)?;
+    let got = [
+        one::<refiners::RefineNet>(dir, &bytes),
+        one::<refiners::ContactNet>(dir, &bytes),
+        one::<refiners::DeepContact>(dir, &bytes),
+        one::<motion_nets::Mnet>(dir, &bytes),
+        one::<motion_nets::Toch>(dir, &bytes),
+    ];
+    if got.iter().any(Result::is_ok) {
+        return Ok(());
+    }
+    // The most telling refusal: the one that got past the format check, if any.
+    let errs: Vec<String> = got.into_iter().filter_map(Result::err).collect();
+    Err(errs
+        .iter()
+        .find(|m| !m.contains("format `"))
+        .unwrap_or(&errs[0])
+        .clone())
 }
 
 /// The seed checkpoint's weights, which every `hposer-sidecar` input is read beside.
