@@ -445,6 +445,20 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
         learner_sidecar::<motion_nets::Mnet>(cfg.goal.clone())?,
         learner_sidecar::<motion_nets::Toch>(cfg.toch.clone())?,
     ];
+    let mut urdfs = vec![SMALL_URDF.as_bytes().to_vec()];
+    if let Some(dir) = shared
+        .and_then(|d| d.ancestors().nth(2))
+        .map(|d| d.join("robot-hands"))
+    {
+        // The bundled Allegro hand (in ../shared/data beside the YCB scans), its mesh
+        // paths made absolute (inputs are read from a
+        // scratch folder).
+        let hand = dir.join("allegro_hand");
+        if let Ok(text) = std::fs::read_to_string(hand.join("allegro_hand_right.urdf")) {
+            let at = format!("filename=\"{}/", hand.display());
+            urdfs.push(text.replace("filename=\"", &at).into_bytes());
+        }
+    }
     let grab = tmp.join("grab.h5");
     test_fixtures::grab::raw(&grab, 3, |_, _| {})?;
     let grabs = vec![std::fs::read(&grab)?];
@@ -560,6 +574,12 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
             read: read_learner_sidecars,
         },
         Target {
+            name: "urdf",
+            file: "hand.urdf",
+            seeds: urdfs,
+            read: |p| robot_hand::RobotHand::load(p).map(|_| ()).map_err(e),
+        },
+        Target {
             name: "benchmark-h5",
             file: "benchmark.h5",
             seeds: benchmarks,
@@ -584,6 +604,20 @@ pub fn read_resealed_benchmark(p: &Path) -> Result<(), String> {
     util::h5::probe_isolated(&sealed).map_err(e)?;
     benchmark::Benchmark::load(&sealed).map(|_| ()).map_err(e)
 }
+
+/// A three-link finger with every supported joint and solid kind: a box palm, a
+/// revolute joint, a sphere, a mimic joint, a cylinder, a fixed joint, a box tip.
+const SMALL_URDF: &str = r#"<?xml version="1.0"?>
+<robot name="finger">
+  <link name="palm"><collision><origin xyz="0 0 -0.02" rpy="0 0 0.1"/><geometry><box size="0.06 0.02 0.04"/></geometry></collision></link>
+  <link name="knuckle"><collision><geometry><sphere radius="0.01"/></geometry></collision></link>
+  <link name="phalanx"><collision><origin xyz="0 0 0.015"/><geometry><cylinder radius="0.008" length="0.03"/></geometry></collision></link>
+  <link name="tip"><collision><geometry><box size="0.014 0.014 0.01"/></geometry></collision></link>
+  <joint name="mcp" type="revolute"><parent link="palm"/><child link="knuckle"/><origin xyz="0.02 0 0.01" rpy="0 0 0"/><axis xyz="0 1 0"/><limit lower="-0.3" upper="1.6" effort="0.9" velocity="6"/></joint>
+  <joint name="pip" type="revolute"><parent link="knuckle"/><child link="phalanx"/><origin xyz="0 0 0.012"/><axis xyz="0 1 0"/><limit lower="0" upper="1.5" effort="0.7" velocity="6"/><mimic joint="mcp" multiplier="0.8" offset="0.05"/></joint>
+  <joint name="tip_joint" type="fixed"><parent link="phalanx"/><child link="tip"/><origin xyz="0 0 0.035" rpy="0.1 0.2 0.3"/></joint>
+</robot>
+"#;
 
 /// A learned baseline's sidecar as its training writes it (one epoch done of one).
 fn learner_sidecar<L: refiners::train::Learner>(config: L::Config) -> anyhow::Result<Vec<u8>> {
