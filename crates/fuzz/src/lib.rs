@@ -451,8 +451,7 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
         .map(|d| d.join("robot-hands"))
     {
         // The bundled Allegro hand (in ../shared/data beside the YCB scans), its mesh
-        // paths made absolute (inputs are read from a
-        // scratch folder).
+        // paths made absolute: inputs are read from a scratch folder.
         let hand = dir.join("allegro_hand");
         if let Ok(text) = std::fs::read_to_string(hand.join("allegro_hand_right.urdf")) {
             let at = format!("filename=\"{}/", hand.display());
