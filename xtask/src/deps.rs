@@ -172,17 +172,30 @@ fn python() -> String {
 
 /// Installs numpy and h5py into the cache (once) for the Python cross-checks and scripts.
 pub fn ensure_python_deps(env: &mut Env, verbose: bool) -> Result<(), String> {
-    let dest = cache_dir()?.join(PY_DEPS_DIR);
+    ensure_pip_folder(env, verbose, &PY_PACKAGES, PY_DEPS_DIR, false, "")
+}
+
+/// Installs `packages` into the cache folder `folder` (once, [`pip_install_atomic`]) and
+/// puts it on the environment's Python path; `note` is added to the message.
+fn ensure_pip_folder(
+    env: &mut Env,
+    verbose: bool,
+    packages: &[&str],
+    folder: &str,
+    no_deps: bool,
+    note: &str,
+) -> Result<(), String> {
+    let dest = cache_dir()?.join(folder);
     if !dest.join(COMPLETE_MARKER).is_file() {
         say(
             verbose,
             &format!(
-                "installing {} into {}",
-                PY_PACKAGES.join(" "),
+                "installing {} into {}{note}",
+                packages.join(" "),
                 dest.display()
             ),
         );
-        pip_install_atomic(&PY_PACKAGES, &dest, false)?;
+        pip_install_atomic(packages, &dest, no_deps)?;
     }
     env.python_path.push(dest);
     Ok(())
@@ -257,40 +270,30 @@ fn web_deps(verbose: bool) -> Result<(PathBuf, PathBuf), String> {
     Ok((dest.join("node_modules"), PathBuf::from(CHROMIUM)))
 }
 
-/// torch and smplx for the parity check against smplx's MANO layer (≈ 4.7 GB: torch
-/// brings its CUDA libraries), installed once into the cache.
 /// atheris (libFuzzer for Python) into the cache (once), for the coverage-guided fuzzing
 /// of the MANO pickle importer; numpy and h5py come from [`ensure_python_deps`].
 pub fn ensure_fuzz_python_deps(env: &mut Env, verbose: bool) -> Result<(), String> {
-    const PACKAGES: [&str; 1] = ["atheris==2.3.0"];
-    let dest = cache_dir()?.join("pyfuzz-atheris2.3.0");
-    if !dest.join(COMPLETE_MARKER).is_file() {
-        say(
-            verbose,
-            &format!("installing {} into {}", PACKAGES[0], dest.display()),
-        );
-        pip_install_atomic(&PACKAGES, &dest, true)?;
-    }
-    env.python_path.push(dest);
-    Ok(())
+    ensure_pip_folder(
+        env,
+        verbose,
+        &["atheris==2.3.0"],
+        "pyfuzz-atheris2.3.0",
+        true,
+        "",
+    )
 }
 
+/// torch and smplx for the parity check against smplx's MANO layer (≈ 4.7 GB: torch
+/// brings its CUDA libraries), installed once into the cache.
 pub fn ensure_parity_deps(env: &mut Env, verbose: bool) -> Result<(), String> {
-    const PACKAGES: [&str; 2] = ["torch==2.13.0", "smplx==0.1.28"];
-    let dest = cache_dir()?.join("parity-torch2.13.0-smplx0.1.28");
-    if !dest.join(COMPLETE_MARKER).is_file() {
-        say(
-            verbose,
-            &format!(
-                "installing {} into {} (≈ 4.7 GB, once)",
-                PACKAGES.join(" "),
-                dest.display()
-            ),
-        );
-        pip_install_atomic(&PACKAGES, &dest, false)?;
-    }
-    env.python_path.push(dest);
-    Ok(())
+    ensure_pip_folder(
+        env,
+        verbose,
+        &["torch==2.13.0", "smplx==0.1.28"],
+        "parity-torch2.13.0-smplx0.1.28",
+        false,
+        " (≈ 4.7 GB, once)",
+    )
 }
 
 /// `pip install --target` into a temporary folder beside `dest`, renamed into place

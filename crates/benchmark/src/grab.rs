@@ -165,10 +165,11 @@ impl Sequence {
         if self.hand_transl.is_empty() {
             return Err("no frames".into());
         }
-        if !(self.framerate.is_finite() && self.framerate > 0.0 && self.framerate <= 10_000.0) {
+        if !crate::is_frame_rate(self.framerate) {
             return Err(format!(
-                "frame rate {} is not a frame rate (expected 0 < fps ≤ 10000)",
-                self.framerate
+                "frame rate {} is not a frame rate (expected 0 < fps ≤ {})",
+                self.framerate,
+                crate::MAX_FPS
             ));
         }
         for f in 0..self.hand_transl.len() {

@@ -25,6 +25,14 @@ pub use schema::{BenchObject, Benchmark, GraspType, Sample, Split};
 
 use std::path::PathBuf;
 
+/// The highest frame rate a file may state (recordings run at 30–240 fps).
+pub const MAX_FPS: f64 = 10_000.0;
+
+/// Whether `fps` is a frame rate: finite, positive, at most [`MAX_FPS`].
+pub(crate) fn is_frame_rate(fps: f64) -> bool {
+    fps.is_finite() && fps > 0.0 && fps <= MAX_FPS
+}
+
 /// Errors of reading, writing or assembling a benchmark; each names the file or object.
 #[derive(Debug, thiserror::Error)]
 pub enum BenchmarkError {

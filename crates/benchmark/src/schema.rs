@@ -519,10 +519,13 @@ impl Benchmark {
             .collect();
         let (corpus_object, _) = r.u32s("corpus/object", &[Some(corpus.len())])?;
         let fps = r.attr_f64("fps")?;
-        if !(fps.is_finite() && fps > 0.0 && fps <= 10_000.0) {
+        if !crate::is_frame_rate(fps) {
             return Err(err(
                 path,
-                format!("attribute `fps` is {fps}, expected 0 < fps ≤ 10000"),
+                format!(
+                    "attribute `fps` is {fps}, expected 0 < fps ≤ {}",
+                    crate::MAX_FPS
+                ),
             ));
         }
         let b = Self {

@@ -28,9 +28,6 @@ struct Args {
     /// An input slower than this many seconds is a finding.
     #[arg(long, default_value_t = 5.0)]
     slow_s: f64,
-    /// Write every target's seed files to DIR/<target>/ and stop.
-    #[arg(long, value_name = "DIR")]
-    write_seeds: Option<PathBuf>,
     /// Coverage-guided instead: run this libFuzzer build of the targets
     /// (`tpgp-cov-fuzz`, made by `cargo xtask fuzz --coverage`) per target, for
     /// `--execs` inputs or `--seconds`, whichever first.
@@ -84,13 +81,6 @@ fn run(a: Args) -> anyhow::Result<bool> {
             names.push("mano-pkl");
         }
         anyhow::bail!("no target `{bad}` (targets: {})", names.join(", "));
-    }
-    if let Some(dir) = &a.write_seeds {
-        for t in &all {
-            write_seeds(t, &dir.join(t.name))?;
-        }
-        println!("seeds of {} targets in {}", all.len(), dir.display());
-        return Ok(true);
     }
     if let Some(cov) = &a.coverage {
         return coverage(&a, &all, cov);

@@ -205,24 +205,25 @@ pub fn read_sidecar(dir: &Path) -> Result<Sidecar, HposerError> {
         path: p.clone(),
         message: e.to_string(),
     })?;
-    // What the network is built from, checked as a config file's values are: a damaged
-    // sidecar must not ask for a network of absurd size.
-    let c = tpgp_config::Config {
-        hposer: side.config.clone(),
-        ..Default::default()
-    };
-    let sizes_ok = (1..=45).contains(&side.dim_z)
-        && (1..=8192).contains(&side.hidden)
-        && (0.0..1.0).contains(&side.dropout);
-    let checked = c.validate().map_err(|(k, m)| format!("config `{k}` {m}"));
-    match checked.and_then(|()| {
-        sizes_ok.then_some(()).ok_or_else(|| {
-            format!(
-                "dim_z {}, hidden {}, dropout {}: expected 1..=45, 1..=8192, [0, 1)",
-                side.dim_z, side.hidden, side.dropout
-            )
-        })
-    }) {
+    // The sizes the network is built from, checked with the rest of the section as a
+    // config file's are: a damaged sidecar must not ask for a network of absurd size.
+    let checked = (|| {
+        let size = |key: &str, v: i64| {
+            usize::try_from(v).map_err(|_| format!("`{key}` is {v}, not a size"))
+        };
+        let hposer = tpgp_config::HposerConfig {
+            dim_z: size("dim_z", side.dim_z)?,
+            hidden: size("hidden", side.hidden)?,
+            dropout: side.dropout,
+            ..side.config.clone()
+        };
+        let c = tpgp_config::Config {
+            hposer,
+            ..Default::default()
+        };
+        c.validate().map_err(|(k, m)| format!("`{k}` {m}"))
+    })();
+    match checked {
         Ok(()) => Ok(side),
         Err(message) => Err(HposerError::Checkpoint { path: p, message }),
     }

@@ -99,10 +99,20 @@ fn training_learns_and_checkpoints_reload_exactly() {
     for (edit, expect) in [
         (
             ("\"hidden\": 128", "\"hidden\": 3000000000"),
-            "hidden 3000000000",
+            "`hposer.hidden` must be in 1..=8192, got 3000000000",
         ),
-        (("\"dim_z\": ", "\"dim_z\": 9"), "dim_z 9"),
-        (("\"dropout\": ", "\"dropout\": 7"), "dropout 7"),
+        (
+            ("\"dim_z\": ", "\"dim_z\": 9"),
+            "`hposer.dim_z` must be in 1..=45 (θp has 45 values), got 9",
+        ),
+        (
+            ("\"dropout\": ", "\"dropout\": 7"),
+            "`hposer.dropout` must be in [0, 1), got 7",
+        ),
+        (
+            ("\"hidden\": 128", "\"hidden\": -128"),
+            "`hidden` is -128, not a size",
+        ),
     ] {
         assert!(good.contains(edit.0), "{good}");
         std::fs::write(&side_path, good.replacen(edit.0, edit.1, 1)).unwrap();

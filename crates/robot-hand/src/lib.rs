@@ -24,7 +24,7 @@ mod kinematics;
 use std::path::{Path, PathBuf};
 
 pub use kinematics::{Forward, RobotLayer};
-use mesh::TriMesh;
+use mesh::{TriMesh, vec3};
 
 /// Everything that can go wrong reading a hand; each names the file.
 #[derive(Debug, thiserror::Error)]
@@ -78,15 +78,13 @@ impl Transform {
     }
 
     pub fn apply(&self, x: [f64; 3]) -> [f64; 3] {
-        std::array::from_fn(|i| (0..3).map(|k| self.r[i][k] * x[k]).sum::<f64>() + self.t[i])
+        vec3::add(vec3::mat_vec(&self.r, x), self.t)
     }
 
     /// `self ∘ other`: first `other`, then `self`.
     pub fn then(&self, other: &Self) -> Self {
         Self {
-            r: std::array::from_fn(|i| {
-                std::array::from_fn(|j| (0..3).map(|k| self.r[i][k] * other.r[k][j]).sum())
-            }),
+            r: vec3::mat_mul(&self.r, &other.r),
             t: self.apply(other.t),
         }
     }
@@ -181,10 +179,11 @@ impl RobotHand {
             joint: joint.to_owned(),
             message,
         };
-        // The tree: each link's parent joint.
+        // The tree: each joint's (parent, child) link, and each link's parent joint.
+        let mut ends: Vec<(usize, usize)> = Vec::with_capacity(robot.joints.len());
         let mut parent_joint: Vec<Option<usize>> = vec![None; robot.links.len()];
         for (ji, j) in robot.joints.iter().enumerate() {
-            let (Some(_), Some(c)) = (index(&j.parent.link), index(&j.child.link)) else {
+            let (Some(p), Some(c)) = (index(&j.parent.link), index(&j.child.link)) else {
                 return Err(joint_err(
                     &j.name,
                     format!(
@@ -203,6 +202,7 @@ impl RobotHand {
                 ));
             }
             parent_joint[c] = Some(ji);
+            ends.push((p, c));
         }
         let roots: Vec<usize> = (0..robot.links.len())
             .filter(|&l| parent_joint[l].is_none())
@@ -224,11 +224,7 @@ impl RobotHand {
         let mut k = 0;
         while k < order.len() {
             let l = order[k];
-            for (c, pj) in parent_joint.iter().enumerate() {
-                if pj.is_some_and(|ji| index(&robot.joints[ji].parent.link) == Some(l)) {
-                    order.push(c);
-                }
-            }
+            order.extend(ends.iter().filter(|e| e.0 == l).map(|e| e.1));
             k += 1;
         }
         if order.len() != robot.links.len() {
@@ -236,13 +232,17 @@ impl RobotHand {
                 "the joints do not form a tree (a cycle of links)".into(),
             ));
         }
-        let new_index = |urdf: usize| order.iter().position(|&o| o == urdf);
+        // The file's link index → its place in `order`.
+        let mut placed = vec![0; order.len()];
+        for (k, &l) in order.iter().enumerate() {
+            placed[l] = k;
+        }
 
         let mut joints = Vec::new();
         let mut joint_of_urdf: Vec<Option<usize>> = vec![None; robot.joints.len()];
         for (ji, j) in robot.joints.iter().enumerate() {
             use urdf_rs::JointType as T;
-            let child = index(&j.child.link).and_then(new_index).unwrap_or(0);
+            let child = placed[ends[ji].1];
             let (lower, upper) = match j.joint_type {
                 T::Fixed => continue,
                 T::Revolute => (j.limit.lower, j.limit.upper),
@@ -265,7 +265,7 @@ impl RobotHand {
                 ));
             }
             let a = j.axis.xyz.0;
-            let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+            let n = vec3::norm(a);
             if !(n.is_finite() && n > 1e-9) {
                 return Err(joint_err(&j.name, format!("axis {a:?} has no direction")));
             }
@@ -326,7 +326,7 @@ impl RobotHand {
                 Some(ji) => {
                     let j = &robot.joints[ji];
                     (
-                        index(&j.parent.link).and_then(new_index),
+                        Some(placed[ends[ji].0]),
                         Transform::from_xyz_rpy(j.origin.xyz.0, j.origin.rpy.0),
                         joint_of_urdf[ji],
                     )
