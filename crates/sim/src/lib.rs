@@ -15,6 +15,7 @@
 //! **Invariant:** `sim` judges grasps and trajectories; it never plans.
 
 pub mod lift;
+pub mod rig;
 pub mod shapes;
 
 use rapier3d::prelude::*;
@@ -22,10 +23,8 @@ use serde::Serialize;
 
 use tpgp_config::SimConfig;
 
-pub use lift::{
-    HandFrame, HandRig, LiftResult, LinkPose, MOVED_SHIFT, Outcome, SimState, hand_frames,
-    lift_mass, lift_test, squeeze,
-};
+pub use lift::{LiftResult, MOVED_SHIFT, Outcome, SimState, lift_mass, lift_test};
+pub use rig::{HandFrame, HandRig, Hinge, LinkPose, RigLink, RobotRig, hand_frames, squeeze};
 pub use shapes::{ObjectShape, hand_link_hulls, mean_shift};
 
 /// Gravity, m/s², along −z.

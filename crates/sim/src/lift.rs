@@ -1,15 +1,18 @@
 //! The lift test behind GSR: the object rests on a table; the hand follows the planned
 //! trajectory, closes a little past its target, lifts, and holds.
 //!
-//! The hand is articulated as one rigid body per MANO joint, each carrying the convex hull
-//! of its link's vertices (the palm as several pieces). With the PD drive
-//! ([`HandDrive::Pd`], the default) the wrist is a kinematic body that follows the
-//! trajectory (a position-controlled arm) and every finger link is a dynamic body hung
-//! from its parent by a spherical joint at the joint's rest position; the joint's three
-//! angular motors (force-based PD with a torque bound) pull the link toward the planned
-//! local rotation. Fingers therefore yield to the object: a finger that would pass through
+//! The hand is a [`HandRig`]: one rigid body per link, each carrying convex pieces (a
+//! MANO-topology hand: one body per joint, the hulls of its link's vertices, the palm as
+//! several pieces; a URDF robot hand: the root and every jointed link, one piece per
+//! collision solid). With the PD drive ([`HandDrive::Pd`], the default) the root is a
+//! kinematic body that follows the trajectory (a position-controlled arm) and every
+//! other link is a dynamic body hung from its parent at its joint's rest position — by
+//! a spherical joint with three angular motors (MANO) or a revolute joint about its
+//! URDF axis with one (a robot hand, its torque bound the URDF's effort); force-based
+//! PD motors with a torque bound pull each link toward the planned local rotation.
+//! Fingers therefore yield to the object: a finger that would pass through
 //! it stops on its surface and presses with bounded torque, and the grip comes from the
-//! squeeze past the target ([`squeeze`]: every finger joint flexed `squeeze_deg` further).
+//! squeeze past the target ([`squeeze`]: every closing joint turned `squeeze_deg` further).
 //! Targets are set by rotating the parent-side joint frame to the planned local rotation
 //! each step, so the motors always aim at zero error (rapier measures per-axis angles as
 //! 2·asin of quaternion components, exact only near zero). The hand has no gravity (the
@@ -26,74 +29,9 @@ use rapier3d::glamx::Quat;
 use rapier3d::prelude::*;
 use serde::Serialize;
 
+use crate::rig::{HandFrame, HandRig, Hinge, LinkPose, squeeze};
 use crate::{ObjectShape, SimError};
 use tpgp_config::{HandDrive, SimConfig};
-
-/// The rigid motion of one link: `x_world = rotation · x_rest + translation`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct LinkPose {
-    /// Row-major rotation matrix.
-    pub rotation: [[f64; 3]; 3],
-    pub translation: [f64; 3],
-}
-
-/// All 16 link poses of one hand pose.
-pub type HandFrame = [LinkPose; mano::NUM_JOINTS];
-
-/// Link poses from the hand layer's `joint_rotations` and `joint_translations`, flattened
-/// row-major (`[N, 16, 3, 3]` and `[N, 16, 3]` for N hand poses).
-pub fn hand_frames(rotations: &[f64], translations: &[f64]) -> Result<Vec<HandFrame>, SimError> {
-    let j = mano::NUM_JOINTS;
-    let n = translations.len() / (3 * j);
-    if rotations.len() != n * j * 9 || translations.len() != n * j * 3 {
-        return Err(SimError::Input(format!(
-            "link poses: {} rotation and {} translation values do not make whole [N, 16] frames",
-            rotations.len(),
-            translations.len()
-        )));
-    }
-    Ok((0..n)
-        .map(|i| {
-            std::array::from_fn(|k| {
-                let (r, t) = (
-                    &rotations[(i * j + k) * 9..],
-                    &translations[(i * j + k) * 3..],
-                );
-                LinkPose {
-                    rotation: [0, 1, 2].map(|a| [0, 1, 2].map(|b| r[a * 3 + b])),
-                    translation: [t[0], t[1], t[2]],
-                }
-            })
-        })
-        .collect())
-}
-
-/// The hand's collision geometry in its rest pose: the convex pieces of each joint's link
-/// ([`crate::shapes::link_points`]; the palm has several), and the rest joint positions
-/// (the anchors of the PD hand's spherical joints).
-#[derive(Debug, Clone)]
-pub struct HandRig {
-    pub links: Vec<(usize, Vec<[f64; 3]>)>,
-    pub joints: [[f64; 3]; mano::NUM_JOINTS],
-    /// Per joint, the anatomical rest frame whose axes the motors act about: columns
-    /// flexion axis, abduction axis, bone (twist); identity for the wrist.
-    pub frames: [[[f64; 3]; 3]; mano::NUM_JOINTS],
-}
-
-impl HandRig {
-    pub fn new(model: &mano::HandModel) -> Self {
-        let mut frames = [[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]; mano::NUM_JOINTS];
-        for (k, f) in model.rest_frames().iter().enumerate() {
-            let cols = [f.flexion_axis, f.abduction_axis, f.bone];
-            frames[k + 1] = [0, 1, 2].map(|r| [0, 1, 2].map(|c| cols[c][r]));
-        }
-        Self {
-            links: crate::shapes::link_points(model, &model.v_template),
-            joints: model.rest_joints(),
-            frames,
-        }
-    }
-}
 
 /// Why an episode ended as it did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -277,48 +215,6 @@ impl Episode {
     }
 }
 
-type Rigid = ([[f64; 3]; 3], [f64; 3]);
-
-fn compose(a: &Rigid, b: &Rigid) -> Rigid {
-    let r = [0, 1, 2].map(|i| [0, 1, 2].map(|j| (0..3).map(|k| a.0[i][k] * b.0[k][j]).sum()));
-    let t = [0, 1, 2].map(|i| (0..3).map(|k| a.0[i][k] * b.1[k]).sum::<f64>() + a.1[i]);
-    (r, t)
-}
-
-fn inverse(a: &Rigid) -> Rigid {
-    let r = [0, 1, 2].map(|i| [0, 1, 2].map(|j| a.0[j][i]));
-    let t = [0, 1, 2].map(|i| -(0..3).map(|k| r[i][k] * a.1[k]).sum::<f64>());
-    (r, t)
-}
-
-/// The grasp closed further (what the hand closes to before lifting): every finger joint
-/// turned `angle` radians more about its rest flexion axis, through its rest position,
-/// and carried down the chain; the wrist stays where it is. This is the same for both
-/// drives: the kinematic hand is posed there, the PD hand's motors aim there and stop
-/// where the object resists.
-pub fn squeeze(rig: &HandRig, target: &HandFrame, angle: f64) -> HandFrame {
-    let rigid = |l: &LinkPose| (l.rotation, l.translation);
-    let mut out = *target;
-    for j in 1..mano::NUM_JOINTS {
-        let Some(p) = mano::HandModel::parent(j) else {
-            continue;
-        };
-        let rot = mano::rotation_matrix([0, 1, 2].map(|r| rig.frames[j][r][0] * angle));
-        let q = rig.joints[j];
-        let about = (
-            rot,
-            [0, 1, 2].map(|i| q[i] - (0..3).map(|k| rot[i][k] * q[k]).sum::<f64>()),
-        );
-        let local = compose(&inverse(&rigid(&target[p])), &rigid(&target[j]));
-        let (rotation, translation) = compose(&compose(&rigid(&out[p]), &local), &about);
-        out[j] = LinkPose {
-            rotation,
-            translation,
-        };
-    }
-    out
-}
-
 /// Runs one lift episode. `approach` holds the trajectory's frames (the last is the
 /// target grasp) at `fps`; before lifting the hand closes to [`squeeze`] of the target by
 /// `cfg.squeeze_deg`. Object geometry is in world coordinates, resting on the table top
@@ -338,6 +234,13 @@ pub fn lift_test(
     if !(fps.is_finite() && fps > 0.0) {
         return Err(SimError::Input(format!(
             "frame rate {fps} must be positive"
+        )));
+    }
+    if let Some(k) = approach.iter().position(|f| f.len() != rig.num_links()) {
+        return Err(SimError::Input(format!(
+            "trajectory frame {k} has {} link poses; the hand has {} links",
+            approach[k].len(),
+            rig.num_links()
         )));
     }
     let bad = approach.iter().flatten().any(|l| {
@@ -528,18 +431,19 @@ type HandBodies = (
     Vec<(usize, usize, ImpulseJointHandle, Vector, Quat)>,
 );
 
-/// Inserts the hand at `first` (per-joint poses): bodies, link colliders and, for the PD
-/// drive, the motorised spherical joints.
+/// Inserts the hand at `first` (per-link poses): bodies, link colliders and, for the PD
+/// drive, the motorised joints (ball joints with three motors, revolute joints with one).
 fn insert_hand(w: &mut PhysicsWorld, rig: &HandRig, first: &[Pose], cfg: &SimConfig) -> HandBodies {
     let pd = cfg.hand == HandDrive::Pd;
+    let n = rig.num_links();
     let groups = InteractionGroups::new(
         HAND_GROUP,
         Group::ALL ^ HAND_GROUP ^ TABLE_GROUP,
         InteractionTestMode::And,
     );
-    let hulls: Vec<Vec<ColliderBuilder>> = (0..mano::NUM_JOINTS)
+    let hulls: Vec<Vec<ColliderBuilder>> = (0..n)
         .map(|j| {
-            rig.links
+            rig.pieces
                 .iter()
                 .filter(|(k, _)| *k == j)
                 .filter_map(|(_, pts)| {
@@ -549,12 +453,13 @@ fn insert_hand(w: &mut PhysicsWorld, rig: &HandRig, first: &[Pose], cfg: &SimCon
                 .collect()
         })
         .collect();
-    let mut bodies = Vec::with_capacity(mano::NUM_JOINTS);
+    let mut bodies = Vec::with_capacity(n);
     let mut colliders = Vec::new();
     for (j, hull) in hulls.into_iter().enumerate() {
-        let builder = if pd && j > 0 {
+        let anchor = rig.links[j].anchor;
+        let builder = if pd && rig.links[j].parent.is_some() {
             let mut extra = MassProperties::new(
-                vec3(rig.joints[j]),
+                vec3(anchor),
                 cfg.finger_link_mass as f32,
                 Vector::splat(cfg.finger_armature as f32),
             );
@@ -562,7 +467,7 @@ fn insert_hand(w: &mut PhysicsWorld, rig: &HandRig, first: &[Pose], cfg: &SimCon
                 // A link without a hull still carries its children: a small mass at its
                 // joint keeps the chain well posed.
                 extra += MassProperties::from_ball(cfg.hand_density as f32, 0.005)
-                    .transform_by(&Pose::from_translation(vec3(rig.joints[j])));
+                    .transform_by(&Pose::from_translation(vec3(anchor)));
             }
             RigidBodyBuilder::dynamic()
                 .gravity_scale(0.0)
@@ -587,35 +492,51 @@ fn insert_hand(w: &mut PhysicsWorld, rig: &HandRig, first: &[Pose], cfg: &SimCon
     }
     let mut motors = Vec::new();
     if pd {
-        for child in 1..mano::NUM_JOINTS {
-            let Some(parent) = mano::HandModel::parent(child) else {
+        for (child, link) in rig.links.iter().enumerate() {
+            let Some(parent) = link.parent else {
                 continue;
             };
-            let anchor = vec3(rig.joints[child]);
-            // Both joint frames carry the joint's anatomical axes, the parent's rotated by
+            let anchor = vec3(link.anchor);
+            // Both joint frames carry the joint's motor axes, the parent's rotated by
             // the planned local rotation: the error is zero on plan, and motor X/Y/Z act
-            // about flexion, abduction and twist.
-            let frame = quat(&rig.frames[child]);
+            // about the frame's columns (flexion, abduction and twist for a ball joint;
+            // X alone, the axis, for a revolute one).
+            let frame = quat(&link.frame);
             let local = first[parent].rotation.inverse() * first[child].rotation;
-            let mut joint: GenericJoint = SphericalJointBuilder::new()
-                .contacts_enabled(false)
-                .build()
-                .into();
+            let (mut joint, axes): (GenericJoint, Vec<(JointAxis, f64, f64)>) = match link.hinge {
+                Hinge::Spherical => (
+                    SphericalJointBuilder::new()
+                        .contacts_enabled(false)
+                        .build()
+                        .into(),
+                    vec![
+                        (JointAxis::AngX, cfg.finger_stiffness, cfg.finger_max_torque),
+                        (
+                            JointAxis::AngY,
+                            cfg.finger_lateral_stiffness,
+                            cfg.finger_max_torque,
+                        ),
+                        (
+                            JointAxis::AngZ,
+                            cfg.finger_lateral_stiffness,
+                            cfg.finger_max_torque,
+                        ),
+                    ],
+                ),
+                Hinge::Revolute { effort, .. } => (
+                    GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+                        .contacts_enabled(false)
+                        .build(),
+                    vec![(JointAxis::AngX, cfg.finger_stiffness, effort)],
+                ),
+            };
             joint.set_local_frame1(Pose::from_parts(anchor, (local * frame).normalize()));
             joint.set_local_frame2(Pose::from_parts(anchor, frame));
-            let gains = [
-                cfg.finger_stiffness,
-                cfg.finger_lateral_stiffness,
-                cfg.finger_lateral_stiffness,
-            ];
-            for (axis, k) in [JointAxis::AngX, JointAxis::AngY, JointAxis::AngZ]
-                .into_iter()
-                .zip(gains)
-            {
+            for (axis, k, bound) in axes {
                 joint
                     .set_motor_model(axis, MotorModel::ForceBased)
                     .set_motor_position(axis, 0.0, k as f32, cfg.finger_damping as f32)
-                    .set_motor_max_force(axis, cfg.finger_max_torque as f32);
+                    .set_motor_max_force(axis, bound as f32);
             }
             let h = w.insert_impulse_joint(bodies[parent], bodies[child], joint);
             motors.push((child, parent, h, anchor, frame));

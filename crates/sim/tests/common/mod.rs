@@ -91,7 +91,9 @@ pub fn forward(s: &Setup, transl: [f64; 3], hp: &[f64; 45]) -> (Vec<[f64; 3]>, H
     let v: Vec<f64> = Vec::try_from(o.vertices.flatten(0, -1)).unwrap();
     let r: Vec<f64> = Vec::try_from(o.joint_rotations.flatten(0, -1)).unwrap();
     let tr: Vec<f64> = Vec::try_from(o.joint_translations.flatten(0, -1)).unwrap();
-    let frame = sim::hand_frames(&r, &tr).unwrap().remove(0);
+    let frame = sim::hand_frames(&r, &tr, mano::NUM_JOINTS)
+        .unwrap()
+        .remove(0);
     (v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(), frame)
 }
 
