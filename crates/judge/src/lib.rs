@@ -194,7 +194,7 @@ impl<'a> Judge<'a> {
         let keys = points(&out.keypoints, 21 * fr)?;
         let rot: Vec<f64> = Vec::try_from(out.joint_rotations.flatten(0, -1))?;
         let tr: Vec<f64> = Vec::try_from(out.joint_translations.flatten(0, -1))?;
-        let links = sim::hand_frames(&rot, &tr)?;
+        let links = sim::hand_frames(&rot, &tr, mano::NUM_JOINTS)?;
         Ok((0..b)
             .map(|k| Posed {
                 vertices: verts[k].chunks(nv).map(<[_]>::to_vec).collect(),

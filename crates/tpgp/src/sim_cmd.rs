@@ -101,7 +101,7 @@ fn frames(layer: &HandLayer, poses: &[Pose]) -> anyhow::Result<Vec<(Vec<[f64; 3]
             let v: Vec<f64> = Vec::try_from(o.vertices.flatten(0, -1))?;
             let r: Vec<f64> = Vec::try_from(o.joint_rotations.flatten(0, -1))?;
             let t: Vec<f64> = Vec::try_from(o.joint_translations.flatten(0, -1))?;
-            let frame = sim::hand_frames(&r, &t)?.remove(0);
+            let frame = sim::hand_frames(&r, &t, mano::NUM_JOINTS)?.remove(0);
             Ok((v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(), frame))
         })
         .collect()
