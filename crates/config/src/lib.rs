@@ -1114,6 +1114,9 @@ pub struct SynthConfig {
     pub max_gpv_cm3: f64,
     /// Acceptance: each contact region (palm, fingertips) within this of the surface, metres.
     pub contact_distance: f64,
+    /// Robot hands (`grasp_synth::robot`): each finger closes until it presses this far
+    /// into the object, metres (its motors then press it on the surface).
+    pub robot_press: f64,
     /// Frames of the ground-truth approach after the start pose (at `data.fps`).
     pub approach_frames: usize,
 }
@@ -1139,6 +1142,7 @@ impl Default for SynthConfig {
             max_depth: 0.005,
             max_gpv_cm3: 1.0,
             contact_distance: 0.005,
+            robot_press: 0.002,
             approach_frames: 30,
         }
     }
@@ -1645,6 +1649,7 @@ impl Config {
         c.length("synth.max_depth", y.max_depth, 0.05);
         c.non_negative("synth.max_gpv_cm3", y.max_gpv_cm3);
         c.length("synth.contact_distance", y.contact_distance, 0.05);
+        c.length("synth.robot_press", y.robot_press, 0.05);
         c.count("synth.approach_frames", y.approach_frames, 3, MAX_FRAMES);
         c.finish()
     }

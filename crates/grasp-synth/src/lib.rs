@@ -12,6 +12,7 @@
 
 pub mod assemble;
 pub mod parts;
+pub mod robot;
 pub mod synthesiser;
 
 pub use assemble::{Workers, assemble_recorded, corpus_poses, synthesise, target_quality};
@@ -32,6 +33,8 @@ pub enum SynthError {
     Hand(#[from] mano::ManoError),
     #[error(transparent)]
     Sdf(#[from] sdf::SdfError),
+    #[error(transparent)]
+    Sim(#[from] sim::SimError),
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
 }

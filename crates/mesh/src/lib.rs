@@ -104,6 +104,37 @@ impl TriMesh {
         }))
     }
 
+    /// Points on the surface, none farther than `spacing` from every surface point's
+    /// nearest: the vertices, and on each triangle whose longest edge exceeds `spacing`
+    /// the points of its barycentric grid with n = ⌈longest / spacing⌉ steps per edge
+    /// (a grid cell's points are at most one step apart; points on shared edges repeat).
+    /// Deterministic; a non-positive or non-finite `spacing` gives the vertices alone.
+    pub fn surface_samples(&self, spacing: f64) -> Vec<[f64; 3]> {
+        let mut out = self.vertices.clone();
+        if !(spacing.is_finite() && spacing > 0.0) {
+            return out;
+        }
+        for f in &self.faces {
+            let [a, b, c] = self.tri(f);
+            let longest = [sub(b, a), sub(c, b), sub(a, c)]
+                .map(|e| dot(e, e).sqrt())
+                .into_iter()
+                .fold(0.0, f64::max);
+            if !(longest > spacing) {
+                continue;
+            }
+            let n = (longest / spacing).ceil().min(1e4) as usize;
+            for i in 0..=n {
+                for j in 0..=(n - i) {
+                    let (u, v) = (i as f64 / n as f64, j as f64 / n as f64);
+                    let w = 1.0 - u - v;
+                    out.push([0, 1, 2].map(|k| w * a[k] + u * b[k] + v * c[k]));
+                }
+            }
+        }
+        out
+    }
+
     /// Reverses every face (turns an inside-out mesh the right way round).
     pub fn flip_orientation(&mut self) {
         for f in &mut self.faces {
@@ -160,6 +191,36 @@ impl TriMesh {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn surface_samples_cover_a_box_within_the_spacing() {
+        // Independent truth: random points on the box's faces, each within the spacing
+        // of its nearest sample; every sample on the surface.
+        let m = crate::primitives::cuboid([0.0; 3], [0.3, 0.2, 0.1]);
+        let h = 0.02;
+        let pts = m.surface_samples(h);
+        for p in &pts {
+            let on = (0..3).any(|k| p[k].abs() < 1e-12 || (p[k] - [0.3, 0.2, 0.1][k]).abs() < 1e-12);
+            let inside = (0..3).all(|k| p[k] > -1e-12 && p[k] < [0.3, 0.2, 0.1][k] + 1e-12);
+            assert!(on && inside, "{p:?}");
+        }
+        let mut rng = util::SplitMix(7);
+        let mut worst: f64 = 0.0;
+        for _ in 0..2000 {
+            let axis = (rng.uniform() * 3.0) as usize % 3;
+            let mut q = [rng.uniform() * 0.3, rng.uniform() * 0.2, rng.uniform() * 0.1];
+            q[axis] = if rng.uniform() < 0.5 { 0.0 } else { [0.3, 0.2, 0.1][axis] };
+            let d = pts
+                .iter()
+                .map(|p| dot(sub(*p, q), sub(*p, q)).sqrt())
+                .fold(f64::INFINITY, f64::min);
+            worst = worst.max(d);
+        }
+        assert!(worst <= h, "a surface point {worst} m from its nearest sample");
+        assert!(worst > 0.3 * h, "the check is loose: {worst}");
+        assert_eq!(m.surface_samples(0.0), m.vertices);
+        assert_eq!(m.surface_samples(1.0), m.vertices, "no face is longer than 1 m");
+    }
+
     use super::*;
 
     /// Unit cube [0,1]³ with outward counter-clockwise faces.

@@ -220,6 +220,11 @@ pub const CLOSING_LEAN: f64 = 0.1;
 pub struct RobotRig {
     pub rig: HandRig,
     hand: RobotHand,
+    /// Every collision solid at rest, with the rig link it rides on.
+    solids: Vec<(usize, mesh::TriMesh)>,
+    /// Per rig link: the degree of freedom its joint is (`None` for the root and for a
+    /// mimic), and the sign of the joint angle that closes (0: not a closing joint).
+    dofs: Vec<(Option<usize>, f64)>,
     /// Per rig link, the robot link it is.
     source: Vec<usize>,
     /// Per rig link, the inverse of its link's frame at rest.
@@ -233,6 +238,7 @@ impl RobotRig {
         let mut body_of = vec![0usize; hand.links.len()];
         let mut links: Vec<RigLink> = Vec::new();
         let mut source = Vec::new();
+        let mut dofs = Vec::new();
         for (i, l) in hand.links.iter().enumerate() {
             match (l.parent, l.joint) {
                 (None, _) => {
@@ -250,6 +256,7 @@ impl RobotRig {
                         frame: IDENTITY,
                     });
                     source.push(i);
+                    dofs.push((None, 0.0));
                     body_of[i] = 0;
                 }
                 (Some(p), None) => body_of[i] = body_of[p],
@@ -288,17 +295,24 @@ impl RobotRig {
                     });
                     body_of[i] = links.len() - 1;
                     source.push(i);
+                    dofs.push((hand.dofs.iter().position(|&d| d == j), sign));
                 }
             }
         }
-        let mut pieces = Vec::new();
+        let mut solids = Vec::new();
         for (i, l) in hand.links.iter().enumerate() {
             for s in &l.solids {
-                let pts: Vec<[f64; 3]> =
-                    s.mesh.vertices.iter().map(|&v| rest[i].apply(v)).collect();
-                pieces.push((body_of[i], pts));
+                let mut m = s.mesh.clone();
+                for v in &mut m.vertices {
+                    *v = rest[i].apply(*v);
+                }
+                solids.push((body_of[i], m));
             }
         }
+        let pieces = solids
+            .iter()
+            .map(|(k, m)| (*k, m.vertices.clone()))
+            .collect();
         let rest_inverse = source
             .iter()
             .map(|&i| inverse(&(rest[i].r, rest[i].t)))
@@ -306,6 +320,8 @@ impl RobotRig {
         Ok(Self {
             rig: HandRig { pieces, links },
             hand: hand.clone(),
+            solids,
+            dofs,
             source,
             rest_inverse,
         })
@@ -313,6 +329,48 @@ impl RobotRig {
 
     pub fn hand(&self) -> &RobotHand {
         &self.hand
+    }
+
+    /// Every collision solid in its rest pose (closed meshes), with its rig link.
+    pub fn solids(&self) -> &[(usize, mesh::TriMesh)] {
+        &self.solids
+    }
+
+    /// All solids posed at `frame` (one link pose per rig link) as one mesh; the solids
+    /// stay separate closed pieces.
+    pub fn posed_mesh(&self, frame: &[LinkPose]) -> mesh::TriMesh {
+        let mut out = mesh::TriMesh::new(Vec::new(), Vec::new());
+        for (k, m) in &self.solids {
+            let base = out.vertices.len() as u32;
+            let l = &frame[*k];
+            out.vertices.extend(
+                m.vertices
+                    .iter()
+                    .map(|&v| vec3::add(vec3::mat_vec(&l.rotation, v), l.translation)),
+            );
+            out.faces.extend(m.faces.iter().map(|f| f.map(|i| i + base)));
+        }
+        out
+    }
+
+    /// The degree of freedom that turns rig link `link`'s joint (`None` for the root
+    /// and for a mimic joint's link).
+    pub fn dof_of(&self, link: usize) -> Option<usize> {
+        self.dofs.get(link).and_then(|d| d.0)
+    }
+
+    /// A degree of freedom's angle at its closing limit (see [`RobotRig`]), `None` where
+    /// the joint does not close.
+    pub fn closing_end(&self, dof: usize) -> Option<f64> {
+        let (_, sign) = self.dofs.iter().find(|d| d.0 == Some(dof))?;
+        let j = &self.hand.joints[*self.hand.dofs.get(dof)?];
+        if *sign > 0.0 {
+            Some(j.upper)
+        } else if *sign < 0.0 {
+            Some(j.lower)
+        } else {
+            None
+        }
     }
 
     /// The link poses of a robot pose (`6 + dof` values: wrist translation, wrist

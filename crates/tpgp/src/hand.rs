@@ -34,6 +34,33 @@ pub enum HandCmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Grasps for a URDF robot hand: candidates placed facing each object and closed to
+    /// contact, kept when the exact checks and the PD lift test accept them; writes
+    /// every accepted grasp (poses, approach, contacts, lift) and the rejections as JSON.
+    Grasps {
+        /// The robot hand's URDF file.
+        #[arg(long)]
+        model: PathBuf,
+        /// `procedural` (the embedded set) or a folder of meshes (.obj/.ply/.stl, metres,
+        /// z up), e.g. ../shared/data/ycb/lowpoly.
+        #[arg(long, default_value = "procedural")]
+        objects: String,
+        /// Only these objects (comma-separated names).
+        #[arg(long, value_delimiter = ',')]
+        only: Vec<String>,
+        /// Experiment config ([synth], [sim], [data]); default: the paper's.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Seed of every random draw (overrides the config's).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Also draw the first N accepted grasps of each object (the reach's start, two
+        /// frames on the way and the grasp) as PNGs into `<out>.renders/`.
+        #[arg(long, default_value_t = 0)]
+        renders: usize,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Write a hand model in the project's HDF5 schema (e.g. the open hand, for h5py).
     Save {
         #[command(flatten)]
@@ -129,8 +156,124 @@ fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()
 }
 
+/// `tpgp hand grasps`: every object's candidates, a table on stdout, the JSON file.
+fn robot_grasps(
+    model: &Path,
+    objects: &str,
+    only: &[String],
+    config: Option<&Path>,
+    seed: Option<u64>,
+    renders: usize,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let mut cfg = match config {
+        Some(p) => tpgp_config::Config::from_file(p)?,
+        None => tpgp_config::Config::default(),
+    };
+    if let Some(s) = seed {
+        cfg.seed = s;
+    }
+    let hand = robot_hand::RobotHand::load(model)?;
+    let synth = grasp_synth::robot::RobotSynth::new(&hand)?;
+    let mut objs = eval::pipeline::objects(objects, cfg.seed, eval::pipeline::Size::Default)?;
+    if !only.is_empty() {
+        if let Some(o) = only.iter().find(|o| !objs.iter().any(|x| &x.name == *o)) {
+            bail!("--only: no object `{o}` in {objects}");
+        }
+        objs.retain(|o| only.contains(&o.name));
+    }
+    let names: Vec<String> = synth.fingers().into_iter().map(|f| f.0).collect();
+    eprintln!(
+        "{}: {} degrees of freedom, fingers {}; {} objects, {} candidates each, seed {}",
+        hand.name,
+        hand.num_dofs(),
+        names.join(", "),
+        objs.len(),
+        cfg.synth.candidates_per_object + cfg.synth.top_candidates,
+        cfg.seed
+    );
+    let need = cfg.synth.min_grasps;
+    println!(
+        "| object | candidates | accepted | most common rejection | seconds |\n|---|---:|---:|---|---:|"
+    );
+    let mut reports = Vec::new();
+    for o in &objs {
+        let ctx = judge::ObjectContext::new(&o.mesh, &o.name, &cfg)?;
+        let r = synth
+            .object(o, &ctx, &cfg)
+            .with_context(|| format!("object `{}`", o.name))?;
+        let top = r
+            .rejected
+            .iter()
+            .max_by_key(|(_, n)| **n)
+            .map_or("—".to_string(), |(why, n)| format!("{why} ({n})"));
+        println!(
+            "| {} | {} | {} | {top} | {:.1} |",
+            r.object,
+            r.candidates,
+            r.accepted.len(),
+            r.seconds
+        );
+        for (i, g) in r.accepted.iter().take(renders).enumerate() {
+            let dir = out.with_extension("renders");
+            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+            let n = g.approach.len() - 1;
+            let hands = [0, n / 3, 2 * n / 3, n]
+                .iter()
+                .map(|&k| Ok(synth.rig().posed_mesh(&synth.rig().frame(&g.approach[k])?)))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let inside = hands
+                .iter()
+                .map(|m| ctx.exact.distance_many(&m.vertices).into_iter().map(|d| d < 0.0).collect())
+                .collect();
+            let panel = eval::render::Panel {
+                object: &o.mesh,
+                hands,
+                inside,
+            };
+            let file = dir.join(format!("{}_{i:02}.png", o.name));
+            eval::render::write_png(&file, &[panel], eval::render::Style::default())?;
+        }
+        reports.push(r);
+    }
+    let with = reports.iter().filter(|r| r.accepted.len() >= need).count();
+    let (a, c): (usize, usize) = reports
+        .iter()
+        .fold((0, 0), |(a, c), r| (a + r.accepted.len(), c + r.candidates));
+    println!(
+        "\n{}: accepted {a}/{c} = {:.1} %; {with}/{} objects ({:.0} %) have >= {need} accepted grasps",
+        hand.name,
+        100.0 * a as f64 / c.max(1) as f64,
+        reports.len(),
+        100.0 * with as f64 / reports.len().max(1) as f64
+    );
+    let doc = serde_json::json!({
+        "hand": hand.name,
+        "urdf": hand.path.display().to_string(),
+        "dofs": hand.dofs.iter().map(|&j| hand.joints[j].name.clone()).collect::<Vec<_>>(),
+        "pose_layout": "wrist translation (3), wrist axis-angle (3), joint angles in `dofs` order; object coordinates, metres and radians",
+        "seed": cfg.seed,
+        "objects_source": objects,
+        "min_grasps": need,
+        "objects_with_min_grasps": with,
+        "objects": reports,
+    });
+    util::atomic::write_bytes(out, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}
+
 pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
     match cmd {
+        HandCmd::Grasps {
+            model,
+            objects,
+            only,
+            config,
+            seed,
+            renders,
+            out,
+        } => robot_grasps(&model, &objects, &only, config.as_deref(), seed, renders, &out)?,
         HandCmd::Info(arg) => {
             if let Some(p) = arg.urdf() {
                 let h = robot_hand::RobotHand::load(p)?;
