@@ -19,12 +19,14 @@
 //!
 //! What the hand is, read from its kinematics alone: the palm is the root link's
 //! solids; a finger is each chain hanging from the root; the palm normal is the mean
-//! direction the fingers' points move when every closing joint goes halfway to its
-//! closing limit ([`sim::RobotRig`] says which joints close); the fingers' direction is
+//! direction the fingers' points start to move when their closing joints close
+//! ([`sim::RobotRig`] says which joints close; the finger that agrees least, the thumb,
+//! left out when there are three or more); the fingers' direction is
 //! from the palm's centroid to theirs, square to the normal; the thumb is the finger
-//! whose first joint sits nearest the wrist along that direction. Distances are taken at
-//! points sampled on every collision solid ([`SAMPLE_SPACING`] apart, thinned to one per
-//! cell of that size).
+//! whose first joint sits nearest the wrist along that direction. Placing and closing
+//! take distances at points sampled on every collision solid ([`SAMPLE_SPACING`] apart,
+//! thinned to one per cell of that size); the acceptance checks at every sample and
+//! every solid vertex.
 
 use std::collections::{BTreeMap, HashSet};
 use std::time::Instant;
@@ -86,8 +88,10 @@ struct Finger {
 #[derive(Debug, Clone)]
 pub struct RobotSynth {
     rig: RobotRig,
-    /// Rest points sampled on the solids, per rig link.
+    /// Rest points sampled on the solids, per rig link, thinned (placing and closing).
     samples: Vec<(usize, Vec<[f64; 3]>)>,
+    /// The same unthinned, every solid's vertices among them (the acceptance checks).
+    full: Vec<(usize, Vec<[f64; 3]>)>,
     fingers: Vec<Finger>,
     /// The angles of the open hand (zero, within the limits).
     open: Vec<f64>,
@@ -124,11 +128,14 @@ impl RobotSynth {
         for (k, m) in rig.solids() {
             per_link[*k].extend(m.surface_samples(SAMPLE_SPACING));
         }
-        let samples: Vec<(usize, Vec<[f64; 3]>)> = per_link
+        let full: Vec<(usize, Vec<[f64; 3]>)> = per_link
             .into_iter()
             .enumerate()
             .filter(|(_, p)| !p.is_empty())
-            .map(|(k, p)| (k, thin(p, SAMPLE_SPACING)))
+            .collect();
+        let samples: Vec<(usize, Vec<[f64; 3]>)> = full
+            .iter()
+            .map(|(k, p)| (*k, thin(p.clone(), SAMPLE_SPACING)))
             .collect();
         if !samples.iter().any(|(k, _)| *k == 0) {
             return Err(SynthError::Input(format!(
@@ -177,29 +184,45 @@ impl RobotSynth {
         let mut synth = Self {
             rig,
             samples,
+            full,
             fingers: Vec::new(),
             open,
             palm_normal: [1.0, 0.0, 0.0],
             finger_dir: [0.0, 0.0, 1.0],
             palm_face: [0.0; 3],
         };
-        // The palm normal: where the fingers go when they close.
+        // The palm normal: where the fingers start to go when they close (a tenth of
+        // the way: deeper, a curling finger also moves back toward the wrist), each
+        // finger's direction counted once, the one that agrees least with the rest (the
+        // thumb, which closes across the palm) left out when there are three or more.
         let at = |s: &Self, q: &[f64], f: &Finger| -> Result<[f64; 3], SynthError> {
             let mut pose = vec![0.0; 6];
             pose.extend_from_slice(q);
             let frame = s.rig.frame(&pose)?;
-            let pts = s.points(&frame, Some(&f.links));
-            Ok(centroid(&pts))
+            Ok(centroid(&s.points(&frame, Some(&f.links), false)))
         };
-        let mut moved = [0.0; 3];
+        let mut dirs = Vec::new();
         for f in &fingers {
-            let mut half = synth.open.clone();
+            let mut start = synth.open.clone();
             for &(d, e) in &f.closing {
-                half[d] = 0.5 * e;
+                start[d] += 0.1 * (e - synth.open[d]);
             }
-            moved = add(moved, sub(at(&synth, &half, f)?, at(&synth, &synth.open, f)?));
+            let m = sub(at(&synth, &start, f)?, at(&synth, &synth.open, f)?);
+            if dot(m, m).sqrt() > 1e-6 {
+                dirs.push(normalize(m));
+            }
         }
-        if dot(moved, moved).sqrt() < 1e-4 {
+        let mean = |d: &[[f64; 3]]| d.iter().fold([0.0; 3], |a, x| add(a, *x));
+        if dirs.len() >= 3 {
+            let m = mean(&dirs);
+            if let Some(worst) =
+                (0..dirs.len()).min_by(|&a, &b| dot(dirs[a], m).total_cmp(&dot(dirs[b], m)))
+            {
+                dirs.remove(worst);
+            }
+        }
+        let moved = mean(&dirs);
+        if dot(moved, moved).sqrt() < 1e-3 {
             return Err(SynthError::Input(format!(
                 "{path}: closing the fingers moves them nowhere; no palm side to grasp with"
             )));
@@ -269,9 +292,10 @@ impl RobotSynth {
             .collect()
     }
 
-    /// The sampled points of `links` (all links: `None`) posed at `frame`.
-    fn points(&self, frame: &HandFrame, links: Option<&[usize]>) -> Vec<[f64; 3]> {
-        self.samples
+    /// The sampled points of `links` (all links: `None`) posed at `frame`: the thinned
+    /// set, or with `full` every sample and vertex.
+    fn points(&self, frame: &HandFrame, links: Option<&[usize]>, full: bool) -> Vec<[f64; 3]> {
+        if full { &self.full } else { &self.samples }
             .iter()
             .filter(|(k, _)| links.is_none_or(|l| l.contains(k)))
             .flat_map(|(k, p)| p.iter().map(|x| apply(&frame[*k], *x)))
@@ -366,15 +390,16 @@ impl RobotSynth {
         let centre = object.centre();
         let face = mat_vec(&rot, self.palm_face);
         let wrist = |dist: f64| sub(add(centre, scale(dir, dist)), face);
-        let nearest = |t: [f64; 3], q: &[f64], links: Option<&[usize]>| -> Result<f64, SynthError> {
-            let frame = self.rig.frame(&self.pose(&rot, t, q))?;
-            let pts = self.points(&frame, links);
-            Ok(ctx
-                .exact
-                .distance_many(&pts)
-                .into_iter()
-                .fold(f64::INFINITY, f64::min))
-        };
+        let nearest =
+            |t: [f64; 3], q: &[f64], links: Option<&[usize]>| -> Result<f64, SynthError> {
+                let frame = self.rig.frame(&self.pose(&rot, t, q))?;
+                let pts = self.points(&frame, links, false);
+                Ok(ctx
+                    .exact
+                    .distance_many(&pts)
+                    .into_iter()
+                    .fold(f64::INFINITY, f64::min))
+            };
         // In along the line until the open hand is `palm_gap` off the surface.
         let gap = s.palm_gap[0];
         let (lo, hi) = object.mesh.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
@@ -422,7 +447,7 @@ impl RobotSynth {
         let pose = self.pose(&rot, t, &q);
         let frame = self.rig.frame(&pose)?;
         // Exact checks.
-        let all = self.points(&frame, None);
+        let all = self.points(&frame, None, true);
         if all.iter().any(|p| p[2] < s.table_clearance) {
             return Ok(Err("below the table".into()));
         }
@@ -432,7 +457,7 @@ impl RobotSynth {
             return Ok(Err("too deep".into()));
         }
         let touches = |links: &[usize]| -> Result<bool, SynthError> {
-            let pts = self.points(&frame, Some(links));
+            let pts = self.points(&frame, Some(links), true);
             Ok(ctx
                 .exact
                 .distance_many(&pts)
@@ -474,7 +499,14 @@ impl RobotSynth {
             .iter()
             .map(|p| self.rig.frame(p))
             .collect::<Result<_, _>>()?;
-        let r = sim::lift_test(&self.rig.rig, &link_frames, shape, cfg.data.fps, &cfg.sim, false)?;
+        let r = sim::lift_test(
+            &self.rig.rig,
+            &link_frames,
+            shape,
+            cfg.data.fps,
+            &cfg.sim,
+            false,
+        )?;
         if !r.success {
             return Ok(Err(format!("lift: {:?}", r.outcome)));
         }

@@ -199,7 +199,8 @@ mod tests {
         let h = 0.02;
         let pts = m.surface_samples(h);
         for p in &pts {
-            let on = (0..3).any(|k| p[k].abs() < 1e-12 || (p[k] - [0.3, 0.2, 0.1][k]).abs() < 1e-12);
+            let on =
+                (0..3).any(|k| p[k].abs() < 1e-12 || (p[k] - [0.3, 0.2, 0.1][k]).abs() < 1e-12);
             let inside = (0..3).all(|k| p[k] > -1e-12 && p[k] < [0.3, 0.2, 0.1][k] + 1e-12);
             assert!(on && inside, "{p:?}");
         }
@@ -207,18 +208,33 @@ mod tests {
         let mut worst: f64 = 0.0;
         for _ in 0..2000 {
             let axis = (rng.uniform() * 3.0) as usize % 3;
-            let mut q = [rng.uniform() * 0.3, rng.uniform() * 0.2, rng.uniform() * 0.1];
-            q[axis] = if rng.uniform() < 0.5 { 0.0 } else { [0.3, 0.2, 0.1][axis] };
+            let mut q = [
+                rng.uniform() * 0.3,
+                rng.uniform() * 0.2,
+                rng.uniform() * 0.1,
+            ];
+            q[axis] = if rng.uniform() < 0.5 {
+                0.0
+            } else {
+                [0.3, 0.2, 0.1][axis]
+            };
             let d = pts
                 .iter()
                 .map(|p| dot(sub(*p, q), sub(*p, q)).sqrt())
                 .fold(f64::INFINITY, f64::min);
             worst = worst.max(d);
         }
-        assert!(worst <= h, "a surface point {worst} m from its nearest sample");
+        assert!(
+            worst <= h,
+            "a surface point {worst} m from its nearest sample"
+        );
         assert!(worst > 0.3 * h, "the check is loose: {worst}");
         assert_eq!(m.surface_samples(0.0), m.vertices);
-        assert_eq!(m.surface_samples(1.0), m.vertices, "no face is longer than 1 m");
+        assert_eq!(
+            m.surface_samples(1.0),
+            m.vertices,
+            "no face is longer than 1 m"
+        );
     }
 
     use super::*;

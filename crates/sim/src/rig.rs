@@ -348,9 +348,15 @@ impl RobotRig {
                     .iter()
                     .map(|&v| vec3::add(vec3::mat_vec(&l.rotation, v), l.translation)),
             );
-            out.faces.extend(m.faces.iter().map(|f| f.map(|i| i + base)));
+            out.faces
+                .extend(m.faces.iter().map(|f| f.map(|i| i + base)));
         }
         out
+    }
+
+    /// The robot link (an index into [`RobotHand::links`]) that rig link `link` is.
+    pub fn source_link(&self, link: usize) -> Option<usize> {
+        self.source.get(link).copied()
     }
 
     /// The degree of freedom that turns rig link `link`'s joint (`None` for the root

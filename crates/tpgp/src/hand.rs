@@ -224,7 +224,13 @@ fn robot_grasps(
                 .collect::<anyhow::Result<Vec<_>>>()?;
             let inside = hands
                 .iter()
-                .map(|m| ctx.exact.distance_many(&m.vertices).into_iter().map(|d| d < 0.0).collect())
+                .map(|m| {
+                    ctx.exact
+                        .distance_many(&m.vertices)
+                        .into_iter()
+                        .map(|d| d < 0.0)
+                        .collect()
+                })
                 .collect();
             let panel = eval::render::Panel {
                 object: &o.mesh,
@@ -273,7 +279,15 @@ pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
             seed,
             renders,
             out,
-        } => robot_grasps(&model, &objects, &only, config.as_deref(), seed, renders, &out)?,
+        } => robot_grasps(
+            &model,
+            &objects,
+            &only,
+            config.as_deref(),
+            seed,
+            renders,
+            &out,
+        )?,
         HandCmd::Info(arg) => {
             if let Some(p) = arg.urdf() {
                 let h = robot_hand::RobotHand::load(p)?;
