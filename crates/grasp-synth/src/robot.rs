@@ -63,6 +63,10 @@ pub struct RobotGrasp {
     pub contacts: Vec<String>,
     /// The lift test's height gain, cm.
     pub lift_cm: f64,
+    /// GraspTTA's simulation displacement of the grasp (the hand's convex pieces fixed,
+    /// the object under gravity): after `sim.sd_steps` and after `sim.sd_hold_s`, cm.
+    pub sd_cm: f64,
+    pub sd_hold_cm: f64,
 }
 
 /// The outcome of one object.
@@ -510,6 +514,7 @@ impl RobotSynth {
         if !r.success {
             return Ok(Err(format!("lift: {:?}", r.outcome)));
         }
+        let sd = sim::simulation_displacement(&self.rig.posed_pieces(&frame), shape, &cfg.sim)?;
         Ok(Ok(RobotGrasp {
             pose,
             approach_dir: dir,
@@ -517,6 +522,8 @@ impl RobotSynth {
             max_depth_mm: deepest.max(0.0) * 1e3,
             contacts,
             lift_cm: r.height_gain_cm,
+            sd_cm: sd.sd_cm,
+            sd_hold_cm: sd.sd_hold_cm,
         }))
     }
 }

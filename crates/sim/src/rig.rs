@@ -354,6 +354,21 @@ impl RobotRig {
         out
     }
 
+    /// Each convex piece's points posed at `frame`: the hand as
+    /// [`crate::simulation_displacement`] takes it.
+    pub fn posed_pieces(&self, frame: &[LinkPose]) -> Vec<Vec<[f64; 3]>> {
+        self.rig
+            .pieces
+            .iter()
+            .map(|(k, pts)| {
+                let l = &frame[*k];
+                pts.iter()
+                    .map(|&v| vec3::add(vec3::mat_vec(&l.rotation, v), l.translation))
+                    .collect()
+            })
+            .collect()
+    }
+
     /// The robot link (an index into [`RobotHand::links`]) that rig link `link` is.
     pub fn source_link(&self, link: usize) -> Option<usize> {
         self.source.get(link).copied()

@@ -194,7 +194,7 @@ fn robot_grasps(
     );
     let need = cfg.synth.min_grasps;
     println!(
-        "| object | candidates | accepted | most common rejection | seconds |\n|---|---:|---:|---|---:|"
+        "| object | candidates | accepted | median SD (cm) | most common rejection | seconds |\n|---|---:|---:|---:|---|---:|"
     );
     let mut reports = Vec::new();
     for o in &objs {
@@ -207,8 +207,13 @@ fn robot_grasps(
             .iter()
             .max_by_key(|(_, n)| **n)
             .map_or("—".to_string(), |(why, n)| format!("{why} ({n})"));
+        let mut sd: Vec<f64> = r.accepted.iter().map(|g| g.sd_cm).collect();
+        sd.sort_by(f64::total_cmp);
+        let median = sd
+            .get(sd.len() / 2)
+            .map_or("—".to_string(), |x| format!("{x:.2}"));
         println!(
-            "| {} | {} | {} | {top} | {:.1} |",
+            "| {} | {} | {} | {median} | {top} | {:.1} |",
             r.object,
             r.candidates,
             r.accepted.len(),
