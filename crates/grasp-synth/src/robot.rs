@@ -7,10 +7,14 @@
 //! `candidates_per_object` in `elevation_deg`, `top_candidates` in `top_elevation_deg`,
 //! azimuth and a roll about the approach uniform), the palm turned to face the object's
 //! bounding-box centre and moved in along that line until the open hand's nearest
-//! point is `synth.palm_gap[0]` off the surface (bisection on the distance); then each
+//! point is `synth.palm_gap[0]` off the surface (bisection on the distance), or less far
+//! in where the open hand would reach below `synth.table_clearance` there (it stands
+//! off a flat object and reaches down with its fingers); then each
 //! finger (a chain from the palm) closes — its closing joints together, as one fraction
-//! of their closing limits — until it presses `synth.robot_press` into the object, or
-//! to the limit where it meets nothing. Accepted when, checked on the exact SDF, the
+//! of their closing limits, swept in sixteenths and the first blocked step bisected —
+//! until it presses `synth.robot_press` into the object or
+//! comes down to `synth.table_clearance` above the table (a finger stops on the table as
+//! on the object), or to the limit where it meets neither. Accepted when, checked on the exact SDF, the
 //! deepest hand point is within `synth.max_depth`, the thumb and at least one other
 //! finger are within `synth.contact_distance` of the surface (opposition), no hand point
 //! is below `synth.table_clearance`, and the lift test succeeds after a straight
@@ -394,34 +398,64 @@ impl RobotSynth {
         let centre = object.centre();
         let face = mat_vec(&rot, self.palm_face);
         let wrist = |dist: f64| sub(add(centre, scale(dir, dist)), face);
+        // The nearest distance to the object and the lowest height of the hand's points.
         let nearest =
-            |t: [f64; 3], q: &[f64], links: Option<&[usize]>| -> Result<f64, SynthError> {
+            |t: [f64; 3], q: &[f64], links: Option<&[usize]>| -> Result<(f64, f64), SynthError> {
                 let frame = self.rig.frame(&self.pose(&rot, t, q))?;
                 let pts = self.points(&frame, links, false);
-                Ok(ctx
+                // The height on every point (cheap), as the acceptance check takes it.
+                let low = self
+                    .points(&frame, links, true)
+                    .iter()
+                    .map(|p| p[2])
+                    .fold(f64::INFINITY, f64::min);
+                let d = ctx
                     .exact
                     .distance_many(&pts)
                     .into_iter()
-                    .fold(f64::INFINITY, f64::min))
+                    .fold(f64::INFINITY, f64::min);
+                Ok((d, low))
             };
         // In along the line until the open hand is `palm_gap` off the surface.
         let gap = s.palm_gap[0];
         let (lo, hi) = object.mesh.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
         let mut far = 0.5 * dot(sub(hi, lo), sub(hi, lo)).sqrt() + 0.3;
-        if nearest(wrist(far), &self.open, None)? < gap {
+        if nearest(wrist(far), &self.open, None)?.0 < gap {
             return Ok(Err("no clear start".into()));
         }
         let mut near = 0.0;
         for _ in 0..30 {
             let m = 0.5 * (near + far);
-            if nearest(wrist(m), &self.open, None)? >= gap {
+            if nearest(wrist(m), &self.open, None)?.0 >= gap {
                 far = m;
             } else {
                 near = m;
             }
         }
+        // Where that leaves the open hand under the table top, back out along the line
+        // until it clears it (a hand over a flat object stands off it and reaches down
+        // with its fingers).
+        let clear = |dist: f64| -> Result<bool, SynthError> {
+            Ok(nearest(wrist(dist), &self.open, None)?.1 >= s.table_clearance)
+        };
+        if !clear(far)? {
+            let (mut a, mut b) = (far, far + 0.3);
+            if !clear(b)? {
+                return Ok(Err("below the table (open)".into()));
+            }
+            for _ in 0..20 {
+                let m = 0.5 * (a + b);
+                if clear(m)? {
+                    b = m;
+                } else {
+                    a = m;
+                }
+            }
+            far = b;
+        }
         let t = wrist(far);
-        // Close each finger until it presses `robot_press` in (or to its limit).
+        // Close each finger until it presses `robot_press` into the object or reaches
+        // the table (`table_clearance` above it), or to its limit.
         let mut q = self.open.clone();
         for f in &self.fingers {
             let at = |frac: f64| {
@@ -431,21 +465,33 @@ impl RobotSynth {
                 }
                 p
             };
-            let depth = |frac: f64| nearest(t, &at(frac), Some(&f.links)).map(|d| -d);
-            let frac = if depth(1.0)? < s.robot_press {
-                1.0
-            } else {
-                let (mut a, mut b) = (0.0, 1.0);
-                for _ in 0..20 {
-                    let m = 0.5 * (a + b);
-                    if depth(m)? < s.robot_press {
-                        a = m;
-                    } else {
-                        b = m;
-                    }
-                }
-                a
+            let blocked = |frac: f64| -> Result<bool, SynthError> {
+                let (d, low) = nearest(t, &at(frac), Some(&f.links))?;
+                Ok(-d >= s.robot_press || low < s.table_clearance)
             };
+            // Swept in sixteenths (so that a finger never passes through a thin part
+            // unseen), then the first blocked step bisected.
+            const STEPS: usize = 16;
+            let mut frac = 1.0;
+            for k in 0..=STEPS {
+                let x = k as f64 / STEPS as f64;
+                if blocked(x)? {
+                    let (mut a, mut b) = (((k as f64) - 1.0).max(0.0) / STEPS as f64, x);
+                    if k == 0 {
+                        b = 0.0;
+                    }
+                    for _ in 0..12 {
+                        let m = 0.5 * (a + b);
+                        if blocked(m)? {
+                            b = m;
+                        } else {
+                            a = m;
+                        }
+                    }
+                    frac = a;
+                    break;
+                }
+            }
             q = at(frac);
         }
         let pose = self.pose(&rot, t, &q);
@@ -453,7 +499,7 @@ impl RobotSynth {
         // Exact checks.
         let all = self.points(&frame, None, true);
         if all.iter().any(|p| p[2] < s.table_clearance) {
-            return Ok(Err("below the table".into()));
+            return Ok(Err("below the table (closed)".into()));
         }
         let d = ctx.exact.distance_many(&all);
         let deepest = -d.iter().copied().fold(f64::INFINITY, f64::min);

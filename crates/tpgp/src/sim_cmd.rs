@@ -37,9 +37,16 @@ pub struct SimArgs {
     /// frame, or an HDF5 trajectory from `tpgp plan` (dataset `frames` [F, 51]).
     #[arg(long)]
     trajectory: PathBuf,
-    /// `open` or a hand-model .h5 file.
+    /// `open`, a hand-model .h5 file, or a URDF robot hand: its trajectory is then a
+    /// `tpgp hand grasps` file with `--grasp`, or a JSON list of poses (6 + degrees of
+    /// freedom values each: wrist translation, wrist axis-angle, joint angles).
     #[arg(long, default_value = "open")]
     model: String,
+    /// With a URDF hand and a `tpgp hand grasps` file: replay `OBJECT/K`, the K-th
+    /// accepted grasp of OBJECT (its reach; the object is placed as that command placed
+    /// it: bounding box centred over the origin, lowest point on z = 0).
+    #[arg(long)]
+    grasp: Option<String>,
     /// Experiment config (the [sim] section is used); default: the paper's.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -159,7 +166,136 @@ fn write(p: &Path, text: &str) -> anyhow::Result<()> {
     Ok(util::atomic::write_bytes(p, text.as_bytes())?)
 }
 
+/// The robot hand's poses of `a`: a `tpgp hand grasps` file's reach (`--grasp`), or a
+/// JSON list of pose vectors; and whether the object is to be placed as that command
+/// places it.
+fn robot_poses(a: &SimArgs, hand: &robot_hand::RobotHand) -> anyhow::Result<(Vec<Vec<f64>>, bool)> {
+    let text = std::fs::read_to_string(&a.trajectory)
+        .with_context(|| format!("reading {}", a.trajectory.display()))?;
+    let doc: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not JSON", a.trajectory.display()))?;
+    let (poses, placed) = match &a.grasp {
+        Some(spec) => {
+            let (name, k) = spec
+                .rsplit_once('/')
+                .and_then(|(n, k)| Some((n, k.parse::<usize>().ok()?)))
+                .with_context(|| {
+                    format!("--grasp {spec}: expected OBJECT/K, e.g. 005_tomato_soup_can/0")
+                })?;
+            if doc["hand"].as_str() != Some(hand.name.as_str()) {
+                bail!(
+                    "{}: grasps of hand `{}`, not of `{}`",
+                    a.trajectory.display(),
+                    doc["hand"].as_str().unwrap_or("?"),
+                    hand.name
+                );
+            }
+            let obj = doc["objects"]
+                .as_array()
+                .and_then(|o| o.iter().find(|o| o["object"].as_str() == Some(name)))
+                .with_context(|| format!("{}: no object `{name}`", a.trajectory.display()))?;
+            let g = obj["accepted"].get(k).with_context(|| {
+                format!(
+                    "{}: `{name}` has {} accepted grasps, no grasp {k}",
+                    a.trajectory.display(),
+                    obj["accepted"].as_array().map_or(0, Vec::len)
+                )
+            })?;
+            (g["approach"].clone(), true)
+        }
+        None => (doc, false),
+    };
+    let poses: Vec<Vec<f64>> = serde_json::from_value(poses).with_context(|| {
+        format!(
+            "{}: expected a list of pose vectors (lists of numbers)",
+            a.trajectory.display()
+        )
+    })?;
+    if poses.is_empty() {
+        bail!("{}: no poses", a.trajectory.display());
+    }
+    Ok((poses, placed))
+}
+
+/// `tpgp sim lift|hold` with a URDF robot hand.
+fn run_robot(cmd: &SimCmd, a: &SimArgs, urdf: &Path) -> anyhow::Result<()> {
+    let cfg = match &a.config {
+        Some(p) => tpgp_config::Config::from_file(p)?,
+        None => tpgp_config::Config::default(),
+    };
+    let hand = robot_hand::RobotHand::load(urdf)?;
+    let rig = sim::RobotRig::new(&hand)?;
+    let (poses, placed) = robot_poses(a, &hand)?;
+    let mesh = if placed {
+        benchmark::objects::from_file(&a.object)?.mesh
+    } else {
+        mesh::validate::load(&a.object, &Default::default())?.mesh
+    };
+    let (lo, _) = mesh.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
+    if lo[2].abs() > 0.002 {
+        bail!(
+            "{}: its lowest point is at z = {:.4} m; objects must stand on the table plane z = 0 (z up)",
+            a.object.display(),
+            lo[2]
+        );
+    }
+    let object = sim::ObjectShape::new(&mesh, &a.object.display().to_string())?;
+    let frames: Vec<HandFrame> = poses
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            rig.frame(p)
+                .with_context(|| format!("{}: pose {i}", a.trajectory.display()))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    match cmd {
+        SimCmd::Lift { fps, states, .. } => {
+            let mut r =
+                sim::lift_test(&rig.rig, &frames, &object, *fps, &cfg.sim, states.is_some())?;
+            if let Some(dir) = states {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+                for (i, st) in r.states.iter().enumerate() {
+                    let mut scene = mesh::TriMesh::new(
+                        mesh.vertices
+                            .iter()
+                            .map(|v| apply(&st.object, *v))
+                            .collect(),
+                        mesh.faces.clone(),
+                    );
+                    let pose: Vec<LinkPose> = st.links.iter().map(|(_, p)| *p).collect();
+                    let h = rig.posed_mesh(&pose);
+                    let off = scene.vertices.len() as u32;
+                    scene.vertices.extend(h.vertices);
+                    scene
+                        .faces
+                        .extend(h.faces.iter().map(|f| f.map(|x| x + off)));
+                    mesh::write::obj(&scene, &dir.join(format!("frame_{i:04}.obj")))?;
+                }
+                eprintln!("wrote {} frames to {}", r.states.len(), dir.display());
+                r.states.clear();
+            }
+            report(&a.report, &r)
+        }
+        SimCmd::Hold { .. } => {
+            let last = frames.last().cloned().unwrap_or_default();
+            let d = sim::simulation_displacement(&rig.posed_pieces(&last), &object, &cfg.sim)?;
+            report(&a.report, &d)
+        }
+    }
+}
+
 pub fn run(cmd: SimCmd) -> anyhow::Result<()> {
+    let common = match &cmd {
+        SimCmd::Lift { common, .. } | SimCmd::Hold { common } => common,
+    };
+    let urdf = Path::new(&common.model);
+    if urdf.extension().is_some_and(|e| e == "urdf") {
+        return run_robot(&cmd, common, urdf);
+    }
+    if common.grasp.is_some() {
+        bail!("--grasp replays a `tpgp hand grasps` file: give its URDF hand as --model");
+    }
     match cmd {
         SimCmd::Lift {
             common,

@@ -1371,3 +1371,89 @@ fn data_synth_and_train_hposer_killed_and_restarted_end_as_an_uninterrupted_run(
         "only {mid_run} of 3 kills landed before the run ended"
     );
 }
+
+#[test]
+fn robot_grasps_are_written_and_replay_in_the_physics_exactly() {
+    // `tpgp hand grasps` on one YCB object with the Allegro hand, then `tpgp sim lift`
+    // and `sim hold --grasp` replay its first accepted grasp from the file: the same
+    // height gain and displacement, bit for bit (the file's numbers round-trip).
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
+    let allegro = root.join("robot-hands/allegro_hand/allegro_hand_right.urdf");
+    let ycb = root.join("ycb/lowpoly");
+    if !allegro.is_file() || !ycb.is_dir() {
+        eprintln!(
+            "skipped: {} or {} not found",
+            allegro.display(),
+            ycb.display()
+        );
+        return;
+    }
+    let d = tempfile::tempdir().unwrap();
+    let cfg = d.path().join("few.toml");
+    std::fs::write(
+        &cfg,
+        "[synth]\ncandidates_per_object = 6\ntop_candidates = 2\n",
+    )
+    .unwrap();
+    let out = d.path().join("grasps.json");
+    let (ok, text) = tpgp(&[
+        "hand",
+        "grasps",
+        "--model",
+        allegro.to_str().unwrap(),
+        "--objects",
+        ycb.to_str().unwrap(),
+        "--only",
+        "005_tomato_soup_can",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{text}");
+    assert!(text.contains("| 005_tomato_soup_can | 8 |"), "{text}");
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(doc["hand"], "allegro_right");
+    assert_eq!(doc["dofs"].as_array().unwrap().len(), 16);
+    let g = &doc["objects"][0]["accepted"][0];
+    assert!(g.is_object(), "no accepted grasp: {text}");
+    let object = ycb.join("005_tomato_soup_can.obj");
+    let run = |cmd: &str, grasp: &str| {
+        let report = d.path().join(format!("{cmd}.json"));
+        let (ok, text) = tpgp(&[
+            "sim",
+            cmd,
+            "--model",
+            allegro.to_str().unwrap(),
+            "--object",
+            object.to_str().unwrap(),
+            "--trajectory",
+            out.to_str().unwrap(),
+            "--grasp",
+            grasp,
+            "--report",
+            report.to_str().unwrap(),
+        ]);
+        (ok, text, report)
+    };
+    let (ok, text, report) = run("lift", "005_tomato_soup_can/0");
+    assert!(ok, "{text}");
+    let lift: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report).unwrap()).unwrap();
+    assert_eq!(lift["success"], true);
+    assert_eq!(lift["height_gain_cm"].as_f64(), g["lift_cm"].as_f64());
+    let (ok, text, report) = run("hold", "005_tomato_soup_can/0");
+    assert!(ok, "{text}");
+    let sd: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report).unwrap()).unwrap();
+    assert_eq!(sd["sd_cm"].as_f64(), g["sd_cm"].as_f64());
+    let n = doc["objects"][0]["accepted"].as_array().unwrap().len();
+    let (ok, text, _) = run("lift", "005_tomato_soup_can/99");
+    assert!(
+        !ok && text.contains(&format!("has {n} accepted grasps, no grasp 99")),
+        "{text}"
+    );
+    let (ok, text, _) = run("lift", "nothing");
+    assert!(!ok && text.contains("expected OBJECT/K"), "{text}");
+}
