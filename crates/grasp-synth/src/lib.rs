@@ -35,6 +35,8 @@ pub enum SynthError {
     Sdf(#[from] sdf::SdfError),
     #[error(transparent)]
     Sim(#[from] sim::SimError),
+    #[error(transparent)]
+    RobotHand(#[from] robot_hand::RobotHandError),
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
 }

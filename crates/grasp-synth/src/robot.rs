@@ -21,13 +21,8 @@
 //! approach (the open hand 10 cm back along the approach, in over two thirds of
 //! `synth.approach_frames`, the fingers closing over the last third).
 //!
-//! What the hand is, read from its kinematics alone: the palm is the root link's
-//! solids; a finger is each chain hanging from the root; the palm normal is the mean
-//! direction the fingers' points start to move when their closing joints close
-//! ([`sim::RobotRig`] says which joints close; the finger that agrees least, the thumb,
-//! left out when there are three or more); the fingers' direction is
-//! from the palm's centroid to theirs, square to the normal; the thumb is the finger
-//! whose first joint sits nearest the wrist along that direction. Placing and closing
+//! What the hand is — its palm, fingers, thumb, palm normal and closing joints — is read
+//! from its kinematics alone ([`robot_hand::RobotHand::palm`], `fingers`). Placing and closing
 //! take distances at points sampled on every collision solid ([`SAMPLE_SPACING`] apart,
 //! thinned to one per cell of that size); the acceptance checks at every sample and
 //! every solid vertex.
@@ -122,11 +117,6 @@ fn apply(l: &LinkPose, x: [f64; 3]) -> [f64; 3] {
     add(mat_vec(&l.rotation, x), l.translation)
 }
 
-fn centroid(p: &[[f64; 3]]) -> [f64; 3] {
-    let n = p.len().max(1) as f64;
-    p.iter().fold([0.0; 3], |a, x| add(a, scale(*x, 1.0 / n)))
-}
-
 impl RobotSynth {
     pub fn new(hand: &RobotHand) -> Result<Self, SynthError> {
         let path = hand.path.display().to_string();
@@ -150,137 +140,32 @@ impl RobotSynth {
                 "{path}: the root link (the palm) has no collision geometry to grasp with"
             )));
         }
-        // Fingers: the subtrees of the root's children.
-        let links = &rig.rig.links;
-        let mut top = vec![usize::MAX; n];
-        for (k, l) in links.iter().enumerate() {
-            top[k] = match l.parent {
-                None => usize::MAX,
-                Some(0) => k,
-                Some(p) => top[p],
-            };
-        }
-        let mut fingers: Vec<Finger> = (0..n)
-            .filter(|&k| links[k].parent == Some(0))
-            .map(|c| {
-                let members: Vec<usize> = (0..n).filter(|&k| top[k] == c).collect();
-                let closing = members
-                    .iter()
-                    .filter_map(|&k| rig.dof_of(k))
-                    .filter_map(|d| rig.closing_end(d).map(|e| (d, e)))
-                    .collect();
+        // Fingers and palm as the kinematics say, on the rig's links.
+        let fingers: Vec<Finger> = hand
+            .fingers()?
+            .into_iter()
+            .map(|f| {
+                let mut links: Vec<usize> =
+                    f.links.iter().filter_map(|&i| rig.rig_link(i)).collect();
+                links.dedup();
                 Finger {
-                    name: String::new(),
-                    links: members,
-                    closing,
+                    name: f.name,
+                    links,
+                    closing: f.closing,
                 }
             })
-            .filter(|f: &Finger| !f.closing.is_empty())
             .collect();
-        if fingers.len() < 2 {
-            return Err(SynthError::Input(format!(
-                "{path}: a grasp needs at least two fingers (chains of closing joints from the palm); this hand has {}",
-                fingers.len()
-            )));
-        }
-        let anchors: Vec<[f64; 3]> = links.iter().map(|l| l.anchor).collect();
-        let open: Vec<f64> = hand
-            .dofs
-            .iter()
-            .map(|&j| 0f64.clamp(hand.joints[j].lower, hand.joints[j].upper))
-            .collect();
-        let mut synth = Self {
+        let palm = hand.palm()?;
+        Ok(Self {
             rig,
             samples,
             full,
-            fingers: Vec::new(),
-            open,
-            palm_normal: [1.0, 0.0, 0.0],
-            finger_dir: [0.0, 0.0, 1.0],
-            palm_face: [0.0; 3],
-        };
-        // The palm normal: where the fingers start to go when they close (a tenth of
-        // the way: deeper, a curling finger also moves back toward the wrist), each
-        // finger's direction counted once, the one that agrees least with the rest (the
-        // thumb, which closes across the palm) left out when there are three or more.
-        let at = |s: &Self, q: &[f64], f: &Finger| -> Result<[f64; 3], SynthError> {
-            let mut pose = vec![0.0; 6];
-            pose.extend_from_slice(q);
-            let frame = s.rig.frame(&pose)?;
-            Ok(centroid(&s.points(&frame, Some(&f.links), false)))
-        };
-        let mut dirs = Vec::new();
-        for f in &fingers {
-            let mut start = synth.open.clone();
-            for &(d, e) in &f.closing {
-                start[d] += 0.1 * (e - synth.open[d]);
-            }
-            let m = sub(at(&synth, &start, f)?, at(&synth, &synth.open, f)?);
-            if dot(m, m).sqrt() > 1e-6 {
-                dirs.push(normalize(m));
-            }
-        }
-        let mean = |d: &[[f64; 3]]| d.iter().fold([0.0; 3], |a, x| add(a, *x));
-        if dirs.len() >= 3 {
-            let m = mean(&dirs);
-            if let Some(worst) =
-                (0..dirs.len()).min_by(|&a, &b| dot(dirs[a], m).total_cmp(&dot(dirs[b], m)))
-            {
-                dirs.remove(worst);
-            }
-        }
-        let moved = mean(&dirs);
-        if dot(moved, moved).sqrt() < 1e-3 {
-            return Err(SynthError::Input(format!(
-                "{path}: closing the fingers moves them nowhere; no palm side to grasp with"
-            )));
-        }
-        let normal = normalize(moved);
-        let palm: Vec<[f64; 3]> = synth
-            .samples
-            .iter()
-            .filter(|(k, _)| *k == 0)
-            .flat_map(|(_, p)| p.iter().copied())
-            .collect();
-        let c_palm = centroid(&palm);
-        let rest: Vec<[f64; 3]> = synth
-            .samples
-            .iter()
-            .filter(|(k, _)| *k != 0)
-            .flat_map(|(_, p)| p.iter().copied())
-            .collect();
-        let along = sub(centroid(&rest), c_palm);
-        let f_dir = sub(along, scale(normal, dot(along, normal)));
-        if dot(f_dir, f_dir).sqrt() < 1e-4 {
-            return Err(SynthError::Input(format!(
-                "{path}: the fingers do not extend from the palm; no finger direction"
-            )));
-        }
-        let finger_dir = normalize(f_dir);
-        let out = palm
-            .iter()
-            .map(|x| dot(sub(*x, c_palm), normal))
-            .fold(0.0, f64::max);
-        // The thumb: the finger whose first joint sits nearest the wrist.
-        let base = |f: &Finger| dot(sub(anchors[f.links[0]], c_palm), finger_dir);
-        let thumb = (0..fingers.len())
-            .min_by(|&a, &b| base(&fingers[a]).total_cmp(&base(&fingers[b])))
-            .unwrap_or(0);
-        let mut k = 0;
-        for (i, f) in fingers.iter_mut().enumerate() {
-            f.name = if i == thumb {
-                "thumb".into()
-            } else {
-                k += 1;
-                format!("finger {k}")
-            };
-        }
-        fingers.rotate_left(thumb);
-        synth.fingers = fingers;
-        synth.palm_normal = normal;
-        synth.finger_dir = finger_dir;
-        synth.palm_face = add(c_palm, scale(normal, out));
-        Ok(synth)
+            fingers,
+            open: hand.open_pose(),
+            palm_normal: palm.normal,
+            finger_dir: palm.finger_dir,
+            palm_face: palm.face,
+        })
     }
 
     pub fn rig(&self) -> &RobotRig {

@@ -20,6 +20,7 @@
 //! not assume the hand's canonical axes (real MANO's rest frame differs from the open
 //! hand's); use [`HandModel::rest_frames`] for anatomical directions.
 
+pub mod diff;
 pub mod file;
 pub mod layer;
 pub mod limits;
@@ -27,6 +28,7 @@ mod model;
 pub mod open_hand;
 pub mod pose;
 
+pub use diff::{DiffHand, Posed};
 pub use layer::{HandLayer, HandOutput, HandParams};
 pub use limits::{JointRange, joint_ranges};
 pub use model::{

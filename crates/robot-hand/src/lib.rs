@@ -19,10 +19,12 @@
 //! angles, `[B, 6 + dof]`; out come every link's world rotation and translation and
 //! every solid's vertices, on tch, so gradients flow to the pose.
 
+mod anatomy;
 mod kinematics;
 
 use std::path::{Path, PathBuf};
 
+pub use anatomy::{CLOSING_LEAN, Finger, Palm};
 pub use kinematics::{Forward, RobotLayer};
 use mesh::{TriMesh, vec3};
 

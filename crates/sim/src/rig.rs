@@ -196,21 +196,17 @@ pub fn squeeze(rig: &HandRig, target: &[LinkPose], angle: f64) -> HandFrame {
     out
 }
 
-/// The share of a joint's range by which its middle must lean to one side for the joint
-/// to count as closing toward that side (see [`RobotRig::new`]).
-pub const CLOSING_LEAN: f64 = 0.1;
-
 /// A URDF robot hand as a rig, with the map from its poses to link poses.
 ///
 /// Bodies: the root link and every link on a revolute joint (mimics included); a link
 /// on a fixed joint, or without a joint, rides on its nearest such ancestor (its solids
 /// join that body's pieces). Pieces: each collision solid's vertices (boxes, polyhedra,
 /// closed meshes), one convex piece per solid. Rest: all joint angles zero, wrist at
-/// the identity. Closing direction of a joint, from its limits alone: where the middle
-/// of its range leans more than [`CLOSING_LEAN`] of the half-range to one side, that
-/// side closes (the flexion joints of LEAP and Allegro, whose ranges run from a little
-/// hyper-extension to deep flexion); a range centred on zero (their abduction joints)
-/// or a continuous joint does not close. A hand whose flexion ranges are centred on zero
+/// the identity. Closing direction of a joint, from its limits alone
+/// ([`robot_hand::Joint::closing_sign`]): where the middle of its range leans to one
+/// side, that side closes (the flexion joints of LEAP and Allegro); a range centred on
+/// zero (their abduction joints) or a continuous joint does not close. A hand whose
+/// flexion ranges are centred on zero
 /// would be squeezed nowhere: the lift test then holds with the planned grasp alone.
 /// Joint limits are not rapier limits (a motor's target is set by turning its frame, so
 /// the joint's own angle is always the error): the planned angles are within limits,
@@ -222,11 +218,10 @@ pub struct RobotRig {
     hand: RobotHand,
     /// Every collision solid at rest, with the rig link it rides on.
     solids: Vec<(usize, mesh::TriMesh)>,
-    /// Per rig link: the degree of freedom its joint is (`None` for the root and for a
-    /// mimic), and the sign of the joint angle that closes (0: not a closing joint).
-    dofs: Vec<(Option<usize>, f64)>,
     /// Per rig link, the robot link it is.
     source: Vec<usize>,
+    /// Per robot link, the rig link it rides on.
+    body_of: Vec<usize>,
     /// Per rig link, the inverse of its link's frame at rest.
     rest_inverse: Vec<Rigid>,
 }
@@ -238,7 +233,6 @@ impl RobotRig {
         let mut body_of = vec![0usize; hand.links.len()];
         let mut links: Vec<RigLink> = Vec::new();
         let mut source = Vec::new();
-        let mut dofs = Vec::new();
         for (i, l) in hand.links.iter().enumerate() {
             match (l.parent, l.joint) {
                 (None, _) => {
@@ -256,22 +250,13 @@ impl RobotRig {
                         frame: IDENTITY,
                     });
                     source.push(i);
-                    dofs.push((None, 0.0));
                     body_of[i] = 0;
                 }
                 (Some(p), None) => body_of[i] = body_of[p],
                 (Some(p), Some(j)) => {
                     let joint = &hand.joints[j];
                     let (lo, hi) = (joint.lower, joint.upper);
-                    let (mid, half) = (0.5 * (lo + hi), 0.5 * (hi - lo));
-                    let finite = lo.is_finite() && hi.is_finite();
-                    let sign = if finite && mid > CLOSING_LEAN * half {
-                        1.0
-                    } else if finite && mid < -CLOSING_LEAN * half {
-                        -1.0
-                    } else {
-                        0.0
-                    };
+                    let sign = joint.closing_sign();
                     let s = if sign == 0.0 { 1.0 } else { sign };
                     let axis = vec3::scale(vec3::mat_vec(&rest[i].r, joint.axis), s);
                     let range = if s > 0.0 { [lo, hi] } else { [-hi, -lo] };
@@ -295,7 +280,6 @@ impl RobotRig {
                     });
                     body_of[i] = links.len() - 1;
                     source.push(i);
-                    dofs.push((hand.dofs.iter().position(|&d| d == j), sign));
                 }
             }
         }
@@ -321,8 +305,8 @@ impl RobotRig {
             rig: HandRig { pieces, links },
             hand: hand.clone(),
             solids,
-            dofs,
             source,
+            body_of,
             rest_inverse,
         })
     }
@@ -369,29 +353,14 @@ impl RobotRig {
             .collect()
     }
 
+    /// The rig link robot link `link` ([`RobotHand::links`] index) rides on.
+    pub fn rig_link(&self, link: usize) -> Option<usize> {
+        self.body_of.get(link).copied()
+    }
+
     /// The robot link (an index into [`RobotHand::links`]) that rig link `link` is.
     pub fn source_link(&self, link: usize) -> Option<usize> {
         self.source.get(link).copied()
-    }
-
-    /// The degree of freedom that turns rig link `link`'s joint (`None` for the root
-    /// and for a mimic joint's link).
-    pub fn dof_of(&self, link: usize) -> Option<usize> {
-        self.dofs.get(link).and_then(|d| d.0)
-    }
-
-    /// A degree of freedom's angle at its closing limit (see [`RobotRig`]), `None` where
-    /// the joint does not close.
-    pub fn closing_end(&self, dof: usize) -> Option<f64> {
-        let (_, sign) = self.dofs.iter().find(|d| d.0 == Some(dof))?;
-        let j = &self.hand.joints[*self.hand.dofs.get(dof)?];
-        if *sign > 0.0 {
-            Some(j.upper)
-        } else if *sign < 0.0 {
-            Some(j.lower)
-        } else {
-            None
-        }
     }
 
     /// The link poses of a robot pose (`6 + dof` values: wrist translation, wrist

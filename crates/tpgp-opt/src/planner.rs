@@ -12,7 +12,7 @@ use std::time::Instant;
 use tch::{Kind, Tensor};
 
 use crate::{Tracker, costs, mapping};
-use mano::{Finger, HandLayer, HandModel};
+use mano::{DiffHand, Finger, HandModel};
 use sdf::GridSdf;
 use tensors::Adam;
 use tpgp_config::{AttractionSet, JtoConfig, PlannerConfig, RotationCentre, StaySpace, TimeBase};
@@ -207,7 +207,9 @@ pub(crate) fn min_jerk(t: &Tensor) -> Tensor {
 /// holds one grid per sample; `attraction`: vertex ids for C_att (the thumb, index and
 /// middle finger: [`attraction_vertices`] picks them by `jto.attraction`).
 pub struct Planner<'a> {
-    pub layer: &'a HandLayer,
+    /// The hand: a MANO-topology [`mano::HandLayer`] or any other [`DiffHand`] (a URDF
+    /// robot hand plans "w/o HPoser", without pre-shaping).
+    pub layer: &'a dyn DiffHand,
     pub config: &'a PlannerConfig,
     pub jto: &'a JtoConfig,
     pub attraction: Tensor,
@@ -230,7 +232,7 @@ impl Planner<'_> {
 
     /// Values per frame in the planning space: 6 + dz with HPoser, 51 without.
     pub fn dim(&self) -> i64 {
-        6 + self.prior.map_or(45, |p| p.dim_z)
+        6 + self.prior.map_or(self.layer.pose_dim() - 6, |p| p.dim_z)
     }
 
     /// Hand parameters `[..., 51]` → planning space `[..., dim]` (Z = encoder mean).
@@ -348,7 +350,7 @@ impl Planner<'_> {
     ) -> Tensor {
         let (centre, normal) = self.rest_palm();
         let palm = self.config.rotation_centre == RotationCentre::Palm;
-        let o = palm.then(|| centre - self.layer.rest_joints().get(0));
+        let o = palm.then(|| centre - self.layer.wrist_centre());
         let shift = |p: &Tensor, sign: f64| match &o {
             Some(o) => shift_by_rotation(p, o, sign),
             None => p.shallow_clone(),
@@ -380,17 +382,18 @@ impl Planner<'_> {
         shift(&f, -1.0)
     }
 
-    /// The rest hand's palm centre and normal (`[3]` each, [`HandLayer::palm`]'s: the
+    /// The rest hand's palm centre and normal (`[3]` each, [`DiffHand::palm`]'s; MANO's: the
     /// wrist and the four MCPs' mean; out of the palm side). The finger pose moves
     /// neither, so a pose's are these under its θg and θt.
     fn rest_palm(&self) -> (Tensor, Tensor) {
-        let (c, n) = HandLayer::palm(&self.layer.rest_joints().unsqueeze(0));
+        let (c, n) = self.layer.palm(&self.layer.rest_joints().unsqueeze(0));
         (c.squeeze_dim(0), n.squeeze_dim(0))
     }
 
-    /// The hand layer on poses `[..., 51]` (translation, global orient, θp).
-    pub fn hand(&self, f: &Tensor) -> Result<mano::HandOutput, PlanError> {
-        Ok(self.layer.forward_pose(f)?)
+    /// The hand layer on poses `[..., P]` (translation, global orient, the hand's own:
+    /// θp for MANO's 51).
+    pub fn hand(&self, f: &Tensor) -> Result<mano::Posed, PlanError> {
+        Ok(self.layer.pose(f)?)
     }
 
     /// Signed distances of all vertices of `[B, F, dim]` frames → `[B, F, V]`, joints
@@ -473,14 +476,19 @@ impl Planner<'_> {
 
     /// C_grasp `g` plus ω_obj·C_obj of the posed target vertices `[B, V, 3]` against
     /// `points` where given, differentiable through the vertices and their normals.
-    fn with_object_term(&self, g: Tensor, vertices: &Tensor, points: Option<&Tensor>) -> Tensor {
-        match points {
+    fn with_object_term(
+        &self,
+        g: Tensor,
+        vertices: &Tensor,
+        points: Option<&Tensor>,
+    ) -> Result<Tensor, PlanError> {
+        Ok(match points {
             Some(o) => {
-                let normals = self.layer.vertex_normals(vertices);
+                let normals = self.layer.vertex_normals(vertices)?;
                 g + costs::object_penetration(o, vertices, &normals) * self.jto.object_penetration
             }
             None => g,
-        }
+        })
     }
 
     /// C_traj of the trajectory given by (a, l), with `start`, `target`, `a`, `l` in the
@@ -529,7 +537,7 @@ impl Planner<'_> {
         } else {
             costs::penetration(&d)
         };
-        let (_, normals) = HandLayer::palm(&joints);
+        let (_, normals) = self.layer.palm(&joints);
         let last = f.size()[1] - 1;
         let dir = costs::direction(
             &normals,
@@ -559,7 +567,7 @@ impl Planner<'_> {
             original,
             self.jto.omega,
         );
-        Ok(self.with_object_term(g, &vertices.squeeze_dim(1), points))
+        self.with_object_term(g, &vertices.squeeze_dim(1), points)
     }
 
     /// What C_grasp's stay term measures of a refined target (`[B, dim]`): itself (the
@@ -621,7 +629,7 @@ impl Planner<'_> {
             );
             traj += costs::smoothness(&fixed_end) * self.config.smoothness;
         }
-        let grasp = refine.then(|| {
+        let grasp = if refine {
             let last = d.select(1, t);
             let g = costs::grasp_cost(
                 &ptr.select(1, t),
@@ -630,8 +638,10 @@ impl Planner<'_> {
                 original,
                 self.jto.omega,
             );
-            self.with_object_term(g, &vertices.select(1, t), points)
-        });
+            Some(self.with_object_term(g, &vertices.select(1, t), points)?)
+        } else {
+            None
+        };
         Ok((traj, grasp))
     }
 
@@ -644,11 +654,26 @@ impl Planner<'_> {
         start: &Tensor,
         target: &Tensor,
     ) -> Result<Plan, PlanError> {
-        let b = check_problem(field, start, target)?;
+        let b = check_problem_dim(field, start, target, self.layer.pose_dim())?;
         let clock = Instant::now();
         let kind = self.layer.kind();
         let dev = start.device();
         let dim = self.dim();
+        // A hand with bounded values (a robot's joint limits) keeps its refined target
+        // within them: each JTO step is projected back (planning space = pose space
+        // there, no prior).
+        let limits = match (self.layer.pose_limits(), self.prior) {
+            (Some((lo, hi)), None) => Some((
+                lo.to_kind(kind).to_device(dev).unsqueeze(0),
+                hi.to_kind(kind).to_device(dev).unsqueeze(0),
+            )),
+            (Some(_), Some(_)) => {
+                return Err(PlanError::Input(
+                    "a hand with bounded pose values plans without HPoser".into(),
+                ));
+            }
+            (None, _) => None,
+        };
         let ends = self.ends(start, target)?;
         let (start, original) = tch::no_grad(|| {
             (
@@ -664,6 +689,9 @@ impl Planner<'_> {
             .view([1, 2 * dim])
             .repeat([b, 1]);
         let mut refiner = TargetRefiner::new(&original, self.config.lr, self.jto.steps());
+        if let Some((lo, hi)) = limits {
+            refiner = refiner.within(lo, hi);
+        }
         let mut opt_al = Adam::new(&al, self.config.lr);
         let mut tr = Tracker::new(b as usize, self.config.early_stop);
         let mut rows: Vec<i64> = (0..b).collect();
@@ -843,6 +871,8 @@ pub struct TargetRefiner {
     adam: Adam,
     /// `[1, dim]` step factors: `translation_step` on θt (the first 3 values), 1 elsewhere.
     step: Option<Tensor>,
+    /// `[1, dim]` bounds every step is projected into ([`Self::within`]).
+    bounds: Option<(Tensor, Tensor)>,
 }
 
 impl TargetRefiner {
@@ -866,6 +896,7 @@ impl TargetRefiner {
             refined: original.shallow_clone(),
             original,
             step,
+            bounds: None,
         }
     }
 
@@ -926,6 +957,16 @@ impl TargetRefiner {
             Some(w) => &self.refined + (stepped - &self.refined) * w,
             None => stepped,
         };
+        if let Some((lo, hi)) = &self.bounds {
+            self.refined = self.refined.clamp_tensor(Some(lo), Some(hi));
+        }
+    }
+
+    /// Keeps the refined targets within `lo`, `hi` (`[1, dim]`, ±∞ where unbounded):
+    /// every step is projected back (a robot's joint limits).
+    pub fn within(mut self, lo: Tensor, hi: Tensor) -> Self {
+        self.bounds = Some((lo, hi));
+        self
     }
 }
 
@@ -1104,12 +1145,22 @@ impl TrajectoryPlanner for MultiStart<'_> {
     }
 }
 
-/// Checks the shapes every planner expects.
+/// Checks the shapes every planner expects of MANO-topology problems (`[B, 51]`).
 pub fn check_problem(field: &GridSdf, start: &Tensor, target: &Tensor) -> Result<i64, PlanError> {
+    check_problem_dim(field, start, target, DIM)
+}
+
+/// [`check_problem`] for poses of `dim` values (a hand's [`DiffHand::pose_dim`]).
+pub fn check_problem_dim(
+    field: &GridSdf,
+    start: &Tensor,
+    target: &Tensor,
+    dim: i64,
+) -> Result<i64, PlanError> {
     let s = start.size();
-    if s.len() != 2 || s[1] != DIM || target.size() != s || field.batch() != s[0] {
+    if s.len() != 2 || s[1] != dim || target.size() != s || field.batch() != s[0] {
         return Err(PlanError::Input(format!(
-            "start and target must be [B, 51] with one grid per sample; got {s:?}, {:?} and {} grids",
+            "start and target must be [B, {dim}] with one grid per sample; got {s:?}, {:?} and {} grids",
             target.size(),
             field.batch()
         )));
