@@ -14,6 +14,7 @@ pub mod pipeline;
 pub mod records;
 pub mod render;
 pub mod report;
+pub mod robot;
 pub mod runner;
 pub mod single;
 pub mod stats;
@@ -43,6 +44,8 @@ pub enum EvalError {
     Plan(#[from] tpgp_opt::PlanError),
     #[error(transparent)]
     Hand(#[from] mano::ManoError),
+    #[error(transparent)]
+    Sim(#[from] sim::SimError),
     #[error(transparent)]
     Sdf(#[from] sdf::SdfError),
     #[error(transparent)]

@@ -120,7 +120,7 @@ impl TriMesh {
                 .map(|e| dot(e, e).sqrt())
                 .into_iter()
                 .fold(0.0, f64::max);
-            if !(longest > spacing) {
+            if longest.is_nan() || longest <= spacing {
                 continue;
             }
             let n = (longest / spacing).ceil().min(1e4) as usize;

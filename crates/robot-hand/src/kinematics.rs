@@ -39,7 +39,41 @@ pub struct RobotLayer {
 }
 
 impl RobotLayer {
+    /// The layer posing every solid's vertices ([`RobotHand::vertices_at`]'s order).
     pub fn new(hand: &RobotHand, device: Device, kind: Kind) -> Self {
+        let points: Vec<Vec<[f64; 3]>> = hand
+            .links
+            .iter()
+            .map(|l| {
+                l.solids
+                    .iter()
+                    .flat_map(|s| s.mesh.vertices.iter().copied())
+                    .collect()
+            })
+            .collect();
+        Self::build(hand, &points, device, kind)
+    }
+
+    /// The layer posing `points[i]` (link `i`'s frame) for every link instead: link by
+    /// link, in link order.
+    pub fn with_points(
+        hand: &RobotHand,
+        points: &[Vec<[f64; 3]>],
+        device: Device,
+        kind: Kind,
+    ) -> Result<Self, RobotHandError> {
+        if points.len() != hand.links.len() {
+            return Err(RobotHandError::Input(format!(
+                "{}: {} point sets for {} links",
+                hand.path.display(),
+                points.len(),
+                hand.links.len()
+            )));
+        }
+        Ok(Self::build(hand, points, device, kind))
+    }
+
+    fn build(hand: &RobotHand, points: &[Vec<[f64; 3]>], device: Device, kind: Kind) -> Self {
         let mat = |m: [[f64; 3]; 3]| {
             Tensor::from_slice(&m.concat())
                 .view([3, 3])
@@ -49,18 +83,15 @@ impl RobotLayer {
         let links = hand
             .links
             .iter()
-            .map(|l| {
+            .zip(points)
+            .map(|(l, pts)| {
                 let joint = l.joint.map(|j| {
                     let [x, y, z] = hand.joints[j].axis;
                     let k = mat([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]);
                     let k2 = k.matmul(&k);
                     (j, k, k2)
                 });
-                let flat: Vec<f64> = l
-                    .solids
-                    .iter()
-                    .flat_map(|s| s.mesh.vertices.iter().flatten().copied())
-                    .collect();
+                let flat: Vec<f64> = pts.iter().flatten().copied().collect();
                 let vertices = (!flat.is_empty()).then(|| {
                     Tensor::from_slice(&flat)
                         .view([-1, 3])

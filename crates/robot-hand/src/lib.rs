@@ -21,12 +21,14 @@
 
 mod anatomy;
 mod kinematics;
+mod planning;
 
 use std::path::{Path, PathBuf};
 
 pub use anatomy::{CLOSING_LEAN, Finger, Palm};
 pub use kinematics::{Forward, RobotLayer};
 use mesh::{TriMesh, vec3};
+pub use planning::{PLANNING_SPACING, PlanningHand};
 
 /// Everything that can go wrong reading a hand; each names the file.
 #[derive(Debug, thiserror::Error)]

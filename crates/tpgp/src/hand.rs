@@ -61,6 +61,34 @@ pub enum HandCmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Plan reaches to a URDF hand's accepted grasps (a `tpgp hand grasps` file): from a
+    /// start pose to a noisy target by TPGP + JTO (on the joint vector, without HPoser)
+    /// and by the straight line, each judged by the robot lift test; GSR per method with
+    /// object-level bootstrap intervals and the paired sign test, as JSON and a table.
+    Plan {
+        /// The robot hand's URDF file (the one the grasps were made with).
+        #[arg(long)]
+        model: PathBuf,
+        /// The `tpgp hand grasps` file.
+        #[arg(long)]
+        grasps: PathBuf,
+        /// The objects the grasps were made on (`procedural` or a folder of meshes).
+        #[arg(long, default_value = "procedural")]
+        objects: String,
+        /// Grasps planned per object (its first accepted ones).
+        #[arg(long, default_value_t = 3)]
+        per_object: usize,
+        /// Experiment config ([planner], [jto], [data], [sim], [grid]).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Grid-SDF cache folder.
+        #[arg(long, default_value = "data/cache/sdf")]
+        cache: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Write a hand model in the project's HDF5 schema (e.g. the open hand, for h5py).
     Save {
         #[command(flatten)]
@@ -274,8 +302,139 @@ fn robot_grasps(
     Ok(())
 }
 
+/// `tpgp hand plan`.
+#[allow(clippy::too_many_arguments)]
+fn robot_plan(
+    model: &Path,
+    grasps: &Path,
+    objects: &str,
+    per_object: usize,
+    config: Option<&Path>,
+    seed: Option<u64>,
+    cache: &Path,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let mut cfg = match config {
+        Some(p) => tpgp_config::Config::from_file(p)?,
+        None => tpgp_config::Config::default(),
+    };
+    if let Some(s) = seed {
+        cfg.seed = s;
+    }
+    let hand = robot_hand::RobotHand::load(model)?;
+    let rig = sim::RobotRig::new(&hand)?;
+    let ph = robot_hand::PlanningHand::new(&hand, tch::Device::Cpu, tch::Kind::Float)?;
+    let text =
+        std::fs::read_to_string(grasps).with_context(|| format!("reading {}", grasps.display()))?;
+    let doc: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", grasps.display()))?;
+    if doc["hand"].as_str() != Some(hand.name.as_str()) {
+        bail!(
+            "{}: grasps of hand `{}`, not of `{}`",
+            grasps.display(),
+            doc["hand"].as_str().unwrap_or("?"),
+            hand.name
+        );
+    }
+    let objs = eval::pipeline::objects(objects, cfg.seed, eval::pipeline::Size::Default)?;
+    let mut episodes = Vec::new();
+    let empty = Vec::new();
+    for entry in doc["objects"].as_array().unwrap_or(&empty) {
+        let name = entry["object"].as_str().unwrap_or("");
+        let Some(o) = objs.iter().find(|o| o.name == name) else {
+            bail!("{}: object `{name}` is not in {objects}", grasps.display());
+        };
+        let mut problems = Vec::new();
+        for (k, g) in entry["accepted"]
+            .as_array()
+            .unwrap_or(&empty)
+            .iter()
+            .take(per_object)
+            .enumerate()
+        {
+            let pose: Vec<f64> = serde_json::from_value(g["pose"].clone())
+                .with_context(|| format!("{}: `{name}` grasp {k}: no pose", grasps.display()))?;
+            let dir: [f64; 3] =
+                serde_json::from_value(g["approach_dir"].clone()).with_context(|| {
+                    format!("{}: `{name}` grasp {k}: no approach_dir", grasps.display())
+                })?;
+            if pose.len() != hand.pose_dim() {
+                bail!(
+                    "{}: `{name}` grasp {k} has {} values, the hand {}",
+                    grasps.display(),
+                    pose.len(),
+                    hand.pose_dim()
+                );
+            }
+            let mut rng = util::SplitMix(
+                cfg.seed ^ util::hash_str(name) ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            );
+            let (s, t) = eval::robot::problem(&hand, &pose, dir, &cfg, &mut rng)?;
+            problems.push((k, s, t));
+        }
+        if problems.is_empty() {
+            continue;
+        }
+        let grid = sdf::grid::planner_grid(&o.mesh, &o.name, &cfg.grid, Some(cache))?;
+        let shape = sim::ObjectShape::new(&o.mesh, &o.name)?;
+        let eps = eval::robot::run_object(&rig, &ph, name, &grid, &shape, &problems, &cfg)
+            .with_context(|| format!("object `{name}`"))?;
+        let ok = |m: &str| eps.iter().filter(|e| e.method == m && e.success).count();
+        eprintln!(
+            "{name}: {} problems; lifted: tpgp {}, linear {}",
+            problems.len(),
+            ok("tpgp"),
+            ok("linear")
+        );
+        episodes.extend(eps);
+    }
+    let (sums, cmp) = eval::robot::summarise(&episodes);
+    println!("| method | GSR % [95 % CI] | episodes | objects |\n|---|---|---:|---:|");
+    for s in &sums {
+        println!(
+            "| {} | {:.1} [{:.1}, {:.1}] | {} | {} |",
+            s.method, s.gsr, s.lo, s.hi, s.episodes, s.objects
+        );
+    }
+    println!(
+        "\nTPGP lifted {} problems the line did not, the line {} TPGP did not: sign test p = {:.3}",
+        cmp.tpgp_only, cmp.linear_only, cmp.p
+    );
+    let doc = serde_json::json!({
+        "hand": hand.name,
+        "grasps": grasps.display().to_string(),
+        "seed": cfg.seed,
+        "per_object": per_object,
+        "summary": sums,
+        "tpgp_vs_linear": cmp,
+        "episodes": episodes,
+    });
+    util::atomic::write_bytes(out, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}
+
 pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
     match cmd {
+        HandCmd::Plan {
+            model,
+            grasps,
+            objects,
+            per_object,
+            config,
+            seed,
+            cache,
+            out,
+        } => robot_plan(
+            &model,
+            &grasps,
+            &objects,
+            per_object,
+            config.as_deref(),
+            seed,
+            &cache,
+            &out,
+        )?,
         HandCmd::Grasps {
             model,
             objects,

@@ -1,0 +1,232 @@
+//! Planning on robot hands, judged by the robot lift test: for accepted grasps of a
+//! URDF hand (`tpgp hand grasps`), a start pose and a noisy target are drawn, TPGP + JTO
+//! ("w/o HPoser", on the joint vector, the targets kept within the limits) and the
+//! straight line plan from one to the other, and the PD lift test on the robot's
+//! revolute joints decides.
+//!
+//! The problems follow the human benchmark's rules where they apply (`[data]`): the
+//! start's palm `start_distance` from the grasp's, out along the grasp's approach
+//! direction, its wrist turned `start_rotation_deg` about a random axis through the palm
+//! centre, its fingers open; the target the grasp with Gaussian noise on the wrist's
+//! translation (`noise_transl`) and rotation (`noise_global_orient`, about a random
+//! axis) and on every joint (`noise_hand_pose`), clamped to the limits. Every draw comes
+//! from the run's seed, the object's name and the grasp's index.
+
+use mesh::vec3::{add, mat_vec, normalize, scale, sub};
+use robot_hand::{PlanningHand, RobotHand};
+use sdf::GridSdf;
+use serde::Serialize;
+use tch::{Device, Kind, Tensor};
+use tpgp_config::Config;
+use tpgp_opt::Planner;
+
+use crate::EvalError;
+use crate::stats::{Episode, Estimate, cluster_bootstrap, sign_test};
+
+/// One planned problem's outcome per method.
+#[derive(Debug, Clone, Serialize)]
+pub struct RobotEpisode {
+    pub object: String,
+    pub grasp: usize,
+    pub method: String,
+    pub success: bool,
+    pub outcome: String,
+    /// The mean over the approach frames of the deepest point inside the object (grid
+    /// SDF), mm.
+    pub approach_depth_mm: f64,
+    pub seconds: f64,
+}
+
+/// A method's GSR over the episodes, with its cluster-bootstrap interval.
+#[derive(Debug, Clone, Serialize)]
+pub struct MethodSummary {
+    pub method: String,
+    pub gsr: f64,
+    pub lo: f64,
+    pub hi: f64,
+    pub episodes: usize,
+    pub objects: usize,
+}
+
+/// TPGP against the straight line on the same problems: GSR difference and the exact
+/// sign test on the problems where exactly one of them lifted.
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    pub tpgp_only: usize,
+    pub linear_only: usize,
+    pub p: f64,
+}
+
+/// Mat3 from axis-angle, applied to `r` on the left.
+fn turn(aa: [f64; 3], r: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    mesh::vec3::mat_mul(&mano::rotation_matrix(aa), r)
+}
+
+fn unit_draw(rng: &mut util::SplitMix) -> [f64; 3] {
+    loop {
+        let v = [rng.gaussian(), rng.gaussian(), rng.gaussian()];
+        let n = mesh::vec3::norm(v);
+        if n > 1e-6 {
+            return scale(v, 1.0 / n);
+        }
+    }
+}
+
+/// The start and the noisy target of grasp `pose` (approached from `dir`).
+pub fn problem(
+    hand: &RobotHand,
+    pose: &[f64],
+    dir: [f64; 3],
+    cfg: &Config,
+    rng: &mut util::SplitMix,
+) -> Result<(Vec<f64>, Vec<f64>), EvalError> {
+    let d = &cfg.data;
+    let palm = hand.palm().map_err(|e| EvalError::Input(e.to_string()))?;
+    let rot = mano::rotation_matrix([pose[3], pose[4], pose[5]]);
+    let t = [pose[0], pose[1], pose[2]];
+    let centre = add(mat_vec(&rot, palm.centre), t);
+    let dist = d.start_distance[0] + (d.start_distance[1] - d.start_distance[0]) * rng.uniform();
+    let angle = (d.start_rotation_deg[0]
+        + (d.start_rotation_deg[1] - d.start_rotation_deg[0]) * rng.uniform())
+    .to_radians();
+    let axis = unit_draw(rng);
+    let r_s = turn(scale(axis, angle), &rot);
+    let c_s = add(centre, scale(normalize(dir), dist));
+    let t_s = sub(c_s, mat_vec(&r_s, palm.centre));
+    let aa_s = mano::axis_angle(r_s);
+    let mut start = vec![t_s[0], t_s[1], t_s[2], aa_s[0], aa_s[1], aa_s[2]];
+    start.extend(hand.open_pose());
+    // The noisy target: the rotation about the palm centre, so that the noise on the
+    // translation is the palm's.
+    let aa_n = scale(unit_draw(rng), d.noise_global_orient * rng.gaussian());
+    let r_n = turn(aa_n, &rot);
+    let c_n = add(centre, [0, 1, 2].map(|_| d.noise_transl * rng.gaussian()));
+    let t_n = sub(c_n, mat_vec(&r_n, palm.centre));
+    let aa = mano::axis_angle(r_n);
+    let mut target = vec![t_n[0], t_n[1], t_n[2], aa[0], aa[1], aa[2]];
+    for (k, &j) in hand.dofs.iter().enumerate() {
+        let jt = &hand.joints[j];
+        target.push((pose[6 + k] + d.noise_hand_pose * rng.gaussian()).clamp(jt.lower, jt.upper));
+    }
+    Ok((start, target))
+}
+
+/// Plans `problems` (start, target) on one object with both methods and runs the lift
+/// test on each plan. `grasp` indexes label the episodes.
+#[allow(clippy::too_many_arguments)]
+pub fn run_object(
+    rig: &sim::RobotRig,
+    hand: &PlanningHand,
+    object: &str,
+    field_data: &sdf::grid::GridData,
+    shape: &sim::ObjectShape,
+    problems: &[(usize, Vec<f64>, Vec<f64>)],
+    cfg: &Config,
+) -> Result<Vec<RobotEpisode>, EvalError> {
+    let mut out = Vec::new();
+    if problems.is_empty() {
+        return Ok(out);
+    }
+    let b = problems.len() as i64;
+    let field = GridSdf::new(&vec![field_data; problems.len()], Device::Cpu, Kind::Float)?;
+    let rows = |k: usize| -> Tensor {
+        let flat: Vec<f64> = problems
+            .iter()
+            .flat_map(|p| if k == 0 { p.1.clone() } else { p.2.clone() })
+            .collect();
+        Tensor::from_slice(&flat).view([b, -1]).to_kind(Kind::Float)
+    };
+    let (start, target) = (rows(0), rows(1));
+    let planner = Planner {
+        layer: hand,
+        config: &cfg.planner,
+        jto: &cfg.jto,
+        attraction: hand.attraction(),
+        prior: None,
+        preshape: None,
+    };
+    for method in ["linear", "tpgp"] {
+        let clock = std::time::Instant::now();
+        let frames = match method {
+            "linear" => tpgp_opt::mapping::linear(&start, &target, cfg.planner.frames),
+            _ => planner.plan(&field, &start, &target)?.frames,
+        };
+        let seconds = clock.elapsed().as_secs_f64() / problems.len() as f64;
+        let depth = planner.approach_penetration(&field, &frames)?;
+        let all: Vec<f64> = Vec::try_from(frames.to_kind(Kind::Double).flatten(0, -1))?;
+        let per = all.len() / problems.len();
+        let p = hand_pose_dim(hand);
+        for (i, (g, ..)) in problems.iter().enumerate() {
+            let poses: Vec<Vec<f64>> = all[i * per..(i + 1) * per]
+                .chunks(p)
+                .map(<[f64]>::to_vec)
+                .collect();
+            let link_frames = poses
+                .iter()
+                .map(|q| rig.frame(q))
+                .collect::<Result<Vec<_>, _>>()?;
+            let r = sim::lift_test(&rig.rig, &link_frames, shape, cfg.data.fps, &cfg.sim, false)?;
+            out.push(RobotEpisode {
+                object: object.to_owned(),
+                grasp: *g,
+                method: method.to_owned(),
+                success: r.success,
+                outcome: format!("{:?}", r.outcome),
+                approach_depth_mm: depth[i] * 1e3,
+                seconds,
+            });
+        }
+    }
+    Ok(out)
+}
+
+fn hand_pose_dim(hand: &PlanningHand) -> usize {
+    mano::DiffHand::pose_dim(hand) as usize
+}
+
+/// Per-method GSR with intervals, and TPGP against the line.
+pub fn summarise(episodes: &[RobotEpisode]) -> (Vec<MethodSummary>, Comparison) {
+    let mut sums = Vec::new();
+    for m in ["tpgp", "linear"] {
+        let eps: Vec<Episode<'_>> = episodes
+            .iter()
+            .filter(|e| e.method == m)
+            .map(|e| Episode {
+                object: &e.object,
+                sample: e.grasp,
+                value: if e.success { 100.0 } else { 0.0 },
+            })
+            .collect();
+        let est: Estimate =
+            cluster_bootstrap(&eps, crate::stats::REPLICATES, crate::stats::BOOTSTRAP_SEED);
+        sums.push(MethodSummary {
+            method: m.to_owned(),
+            gsr: est.mean,
+            lo: est.lo,
+            hi: est.hi,
+            episodes: est.episodes,
+            objects: est.objects,
+        });
+    }
+    let (mut plus, mut minus) = (0, 0);
+    for t in episodes.iter().filter(|e| e.method == "tpgp") {
+        if let Some(l) = episodes
+            .iter()
+            .find(|e| e.method == "linear" && e.object == t.object && e.grasp == t.grasp)
+        {
+            match (t.success, l.success) {
+                (true, false) => plus += 1,
+                (false, true) => minus += 1,
+                _ => {}
+            }
+        }
+    }
+    (
+        sums,
+        Comparison {
+            tpgp_only: plus,
+            linear_only: minus,
+            p: sign_test(plus, minus),
+        },
+    )
+}
