@@ -18,7 +18,7 @@ use clap::{Parser, Subcommand};
 const AFTER_HELP: &str = "\
 Any other command is passed to the `tpgp` binary (built in release mode):
   config   check / show experiment configs
-  hand     hand models: info, export meshes, pose, save model files
+  hand     hand models: info, export meshes, pose, save model files; robot hands (URDF): grasps, plan
   mesh     object meshes: check, signed distances, overlap volumes, the procedural set
   data     benchmarks: synthesise grasps and problems (synth), inspect files (info)
   sim      physics: the lift test (GSR) and simulation displacement (SD)

@@ -421,3 +421,63 @@ fn broken_urdfs_are_errors_naming_the_file_and_the_link_or_joint() {
         }
     }
 }
+
+#[test]
+fn closing_joints_fingers_and_thumb_are_what_the_files_describe() {
+    // Known from the files: LEAP's joints 0, 4, 8 (the MCP side joints, ±60°) and
+    // Allegro's joint_0.0, 4.0, 8.0 (±26.9°) abduct; every other joint flexes (closes
+    // toward its upper limit). The thumb is LEAP's chain to `thumb_fingertip`,
+    // Allegro's to `link_15.0_tip`.
+    let Some(d) = hands_dir() else { return };
+    for (name, file, abduct, thumb_tip) in [
+        ("leap", HANDS[0].1, ["0", "4", "8"], "thumb_fingertip"),
+        (
+            "allegro",
+            HANDS[1].1,
+            ["joint_0.0", "joint_4.0", "joint_8.0"],
+            "link_15.0_tip",
+        ),
+    ] {
+        let h = RobotHand::load(&d.join(file)).unwrap();
+        for j in &h.joints {
+            let want = if abduct.contains(&j.name.as_str()) {
+                0.0
+            } else {
+                1.0
+            };
+            assert_eq!(j.closing_sign(), want, "{name}: joint {}", j.name);
+        }
+        let fingers = h.fingers().unwrap();
+        assert_eq!(fingers.len(), 4, "{name}");
+        assert_eq!(fingers[0].name, "thumb");
+        let tips: Vec<&str> = fingers[0]
+            .links
+            .iter()
+            .map(|&i| h.links[i].name.as_str())
+            .collect();
+        assert!(tips.contains(&thumb_tip), "{name}: thumb {tips:?}");
+        // Every degree of freedom but the abduction ones closes, each in one finger.
+        let closing: usize = fingers.iter().map(|f| f.closing.len()).sum();
+        assert_eq!(closing, 13, "{name}");
+        let palm = h.palm().unwrap();
+        assert!(
+            palm.normal[0] > 0.85 && palm.finger_dir[2] > 0.85,
+            "{name}: {palm:?}"
+        );
+        // The palm's face lies on its farthest vertex along the normal.
+        let out = mesh::vec3::dot(mesh::vec3::sub(palm.face, palm.centre), palm.normal);
+        assert!(out > 0.0 && out < 0.05, "{name}: {out}");
+    }
+    // A continuous joint never closes.
+    let j = robot_hand::RobotHand::load(&d.join(HANDS[1].1))
+        .unwrap()
+        .joints[1]
+        .clone();
+    let free = robot_hand::Joint {
+        lower: f64::NEG_INFINITY,
+        upper: f64::INFINITY,
+        ..j
+    };
+    assert_eq!(free.closing_sign(), 0.0);
+    assert_eq!(free.closing_end(), None);
+}
