@@ -113,6 +113,25 @@ fn thin(points: Vec<[f64; 3]>, cell: f64) -> Vec<[f64; 3]> {
         .collect()
 }
 
+/// `n` halvings of [`lo`, `hi`]: where `upper(m)` holds, `m` becomes the upper end,
+/// else the lower; the final bracket.
+fn bisect(
+    mut lo: f64,
+    mut hi: f64,
+    n: usize,
+    mut upper: impl FnMut(f64) -> Result<bool, SynthError>,
+) -> Result<(f64, f64), SynthError> {
+    for _ in 0..n {
+        let m = 0.5 * (lo + hi);
+        if upper(m)? {
+            hi = m;
+        } else {
+            lo = m;
+        }
+    }
+    Ok((lo, hi))
+}
+
 fn apply(l: &LinkPose, x: [f64; 3]) -> [f64; 3] {
     add(mat_vec(&l.rotation, x), l.translation)
 }
@@ -308,15 +327,10 @@ impl RobotSynth {
         if nearest(wrist(far), &self.open, None)?.0 < gap {
             return Ok(Err("no clear start".into()));
         }
-        let mut near = 0.0;
-        for _ in 0..30 {
-            let m = 0.5 * (near + far);
-            if nearest(wrist(m), &self.open, None)?.0 >= gap {
-                far = m;
-            } else {
-                near = m;
-            }
-        }
+        far = bisect(0.0, far, 30, |m| {
+            Ok(nearest(wrist(m), &self.open, None)?.0 >= gap)
+        })?
+        .1;
         // Where that leaves the open hand under the table top, back out along the line
         // until it clears it (a hand over a flat object stands off it and reaches down
         // with its fingers).
@@ -324,19 +338,10 @@ impl RobotSynth {
             Ok(nearest(wrist(dist), &self.open, None)?.1 >= s.table_clearance)
         };
         if !clear(far)? {
-            let (mut a, mut b) = (far, far + 0.3);
-            if !clear(b)? {
+            if !clear(far + 0.3)? {
                 return Ok(Err("below the table (open)".into()));
             }
-            for _ in 0..20 {
-                let m = 0.5 * (a + b);
-                if clear(m)? {
-                    b = m;
-                } else {
-                    a = m;
-                }
-            }
-            far = b;
+            far = bisect(far, far + 0.3, 20, clear)?.1;
         }
         let t = wrist(far);
         // Close each finger until it presses `robot_press` into the object or reaches
@@ -361,19 +366,12 @@ impl RobotSynth {
             for k in 0..=STEPS {
                 let x = k as f64 / STEPS as f64;
                 if blocked(x)? {
-                    let (mut a, mut b) = (((k as f64) - 1.0).max(0.0) / STEPS as f64, x);
-                    if k == 0 {
-                        b = 0.0;
-                    }
-                    for _ in 0..12 {
-                        let m = 0.5 * (a + b);
-                        if blocked(m)? {
-                            b = m;
-                        } else {
-                            a = m;
-                        }
-                    }
-                    frac = a;
+                    let (a, b) = if k == 0 {
+                        (0.0, 0.0)
+                    } else {
+                        ((k as f64 - 1.0) / STEPS as f64, x)
+                    };
+                    frac = bisect(a, b, 12, blocked)?.0;
                     break;
                 }
             }

@@ -184,6 +184,21 @@ fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()
 }
 
+/// The config file's (or the paper's) settings, the seed overridden where given.
+fn config_with_seed(
+    config: Option<&Path>,
+    seed: Option<u64>,
+) -> anyhow::Result<tpgp_config::Config> {
+    let mut cfg = match config {
+        Some(p) => tpgp_config::Config::from_file(p)?,
+        None => tpgp_config::Config::default(),
+    };
+    if let Some(s) = seed {
+        cfg.seed = s;
+    }
+    Ok(cfg)
+}
+
 /// `tpgp hand grasps`: every object's candidates, a table on stdout, the JSON file.
 fn robot_grasps(
     model: &Path,
@@ -194,13 +209,7 @@ fn robot_grasps(
     renders: usize,
     out: &Path,
 ) -> anyhow::Result<()> {
-    let mut cfg = match config {
-        Some(p) => tpgp_config::Config::from_file(p)?,
-        None => tpgp_config::Config::default(),
-    };
-    if let Some(s) = seed {
-        cfg.seed = s;
-    }
+    let cfg = config_with_seed(config, seed)?;
     let hand = robot_hand::RobotHand::load(model)?;
     let synth = grasp_synth::robot::RobotSynth::new(&hand)?;
     let mut objs = eval::pipeline::objects(objects, cfg.seed, eval::pipeline::Size::Default)?;
@@ -314,13 +323,7 @@ fn robot_plan(
     cache: &Path,
     out: &Path,
 ) -> anyhow::Result<()> {
-    let mut cfg = match config {
-        Some(p) => tpgp_config::Config::from_file(p)?,
-        None => tpgp_config::Config::default(),
-    };
-    if let Some(s) = seed {
-        cfg.seed = s;
-    }
+    let cfg = config_with_seed(config, seed)?;
     let hand = robot_hand::RobotHand::load(model)?;
     let rig = sim::RobotRig::new(&hand)?;
     let ph = robot_hand::PlanningHand::new(&hand, tch::Device::Cpu, tch::Kind::Float)?;
