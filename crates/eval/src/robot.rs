@@ -31,8 +31,10 @@ pub struct RobotEpisode {
     pub method: String,
     pub success: bool,
     pub outcome: String,
-    /// The mean over the approach frames of the deepest point inside the object (grid
-    /// SDF), mm.
+    /// The plan's C_ptr over the approach: the depths of all the hand's points inside the
+    /// object (grid SDF) summed, averaged over the frames before the target, mm
+    /// ([`tpgp_opt::Planner::approach_penetration`]); comparable between methods on one
+    /// hand, not between hands (their point counts differ).
     pub approach_depth_mm: f64,
     pub seconds: f64,
 }

@@ -1404,21 +1404,21 @@ fn robot_grasps_are_written_and_replay_in_the_physics_exactly() {
         "--objects",
         ycb.to_str().unwrap(),
         "--only",
-        "005_tomato_soup_can",
+        "003_cracker_box",
         "--config",
         cfg.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
     ]);
     assert!(ok, "{text}");
-    assert!(text.contains("| 005_tomato_soup_can | 8 |"), "{text}");
+    assert!(text.contains("| 003_cracker_box | 8 |"), "{text}");
     let doc: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!(doc["hand"], "allegro_right");
     assert_eq!(doc["dofs"].as_array().unwrap().len(), 16);
     let g = &doc["objects"][0]["accepted"][0];
     assert!(g.is_object(), "no accepted grasp: {text}");
-    let object = ycb.join("005_tomato_soup_can.obj");
+    let object = ycb.join("003_cracker_box.obj");
     let run = |cmd: &str, grasp: &str| {
         let report = d.path().join(format!("{cmd}.json"));
         let (ok, text) = tpgp(&[
@@ -1437,19 +1437,19 @@ fn robot_grasps_are_written_and_replay_in_the_physics_exactly() {
         ]);
         (ok, text, report)
     };
-    let (ok, text, report) = run("lift", "005_tomato_soup_can/0");
+    let (ok, text, report) = run("lift", "003_cracker_box/0");
     assert!(ok, "{text}");
     let lift: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(report).unwrap()).unwrap();
     assert_eq!(lift["success"], true);
     assert_eq!(lift["height_gain_cm"].as_f64(), g["lift_cm"].as_f64());
-    let (ok, text, report) = run("hold", "005_tomato_soup_can/0");
+    let (ok, text, report) = run("hold", "003_cracker_box/0");
     assert!(ok, "{text}");
     let sd: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(report).unwrap()).unwrap();
     assert_eq!(sd["sd_cm"].as_f64(), g["sd_cm"].as_f64());
     let n = doc["objects"][0]["accepted"].as_array().unwrap().len();
-    let (ok, text, _) = run("lift", "005_tomato_soup_can/99");
+    let (ok, text, _) = run("lift", "003_cracker_box/99");
     assert!(
         !ok && text.contains(&format!("has {n} accepted grasps, no grasp 99")),
         "{text}"
