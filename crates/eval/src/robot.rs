@@ -74,16 +74,17 @@ fn unit_draw(rng: &mut util::SplitMix) -> [f64; 3] {
     }
 }
 
-/// The start and the noisy target of grasp `pose` (approached from `dir`).
+/// The start and the noisy target of grasp `pose` (approached from `dir`); `palm` is
+/// the hand's [`RobotHand::palm`], made once by the caller.
 pub fn problem(
     hand: &RobotHand,
+    palm: &robot_hand::Palm,
     pose: &[f64],
     dir: [f64; 3],
     cfg: &Config,
     rng: &mut util::SplitMix,
 ) -> Result<(Vec<f64>, Vec<f64>), EvalError> {
     let d = &cfg.data;
-    let palm = hand.palm().map_err(|e| EvalError::Input(e.to_string()))?;
     let rot = mano::rotation_matrix([pose[3], pose[4], pose[5]]);
     let t = [pose[0], pose[1], pose[2]];
     let centre = add(mat_vec(&rot, palm.centre), t);

@@ -34,7 +34,7 @@ fn robot_problems_start_out_along_the_approach_and_aim_near_the_grasp() {
     let centre = add(mat_vec(&rot, palm.centre), [grasp[0], grasp[1], grasp[2]]);
     let mut rng = util::SplitMix(3);
     for _ in 0..50 {
-        let (s, t) = eval::robot::problem(&h, &grasp, dir, &cfg, &mut rng).unwrap();
+        let (s, t) = eval::robot::problem(&h, &palm, &grasp, dir, &cfg, &mut rng).unwrap();
         assert_eq!((s.len(), t.len()), (22, 22));
         let rs = mano::rotation_matrix([s[3], s[4], s[5]]);
         let cs = add(mat_vec(&rs, palm.centre), [s[0], s[1], s[2]]);

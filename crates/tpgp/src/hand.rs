@@ -327,6 +327,7 @@ fn robot_plan(
     let hand = robot_hand::RobotHand::load(model)?;
     let rig = sim::RobotRig::new(&hand)?;
     let ph = robot_hand::PlanningHand::new(&hand, tch::Device::Cpu, tch::Kind::Float)?;
+    let palm = hand.palm()?;
     let text =
         std::fs::read_to_string(grasps).with_context(|| format!("reading {}", grasps.display()))?;
     let doc: serde_json::Value =
@@ -372,7 +373,7 @@ fn robot_plan(
             let mut rng = util::SplitMix(
                 cfg.seed ^ util::hash_str(name) ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
             );
-            let (s, t) = eval::robot::problem(&hand, &pose, dir, &cfg, &mut rng)?;
+            let (s, t) = eval::robot::problem(&hand, &palm, &pose, dir, &cfg, &mut rng)?;
             problems.push((k, s, t));
         }
         if problems.is_empty() {

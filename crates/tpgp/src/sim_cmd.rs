@@ -76,15 +76,7 @@ fn load(a: &SimArgs) -> anyhow::Result<Loaded> {
         mano::pose::load(&a.trajectory)?
     };
     let r = mesh::validate::load(&a.object, &Default::default())?;
-    let (lo, _) = r.mesh.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
-    if lo[2].abs() > 0.002 {
-        bail!(
-            "{}: its lowest point is at z = {:.4} m; objects must stand on the table plane z = 0 (z up)",
-            a.object.display(),
-            lo[2]
-        );
-    }
-    let object = sim::ObjectShape::new(&r.mesh, &a.object.display().to_string())?;
+    let object = standing(&r.mesh, &a.object)?;
     Ok(Loaded {
         model,
         poses,
@@ -92,6 +84,19 @@ fn load(a: &SimArgs) -> anyhow::Result<Loaded> {
         object,
         cfg,
     })
+}
+
+/// The object's physics shape, refused unless it stands on the table plane z = 0.
+fn standing(mesh: &mesh::TriMesh, path: &Path) -> anyhow::Result<sim::ObjectShape> {
+    let (lo, _) = mesh.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
+    if lo[2].abs() > 0.002 {
+        bail!(
+            "{}: its lowest point is at z = {:.4} m; objects must stand on the table plane z = 0 (z up)",
+            path.display(),
+            lo[2]
+        );
+    }
+    Ok(sim::ObjectShape::new(mesh, &path.display().to_string())?)
 }
 
 fn frames(layer: &HandLayer, poses: &[Pose]) -> anyhow::Result<Vec<(Vec<[f64; 3]>, HandFrame)>> {
@@ -231,15 +236,7 @@ fn run_robot(cmd: &SimCmd, a: &SimArgs, urdf: &Path) -> anyhow::Result<()> {
     } else {
         mesh::validate::load(&a.object, &Default::default())?.mesh
     };
-    let (lo, _) = mesh.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
-    if lo[2].abs() > 0.002 {
-        bail!(
-            "{}: its lowest point is at z = {:.4} m; objects must stand on the table plane z = 0 (z up)",
-            a.object.display(),
-            lo[2]
-        );
-    }
-    let object = sim::ObjectShape::new(&mesh, &a.object.display().to_string())?;
+    let object = standing(&mesh, &a.object)?;
     let frames: Vec<HandFrame> = poses
         .iter()
         .enumerate()
