@@ -1,6 +1,6 @@
 //! The cross-entropy method over TPGP's own trajectory parameterisation: a Gaussian over
-//! the 2 × 51 timing parameters (a, l) of θ (so CEM and TPGP search the same space of
-//! trajectories), sampled, scored by the same C_traj, refitted to the elites with
+//! the 2 × D timing parameters (a, l) of θ, D the hand's pose values (51 for MANO), so
+//! CEM and TPGP search the same space of trajectories; sampled, scored by the same C_traj, refitted to the elites with
 //! smoothing. One problem at a time; its population is scored as one batch.
 
 use std::time::Instant;
@@ -8,7 +8,7 @@ use std::time::Instant;
 use sdf::GridSdf;
 use tch::{Kind, Tensor};
 use tpgp_config::CemConfig;
-use tpgp_opt::{Plan, PlanError, Planner, Status, TrajectoryPlanner, check_problem, mapping};
+use tpgp_opt::{Plan, PlanError, Planner, Status, TrajectoryPlanner, check_problem_dim, mapping};
 
 /// CEM over TPGP's C_traj: `tpgp` is a planner without HPoser (JTO is not used).
 pub struct Cem<'a> {
@@ -31,7 +31,7 @@ impl TrajectoryPlanner for Cem<'_> {
         start: &Tensor,
         target: &Tensor,
     ) -> Result<Plan, PlanError> {
-        let b = check_problem(field, start, target)?;
+        let b = check_problem_dim(field, start, target, self.tpgp.layer.pose_dim())?;
         self.tpgp.require_theta("CEM")?;
         let clock = Instant::now();
         let p = self.tpgp.config;
@@ -39,7 +39,7 @@ impl TrajectoryPlanner for Cem<'_> {
         let kind = self.tpgp.layer.kind();
         let dev = start.device();
         let pop = c.population as i64;
-        let dim = 2 * tpgp_opt::planner::DIM;
+        let dim = 2 * self.tpgp.layer.pose_dim();
         let elites = ((c.population as f64 * c.elite_fraction).ceil() as i64).clamp(1, pop);
         let mut best_al = Vec::new();
         let mut history = Vec::new();

@@ -1,6 +1,6 @@
 //! CHOMP (Ratliff et al. 2009) on TPGP's costs: a discrete trajectory ξ of T + 1 frames
-//! × 51 hand parameters with fixed endpoints (the target moves only under JTO), the
-//! smoothness metric A = KᵀK of second differences, and the covariant update
+//! × the hand's pose values (51 for MANO) with fixed endpoints (the target moves only
+//! under JTO), the smoothness metric A = KᵀK of second differences, and the covariant update
 //!
 //!   ξ ← ξ − η⁻¹ A⁻¹ (∇U_obs + λ ∇F_smooth),   F_smooth = ½ ‖Kξ + e‖²,
 //!
@@ -8,7 +8,8 @@
 //! and palm-direction terms TPGP minimises; stated here because CHOMP's paper has only an
 //! obstacle term). η⁻¹ is set each iteration so the largest change of a translation and
 //! of an angle stays within `chomp.max_step`. A⁻¹ is formed once from the Cholesky
-//! factor of A (A is n × n with n = T − 1, and the same for every dimension).
+//! factor of A (A is n × n with n = T − 1, and the same for every dimension). A hand
+//! with bounded values (a robot's joint limits) has every step projected into them.
 
 use std::time::Instant;
 
@@ -16,7 +17,7 @@ use sdf::GridSdf;
 use tch::{Kind, Tensor};
 use tpgp_config::ChompConfig;
 use tpgp_opt::{
-    Plan, PlanError, Planner, TargetRefiner, Tracker, TrajectoryPlanner, check_problem, costs,
+    Plan, PlanError, Planner, TargetRefiner, Tracker, TrajectoryPlanner, check_problem_dim, costs,
 };
 
 /// A = KᵀK for `n` interior frames, K the second-difference operator (tridiagonal
@@ -108,7 +109,8 @@ impl TrajectoryPlanner for Chomp<'_> {
         start: &Tensor,
         target: &Tensor,
     ) -> Result<Plan, PlanError> {
-        let b = check_problem(field, start, target)?;
+        let dim = self.tpgp.layer.pose_dim();
+        let b = check_problem_dim(field, start, target, dim)?;
         self.tpgp.require_theta("CHOMP")?;
         let clock = Instant::now();
         let p = self.tpgp.config;
@@ -129,6 +131,17 @@ impl TrajectoryPlanner for Chomp<'_> {
         let lin = tpgp_opt::mapping::linear(&start, &original, p.frames);
         let mut interior = lin.narrow(1, 1, n).detach();
         let mut refiner = TargetRefiner::new(&original, p.lr, self.tpgp.jto.steps());
+        // A hand with bounded values (a robot's joint limits): every frame and the
+        // refined target are projected back into them after each step.
+        let limits = self.tpgp.layer.pose_limits().map(|(lo, hi)| {
+            (
+                lo.to_kind(kind).to_device(dev).unsqueeze(0),
+                hi.to_kind(kind).to_device(dev).unsqueeze(0),
+            )
+        });
+        if let Some((lo, hi)) = &limits {
+            refiner = refiner.within(lo.shallow_clone(), hi.shallow_clone());
+        }
         let points = if self.jto {
             self.tpgp.object_points(field, &original)?
         } else {
@@ -156,7 +169,7 @@ impl TrajectoryPlanner for Chomp<'_> {
             let smooth = d.square().sum_dim_intlist(&[1i64, 2][..], false, kind) * (0.5 * lambda);
             // ∇F_smooth = Kᵀ(Kξ + e) = K D (K is symmetric): second differences of D
             // padded with zeros.
-            let z = Tensor::zeros([b, 1, tpgp_opt::planner::DIM], (kind, dev));
+            let z = Tensor::zeros([b, 1, dim], (kind, dev));
             let g_smooth = second_differences(&Tensor::cat(&[&z, &d, &z], 1));
             let grad = (&g_obs + g_smooth * lambda).nan_to_num(0.0, 0.0, 0.0);
             let cost: Vec<f64> = Vec::try_from((obs.detach() + smooth).to_kind(Kind::Double))?;
@@ -196,10 +209,13 @@ impl TrajectoryPlanner for Chomp<'_> {
                     .clamp_min(1e-12)
             };
             let scale = (Tensor::full([b], self.cfg.max_step[0], (kind, dev)) / big(0, 3))
-                .minimum(&(Tensor::full([b], self.cfg.max_step[1], (kind, dev)) / big(3, 48)))
+                .minimum(&(Tensor::full([b], self.cfg.max_step[1], (kind, dev)) / big(3, dim - 3)))
                 .clamp_max(1.0);
             let on = tr.mask(dev).to_kind(kind).view([b, 1, 1]);
             interior = (&interior - step * scale.view([b, 1, 1]) * on).detach();
+            if let Some((lo, hi)) = &limits {
+                interior = interior.maximum(&lo.unsqueeze(1)).minimum(&hi.unsqueeze(1));
+            }
             if jto_on {
                 refiner.step(&self.tpgp, field, points.as_ref(), &mut tr, it)?;
             }

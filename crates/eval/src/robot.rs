@@ -2,7 +2,8 @@
 //! URDF hand (`tpgp hand grasps`), a start pose and a noisy target are drawn, TPGP + JTO
 //! ("w/o HPoser", on the joint vector, the targets kept within the limits) and the
 //! straight line plan from one to the other, and the PD lift test on the robot's
-//! revolute joints decides.
+//! revolute joints decides; CHOMP (± JTO) and CEM on the same costs and limits are the
+//! planned baselines ([`METHODS`]).
 //!
 //! The problems follow the human benchmark's rules where they apply (`[data]`): the
 //! start's palm `start_distance` from the grasp's, out along the grasp's approach
@@ -18,7 +19,7 @@ use sdf::GridSdf;
 use serde::Serialize;
 use tch::{Device, Kind, Tensor};
 use tpgp_config::Config;
-use tpgp_opt::Planner;
+use tpgp_opt::{Planner, TrajectoryPlanner};
 
 use crate::EvalError;
 use crate::stats::{Episode, Estimate, cluster_bootstrap, sign_test};
@@ -50,13 +51,46 @@ pub struct MethodSummary {
     pub objects: usize,
 }
 
-/// TPGP against the straight line on the same problems: GSR difference and the exact
-/// sign test on the problems where exactly one of them lifted.
+/// TPGP against another method on the same problems: the problems only one of the two
+/// lifted, and the exact sign test on them.
 #[derive(Debug, Clone, Serialize)]
 pub struct Comparison {
+    pub other: String,
     pub tpgp_only: usize,
-    pub linear_only: usize,
+    pub other_only: usize,
     pub p: f64,
+}
+
+/// The methods a robot hand's reaches are planned with, by name: TPGP + JTO ("w/o
+/// HPoser", on the joint vector), CHOMP with and without JTO, CEM over TPGP's timing
+/// parameters and the straight line. Every method keeps the frames and the refined
+/// target within the joint limits.
+pub const METHODS: [&str; 5] = ["tpgp", "chomp-jto", "chomp", "cem", "linear"];
+
+/// The methods `tpgp hand plan` runs unless told otherwise (CEM costs about as much
+/// again as the others together on LEAP).
+pub const DEFAULT_METHODS: [&str; 3] = ["tpgp", "chomp-jto", "linear"];
+
+/// Checks a method list: known names, each once, `tpgp` among them (the comparisons are
+/// against it).
+pub fn check_methods(methods: &[String]) -> Result<(), EvalError> {
+    for (i, m) in methods.iter().enumerate() {
+        if !METHODS.contains(&m.as_str()) {
+            return Err(EvalError::Input(format!(
+                "unknown robot-hand method `{m}` (known: {})",
+                METHODS.join(", ")
+            )));
+        }
+        if methods[..i].contains(m) {
+            return Err(EvalError::Input(format!("method `{m}` given twice")));
+        }
+    }
+    if !methods.iter().any(|m| m == "tpgp") {
+        return Err(EvalError::Input(
+            "the robot-hand methods must include `tpgp` (the comparisons are against it)".into(),
+        ));
+    }
+    Ok(())
 }
 
 /// Mat3 from axis-angle, applied to `r` on the left.
@@ -114,8 +148,8 @@ pub fn problem(
     Ok((start, target))
 }
 
-/// Plans `problems` (start, target) on one object with both methods and runs the lift
-/// test on each plan. `grasp` indexes label the episodes.
+/// Plans `problems` (start, target) on one object with each of `methods` ([`METHODS`])
+/// and runs the lift test on each plan. `grasp` indexes label the episodes.
 #[allow(clippy::too_many_arguments)]
 pub fn run_object(
     rig: &sim::RobotRig,
@@ -124,8 +158,10 @@ pub fn run_object(
     field_data: &sdf::grid::GridData,
     shape: &sim::ObjectShape,
     problems: &[(usize, Vec<f64>, Vec<f64>)],
+    methods: &[String],
     cfg: &Config,
 ) -> Result<Vec<RobotEpisode>, EvalError> {
+    check_methods(methods)?;
     let mut out = Vec::new();
     if problems.is_empty() {
         return Ok(out);
@@ -140,7 +176,7 @@ pub fn run_object(
         Tensor::from_slice(&flat).view([b, -1]).to_kind(Kind::Float)
     };
     let (start, target) = (rows(0), rows(1));
-    let planner = Planner {
+    let planner = || Planner {
         layer: hand,
         config: &cfg.planner,
         jto: &cfg.jto,
@@ -148,14 +184,32 @@ pub fn run_object(
         prior: None,
         preshape: None,
     };
-    for method in ["linear", "tpgp"] {
+    let tpgp = planner();
+    for method in methods {
         let clock = std::time::Instant::now();
-        let frames = match method {
+        let chomp = |jto: bool| baselines::Chomp {
+            tpgp: planner(),
+            cfg: &cfg.chomp,
+            jto,
+            covariant: true,
+        };
+        let frames = match method.as_str() {
             "linear" => tpgp_opt::mapping::linear(&start, &target, cfg.planner.frames),
-            _ => planner.plan(&field, &start, &target)?.frames,
+            "tpgp" => tpgp.plan(&field, &start, &target)?.frames,
+            "chomp-jto" => chomp(true).plan_batch(&field, &start, &target)?.frames,
+            "chomp" => chomp(false).plan_batch(&field, &start, &target)?.frames,
+            _ => {
+                baselines::Cem {
+                    tpgp: planner(),
+                    cfg: &cfg.cem,
+                    seed: cfg.seed,
+                }
+                .plan_batch(&field, &start, &target)?
+                .frames
+            }
         };
         let seconds = clock.elapsed().as_secs_f64() / problems.len() as f64;
-        let depth = planner.approach_penetration(&field, &frames)?;
+        let depth = tpgp.approach_penetration(&field, &frames)?;
         let all: Vec<f64> = Vec::try_from(frames.to_kind(Kind::Double).flatten(0, -1))?;
         let per = all.len() / problems.len();
         let p = hand_pose_dim(hand);
@@ -172,7 +226,7 @@ pub fn run_object(
             out.push(RobotEpisode {
                 object: object.to_owned(),
                 grasp: *g,
-                method: method.to_owned(),
+                method: method.clone(),
                 success: r.success,
                 outcome: format!("{:?}", r.outcome),
                 approach_depth_mm: depth[i] * 1e3,
@@ -187,13 +241,17 @@ fn hand_pose_dim(hand: &PlanningHand) -> usize {
     mano::DiffHand::pose_dim(hand) as usize
 }
 
-/// Per-method GSR with intervals, and TPGP against the line.
-pub fn summarise(episodes: &[RobotEpisode]) -> (Vec<MethodSummary>, Comparison) {
+/// Per-method GSR with intervals (in `methods`' order), and TPGP against every other
+/// method on the problems both planned.
+pub fn summarise(
+    episodes: &[RobotEpisode],
+    methods: &[String],
+) -> (Vec<MethodSummary>, Vec<Comparison>) {
     let mut sums = Vec::new();
-    for m in ["tpgp", "linear"] {
+    for m in methods {
         let eps: Vec<Episode<'_>> = episodes
             .iter()
-            .filter(|e| e.method == m)
+            .filter(|e| &e.method == m)
             .map(|e| Episode {
                 object: &e.object,
                 sample: e.grasp,
@@ -203,7 +261,7 @@ pub fn summarise(episodes: &[RobotEpisode]) -> (Vec<MethodSummary>, Comparison) 
         let est: Estimate =
             cluster_bootstrap(&eps, crate::stats::REPLICATES, crate::stats::BOOTSTRAP_SEED);
         sums.push(MethodSummary {
-            method: m.to_owned(),
+            method: m.clone(),
             gsr: est.mean,
             lo: est.lo,
             hi: est.hi,
@@ -211,25 +269,27 @@ pub fn summarise(episodes: &[RobotEpisode]) -> (Vec<MethodSummary>, Comparison) 
             objects: est.objects,
         });
     }
-    let (mut plus, mut minus) = (0, 0);
-    for t in episodes.iter().filter(|e| e.method == "tpgp") {
-        if let Some(l) = episodes
-            .iter()
-            .find(|e| e.method == "linear" && e.object == t.object && e.grasp == t.grasp)
-        {
-            match (t.success, l.success) {
-                (true, false) => plus += 1,
-                (false, true) => minus += 1,
-                _ => {}
+    let mut cmps = Vec::new();
+    for other in methods.iter().filter(|m| *m != "tpgp") {
+        let (mut plus, mut minus) = (0, 0);
+        for t in episodes.iter().filter(|e| e.method == "tpgp") {
+            if let Some(l) = episodes
+                .iter()
+                .find(|e| &e.method == other && e.object == t.object && e.grasp == t.grasp)
+            {
+                match (t.success, l.success) {
+                    (true, false) => plus += 1,
+                    (false, true) => minus += 1,
+                    _ => {}
+                }
             }
         }
-    }
-    (
-        sums,
-        Comparison {
+        cmps.push(Comparison {
+            other: other.clone(),
             tpgp_only: plus,
-            linear_only: minus,
+            other_only: minus,
             p: sign_test(plus, minus),
-        },
-    )
+        });
+    }
+    (sums, cmps)
 }

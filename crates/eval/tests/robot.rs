@@ -56,3 +56,138 @@ fn robot_problems_start_out_along_the_approach_and_aim_near_the_grasp() {
         }
     }
 }
+
+/// CHOMP (± JTO) and CEM plan a robot hand's reach through the same costs and limits as
+/// TPGP: every frame within the joint limits, the plan from the start to the (refined)
+/// target, the way in clear of a standing cylinder at least as well as the straight line
+/// to the same end.
+#[test]
+fn chomp_and_cem_plan_robot_reaches_within_the_joint_limits() {
+    use mano::DiffHand;
+    use tch::{Device, Kind, Tensor};
+    use tpgp_opt::TrajectoryPlanner;
+    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/robot-hands");
+    if !d.is_dir() {
+        eprintln!("skipped: {} not found", d.display());
+        return;
+    }
+    let (r, height) = (0.035, 0.16);
+    let cyl = mesh::primitives::cylinder(r, height, 48);
+    let mut cfg = Config::default();
+    // Fewer iterations and a smaller population than the defaults keep the test short.
+    cfg.chomp.iterations = 60;
+    cfg.jto.iters = 30;
+    cfg.cem.population = 12;
+    cfg.cem.iterations = 6;
+    let grid = sdf::grid::planner_grid(&cyl, "cylinder", &cfg.grid, None).unwrap();
+    let field = sdf::GridSdf::new(&[&grid], Device::Cpu, Kind::Float).unwrap();
+    for file in [
+        "leap_hand/leap_hand_right.urdf",
+        "allegro_hand/allegro_hand_right.urdf",
+    ] {
+        let h = RobotHand::load(&d.join(file)).unwrap();
+        let ph = robot_hand::PlanningHand::new(&h, Device::Cpu, Kind::Float).unwrap();
+        let palm = h.palm().unwrap();
+        // A grasp: the palm facing the cylinder's side 5 mm off it, every closing joint
+        // 55 % of the way to its closing limit; the problem drawn by the benchmark's
+        // rules around it.
+        let rot = palm.facing([-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]);
+        let face = mat_vec(&rot, palm.face);
+        let mut grasp = vec![r + 0.005 - face[0], -face[1], 0.5 * height - face[2]];
+        grasp.extend(mano::axis_angle(rot));
+        for &j in &h.dofs {
+            grasp.push(h.joints[j].closing_end().map_or(0.0, |e| 0.55 * e));
+        }
+        let mut rng = util::SplitMix(11);
+        let (s, t) =
+            eval::robot::problem(&h, &palm, &grasp, [1.0, 0.0, 0.0], &cfg, &mut rng).unwrap();
+        let row = |v: &[f64]| Tensor::from_slice(v).view([1, -1]).to_kind(Kind::Float);
+        let planner = || tpgp_opt::Planner {
+            layer: &ph,
+            config: &cfg.planner,
+            jto: &cfg.jto,
+            attraction: ph.attraction(),
+            prior: None,
+            preshape: None,
+        };
+        let chomp = |jto| baselines::Chomp {
+            tpgp: planner(),
+            cfg: &cfg.chomp,
+            jto,
+            covariant: true,
+        };
+        let cem = baselines::Cem {
+            tpgp: planner(),
+            cfg: &cfg.cem,
+            seed: 5,
+        };
+        let p = ph.pose_dim() as usize;
+        for (name, plan) in [
+            (
+                "chomp-jto",
+                chomp(true).plan_batch(&field, &row(&s), &row(&t)),
+            ),
+            ("chomp", chomp(false).plan_batch(&field, &row(&s), &row(&t))),
+            ("cem", cem.plan_batch(&field, &row(&s), &row(&t))),
+        ] {
+            let plan = plan.unwrap();
+            assert!(
+                !matches!(plan.status[0], tpgp_opt::Status::Failed(_)),
+                "{file} {name}: {:?}",
+                plan.status
+            );
+            let f: Vec<f64> =
+                Vec::try_from(plan.frames.to_kind(Kind::Double).flatten(0, -1)).unwrap();
+            let end: Vec<f64> =
+                Vec::try_from(plan.target.to_kind(Kind::Double).flatten(0, -1)).unwrap();
+            let n = f.len() / p;
+            assert_eq!(n, cfg.planner.frames + 1, "{file} {name}");
+            for k in 0..p {
+                assert!((f[k] - s[k]).abs() < 1e-5, "{file} {name}: the start");
+                assert!(
+                    (f[(n - 1) * p + k] - end[k]).abs() < 1e-5,
+                    "{file} {name}: ends at its target"
+                );
+                if name != "chomp-jto" {
+                    assert!((end[k] - t[k]).abs() < 1e-5, "{file} {name}: the target");
+                }
+            }
+            for fr in 0..n {
+                for (k, &j) in h.dofs.iter().enumerate() {
+                    let (x, jt) = (f[fr * p + 6 + k], &h.joints[j]);
+                    assert!(
+                        x >= jt.lower - 1e-5 && x <= jt.upper + 1e-5,
+                        "{file} {name}: frame {fr} joint {k}: {x}"
+                    );
+                }
+            }
+            let line = tpgp_opt::mapping::linear(&row(&s), &plan.target, cfg.planner.frames);
+            let mine = planner()
+                .approach_penetration(&field, &plan.frames)
+                .unwrap()[0];
+            let straight = planner().approach_penetration(&field, &line).unwrap()[0];
+            println!("{file} {name}: approach penetration {mine:.5} vs the line's {straight:.5}");
+            assert!(
+                mine <= straight + 1e-6,
+                "{file} {name}: {mine} vs {straight}"
+            );
+        }
+    }
+}
+
+#[test]
+fn robot_method_lists_are_checked() {
+    let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    assert!(eval::robot::check_methods(&names(&eval::robot::DEFAULT_METHODS)).is_ok());
+    assert!(eval::robot::check_methods(&names(&eval::robot::METHODS)).is_ok());
+    for (bad, why) in [
+        (&["tpgp", "rrt"][..], "unknown robot-hand method `rrt`"),
+        (&["tpgp", "linear", "linear"][..], "`linear` given twice"),
+        (&["chomp", "linear"][..], "must include `tpgp`"),
+    ] {
+        let e = eval::robot::check_methods(&names(bad))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(why), "{bad:?}: {e}");
+    }
+}

@@ -2,7 +2,7 @@
 //! fingers and thumb, its palm — read from the file alone, the same for every consumer
 //! (the physics' squeeze, the grasp synthesiser, the planner's palm terms).
 
-use mesh::vec3::{add, dot, normalize, scale, sub};
+use mesh::vec3::{add, cross, dot, normalize, scale, sub};
 
 use crate::{Joint, RobotHand, RobotHandError};
 
@@ -66,6 +66,19 @@ pub struct Palm {
     /// The middle of the palm's face: its centroid moved out along the normal to its
     /// farthest vertex.
     pub face: [f64; 3],
+}
+
+impl Palm {
+    /// The wrist rotation (row-major) that turns the palm normal to `normal` and the
+    /// finger direction to `fingers` (both unit, square to each other).
+    pub fn facing(&self, normal: [f64; 3], fingers: [f64; 3]) -> [[f64; 3]; 3] {
+        let (n_r, f_r) = (self.normal, self.finger_dir);
+        let b_r = cross(n_r, f_r);
+        let b_w = cross(normal, fingers);
+        // R = [n_w f_w b_w] · [n_r f_r b_r]ᵀ
+        [0, 1, 2]
+            .map(|i| [0, 1, 2].map(|j| normal[i] * n_r[j] + fingers[i] * f_r[j] + b_w[i] * b_r[j]))
+    }
 }
 
 impl RobotHand {

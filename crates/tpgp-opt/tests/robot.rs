@@ -29,14 +29,9 @@ const HANDS: [&str; 2] = [
 const R: f64 = 0.035;
 const H: f64 = 0.16;
 
-/// Row-major rotation whose columns are the images of the palm normal, the finger
-/// direction and their cross product: the palm faces −x, the fingers point along +y.
+/// The wrist axis-angle with the palm facing −x and the fingers pointing along +y.
 fn orientation(h: &RobotHand) -> [f64; 3] {
-    let p = h.palm().unwrap();
-    let (n, f) = (p.normal, p.finger_dir);
-    let b = mesh::vec3::cross(n, f);
-    let (wn, wf, wb) = ([-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]);
-    let r = [0, 1, 2].map(|i| [0, 1, 2].map(|j| wn[i] * n[j] + wf[i] * f[j] + wb[i] * b[j]));
+    let r = h.palm().unwrap().facing([-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]);
     mano::axis_angle(r)
 }
 

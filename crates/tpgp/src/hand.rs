@@ -62,9 +62,10 @@ pub enum HandCmd {
         out: PathBuf,
     },
     /// Plan reaches to a URDF hand's accepted grasps (a `tpgp hand grasps` file): from a
-    /// start pose to a noisy target by TPGP + JTO (on the joint vector, without HPoser)
-    /// and by the straight line, each judged by the robot lift test; GSR per method with
-    /// object-level bootstrap intervals and the paired sign test, as JSON and a table.
+    /// start pose to a noisy target by TPGP + JTO (on the joint vector, without HPoser),
+    /// CHOMP + JTO and the straight line (`--methods`), each judged by the robot lift
+    /// test; GSR per method with object-level bootstrap intervals and paired sign tests
+    /// against TPGP, as JSON and a table.
     Plan {
         /// The robot hand's URDF file (the one the grasps were made with).
         #[arg(long)]
@@ -78,7 +79,10 @@ pub enum HandCmd {
         /// Grasps planned per object (its first accepted ones).
         #[arg(long, default_value_t = 3)]
         per_object: usize,
-        /// Experiment config ([planner], [jto], [data], [sim], [grid]).
+        /// Methods, comma-separated: tpgp, chomp-jto, chomp, cem, linear (tpgp among them).
+        #[arg(long, value_delimiter = ',', default_value = "tpgp,chomp-jto,linear")]
+        methods: Vec<String>,
+        /// Experiment config ([planner], [jto], [chomp], [cem], [data], [sim], [grid]).
         #[arg(long)]
         config: Option<PathBuf>,
         #[arg(long)]
@@ -318,11 +322,13 @@ fn robot_plan(
     grasps: &Path,
     objects: &str,
     per_object: usize,
+    methods: &[String],
     config: Option<&Path>,
     seed: Option<u64>,
     cache: &Path,
     out: &Path,
 ) -> anyhow::Result<()> {
+    eval::robot::check_methods(methods)?;
     let cfg = config_with_seed(config, seed)?;
     let hand = robot_hand::RobotHand::load(model)?;
     let rig = sim::RobotRig::new(&hand)?;
@@ -381,18 +387,23 @@ fn robot_plan(
         }
         let grid = sdf::grid::planner_grid(&o.mesh, &o.name, &cfg.grid, Some(cache))?;
         let shape = sim::ObjectShape::new(&o.mesh, &o.name)?;
-        let eps = eval::robot::run_object(&rig, &ph, name, &grid, &shape, &problems, &cfg)
+        let eps = eval::robot::run_object(&rig, &ph, name, &grid, &shape, &problems, methods, &cfg)
             .with_context(|| format!("object `{name}`"))?;
-        let ok = |m: &str| eps.iter().filter(|e| e.method == m && e.success).count();
+        let lifted: Vec<String> = methods
+            .iter()
+            .map(|m| {
+                let n = eps.iter().filter(|e| &e.method == m && e.success).count();
+                format!("{m} {n}")
+            })
+            .collect();
         eprintln!(
-            "{name}: {} problems; lifted: tpgp {}, linear {}",
+            "{name}: {} problems; lifted: {}",
             problems.len(),
-            ok("tpgp"),
-            ok("linear")
+            lifted.join(", ")
         );
         episodes.extend(eps);
     }
-    let (sums, cmp) = eval::robot::summarise(&episodes);
+    let (sums, cmps) = eval::robot::summarise(&episodes, methods);
     println!("| method | GSR % [95 % CI] | episodes | objects |\n|---|---|---:|---:|");
     for s in &sums {
         println!(
@@ -400,17 +411,21 @@ fn robot_plan(
             s.method, s.gsr, s.lo, s.hi, s.episodes, s.objects
         );
     }
-    println!(
-        "\nTPGP lifted {} problems the line did not, the line {} TPGP did not: sign test p = {:.3}",
-        cmp.tpgp_only, cmp.linear_only, cmp.p
-    );
+    println!();
+    for c in &cmps {
+        println!(
+            "TPGP lifted {} problems {} did not, {} {} TPGP did not: sign test p = {:.3}",
+            c.tpgp_only, c.other, c.other, c.other_only, c.p
+        );
+    }
     let doc = serde_json::json!({
         "hand": hand.name,
         "grasps": grasps.display().to_string(),
         "seed": cfg.seed,
         "per_object": per_object,
         "summary": sums,
-        "tpgp_vs_linear": cmp,
+        "methods": methods,
+        "tpgp_vs": cmps,
         "episodes": episodes,
     });
     util::atomic::write_bytes(out, serde_json::to_string_pretty(&doc)?.as_bytes())?;
@@ -425,6 +440,7 @@ pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
             grasps,
             objects,
             per_object,
+            methods,
             config,
             seed,
             cache,
@@ -434,6 +450,7 @@ pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
             &grasps,
             &objects,
             per_object,
+            &methods,
             config.as_deref(),
             seed,
             &cache,
