@@ -21,6 +21,15 @@
 //! approach (the open hand 10 cm back along the approach, in over two thirds of
 //! `synth.approach_frames`, the fingers closing over the last third).
 //!
+//! Where that leaves no opposition, the same candidate is closed again with the thumb's
+//! base (opposition) joint first and the rest of the thumb after it; where that fails
+//! too, or the hand could not be placed, both closings are tried once more with the
+//! approach line through the *grasp centre* (where the half-closed thumb and fingers
+//! meet) instead of the palm's middle: a big hand on a small object otherwise leaves it
+//! under the fingers' roots, out of the thumb's reach. The other ways run only where the
+//! first fails, so they add accepted grasps and never take one away; each accepted
+//! grasp records how it was made.
+//!
 //! What the hand is — its palm, fingers, thumb, palm normal and closing joints — is read
 //! from its kinematics alone ([`robot_hand::RobotHand::palm`], `fingers`). Placing and closing
 //! take distances at points sampled on every collision solid ([`SAMPLE_SPACING`] apart,
@@ -66,6 +75,20 @@ pub struct RobotGrasp {
     /// the object under gravity): after `sim.sd_steps` and after `sim.sd_hold_s`, cm.
     pub sd_cm: f64,
     pub sd_hold_cm: f64,
+    /// The approach line ran through the grasp centre (the second placement, tried
+    /// where the line through the palm's middle gave no opposition), not the palm's
+    /// middle.
+    pub placed_at_grasp_centre: bool,
+    /// The thumb closed its base (opposition) joint before the rest of it: the second
+    /// closing, tried where closing every joint together left no opposition.
+    pub thumb_base_first: bool,
+}
+
+/// How a candidate was placed and closed.
+#[derive(Debug, Clone, Copy)]
+struct Closing {
+    centred: bool,
+    thumb_base_first: bool,
 }
 
 /// The outcome of one object.
@@ -98,11 +121,12 @@ pub struct RobotSynth {
     fingers: Vec<Finger>,
     /// The angles of the open hand (zero, within the limits).
     open: Vec<f64>,
-    palm_normal: [f64; 3],
-    finger_dir: [f64; 3],
-    /// The middle of the palm's face (its centroid moved out along the normal to its
-    /// farthest point), at rest.
-    palm_face: [f64; 3],
+    /// The palm at rest: its normal, finger direction and face
+    /// ([`robot_hand::RobotHand::palm`]).
+    palm: robot_hand::Palm,
+    /// Where the thumb and the fingers meet, at rest, in the palm face's plane
+    /// ([`Self::grasp_centre`]).
+    grasp_centre: [f64; 3],
 }
 
 fn thin(points: Vec<[f64; 3]>, cell: f64) -> Vec<[f64; 3]> {
@@ -130,6 +154,51 @@ fn bisect(
         }
     }
     Ok((lo, hi))
+}
+
+/// The grasp centre: with every finger half closed (its closing joints halfway from
+/// open to their closing limits), the midpoint of the thumb's tip and the other
+/// fingertips' mean (a tip: the middle of the finger's last link's samples), moved along
+/// the palm normal into the palm face's plane. A small object on the approach line
+/// through it sits between the thumb and the fingers, where the line through the palm's
+/// middle can leave it under the fingers' roots and out of the thumb's reach.
+fn grasp_centre(
+    rig: &RobotRig,
+    samples: &[(usize, Vec<[f64; 3]>)],
+    fingers: &[Finger],
+    open: &[f64],
+    palm: &robot_hand::Palm,
+) -> Result<[f64; 3], SynthError> {
+    let mut q = open.to_vec();
+    for f in fingers {
+        for &(d, e) in &f.closing {
+            q[d] = 0.5 * (open[d] + e);
+        }
+    }
+    let frame = rig.frame(&[vec![0.0; 6], q].concat())?;
+    let tip = |f: &Finger| -> Option<[f64; 3]> {
+        let last = *f.links.last()?;
+        let pts = &samples.iter().find(|(k, _)| *k == last)?.1;
+        let sum = pts
+            .iter()
+            .fold([0.0; 3], |a, p| add(a, apply(&frame[last], *p)));
+        Some(scale(sum, 1.0 / pts.len().max(1) as f64))
+    };
+    let tips: Vec<[f64; 3]> = fingers.iter().filter_map(tip).collect();
+    if tips.len() != fingers.len() || tips.len() < 2 {
+        return Err(SynthError::Input(format!(
+            "{}: a finger has no collision geometry on its last link",
+            rig.hand().path.display()
+        )));
+    }
+    let others = tips[1..].iter().fold([0.0; 3], |a, p| {
+        add(a, scale(*p, 1.0 / (tips.len() - 1) as f64))
+    });
+    let c = scale(add(tips[0], others), 0.5);
+    Ok(sub(
+        c,
+        scale(palm.normal, dot(sub(c, palm.face), palm.normal)),
+    ))
 }
 
 fn apply(l: &LinkPose, x: [f64; 3]) -> [f64; 3] {
@@ -175,15 +244,16 @@ impl RobotSynth {
             })
             .collect();
         let palm = hand.palm()?;
+        let open = hand.open_pose();
+        let grasp_centre = grasp_centre(&rig, &samples, &fingers, &open, &palm)?;
         Ok(Self {
             rig,
             samples,
             full,
             fingers,
-            open: hand.open_pose(),
-            palm_normal: palm.normal,
-            finger_dir: palm.finger_dir,
-            palm_face: palm.face,
+            open,
+            palm,
+            grasp_centre,
         })
     }
 
@@ -193,7 +263,7 @@ impl RobotSynth {
 
     /// The palm normal, the fingers' direction and the palm face's middle, at rest.
     pub fn palm(&self) -> ([f64; 3], [f64; 3], [f64; 3]) {
-        (self.palm_normal, self.finger_dir, self.palm_face)
+        (self.palm.normal, self.palm.finger_dir, self.palm.face)
     }
 
     /// The fingers' names (the thumb first) and their rig links.
@@ -225,11 +295,7 @@ impl RobotSynth {
         };
         let u0 = normalize(cross(n_w, e));
         let f_w = add(scale(u0, roll.cos()), scale(cross(n_w, u0), roll.sin()));
-        let b_w = cross(n_w, f_w);
-        let (n_r, f_r) = (self.palm_normal, self.finger_dir);
-        let b_r = cross(n_r, f_r);
-        // R = [n_w f_w b_w] · [n_r f_r b_r]ᵀ
-        [0, 1, 2].map(|i| [0, 1, 2].map(|j| n_w[i] * n_r[j] + f_w[i] * f_r[j] + b_w[i] * b_r[j]))
+        self.palm.facing(n_w, f_w)
     }
 
     fn pose(&self, rot: &[[f64; 3]; 3], t: [f64; 3], q: &[f64]) -> Vec<f64> {
@@ -287,7 +353,13 @@ impl RobotSynth {
         })
     }
 
-    /// One candidate: `Ok(Err(reason))` when it is rejected.
+    /// One candidate: `Ok(Err(reason))` when it is rejected. Tried in up to four ways
+    /// until one is accepted — the approach line through the palm face's middle, then
+    /// through the grasp centre ([`Self::grasp_centre`]); on each, the fingers closed
+    /// all joints together, then the thumb's base first — each next way only where the
+    /// last left the thumb or the fingers off the object (no opposition) or the hand
+    /// could not be placed; the reason reported is the last way's.
+    #[allow(clippy::too_many_arguments)]
     fn candidate(
         &self,
         object: &Object,
@@ -297,10 +369,40 @@ impl RobotSynth {
         dir: [f64; 3],
         roll: f64,
     ) -> Result<Result<RobotGrasp, String>, SynthError> {
+        let mut result = Err(String::new());
+        for centred in [false, true] {
+            result = self.placed(object, ctx, shape, cfg, dir, roll, centred)?;
+            match &result {
+                Err(why) if why == "no opposition" || why.starts_with("below the table (open)") => {
+                }
+                _ => break,
+            }
+        }
+        Ok(result)
+    }
+
+    /// A candidate with the approach line through the palm face's middle or, `centred`,
+    /// through the grasp centre.
+    #[allow(clippy::too_many_arguments)]
+    fn placed(
+        &self,
+        object: &Object,
+        ctx: &ObjectContext,
+        shape: &sim::ObjectShape,
+        cfg: &Config,
+        dir: [f64; 3],
+        roll: f64,
+        centred: bool,
+    ) -> Result<Result<RobotGrasp, String>, SynthError> {
         let s = &cfg.synth;
         let rot = self.orientation(dir, roll);
         let centre = object.centre();
-        let face = mat_vec(&rot, self.palm_face);
+        let aim = if centred {
+            self.grasp_centre
+        } else {
+            self.palm.face
+        };
+        let face = mat_vec(&rot, aim);
         let wrist = |dist: f64| sub(add(centre, scale(dir, dist)), face);
         // The nearest distance to the object and the lowest height of the hand's points.
         let nearest =
@@ -345,39 +447,85 @@ impl RobotSynth {
         }
         let t = wrist(far);
         // Close each finger until it presses `robot_press` into the object or reaches
-        // the table (`table_clearance` above it), or to its limit.
-        let mut q = self.open.clone();
-        for f in &self.fingers {
-            let at = |frac: f64| {
-                let mut p = q.clone();
-                for &(d, e) in &f.closing {
-                    p[d] = self.open[d] + frac * (e - self.open[d]);
+        // the table (`table_clearance` above it), or to its limit: the closing joints of
+        // `dofs` together, as one fraction, from their values in `q`.
+        let close =
+            |q: &mut Vec<f64>, f: &Finger, dofs: &[(usize, f64)]| -> Result<(), SynthError> {
+                let from = q.clone();
+                let at = |frac: f64| {
+                    let mut p = from.clone();
+                    for &(d, e) in dofs {
+                        p[d] = from[d] + frac * (e - from[d]);
+                    }
+                    p
+                };
+                let blocked = |frac: f64| -> Result<bool, SynthError> {
+                    let (d, low) = nearest(t, &at(frac), Some(&f.links))?;
+                    Ok(-d >= s.robot_press || low < s.table_clearance)
+                };
+                // Swept in sixteenths (so that a finger never passes through a thin part
+                // unseen), then the first blocked step bisected.
+                const STEPS: usize = 16;
+                let mut frac = 1.0;
+                for k in 0..=STEPS {
+                    let x = k as f64 / STEPS as f64;
+                    if blocked(x)? {
+                        let (a, b) = if k == 0 {
+                            (0.0, 0.0)
+                        } else {
+                            ((k as f64 - 1.0) / STEPS as f64, x)
+                        };
+                        frac = bisect(a, b, 12, blocked)?.0;
+                        break;
+                    }
                 }
-                p
+                *q = at(frac);
+                Ok(())
             };
-            let blocked = |frac: f64| -> Result<bool, SynthError> {
-                let (d, low) = nearest(t, &at(frac), Some(&f.links))?;
-                Ok(-d >= s.robot_press || low < s.table_clearance)
-            };
-            // Swept in sixteenths (so that a finger never passes through a thin part
-            // unseen), then the first blocked step bisected.
-            const STEPS: usize = 16;
-            let mut frac = 1.0;
-            for k in 0..=STEPS {
-                let x = k as f64 / STEPS as f64;
-                if blocked(x)? {
-                    let (a, b) = if k == 0 {
-                        (0.0, 0.0)
-                    } else {
-                        ((k as f64 - 1.0) / STEPS as f64, x)
-                    };
-                    frac = bisect(a, b, 12, blocked)?.0;
-                    break;
+        // All of a finger's joints together first; where that leaves the thumb short of
+        // the object (no opposition), once more with the thumb's base joint (its
+        // opposition, nearest the palm) closed before the rest of the thumb.
+        let mut result = Err(String::new());
+        for thumb_base_first in [false, true] {
+            let mut q = self.open.clone();
+            for (i, f) in self.fingers.iter().enumerate() {
+                if thumb_base_first && i == 0 {
+                    if f.closing.len() < 2 {
+                        return Ok(result);
+                    }
+                    close(&mut q, f, &f.closing[..1])?;
+                    close(&mut q, f, &f.closing[1..])?;
+                } else {
+                    close(&mut q, f, &f.closing)?;
                 }
             }
-            q = at(frac);
+            let how = Closing {
+                centred,
+                thumb_base_first,
+            };
+            result = self.judge(ctx, shape, cfg, dir, t, &rot, &q, how)?;
+            if !matches!(&result, Err(why) if why == "no opposition") {
+                break;
+            }
         }
-        let pose = self.pose(&rot, t, &q);
+        Ok(result)
+    }
+
+    /// The exact checks and the lift test of the closed hand at wrist `t`, `rot`.
+    #[allow(clippy::too_many_arguments)]
+    fn judge(
+        &self,
+        ctx: &ObjectContext,
+        shape: &sim::ObjectShape,
+        cfg: &Config,
+        dir: [f64; 3],
+        t: [f64; 3],
+        rot: &[[f64; 3]; 3],
+        q: &[f64],
+        how: Closing,
+    ) -> Result<Result<RobotGrasp, String>, SynthError> {
+        let s = &cfg.synth;
+        let pose = self.pose(rot, t, q);
         let frame = self.rig.frame(&pose)?;
         // Exact checks.
         let all = self.points(&frame, None, true);
@@ -422,10 +570,10 @@ impl RobotSynth {
                 let qi: Vec<f64> = self
                     .open
                     .iter()
-                    .zip(&q)
+                    .zip(q)
                     .map(|(o, x)| o + c * (x - o))
                     .collect();
-                self.pose(&rot, at, &qi)
+                self.pose(rot, at, &qi)
             })
             .collect();
         let link_frames: Vec<HandFrame> = approach
@@ -453,6 +601,8 @@ impl RobotSynth {
             lift_cm: r.height_gain_cm,
             sd_cm: sd.sd_cm,
             sd_hold_cm: sd.sd_hold_cm,
+            placed_at_grasp_centre: how.centred,
+            thumb_base_first: how.thumb_base_first,
         }))
     }
 }

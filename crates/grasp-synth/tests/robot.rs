@@ -19,14 +19,19 @@ fn hand(file: &str) -> Option<RobotHand> {
     Some(RobotHand::load(&d.join(file)).unwrap())
 }
 
-const HANDS: [(&str, &str); 2] = [
-    ("leap_hand/leap_hand_right.urdf", "thumb_fingertip"),
-    ("allegro_hand/allegro_hand_right.urdf", "link_15.0"),
+/// The file, its thumb's tip link and its thumb's base (opposition) joint.
+const HANDS: [(&str, &str, &str); 2] = [
+    ("leap_hand/leap_hand_right.urdf", "thumb_fingertip", "12"),
+    (
+        "allegro_hand/allegro_hand_right.urdf",
+        "link_15.0",
+        "joint_12.0",
+    ),
 ];
 
 #[test]
 fn the_palm_fingers_and_thumb_are_read_from_the_kinematics() {
-    for (file, thumb_tip) in HANDS {
+    for (file, thumb_tip, thumb_base) in HANDS {
         let Some(h) = hand(file) else { return };
         let s = RobotSynth::new(&h).unwrap();
         let (n, f, _) = s.palm();
@@ -44,6 +49,16 @@ fn the_palm_fingers_and_thumb_are_read_from_the_kinematics() {
             .map(|&k| h.links[s.rig().source_link(k).unwrap()].name.as_str())
             .collect();
         assert!(names.contains(&thumb_tip), "{file}: the thumb is {names:?}");
+        // The thumb's closing joints from the palm out: the first is the one the second
+        // closing (thumb base first) closes alone.
+        let thumb = &h.fingers().unwrap()[0];
+        let joints: Vec<&str> = thumb
+            .closing
+            .iter()
+            .map(|&(d, _)| h.joints[h.dofs[d]].name.as_str())
+            .collect();
+        assert_eq!(joints.first(), Some(&thumb_base), "{file}: {joints:?}");
+        assert!(joints.len() >= 2, "{file}: {joints:?}");
     }
 }
 
@@ -57,7 +72,7 @@ fn accepted_robot_grasps_hold_when_checked_again() {
         .find(|o| o.name == "can")
         .unwrap();
     let ctx = judge::ObjectContext::new(&can.mesh, &can.name, &cfg).unwrap();
-    for (file, _) in HANDS {
+    for (file, ..) in HANDS {
         let Some(h) = hand(file) else { return };
         let s = RobotSynth::new(&h).unwrap();
         let r = s.object(&can, &ctx, &cfg).unwrap();
