@@ -148,6 +148,14 @@ pub fn problem(
     Ok((start, target))
 }
 
+/// One object's planned reaches: an episode per method and problem, and the plans.
+#[derive(Debug, Clone)]
+pub struct ObjectRun {
+    pub episodes: Vec<RobotEpisode>,
+    /// Per method (in the order run), per problem, the plan's poses frame by frame.
+    pub plans: Vec<(String, Vec<Vec<Vec<f64>>>)>,
+}
+
 /// Plans `problems` (start, target) on one object with each of `methods` ([`METHODS`])
 /// and runs the lift test on each plan. `grasp` indexes label the episodes.
 #[allow(clippy::too_many_arguments)]
@@ -160,11 +168,15 @@ pub fn run_object(
     problems: &[(usize, Vec<f64>, Vec<f64>)],
     methods: &[String],
     cfg: &Config,
-) -> Result<Vec<RobotEpisode>, EvalError> {
+) -> Result<ObjectRun, EvalError> {
     check_methods(methods)?;
     let mut out = Vec::new();
+    let mut plans = Vec::new();
     if problems.is_empty() {
-        return Ok(out);
+        return Ok(ObjectRun {
+            episodes: out,
+            plans,
+        });
     }
     let b = problems.len() as i64;
     let field = GridSdf::new(&vec![field_data; problems.len()], Device::Cpu, Kind::Float)?;
@@ -213,6 +225,7 @@ pub fn run_object(
         let all: Vec<f64> = Vec::try_from(frames.to_kind(Kind::Double).flatten(0, -1))?;
         let per = all.len() / problems.len();
         let p = hand_pose_dim(hand);
+        let mut these = Vec::new();
         for (i, (g, ..)) in problems.iter().enumerate() {
             let poses: Vec<Vec<f64>> = all[i * per..(i + 1) * per]
                 .chunks(p)
@@ -232,9 +245,168 @@ pub fn run_object(
                 approach_depth_mm: depth[i] * 1e3,
                 seconds,
             });
+            these.push(poses);
         }
+        plans.push((method.clone(), these));
     }
-    Ok(out)
+    Ok(ObjectRun {
+        episodes: out,
+        plans,
+    })
+}
+
+/// What to draw and write of the first problems' plans (`tpgp hand plan --renders N
+/// --gltf N --export-meshes N`): PNG panels (a panel per method: the start, two frames
+/// on the way and the end, hand vertices inside the object red), an animated glTF (the
+/// methods side by side, frames where any of the planner's hand points is inside the
+/// object red), OBJ files of object and hand per frame.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Figures {
+    pub renders: usize,
+    pub gltf: usize,
+    pub export_meshes: usize,
+}
+
+/// One method's plan of one problem, ready to draw: the hand mesh of every frame and
+/// whether any of the planner's hand points is inside the object there.
+struct Drawn {
+    method: String,
+    meshes: Vec<mesh::TriMesh>,
+    marked: Vec<bool>,
+}
+
+impl Figures {
+    /// Figures of `run`'s problems while fewer than asked are done (`done` so far, over
+    /// all objects); returns the new count and the files and folders written.
+    #[allow(clippy::too_many_arguments)]
+    pub fn draw(
+        &self,
+        rig: &sim::RobotRig,
+        ph: &robot_hand::PlanningHand,
+        object: &benchmark::Object,
+        problems: &[(usize, Vec<f64>, Vec<f64>)],
+        run: &ObjectRun,
+        done: usize,
+        fps: f64,
+        out: &std::path::Path,
+    ) -> Result<(usize, Vec<std::path::PathBuf>), EvalError> {
+        let mut written = Vec::new();
+        let most = self.renders.max(self.gltf).max(self.export_meshes);
+        if done >= most {
+            return Ok((done, written));
+        }
+        let exact = sdf::ExactSdf::new(&object.mesh, &object.name)?;
+        let inside = |pts: &[[f64; 3]]| -> Vec<bool> {
+            exact
+                .distance_many(pts)
+                .into_iter()
+                .map(|d| d < 0.0)
+                .collect()
+        };
+        let mut n = done;
+        for (i, (k, ..)) in problems.iter().enumerate() {
+            if n >= most {
+                break;
+            }
+            let label = format!("{}_{k:02}", object.name);
+            let mut drawn = Vec::new();
+            for (method, plans) in &run.plans {
+                let poses = &plans[i];
+                let meshes = poses
+                    .iter()
+                    .map(|q| Ok(rig.posed_mesh(&rig.frame(q)?)))
+                    .collect::<Result<Vec<_>, EvalError>>()?;
+                let pts = mano::DiffHand::pose(
+                    ph,
+                    &Tensor::from_slice(&poses.concat())
+                        .view([poses.len() as i64, -1])
+                        .to_kind(Kind::Float),
+                )?
+                .vertices;
+                let mut marked = Vec::new();
+                for f in 0..poses.len() as i64 {
+                    let v: Vec<f64> =
+                        Vec::try_from(pts.get(f).to_kind(Kind::Double).flatten(0, -1))?;
+                    let p: Vec<[f64; 3]> = v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+                    marked.push(inside(&p).contains(&true));
+                }
+                drawn.push(Drawn {
+                    method: method.clone(),
+                    meshes,
+                    marked,
+                });
+            }
+            let made = |dir: std::path::PathBuf| -> Result<std::path::PathBuf, EvalError> {
+                std::fs::create_dir_all(&dir).map_err(|e| EvalError::File {
+                    path: dir.clone(),
+                    message: format!("cannot create: {e}"),
+                })?;
+                Ok(dir)
+            };
+            // Panels and motions left to right in the methods' order.
+            let folder = |ext: &str| made(out.with_extension(ext));
+            if n < self.renders {
+                let panels: Vec<crate::render::Panel<'_>> = drawn
+                    .iter()
+                    .map(|d| {
+                        let last = d.meshes.len() - 1;
+                        let hands: Vec<mesh::TriMesh> = [0, last / 3, 2 * last / 3, last]
+                            .iter()
+                            .map(|&f| d.meshes[f].clone())
+                            .collect();
+                        crate::render::Panel {
+                            object: &object.mesh,
+                            inside: hands.iter().map(|m| inside(&m.vertices)).collect(),
+                            hands,
+                        }
+                    })
+                    .collect();
+                let file = folder("renders")?.join(format!("{label}.png"));
+                crate::render::write_png(&file, &panels, crate::render::Style::default())?;
+                written.push(file);
+            }
+            if n < self.gltf {
+                let faces = drawn[0].meshes[0].faces.clone();
+                let scene = motion_gltf::Scene {
+                    object: &object.mesh,
+                    hand_faces: &faces,
+                    motions: drawn
+                        .iter()
+                        .map(|d| motion_gltf::Motion {
+                            name: d.method.clone(),
+                            frames: d.meshes.iter().map(|m| m.vertices.clone()).collect(),
+                            marked: d.marked.clone(),
+                        })
+                        .collect(),
+                    fps,
+                };
+                let file = folder("motions")?.join(format!("{label}.glb"));
+                motion_gltf::write(&file, &scene)?;
+                written.push(file);
+            }
+            if n < self.export_meshes {
+                for d in &drawn {
+                    let dir = made(folder("meshes")?.join(format!("{label}_{}", d.method)))?;
+                    for (f, hand) in d.meshes.iter().enumerate() {
+                        let mut scene = object.mesh.clone();
+                        let off = scene.vertices.len() as u32;
+                        scene.vertices.extend(&hand.vertices);
+                        scene
+                            .faces
+                            .extend(hand.faces.iter().map(|t| t.map(|x| x + off)));
+                        let file = dir.join(format!("frame_{f:04}.obj"));
+                        mesh::write::obj(&scene, &file).map_err(|e| EvalError::File {
+                            path: file.clone(),
+                            message: e.to_string(),
+                        })?;
+                    }
+                    written.push(dir);
+                }
+            }
+            n += 1;
+        }
+        Ok((n, written))
+    }
 }
 
 fn hand_pose_dim(hand: &PlanningHand) -> usize {

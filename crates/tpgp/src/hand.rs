@@ -82,6 +82,19 @@ pub enum HandCmd {
         /// Methods, comma-separated: tpgp, chomp-jto, chomp, cem, linear (tpgp among them).
         #[arg(long, value_delimiter = ',', default_value = "tpgp,chomp-jto,linear")]
         methods: Vec<String>,
+        /// Draw the first N problems' plans (a panel per method: the start, two frames on
+        /// the way and the end; hand points inside the object red) into
+        /// `<out>.renders/OBJECT_K.png`.
+        #[arg(long, default_value_t = 0)]
+        renders: usize,
+        /// Write the first N problems' plans as animated glTF (the methods side by side,
+        /// frames with a hand point inside the object red) to `<out>.motions/OBJECT_K.glb`.
+        #[arg(long, default_value_t = 0)]
+        gltf: usize,
+        /// Write the first N problems' plans as OBJ files, object and hand, one per frame:
+        /// `<out>.meshes/OBJECT_K_METHOD/frame_XXXX.obj`.
+        #[arg(long, default_value_t = 0)]
+        export_meshes: usize,
         /// Experiment config ([planner], [jto], [chomp], [cem], [data], [sim], [grid]).
         #[arg(long)]
         config: Option<PathBuf>,
@@ -323,6 +336,7 @@ fn robot_plan(
     objects: &str,
     per_object: usize,
     methods: &[String],
+    figures: eval::robot::Figures,
     config: Option<&Path>,
     seed: Option<u64>,
     cache: &Path,
@@ -348,6 +362,7 @@ fn robot_plan(
     }
     let objs = eval::pipeline::objects(objects, cfg.seed, eval::pipeline::Size::Default)?;
     let mut episodes = Vec::new();
+    let mut drawn = 0;
     let empty = Vec::new();
     for entry in doc["objects"].as_array().unwrap_or(&empty) {
         let name = entry["object"].as_str().unwrap_or("");
@@ -387,8 +402,14 @@ fn robot_plan(
         }
         let grid = sdf::grid::planner_grid(&o.mesh, &o.name, &cfg.grid, Some(cache))?;
         let shape = sim::ObjectShape::new(&o.mesh, &o.name)?;
-        let eps = eval::robot::run_object(&rig, &ph, name, &grid, &shape, &problems, methods, &cfg)
+        let run = eval::robot::run_object(&rig, &ph, name, &grid, &shape, &problems, methods, &cfg)
             .with_context(|| format!("object `{name}`"))?;
+        let (now, files) = figures.draw(&rig, &ph, o, &problems, &run, drawn, cfg.data.fps, out)?;
+        drawn = now;
+        for f in files {
+            eprintln!("wrote {}", f.display());
+        }
+        let eps = run.episodes;
         let lifted: Vec<String> = methods
             .iter()
             .map(|m| {
@@ -441,6 +462,9 @@ pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
             objects,
             per_object,
             methods,
+            renders,
+            gltf,
+            export_meshes,
             config,
             seed,
             cache,
@@ -451,6 +475,11 @@ pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
             &objects,
             per_object,
             &methods,
+            eval::robot::Figures {
+                renders,
+                gltf,
+                export_meshes,
+            },
             config.as_deref(),
             seed,
             &cache,

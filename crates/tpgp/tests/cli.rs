@@ -1373,7 +1373,7 @@ fn data_synth_and_train_hposer_killed_and_restarted_end_as_an_uninterrupted_run(
 }
 
 #[test]
-fn robot_grasps_are_written_and_replay_in_the_physics_exactly() {
+fn robot_grasps_replay_in_the_physics_exactly_and_their_plans_export() {
     // `tpgp hand grasps` on one YCB object with the Allegro hand, then `tpgp sim lift`
     // and `sim hold --grasp` replay its first accepted grasp from the file: the same
     // height gain and displacement, bit for bit (the file's numbers round-trip).
@@ -1456,4 +1456,80 @@ fn robot_grasps_are_written_and_replay_in_the_physics_exactly() {
     );
     let (ok, text, _) = run("lift", "nothing");
     assert!(!ok && text.contains("expected OBJECT/K"), "{text}");
+    // `tpgp hand plan` to that grasp, TPGP and the line, with the motion and the OBJ
+    // frames: the two files, written by different paths, hold the same hands.
+    std::fs::write(
+        &cfg,
+        "[synth]\ncandidates_per_object = 6\ntop_candidates = 2\n[planner]\nmax_iters = 30\n",
+    )
+    .unwrap();
+    let plan = d.path().join("plan.json");
+    let (ok, text) = tpgp(&[
+        "hand",
+        "plan",
+        "--model",
+        allegro.to_str().unwrap(),
+        "--grasps",
+        out.to_str().unwrap(),
+        "--objects",
+        ycb.to_str().unwrap(),
+        "--per-object",
+        "1",
+        "--methods",
+        "tpgp,linear",
+        "--gltf",
+        "1",
+        "--export-meshes",
+        "1",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--cache",
+        d.path().join("cache").to_str().unwrap(),
+        "--out",
+        plan.to_str().unwrap(),
+    ]);
+    assert!(ok, "{text}");
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&plan).unwrap()).unwrap();
+    assert_eq!(doc["methods"], serde_json::json!(["tpgp", "linear"]));
+    assert_eq!(doc["episodes"].as_array().unwrap().len(), 2);
+    assert_eq!(doc["tpgp_vs"][0]["other"], "linear");
+    let glb = d.path().join("plan.motions/003_cracker_box_00.glb");
+    let shown = motion_gltf::read::read(&std::fs::read(&glb).unwrap()).unwrap();
+    let names: Vec<&str> = shown.iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(names, ["tpgp", "linear"]);
+    let mut worst = 0f64;
+    for m in &shown {
+        assert_eq!(m.frames.len(), 41, "{}", m.name);
+        let dir = d
+            .path()
+            .join(format!("plan.meshes/003_cracker_box_00_{}", m.name));
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 41);
+        for (k, f) in m.frames.iter().enumerate() {
+            let text = std::fs::read_to_string(dir.join(format!("frame_{k:04}.obj"))).unwrap();
+            let v: Vec<[f64; 3]> = text
+                .lines()
+                .filter_map(|l| l.strip_prefix("v "))
+                .map(|l| {
+                    let x: Vec<f64> = l.split_whitespace().map(|t| t.parse().unwrap()).collect();
+                    [x[0], x[1], x[2]]
+                })
+                .collect();
+            let hand = &v[v.len() - f.len()..];
+            for (a, b) in f.iter().zip(hand) {
+                for c in 0..3 {
+                    worst = worst.max((a[c] - b[c]).abs());
+                }
+            }
+        }
+    }
+    assert!(worst < 1e-5, "glTF against OBJ frames: {worst} m");
+    // Both start from the same pose.
+    let first = |m: &motion_gltf::read::Shown| m.frames[0].clone();
+    let gap = first(&shown[0])
+        .iter()
+        .zip(first(&shown[1]))
+        .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    assert!(gap < 1e-5, "the starts differ by {gap} m");
 }
