@@ -527,25 +527,7 @@ fn plan_writes_a_trajectory_from_start_to_grasp_and_rejects_bad_input() {
         .mesh
         .vertices
         .len();
-    let mut worst = 0f64;
-    for (k, f) in shown[1].frames.iter().enumerate() {
-        let text = std::fs::read_to_string(frames.join(format!("frame_{k:04}.obj"))).unwrap();
-        let v: Vec<[f64; 3]> = text
-            .lines()
-            .filter_map(|l| l.strip_prefix("v "))
-            .map(|l| {
-                let x: Vec<f64> = l.split_whitespace().map(|t| t.parse().unwrap()).collect();
-                [x[0], x[1], x[2]]
-            })
-            .collect();
-        let hand = &v[ball_vertices..];
-        assert_eq!(hand.len(), f.len(), "frame {k}");
-        for (a, b) in f.iter().zip(hand) {
-            for c in 0..3 {
-                worst = worst.max((a[c] - b[c]).abs());
-            }
-        }
-    }
+    let worst = against_obj_frames(&shown[1].frames, &frames, Some(ball_vertices));
     assert!(worst < 1e-5, "glTF against OBJ frames: {worst} m");
     // HDF5 output.
     let h5 = d.path().join("traj.h5");
@@ -1498,32 +1480,19 @@ fn robot_grasps_replay_in_the_physics_exactly_and_their_plans_export() {
     let shown = motion_gltf::read::read(&std::fs::read(&glb).unwrap()).unwrap();
     let names: Vec<&str> = shown.iter().map(|s| s.name.as_str()).collect();
     assert_eq!(names, ["tpgp", "linear"]);
-    let mut worst = 0f64;
     for m in &shown {
         assert_eq!(m.frames.len(), 41, "{}", m.name);
         let dir = d
             .path()
             .join(format!("plan.meshes/003_cracker_box_00_{}", m.name));
         assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 41);
-        for (k, f) in m.frames.iter().enumerate() {
-            let text = std::fs::read_to_string(dir.join(format!("frame_{k:04}.obj"))).unwrap();
-            let v: Vec<[f64; 3]> = text
-                .lines()
-                .filter_map(|l| l.strip_prefix("v "))
-                .map(|l| {
-                    let x: Vec<f64> = l.split_whitespace().map(|t| t.parse().unwrap()).collect();
-                    [x[0], x[1], x[2]]
-                })
-                .collect();
-            let hand = &v[v.len() - f.len()..];
-            for (a, b) in f.iter().zip(hand) {
-                for c in 0..3 {
-                    worst = worst.max((a[c] - b[c]).abs());
-                }
-            }
-        }
+        let worst = against_obj_frames(&m.frames, &dir, None);
+        assert!(
+            worst < 1e-5,
+            "{}: glTF against OBJ frames: {worst} m",
+            m.name
+        );
     }
-    assert!(worst < 1e-5, "glTF against OBJ frames: {worst} m");
     // Both start from the same pose.
     let first = |m: &motion_gltf::read::Shown| m.frames[0].clone();
     let gap = first(&shown[0])
@@ -1532,4 +1501,34 @@ fn robot_grasps_replay_in_the_physics_exactly_and_their_plans_export() {
         .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).abs()).fold(0.0, f64::max))
         .fold(0.0, f64::max);
     assert!(gap < 1e-5, "the starts differ by {gap} m");
+}
+
+/// The largest coordinate difference between glTF keyframes and the hand in the OBJ
+/// frames `dir/frame_KKKK.obj` (the object first: its vertex count, or `None` for "the
+/// file's last vertices are the hand's").
+fn against_obj_frames(
+    frames: &[Vec<[f64; 3]>],
+    dir: &std::path::Path,
+    object_vertices: Option<usize>,
+) -> f64 {
+    let mut worst = 0f64;
+    for (k, f) in frames.iter().enumerate() {
+        let text = std::fs::read_to_string(dir.join(format!("frame_{k:04}.obj"))).unwrap();
+        let v: Vec<[f64; 3]> = text
+            .lines()
+            .filter_map(|l| l.strip_prefix("v "))
+            .map(|l| {
+                let x: Vec<f64> = l.split_whitespace().map(|t| t.parse().unwrap()).collect();
+                [x[0], x[1], x[2]]
+            })
+            .collect();
+        let hand = &v[object_vertices.unwrap_or(v.len().saturating_sub(f.len()))..];
+        assert_eq!(hand.len(), f.len(), "frame {k}");
+        for (a, b) in f.iter().zip(hand) {
+            for c in 0..3 {
+                worst = worst.max((a[c] - b[c]).abs());
+            }
+        }
+    }
+    worst
 }
