@@ -316,19 +316,20 @@ impl Figures {
                     .iter()
                     .map(|q| Ok(rig.posed_mesh(&rig.frame(q)?)))
                     .collect::<Result<Vec<_>, EvalError>>()?;
-                let pts = mano::DiffHand::pose(
-                    ph,
-                    &Tensor::from_slice(&poses.concat())
-                        .view([poses.len() as i64, -1])
-                        .to_kind(Kind::Float),
-                )?
-                .vertices;
+                // The glTF's red frames (only it shows them): any planner point inside.
                 let mut marked = Vec::new();
-                for f in 0..poses.len() as i64 {
-                    let v: Vec<f64> =
-                        Vec::try_from(pts.get(f).to_kind(Kind::Double).flatten(0, -1))?;
+                if n < self.gltf {
+                    let pts = mano::DiffHand::pose(
+                        ph,
+                        &Tensor::from_slice(&poses.concat())
+                            .view([poses.len() as i64, -1])
+                            .to_kind(Kind::Float),
+                    )?
+                    .vertices;
+                    let v: Vec<f64> = Vec::try_from(pts.to_kind(Kind::Double).flatten(0, -1))?;
                     let p: Vec<[f64; 3]> = v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
-                    marked.push(inside(&p).contains(&true));
+                    let per = p.len() / poses.len();
+                    marked = p.chunks(per).map(|f| inside(f).contains(&true)).collect();
                 }
                 drawn.push(Drawn {
                     method: method.clone(),

@@ -36,7 +36,7 @@
 //! thinned to one per cell of that size); the acceptance checks at every sample and
 //! every solid vertex.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::BTreeMap;
 use std::time::Instant;
 
 use benchmark::Object;
@@ -125,17 +125,13 @@ pub struct RobotSynth {
     /// ([`robot_hand::RobotHand::palm`]).
     palm: robot_hand::Palm,
     /// Where the thumb and the fingers meet, at rest, in the palm face's plane
-    /// ([`Self::grasp_centre`]).
+    /// ([`grasp_centre`]).
     grasp_centre: [f64; 3],
 }
 
-fn thin(points: Vec<[f64; 3]>, cell: f64) -> Vec<[f64; 3]> {
-    let mut seen = HashSet::new();
-    points
-        .into_iter()
-        .filter(|p| seen.insert(p.map(|x| (x / cell).floor() as i64)))
-        .collect()
-}
+/// The rejections that send a candidate on to its next way (see `candidate`).
+const NO_OPPOSITION: &str = "no opposition";
+const OPEN_BELOW_TABLE: &str = "below the table (open)";
 
 /// `n` halvings of [`lo`, `hi`]: where `upper(m)` holds, `m` becomes the upper end,
 /// else the lower; the final bracket.
@@ -221,7 +217,7 @@ impl RobotSynth {
             .collect();
         let samples: Vec<(usize, Vec<[f64; 3]>)> = full
             .iter()
-            .map(|(k, p)| (*k, thin(p.clone(), SAMPLE_SPACING)))
+            .map(|(k, p)| (*k, mesh::thin(p.iter().copied(), SAMPLE_SPACING)))
             .collect();
         if !samples.iter().any(|(k, _)| *k == 0) {
             return Err(SynthError::Input(format!(
@@ -355,7 +351,7 @@ impl RobotSynth {
 
     /// One candidate: `Ok(Err(reason))` when it is rejected. Tried in up to four ways
     /// until one is accepted — the approach line through the palm face's middle, then
-    /// through the grasp centre ([`Self::grasp_centre`]); on each, the fingers closed
+    /// through the grasp centre ([`grasp_centre`]); on each, the fingers closed
     /// all joints together, then the thumb's base first — each next way only where the
     /// last left the thumb or the fingers off the object (no opposition) or the hand
     /// could not be placed; the reason reported is the last way's.
@@ -372,10 +368,8 @@ impl RobotSynth {
         let mut result = Err(String::new());
         for centred in [false, true] {
             result = self.placed(object, ctx, shape, cfg, dir, roll, centred)?;
-            match &result {
-                Err(why) if why == "no opposition" || why.starts_with("below the table (open)") => {
-                }
-                _ => break,
+            if !matches!(&result, Err(why) if why == NO_OPPOSITION || why == OPEN_BELOW_TABLE) {
+                break;
             }
         }
         Ok(result)
@@ -441,7 +435,7 @@ impl RobotSynth {
         };
         if !clear(far)? {
             if !clear(far + 0.3)? {
-                return Ok(Err("below the table (open)".into()));
+                return Ok(Err(OPEN_BELOW_TABLE.into()));
             }
             far = bisect(far, far + 0.3, 20, clear)?.1;
         }
@@ -485,26 +479,34 @@ impl RobotSynth {
         // All of a finger's joints together first; where that leaves the thumb short of
         // the object (no opposition), once more with the thumb's base joint (its
         // opposition, nearest the palm) closed before the rest of the thumb.
+        // Each finger's closing sees only its own links, which only its own joints move:
+        // the other fingers close once, for both ways of closing the thumb.
+        let (thumb, others) = self
+            .fingers
+            .split_first()
+            .ok_or_else(|| SynthError::Input("a robot hand without fingers".into()))?;
+        let mut rest = self.open.clone();
+        for f in others {
+            close(&mut rest, f, &f.closing)?;
+        }
         let mut result = Err(String::new());
         for thumb_base_first in [false, true] {
-            let mut q = self.open.clone();
-            for (i, f) in self.fingers.iter().enumerate() {
-                if thumb_base_first && i == 0 {
-                    if f.closing.len() < 2 {
-                        return Ok(result);
-                    }
-                    close(&mut q, f, &f.closing[..1])?;
-                    close(&mut q, f, &f.closing[1..])?;
-                } else {
-                    close(&mut q, f, &f.closing)?;
+            let mut q = rest.clone();
+            if thumb_base_first {
+                if thumb.closing.len() < 2 {
+                    return Ok(result);
                 }
+                close(&mut q, thumb, &thumb.closing[..1])?;
+                close(&mut q, thumb, &thumb.closing[1..])?;
+            } else {
+                close(&mut q, thumb, &thumb.closing)?;
             }
             let how = Closing {
                 centred,
                 thumb_base_first,
             };
             result = self.judge(ctx, shape, cfg, dir, t, &rot, &q, how)?;
-            if !matches!(&result, Err(why) if why == "no opposition") {
+            if !matches!(&result, Err(why) if why == NO_OPPOSITION) {
                 break;
             }
         }
@@ -557,7 +559,7 @@ impl RobotSynth {
         let thumb = contacts.iter().any(|c| c == "thumb");
         let other = contacts.iter().any(|c| c.starts_with("finger"));
         if !(thumb && other) {
-            return Ok(Err("no opposition".into()));
+            return Ok(Err(NO_OPPOSITION.into()));
         }
         // The lift test after a straight reach.
         let frames = s.approach_frames.max(3);

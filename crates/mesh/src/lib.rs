@@ -23,6 +23,16 @@ pub mod write;
 pub use read::read;
 pub use topology::Topology;
 
+/// `points` thinned to the first of each cell of a grid of side `cell` (metres): an even
+/// spread of [`TriMesh::surface_samples`] without the repeats on shared edges.
+pub fn thin(points: impl IntoIterator<Item = [f64; 3]>, cell: f64) -> Vec<[f64; 3]> {
+    let mut seen = std::collections::HashSet::new();
+    points
+        .into_iter()
+        .filter(|p| seen.insert(p.map(|x| (x / cell).floor() as i64)))
+        .collect()
+}
+
 /// An indexed triangle mesh. Faces are counter-clockwise seen from outside, so a closed,
 /// correctly oriented mesh has positive [`TriMesh::signed_volume`].
 #[derive(Debug, Clone, PartialEq, Default)]

@@ -1,8 +1,6 @@
 //! A robot hand as the planners' [`mano::DiffHand`]: points sampled on its solids, its
 //! link origins and two palm markers as joints, its joint limits.
 
-use std::collections::HashSet;
-
 use mano::{DiffHand, ManoError, Posed};
 use mesh::vec3::{add, dot, scale, sub};
 use tch::{Device, Kind, Tensor};
@@ -49,12 +47,12 @@ impl PlanningHand {
             .links
             .iter()
             .map(|l| {
-                let mut seen = HashSet::new();
-                l.solids
-                    .iter()
-                    .flat_map(|s| s.mesh.surface_samples(PLANNING_SPACING))
-                    .filter(|p| seen.insert(p.map(|x| (x / PLANNING_SPACING).floor() as i64)))
-                    .collect()
+                mesh::thin(
+                    l.solids
+                        .iter()
+                        .flat_map(|s| s.mesh.surface_samples(PLANNING_SPACING)),
+                    PLANNING_SPACING,
+                )
             })
             .collect();
         let layer = RobotLayer::with_points(hand, &points, device, kind)?;

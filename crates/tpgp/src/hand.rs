@@ -80,10 +80,10 @@ pub enum HandCmd {
         #[arg(long, default_value_t = 3)]
         per_object: usize,
         /// Methods, comma-separated: tpgp, chomp-jto, chomp, cem, linear (tpgp among them).
-        #[arg(long, value_delimiter = ',', default_value = "tpgp,chomp-jto,linear")]
+        #[arg(long, value_delimiter = ',', default_values = eval::robot::DEFAULT_METHODS)]
         methods: Vec<String>,
         /// Draw the first N problems' plans (a panel per method: the start, two frames on
-        /// the way and the end; hand points inside the object red) into
+        /// the way and the end; hand vertices inside the object red) into
         /// `<out>.renders/OBJECT_K.png`.
         #[arg(long, default_value_t = 0)]
         renders: usize,
