@@ -109,6 +109,39 @@ impl VoxelisedObject {
         n.map(|c| c as f64 * self.grid.h.powi(3))
     }
 
+    /// `[solid, surface]` as [`Self::overlaps`] for a hand made of several closed solids
+    /// that may overlap each other (a robot hand's link solids): an object voxel counts
+    /// once when its centre is inside any of them, m³.
+    pub fn overlaps_union(&self, parts: &[TriMesh]) -> [f64; 2] {
+        let mut hit = vec![false; self.grid.len()];
+        for part in parts {
+            let Some(g) =
+                mesh::voxel::grid_of(part, self.grid.h).and_then(|gp| gp.intersect(&self.grid))
+            else {
+                continue;
+            };
+            let inside = voxelise(part, &g);
+            let off = [0, 1, 2].map(|k| (g.first[k] - self.grid.first[k]) as usize);
+            for k in 0..g.dims[2] {
+                for j in 0..g.dims[1] {
+                    for i in 0..g.dims[0] {
+                        if inside[g.index(i, j, k)] {
+                            hit[self.grid.index(i + off[0], j + off[1], k + off[2])] = true;
+                        }
+                    }
+                }
+            }
+        }
+        let mut n = [0usize; 2];
+        for (o, &h) in hit.iter().enumerate() {
+            if h {
+                n[0] += usize::from(self.occupied[o]);
+                n[1] += usize::from(self.surface[o]);
+            }
+        }
+        n.map(|c| c as f64 * self.grid.h.powi(3))
+    }
+
     pub fn voxel(&self) -> f64 {
         self.grid.h
     }
@@ -129,16 +162,40 @@ pub fn penetration_volumes(
         .par_iter()
         .map(|f| object.overlaps(f).map(|v| v * 1e6))
         .collect();
+    Ok(volumes(&both, object.voxel()))
+}
+
+/// TPV and GPV of a trajectory whose hand is, per frame, several closed solids that may
+/// overlap each other (a robot hand's links): [`VoxelisedObject::overlaps_union`] per
+/// frame, frames in parallel.
+pub fn penetration_volumes_of_solids(
+    frames: &[Vec<TriMesh>],
+    object: &VoxelisedObject,
+) -> Result<PenetrationVolumes, MetricsError> {
+    if frames.is_empty() {
+        return Err(MetricsError::Input(
+            "a trajectory needs at least one frame".into(),
+        ));
+    }
+    let both: Vec<[f64; 2]> = frames
+        .par_iter()
+        .map(|f| object.overlaps_union(f).map(|v| v * 1e6))
+        .collect();
+    Ok(volumes(&both, object.voxel()))
+}
+
+/// Per-frame `[solid, surface]` volumes (cm³, at least one frame) → TPV and GPV.
+fn volumes(both: &[[f64; 2]], voxel_m: f64) -> PenetrationVolumes {
     let mean = |k: usize| both.iter().map(|b| b[k]).sum::<f64>() / both.len() as f64;
     let last = both.last().copied().unwrap_or([0.0; 2]);
-    Ok(PenetrationVolumes {
+    PenetrationVolumes {
         per_frame_cm3: both.iter().map(|b| b[0]).collect(),
         tpv_cm3: mean(0),
         gpv_cm3: last[0],
         tpv_surface_cm3: mean(1),
         gpv_surface_cm3: last[1],
-        voxel_m: object.voxel(),
-    })
+        voxel_m,
+    }
 }
 
 /// Smooth error (cm/s³) of keypoints `[frames][21 or any K][3]` sampled at `fps`: the

@@ -1,7 +1,10 @@
 //! Metrics against analytic answers.
 
 use mesh::primitives::{cuboid, icosphere};
-use metrics::{VoxelisedObject, contact, jerk_profile, penetration_volumes, smooth_error, thirds};
+use metrics::{
+    VoxelisedObject, contact, jerk_profile, penetration_volumes, penetration_volumes_of_solids,
+    smooth_error, thirds,
+};
 use sdf::ExactSdf;
 
 #[test]
@@ -98,6 +101,45 @@ fn penetration_volumes_of_a_ball_passing_through_a_box() {
     // Same as the mesh crate's pairwise overlap.
     let direct = mesh::voxel::overlap_volume(&frames[1], &boxm, 0.005) * 1e6;
     assert_eq!(direct, pv.per_frame_cm3[1]);
+}
+
+#[test]
+fn a_hand_of_overlapping_solids_counts_each_object_voxel_once() {
+    // A robot hand's link solids overlap each other. The object: a 10 cm box a quarter
+    // voxel off the lattice (cells 0..=19 per axis have their centres inside). Two hand
+    // solids: one over x > 5 cm (cells 10..=19 along x: 10 × 20 × 20), one over
+    // y > 5 cm (20 × 10 × 20); they share 10 × 10 × 20 cells, so the union is
+    // 4000 + 4000 − 2000 = 6000 cells, where summing the parts would count 8000.
+    let h = 0.005;
+    let q = 0.25 * h;
+    let obj = VoxelisedObject::new(&cuboid([q; 3], [0.1 + q; 3]), h).unwrap();
+    let a = cuboid([0.0501, -0.05, -0.05], [0.2, 0.2, 0.2]);
+    let b = cuboid([-0.05, 0.0501, -0.05], [0.2, 0.2, 0.2]);
+    let cell = h.powi(3);
+    let union = obj.overlaps_union(&[a.clone(), b.clone()]);
+    assert!(
+        (union[0] - 6000.0 * cell).abs() < 1e-12,
+        "{}",
+        union[0] / cell
+    );
+    assert!((obj.overlap(&a) - 4000.0 * cell).abs() < 1e-12);
+    assert!((obj.overlap(&b) - 4000.0 * cell).abs() < 1e-12);
+    // Surface voxels in the union: the object's outer layer (21³ − 19³ cells of its
+    // 21³-cell grid) with x ≥ 10 or y ≥ 10 = all minus the x, y < 10 corner block
+    // (10 × 10 × 21 cells, of which the 9 × 9 × 19 interior ones are not on the surface).
+    let shell = (21 * 21 * 21 - 19 * 19 * 19) - (10 * 10 * 21 - 9 * 9 * 19);
+    assert!(
+        (union[1] - shell as f64 * cell).abs() < 1e-12,
+        "{}",
+        union[1] / cell
+    );
+    // A trajectory: the two solids, then both far away; TPV is the mean, GPV the last.
+    let away = vec![cuboid([0.3; 3], [0.4; 3]), cuboid([0.35; 3], [0.45; 3])];
+    let pv = penetration_volumes_of_solids(&[vec![a, b], away], &obj).unwrap();
+    assert!((pv.per_frame_cm3[0] - 6000.0 * cell * 1e6).abs() < 1e-9);
+    assert_eq!(pv.gpv_cm3, 0.0);
+    assert!((pv.tpv_cm3 - 3000.0 * cell * 1e6).abs() < 1e-9);
+    assert!(penetration_volumes_of_solids(&[], &obj).is_err());
 }
 
 #[test]
