@@ -338,6 +338,35 @@ impl RobotRig {
         out
     }
 
+    /// Every collision solid posed at `frame`, each its own closed mesh (in
+    /// [`Self::solids`]' order): what volume metrics take, since solids of neighbouring
+    /// links may overlap.
+    pub fn posed_solids(&self, frame: &[LinkPose]) -> Vec<mesh::TriMesh> {
+        self.solids
+            .iter()
+            .map(|(k, m)| {
+                let l = &frame[*k];
+                let v = m
+                    .vertices
+                    .iter()
+                    .map(|&v| vec3::add(vec3::mat_vec(&l.rotation, v), l.translation))
+                    .collect();
+                mesh::TriMesh::new(v, m.faces.clone())
+            })
+            .collect()
+    }
+
+    /// Each rig link's joint position at `frame` (the root's origin first): a robot
+    /// hand's keypoints, as MANO's joints are a human hand's.
+    pub fn keypoints(&self, frame: &[LinkPose]) -> Vec<[f64; 3]> {
+        self.rig
+            .links
+            .iter()
+            .zip(frame)
+            .map(|(link, l)| vec3::add(vec3::mat_vec(&l.rotation, link.anchor), l.translation))
+            .collect()
+    }
+
     /// Each convex piece's points posed at `frame`: the hand as
     /// [`crate::simulation_displacement`] takes it.
     pub fn posed_pieces(&self, frame: &[LinkPose]) -> Vec<Vec<[f64; 3]>> {

@@ -430,3 +430,54 @@ fn bad_robot_poses_and_frames_are_errors() {
         .to_string();
     assert!(e.contains("16 link poses; the hand has 17 links"), "{e}");
 }
+
+#[test]
+fn keypoints_and_posed_solids_are_the_forward_kinematics() {
+    // At a random pose within the limits, the rig's keypoints are the jointed links'
+    // (and the root's) origins and its posed solids the links' solids, both as
+    // `RobotHand::link_frames` after the wrist puts them: an independent f64 chain.
+    for file in HANDS {
+        let Some(h) = hand(file) else { return };
+        let rig = RobotRig::new(&h).unwrap();
+        let mut rng = util::SplitMix(7);
+        let mut pose = vec![0.02, -0.01, 0.3, 0.4, -0.9, 1.7];
+        for &j in &h.dofs {
+            let jt = &h.joints[j];
+            pose.push(jt.lower + (jt.upper - jt.lower) * rng.uniform());
+        }
+        let wrist = robot_hand::Transform {
+            r: mano::rotation_matrix([pose[3], pose[4], pose[5]]),
+            t: [pose[0], pose[1], pose[2]],
+        };
+        let links = h.link_frames(&pose[6..]);
+        let frame = rig.frame(&pose).unwrap();
+        let keys = rig.keypoints(&frame);
+        assert_eq!(keys.len(), rig.rig.links.len());
+        for (k, p) in keys.iter().enumerate() {
+            let want = wrist.then(&links[rig.source_link(k).unwrap()]).t;
+            for c in 0..3 {
+                assert!((p[c] - want[c]).abs() < 1e-12, "{file} keypoint {k}");
+            }
+        }
+        let solids = rig.posed_solids(&frame);
+        let want: Vec<[f64; 3]> = h
+            .links
+            .iter()
+            .zip(&links)
+            .flat_map(|(l, f)| {
+                let w = wrist.then(f);
+                l.solids
+                    .iter()
+                    .flat_map(move |s| s.mesh.vertices.iter().map(move |&v| w.apply(v)))
+            })
+            .collect();
+        let got: Vec<[f64; 3]> = solids.iter().flat_map(|m| m.vertices.clone()).collect();
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(&want) {
+            for c in 0..3 {
+                assert!((g[c] - w[c]).abs() < 1e-12, "{file}");
+            }
+        }
+        assert_eq!(solids.len(), rig.solids().len());
+    }
+}
