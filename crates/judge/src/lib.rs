@@ -8,7 +8,9 @@
 //!   config — with [`Judge::pose`] (trajectories → [`Posed`] vertices, keypoints, link
 //!   frames) and the scorers: [`Judge::score`] for everything a record holds,
 //!   [`Judge::grasp`] for a grasp checked along its approach (the synthesiser's
-//!   acceptance), and the single terms for the performance report.
+//!   acceptance), and the single terms for the performance report;
+//! - [`RobotScorer`]: the same [`Scores`] for a URDF robot hand's trajectory (its link
+//!   solids, joint positions and PD rig; [`robot`] says what differs).
 //!
 //! Scoring works on plain data ([`Posed`]), never on tensors, so trajectories are judged
 //! in parallel. **Invariant:** judges, never plans; the evaluation runner, the
@@ -16,6 +18,9 @@
 //! a GSR or a GPV means the same thing wherever it is printed.
 
 use std::sync::OnceLock;
+
+pub mod robot;
+pub use robot::RobotScorer;
 
 pub use sim::Outcome;
 
