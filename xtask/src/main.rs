@@ -24,7 +24,7 @@ Any other command is passed to the `tpgp` binary (built in release mode):
   sim      physics: the lift test (GSR) and simulation displacement (SD)
   train-hposer   train the pose prior (resumes from its --out folder)
   train-refiners train the learned baselines' networks (alias train-baselines): Table II's refiners (RefineNet, GraspTTA's ContactNet, ContactOpt's DeepContact) and Table I's GOAL (MNet) and TOCH; reimplemented; resumes
-  eval     run methods on a benchmark and print Tables I-III (the main job)
+  eval     run methods on a benchmark and print Tables I-III (the main job); --hand URDF: a robot hand's
   ablate   Table III's ablation; with --dim-z 3,5,8,20 also Table IV
   tables / merge   re-render tables; merge shard runs
   plan     one trajectory for your own object and grasp

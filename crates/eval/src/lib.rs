@@ -56,4 +56,6 @@ pub enum EvalError {
     Torch(#[from] tch::TchError),
     #[error(transparent)]
     Gltf(#[from] motion_gltf::GltfError),
+    #[error(transparent)]
+    Robot(#[from] robot_hand::RobotHandError),
 }

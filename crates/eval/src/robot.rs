@@ -1,9 +1,11 @@
-//! Planning on robot hands, judged by the robot lift test: for accepted grasps of a
-//! URDF hand (`tpgp hand grasps`), a start pose and a noisy target are drawn, TPGP + JTO
-//! ("w/o HPoser", on the joint vector, the targets kept within the limits) and the
-//! straight line plan from one to the other, and the PD lift test on the robot's
-//! revolute joints decides; CHOMP (± JTO) and CEM on the same costs and limits are the
-//! planned baselines ([`METHODS`]).
+//! Planning on robot hands, judged as the human hand's plans are: for accepted grasps of
+//! a URDF hand (`tpgp hand grasps`), a start pose and a noisy target are drawn; TPGP ±
+//! JTO ("w/o HPoser", on the joint vector, the targets kept within the limits), CHOMP
+//! (± JTO), CEM and the straight line plan from one to the other ([`METHODS`]); every
+//! plan becomes the human hand's [`crate::Record`] through [`judge::RobotScorer`] (TPV
+//! / GPV over the link solids, SE over the joint positions, CR, SD, the PD lift test on
+//! the robot's revolute joints), and [`plan_run`] turns a run folder of them into
+//! Tables I–III.
 //!
 //! The problems follow the human benchmark's rules where they apply (`[data]`): the
 //! start's palm `start_distance` from the grasp's, out along the grasp's approach
@@ -22,58 +24,31 @@ use tpgp_config::Config;
 use tpgp_opt::{Planner, TrajectoryPlanner};
 
 use crate::EvalError;
-use crate::stats::{Episode, Estimate, cluster_bootstrap, sign_test};
 
-/// One planned problem's outcome per method.
-#[derive(Debug, Clone, Serialize)]
-pub struct RobotEpisode {
-    pub object: String,
-    pub grasp: usize,
-    pub method: String,
-    pub success: bool,
-    pub outcome: String,
-    /// The plan's C_ptr over the approach: the depths of all the hand's points inside the
-    /// object (grid SDF) summed, averaged over the frames before the target, mm
-    /// ([`tpgp_opt::Planner::approach_penetration`]); comparable between methods on one
-    /// hand, not between hands (their point counts differ).
-    pub approach_depth_mm: f64,
-    pub seconds: f64,
-}
+/// The methods a robot hand's reaches are planned with, by name — the human hand's
+/// names where the method is the same: TPGP on the joint vector ("w/o HPoser") with and
+/// without JTO, CHOMP with and without JTO, CEM over TPGP's timing parameters and the
+/// straight line. Every method keeps the frames and the refined target within the joint
+/// limits. (An HPoser for a robot hand is not built yet: no `tpgp` row.)
+pub const METHODS: [&str; 6] = [
+    "tpgp-nohposer",
+    "tpgp-nojto-nohposer",
+    "chomp-jto",
+    "chomp",
+    "cem",
+    "linear",
+];
 
-/// A method's GSR over the episodes, with its cluster-bootstrap interval.
-#[derive(Debug, Clone, Serialize)]
-pub struct MethodSummary {
-    pub method: String,
-    pub gsr: f64,
-    pub lo: f64,
-    pub hi: f64,
-    pub episodes: usize,
-    pub objects: usize,
-}
+/// The methods `tpgp hand plan` runs unless told otherwise: all of them (Tables I–III).
+pub const DEFAULT_METHODS: [&str; 6] = METHODS;
 
-/// TPGP against another method on the same problems: the problems only one of the two
-/// lifted, and the exact sign test on them.
-#[derive(Debug, Clone, Serialize)]
-pub struct Comparison {
-    pub other: String,
-    pub tpgp_only: usize,
-    pub other_only: usize,
-    pub p: f64,
-}
-
-/// The methods a robot hand's reaches are planned with, by name: TPGP + JTO ("w/o
-/// HPoser", on the joint vector), CHOMP with and without JTO, CEM over TPGP's timing
-/// parameters and the straight line. Every method keeps the frames and the refined
-/// target within the joint limits.
-pub const METHODS: [&str; 5] = ["tpgp", "chomp-jto", "chomp", "cem", "linear"];
-
-/// The methods `tpgp hand plan` runs unless told otherwise (CEM costs about as much
-/// again as the others together on LEAP).
-pub const DEFAULT_METHODS: [&str; 3] = ["tpgp", "chomp-jto", "linear"];
-
-/// Checks a method list: known names, each once, `tpgp` among them (the comparisons are
-/// against it).
+/// Checks a method list: at least one, known names, each once.
 pub fn check_methods(methods: &[String]) -> Result<(), EvalError> {
+    if methods.is_empty() {
+        return Err(EvalError::Input(
+            "give at least one robot-hand method".into(),
+        ));
+    }
     for (i, m) in methods.iter().enumerate() {
         if !METHODS.contains(&m.as_str()) {
             return Err(EvalError::Input(format!(
@@ -84,11 +59,6 @@ pub fn check_methods(methods: &[String]) -> Result<(), EvalError> {
         if methods[..i].contains(m) {
             return Err(EvalError::Input(format!("method `{m}` given twice")));
         }
-    }
-    if !methods.iter().any(|m| m == "tpgp") {
-        return Err(EvalError::Input(
-            "the robot-hand methods must include `tpgp` (the comparisons are against it)".into(),
-        ));
     }
     Ok(())
 }
@@ -148,111 +118,186 @@ pub fn problem(
     Ok((start, target))
 }
 
-/// One object's planned reaches: an episode per method and problem, and the plans.
+/// One reach to plan: the `grasp`-th accepted grasp of its object, the run's `sample`
+/// number (unique over the run: records, pairings and the bootstrap use it).
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct Problem {
+    pub sample: usize,
+    pub object: String,
+    pub grasp: usize,
+    pub start: Vec<f64>,
+    pub target: Vec<f64>,
+}
+
+/// A robot hand made ready to plan and judge: the physics rig, the planners' hand, the
+/// scorer and the name of the part each rig link belongs to (`palm`, `thumb`,
+/// `finger k`: the knock-over table's first touch).
+pub struct RobotKit<'a> {
+    pub hand: &'a RobotHand,
+    pub rig: &'a sim::RobotRig,
+    pub planning: &'a PlanningHand,
+    pub scorer: judge::RobotScorer<'a>,
+    pub parts: Vec<String>,
+}
+
+impl<'a> RobotKit<'a> {
+    pub fn new(
+        hand: &'a RobotHand,
+        rig: &'a sim::RobotRig,
+        planning: &'a PlanningHand,
+        cfg: &'a Config,
+    ) -> Result<Self, EvalError> {
+        let fingers = hand.fingers()?;
+        let parts = (0..rig.rig.links.len())
+            .map(|k| {
+                let link = rig.source_link(k).unwrap_or(0);
+                fingers
+                    .iter()
+                    .find(|f| f.links.contains(&link))
+                    .map_or_else(|| "palm".to_owned(), |f| f.name.clone())
+            })
+            .collect();
+        Ok(Self {
+            hand,
+            rig,
+            planning,
+            scorer: judge::RobotScorer::new(rig, cfg),
+            parts,
+        })
+    }
+}
+
+/// One object's planned reaches: a record per method and problem, and the plans of the
+/// methods planned here (per method in the order run, per problem, the poses frame by
+/// frame).
 #[derive(Debug, Clone)]
 pub struct ObjectRun {
-    pub episodes: Vec<RobotEpisode>,
-    /// Per method (in the order run), per problem, the plan's poses frame by frame.
+    pub records: Vec<crate::Record>,
     pub plans: Vec<(String, Vec<Vec<Vec<f64>>>)>,
 }
 
-/// Plans `problems` (start, target) on one object with each of `methods` ([`METHODS`])
-/// and runs the lift test on each plan. `grasp` indexes label the episodes.
+/// Plans `problems` on one object with each of `methods` ([`METHODS`]) — skipping the
+/// (method, sample) pairs in `done` — and judges every plan as the human hand's are
+/// ([`judge::RobotScorer`]: TPV/GPV, SE, CR, SD, the lift test).
 #[allow(clippy::too_many_arguments)]
 pub fn run_object(
-    rig: &sim::RobotRig,
-    hand: &PlanningHand,
-    object: &str,
+    kit: &RobotKit<'_>,
+    object: &benchmark::Object,
+    ctx: &judge::ObjectContext,
     field_data: &sdf::grid::GridData,
-    shape: &sim::ObjectShape,
-    problems: &[(usize, Vec<f64>, Vec<f64>)],
+    problems: &[Problem],
     methods: &[String],
+    done: &std::collections::BTreeSet<(String, usize, u64)>,
     cfg: &Config,
 ) -> Result<ObjectRun, EvalError> {
     check_methods(methods)?;
-    let mut out = Vec::new();
+    let mut records = Vec::new();
     let mut plans = Vec::new();
-    if problems.is_empty() {
-        return Ok(ObjectRun {
-            episodes: out,
-            plans,
-        });
-    }
-    let b = problems.len() as i64;
-    let field = GridSdf::new(&vec![field_data; problems.len()], Device::Cpu, Kind::Float)?;
-    let rows = |k: usize| -> Tensor {
-        let flat: Vec<f64> = problems
-            .iter()
-            .flat_map(|p| if k == 0 { p.1.clone() } else { p.2.clone() })
-            .collect();
-        Tensor::from_slice(&flat).view([b, -1]).to_kind(Kind::Float)
+    let hand = kit.planning;
+    // TPGP without JTO is the same planner with JTO switched off (CHOMP's JTO is its own
+    // flag; CEM has none).
+    let jto_on = cfg.jto.clone();
+    let jto_off = tpgp_config::JtoConfig {
+        enabled: false,
+        ..cfg.jto.clone()
     };
-    let (start, target) = (rows(0), rows(1));
-    let planner = || Planner {
+    let with = |jto| Planner {
         layer: hand,
         config: &cfg.planner,
-        jto: &cfg.jto,
+        jto,
         attraction: hand.attraction(),
         prior: None,
         preshape: None,
     };
-    let tpgp = planner();
     for method in methods {
-        let clock = std::time::Instant::now();
+        let todo: Vec<&Problem> = problems
+            .iter()
+            .filter(|p| !done.contains(&(method.clone(), p.sample, cfg.seed)))
+            .collect();
+        if todo.is_empty() {
+            continue;
+        }
+        let b = todo.len() as i64;
+        let field = GridSdf::new(&vec![field_data; todo.len()], Device::Cpu, Kind::Float)?;
+        let rows = |get: fn(&Problem) -> &Vec<f64>| -> Tensor {
+            let flat: Vec<f64> = todo.iter().flat_map(|p| get(p).clone()).collect();
+            Tensor::from_slice(&flat).view([b, -1]).to_kind(Kind::Float)
+        };
+        let (start, target) = (rows(|p| &p.start), rows(|p| &p.target));
         let chomp = |jto: bool| baselines::Chomp {
-            tpgp: planner(),
+            tpgp: with(&jto_on),
             cfg: &cfg.chomp,
             jto,
             covariant: true,
         };
-        let frames = match method.as_str() {
-            "linear" => tpgp_opt::mapping::linear(&start, &target, cfg.planner.frames),
-            "tpgp" => tpgp.plan(&field, &start, &target)?.frames,
-            "chomp-jto" => chomp(true).plan_batch(&field, &start, &target)?.frames,
-            "chomp" => chomp(false).plan_batch(&field, &start, &target)?.frames,
+        let clock = std::time::Instant::now();
+        let (frames, status) = match method.as_str() {
+            "linear" => (
+                tpgp_opt::mapping::linear(&start, &target, cfg.planner.frames),
+                vec!["-".to_owned(); todo.len()],
+            ),
             _ => {
-                baselines::Cem {
-                    tpgp: planner(),
-                    cfg: &cfg.cem,
-                    seed: cfg.seed,
-                }
-                .plan_batch(&field, &start, &target)?
-                .frames
+                let plan = match method.as_str() {
+                    "tpgp-nohposer" => with(&jto_on).plan(&field, &start, &target)?,
+                    "tpgp-nojto-nohposer" => with(&jto_off).plan(&field, &start, &target)?,
+                    "chomp-jto" => chomp(true).plan_batch(&field, &start, &target)?,
+                    "chomp" => chomp(false).plan_batch(&field, &start, &target)?,
+                    _ => baselines::Cem {
+                        tpgp: with(&jto_on),
+                        cfg: &cfg.cem,
+                        seed: cfg.seed,
+                    }
+                    .plan_batch(&field, &start, &target)?,
+                };
+                let st = plan.status.iter().map(crate::runner::status_name).collect();
+                (plan.frames, st)
             }
         };
-        let seconds = clock.elapsed().as_secs_f64() / problems.len() as f64;
-        let depth = tpgp.approach_penetration(&field, &frames)?;
+        let seconds = clock.elapsed().as_secs_f64() / todo.len() as f64;
         let all: Vec<f64> = Vec::try_from(frames.to_kind(Kind::Double).flatten(0, -1))?;
-        let per = all.len() / problems.len();
-        let p = hand_pose_dim(hand);
-        let mut these = Vec::new();
-        for (i, (g, ..)) in problems.iter().enumerate() {
-            let poses: Vec<Vec<f64>> = all[i * per..(i + 1) * per]
-                .chunks(p)
-                .map(<[f64]>::to_vec)
-                .collect();
-            let link_frames = poses
-                .iter()
-                .map(|q| rig.frame(q))
-                .collect::<Result<Vec<_>, _>>()?;
-            let r = sim::lift_test(&rig.rig, &link_frames, shape, cfg.data.fps, &cfg.sim, false)?;
-            out.push(RobotEpisode {
-                object: object.to_owned(),
-                grasp: *g,
+        let per = all.len() / todo.len();
+        let p = mano::DiffHand::pose_dim(hand) as usize;
+        let these: Vec<Vec<Vec<f64>>> = all
+            .chunks(per)
+            .map(|t| t.chunks(p).map(<[f64]>::to_vec).collect())
+            .collect();
+        let scores = kit.scorer.score_all(ctx, &these)?;
+        for ((pr, sc), st) in todo.iter().zip(scores).zip(status) {
+            records.push(crate::Record {
                 method: method.clone(),
-                success: r.success,
-                outcome: format!("{:?}", r.outcome),
-                approach_depth_mm: depth[i] * 1e3,
+                sample: pr.sample,
+                seed: cfg.seed,
+                object: object.name.clone(),
+                family: object.family.clone(),
+                grasp: String::new(),
+                success: sc.success,
+                outcome: format!("{:?}", sc.outcome),
+                tpv_cm3: sc.tpv_cm3,
+                gpv_cm3: sc.gpv_cm3,
+                tpv_surface_cm3: Some(sc.tpv_surface_cm3),
+                gpv_surface_cm3: Some(sc.gpv_surface_cm3),
+                se_cm_s3: sc.se_cm_s3,
+                se_thirds: Some(sc.se_thirds),
+                se_wrist: Some(sc.se_wrist),
+                in_contact: sc.in_contact,
+                max_depth_mm: sc.max_depth_mm,
+                sd_cm: sc.sd_cm,
                 seconds,
+                batch: todo.len(),
+                status: st,
+                touch_at: sc.first_touch.map(|t| t.0),
+                touch_part: sc
+                    .first_touch
+                    .and_then(|t| kit.parts.get(t.1).cloned())
+                    .unwrap_or_default(),
+                moved_at: sc.moved_at,
             });
-            these.push(poses);
         }
-        plans.push((method.clone(), these));
+        if todo.len() == problems.len() {
+            plans.push((method.clone(), these));
+        }
     }
-    Ok(ObjectRun {
-        episodes: out,
-        plans,
-    })
+    Ok(ObjectRun { records, plans })
 }
 
 /// What to draw and write of the first problems' plans (`tpgp hand plan --renders N
@@ -281,10 +326,9 @@ impl Figures {
     #[allow(clippy::too_many_arguments)]
     pub fn draw(
         &self,
-        rig: &sim::RobotRig,
-        ph: &robot_hand::PlanningHand,
+        kit: &RobotKit<'_>,
         object: &benchmark::Object,
-        problems: &[(usize, Vec<f64>, Vec<f64>)],
+        problems: &[Problem],
         run: &ObjectRun,
         done: usize,
         fps: f64,
@@ -292,7 +336,7 @@ impl Figures {
     ) -> Result<(usize, Vec<std::path::PathBuf>), EvalError> {
         let mut written = Vec::new();
         let most = self.renders.max(self.gltf).max(self.export_meshes);
-        if done >= most {
+        if done >= most || run.plans.is_empty() {
             return Ok((done, written));
         }
         let exact = sdf::ExactSdf::new(&object.mesh, &object.name)?;
@@ -304,11 +348,12 @@ impl Figures {
                 .collect()
         };
         let mut n = done;
-        for (i, (k, ..)) in problems.iter().enumerate() {
+        let (rig, ph) = (kit.rig, kit.planning);
+        for (i, pr) in problems.iter().enumerate() {
             if n >= most {
                 break;
             }
-            let label = format!("{}_{k:02}", object.name);
+            let label = format!("{}_{:02}", object.name, pr.grasp);
             let mut drawn = Vec::new();
             for (method, plans) in &run.plans {
                 let poses = &plans[i];
@@ -345,7 +390,7 @@ impl Figures {
                 Ok(dir)
             };
             // Panels and motions left to right in the methods' order.
-            let folder = |ext: &str| made(out.with_extension(ext));
+            let folder = |name: &str| made(out.join(name));
             if n < self.renders {
                 let panels: Vec<crate::render::Panel<'_>> = drawn
                     .iter()
@@ -410,59 +455,301 @@ impl Figures {
     }
 }
 
-fn hand_pose_dim(hand: &PlanningHand) -> usize {
-    mano::DiffHand::pose_dim(hand) as usize
+/// Everything `tpgp hand plan` needs.
+pub struct PlanSpec<'a> {
+    pub hand: &'a RobotHand,
+    /// The `tpgp hand grasps` file.
+    pub grasps: &'a std::path::Path,
+    /// The objects the grasps were made on, and where they came from (`procedural` or a
+    /// folder).
+    pub objects: &'a [benchmark::Object],
+    pub objects_source: &'a str,
+    /// Grasps planned per object (its first accepted ones).
+    pub per_object: usize,
+    pub methods: &'a [String],
+    pub figures: Figures,
+    pub cfg: &'a Config,
+    /// The grid-SDF cache folder.
+    pub cache: Option<&'a std::path::Path>,
+    /// The run's folder: `records.jsonl`, `inputs.json`, `problems.json`,
+    /// `provenance.txt`, `tables.md`, `tables.csv`, `report.html`, figures.
+    pub out: &'a std::path::Path,
 }
 
-/// Per-method GSR with intervals (in `methods`' order), and TPGP against every other
-/// method on the problems both planned.
-pub fn summarise(
-    episodes: &[RobotEpisode],
-    methods: &[String],
-) -> (Vec<MethodSummary>, Vec<Comparison>) {
-    let mut sums = Vec::new();
-    for m in methods {
-        let eps: Vec<Episode<'_>> = episodes
+/// What a robot run wrote.
+pub struct PlanReport {
+    pub records: Vec<crate::Record>,
+    pub tables: crate::tables::Tables,
+    pub problems: usize,
+    pub objects: usize,
+    pub written: Vec<std::path::PathBuf>,
+}
+
+/// Per object (by name), its accepted grasps: pose and approach direction each.
+pub type Grasps = Vec<(String, Vec<(Vec<f64>, [f64; 3])>)>;
+
+/// Reads a `tpgp hand grasps` file of `hand`: per object, its accepted grasps' poses
+/// and approach directions, in the file's order.
+pub fn read_grasps(path: &std::path::Path, hand: &RobotHand) -> Result<Grasps, EvalError> {
+    let ferr = |m: String| EvalError::File {
+        path: path.to_owned(),
+        message: m,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| ferr(format!("cannot read: {e}")))?;
+    let doc: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| ferr(format!("not JSON: {e}")))?;
+    if doc["hand"].as_str() != Some(hand.name.as_str()) {
+        return Err(ferr(format!(
+            "grasps of hand `{}`, not of `{}`",
+            doc["hand"].as_str().unwrap_or("?"),
+            hand.name
+        )));
+    }
+    let objects = doc["objects"]
+        .as_array()
+        .ok_or_else(|| ferr("no `objects` list (not a `tpgp hand grasps` file?)".into()))?;
+    let mut out = Vec::new();
+    for entry in objects {
+        let name = entry["object"]
+            .as_str()
+            .ok_or_else(|| ferr("an object without a name".into()))?;
+        let mut grasps = Vec::new();
+        for (k, g) in entry["accepted"]
+            .as_array()
+            .map_or(&[][..], Vec::as_slice)
             .iter()
-            .filter(|e| &e.method == m)
-            .map(|e| Episode {
-                object: &e.object,
-                sample: e.grasp,
-                value: if e.success { 100.0 } else { 0.0 },
+            .enumerate()
+        {
+            let pose: Vec<f64> = serde_json::from_value(g["pose"].clone())
+                .map_err(|e| ferr(format!("`{name}` grasp {k}: pose: {e}")))?;
+            let dir: [f64; 3] = serde_json::from_value(g["approach_dir"].clone())
+                .map_err(|e| ferr(format!("`{name}` grasp {k}: approach_dir: {e}")))?;
+            if pose.len() != hand.pose_dim() {
+                return Err(ferr(format!(
+                    "`{name}` grasp {k} has {} values, the hand {}",
+                    pose.len(),
+                    hand.pose_dim()
+                )));
+            }
+            if pose.iter().chain(&dir).any(|x| !x.is_finite()) {
+                return Err(ferr(format!("`{name}` grasp {k} holds a non-finite value")));
+            }
+            grasps.push((pose, dir));
+        }
+        out.push((name.to_owned(), grasps));
+    }
+    Ok(out)
+}
+
+/// The problems of a run: each object's first `per_object` grasps, numbered in order.
+pub fn problems(
+    hand: &RobotHand,
+    grasps: &Grasps,
+    per_object: usize,
+    cfg: &Config,
+) -> Result<Vec<Problem>, EvalError> {
+    let palm = hand.palm()?;
+    let mut out = Vec::new();
+    for (name, gs) in grasps {
+        for (k, (pose, dir)) in gs.iter().take(per_object).enumerate() {
+            let mut rng = util::SplitMix(
+                cfg.seed ^ util::hash_str(name) ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            );
+            let (start, target) = problem(hand, &palm, pose, *dir, cfg, &mut rng)?;
+            out.push(Problem {
+                sample: out.len(),
+                object: name.clone(),
+                grasp: k,
+                start,
+                target,
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Plans and judges a robot hand's reaches to its accepted grasps, resuming from the
+/// folder's records (a run killed part-way goes on where it stopped; a folder made with
+/// other inputs is refused), and writes the records, the tables (Tables I–III as the
+/// human hand's, [`crate::tables::tables`]) and the report. `progress` gets a line per
+/// object.
+pub fn plan_run(
+    spec: &PlanSpec<'_>,
+    progress: &mut dyn FnMut(&str),
+) -> Result<PlanReport, EvalError> {
+    check_methods(spec.methods)?;
+    let cfg = spec.cfg;
+    let hand = spec.hand;
+    let grasps = read_grasps(spec.grasps, hand)?;
+    for (name, _) in &grasps {
+        if !spec.objects.iter().any(|o| &o.name == name) {
+            return Err(EvalError::File {
+                path: spec.grasps.to_owned(),
+                message: format!("object `{name}` is not in {}", spec.objects_source),
+            });
+        }
+    }
+    let problems = problems(hand, &grasps, spec.per_object, cfg)?;
+    // The inputs a resume must share: config, problems (and the objects' meshes), hand.
+    let mut b = util::Fnv::new();
+    for p in &problems {
+        b.bytes(p.object.as_bytes());
+        b.f64s(&p.start);
+        b.f64s(&p.target);
+    }
+    for o in spec.objects {
+        if problems.iter().any(|p| p.object == o.name) {
+            b.bytes(o.name.as_bytes());
+            b.f64s(o.mesh.vertices.as_flattened());
+            b.u32s(o.mesh.faces.as_flattened());
+        }
+    }
+    let mut h = util::Fnv::new();
+    for l in &hand.links {
+        h.bytes(l.name.as_bytes());
+        for s in &l.solids {
+            h.f64s(s.mesh.vertices.as_flattened());
+        }
+    }
+    for j in &hand.joints {
+        h.bytes(j.name.as_bytes());
+        h.f64s(&[j.lower, j.upper, j.effort, j.axis[0], j.axis[1], j.axis[2]]);
+    }
+    let inputs = crate::inputs::RunInputs {
+        config: serde_json::to_value(cfg)
+            .map_err(|e| EvalError::Input(format!("cannot serialise the config: {e}")))?,
+        benchmark: b.hex(),
+        hand_model: format!("{} (URDF) {}", hand.name, h.hex()),
+        hposer: Default::default(),
+        refiners: Default::default(),
+        device: "Cpu".into(),
+    };
+    let mut store = crate::Store::open(spec.out)?;
+    inputs.check_or_write(spec.out, !store.records.is_empty())?;
+    let file = |name: &str| spec.out.join(name);
+    let write = |path: std::path::PathBuf, text: &str| -> Result<(), EvalError> {
+        util::atomic::write_bytes(&path, text.as_bytes()).map_err(|e| EvalError::File {
+            path: e.path,
+            message: e.message,
+        })
+    };
+    let doc = serde_json::json!({
+        "hand": hand.name,
+        "urdf": hand.path.display().to_string(),
+        "dofs": hand.dofs.iter().map(|&j| hand.joints[j].name.clone()).collect::<Vec<_>>(),
+        "pose_layout": "wrist translation (3), wrist axis-angle (3), joint angles in `dofs` order; object coordinates, metres and radians",
+        "grasps": spec.grasps.display().to_string(),
+        "seed": cfg.seed,
+        "problems": problems,
+    });
+    let json = serde_json::to_string_pretty(&doc)
+        .map_err(|e| EvalError::Input(format!("cannot serialise the problems: {e}")))?;
+    write(file("problems.json"), &json)?;
+    let objects = problems
+        .iter()
+        .map(|p| p.object.as_str())
+        .collect::<std::collections::BTreeSet<_>>()
+        .len();
+    write(
+        file("provenance.txt"),
+        &format!(
+            "robot hand `{}` ({}); grasps {} (first {} per object), {} problems on {} objects \
+             from {}, seed {}; TPV/GPV over the link solids' union, SE over the joint \
+             positions, lift test and SD in rapier3d on the URDF's revolute joints; planning \
+             on the CPU with {} threads",
+            hand.name,
+            hand.path.display(),
+            spec.grasps.display(),
+            spec.per_object,
+            problems.len(),
+            objects,
+            spec.objects_source,
+            cfg.seed,
+            rayon::current_num_threads()
+        ),
+    )?;
+    let rig = sim::RobotRig::new(hand)?;
+    let planning = PlanningHand::new(hand, Device::Cpu, Kind::Float)?;
+    let kit = RobotKit::new(hand, &rig, &planning, cfg)?;
+    let mut drawn = 0;
+    let mut written = Vec::new();
+    for o in spec.objects {
+        let mine: Vec<Problem> = problems
+            .iter()
+            .filter(|p| p.object == o.name)
+            .cloned()
+            .collect();
+        if mine.is_empty() {
+            continue;
+        }
+        let done = store.done();
+        if spec.methods.iter().all(|m| {
+            mine.iter()
+                .all(|p| done.contains(&(m.clone(), p.sample, cfg.seed)))
+        }) {
+            progress(&format!("{}: done before (records kept)", o.name));
+            continue;
+        }
+        let clock = std::time::Instant::now();
+        let grid = sdf::grid::planner_grid(&o.mesh, &o.name, &cfg.grid, spec.cache)?;
+        let ctx = judge::ObjectContext::new(&o.mesh, &o.name, cfg)?;
+        let run = run_object(&kit, o, &ctx, &grid, &mine, spec.methods, &done, cfg)?;
+        store.append(&run.records)?;
+        // Figures show every method side by side: only of objects whose methods were all
+        // planned in this call (a resumed object keeps the figures it had).
+        if run.plans.len() == spec.methods.len() {
+            let (now, files) =
+                spec.figures
+                    .draw(&kit, o, &mine, &run, drawn, cfg.data.fps, spec.out)?;
+            drawn = now;
+            written.extend(files);
+        }
+        let lifted: Vec<String> = spec
+            .methods
+            .iter()
+            .map(|m| {
+                let n = run
+                    .records
+                    .iter()
+                    .filter(|r| &r.method == m && r.success)
+                    .count();
+                format!("{m} {n}")
             })
             .collect();
-        let est: Estimate =
-            cluster_bootstrap(&eps, crate::stats::REPLICATES, crate::stats::BOOTSTRAP_SEED);
-        sums.push(MethodSummary {
-            method: m.clone(),
-            gsr: est.mean,
-            lo: est.lo,
-            hi: est.hi,
-            episodes: est.episodes,
-            objects: est.objects,
-        });
+        progress(&format!(
+            "{}: {} problems in {:.1} s; lifted: {}",
+            o.name,
+            mine.len(),
+            clock.elapsed().as_secs_f64(),
+            lifted.join(", ")
+        ));
     }
-    let mut cmps = Vec::new();
-    for other in methods.iter().filter(|m| *m != "tpgp") {
-        let (mut plus, mut minus) = (0, 0);
-        for t in episodes.iter().filter(|e| e.method == "tpgp") {
-            if let Some(l) = episodes
-                .iter()
-                .find(|e| &e.method == other && e.object == t.object && e.grasp == t.grasp)
-            {
-                match (t.success, l.success) {
-                    (true, false) => plus += 1,
-                    (false, true) => minus += 1,
-                    _ => {}
-                }
-            }
-        }
-        cmps.push(Comparison {
-            other: other.clone(),
-            tpgp_only: plus,
-            other_only: minus,
-            p: sign_test(plus, minus),
-        });
-    }
-    (sums, cmps)
+    let records: Vec<crate::Record> = store
+        .records
+        .iter()
+        .filter(|r| spec.methods.contains(&r.method))
+        .cloned()
+        .collect();
+    let names: Vec<&str> = METHODS
+        .iter()
+        .copied()
+        .filter(|m| records.iter().any(|r| r.method == *m))
+        .collect();
+    let provenance = std::fs::read_to_string(file("provenance.txt")).unwrap_or_default();
+    let tables = crate::tables::tables(&records, &names, provenance.trim());
+    write(file("tables.md"), &tables.markdown)?;
+    write(file("tables.csv"), &tables.csv)?;
+    let page = crate::report::write(
+        spec.out,
+        &format!("tpgp robot hand {}: {}", hand.name, spec.out.display()),
+        &tables.markdown,
+    )?;
+    written.push(page);
+    Ok(PlanReport {
+        records,
+        tables,
+        problems: problems.len(),
+        objects,
+        written,
+    })
 }

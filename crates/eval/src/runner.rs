@@ -59,7 +59,7 @@ pub fn fill_grasp_types(records: &mut [Record], bench: &Benchmark) {
     }
 }
 
-fn status_name(s: &Status) -> String {
+pub(crate) fn status_name(s: &Status) -> String {
     match s {
         Status::Converged => "converged".into(),
         Status::MaxIterations => "max-iterations".into(),

@@ -195,9 +195,14 @@ fn robot_method_lists_are_checked() {
     assert!(eval::robot::check_methods(&names(&eval::robot::DEFAULT_METHODS)).is_ok());
     assert!(eval::robot::check_methods(&names(&eval::robot::METHODS)).is_ok());
     for (bad, why) in [
-        (&["tpgp", "rrt"][..], "unknown robot-hand method `rrt`"),
-        (&["tpgp", "linear", "linear"][..], "`linear` given twice"),
-        (&["chomp", "linear"][..], "must include `tpgp`"),
+        (
+            &["tpgp-nohposer", "rrt"][..],
+            "unknown robot-hand method `rrt`",
+        ),
+        // No HPoser for a robot hand yet: `tpgp` (TPGP with HPoser) is not a robot method.
+        (&["tpgp", "linear"][..], "unknown robot-hand method `tpgp`"),
+        (&["chomp", "linear", "linear"][..], "`linear` given twice"),
+        (&[][..], "at least one"),
     ] {
         let e = eval::robot::check_methods(&names(bad))
             .unwrap_err()

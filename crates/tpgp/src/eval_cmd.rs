@@ -278,6 +278,20 @@ pub struct EvalArgs {
     /// stop before planning: a cluster's preparation job, run once before the shards.
     #[arg(long, conflicts_with = "no_prepare")]
     prepare_only: bool,
+    /// A URDF robot hand: evaluate it instead of the human hand — its grasps made on
+    /// `--objects` into OUT/grasps.json when missing (`tpgp hand grasps`), then reaches
+    /// to them planned and judged (`tpgp hand plan`): Tables I–III for the robot hand,
+    /// in OUT (default results/robot-NAME). Methods: tpgp-nohposer, tpgp-nojto-nohposer,
+    /// chomp-jto, chomp, cem, linear (default: all).
+    #[arg(long)]
+    hand: Option<PathBuf>,
+    /// With --hand: `procedural` (the embedded set) or a folder of meshes (.obj/.ply/.stl,
+    /// metres, z up), e.g. ../shared/data/ycb/lowpoly.
+    #[arg(long, default_value = "procedural", requires = "hand")]
+    objects: String,
+    /// With --hand: grasps planned per object (its first accepted ones).
+    #[arg(long, default_value_t = 3, requires = "hand")]
+    per_object: usize,
 }
 
 #[derive(Args)]
@@ -485,6 +499,9 @@ fn dz_dir(hposer: &Path, n: u8) -> PathBuf {
 }
 
 pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
+    if let Some(urdf) = &a.hand {
+        return robot_eval(&a, urdf);
+    }
     let mut list = a.methods.clone().unwrap_or_else(|| "tpgp,linear".into());
     if let Some(d) = &a.dim_z {
         for n in d.split(',').map(str::trim).filter(|x| !x.is_empty()) {
@@ -699,4 +716,72 @@ pub fn merge(a: MergeArgs) -> anyhow::Result<()> {
     );
     let store = eval::Store::read(&a.out)?;
     write_tables(&a.out, &store.records)
+}
+
+/// `tpgp eval --hand URDF`: the robot hand's grasps (made when missing), then its
+/// reaches planned and judged into Tables I–III.
+fn robot_eval(a: &EvalArgs, urdf: &Path) -> anyhow::Result<()> {
+    let human_only = [
+        (a.inputs.benchmark.is_some(), "--benchmark"),
+        (a.inputs.hposer.is_some(), "--hposer"),
+        (a.inputs.model.is_some(), "--model"),
+        (a.dim_z.is_some(), "--dim-z"),
+        (a.limit.is_some(), "--limit"),
+        (a.seeds.is_some(), "--seeds"),
+        (a.shard.is_some(), "--shard"),
+        (a.prepare_only, "--prepare-only"),
+    ];
+    if let Some((_, flag)) = human_only.iter().find(|(given, _)| *given) {
+        bail!("{flag} is for the human hand's benchmark, not for --hand (a robot hand)");
+    }
+    let hand = robot_hand::RobotHand::load(urdf)?;
+    let out = if a.out == Path::new("results/synthetic") {
+        PathBuf::from(format!("results/robot-{}", hand.name))
+    } else {
+        a.out.clone()
+    };
+    let methods: Vec<String> = match &a.methods {
+        Some(m) => m.split(',').map(|x| x.trim().to_owned()).collect(),
+        None => eval::robot::DEFAULT_METHODS.map(String::from).to_vec(),
+    };
+    eval::robot::check_methods(&methods)?;
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let grasps = out.join("grasps.json");
+    if grasps.is_file() {
+        eprintln!(
+            "grasps: {} (made before; remove it to make them again)",
+            grasps.display()
+        );
+    } else if a.inputs.no_prepare {
+        bail!(
+            "{}: no grasps, and --no-prepare says not to make them here",
+            grasps.display()
+        );
+    } else {
+        crate::hand::robot_grasps(
+            urdf,
+            &a.objects,
+            &[],
+            a.inputs.config.as_deref(),
+            None,
+            0,
+            &grasps,
+        )?;
+    }
+    crate::hand::robot_plan(
+        urdf,
+        &grasps,
+        &a.objects,
+        a.per_object,
+        &methods,
+        eval::robot::Figures {
+            renders: a.renders,
+            gltf: a.gltf,
+            export_meshes: 0,
+        },
+        a.inputs.config.as_deref(),
+        None,
+        &a.inputs.cache,
+        &out,
+    )
 }

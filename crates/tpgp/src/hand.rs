@@ -62,10 +62,11 @@ pub enum HandCmd {
         out: PathBuf,
     },
     /// Plan reaches to a URDF hand's accepted grasps (a `tpgp hand grasps` file): from a
-    /// start pose to a noisy target by TPGP + JTO (on the joint vector, without HPoser),
-    /// CHOMP + JTO and the straight line (`--methods`), each judged by the robot lift
-    /// test; GSR per method with object-level bootstrap intervals and paired sign tests
-    /// against TPGP, as JSON and a table.
+    /// start pose to a noisy target by TPGP ± JTO (on the joint vector, without HPoser),
+    /// CHOMP ± JTO, CEM and the straight line (`--methods`), each judged as the human
+    /// hand's plans are (TPV/GPV over the link solids, SE, CR, SD, the robot lift test);
+    /// records, Tables I–III with cluster-bootstrap intervals and paired sign tests, and
+    /// a report, in the `--out` folder (a killed run resumes there).
     Plan {
         /// The robot hand's URDF file (the one the grasps were made with).
         #[arg(long)]
@@ -79,20 +80,21 @@ pub enum HandCmd {
         /// Grasps planned per object (its first accepted ones).
         #[arg(long, default_value_t = 3)]
         per_object: usize,
-        /// Methods, comma-separated: tpgp, chomp-jto, chomp, cem, linear (tpgp among them).
+        /// Methods, comma-separated: tpgp-nohposer (TPGP + JTO), tpgp-nojto-nohposer,
+        /// chomp-jto, chomp, cem, linear.
         #[arg(long, value_delimiter = ',', default_values = eval::robot::DEFAULT_METHODS)]
         methods: Vec<String>,
         /// Draw the first N problems' plans (a panel per method: the start, two frames on
         /// the way and the end; hand vertices inside the object red) into
-        /// `<out>.renders/OBJECT_K.png`.
+        /// `<out>/renders/OBJECT_K.png`.
         #[arg(long, default_value_t = 0)]
         renders: usize,
         /// Write the first N problems' plans as animated glTF (the methods side by side,
-        /// frames with a hand point inside the object red) to `<out>.motions/OBJECT_K.glb`.
+        /// frames with a hand point inside the object red) to `<out>/motions/OBJECT_K.glb`.
         #[arg(long, default_value_t = 0)]
         gltf: usize,
         /// Write the first N problems' plans as OBJ files, object and hand, one per frame:
-        /// `<out>.meshes/OBJECT_K_METHOD/frame_XXXX.obj`.
+        /// `<out>/meshes/OBJECT_K_METHOD/frame_XXXX.obj`.
         #[arg(long, default_value_t = 0)]
         export_meshes: usize,
         /// Experiment config ([planner], [jto], [chomp], [cem], [data], [sim], [grid]).
@@ -103,6 +105,8 @@ pub enum HandCmd {
         /// Grid-SDF cache folder.
         #[arg(long, default_value = "data/cache/sdf")]
         cache: PathBuf,
+        /// The run's folder: records.jsonl, tables.md / .csv, report.html, problems.json,
+        /// figures; a run killed part-way resumes from its records.
         #[arg(long)]
         out: PathBuf,
     },
@@ -217,7 +221,7 @@ fn config_with_seed(
 }
 
 /// `tpgp hand grasps`: every object's candidates, a table on stdout, the JSON file.
-fn robot_grasps(
+pub(crate) fn robot_grasps(
     model: &Path,
     objects: &str,
     only: &[String],
@@ -330,7 +334,7 @@ fn robot_grasps(
 
 /// `tpgp hand plan`.
 #[allow(clippy::too_many_arguments)]
-fn robot_plan(
+pub(crate) fn robot_plan(
     model: &Path,
     grasps: &Path,
     objects: &str,
@@ -345,112 +349,33 @@ fn robot_plan(
     eval::robot::check_methods(methods)?;
     let cfg = config_with_seed(config, seed)?;
     let hand = robot_hand::RobotHand::load(model)?;
-    let rig = sim::RobotRig::new(&hand)?;
-    let ph = robot_hand::PlanningHand::new(&hand, tch::Device::Cpu, tch::Kind::Float)?;
-    let palm = hand.palm()?;
-    let text =
-        std::fs::read_to_string(grasps).with_context(|| format!("reading {}", grasps.display()))?;
-    let doc: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", grasps.display()))?;
-    if doc["hand"].as_str() != Some(hand.name.as_str()) {
-        bail!(
-            "{}: grasps of hand `{}`, not of `{}`",
-            grasps.display(),
-            doc["hand"].as_str().unwrap_or("?"),
-            hand.name
-        );
-    }
     let objs = eval::pipeline::objects(objects, cfg.seed, eval::pipeline::Size::Default)?;
-    let mut episodes = Vec::new();
-    let mut drawn = 0;
-    let empty = Vec::new();
-    for entry in doc["objects"].as_array().unwrap_or(&empty) {
-        let name = entry["object"].as_str().unwrap_or("");
-        let Some(o) = objs.iter().find(|o| o.name == name) else {
-            bail!("{}: object `{name}` is not in {objects}", grasps.display());
-        };
-        let mut problems = Vec::new();
-        for (k, g) in entry["accepted"]
-            .as_array()
-            .unwrap_or(&empty)
-            .iter()
-            .take(per_object)
-            .enumerate()
-        {
-            let pose: Vec<f64> = serde_json::from_value(g["pose"].clone())
-                .with_context(|| format!("{}: `{name}` grasp {k}: no pose", grasps.display()))?;
-            let dir: [f64; 3] =
-                serde_json::from_value(g["approach_dir"].clone()).with_context(|| {
-                    format!("{}: `{name}` grasp {k}: no approach_dir", grasps.display())
-                })?;
-            if pose.len() != hand.pose_dim() {
-                bail!(
-                    "{}: `{name}` grasp {k} has {} values, the hand {}",
-                    grasps.display(),
-                    pose.len(),
-                    hand.pose_dim()
-                );
-            }
-            let mut rng = util::SplitMix(
-                cfg.seed ^ util::hash_str(name) ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-            );
-            let (s, t) = eval::robot::problem(&hand, &palm, &pose, dir, &cfg, &mut rng)?;
-            problems.push((k, s, t));
-        }
-        if problems.is_empty() {
-            continue;
-        }
-        let grid = sdf::grid::planner_grid(&o.mesh, &o.name, &cfg.grid, Some(cache))?;
-        let shape = sim::ObjectShape::new(&o.mesh, &o.name)?;
-        let run = eval::robot::run_object(&rig, &ph, name, &grid, &shape, &problems, methods, &cfg)
-            .with_context(|| format!("object `{name}`"))?;
-        let (now, files) = figures.draw(&rig, &ph, o, &problems, &run, drawn, cfg.data.fps, out)?;
-        drawn = now;
-        for f in files {
-            eprintln!("wrote {}", f.display());
-        }
-        let eps = run.episodes;
-        let lifted: Vec<String> = methods
-            .iter()
-            .map(|m| {
-                let n = eps.iter().filter(|e| &e.method == m && e.success).count();
-                format!("{m} {n}")
-            })
-            .collect();
-        eprintln!(
-            "{name}: {} problems; lifted: {}",
-            problems.len(),
-            lifted.join(", ")
-        );
-        episodes.extend(eps);
+    let spec = eval::robot::PlanSpec {
+        hand: &hand,
+        grasps,
+        objects: &objs,
+        objects_source: objects,
+        per_object,
+        methods,
+        figures,
+        cfg: &cfg,
+        cache: Some(cache),
+        out,
+    };
+    let report = eval::robot::plan_run(&spec, &mut |line| eprintln!("{line}"))?;
+    println!("{}", report.tables.markdown);
+    for f in &report.written {
+        eprintln!("wrote {}", f.display());
     }
-    let (sums, cmps) = eval::robot::summarise(&episodes, methods);
-    println!("| method | GSR % [95 % CI] | episodes | objects |\n|---|---|---:|---:|");
-    for s in &sums {
-        println!(
-            "| {} | {:.1} [{:.1}, {:.1}] | {} | {} |",
-            s.method, s.gsr, s.lo, s.hi, s.episodes, s.objects
-        );
-    }
-    println!();
-    for c in &cmps {
-        println!(
-            "TPGP lifted {} problems {} did not, {} {} TPGP did not: sign test p = {:.3}",
-            c.tpgp_only, c.other, c.other, c.other_only, c.p
-        );
-    }
-    let doc = serde_json::json!({
-        "hand": hand.name,
-        "grasps": grasps.display().to_string(),
-        "seed": cfg.seed,
-        "per_object": per_object,
-        "summary": sums,
-        "methods": methods,
-        "tpgp_vs": cmps,
-        "episodes": episodes,
-    });
-    util::atomic::write_bytes(out, serde_json::to_string_pretty(&doc)?.as_bytes())?;
-    eprintln!("wrote {}", out.display());
+    eprintln!(
+        "{}: {} problems on {} objects; records {}/{}, tables {}/tables.md",
+        hand.name,
+        report.problems,
+        report.objects,
+        out.display(),
+        eval::Store::FILE,
+        out.display()
+    );
     Ok(())
 }
 

@@ -1445,46 +1445,159 @@ fn robot_grasps_replay_in_the_physics_exactly_and_their_plans_export() {
         "[synth]\ncandidates_per_object = 6\ntop_candidates = 2\n[planner]\nmax_iters = 30\n",
     )
     .unwrap();
-    let plan = d.path().join("plan.json");
-    let (ok, text) = tpgp(&[
-        "hand",
-        "plan",
-        "--model",
-        allegro.to_str().unwrap(),
-        "--grasps",
-        out.to_str().unwrap(),
-        "--objects",
-        ycb.to_str().unwrap(),
-        "--per-object",
-        "1",
-        "--methods",
-        "tpgp,linear",
-        "--gltf",
-        "1",
-        "--export-meshes",
-        "1",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--cache",
-        d.path().join("cache").to_str().unwrap(),
-        "--out",
-        plan.to_str().unwrap(),
-    ]);
+    let plan = d.path().join("plan");
+    let plan_args = |methods: &str| {
+        vec![
+            "hand".to_string(),
+            "plan".into(),
+            "--model".into(),
+            allegro.to_str().unwrap().into(),
+            "--grasps".into(),
+            out.to_str().unwrap().into(),
+            "--objects".into(),
+            ycb.to_str().unwrap().into(),
+            "--per-object".into(),
+            "1".into(),
+            "--methods".into(),
+            methods.into(),
+            "--gltf".into(),
+            "1".into(),
+            "--export-meshes".into(),
+            "1".into(),
+            "--config".into(),
+            cfg.to_str().unwrap().into(),
+            "--cache".into(),
+            d.path().join("cache").to_str().unwrap().into(),
+            "--out".into(),
+            plan.to_str().unwrap().into(),
+        ]
+    };
+    let args = plan_args("tpgp-nohposer,linear");
+    let (ok, text) = tpgp(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(ok, "{text}");
-    let doc: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&plan).unwrap()).unwrap();
-    assert_eq!(doc["methods"], serde_json::json!(["tpgp", "linear"]));
-    assert_eq!(doc["episodes"].as_array().unwrap().len(), 2);
-    assert_eq!(doc["tpgp_vs"][0]["other"], "linear");
-    let glb = d.path().join("plan.motions/003_cracker_box_00.glb");
+    // The records are the human hand's, judged by the robot's solids and physics; the
+    // tables are Tables I–III.
+    let records = eval::Store::read(&plan).unwrap().records;
+    assert_eq!(records.len(), 2);
+    let tpgp_row = records
+        .iter()
+        .find(|r| r.method == "tpgp-nohposer")
+        .unwrap();
+    let line = records.iter().find(|r| r.method == "linear").unwrap();
+    assert_eq!((tpgp_row.sample, line.sample), (0, 0));
+    assert_eq!(tpgp_row.object, "003_cracker_box");
+    for r in &records {
+        assert!(
+            r.tpv_cm3.is_finite() && r.tpv_cm3 >= 0.0 && r.gpv_cm3 >= 0.0,
+            "{r:?}"
+        );
+        assert!(r.se_cm_s3.is_finite() && r.se_cm_s3 > 0.0, "{r:?}");
+        assert!(r.sd_cm.is_finite(), "{r:?}");
+    }
+    let tables = std::fs::read_to_string(plan.join("tables.md")).unwrap();
+    assert!(tables.contains("**Table I — trajectories**"), "{tables}");
+    assert!(tables.contains("| tpgp-nohposer | 1 / 1 / 1 |"), "{tables}");
+    assert!(
+        tables.contains("**Table II — the grasp (last pose)**"),
+        "{tables}"
+    );
+    assert!(plan.join("report.html").is_file());
+    let problems: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(plan.join("problems.json")).unwrap())
+            .unwrap();
+    assert_eq!(problems["hand"], "allegro_right");
+    assert_eq!(problems["dofs"].as_array().unwrap().len(), 16);
+    assert_eq!(
+        problems["problems"][0]["target"].as_array().unwrap().len(),
+        22
+    );
+    // A second run with one more method plans only that one: the first two records stay
+    // as they were, byte for byte.
+    let before = std::fs::read_to_string(plan.join("records.jsonl")).unwrap();
+    let args = plan_args("tpgp-nohposer,linear,tpgp-nojto-nohposer");
+    let (ok, text) = tpgp(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(ok, "{text}");
+    let after = std::fs::read_to_string(plan.join("records.jsonl")).unwrap();
+    assert!(
+        after.starts_with(&before) && after.lines().count() == 3,
+        "{after}"
+    );
+    let tables = std::fs::read_to_string(plan.join("tables.md")).unwrap();
+    assert!(tables.contains("**Table III — ablation**"), "{tables}");
+    // Another seed in the same folder is refused, naming what differs.
+    let mut args = plan_args("linear");
+    args.extend(["--seed".into(), "5".into()]);
+    let (ok, text) = tpgp(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(
+        !ok && text.contains("other inputs") && text.contains("seed"),
+        "{text}"
+    );
+    // `tpgp eval --hand` makes the grasps itself (the same config and seed: the same
+    // grasps) and plans them: its records equal `hand plan`'s but for the timing.
+    let one = d.path().join("one-object");
+    std::fs::create_dir_all(&one).unwrap();
+    std::fs::copy(&object, one.join("003_cracker_box.obj")).unwrap();
+    let evald = d.path().join("eval-robot");
+    let cache = d.path().join("cache");
+    let eval_args = |extra: &[&str]| {
+        let mut v = vec![
+            "eval",
+            "--hand",
+            allegro.to_str().unwrap(),
+            "--objects",
+            one.to_str().unwrap(),
+            "--per-object",
+            "1",
+            "--methods",
+            "tpgp-nohposer,linear",
+            "--renders",
+            "0",
+            "--gltf",
+            "0",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--cache",
+            cache.to_str().unwrap(),
+            "--out",
+            evald.to_str().unwrap(),
+        ];
+        v.extend_from_slice(extra);
+        tpgp(&v)
+    };
+    let (ok, text) = eval_args(&[]);
+    assert!(ok, "{text}");
+    assert!(text.contains("**Table I — trajectories**"), "{text}");
+    let grasps_made: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(evald.join("grasps.json")).unwrap()).unwrap();
+    assert_eq!(
+        grasps_made["objects"][0]["accepted"],
+        doc["objects"][0]["accepted"]
+    );
+    let mine = eval::Store::read(&evald).unwrap().records;
+    assert_eq!(mine.len(), 2);
+    for r in &mine {
+        let mut theirs = records
+            .iter()
+            .find(|x| x.method == r.method)
+            .unwrap()
+            .clone();
+        theirs.seconds = r.seconds;
+        assert_eq!(r, &theirs);
+    }
+    let (ok, text) = eval_args(&["--shard", "1/2"]);
+    assert!(
+        !ok && text.contains("--shard is for the human hand's benchmark"),
+        "{text}"
+    );
+    let glb = plan.join("motions/003_cracker_box_00.glb");
     let shown = motion_gltf::read::read(&std::fs::read(&glb).unwrap()).unwrap();
     let names: Vec<&str> = shown.iter().map(|s| s.name.as_str()).collect();
-    assert_eq!(names, ["tpgp", "linear"]);
+    assert_eq!(names, ["tpgp-nohposer", "linear"]);
     for m in &shown {
         assert_eq!(m.frames.len(), 41, "{}", m.name);
         let dir = d
             .path()
-            .join(format!("plan.meshes/003_cracker_box_00_{}", m.name));
+            .join(format!("plan/meshes/003_cracker_box_00_{}", m.name));
         assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 41);
         let worst = against_obj_frames(&m.frames, &dir, None);
         assert!(
