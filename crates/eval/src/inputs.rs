@@ -36,7 +36,7 @@ fn hposer_hash(h: &hposer::Hposer) -> Result<String, EvalError> {
     weights_hash(h.named_tensors())
 }
 
-fn weights_hash(named: Vec<(String, tch::Tensor)>) -> Result<String, EvalError> {
+pub(crate) fn weights_hash(named: Vec<(String, tch::Tensor)>) -> Result<String, EvalError> {
     let mut f = Fnv::new();
     for (name, t) in named {
         f.bytes(name.as_bytes());

@@ -240,6 +240,7 @@ pub fn train_hposer(
         data: data.data.clone(),
         out_dir: out.to_owned(),
         stop_after: None,
+        joints: None,
     };
     let (prior, sidecar) = hposer::train::train(&spec, &layer, progress)?;
     let naturalness = hposer::quality::naturalness(&prior, model, &data.corpus, 2000, cfg.seed)?;

@@ -70,6 +70,52 @@ pub struct Record {
     pub moved_at: Option<f64>,
 }
 
+/// What a record says about a plan besides its scores.
+pub struct Planned {
+    pub method: String,
+    pub sample: usize,
+    pub seed: u64,
+    pub object: String,
+    pub family: String,
+    pub grasp: String,
+    pub seconds: f64,
+    pub batch: usize,
+    pub status: String,
+}
+
+impl Record {
+    /// The record of a plan and its scores; `touch_part` names the part of the hand the
+    /// lift test's first touch was with (empty: no touch).
+    pub fn of(p: Planned, sc: &judge::Scores, touch_part: String) -> Self {
+        Self {
+            method: p.method,
+            sample: p.sample,
+            seed: p.seed,
+            object: p.object,
+            family: p.family,
+            grasp: p.grasp,
+            success: sc.success,
+            outcome: format!("{:?}", sc.outcome),
+            tpv_cm3: sc.tpv_cm3,
+            gpv_cm3: sc.gpv_cm3,
+            tpv_surface_cm3: Some(sc.tpv_surface_cm3),
+            gpv_surface_cm3: Some(sc.gpv_surface_cm3),
+            se_cm_s3: sc.se_cm_s3,
+            se_thirds: Some(sc.se_thirds),
+            se_wrist: Some(sc.se_wrist),
+            in_contact: sc.in_contact,
+            max_depth_mm: sc.max_depth_mm,
+            sd_cm: sc.sd_cm,
+            seconds: p.seconds,
+            batch: p.batch,
+            status: p.status,
+            touch_at: sc.first_touch.map(|t| t.0),
+            touch_part,
+            moved_at: sc.moved_at,
+        }
+    }
+}
+
 /// The store of a run: `records.jsonl` in the run's folder.
 pub struct Store {
     path: PathBuf,

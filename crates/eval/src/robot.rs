@@ -26,11 +26,14 @@ use tpgp_opt::{Planner, TrajectoryPlanner};
 use crate::EvalError;
 
 /// The methods a robot hand's reaches are planned with, by name — the human hand's
-/// names where the method is the same: TPGP on the joint vector ("w/o HPoser") with and
-/// without JTO, CHOMP with and without JTO, CEM over TPGP's timing parameters and the
-/// straight line. Every method keeps the frames and the refined target within the joint
-/// limits. (An HPoser for a robot hand is not built yet: no `tpgp` row.)
-pub const METHODS: [&str; 6] = [
+/// names where the method is the same: TPGP in the latent space of the hand's own HPoser
+/// (trained on its grasps of the *other* objects, [`RobotPriors`]) with and without
+/// JTO, TPGP on the joint vector ("w/o HPoser") with and without JTO, CHOMP with and
+/// without JTO, CEM over TPGP's timing parameters and the straight line. Every method
+/// keeps the frames and the refined target within the joint limits.
+pub const METHODS: [&str; 8] = [
+    "tpgp",
+    "tpgp-nojto",
     "tpgp-nohposer",
     "tpgp-nojto-nohposer",
     "chomp-jto",
@@ -40,7 +43,124 @@ pub const METHODS: [&str; 6] = [
 ];
 
 /// The methods `tpgp hand plan` runs unless told otherwise: all of them (Tables I–III).
-pub const DEFAULT_METHODS: [&str; 6] = METHODS;
+pub const DEFAULT_METHODS: [&str; 8] = METHODS;
+
+/// Whether `method` plans through the hand's HPoser.
+pub fn uses_prior(method: &str) -> bool {
+    matches!(method, "tpgp" | "tpgp-nojto")
+}
+
+/// A robot hand's HPoser, cross-fitted by object: the objects with accepted grasps, in
+/// name order, fall into two folds by position (even, odd); fold k's prior is trained on
+/// every accepted grasp's joint angles of the *other* fold's objects (validated on fold
+/// k's) and plans the reaches to fold k's objects, so that no reach is planned through a
+/// prior that saw its object's grasps.
+pub struct RobotPriors {
+    /// Per fold: its objects and its prior.
+    pub folds: Vec<(Vec<String>, hposer::Hposer, hposer::train::Sidecar)>,
+}
+
+impl RobotPriors {
+    /// Trains the two folds' priors into `dir/fold-K` (each resumes from, or simply
+    /// loads, its checkpoint there; one trained on other grasps is refused), through the
+    /// planners' hand (vertex terms on its points). `progress(fold, epoch)` per epoch.
+    pub fn train(
+        hand: &RobotHand,
+        planning: &PlanningHand,
+        grasps: &Grasps,
+        cfg: &Config,
+        dir: &std::path::Path,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Self, EvalError> {
+        let mut names: Vec<&str> = grasps
+            .iter()
+            .filter(|(_, g)| !g.is_empty())
+            .map(|(n, _)| n.as_str())
+            .collect();
+        names.sort();
+        let fold_of = |name: &str| names.iter().position(|n| *n == name).map(|i| i % 2);
+        let joints = hposer::train::JointSpace {
+            hand: hand.name.clone(),
+            names: hand
+                .dofs
+                .iter()
+                .map(|&j| hand.joints[j].name.clone())
+                .collect(),
+            lower: hand.dofs.iter().map(|&j| hand.joints[j].lower).collect(),
+            upper: hand.dofs.iter().map(|&j| hand.joints[j].upper).collect(),
+        };
+        let n = hand.num_dofs() as i64;
+        let rows = |fold: usize, inside: bool| -> Tensor {
+            let v: Vec<f64> = grasps
+                .iter()
+                .filter(|(name, _)| (fold_of(name) == Some(fold)) == inside)
+                .flat_map(|(_, g)| g.iter().flat_map(|(pose, _)| pose[6..].to_vec()))
+                .collect();
+            Tensor::from_slice(&v).view([-1, n])
+        };
+        let mut folds = Vec::new();
+        for k in 0..2 {
+            let train = rows(k, false);
+            let held = rows(k, true);
+            let mine: Vec<String> = names
+                .iter()
+                .filter(|x| fold_of(x) == Some(k))
+                .map(|x| x.to_string())
+                .collect();
+            if train.size()[0] < 10 || held.size()[0] < 1 {
+                return Err(EvalError::Input(format!(
+                    "{}: the HPoser of fold {k} (objects {}) would train on {} grasps of the                      other objects and validate on {}: it needs at least 10 and 1 (more objects                      with accepted grasps)",
+                    hand.name,
+                    mine.join(", "),
+                    train.size()[0],
+                    held.size()[0]
+                )));
+            }
+            let others: Vec<&str> = names
+                .iter()
+                .copied()
+                .filter(|x| fold_of(x) != Some(k))
+                .collect();
+            let spec = hposer::train::TrainSpec {
+                cfg: &cfg.hposer,
+                seed: cfg.seed,
+                corpus: &train,
+                held_out: Some(&held),
+                data: format!(
+                    "{}'s accepted grasps on {} ({} poses), validated on those of {}",
+                    hand.name,
+                    others.join(", "),
+                    train.size()[0],
+                    mine.join(", ")
+                ),
+                out_dir: dir.join(format!("fold-{k}")),
+                stop_after: None,
+                joints: Some(joints.clone()),
+            };
+            let (model, side) = hposer::train::train_in(
+                &spec,
+                hposer::train::Body::Joints(planning),
+                |epoch, b, batches, _| {
+                    if b + 1 == batches {
+                        progress(k, epoch);
+                    }
+                },
+            )?;
+            let mut model = model;
+            model.vs.freeze();
+            folds.push((mine, model, side));
+        }
+        Ok(Self { folds })
+    }
+
+    /// The prior that plans the reaches to `object` (none for an object without grasps).
+    pub fn for_object(&self, object: &str) -> Option<&hposer::Hposer> {
+        self.folds
+            .iter()
+            .find(|(objects, ..)| objects.iter().any(|o| o == object))
+            .map(|(_, p, _)| p)
+    }
+}
 
 /// Checks a method list: at least one, known names, each once.
 pub fn check_methods(methods: &[String]) -> Result<(), EvalError> {
@@ -187,10 +307,19 @@ pub fn run_object(
     field_data: &sdf::grid::GridData,
     problems: &[Problem],
     methods: &[String],
+    prior: Option<&hposer::Hposer>,
     done: &std::collections::BTreeSet<(String, usize, u64)>,
     cfg: &Config,
 ) -> Result<ObjectRun, EvalError> {
     check_methods(methods)?;
+    if prior.is_none()
+        && let Some(m) = methods.iter().find(|m| uses_prior(m))
+    {
+        return Err(EvalError::Input(format!(
+            "method `{m}` plans through the hand's HPoser: give run_object its prior for `{}`",
+            object.name
+        )));
+    }
     let mut records = Vec::new();
     let mut plans = Vec::new();
     let hand = kit.planning;
@@ -201,14 +330,15 @@ pub fn run_object(
         enabled: false,
         ..cfg.jto.clone()
     };
-    let with = |jto| Planner {
+    let through = |jto, prior| Planner {
         layer: hand,
         config: &cfg.planner,
         jto,
         attraction: hand.attraction(),
-        prior: None,
+        prior,
         preshape: None,
     };
+    let with = |jto| through(jto, None);
     for method in methods {
         let todo: Vec<&Problem> = problems
             .iter()
@@ -238,6 +368,8 @@ pub fn run_object(
             ),
             _ => {
                 let plan = match method.as_str() {
+                    "tpgp" => through(&jto_on, prior).plan(&field, &start, &target)?,
+                    "tpgp-nojto" => through(&jto_off, prior).plan(&field, &start, &target)?,
                     "tpgp-nohposer" => with(&jto_on).plan(&field, &start, &target)?,
                     "tpgp-nojto-nohposer" => with(&jto_off).plan(&field, &start, &target)?,
                     "chomp-jto" => chomp(true).plan_batch(&field, &start, &target)?,
@@ -263,35 +395,22 @@ pub fn run_object(
             .collect();
         let scores = kit.scorer.score_all(ctx, &these)?;
         for ((pr, sc), st) in todo.iter().zip(scores).zip(status) {
-            records.push(crate::Record {
+            let part = sc
+                .first_touch
+                .and_then(|t| kit.parts.get(t.1).cloned())
+                .unwrap_or_default();
+            let planned = crate::records::Planned {
                 method: method.clone(),
                 sample: pr.sample,
                 seed: cfg.seed,
                 object: object.name.clone(),
                 family: object.family.clone(),
                 grasp: String::new(),
-                success: sc.success,
-                outcome: format!("{:?}", sc.outcome),
-                tpv_cm3: sc.tpv_cm3,
-                gpv_cm3: sc.gpv_cm3,
-                tpv_surface_cm3: Some(sc.tpv_surface_cm3),
-                gpv_surface_cm3: Some(sc.gpv_surface_cm3),
-                se_cm_s3: sc.se_cm_s3,
-                se_thirds: Some(sc.se_thirds),
-                se_wrist: Some(sc.se_wrist),
-                in_contact: sc.in_contact,
-                max_depth_mm: sc.max_depth_mm,
-                sd_cm: sc.sd_cm,
                 seconds,
                 batch: todo.len(),
                 status: st,
-                touch_at: sc.first_touch.map(|t| t.0),
-                touch_part: sc
-                    .first_touch
-                    .and_then(|t| kit.parts.get(t.1).cloned())
-                    .unwrap_or_default(),
-                moved_at: sc.moved_at,
-            });
+            };
+            records.push(crate::Record::of(planned, &sc, part));
         }
         if todo.len() == problems.len() {
             plans.push((method.clone(), these));
@@ -671,6 +790,31 @@ pub fn plan_run(
     let rig = sim::RobotRig::new(hand)?;
     let planning = PlanningHand::new(hand, Device::Cpu, Kind::Float)?;
     let kit = RobotKit::new(hand, &rig, &planning, cfg)?;
+    let priors = if spec.methods.iter().any(|m| uses_prior(m)) {
+        let dir = spec.out.join("hposer");
+        let p = RobotPriors::train(hand, &planning, &grasps, cfg, &dir, &mut |k, e| {
+            if e % 100 == 99 {
+                progress(&format!("HPoser fold {k}: epoch {}", e + 1));
+            }
+        })?;
+        let mut inputs = inputs.clone();
+        for (k, (objects, model, side)) in p.folds.iter().enumerate() {
+            let last = side.stats.last().map_or(f64::NAN, |s| s.val_vertex_mm);
+            progress(&format!(
+                "HPoser fold {k} ({}): {} epochs, held-out objects' grasps reconstructed to {last:.2} mm",
+                objects.join(", "),
+                side.epochs_done
+            ));
+            inputs.hposer.insert(
+                format!("fold-{k}"),
+                crate::inputs::weights_hash(model.named_tensors())?,
+            );
+        }
+        inputs.check_or_write(spec.out, !store.records.is_empty())?;
+        Some(p)
+    } else {
+        None
+    };
     let mut drawn = 0;
     let mut written = Vec::new();
     for o in spec.objects {
@@ -693,7 +837,8 @@ pub fn plan_run(
         let clock = std::time::Instant::now();
         let grid = sdf::grid::planner_grid(&o.mesh, &o.name, &cfg.grid, spec.cache)?;
         let ctx = judge::ObjectContext::new(&o.mesh, &o.name, cfg)?;
-        let run = run_object(&kit, o, &ctx, &grid, &mine, spec.methods, &done, cfg)?;
+        let prior = priors.as_ref().and_then(|p| p.for_object(&o.name));
+        let run = run_object(&kit, o, &ctx, &grid, &mine, spec.methods, prior, &done, cfg)?;
         store.append(&run.records)?;
         // Figures show every method side by side: only of objects whose methods were all
         // planned in this call (a resumed object keeps the figures it had).

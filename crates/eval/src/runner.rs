@@ -222,34 +222,23 @@ pub fn run(
                 .into_iter()
                 .zip(&todo)
                 .zip(&status)
-                .map(|((sc, &i), st)| Record {
-                    method: m.name(),
-                    sample: i,
-                    seed,
-                    object: obj.name.clone(),
-                    family: obj.family.clone(),
-                    grasp: grasp_name(&bench.samples[i]),
-                    success: sc.success,
-                    outcome: format!("{:?}", sc.outcome),
-                    tpv_cm3: sc.tpv_cm3,
-                    gpv_cm3: sc.gpv_cm3,
-                    tpv_surface_cm3: Some(sc.tpv_surface_cm3),
-                    gpv_surface_cm3: Some(sc.gpv_surface_cm3),
-                    se_cm_s3: sc.se_cm_s3,
-                    se_thirds: Some(sc.se_thirds),
-                    se_wrist: Some(sc.se_wrist),
-                    in_contact: sc.in_contact,
-                    max_depth_mm: sc.max_depth_mm,
-                    sd_cm: sc.sd_cm,
-                    seconds,
-                    batch: todo.len(),
-                    status: st.clone(),
-                    touch_at: sc.first_touch.map(|t| t.0),
-                    touch_part: sc
+                .map(|((sc, &i), st)| {
+                    let part = sc
                         .first_touch
                         .and_then(|t| mano::Part::of_joint(t.1))
-                        .map_or(String::new(), |p| p.name().to_owned()),
-                    moved_at: sc.moved_at,
+                        .map_or(String::new(), |p| p.name().to_owned());
+                    let planned = crate::records::Planned {
+                        method: m.name(),
+                        sample: i,
+                        seed,
+                        object: obj.name.clone(),
+                        family: obj.family.clone(),
+                        grasp: grasp_name(&bench.samples[i]),
+                        seconds,
+                        batch: todo.len(),
+                        status: st.clone(),
+                    };
+                    Record::of(planned, &sc, part)
                 })
                 .collect();
             let first = |k: usize| -> Vec<usize> {

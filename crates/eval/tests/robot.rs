@@ -210,3 +210,158 @@ fn robot_method_lists_are_checked() {
         assert!(e.contains(why), "{bad:?}: {e}");
     }
 }
+
+/// A robot hand's HPoser: cross-fitted by object (each fold's prior trains on the other
+/// fold's objects' grasps only), its decoded poses within the joint limits, reloaded
+/// from its checkpoint exactly; TPGP through it plans a reach from the start to its
+/// refined target with every frame within the limits.
+#[test]
+fn a_robot_hposer_never_sees_its_objects_and_plans_within_the_limits() {
+    use mano::DiffHand;
+    use tch::{Device, Kind, Tensor};
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/robot-hands/allegro_hand/allegro_hand_right.urdf");
+    if !p.is_file() {
+        eprintln!("skipped: {} not found", p.display());
+        return;
+    }
+    let h = RobotHand::load(&p).unwrap();
+    let ph = robot_hand::PlanningHand::new(&h, Device::Cpu, Kind::Float).unwrap();
+    let mut cfg = Config::default();
+    // A small network and few steps keep the test short.
+    cfg.hposer.hidden = 64;
+    cfg.hposer.min_steps = 40;
+    cfg.jto.iters = 20;
+    cfg.planner.max_iters = 20;
+    // Six "objects", five grasps each: joint angles drawn within the middle of the
+    // limits (the prior is only asked to exist and keep its outputs within them here).
+    let mut rng = util::SplitMix(3);
+    let names = ["obj-a", "obj-b", "obj-c", "obj-d", "obj-e", "obj-f"];
+    let grasps: eval::robot::Grasps = names
+        .iter()
+        .map(|n| {
+            let g = (0..5)
+                .map(|_| {
+                    let mut pose = vec![0.0; 6];
+                    pose.extend(h.dofs.iter().map(|&j| {
+                        let jt = &h.joints[j];
+                        jt.lower + (jt.upper - jt.lower) * (0.25 + 0.5 * rng.uniform())
+                    }));
+                    (pose, [1.0, 0.0, 0.0])
+                })
+                .collect();
+            (n.to_string(), g)
+        })
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let mut epochs = 0;
+    let priors =
+        eval::robot::RobotPriors::train(&h, &ph, &grasps, &cfg, dir.path(), &mut |_, _| {
+            epochs += 1
+        })
+        .unwrap();
+    assert!(epochs > 0);
+    let folds: Vec<Vec<String>> = priors.folds.iter().map(|f| f.0.clone()).collect();
+    assert_eq!(
+        folds,
+        [["obj-a", "obj-c", "obj-e"], ["obj-b", "obj-d", "obj-f"]]
+    );
+    for (objects, _, side) in &priors.folds {
+        // Trained on the other three objects' 15 grasps, validated on its own 15.
+        let (trained_on, validated_on) = side.data.split_once("validated on").unwrap();
+        for o in objects {
+            assert!(!trained_on.contains(o.as_str()) && validated_on.contains(o.as_str()));
+        }
+        assert!(trained_on.contains("(15 poses)"), "{}", side.data);
+        assert_eq!(side.joints.as_ref().unwrap().names.len(), 16);
+    }
+    let fold0 = priors.for_object("obj-c").unwrap();
+    assert!(std::ptr::eq(fold0, &priors.folds[0].1));
+    assert!(priors.for_object("obj-z").is_none());
+    // Decoded poses lie within the limits, wherever the code.
+    let z = Tensor::randn([200, cfg.hposer.dim_z as i64], (Kind::Float, Device::Cpu)) * 4.0;
+    let q: Vec<f64> =
+        Vec::try_from(fold0.decode(&z, false).to_kind(Kind::Double).flatten(0, -1)).unwrap();
+    for row in q.chunks(16) {
+        for (k, &j) in h.dofs.iter().enumerate() {
+            let jt = &h.joints[j];
+            // (f32: a saturated sigmoid gives the limit as a float holds it)
+            assert!(
+                row[k] >= jt.lower - 1e-6 && row[k] <= jt.upper + 1e-6,
+                "joint {k}: {}",
+                row[k]
+            );
+        }
+    }
+    // The checkpoint reloads to the same network.
+    let (again, _) = hposer::train::load(&dir.path().join("fold-0"), Device::Cpu).unwrap();
+    assert!(again.decode(&z, false).equal(&fold0.decode(&z, false)));
+    // TPGP + JTO through it on a standing cylinder: from the start to its refined
+    // target, every frame within the limits.
+    let (r, height) = (0.035, 0.16);
+    let cyl = mesh::primitives::cylinder(r, height, 48);
+    let grid = sdf::grid::planner_grid(&cyl, "cylinder", &cfg.grid, None).unwrap();
+    let field = sdf::GridSdf::new(&[&grid], Device::Cpu, Kind::Float).unwrap();
+    let palm = h.palm().unwrap();
+    let rot = palm.facing([-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]);
+    let face = mat_vec(&rot, palm.face);
+    let mut grasp = vec![r + 0.005 - face[0], -face[1], 0.5 * height - face[2]];
+    grasp.extend(mano::axis_angle(rot));
+    for &j in &h.dofs {
+        grasp.push(h.joints[j].closing_end().map_or(0.0, |e| 0.55 * e));
+    }
+    let (s, t) = eval::robot::problem(&h, &palm, &grasp, [1.0, 0.0, 0.0], &cfg, &mut rng).unwrap();
+    let row = |v: &[f64]| Tensor::from_slice(v).view([1, -1]).to_kind(Kind::Float);
+    let planner = tpgp_opt::Planner {
+        layer: &ph,
+        config: &cfg.planner,
+        jto: &cfg.jto,
+        attraction: ph.attraction(),
+        prior: Some(fold0),
+        preshape: None,
+    };
+    let plan = planner.plan(&field, &row(&s), &row(&t)).unwrap();
+    assert!(
+        !matches!(plan.status[0], tpgp_opt::Status::Failed(_)),
+        "{:?}",
+        plan.status
+    );
+    let p = ph.pose_dim() as usize;
+    let f: Vec<f64> = Vec::try_from(plan.frames.to_kind(Kind::Double).flatten(0, -1)).unwrap();
+    let end: Vec<f64> = Vec::try_from(plan.target.to_kind(Kind::Double).flatten(0, -1)).unwrap();
+    let n = f.len() / p;
+    assert_eq!(n, cfg.planner.frames + 1);
+    for k in 0..p {
+        // The start exactly (`planner.exact_ends` adds the prior's round-trip error back).
+        assert!(
+            (f[k] - s[k]).abs() < 1e-4,
+            "start value {k}: {} vs {}",
+            f[k],
+            s[k]
+        );
+        assert!(
+            (f[(n - 1) * p + k] - end[k]).abs() < 1e-5,
+            "ends at its target"
+        );
+    }
+    for fr in 0..n {
+        for (k, &j) in h.dofs.iter().enumerate() {
+            let (x, jt) = (f[fr * p + 6 + k], &h.joints[j]);
+            assert!(
+                x >= jt.lower - 1e-5 && x <= jt.upper + 1e-5,
+                "frame {fr} joint {k}: {x}"
+            );
+        }
+    }
+    // A prior of another size is refused by the planner.
+    let mut wrong = hposer::Hposer::new(5, 16, 0.0, cfg.hposer.activation, Device::Cpu);
+    wrong.vs.freeze();
+    let e = tpgp_opt::Planner {
+        prior: Some(&wrong),
+        ..planner
+    }
+    .plan(&field, &row(&s), &row(&t))
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("MANO's"), "{e}");
+}

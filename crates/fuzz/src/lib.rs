@@ -431,6 +431,7 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
             data: "fuzz seed".into(),
             out_dir: hp.clone(),
             stop_after: None,
+            joints: None,
         },
         &layer,
         |_, _, _, _| {},

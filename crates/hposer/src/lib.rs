@@ -10,6 +10,12 @@
 //! [`train`] fits it with VPoser's loss (KL + L1 on hand vertices through the hand layer,
 //! plus geodesic and joint terms in the early epochs) and writes a safetensors checkpoint
 //! with a JSON sidecar every epoch; training resumes from the last one bit for bit.
+//!
+//! The same network serves a robot hand ([`model::Space::Joints`]): its joint angles
+//! mapped to [−1, 1] across their limits on the way in, a sigmoid onto the limits on the
+//! way out (every decoded pose within them), trained through the hand's
+//! [`mano::DiffHand`] ([`train::train_in`], [`train::Body::Joints`]); the sidecar records
+//! the hand, its joints and limits.
 
 pub mod corpus;
 pub mod model;

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 
 use crate::HposerError;
-use crate::model::Hposer;
+use crate::model::{Hposer, Space};
 use crate::rotation::geodesic;
 use mano::layer::rodrigues;
 use mano::{HandLayer, HandParams};
@@ -76,6 +76,78 @@ pub struct Sidecar {
     /// before it could be chosen, which all used LeakyReLU.
     #[serde(default = "legacy_activation")]
     pub activation: Activation,
+    /// For a robot hand's prior: its joint space (absent: MANO's θp).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joints: Option<JointSpace>,
+}
+
+/// A robot hand's joint space, as a prior over it records it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JointSpace {
+    /// The hand's name (a checkpoint is refused for another hand).
+    pub hand: String,
+    /// The joints in pose order, and their limits (radians).
+    pub names: Vec<String>,
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+}
+
+impl JointSpace {
+    /// The model's [`Space`], the limits checked (as many as names, finite, lower <
+    /// upper).
+    pub fn space(&self) -> Result<Space, HposerError> {
+        let n = self.names.len();
+        if n == 0 || self.lower.len() != n || self.upper.len() != n {
+            return Err(HposerError::Input(format!(
+                "a joint space needs as many lower and upper limits as joints ({n}), got {} and {}",
+                self.lower.len(),
+                self.upper.len()
+            )));
+        }
+        for (k, name) in self.names.iter().enumerate() {
+            let (l, u) = (self.lower[k], self.upper[k]);
+            if !(l.is_finite() && u.is_finite() && l < u) {
+                return Err(HposerError::Input(format!(
+                    "joint `{name}` of `{}` has limits [{l}, {u}]: a prior needs a finite, non-empty range",
+                    self.hand
+                )));
+            }
+        }
+        Ok(Space::Joints {
+            lower: self.lower.clone(),
+            upper: self.upper.clone(),
+        })
+    }
+}
+
+/// The hand a prior is trained through: MANO's layer (θp), or any differentiable hand
+/// with a joint space (the prior's values after a wrist at rest).
+#[derive(Clone, Copy)]
+pub enum Body<'a> {
+    Mano(&'a HandLayer),
+    Joints(&'a dyn mano::DiffHand),
+}
+
+impl Body<'_> {
+    fn device(&self) -> Device {
+        match self {
+            Body::Mano(l) => l.device(),
+            Body::Joints(h) => h.device(),
+        }
+    }
+
+    /// Vertices and joints of poses `[N, theta_dim]` with the wrist at rest.
+    fn points(&self, theta: &Tensor) -> Result<(Tensor, Tensor), HposerError> {
+        match self {
+            Body::Mano(l) => vertices(l, theta),
+            Body::Joints(h) => {
+                let n = theta.size()[0];
+                let wrist = Tensor::zeros([n, 6], (theta.kind(), theta.device()));
+                let o = h.pose(&Tensor::cat(&[wrist, theta.to_kind(h.kind())], 1))?;
+                Ok((o.vertices, o.joints))
+            }
+        }
+    }
 }
 
 fn legacy_activation() -> Activation {
@@ -125,9 +197,18 @@ pub fn reconstruction_mm(
     layer: &HandLayer,
     theta: &Tensor,
 ) -> Result<f64, HposerError> {
+    reconstruction_mm_in(model, Body::Mano(layer), theta)
+}
+
+/// [`reconstruction_mm`] through any [`Body`] (a robot hand: its planning points).
+pub fn reconstruction_mm_in(
+    model: &Hposer,
+    body: Body<'_>,
+    theta: &Tensor,
+) -> Result<f64, HposerError> {
     let _guard = tch::no_grad_guard();
-    let (a, _) = vertices(layer, theta)?;
-    let (b, _) = vertices(layer, &model.reconstruct(theta))?;
+    let (a, _) = body.points(theta)?;
+    let (b, _) = body.points(&model.reconstruct(theta))?;
     let e = (a - b)
         .square()
         .sum_dim_intlist(&[-1i64][..], false, Kind::Float)
@@ -137,28 +218,44 @@ pub fn reconstruction_mm(
 }
 
 /// VPoser's loss for one batch.
+///
+/// In a joint space the early epochs' rotation term is the geodesic's analogue there:
+/// the mean absolute angle error of each joint (radians), weighted as the geodesic.
 fn loss(
     model: &Hposer,
-    layer: &HandLayer,
+    body: Body<'_>,
     theta: &Tensor,
     cfg: &HposerConfig,
     early: bool,
 ) -> Result<Tensor, HposerError> {
     let (mu, sigma) = model.encode(theta, true);
     let z = &mu + &sigma * mu.randn_like();
-    let rot = model.decode_matrices(&z, true);
-    let rec = crate::rotation::matrix_to_axis_angle(&rot.reshape([-1, 3, 3])).reshape([-1, 45]);
+    let (rec, rot) = match model.space {
+        Space::Mano => {
+            let rot = model.decode_matrices(&z, true);
+            let rec =
+                crate::rotation::matrix_to_axis_angle(&rot.reshape([-1, 3, 3])).reshape([-1, 45]);
+            (rec, Some(rot))
+        }
+        Space::Joints { .. } => (model.decode(&z, true), None),
+    };
     let kl = ((-sigma.log()) + (sigma.square() + mu.square()) / 2.0 - 0.5)
         .sum_dim_intlist(&[-1i64][..], false, Kind::Float)
         .mean(Kind::Float);
-    let (v_in, j_in) = vertices(layer, theta)?;
-    let (v_rec, j_rec) = vertices(layer, &rec)?;
+    let (v_in, j_in) = body.points(theta)?;
+    let (v_rec, j_rec) = body.points(&rec)?;
     let mut total =
         kl * cfg.kl_weight + (&v_in - &v_rec).abs().mean(Kind::Float) * cfg.vertex_l1_weight;
     if early {
-        let r_in = rodrigues(&theta.reshape([-1, 3])).reshape([-1, 15, 3, 3]);
+        let angles = match rot {
+            Some(rot) => {
+                let r_in = rodrigues(&theta.reshape([-1, 3])).reshape([-1, 15, 3, 3]);
+                geodesic(&r_in.reshape([-1, 3, 3]), &rot.reshape([-1, 3, 3]))
+            }
+            None => (theta - &rec).abs().mean(Kind::Float),
+        };
         total = total
-            + geodesic(&r_in.reshape([-1, 3, 3]), &rot.reshape([-1, 3, 3])) * cfg.geodesic_weight
+            + angles * cfg.geodesic_weight
             + (j_in - j_rec).abs().mean(Kind::Float) * cfg.joint_l1_weight;
     }
     Ok(total)
@@ -234,11 +331,19 @@ pub fn read_sidecar(dir: &Path) -> Result<Sidecar, HposerError> {
 /// weight gradients that would pile up unused.
 pub fn load(dir: &Path, device: Device) -> Result<(Hposer, Sidecar), HposerError> {
     let side = read_sidecar(dir)?;
-    let mut model = Hposer::new(
+    let space = match &side.joints {
+        None => Space::Mano,
+        Some(j) => j.space().map_err(|e| HposerError::Checkpoint {
+            path: dir.join(SIDECAR),
+            message: e.to_string(),
+        })?,
+    };
+    let mut model = Hposer::in_space(
         side.dim_z,
         side.hidden,
         side.dropout,
         side.activation,
+        space,
         device,
     );
     restore(dir, &model, None)?;
@@ -277,20 +382,55 @@ pub struct TrainSpec<'a> {
     pub out_dir: PathBuf,
     /// Stop after this many epochs in this call (None: all); for interruption tests.
     pub stop_after: Option<usize>,
+    /// A robot hand's joint space (`None`: MANO's θp); its poses are the corpus's rows.
+    pub joints: Option<JointSpace>,
 }
 
-/// Trains (or resumes training of) an HPoser; `progress(epoch, batch, batches, loss)`
-/// is called after every batch. Returns the model and the sidecar written last.
+/// Trains (or resumes training of) an HPoser over MANO's θp through `layer`;
+/// `progress(epoch, batch, batches, loss)` is called after every batch. Returns the model
+/// and the sidecar written last.
 pub fn train(
     spec: &TrainSpec<'_>,
     layer: &HandLayer,
+    progress: impl FnMut(usize, usize, usize, f64),
+) -> Result<(Hposer, Sidecar), HposerError> {
+    train_in(spec, Body::Mano(layer), progress)
+}
+
+/// [`train`] through any [`Body`]: a robot hand's prior (`spec.joints` given) trains
+/// through its differentiable hand, the vertex terms on its planning points.
+pub fn train_in(
+    spec: &TrainSpec<'_>,
+    body: Body<'_>,
     mut progress: impl FnMut(usize, usize, usize, f64),
 ) -> Result<(Hposer, Sidecar), HposerError> {
     let cfg = spec.cfg;
+    let space = match (&spec.joints, body) {
+        (None, Body::Mano(_)) => Space::Mano,
+        (Some(j), Body::Joints(h)) => {
+            let space = j.space()?;
+            if h.pose_dim() != 6 + space.dim() {
+                return Err(HposerError::Input(format!(
+                    "the joint space of `{}` has {} joints, the hand's poses {} values (6 + joints)",
+                    j.hand,
+                    space.dim(),
+                    h.pose_dim()
+                )));
+            }
+            space
+        }
+        _ => {
+            return Err(HposerError::Input(
+                "a MANO prior trains through MANO's layer, a joint-space prior through its hand"
+                    .into(),
+            ));
+        }
+    };
+    let d = space.dim();
     let n = spec.corpus.size()[0];
-    if spec.corpus.size() != [n, 45] || n < 10 {
+    if spec.corpus.size() != [n, d] || n < 10 {
         return Err(HposerError::Input(format!(
-            "the corpus must be [N ≥ 10, 45], got {:?}",
+            "the corpus must be [N ≥ 10, {d}], got {:?}",
             spec.corpus.size()
         )));
     }
@@ -308,14 +448,14 @@ pub fn train(
         path: e.path,
         message: e.message,
     })?;
-    let device = layer.device();
+    let device = body.device();
     let data = spec.corpus.to_kind(Kind::Float).to_device(device);
     let held = match spec.held_out {
         Some(h) => {
             let m = h.size()[0];
-            if h.size() != [m, 45] || m < 1 {
+            if h.size() != [m, d] || m < 1 {
                 return Err(HposerError::Input(format!(
-                    "the held-out poses must be [M ≥ 1, 45], got {:?}",
+                    "the held-out poses must be [M ≥ 1, {d}], got {:?}",
                     h.size()
                 )));
             }
@@ -352,12 +492,33 @@ pub fn train(
             )
         }
     };
+    if let Space::Joints { lower, upper } = &space {
+        // Poses outside the limits would be reconstructed at best at a limit.
+        let t = Tensor::cat(&[&data, &val], 0);
+        let lo = Tensor::from_slice(lower)
+            .view([1, d])
+            .to_kind(Kind::Float)
+            .to_device(device);
+        let hi = Tensor::from_slice(upper)
+            .view([1, d])
+            .to_kind(Kind::Float)
+            .to_device(device);
+        let outside = t
+            .lt_tensor(&(lo - 1e-4))
+            .logical_or(&t.gt_tensor(&(hi + 1e-4)));
+        if bool::try_from(outside.any())? {
+            return Err(HposerError::Input(
+                "the corpus holds a pose outside the hand's joint limits".into(),
+            ));
+        }
+    }
     tch::manual_seed(spec.seed as i64 ^ 0x5eed);
-    let model = Hposer::new(
+    let model = Hposer::in_space(
         cfg.dim_z as i64,
         cfg.hidden as i64,
         cfg.dropout,
         cfg.activation,
+        space,
         device,
     );
     let (vars, mut adams) = tensors::trainable(model.named_tensors(), cfg.lr);
@@ -374,9 +535,16 @@ pub fn train(
         config: cfg.clone(),
         corpus_fnv: Some(corpus_fnv),
         activation: cfg.activation,
+        joints: spec.joints.clone(),
     };
     if spec.out_dir.join(SIDECAR).is_file() {
         let prev = read_sidecar(&spec.out_dir)?;
+        if prev.joints != side.joints {
+            return Err(HposerError::Checkpoint {
+                path: spec.out_dir.join(SIDECAR),
+                message: "holds a prior over another pose space (another hand, or MANO's θp against a robot's joints): use another --out".into(),
+            });
+        }
         if prev.dim_z != side.dim_z
             || prev.hidden != side.hidden
             || prev.seed != side.seed
@@ -443,7 +611,7 @@ pub fn train(
             }
             let l = loss(
                 &model,
-                layer,
+                body,
                 &tr.index_select(0, &idx),
                 cfg,
                 cfg.extra_terms_until_epoch.is_none_or(|e| epoch < e),
@@ -457,7 +625,7 @@ pub fn train(
             sum += lv;
             progress(epoch, b as usize, batches as usize, lv);
         }
-        let val_mm = reconstruction_mm(&model, layer, &val)?;
+        let val_mm = reconstruction_mm_in(&model, body, &val)?;
         side.stats.push(EpochStats {
             epoch,
             train_loss: sum / batches as f64,

@@ -77,6 +77,7 @@ fn training_learns_and_checkpoints_reload_exactly() {
         data: "test corpus".into(),
         out_dir: dir.path().into(),
         stop_after: None,
+        joints: None,
     };
     let (model, side) = train(&spec, &layer, |_, _, _, _| {}).unwrap();
     let errs: Vec<f64> = side.stats.iter().map(|s| s.val_vertex_mm).collect();
@@ -181,6 +182,7 @@ fn an_interrupted_run_resumes_to_the_same_weights() {
         data: "t".into(),
         out_dir: a.path().into(),
         stop_after: None,
+        joints: None,
     };
     let (ma, _) = train(&straight, &layer, |_, _, _, _| {}).unwrap();
     let c2 = tempfile::tempdir().unwrap();
@@ -194,6 +196,7 @@ fn an_interrupted_run_resumes_to_the_same_weights() {
             data: "t".into(),
             out_dir: a.path().into(),
             stop_after: None,
+            joints: None,
         }
     };
     let (mc, _) = train(&again, &layer, |_, _, _, _| {}).unwrap();
@@ -203,6 +206,7 @@ fn an_interrupted_run_resumes_to_the_same_weights() {
     let first = TrainSpec {
         out_dir: b.path().into(),
         stop_after: Some(1),
+        joints: None,
         ..straight
     };
     let (_, s1) = train(&first, &layer, |_, _, _, _| {}).unwrap();
@@ -210,6 +214,7 @@ fn an_interrupted_run_resumes_to_the_same_weights() {
     let sidecar_after_one = std::fs::read(b.path().join("hposer.json")).unwrap();
     let rest = TrainSpec {
         stop_after: None,
+        joints: None,
         ..first
     };
     // Resuming into that folder with another corpus is refused, naming both.
@@ -219,6 +224,7 @@ fn an_interrupted_run_resumes_to_the_same_weights() {
         data: "another".into(),
         out_dir: b.path().into(),
         stop_after: None,
+        joints: None,
         ..straight
     };
     let e = train(&wrong, &layer, |_, _, _, _| {})
@@ -296,6 +302,7 @@ fn held_out_poses_are_what_training_validates_on_and_the_activation_is_kept() {
         data: "t".into(),
         out_dir: dir.path().into(),
         stop_after: None,
+        joints: None,
     };
     let (model, side) = train(&spec, &layer, |_, _, _, _| {}).unwrap();
     assert_eq!(side.activation, tpgp_config::Activation::Silu);

@@ -129,6 +129,36 @@ pub struct Scores {
     pub moved_at: Option<f64>,
 }
 
+impl Scores {
+    /// The record of one trajectory from its terms: volumes, SE's jerk profile (at least
+    /// one window) and the wrist's SE, the last pose's contact and SD, the lift test.
+    pub fn of(
+        pv: &metrics::PenetrationVolumes,
+        jerk: &[f64],
+        se_wrist: f64,
+        c: metrics::Contact,
+        sd: &sim::Displacement,
+        lift: &sim::LiftResult,
+    ) -> Self {
+        Self {
+            success: lift.success,
+            outcome: lift.outcome,
+            tpv_cm3: pv.tpv_cm3,
+            gpv_cm3: pv.gpv_cm3,
+            tpv_surface_cm3: pv.tpv_surface_cm3,
+            gpv_surface_cm3: pv.gpv_surface_cm3,
+            se_cm_s3: mean(jerk),
+            se_thirds: metrics::thirds(jerk),
+            se_wrist,
+            in_contact: c.in_contact,
+            max_depth_mm: c.max_depth_cm * 10.0,
+            sd_cm: sd.sd_cm,
+            first_touch: lift.first_touch,
+            moved_at: lift.moved_at,
+        }
+    }
+}
+
 /// A grasp measured on its object: the last pose's GPV, contact and depth, and the lift
 /// test after the approach given with it.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -298,28 +328,12 @@ impl Scorer<'_> {
         let pv = self.volumes(obj, p)?;
         let fps = self.cfg.metrics.fps;
         let w = metrics::jerk_profile(&p.keypoints, fps)?;
-        let se = mean(&w);
         let wrist: Vec<Vec<[f64; 3]>> = p.keypoints.iter().map(|f| vec![f[0]]).collect();
         let se_wrist = metrics::smooth_error(&wrist, fps)?;
         let c = self.contact(obj, p.last());
         let sd = self.displacement(obj, p.last())?;
         let lift = self.lift(obj, p)?;
-        Ok(Scores {
-            success: lift.success,
-            outcome: lift.outcome,
-            tpv_cm3: pv.tpv_cm3,
-            gpv_cm3: pv.gpv_cm3,
-            tpv_surface_cm3: pv.tpv_surface_cm3,
-            gpv_surface_cm3: pv.gpv_surface_cm3,
-            se_cm_s3: se,
-            se_thirds: metrics::thirds(&w),
-            se_wrist,
-            in_contact: c.in_contact,
-            max_depth_mm: c.max_depth_cm * 10.0,
-            sd_cm: sd.sd_cm,
-            first_touch: lift.first_touch,
-            moved_at: lift.moved_at,
-        })
+        Ok(Scores::of(&pv, &w, se_wrist, c, &sd, &lift))
     }
 
     /// Scores of many posed trajectories on one object, in parallel, in order.

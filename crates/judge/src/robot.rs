@@ -125,7 +125,6 @@ impl<'a> RobotScorer<'a> {
         let frames = self.frames(poses)?;
         let pv = self.volumes_of(obj, &frames)?;
         let (w, se_wrist) = self.jerk_of(&frames)?;
-        let se = w.iter().sum::<f64>() / w.len() as f64;
         let last = frames.last().map_or(&[][..], Vec::as_slice);
         let c = metrics::contact(
             &self.surface_points(last),
@@ -142,22 +141,7 @@ impl<'a> RobotScorer<'a> {
             &self.cfg.sim,
             false,
         )?;
-        Ok(Scores {
-            success: lift.success,
-            outcome: lift.outcome,
-            tpv_cm3: pv.tpv_cm3,
-            gpv_cm3: pv.gpv_cm3,
-            tpv_surface_cm3: pv.tpv_surface_cm3,
-            gpv_surface_cm3: pv.gpv_surface_cm3,
-            se_cm_s3: se,
-            se_thirds: metrics::thirds(&w),
-            se_wrist,
-            in_contact: c.in_contact,
-            max_depth_mm: c.max_depth_cm * 10.0,
-            sd_cm: sd.sd_cm,
-            first_touch: lift.first_touch,
-            moved_at: lift.moved_at,
-        })
+        Ok(Scores::of(&pv, &w, se_wrist, c, &sd, &lift))
     }
 
     /// Scores of many trajectories on one object, in parallel, in order.

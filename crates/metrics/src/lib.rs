@@ -153,16 +153,7 @@ pub fn penetration_volumes(
     frames: &[TriMesh],
     object: &VoxelisedObject,
 ) -> Result<PenetrationVolumes, MetricsError> {
-    if frames.is_empty() {
-        return Err(MetricsError::Input(
-            "a trajectory needs at least one frame".into(),
-        ));
-    }
-    let both: Vec<[f64; 2]> = frames
-        .par_iter()
-        .map(|f| object.overlaps(f).map(|v| v * 1e6))
-        .collect();
-    Ok(volumes(&both, object.voxel()))
+    over_frames(frames, object, |f| object.overlaps(f))
 }
 
 /// TPV and GPV of a trajectory whose hand is, per frame, several closed solids that may
@@ -172,6 +163,15 @@ pub fn penetration_volumes_of_solids(
     frames: &[Vec<TriMesh>],
     object: &VoxelisedObject,
 ) -> Result<PenetrationVolumes, MetricsError> {
+    over_frames(frames, object, |f| object.overlaps_union(f))
+}
+
+/// TPV and GPV from `overlap` (a frame's `[solid, surface]` m³), frames in parallel.
+fn over_frames<F: Sync>(
+    frames: &[F],
+    object: &VoxelisedObject,
+    overlap: impl Fn(&F) -> [f64; 2] + Sync,
+) -> Result<PenetrationVolumes, MetricsError> {
     if frames.is_empty() {
         return Err(MetricsError::Input(
             "a trajectory needs at least one frame".into(),
@@ -179,23 +179,18 @@ pub fn penetration_volumes_of_solids(
     }
     let both: Vec<[f64; 2]> = frames
         .par_iter()
-        .map(|f| object.overlaps_union(f).map(|v| v * 1e6))
+        .map(|f| overlap(f).map(|v| v * 1e6))
         .collect();
-    Ok(volumes(&both, object.voxel()))
-}
-
-/// Per-frame `[solid, surface]` volumes (cm³, at least one frame) → TPV and GPV.
-fn volumes(both: &[[f64; 2]], voxel_m: f64) -> PenetrationVolumes {
     let mean = |k: usize| both.iter().map(|b| b[k]).sum::<f64>() / both.len() as f64;
     let last = both.last().copied().unwrap_or([0.0; 2]);
-    PenetrationVolumes {
+    Ok(PenetrationVolumes {
         per_frame_cm3: both.iter().map(|b| b[0]).collect(),
         tpv_cm3: mean(0),
         gpv_cm3: last[0],
         tpv_surface_cm3: mean(1),
         gpv_surface_cm3: last[1],
-        voxel_m,
-    }
+        voxel_m: object.voxel(),
+    })
 }
 
 /// Smooth error (cm/s³) of keypoints `[frames][21 or any K][3]` sampled at `fps`: the

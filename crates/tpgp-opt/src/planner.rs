@@ -230,6 +230,12 @@ impl Planner<'_> {
         }
     }
 
+    /// The hand's own values of a pose (after the wrist's 6): MANO's 45 θp, a robot's
+    /// joint angles.
+    pub fn theta_dim(&self) -> i64 {
+        self.layer.pose_dim() - 6
+    }
+
     /// Values per frame in the planning space: 6 + dz with HPoser, 51 without.
     pub fn dim(&self) -> i64 {
         6 + self.prior.map_or(self.layer.pose_dim() - 6, |p| p.dim_z)
@@ -241,7 +247,8 @@ impl Planner<'_> {
             None => poses.shallow_clone(),
             Some(p) => {
                 let lead: Vec<i64> = poses.size()[..poses.dim() - 1].to_vec();
-                let theta = poses.narrow(-1, 6, 45).reshape([-1, 45]).to_kind(p.kind());
+                let n = self.theta_dim();
+                let theta = poses.narrow(-1, 6, n).reshape([-1, n]).to_kind(p.kind());
                 let (mu, _) = p.encode(&theta, false);
                 let z = mu
                     .to_kind(poses.kind())
@@ -265,7 +272,7 @@ impl Planner<'_> {
                 let theta = p
                     .decode(&z, false)
                     .to_kind(f.kind())
-                    .reshape([lead.as_slice(), &[45]].concat());
+                    .reshape([lead.as_slice(), &[self.theta_dim()]].concat());
                 Tensor::cat(&[f.narrow(-1, 0, 6), theta], -1)
             }
         }
@@ -284,11 +291,12 @@ impl Planner<'_> {
             None => None,
         };
         Ok(Some(tch::no_grad(|| {
+            let n = self.theta_dim();
             let miss = |p: &Tensor| {
                 let p = p.to_kind(kind);
-                let theta = p.narrow(-1, 6, 45);
+                let theta = p.narrow(-1, 6, n);
                 if exact {
-                    (&theta - self.decode(&self.encode(&p)).narrow(-1, 6, 45)).detach()
+                    (&theta - self.decode(&self.encode(&p)).narrow(-1, 6, n)).detach()
                 } else {
                     theta.zeros_like()
                 }
@@ -302,12 +310,24 @@ impl Planner<'_> {
     }
 
     /// Planning-space frames `[B, F, dim]` → hand parameters `[B, F, 51]`: [`Self::decode`],
-    /// plus `residual` (`[B, F, 45]`, [`Ends::along`]) on θp where given.
+    /// plus `residual` (`[B, F, 45]`, [`Ends::along`]) on θp where given. A hand with
+    /// bounded values (a robot's joint limits) planning through a prior is clamped into
+    /// them: the decoder's poses lie within them, a residual added to them need not.
     pub fn hand_params(&self, f: &Tensor, residual: Option<&Tensor>) -> Tensor {
         let p = self.fit_fingers(self.decode(f));
-        match residual {
+        let n = self.theta_dim();
+        let p = match residual {
             None => p,
-            Some(r) => Tensor::cat(&[p.narrow(-1, 0, 6), p.narrow(-1, 6, 45) + r], -1),
+            Some(r) => Tensor::cat(&[p.narrow(-1, 0, 6), p.narrow(-1, 6, n) + r], -1),
+        };
+        match (self.prior, self.layer.pose_limits()) {
+            (Some(_), Some((lo, hi))) => {
+                let (lo, hi) = (lo.to_kind(p.kind()), hi.to_kind(p.kind()));
+                let lo = lo.to_device(p.device());
+                let hi = hi.to_device(p.device());
+                p.clamp_tensor(Some(&lo), Some(&hi))
+            }
+            _ => p,
         }
     }
 
@@ -325,7 +345,7 @@ impl Planner<'_> {
         let fit = finger_path_fit(self.config.frames, degree)
             .to_kind(p.kind())
             .to_device(p.device());
-        let theta = p.narrow(-1, 6, 45);
+        let theta = p.narrow(-1, 6, self.theta_dim());
         let t = n - 1;
         let held = Tensor::cat(&[theta.narrow(1, 0, t), theta.narrow(1, t, 1).detach()], 1);
         let smooth = fit.matmul(&held);
@@ -662,18 +682,30 @@ impl Planner<'_> {
         // A hand with bounded values (a robot's joint limits) keeps its refined target
         // within them: each JTO step is projected back (planning space = pose space
         // there, no prior).
+        // With a prior the planning space is its latent code: the decoded poses are kept
+        // within the limits by the prior's own output (a joint-space prior) and
+        // `hand_params`' clamp.
         let limits = match (self.layer.pose_limits(), self.prior) {
             (Some((lo, hi)), None) => Some((
                 lo.to_kind(kind).to_device(dev).unsqueeze(0),
                 hi.to_kind(kind).to_device(dev).unsqueeze(0),
             )),
-            (Some(_), Some(_)) => {
+            (Some(_), Some(p)) if matches!(p.space, hposer::model::Space::Mano) => {
                 return Err(PlanError::Input(
-                    "a hand with bounded pose values plans without HPoser".into(),
+                    "a hand with bounded pose values plans with a joint-space prior (its own HPoser), not MANO's".into(),
                 ));
             }
-            (None, _) => None,
+            _ => None,
         };
+        if let Some(p) = self.prior
+            && p.theta_dim() != self.theta_dim()
+        {
+            return Err(PlanError::Input(format!(
+                "the prior's poses have {} values, the hand's {} (a prior of another hand?)",
+                p.theta_dim(),
+                self.theta_dim()
+            )));
+        }
         let ends = self.ends(start, target)?;
         let (start, original) = tch::no_grad(|| {
             (

@@ -88,8 +88,9 @@ impl GraspRefiner for Planner<'_> {
             match self.prior {
                 // The prior's reconstruction error of the input, kept (`exact_ends`' idea).
                 Some(_) => {
-                    let miss = target.narrow(1, 6, 45) - self.decode(&original).narrow(1, 6, 45);
-                    Tensor::cat(&[p.narrow(1, 0, 6), p.narrow(1, 6, 45) + miss], 1)
+                    let n = self.theta_dim();
+                    let miss = target.narrow(1, 6, n) - self.decode(&original).narrow(1, 6, n);
+                    Tensor::cat(&[p.narrow(1, 0, 6), p.narrow(1, 6, n) + miss], 1)
                 }
                 None => p,
             }

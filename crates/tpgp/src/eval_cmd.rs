@@ -281,8 +281,9 @@ pub struct EvalArgs {
     /// A URDF robot hand: evaluate it instead of the human hand — its grasps made on
     /// `--objects` into OUT/grasps.json when missing (`tpgp hand grasps`), then reaches
     /// to them planned and judged (`tpgp hand plan`): Tables I–III for the robot hand,
-    /// in OUT (default results/robot-NAME). Methods: tpgp-nohposer, tpgp-nojto-nohposer,
-    /// chomp-jto, chomp, cem, linear (default: all).
+    /// in OUT (default results/robot-NAME). Methods: tpgp, tpgp-nojto (through the
+    /// hand's own HPoser, cross-fitted by object into OUT/hposer/), tpgp-nohposer,
+    /// tpgp-nojto-nohposer, chomp-jto, chomp, cem, linear (default: all).
     #[arg(long)]
     hand: Option<PathBuf>,
     /// With --hand: `procedural` (the embedded set) or a folder of meshes (.obj/.ply/.stl,

@@ -62,8 +62,8 @@ pub enum HandCmd {
         out: PathBuf,
     },
     /// Plan reaches to a URDF hand's accepted grasps (a `tpgp hand grasps` file): from a
-    /// start pose to a noisy target by TPGP ± JTO (on the joint vector, without HPoser),
-    /// CHOMP ± JTO, CEM and the straight line (`--methods`), each judged as the human
+    /// start pose to a noisy target by TPGP ± JTO (through the hand's own HPoser, and on
+    /// the joint vector), CHOMP ± JTO, CEM and the straight line (`--methods`), each judged as the human
     /// hand's plans are (TPV/GPV over the link solids, SE, CR, SD, the robot lift test);
     /// records, Tables I–III with cluster-bootstrap intervals and paired sign tests, and
     /// a report, in the `--out` folder (a killed run resumes there).
@@ -80,8 +80,10 @@ pub enum HandCmd {
         /// Grasps planned per object (its first accepted ones).
         #[arg(long, default_value_t = 3)]
         per_object: usize,
-        /// Methods, comma-separated: tpgp-nohposer (TPGP + JTO), tpgp-nojto-nohposer,
-        /// chomp-jto, chomp, cem, linear.
+        /// Methods, comma-separated: tpgp (TPGP + JTO through the hand's own HPoser,
+        /// trained on the other objects' grasps into `<out>/hposer/`), tpgp-nojto,
+        /// tpgp-nohposer (on the joint vector), tpgp-nojto-nohposer, chomp-jto, chomp,
+        /// cem, linear.
         #[arg(long, value_delimiter = ',', default_values = eval::robot::DEFAULT_METHODS)]
         methods: Vec<String>,
         /// Draw the first N problems' plans (a panel per method: the start, two frames on
