@@ -852,6 +852,7 @@ pub fn plan_run(
         let lifted: Vec<String> = spec
             .methods
             .iter()
+            .filter(|m| run.records.iter().any(|r| &r.method == *m))
             .map(|m| {
                 let n = run
                     .records
@@ -862,7 +863,7 @@ pub fn plan_run(
             })
             .collect();
         progress(&format!(
-            "{}: {} problems in {:.1} s; lifted: {}",
+            "{}: {} problems in {:.1} s; lifted (of the methods planned now): {}",
             o.name,
             mine.len(),
             clock.elapsed().as_secs_f64(),

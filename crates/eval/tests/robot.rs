@@ -199,8 +199,8 @@ fn robot_method_lists_are_checked() {
             &["tpgp-nohposer", "rrt"][..],
             "unknown robot-hand method `rrt`",
         ),
-        // No HPoser for a robot hand yet: `tpgp` (TPGP with HPoser) is not a robot method.
-        (&["tpgp", "linear"][..], "unknown robot-hand method `tpgp`"),
+        // The learned baselines are trained for the human hand only.
+        (&["goal", "linear"][..], "unknown robot-hand method `goal`"),
         (&["chomp", "linear", "linear"][..], "`linear` given twice"),
         (&[][..], "at least one"),
     ] {

@@ -33,6 +33,11 @@ pub enum DataCmd {
         /// `open` or a hand-model .h5 file.
         #[arg(long, default_value = "open")]
         model: String,
+        /// A URDF robot hand instead: its grasps on the objects (what `tpgp hand grasps`
+        /// makes, `--out` a .json file), the problems `tpgp hand plan` and `tpgp eval
+        /// --hand` plan.
+        #[arg(long, conflicts_with_all = ["families", "grasps_per_object", "jobs"])]
+        hand: Option<PathBuf>,
         /// Experiment config ([synth], [data], [sim], [metrics]); default: the paper's.
         #[arg(long)]
         config: Option<PathBuf>,
@@ -434,10 +439,46 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
         DataCmd::Synth {
             objects,
             size,
+            seed,
+            model,
+            hand: Some(urdf),
+            config,
+            out,
+            ..
+        } => {
+            if model != "open" {
+                bail!("--model and --hand: give one hand (--hand is a URDF robot hand)");
+            }
+            if out.extension().is_none_or(|e| e != "json") {
+                bail!(
+                    "{}: a robot hand's grasps are a JSON file (`tpgp hand grasps`'s); give --out FILE.json",
+                    out.display()
+                );
+            }
+            if size != "default" {
+                bail!(
+                    "--size {size}: a robot hand's grasps are made on the default procedural set (what `tpgp hand plan` reads back) or a folder of meshes"
+                );
+            }
+            crate::hand::robot_grasps(
+                &urdf,
+                &objects,
+                eval::pipeline::Size::Default,
+                &[],
+                config.as_deref(),
+                seed,
+                0,
+                &out,
+            )?;
+        }
+        DataCmd::Synth {
+            objects,
+            size,
             families,
             grasps_per_object,
             seed,
             model,
+            hand: None,
             config,
             cache,
             jobs,

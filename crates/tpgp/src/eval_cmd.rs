@@ -762,6 +762,7 @@ fn robot_eval(a: &EvalArgs, urdf: &Path) -> anyhow::Result<()> {
         crate::hand::robot_grasps(
             urdf,
             &a.objects,
+            eval::pipeline::Size::Default,
             &[],
             a.inputs.config.as_deref(),
             None,

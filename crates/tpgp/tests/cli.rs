@@ -1645,3 +1645,26 @@ fn against_obj_frames(
     }
     worst
 }
+
+#[test]
+fn data_synth_for_a_robot_hand_refuses_what_does_not_apply() {
+    // Refused before any file is read: the URDF need not exist.
+    let d = tempfile::tempdir().unwrap();
+    let h = d.path().join("hand.urdf");
+    let run = |extra: &[&str]| {
+        let mut v = vec!["data", "synth", "--hand", h.to_str().unwrap()];
+        v.extend_from_slice(extra);
+        tpgp(&v)
+    };
+    let (ok, text) = run(&["--out", "g.h5"]);
+    assert!(!ok && text.contains("give --out FILE.json"), "{text}");
+    let (ok, text) = run(&["--size", "full", "--out", "g.json"]);
+    assert!(!ok && text.contains("--size full"), "{text}");
+    let (ok, text) = run(&["--model", "x.h5", "--out", "g.json"]);
+    assert!(!ok && text.contains("give one hand"), "{text}");
+    let (ok, text) = run(&["--families", "plate", "--out", "g.json"]);
+    assert!(!ok && text.contains("cannot be used with"), "{text}");
+    // And the URDF itself, once it is read: an error naming it.
+    let (ok, text) = run(&["--out", "g.json"]);
+    assert!(!ok && text.contains("hand.urdf"), "{text}");
+}
