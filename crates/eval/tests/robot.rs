@@ -16,15 +16,36 @@ fn angle_between(a: [[f64; 3]; 3], b: [[f64; 3]; 3]) -> f64 {
     ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
-#[test]
-fn robot_problems_start_out_along_the_approach_and_aim_near_the_grasp() {
+/// A bundled URDF hand (`None`, with a note, when `../shared/data/robot-hands` is absent).
+fn bundled(file: &str) -> Option<RobotHand> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/robot-hands/allegro_hand/allegro_hand_right.urdf");
+        .join("../../../shared/data/robot-hands")
+        .join(file);
     if !p.is_file() {
         eprintln!("skipped: {} not found", p.display());
-        return;
+        return None;
     }
-    let h = RobotHand::load(&p).unwrap();
+    Some(RobotHand::load(&p).unwrap())
+}
+
+/// A grasp of a standing cylinder (radius `r`, height `height`): the palm facing its
+/// side 5 mm off it, every closing joint 55 % of the way to its closing limit.
+fn cylinder_grasp(h: &RobotHand, palm: &robot_hand::Palm, r: f64, height: f64) -> Vec<f64> {
+    let rot = palm.facing([-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]);
+    let face = mat_vec(&rot, palm.face);
+    let mut grasp = vec![r + 0.005 - face[0], -face[1], 0.5 * height - face[2]];
+    grasp.extend(mano::axis_angle(rot));
+    for &j in &h.dofs {
+        grasp.push(h.joints[j].closing_end().map_or(0.0, |e| 0.55 * e));
+    }
+    grasp
+}
+
+#[test]
+fn robot_problems_start_out_along_the_approach_and_aim_near_the_grasp() {
+    let Some(h) = bundled("allegro_hand/allegro_hand_right.urdf") else {
+        return;
+    };
     let palm = h.palm().unwrap();
     let cfg = Config::default();
     let mut grasp = vec![0.01, 0.02, 0.1, 0.4, -0.3, 1.2];
@@ -88,16 +109,8 @@ fn chomp_and_cem_plan_robot_reaches_within_the_joint_limits() {
         let h = RobotHand::load(&d.join(file)).unwrap();
         let ph = robot_hand::PlanningHand::new(&h, Device::Cpu, Kind::Float).unwrap();
         let palm = h.palm().unwrap();
-        // A grasp: the palm facing the cylinder's side 5 mm off it, every closing joint
-        // 55 % of the way to its closing limit; the problem drawn by the benchmark's
-        // rules around it.
-        let rot = palm.facing([-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]);
-        let face = mat_vec(&rot, palm.face);
-        let mut grasp = vec![r + 0.005 - face[0], -face[1], 0.5 * height - face[2]];
-        grasp.extend(mano::axis_angle(rot));
-        for &j in &h.dofs {
-            grasp.push(h.joints[j].closing_end().map_or(0.0, |e| 0.55 * e));
-        }
+        // The problem drawn by the benchmark's rules around a grasp of the cylinder.
+        let grasp = cylinder_grasp(&h, &palm, r, height);
         let mut rng = util::SplitMix(11);
         let (s, t) =
             eval::robot::problem(&h, &palm, &grasp, [1.0, 0.0, 0.0], &cfg, &mut rng).unwrap();
@@ -219,13 +232,9 @@ fn robot_method_lists_are_checked() {
 fn a_robot_hposer_never_sees_its_objects_and_plans_within_the_limits() {
     use mano::DiffHand;
     use tch::{Device, Kind, Tensor};
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/robot-hands/allegro_hand/allegro_hand_right.urdf");
-    if !p.is_file() {
-        eprintln!("skipped: {} not found", p.display());
+    let Some(h) = bundled("allegro_hand/allegro_hand_right.urdf") else {
         return;
-    }
-    let h = RobotHand::load(&p).unwrap();
+    };
     let ph = robot_hand::PlanningHand::new(&h, Device::Cpu, Kind::Float).unwrap();
     let mut cfg = Config::default();
     // A small network and few steps keep the test short.
@@ -303,13 +312,7 @@ fn a_robot_hposer_never_sees_its_objects_and_plans_within_the_limits() {
     let grid = sdf::grid::planner_grid(&cyl, "cylinder", &cfg.grid, None).unwrap();
     let field = sdf::GridSdf::new(&[&grid], Device::Cpu, Kind::Float).unwrap();
     let palm = h.palm().unwrap();
-    let rot = palm.facing([-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]);
-    let face = mat_vec(&rot, palm.face);
-    let mut grasp = vec![r + 0.005 - face[0], -face[1], 0.5 * height - face[2]];
-    grasp.extend(mano::axis_angle(rot));
-    for &j in &h.dofs {
-        grasp.push(h.joints[j].closing_end().map_or(0.0, |e| 0.55 * e));
-    }
+    let grasp = cylinder_grasp(&h, &palm, r, height);
     let (s, t) = eval::robot::problem(&h, &palm, &grasp, [1.0, 0.0, 0.0], &cfg, &mut rng).unwrap();
     let row = |v: &[f64]| Tensor::from_slice(v).view([1, -1]).to_kind(Kind::Float);
     let planner = tpgp_opt::Planner {
