@@ -580,6 +580,12 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
             read: |p| robot_hand::RobotHand::load(p).map(|_| ()).map_err(e),
         },
         Target {
+            name: "robot-grasps-json",
+            file: "grasps.json",
+            seeds: vec![ROBOT_GRASPS.as_bytes().to_vec()],
+            read: read_robot_grasps,
+        },
+        Target {
             name: "benchmark-h5",
             file: "benchmark.h5",
             seeds: benchmarks,
@@ -618,6 +624,37 @@ const SMALL_URDF: &str = r#"<?xml version="1.0"?>
   <joint name="tip_joint" type="fixed"><parent link="phalanx"/><child link="tip"/><origin xyz="0 0 0.035" rpy="0.1 0.2 0.3"/></joint>
 </robot>
 "#;
+
+/// Grasps of [`SMALL_URDF`]'s hand as `tpgp hand grasps` writes them (the fields
+/// `tpgp hand plan` reads: per object its accepted grasps' poses — wrist 6 + the one
+/// degree of freedom — and approach directions).
+const ROBOT_GRASPS: &str = r#"{
+  "hand": "finger",
+  "dofs": ["mcp"],
+  "objects": [
+    {"object": "can", "accepted": [
+      {"pose": [0.01, -0.02, 0.1, 0.3, 0.0, 1.2, 0.7], "approach_dir": [1.0, 0.0, 0.0]},
+      {"pose": [0.0, 0.0, 0.12, 0.0, 1.5, 0.0, 1.1], "approach_dir": [0.0, 0.0, 1.0]}
+    ]},
+    {"object": "box", "accepted": []}
+  ]
+}"#;
+
+/// The robot-grasps target: [`eval::robot::read_grasps`] for [`SMALL_URDF`]'s hand,
+/// loaded once (from a file of its own in the temporary folder).
+fn read_robot_grasps(p: &Path) -> Result<(), String> {
+    static HAND: std::sync::OnceLock<Result<robot_hand::RobotHand, String>> =
+        std::sync::OnceLock::new();
+    let hand = HAND.get_or_init(|| {
+        let f = std::env::temp_dir().join(format!("tpgp-fuzz-finger-{}.urdf", std::process::id()));
+        std::fs::write(&f, SMALL_URDF).map_err(e)?;
+        let h = robot_hand::RobotHand::load(&f).map_err(e);
+        let _ = std::fs::remove_file(&f);
+        h
+    });
+    let hand = hand.as_ref().map_err(|m| format!("the fuzz hand: {m}"))?;
+    eval::robot::read_grasps(p, hand).map(|_| ()).map_err(e)
+}
 
 /// A learned baseline's sidecar as its training writes it (one epoch done of one).
 fn learner_sidecar<L: refiners::train::Learner>(config: L::Config) -> anyhow::Result<Vec<u8>> {
