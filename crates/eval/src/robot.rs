@@ -109,7 +109,9 @@ impl RobotPriors {
                 .collect();
             if train.size()[0] < 10 || held.size()[0] < 1 {
                 return Err(EvalError::Input(format!(
-                    "{}: the HPoser of fold {k} (objects {}) would train on {} grasps of the                      other objects and validate on {}: it needs at least 10 and 1 (more objects                      with accepted grasps)",
+                    "{}: the HPoser of fold {k} (objects {}) would train on {} grasps of the \
+                     other objects and validate on {}: it needs at least 10 and 1 (more objects \
+                     with accepted grasps)",
                     hand.name,
                     mine.join(", "),
                     train.size()[0],
@@ -137,7 +139,7 @@ impl RobotPriors {
                 stop_after: None,
                 joints: Some(joints.clone()),
             };
-            let (model, side) = hposer::train::train_in(
+            let (mut model, side) = hposer::train::train_in(
                 &spec,
                 hposer::train::Body::Joints(planning),
                 |epoch, b, batches, _| {
@@ -146,7 +148,6 @@ impl RobotPriors {
                     }
                 },
             )?;
-            let mut model = model;
             model.vs.freeze();
             folds.push((mine, model, side));
         }
@@ -325,7 +326,7 @@ pub fn run_object(
     let hand = kit.planning;
     // TPGP without JTO is the same planner with JTO switched off (CHOMP's JTO is its own
     // flag; CEM has none).
-    let jto_on = cfg.jto.clone();
+    let jto_on = &cfg.jto;
     let jto_off = tpgp_config::JtoConfig {
         enabled: false,
         ..cfg.jto.clone()
@@ -355,7 +356,7 @@ pub fn run_object(
         };
         let (start, target) = (rows(|p| &p.start), rows(|p| &p.target));
         let chomp = |jto: bool| baselines::Chomp {
-            tpgp: with(&jto_on),
+            tpgp: with(jto_on),
             cfg: &cfg.chomp,
             jto,
             covariant: true,
@@ -368,14 +369,14 @@ pub fn run_object(
             ),
             _ => {
                 let plan = match method.as_str() {
-                    "tpgp" => through(&jto_on, prior).plan(&field, &start, &target)?,
+                    "tpgp" => through(jto_on, prior).plan(&field, &start, &target)?,
                     "tpgp-nojto" => through(&jto_off, prior).plan(&field, &start, &target)?,
-                    "tpgp-nohposer" => with(&jto_on).plan(&field, &start, &target)?,
+                    "tpgp-nohposer" => with(jto_on).plan(&field, &start, &target)?,
                     "tpgp-nojto-nohposer" => with(&jto_off).plan(&field, &start, &target)?,
                     "chomp-jto" => chomp(true).plan_batch(&field, &start, &target)?,
                     "chomp" => chomp(false).plan_batch(&field, &start, &target)?,
                     _ => baselines::Cem {
-                        tpgp: with(&jto_on),
+                        tpgp: with(jto_on),
                         cfg: &cfg.cem,
                         seed: cfg.seed,
                     }
@@ -597,7 +598,6 @@ pub struct PlanSpec<'a> {
 
 /// What a robot run wrote.
 pub struct PlanReport {
-    pub records: Vec<crate::Record>,
     pub tables: crate::tables::Tables,
     pub problems: usize,
     pub objects: usize,
@@ -769,24 +769,22 @@ pub fn plan_run(
         .map(|p| p.object.as_str())
         .collect::<std::collections::BTreeSet<_>>()
         .len();
-    write(
-        file("provenance.txt"),
-        &format!(
-            "robot hand `{}` ({}); grasps {} (first {} per object), {} problems on {} objects \
+    let provenance = format!(
+        "robot hand `{}` ({}); grasps {} (first {} per object), {} problems on {} objects \
              from {}, seed {}; TPV/GPV over the link solids' union, SE over the joint \
              positions, lift test and SD in rapier3d on the URDF's revolute joints; planning \
              on the CPU with {} threads",
-            hand.name,
-            hand.path.display(),
-            spec.grasps.display(),
-            spec.per_object,
-            problems.len(),
-            objects,
-            spec.objects_source,
-            cfg.seed,
-            rayon::current_num_threads()
-        ),
-    )?;
+        hand.name,
+        hand.path.display(),
+        spec.grasps.display(),
+        spec.per_object,
+        problems.len(),
+        objects,
+        spec.objects_source,
+        cfg.seed,
+        rayon::current_num_threads()
+    );
+    write(file("provenance.txt"), &provenance)?;
     let rig = sim::RobotRig::new(hand)?;
     let planning = PlanningHand::new(hand, Device::Cpu, Kind::Float)?;
     let kit = RobotKit::new(hand, &rig, &planning, cfg)?;
@@ -881,8 +879,7 @@ pub fn plan_run(
         .copied()
         .filter(|m| records.iter().any(|r| r.method == *m))
         .collect();
-    let provenance = std::fs::read_to_string(file("provenance.txt")).unwrap_or_default();
-    let tables = crate::tables::tables(&records, &names, provenance.trim());
+    let tables = crate::tables::tables(&records, &names, &provenance);
     write(file("tables.md"), &tables.markdown)?;
     write(file("tables.csv"), &tables.csv)?;
     let page = crate::report::write(
@@ -892,7 +889,6 @@ pub fn plan_run(
     )?;
     written.push(page);
     Ok(PlanReport {
-        records,
         tables,
         problems: problems.len(),
         objects,

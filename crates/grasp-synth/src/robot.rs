@@ -44,7 +44,7 @@ use judge::ObjectContext;
 use mesh::vec3::{add, cross, dot, mat_vec, normalize, scale, sub};
 use rayon::prelude::*;
 use robot_hand::RobotHand;
-use sim::{HandFrame, LinkPose, RobotRig};
+use sim::{HandFrame, RobotRig};
 use tpgp_config::Config;
 
 use crate::SynthError;
@@ -177,7 +177,7 @@ fn grasp_centre(
         let pts = &samples.iter().find(|(k, _)| *k == last)?.1;
         let sum = pts
             .iter()
-            .fold([0.0; 3], |a, p| add(a, apply(&frame[last], *p)));
+            .fold([0.0; 3], |a, p| add(a, frame[last].apply(*p)));
         Some(scale(sum, 1.0 / pts.len().max(1) as f64))
     };
     let tips: Vec<[f64; 3]> = fingers.iter().filter_map(tip).collect();
@@ -195,10 +195,6 @@ fn grasp_centre(
         c,
         scale(palm.normal, dot(sub(c, palm.face), palm.normal)),
     ))
-}
-
-fn apply(l: &LinkPose, x: [f64; 3]) -> [f64; 3] {
-    add(mat_vec(&l.rotation, x), l.translation)
 }
 
 impl RobotSynth {
@@ -276,7 +272,7 @@ impl RobotSynth {
         if full { &self.full } else { &self.samples }
             .iter()
             .filter(|(k, _)| links.is_none_or(|l| l.contains(k)))
-            .flat_map(|(k, p)| p.iter().map(|x| apply(&frame[*k], *x)))
+            .flat_map(|(k, p)| p.iter().map(|x| frame[*k].apply(*x)))
             .collect()
     }
 

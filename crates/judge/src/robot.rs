@@ -53,12 +53,7 @@ impl<'a> RobotScorer<'a> {
     pub fn surface_points(&self, frame: &[sim::LinkPose]) -> Vec<[f64; 3]> {
         self.samples
             .iter()
-            .map(|(k, p)| {
-                let l = &frame[*k];
-                let r = &l.rotation;
-                [0, 1, 2]
-                    .map(|i| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + l.translation[i])
-            })
+            .map(|(k, p)| frame[*k].apply(*p))
             .collect()
     }
 

@@ -21,6 +21,13 @@ pub struct LinkPose {
     pub translation: [f64; 3],
 }
 
+impl LinkPose {
+    /// `rotation · x + translation`: a point at rest moved with the link.
+    pub fn apply(&self, x: [f64; 3]) -> [f64; 3] {
+        vec3::add(vec3::mat_vec(&self.rotation, x), self.translation)
+    }
+}
+
 /// Every link's pose of one hand pose, in the rig's link order.
 pub type HandFrame = Vec<LinkPose>;
 
@@ -327,11 +334,7 @@ impl RobotRig {
         for (k, m) in &self.solids {
             let base = out.vertices.len() as u32;
             let l = &frame[*k];
-            out.vertices.extend(
-                m.vertices
-                    .iter()
-                    .map(|&v| vec3::add(vec3::mat_vec(&l.rotation, v), l.translation)),
-            );
+            out.vertices.extend(m.vertices.iter().map(|&v| l.apply(v)));
             out.faces
                 .extend(m.faces.iter().map(|f| f.map(|i| i + base)));
         }
@@ -346,11 +349,7 @@ impl RobotRig {
             .iter()
             .map(|(k, m)| {
                 let l = &frame[*k];
-                let v = m
-                    .vertices
-                    .iter()
-                    .map(|&v| vec3::add(vec3::mat_vec(&l.rotation, v), l.translation))
-                    .collect();
+                let v = m.vertices.iter().map(|&v| l.apply(v)).collect();
                 mesh::TriMesh::new(v, m.faces.clone())
             })
             .collect()
@@ -363,7 +362,7 @@ impl RobotRig {
             .links
             .iter()
             .zip(frame)
-            .map(|(link, l)| vec3::add(vec3::mat_vec(&l.rotation, link.anchor), l.translation))
+            .map(|(link, l)| l.apply(link.anchor))
             .collect()
     }
 
@@ -375,9 +374,7 @@ impl RobotRig {
             .iter()
             .map(|(k, pts)| {
                 let l = &frame[*k];
-                pts.iter()
-                    .map(|&v| vec3::add(vec3::mat_vec(&l.rotation, v), l.translation))
-                    .collect()
+                pts.iter().map(|&v| l.apply(v)).collect()
             })
             .collect()
     }

@@ -238,7 +238,7 @@ impl Planner<'_> {
 
     /// Values per frame in the planning space: 6 + dz with HPoser, 51 without.
     pub fn dim(&self) -> i64 {
-        6 + self.prior.map_or(self.layer.pose_dim() - 6, |p| p.dim_z)
+        6 + self.prior.map_or(self.theta_dim(), |p| p.dim_z)
     }
 
     /// Hand parameters `[..., 51]` → planning space `[..., dim]` (Z = encoder mean).

@@ -460,16 +460,7 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
                     "--size {size}: a robot hand's grasps are made on the default procedural set (what `tpgp hand plan` reads back) or a folder of meshes"
                 );
             }
-            crate::hand::robot_grasps(
-                &urdf,
-                &objects,
-                eval::pipeline::Size::Default,
-                &[],
-                config.as_deref(),
-                seed,
-                0,
-                &out,
-            )?;
+            crate::hand::robot_grasps(&urdf, &objects, &[], config.as_deref(), seed, 0, &out)?;
         }
         DataCmd::Synth {
             objects,

@@ -762,7 +762,6 @@ fn robot_eval(a: &EvalArgs, urdf: &Path) -> anyhow::Result<()> {
         crate::hand::robot_grasps(
             urdf,
             &a.objects,
-            eval::pipeline::Size::Default,
             &[],
             a.inputs.config.as_deref(),
             None,

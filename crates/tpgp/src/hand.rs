@@ -223,11 +223,9 @@ fn config_with_seed(
 }
 
 /// `tpgp hand grasps`: every object's candidates, a table on stdout, the JSON file.
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn robot_grasps(
     model: &Path,
     objects: &str,
-    size: eval::pipeline::Size,
     only: &[String],
     config: Option<&Path>,
     seed: Option<u64>,
@@ -237,7 +235,7 @@ pub(crate) fn robot_grasps(
     let cfg = config_with_seed(config, seed)?;
     let hand = robot_hand::RobotHand::load(model)?;
     let synth = grasp_synth::robot::RobotSynth::new(&hand)?;
-    let mut objs = eval::pipeline::objects(objects, cfg.seed, size)?;
+    let mut objs = eval::pipeline::objects(objects, cfg.seed, eval::pipeline::Size::Default)?;
     if !only.is_empty() {
         if let Some(o) = only.iter().find(|o| !objs.iter().any(|x| &x.name == *o)) {
             bail!("--only: no object `{o}` in {objects}");
@@ -425,7 +423,6 @@ pub fn run(cmd: HandCmd) -> anyhow::Result<()> {
         } => robot_grasps(
             &model,
             &objects,
-            eval::pipeline::Size::Default,
             &only,
             config.as_deref(),
             seed,
