@@ -1,6 +1,6 @@
 //! CHOMP (Ratliff et al. 2009) on TPGP's costs: a discrete trajectory ξ of T + 1 frames
 //! × the hand's pose values (51 for MANO) with fixed endpoints (the target moves only
-//! under JTO), the smoothness metric A = KᵀK of second differences, and the covariant update
+//! under JTO, and the interior moves with it, see [`carry`]), the smoothness metric A = KᵀK of second differences, and the covariant update
 //!
 //!   ξ ← ξ − η⁻¹ A⁻¹ (∇U_obs + λ ∇F_smooth),   F_smooth = ½ ‖Kξ + e‖²,
 //!
@@ -100,6 +100,18 @@ pub struct Chomp<'a> {
 fn second_differences(f: &Tensor) -> Tensor {
     let t = f.size()[1];
     f.narrow(1, 0, t - 2) - f.narrow(1, 1, t - 2) * 2.0 + f.narrow(1, 2, t - 2)
+}
+
+/// The interior frames `[B, T − 1, D]` after the end of a `T`-segment path moved by
+/// `delta` `[B, D]`: frame i moves by (i / T)·delta. The added ramp has no second
+/// differences, so the smoothness cost and its gradient are what they were and the path
+/// keeps its shape, its last segment following the end. Without it CHOMP + JTO's
+/// interior would reach JTO's moving target only through the smoothness term's steps,
+/// and the last frame would jump to the refined target.
+pub fn carry(interior: &Tensor, delta: &Tensor, frames: i64) -> Tensor {
+    let n = interior.size()[1];
+    let ramp = Tensor::arange_start(1, n + 1, (interior.kind(), interior.device())) / frames as f64;
+    interior + ramp.view([1, n, 1]) * delta.unsqueeze(1)
 }
 
 impl TrajectoryPlanner for Chomp<'_> {
@@ -213,11 +225,13 @@ impl TrajectoryPlanner for Chomp<'_> {
                 .clamp_max(1.0);
             let on = tr.mask(dev).to_kind(kind).view([b, 1, 1]);
             interior = (&interior - step * scale.view([b, 1, 1]) * on).detach();
+            if jto_on {
+                let before = refiner.refined().detach();
+                refiner.step(&self.tpgp, field, points.as_ref(), &mut tr, it)?;
+                interior = carry(&interior, &(refiner.refined().detach() - before), t);
+            }
             if let Some((lo, hi)) = &limits {
                 interior = interior.maximum(&lo.unsqueeze(1)).minimum(&hi.unsqueeze(1));
-            }
-            if jto_on {
-                refiner.step(&self.tpgp, field, points.as_ref(), &mut tr, it)?;
             }
         }
         let target = refiner.refined().detach();

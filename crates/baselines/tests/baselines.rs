@@ -131,10 +131,50 @@ fn chomp_lowers_its_cost_keeps_the_endpoints_and_is_smoother_than_plain_descent(
     let (rc, rp) = (roughness(&cov.frames), roughness(&plain.frames));
     println!("roughness: covariant {rc:.4}, plain {rp:.4}");
     assert!(rc < rp, "covariant {rc} not smoother than plain {rp}");
-    // With JTO the end moves to the refined target, and only then.
+    // With JTO the end moves to the refined target, and only then; the path moves with
+    // it (no jump in the last segment): the last frames' second difference is a small
+    // part of the path's.
     let j = run(true, true);
     assert!(max_diff(&j.frames.get(0).get(last), &j.target.get(0)) == 0.0);
     assert!(max_diff(&j.target, &t) > 1e-4);
+    let rj = roughness(&j.frames);
+    let end = roughness(&j.frames.narrow(1, last - 2, 3));
+    let before = roughness(&j.frames.narrow(1, 0, last - 1));
+    println!(
+        "with JTO: roughness {rj:.4}, of the last three frames {end:.6}, of the rest {before:.4}"
+    );
+    // Measured: 0.0003 against 0.14 (without the carry: 7.1 against 0.04, the jump).
+    assert!(
+        end < 0.1 * before,
+        "the last frames' {end} against {before}"
+    );
+    assert!(rj < 10.0 * rc, "with JTO {rj} against {rc} without");
+}
+
+/// Second differences `[1, T − 1, D]` of a path `[1, T + 1, D]`.
+fn second(f: &Tensor) -> Tensor {
+    let t = f.size()[1];
+    f.narrow(1, 0, t - 2) - f.narrow(1, 1, t - 2) * 2.0 + f.narrow(1, 2, t - 2)
+}
+
+#[test]
+fn carrying_the_interior_with_the_end_keeps_every_second_difference() {
+    let (t, d) = (40i64, 51i64);
+    let opts = (Kind::Double, Device::Cpu);
+    tch::manual_seed(3);
+    let start = Tensor::randn([1, 1, d], opts);
+    let interior = Tensor::randn([1, t - 1, d], opts);
+    let end = Tensor::randn([1, 1, d], opts);
+    let delta = Tensor::randn([1, d], opts) * 0.1;
+    let moved = baselines::chomp::carry(&interior, &delta, t);
+    let path = Tensor::cat(&[&start, &interior, &end], 1);
+    let path2 = Tensor::cat(&[&start, &moved, &(&end + delta.unsqueeze(1))], 1);
+    assert!(max_diff(&second(&path), &second(&path2)) < 1e-12);
+    // Frame i moved by i / T of the end's move: the first by 1/40, the last interior one by 39/40.
+    let first = &moved.get(0).get(0) - interior.get(0).get(0);
+    assert!(max_diff(&first, &(delta.get(0) / 40.0)) < 1e-15);
+    let near = &moved.get(0).get(t - 2) - interior.get(0).get(t - 2);
+    assert!(max_diff(&near, &(delta.get(0) * (39.0 / 40.0))) < 1e-15);
 }
 
 #[test]
