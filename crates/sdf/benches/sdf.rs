@@ -51,6 +51,22 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+    // One B = 1 TPGP iteration's lookup: 41 frames × 1 300 hand vertices.
+    let exact = ExactSdf::new(&meshes[0].1, &meshes[0].0).unwrap();
+    let grid = GridData::sample(&exact, 0.002, 0.02, None).unwrap();
+    let t = GridSdf::new(&[&grid], Device::Cpu, Kind::Float).unwrap();
+    let pts = points(&exact, 53_300);
+    let flat: Vec<f32> = pts.iter().flatten().map(|&x| x as f32).collect();
+    let q = Tensor::from_slice(&flat)
+        .reshape([1, -1, 3])
+        .set_requires_grad(true);
+    g.throughput(Throughput::Elements(pts.len() as u64));
+    g.bench_function("grid 2 mm lookup + backward, tch, 53 300 points", |b| {
+        b.iter(|| {
+            let v = t.lookup(&q).unwrap().sum(Kind::Float);
+            v.backward();
+        })
+    });
     g.finish();
 }
 
