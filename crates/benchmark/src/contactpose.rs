@@ -189,6 +189,73 @@ fn object_mesh(
     Ok((recorded::transform(&m, &eye, off), off))
 }
 
+/// The right hand of one `mano_fits_15.json`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitHand {
+    /// The fit's global rotation (axis-angle).
+    pub global_orient: [f64; 3],
+    /// θp in the flat convention: the PCA coefficients through `hands_components`, plus
+    /// `hands_mean`.
+    pub hand_pose: [f64; 45],
+    /// The fit's shape (at least 10 values).
+    pub betas: Vec<f64>,
+    /// `hTm = inv(mTc)` as (rotation, translation).
+    pub h_t_m: (Mat3, [f64; 3]),
+}
+
+/// Reads one fits file's right hand through `model`'s PCA basis (which must hold at
+/// least [`PCA`] components): `None` when the hand is `null` or marked invalid; an error
+/// naming the file for anything malformed or out of a hand's physical ranges.
+pub fn read_fits(fits: &Path, model: &HandModel) -> Result<Option<FitHand>, BenchmarkError> {
+    let comps = model
+        .hands_components
+        .as_ref()
+        .filter(|c| c.len() >= PCA * 45)
+        .ok_or_else(|| {
+            BenchmarkError::Input(format!(
+                "hand model `{}` has fewer than {PCA} PCA components",
+                model.name
+            ))
+        })?;
+    let text = std::fs::read_to_string(fits).map_err(|e| err(fits, format!("cannot read: {e}")))?;
+    let json: Value =
+        serde_json::from_str(&text).map_err(|e| err(fits, format!("not JSON: {e}")))?;
+    let hands = json
+        .as_array()
+        .filter(|a| a.len() == 2)
+        .ok_or_else(|| err(fits, "expected a list of two hands [left, right]"))?;
+    let right = &hands[1];
+    if right.is_null() || right.get("valid").and_then(Value::as_bool) == Some(false) {
+        return Ok(None);
+    }
+    let pose = numbers(right, "pose", 3 + PCA, fits)?;
+    let betas = numbers(right, "betas", 10, fits)?;
+    let (a, t) = h_t_m(right, fits)?;
+    let mut hand_pose = model.hands_mean;
+    for (d, hp) in hand_pose.iter_mut().enumerate() {
+        *hp += (0..PCA)
+            .map(|i| pose[3 + i] * comps[i * 45 + d])
+            .sum::<f64>();
+    }
+    // Physical ranges, as for a pose file: the fit's wrist, fingers, shape and the
+    // object-to-camera translation.
+    let global_orient = [pose[0], pose[1], pose[2]];
+    mano::pose::Pose {
+        transl: t,
+        global_orient,
+        hand_pose: hand_pose.to_vec(),
+        betas: betas.clone(),
+    }
+    .validate("right hand")
+    .map_err(|m| err(fits, m))?;
+    Ok(Some(FitHand {
+        global_orient,
+        hand_pose,
+        betas,
+        h_t_m: (a, t),
+    }))
+}
+
 /// Reads the ContactPose problems (`objects_dir` holds `{object}.ply`; the grasp
 /// synthesiser's `assemble` makes them a benchmark).
 pub fn prepare(
@@ -219,38 +286,16 @@ pub fn prepare(
     let (mut corpus, mut corpus_object) = (Vec::new(), Vec::new());
     for (_session, object, fits) in grasp_files(dir)? {
         report.grasps += 1;
-        let text =
-            std::fs::read_to_string(&fits).map_err(|e| err(&fits, format!("cannot read: {e}")))?;
-        let json: Value =
-            serde_json::from_str(&text).map_err(|e| err(&fits, format!("not JSON: {e}")))?;
-        let hands = json
-            .as_array()
-            .filter(|a| a.len() == 2)
-            .ok_or_else(|| err(&fits, "expected a list of two hands [left, right]"))?;
-        let right = &hands[1];
-        if right.is_null() || right.get("valid").and_then(Value::as_bool) == Some(false) {
+        let Some(FitHand {
+            global_orient,
+            hand_pose,
+            betas,
+            h_t_m: (a, t),
+        }) = read_fits(&fits, model)?
+        else {
             report.invalid_right_hands += 1;
             continue;
-        }
-        let pose = numbers(right, "pose", 3 + PCA, &fits)?;
-        let betas = numbers(right, "betas", 10, &fits)?;
-        let (a, t) = h_t_m(right, &fits)?;
-        let mut hand_pose = model.hands_mean;
-        for (d, hp) in hand_pose.iter_mut().enumerate() {
-            *hp += (0..PCA)
-                .map(|i| pose[3 + i] * comps[i * 45 + d])
-                .sum::<f64>();
-        }
-        // Physical ranges, as for a pose file: the fit's wrist, fingers, shape and the
-        // object-to-camera translation.
-        mano::pose::Pose {
-            transl: t,
-            global_orient: [pose[0], pose[1], pose[2]],
-            hand_pose: hand_pose.to_vec(),
-            betas: betas.clone(),
-        }
-        .validate("right hand")
-        .map_err(|m| err(&fits, m))?;
+        };
         let nb = model.num_betas.min(10);
         let b = Tensor::from_slice(&betas[..nb]).unsqueeze(0);
         let z3 = Tensor::zeros([1, 3], (Kind::Double, Device::Cpu));
@@ -278,7 +323,7 @@ pub fn prepare(
         };
         let off = objects[oi].offset;
         let gt = RecordedHand {
-            global_orient: [pose[0], pose[1], pose[2]],
+            global_orient,
             transl: [0.0; 3],
             hand_pose,
             root: [j0[0], j0[1], j0[2]],

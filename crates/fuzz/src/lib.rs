@@ -586,6 +586,15 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
             read: read_robot_grasps,
         },
         Target {
+            name: "contactpose-fits",
+            file: "mano_fits_15.json",
+            seeds: CONTACTPOSE_FITS
+                .iter()
+                .map(|s| s.as_bytes().to_vec())
+                .collect(),
+            read: read_contactpose_fits,
+        },
+        Target {
             name: "benchmark-h5",
             file: "benchmark.h5",
             seeds: benchmarks,
@@ -639,6 +648,33 @@ const ROBOT_GRASPS: &str = r#"{
     {"object": "box", "accepted": []}
   ]
 }"#;
+
+/// ContactPose fits in both of the layouts its files use (`mTc` as a translation and a
+/// quaternion, and as a 4×4 matrix), and a file whose right hand is marked invalid.
+const CONTACTPOSE_FITS: [&str; 3] = [
+    r#"[null, {"valid": true, "pose": [0.1, -0.2, 0.3, 0.5, -0.4, 0.3, -0.2, 0.1, 0.0, 0.1, -0.1, 0.2, -0.2, 0.3, -0.3, 0.2, 0.1, 0.05], "betas": [0.8, 0, 0, 0, 0, 0, 0, 0, 0, 0], "mTc": {"translation": [0.05, -0.12, 0.3], "rotation": [0.94, 0.12, -0.2, 0.16]}}]"#,
+    r#"[{"valid": true}, {"valid": true, "pose": [0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0], "betas": [0, 0, 0, 0, 0, 0, 0, 0, 0, 0], "mTc": [[0, -1, 0, 0.1], [1, 0, 0, 0.0], [0, 0, 1, 0.4], [0, 0, 0, 1]]}]"#,
+    r#"[null, {"valid": false}]"#,
+];
+
+/// The ContactPose target: [`benchmark::contactpose::read_fits`] through the open hand
+/// given a PCA basis (the fits are PCA poses; MANO's own basis is licensed): component
+/// i is unit axis i of the 45 finger values.
+fn read_contactpose_fits(p: &Path) -> Result<(), String> {
+    static HAND: std::sync::OnceLock<mano::HandModel> = std::sync::OnceLock::new();
+    let hand = HAND.get_or_init(|| {
+        let mut h = mano::open_hand().clone();
+        h.hands_components = Some(
+            (0..45 * 45)
+                .map(|k| f64::from(u8::from(k / 45 == k % 45)))
+                .collect(),
+        );
+        h
+    });
+    benchmark::contactpose::read_fits(p, hand)
+        .map(|_| ())
+        .map_err(e)
+}
 
 /// The robot-grasps target: [`eval::robot::read_grasps`] for [`SMALL_URDF`]'s hand,
 /// loaded once (from a file of its own in the temporary folder).

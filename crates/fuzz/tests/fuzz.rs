@@ -46,7 +46,7 @@ fn a_short_pass_over_every_target_finds_nothing() {
     util::h5::isolate_foreign_reads(env!("CARGO_BIN_EXE_tpgp-h5-probe").into());
     util::h5::limit_probe_time(Duration::from_secs(2));
     let targets = fuzz::targets(Some(&ycb)).unwrap();
-    assert_eq!(targets.len(), 18);
+    assert_eq!(targets.len(), 19);
     let d = tempfile::tempdir().unwrap();
     for t in &targets {
         // Every seed is a valid file of its kind: the pass starts from real inputs.
