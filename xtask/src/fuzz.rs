@@ -1,13 +1,13 @@
 //! `cargo xtask fuzz`: the mutation fuzzer (`tpgp-fuzz`, a stable release build), or with
 //! `--coverage` the same targets under libFuzzer: `tpgp-cov-fuzz` built by a nightly
-//! toolchain with SanitizerCoverage into `target/fuzz-cov`, and the MANO pickle
+//! toolchain with SanitizerCoverage into `target/fuzz-cov` (under `CARGO_TARGET_DIR` when set), and the MANO pickle
 //! importer's atheris harness.
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use crate::{cargo, deps, status};
+use crate::{cargo, deps, status, target_dir};
 
 /// What `cargo fuzz` gives every crate (inline 8-bit counters, PC table, comparison
 /// tracing, stack depth), plus debug assertions and overflow checks, so arithmetic that
@@ -48,7 +48,7 @@ pub fn run(env: &mut deps::Env, args: &[OsString]) -> Result<i32, String> {
         }
     }
     forwarded.extend(args.iter().filter(|a| *a != "--coverage").cloned());
-    let mut c = Command::new(root.join("target/release/tpgp-fuzz"));
+    let mut c = Command::new(target_dir(&root).join("release/tpgp-fuzz"));
     env.apply(&mut c);
     let ycb = root.join("../shared/data/ycb/lowpoly");
     let asks = |flag: &str| args.iter().any(|a| a == flag);
@@ -76,7 +76,7 @@ fn build_coverage(env: &deps::Env, root: &Path) -> Result<PathBuf, String> {
             return Err(format!("`rustup toolchain install nightly` failed ({st})"));
         }
     }
-    let target_dir = root.join("target/fuzz-cov");
+    let target_dir = target_dir(root).join("fuzz-cov");
     eprintln!(
         "xtask: building tpgp-cov-fuzz (nightly, SanitizerCoverage) into {}",
         target_dir.display()

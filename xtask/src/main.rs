@@ -345,6 +345,22 @@ fn cargo<const N: usize>(env: &deps::Env, args: [&str; N]) -> Command {
     c
 }
 
+/// Cargo's target folder: `CARGO_TARGET_DIR` when set (relative to the current folder,
+/// as cargo reads it), else `root/target`.
+fn target_dir(root: &Path) -> PathBuf {
+    match std::env::var_os("CARGO_TARGET_DIR").filter(|d| !d.is_empty()) {
+        Some(d) => {
+            let d = PathBuf::from(d);
+            if d.is_absolute() {
+                d
+            } else {
+                std::env::current_dir().map(|c| c.join(&d)).unwrap_or(d)
+            }
+        }
+        None => root.join("target"),
+    }
+}
+
 /// The `tpgp` binary in release mode.
 fn tpgp<const N: usize>(env: &deps::Env, args: [&str; N]) -> Command {
     let mut c = cargo(env, ["run", "--quiet", "--release", "-p", "tpgp", "--"]);

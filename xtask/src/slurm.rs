@@ -372,7 +372,7 @@ pub fn run(env: &deps::Env, root: &Path) -> Result<(), String> {
     if !b.status().map_err(|e| format!("cargo: {e}"))?.success() {
         return Err("building tpgp failed".into());
     }
-    let tpgp = root.join("target/release/tpgp");
+    let tpgp = crate::target_dir(root).join("release/tpgp");
     let dir = root.join("target/slurm-test");
     if dir.exists() {
         fs::remove_dir_all(&dir).map_err(|e| format!("cannot clear {}: {e}", dir.display()))?;
