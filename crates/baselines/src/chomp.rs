@@ -1,6 +1,7 @@
 //! CHOMP (Ratliff et al. 2009) on TPGP's costs: a discrete trajectory ξ of T + 1 frames
 //! × the hand's pose values (51 for MANO) with fixed endpoints (the target moves only
-//! under JTO, and the interior moves with it, see [`carry`]), the smoothness metric A = KᵀK of second differences, and the covariant update
+//! under JTO, and the interior moves with it, see [`carry`]), the smoothness metric
+//! A = KᵀK of second differences, and the covariant update
 //!
 //!   ξ ← ξ − η⁻¹ A⁻¹ (∇U_obs + λ ∇F_smooth),   F_smooth = ½ ‖Kξ + e‖²,
 //!

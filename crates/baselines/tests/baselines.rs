@@ -78,7 +78,6 @@ fn chomp_metric_inverse_matches_a_dense_solve() {
 
 /// Σ ‖second differences‖² of a trajectory `[1, T + 1, 51]` (translations in cm).
 fn roughness(f: &Tensor) -> f64 {
-    let t = f.size()[1];
     let scale = Tensor::cat(
         &[
             Tensor::full([3], 100.0, (Kind::Float, Device::Cpu)),
@@ -86,9 +85,7 @@ fn roughness(f: &Tensor) -> f64 {
         ],
         0,
     );
-    let g = f * scale;
-    let d = g.narrow(1, 0, t - 2) - g.narrow(1, 1, t - 2) * 2.0 + g.narrow(1, 2, t - 2);
-    f64::try_from(d.square().sum(Kind::Double)).unwrap()
+    f64::try_from(second(&(f * scale)).square().sum(Kind::Double)).unwrap()
 }
 
 #[test]

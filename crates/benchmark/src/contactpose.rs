@@ -203,20 +203,29 @@ pub struct FitHand {
     pub h_t_m: (Mat3, [f64; 3]),
 }
 
+/// `model`'s PCA basis (`[K × 45]`, K ≥ [`PCA`]): ContactPose's fits are PCA poses.
+fn pca_basis(model: &HandModel) -> Result<&[f64], BenchmarkError> {
+    let comps = model.hands_components.as_ref().ok_or_else(|| {
+        BenchmarkError::Input(format!(
+            "hand model `{}` has no hands_components: ContactPose's fits are PCA poses (use the real MANO model)",
+            model.name
+        ))
+    })?;
+    if comps.len() < PCA * 45 {
+        return Err(BenchmarkError::Input(format!(
+            "hand model `{}` has {} PCA components; ContactPose needs {PCA}",
+            model.name,
+            comps.len() / 45
+        )));
+    }
+    Ok(comps)
+}
+
 /// Reads one fits file's right hand through `model`'s PCA basis (which must hold at
 /// least [`PCA`] components): `None` when the hand is `null` or marked invalid; an error
 /// naming the file for anything malformed or out of a hand's physical ranges.
 pub fn read_fits(fits: &Path, model: &HandModel) -> Result<Option<FitHand>, BenchmarkError> {
-    let comps = model
-        .hands_components
-        .as_ref()
-        .filter(|c| c.len() >= PCA * 45)
-        .ok_or_else(|| {
-            BenchmarkError::Input(format!(
-                "hand model `{}` has fewer than {PCA} PCA components",
-                model.name
-            ))
-        })?;
+    let comps = pca_basis(model)?;
     let text = std::fs::read_to_string(fits).map_err(|e| err(fits, format!("cannot read: {e}")))?;
     let json: Value =
         serde_json::from_str(&text).map_err(|e| err(fits, format!("not JSON: {e}")))?;
@@ -264,19 +273,8 @@ pub fn prepare(
     model: &HandModel,
     cfg: &Config,
 ) -> Result<(Recorded, ContactPoseReport), BenchmarkError> {
-    let comps = model.hands_components.as_ref().ok_or_else(|| {
-        BenchmarkError::Input(format!(
-            "hand model `{}` has no hands_components: ContactPose's fits are PCA poses (use the real MANO model)",
-            model.name
-        ))
-    })?;
-    if comps.len() < PCA * 45 {
-        return Err(BenchmarkError::Input(format!(
-            "hand model `{}` has {} PCA components; ContactPose needs {PCA}",
-            model.name,
-            comps.len() / 45
-        )));
-    }
+    // Refuse a model without the basis before reading any file.
+    pca_basis(model)?;
     let layer = mano::HandLayer::new(model, Device::Cpu, Kind::Double, true)?;
     let model_root = model.rest_joints()[0];
     let mut report = ContactPoseReport::default();
