@@ -200,3 +200,28 @@ fn the_accelerating_terms_start_can_differ_from_the_decelerating_ones() {
     let back = Config::from_toml_str(&cfg.to_toml_string(), "roundtrip").unwrap();
     assert_eq!(back, cfg);
 }
+
+#[test]
+fn the_full_size_training_config_changes_only_the_learned_baselines_epochs() {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../configs/refiners-full.toml");
+    let cfg = Config::from_file(&p).unwrap();
+    let d = Config::default();
+    let epochs = [
+        cfg.refinenet.epochs,
+        cfg.grasptta.epochs,
+        cfg.contactopt.epochs,
+        cfg.goal.epochs,
+        cfg.toch.epochs,
+    ];
+    assert_eq!(epochs, [1, 1, 1, 9, 3]);
+    // With the epochs put back it is the default config: nothing else (planner, data,
+    // networks' sizes, rates, min_steps) differs from what the default size trains with.
+    let mut back = cfg.clone();
+    back.refinenet.epochs = d.refinenet.epochs;
+    back.grasptta.epochs = d.grasptta.epochs;
+    back.contactopt.epochs = d.contactopt.epochs;
+    back.goal.epochs = d.goal.epochs;
+    back.toch.epochs = d.toch.epochs;
+    assert_eq!(back, d);
+    assert_ne!(cfg, d);
+}

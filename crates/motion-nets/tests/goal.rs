@@ -327,3 +327,53 @@ fn a_trained_network_rolls_out_to_its_training_goals() {
         );
     }
 }
+
+/// `configs/refiners-full.toml` gives every learned baseline about the optimiser steps it
+/// makes at the default size: the full benchmark's 1 072 train grasps (seed 0) against
+/// the default's 239, fewer epochs over more batches.
+#[test]
+fn the_full_size_config_trains_each_network_for_the_default_sizes_steps() {
+    use refiners::train::{Learner, Schedule};
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/refiners-full.toml");
+    let full = tpgp_config::Config::from_file(&path).unwrap();
+    let d = tpgp_config::Config::default();
+    let steps = |s: Schedule, n: usize| s.planned_epochs(n) * (n * s.perturbations / s.batch_size);
+    let pairs = [
+        (
+            refiners::RefineNet::schedule(&d.refinenet),
+            refiners::RefineNet::schedule(&full.refinenet),
+        ),
+        (
+            refiners::ContactNet::schedule(&d.grasptta),
+            refiners::ContactNet::schedule(&full.grasptta),
+        ),
+        (
+            refiners::DeepContact::schedule(&d.contactopt),
+            refiners::DeepContact::schedule(&full.contactopt),
+        ),
+        (Mnet::schedule(&d.goal), Mnet::schedule(&full.goal)),
+        (
+            motion_nets::Toch::schedule(&d.toch),
+            motion_nets::Toch::schedule(&full.toch),
+        ),
+    ];
+    let got: Vec<[usize; 2]> = pairs
+        .iter()
+        .map(|&(a, b)| [steps(a, 239), steps(b, 1072)])
+        .collect();
+    // RefineNet, ContactNet, DeepContact, MNet, TOCH: default size → full size.
+    assert_eq!(
+        got,
+        [
+            [1534, 1608],
+            [1534, 1608],
+            [956, 1072],
+            [2360, 2412],
+            [708, 804]
+        ]
+    );
+    for [a, b] in got {
+        assert!(b >= a && (b as f64) < 1.15 * a as f64, "{a} → {b} steps");
+    }
+}
