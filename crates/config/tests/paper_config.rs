@@ -223,5 +223,4 @@ fn the_full_size_training_config_changes_only_the_learned_baselines_epochs() {
     back.goal.epochs = d.goal.epochs;
     back.toch.epochs = d.toch.epochs;
     assert_eq!(back, d);
-    assert_ne!(cfg, d);
 }

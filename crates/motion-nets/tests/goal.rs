@@ -329,16 +329,16 @@ fn a_trained_network_rolls_out_to_its_training_goals() {
 }
 
 /// `configs/refiners-full.toml` gives every learned baseline about the optimiser steps it
-/// makes at the default size: the full benchmark's 1 072 train grasps (seed 0) against
-/// the default's 239, fewer epochs over more batches.
+/// makes at the default size: the full benchmark's 1 072 train grasps (seed 0, as made
+/// on an AVX-512 CPU; 1 082 on AVX2) against the default's 239, fewer epochs over more
+/// batches.
 #[test]
 fn the_full_size_config_trains_each_network_for_the_default_sizes_steps() {
-    use refiners::train::{Learner, Schedule};
+    use refiners::train::Learner;
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/refiners-full.toml");
     let full = tpgp_config::Config::from_file(&path).unwrap();
     let d = tpgp_config::Config::default();
-    let steps = |s: Schedule, n: usize| s.planned_epochs(n) * (n * s.perturbations / s.batch_size);
     let pairs = [
         (
             refiners::RefineNet::schedule(&d.refinenet),
@@ -360,7 +360,7 @@ fn the_full_size_config_trains_each_network_for_the_default_sizes_steps() {
     ];
     let got: Vec<[usize; 2]> = pairs
         .iter()
-        .map(|&(a, b)| [steps(a, 239), steps(b, 1072)])
+        .map(|&(a, b)| [a.planned_steps(239), b.planned_steps(1072)])
         .collect();
     // RefineNet, ContactNet, DeepContact, MNet, TOCH: default size → full size.
     assert_eq!(

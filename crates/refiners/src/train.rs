@@ -156,8 +156,18 @@ impl Schedule {
     /// Epochs a training runs: the config's, or more so that it makes at least
     /// `min_steps` optimiser steps over `n` training grasps.
     pub fn planned_epochs(&self, n: usize) -> usize {
-        let batches = (n * self.perturbations / self.batch_size.max(1)).max(1);
-        self.epochs.max(self.min_steps.div_ceil(batches))
+        self.epochs.max(self.min_steps.div_ceil(self.batches(n)))
+    }
+
+    /// Optimiser steps an epoch makes over `n` training grasps: the full batches of
+    /// their `perturbations` copies (at least one).
+    pub fn batches(&self, n: usize) -> usize {
+        (n * self.perturbations / self.batch_size.max(1)).max(1)
+    }
+
+    /// Optimiser steps a whole training over `n` training grasps makes.
+    pub fn planned_steps(&self, n: usize) -> usize {
+        self.planned_epochs(n) * self.batches(n)
     }
 }
 
@@ -632,7 +642,7 @@ pub fn fit<L: Learner>(
     }
     let bs = sched.batch_size;
     let pairs = n * sched.perturbations;
-    let batches = (pairs / bs).max(1);
+    let batches = sched.batches(n);
     for (ran, epoch) in (side.epochs_done..side.epochs_planned).enumerate() {
         if spec.stop_after.is_some_and(|s| ran >= s) {
             break;
