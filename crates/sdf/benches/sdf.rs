@@ -67,6 +67,31 @@ fn bench(c: &mut Criterion) {
             v.backward();
         })
     });
+    g.bench_function(
+        "grid 2 mm value and gradient, Rust loop, 53 300 points",
+        |b| {
+            b.iter(|| {
+                pts.iter()
+                    .map(|p| grid.value_and_gradient(*p).0)
+                    .sum::<f64>()
+            })
+        },
+    );
+    let (lo, _) = exact.bounds();
+    let mut rng = SplitMix(2);
+    let near: Vec<[f64; 3]> = (0..53_300)
+        .map(|_| rng.in_box(lo.map(|x| x + 0.01), lo.map(|x| x + 0.02)))
+        .collect();
+    g.bench_function(
+        "grid 2 mm value and gradient, Rust loop, 53 300 points in 1 cm",
+        |b| {
+            b.iter(|| {
+                near.iter()
+                    .map(|p| grid.value_and_gradient(*p).0)
+                    .sum::<f64>()
+            })
+        },
+    );
     g.finish();
 }
 

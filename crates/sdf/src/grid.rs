@@ -284,55 +284,66 @@ impl<'a> Prepared<'a> {
         }
     }
 
+    /// Value and gradient at `p`. Written out per axis, the same floating-point
+    /// operations in the same order as the array form it replaced (results are
+    /// bit-identical), without the temporaries that form kept on the stack: it ran
+    /// at about 50 ns a point.
+    #[inline]
     fn eval(&self, p: [f64; 3]) -> (f64, [f64; 3]) {
-        if !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite()) {
+        let [px, py, pz] = p;
+        if !(px.is_finite() && py.is_finite() && pz.is_finite()) {
             return (f64::NAN, [f64::NAN; 3]);
         }
         let g = self.g;
-        let pc = [0, 1, 2].map(|k| p[k].clamp(g.lo[k], self.hi[k]));
-        let d = [0, 1, 2].map(|k| p[k] - pc[k]);
-        let inside = d == [0.0; 3];
-        let f = [0, 1, 2].map(|k| (pc[k] - g.lo[k]) * self.inv_h);
-        let i0 = [0, 1, 2].map(|k| (f[k] as usize).min(self.last[k]));
-        let t = [0, 1, 2].map(|k| f[k] - i0[k] as f64);
+        let [lx, ly, lz] = g.lo;
+        let [hx, hy, hz] = self.hi;
+        let (cx, cy, cz) = (px.clamp(lx, hx), py.clamp(ly, hy), pz.clamp(lz, hz));
+        let (dx, dy, dz) = (px - cx, py - cy, pz - cz);
+        let inv_h = self.inv_h;
+        let (fx, fy, fz) = ((cx - lx) * inv_h, (cy - ly) * inv_h, (cz - lz) * inv_h);
+        let ix = (fx as usize).min(self.last[0]);
+        let iy = (fy as usize).min(self.last[1]);
+        let iz = (fz as usize).min(self.last[2]);
+        let (tx, ty, tz) = (fx - ix as f64, fy - iy as f64, fz - iz as f64);
         let [sx, sy, sz] = self.stride;
-        let base = i0[0] + sy * i0[1] + sz * i0[2];
-        let at = |o: usize| f64::from(g.values[base + o]);
+        let base = ix + sy * iy + sz * iz;
+        // One bounds check for the cell's eight corners.
+        let Some(cell) = g.values.get(base..=base + sz + sy + sx) else {
+            return (f64::NAN, [f64::NAN; 3]);
+        };
+        let at = |o: usize| f64::from(cell[o]);
         let lerp = |a: f64, b: f64, w: f64| a + (b - a) * w;
         // Corners c_xyz; interpolate along x, then y, then z.
         let (c000, c100) = (at(0), at(sx));
         let (c010, c110) = (at(sy), at(sy + sx));
         let (c001, c101) = (at(sz), at(sz + sx));
         let (c011, c111) = (at(sz + sy), at(sz + sy + sx));
-        let c00 = lerp(c000, c100, t[0]);
-        let c10 = lerp(c010, c110, t[0]);
-        let c01 = lerp(c001, c101, t[0]);
-        let c11 = lerp(c011, c111, t[0]);
-        let c0 = lerp(c00, c10, t[1]);
-        let c1 = lerp(c01, c11, t[1]);
-        let v = lerp(c0, c1, t[2]);
-        let inner = [
-            lerp(
-                lerp(c100 - c000, c110 - c010, t[1]),
-                lerp(c101 - c001, c111 - c011, t[1]),
-                t[2],
-            ),
-            lerp(c10 - c00, c11 - c01, t[2]),
-            c1 - c0,
-        ];
-        if inside {
-            return (v, inner.map(|x| x * self.inv_h));
+        let c00 = lerp(c000, c100, tx);
+        let c10 = lerp(c010, c110, tx);
+        let c01 = lerp(c001, c101, tx);
+        let c11 = lerp(c011, c111, tx);
+        let c0 = lerp(c00, c10, ty);
+        let c1 = lerp(c01, c11, ty);
+        let v = lerp(c0, c1, tz);
+        let gx = lerp(
+            lerp(c100 - c000, c110 - c010, ty),
+            lerp(c101 - c001, c111 - c011, ty),
+            tz,
+        );
+        let gy = lerp(c10 - c00, c11 - c01, tz);
+        let gz = c1 - c0;
+        if dx == 0.0 && dy == 0.0 && dz == 0.0 {
+            return (v, [gx * inv_h, gy * inv_h, gz * inv_h]);
         }
-        let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + OUTSIDE_EPS * OUTSIDE_EPS).sqrt();
-        let grad = [0, 1, 2].map(|k| {
-            let interp = if d[k] == 0.0 {
-                inner[k] * self.inv_h
-            } else {
-                0.0
-            };
-            interp + d[k] / r
-        });
-        (v + r - OUTSIDE_EPS, grad)
+        let r = (dx * dx + dy * dy + dz * dz + OUTSIDE_EPS * OUTSIDE_EPS).sqrt();
+        let axis = |gk: f64, dk: f64| {
+            let interp = if dk == 0.0 { gk * inv_h } else { 0.0 };
+            interp + dk / r
+        };
+        (
+            v + r - OUTSIDE_EPS,
+            [axis(gx, dx), axis(gy, dy), axis(gz, dz)],
+        )
     }
 }
 
@@ -634,29 +645,51 @@ impl GridSdf {
         const PARALLEL_FROM: usize = 1 << 17;
         let prepared: Vec<Prepared<'_>> = self.grids.iter().map(Prepared::new).collect();
         let (prepared, rows) = (&prepared, &self.rows);
-        let work = |c: usize, (v, g): (&mut [T], &mut [T])| {
-            for (j, (vj, gj)) in v.iter_mut().zip(g.chunks_mut(3)).enumerate() {
-                let k = c * CHUNK + j;
-                let grid = &prepared[rows[k / n.max(1)]];
-                let q = &pts[3 * k..3 * k + 3];
-                let (val, grad) = grid.eval([up(q[0]), up(q[1]), up(q[2])]);
+        // Points `first..first + v.len()`, all of one row (a chunk never straddles two).
+        let work = |first: usize, v: &mut [T], g: &mut [T]| {
+            let grid = &prepared[rows[first / n.max(1)]];
+            let q = &pts[3 * first..3 * (first + v.len())];
+            for ((vj, gj), qj) in v
+                .iter_mut()
+                .zip(g.chunks_exact_mut(3))
+                .zip(q.chunks_exact(3))
+            {
+                let (val, grad) = grid.eval([up(qj[0]), up(qj[1]), up(qj[2])]);
                 *vj = down(val);
-                for a in 0..3 {
-                    gj[a] = down(grad[a]);
+                gj[0] = down(grad[0]);
+                gj[1] = down(grad[1]);
+                gj[2] = down(grad[2]);
+            }
+        };
+        // Chunks of at most CHUNK points within each row of n.
+        let per_row = n.max(1);
+        let row_chunks = |r: usize, v: &mut [T], g: &mut [T], parallel: bool| {
+            let first = r * per_row;
+            if parallel {
+                v.par_chunks_mut(CHUNK)
+                    .zip(g.par_chunks_mut(3 * CHUNK))
+                    .enumerate()
+                    .for_each(|(c, (v, g))| work(first + c * CHUNK, v, g));
+            } else {
+                for (c, (v, g)) in v.chunks_mut(CHUNK).zip(g.chunks_mut(3 * CHUNK)).enumerate() {
+                    work(first + c * CHUNK, v, g);
                 }
             }
         };
         if m < PARALLEL_FROM {
-            vals.chunks_mut(CHUNK)
-                .zip(grads.chunks_mut(3 * CHUNK))
+            for (r, (v, g)) in vals
+                .chunks_mut(per_row)
+                .zip(grads.chunks_mut(3 * per_row))
                 .enumerate()
-                .for_each(|(c, vg)| work(c, vg));
+            {
+                row_chunks(r, v, g, false);
+            }
             return (vals, grads);
         }
-        vals.par_chunks_mut(CHUNK)
-            .zip(grads.par_chunks_mut(3 * CHUNK))
+        vals.par_chunks_mut(per_row)
+            .zip(grads.par_chunks_mut(3 * per_row))
             .enumerate()
-            .for_each(|(c, vg)| work(c, vg));
+            .for_each(|(r, (v, g))| row_chunks(r, v, g, true));
         (vals, grads)
     }
 }

@@ -320,6 +320,31 @@ fn batched_grids_of_different_sizes_answer_their_own_points_on_both_backends() {
             }
         }
     }
+    // Enough points for the multi-threaded path (rows of 40 001: chunks that end
+    // mid-row), each answered exactly as its own grid answers it alone.
+    let big = 40_001;
+    let pts: Vec<[f64; 3]> = [&grids[0], &grids[1], &grids[2], &grids[0]]
+        .iter()
+        .flat_map(|g| {
+            let (lo, hi) = (g.lo, g.hi());
+            (0..big)
+                .map(|_| rng.in_box(lo.map(|x| x - 0.03), hi.map(|x| x + 0.03)))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let flat: Vec<f64> = pts.iter().flatten().copied().collect();
+    let x = Tensor::from_slice(&flat)
+        .reshape([4, big as i64, 3])
+        .set_requires_grad(true);
+    let v = native.lookup(&x).unwrap();
+    v.sum(Kind::Double).backward();
+    let v: Vec<f64> = Vec::try_from(v.flatten(0, -1)).unwrap();
+    let g: Vec<f64> = Vec::try_from(x.grad().flatten(0, -1)).unwrap();
+    for (k, p) in pts.iter().enumerate() {
+        let (want, grad) = grids[[0, 1, 2, 0][k / big]].value_and_gradient(*p);
+        assert_eq!(v[k], want, "point {k} {p:?}");
+        assert_eq!(g[3 * k..3 * k + 3], grad, "point {k} {p:?}");
+    }
     assert!(
         native
             .lookup(&Tensor::zeros([2, 1, 3], (Kind::Double, Device::Cpu)))
