@@ -812,6 +812,16 @@ pub struct SimConfig {
     /// per step here; on the default benchmark's 1398 ground-truth and noisy-target lift
     /// tests, switching the sweeps off changed 1 outcome and saved a quarter of the time.
     pub object_ccd: bool,
+    /// The most vertices a convex piece of the object's collision shape keeps; 0 (the
+    /// default) keeps the exact hulls. A piece with more (a smooth convex object is one
+    /// hull of up to all its mesh's 3000 vertices) keeps only its support points in
+    /// evenly spread directions, a subset of its own vertices (`sim::shapes::reduce_hull`:
+    /// within 0.35 mm of the exact hull on a 4 cm ball at 512). Faster — rapier visits
+    /// every vertex of a hull for each support point and bounding box — but not the same
+    /// judge: at 512, 5 % of the default benchmark's validation episodes change outcome
+    /// (both ways) and 4 % of its ground-truth grasps, accepted under exact hulls, drop
+    /// (docs/protocol.md, "Metrics and physics").
+    pub hull_vertices: usize,
     /// The object settles on the table for this long before the approach, seconds.
     pub settle_s: f64,
     pub table_friction: f64,
@@ -1012,6 +1022,7 @@ impl Default for SimConfig {
             lift_s: 1.0,
             knock_over_shift: 0.03,
             object_ccd: false,
+            hull_vertices: 0,
             settle_s: 0.2,
             table_friction: 0.8,
             hand: HandDrive::Pd,

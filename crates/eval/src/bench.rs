@@ -780,49 +780,63 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
 
     // Lift episodes as the evaluation runs them: many trajectories in parallel over the
     // rayon threads, each object's collision shapes built once beforehand (not timed).
+    // Also with the objects' hulls reduced to `REDUCED_HULL` vertices
+    // (`sim.hull_vertices`), the faster, not identical judge, unless the config already
+    // reduces them.
+    const REDUCED_HULL: usize = 512;
     let lift_rate = match &tpgp_batch {
         Some(frames) => {
             let posed = judge.pose(frames)?;
-            let mut ctxs = std::collections::BTreeMap::new();
-            for &o in &probs.object_of[..posed.len()] {
-                if let std::collections::btree_map::Entry::Vacant(v) = ctxs.entry(o) {
-                    let obj = &spec.bench.objects[o];
-                    let c = ObjectContext::new(&obj.mesh, &obj.name, cfg)?;
-                    c.shape()?;
-                    v.insert(c);
-                }
-            }
-            let jobs: Vec<(&ObjectContext, &judge::Posed)> = posed
-                .iter()
-                .zip(&probs.object_of)
-                .map(|(p, o)| (&ctxs[o], p))
-                .collect();
             let scorer = judge.scorer();
-            let clock = Instant::now();
-            jobs.par_iter()
-                .map(|(c, p)| scorer.lift(c, p).map(|_| ()))
-                .collect::<Result<Vec<()>, _>>()?;
-            let secs = clock.elapsed().as_secs_f64();
-            let rate = jobs.len() as f64 / secs.max(1e-12);
-            rec.push(Entry {
-                group: "judging many trajectories (parallel)".into(),
-                name: format!(
-                    "GSR lift episodes, {} on {} threads",
-                    jobs.len(),
-                    rayon::current_num_threads()
-                ),
-                batch: jobs.len() as i64,
-                reps: 1,
-                median_s: secs,
-                min_s: secs,
-                per_trajectory_s: Some(secs / jobs.len() as f64),
-                gflop: None,
-                note: format!(
-                    "{rate:.1} episodes/s; TPGP's B = {big} plans on {} objects",
-                    ctxs.len()
-                ),
-            });
-            Some(rate)
+            let mut variants = vec![(cfg.clone(), String::new())];
+            if cfg.sim.hull_vertices == 0 {
+                let mut reduced = cfg.clone();
+                reduced.sim.hull_vertices = REDUCED_HULL;
+                variants.push((reduced, format!(", hulls of ≤ {REDUCED_HULL} vertices")));
+            }
+            let mut rates = Vec::new();
+            for (ctx_cfg, label) in &variants {
+                let mut ctxs = std::collections::BTreeMap::new();
+                for &o in &probs.object_of[..posed.len()] {
+                    if let std::collections::btree_map::Entry::Vacant(v) = ctxs.entry(o) {
+                        let obj = &spec.bench.objects[o];
+                        let c = ObjectContext::new(&obj.mesh, &obj.name, ctx_cfg)?;
+                        c.shape()?;
+                        v.insert(c);
+                    }
+                }
+                let jobs: Vec<(&ObjectContext, &judge::Posed)> = posed
+                    .iter()
+                    .zip(&probs.object_of)
+                    .map(|(p, o)| (&ctxs[o], p))
+                    .collect();
+                let clock = Instant::now();
+                jobs.par_iter()
+                    .map(|(c, p)| scorer.lift(c, p).map(|_| ()))
+                    .collect::<Result<Vec<()>, _>>()?;
+                let secs = clock.elapsed().as_secs_f64();
+                let rate = jobs.len() as f64 / secs.max(1e-12);
+                rec.push(Entry {
+                    group: "judging many trajectories (parallel)".into(),
+                    name: format!(
+                        "GSR lift episodes, {} on {} threads{label}",
+                        jobs.len(),
+                        rayon::current_num_threads()
+                    ),
+                    batch: jobs.len() as i64,
+                    reps: 1,
+                    median_s: secs,
+                    min_s: secs,
+                    per_trajectory_s: Some(secs / jobs.len() as f64),
+                    gflop: None,
+                    note: format!(
+                        "{rate:.1} episodes/s; TPGP's B = {big} plans on {} objects",
+                        ctxs.len()
+                    ),
+                });
+                rates.push((rate, label.clone()));
+            }
+            Some(rates)
         }
         None => None,
     };
@@ -874,10 +888,10 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         big,
         &rec.entries,
     );
-    if let Some(rate) = lift_rate {
+    for (rate, label) in lift_rate.into_iter().flatten() {
         checks.push(Check {
             what: format!(
-                "lift test throughput on {} threads",
+                "lift test throughput on {} threads{label}",
                 rayon::current_num_threads()
             ),
             measured: format!("{rate:.1} episodes/s"),

@@ -362,6 +362,22 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
         .find(|e| e.name.starts_with("GSR lift episodes, 3 on "))
         .unwrap_or_else(|| panic!("no parallel lift entry: {names:?}"));
     assert!(lifts.note.contains("episodes/s"), "{lifts:?}");
+    // The same episodes again with the objects' hulls reduced (the config keeps them
+    // exact), and a throughput check for each.
+    assert!(
+        r.entries
+            .iter()
+            .any(|e| e.name.starts_with("GSR lift episodes, 3 on ")
+                && e.name.ends_with("hulls of ≤ 512 vertices")),
+        "{names:?}"
+    );
+    assert_eq!(
+        r.checks
+            .iter()
+            .filter(|c| c.what.starts_with("lift test throughput"))
+            .count(),
+        2
+    );
     // Peak memory of one plan, a batch and a synthesis, each at least the process
     // before it and all of it resident (Linux reads /proc).
     if cfg!(target_os = "linux") {

@@ -60,6 +60,8 @@ pub struct ObjectContext {
     /// The physics shape, decomposed on first use (a geometry-only judge never pays for
     /// V-HACD).
     shape: OnceLock<sim::ObjectShape>,
+    /// `sim.hull_vertices` of the config it was made with.
+    hull_vertices: usize,
 }
 
 impl ObjectContext {
@@ -70,6 +72,7 @@ impl ObjectContext {
             exact: sdf::ExactSdf::new(mesh, name)?,
             voxels: metrics::VoxelisedObject::new(mesh, cfg.metrics.voxel_size)?,
             shape: OnceLock::new(),
+            hull_vertices: cfg.sim.hull_vertices,
         })
     }
 
@@ -78,7 +81,7 @@ impl ObjectContext {
         if let Some(s) = self.shape.get() {
             return Ok(s);
         }
-        let s = sim::ObjectShape::new(&self.mesh, &self.name)?;
+        let s = sim::ObjectShape::new(&self.mesh, &self.name, self.hull_vertices)?;
         Ok(self.shape.get_or_init(|| s))
     }
 }

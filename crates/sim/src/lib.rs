@@ -179,7 +179,7 @@ mod tests {
     #[test]
     fn the_object_weighs_what_the_config_says_even_when_decomposed() {
         let mug = &sdf_free_mug();
-        let shape = ObjectShape::new(mug, "mug").unwrap();
+        let shape = ObjectShape::new(mug, "mug", SimConfig::default().hull_vertices).unwrap();
         assert!(shape.parts > 1, "a mug is concave: {} parts", shape.parts);
         let cfg = SimConfig::default();
         let cage = vec![vec![

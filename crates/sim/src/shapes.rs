@@ -22,8 +22,10 @@ pub struct ObjectShape {
 impl ObjectShape {
     /// V-HACD decomposition with exact part hulls (`convex_hull_approximation: false`;
     /// the approximation makes slivers that rock). A convex mesh — its volume within
-    /// 1 % of its hull's — becomes a single hull.
-    pub fn new(m: &TriMesh, name: &str) -> Result<Self, SimError> {
+    /// 1 % of its hull's — becomes a single hull. Each piece keeps at most about
+    /// `max_vertices` vertices ([`reduce_hull`]; 0: every hull exact) —
+    /// `sim.hull_vertices`.
+    pub fn new(m: &TriMesh, name: &str, max_vertices: usize) -> Result<Self, SimError> {
         if m.faces.is_empty() || m.vertices.iter().flatten().any(|x| !x.is_finite()) {
             return Err(SimError::Input(format!("{name}: no usable triangles")));
         }
@@ -41,7 +43,7 @@ impl ObjectShape {
             .map_or([[0.0; 3]; 8], |(lo, hi)| mesh::vec3::box_corners(lo, hi));
         if volume >= 0.99 * hull_volume {
             return Ok(Self {
-                shape: hull,
+                shape: reduce_hull(&hull, max_vertices),
                 parts: 1,
                 volume,
                 corners,
@@ -56,6 +58,7 @@ impl ObjectShape {
         };
         let shape = SharedShape::convex_decomposition_with_params(&pts, &m.faces, &params);
         let parts = shape.as_compound().map_or(1, |c| c.shapes().len());
+        let shape = reduce_hull(&shape, max_vertices);
         Ok(Self {
             shape,
             parts,
@@ -63,6 +66,68 @@ impl ObjectShape {
             corners,
         })
     }
+}
+
+/// `shape` with every convex piece of more than `max` vertices (each part of a compound)
+/// replaced by the hull of its support points in directions spread evenly over the
+/// sphere (a Fibonacci lattice; as many as keep at most `max` distinct points): a subset
+/// of its own vertices, so the new hull lies inside the old one and has the same
+/// extent in each of those directions.
+/// Rapier visits every vertex of a hull for each support point and each step's bounding
+/// box; a 4 cm ball's hull of 13 000 vertices keeps its shape within 0.35 mm at 512 (0.7 mm
+/// at 256).
+/// Every piece stays exact when `max` is 0 (or below 4).
+pub fn reduce_hull(shape: &SharedShape, max: usize) -> SharedShape {
+    let one = |s: &SharedShape| -> SharedShape {
+        let Some(h) = s.as_convex_polyhedron() else {
+            return s.clone();
+        };
+        let pts = h.points();
+        if max < 4 || pts.len() <= max {
+            return s.clone();
+        }
+        // A flat or elongated piece gives the same support point in many directions:
+        // double the directions while the distinct points stay within `max`.
+        let mut kept = support_points(pts, max);
+        for k in [2, 4, 8, 16] {
+            let more = support_points(pts, k * max);
+            if more.len() > max {
+                break;
+            }
+            kept = more;
+        }
+        SharedShape::convex_hull(&kept).unwrap_or_else(|| s.clone())
+    };
+    match shape.as_compound() {
+        Some(c) => SharedShape::compound(c.shapes().iter().map(|(p, s)| (*p, one(s))).collect()),
+        None => one(shape),
+    }
+}
+
+/// The distinct support points of `pts` in `k` directions of a Fibonacci lattice on the
+/// sphere (the first of equal maxima, as rapier's own search), in their order in `pts`.
+fn support_points(pts: &[Vector], k: usize) -> Vec<Vector> {
+    let mut keep = vec![false; pts.len()];
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    for i in 0..k {
+        let z = 1.0 - (2 * i + 1) as f64 / k as f64;
+        let r = (1.0 - z * z).max(0.0).sqrt();
+        let phi = golden * i as f64;
+        let u = Vector::new((r * phi.cos()) as f32, (r * phi.sin()) as f32, z as f32);
+        let mut best = (f32::NEG_INFINITY, 0);
+        for (j, p) in pts.iter().enumerate() {
+            let d = u.dot(*p);
+            if d > best.0 {
+                best = (d, j);
+            }
+        }
+        keep[best.1] = true;
+    }
+    pts.iter()
+        .zip(&keep)
+        .filter(|(_, k)| **k)
+        .map(|(p, _)| *p)
+        .collect()
 }
 
 /// The mean distance the points move from one rigid pose of their body to another
@@ -180,7 +245,12 @@ mod tests {
     #[test]
     fn the_shape_carries_the_meshs_exact_volume_and_box_and_the_lift_mass_follows() {
         let n = 48;
-        let s = ObjectShape::new(&mesh::primitives::cylinder(R, H, n), "cylinder").unwrap();
+        let s = ObjectShape::new(
+            &mesh::primitives::cylinder(R, H, n),
+            "cylinder",
+            SimConfig::default().hull_vertices,
+        )
+        .unwrap();
         // A prism on a regular 48-gon: area n/2 · R² · sin(2π/n).
         let exact = 0.5 * n as f64 * R * R * (std::f64::consts::TAU / n as f64).sin() * H;
         assert!((s.volume - exact).abs() < 1e-9, "{} vs {exact}", s.volume);

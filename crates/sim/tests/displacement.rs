@@ -6,7 +6,7 @@ use tpgp_config::SimConfig;
 
 fn ball() -> (mesh::TriMesh, ObjectShape) {
     let m = icosphere([0.0, 0.0, 0.05], 0.033, 3);
-    let s = ObjectShape::new(&m, "ball").unwrap();
+    let s = ObjectShape::new(&m, "ball", SimConfig::default().hull_vertices).unwrap();
     (m, s)
 }
 

@@ -177,6 +177,7 @@ impl Scene {
         let obj = ObjectShape::new(
             &mesh::primitives::cylinder(self.radius, self.height, 48),
             "cylinder",
+            cfg.hull_vertices,
         )
         .unwrap();
         lift_test(&self.rig.rig, &approach, &obj, 30.0, cfg, record).unwrap()
@@ -424,7 +425,12 @@ fn bad_robot_poses_and_frames_are_errors() {
     // A MANO-sized frame for a 17-link rig.
     let mut f = s.frame([0.0; 3], &[0.0; 16]);
     f.truncate(16);
-    let obj = ObjectShape::new(&mesh::primitives::cylinder(0.03, 0.1, 16), "c").unwrap();
+    let obj = ObjectShape::new(
+        &mesh::primitives::cylinder(0.03, 0.1, 16),
+        "c",
+        SimConfig::default().hull_vertices,
+    )
+    .unwrap();
     let e = lift_test(&s.rig.rig, &[f], &obj, 30.0, &SimConfig::default(), false)
         .unwrap_err()
         .to_string();

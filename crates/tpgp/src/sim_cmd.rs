@@ -76,7 +76,7 @@ fn load(a: &SimArgs) -> anyhow::Result<Loaded> {
         mano::pose::load(&a.trajectory)?
     };
     let r = mesh::validate::load(&a.object, &Default::default())?;
-    let object = standing(&r.mesh, &a.object)?;
+    let object = standing(&r.mesh, &a.object, &cfg)?;
     Ok(Loaded {
         model,
         poses,
@@ -87,7 +87,11 @@ fn load(a: &SimArgs) -> anyhow::Result<Loaded> {
 }
 
 /// The object's physics shape, refused unless it stands on the table plane z = 0.
-fn standing(mesh: &mesh::TriMesh, path: &Path) -> anyhow::Result<sim::ObjectShape> {
+fn standing(
+    mesh: &mesh::TriMesh,
+    path: &Path,
+    cfg: &tpgp_config::Config,
+) -> anyhow::Result<sim::ObjectShape> {
     let (lo, _) = mesh.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
     if lo[2].abs() > 0.002 {
         bail!(
@@ -96,7 +100,11 @@ fn standing(mesh: &mesh::TriMesh, path: &Path) -> anyhow::Result<sim::ObjectShap
             lo[2]
         );
     }
-    Ok(sim::ObjectShape::new(mesh, &path.display().to_string())?)
+    Ok(sim::ObjectShape::new(
+        mesh,
+        &path.display().to_string(),
+        cfg.sim.hull_vertices,
+    )?)
 }
 
 fn frames(layer: &HandLayer, poses: &[Pose]) -> anyhow::Result<Vec<(Vec<[f64; 3]>, HandFrame)>> {
@@ -236,7 +244,7 @@ fn run_robot(cmd: &SimCmd, a: &SimArgs, urdf: &Path) -> anyhow::Result<()> {
     } else {
         mesh::validate::load(&a.object, &Default::default())?.mesh
     };
-    let object = standing(&mesh, &a.object)?;
+    let object = standing(&mesh, &a.object, &cfg)?;
     let frames: Vec<HandFrame> = poses
         .iter()
         .enumerate()

@@ -181,5 +181,10 @@ pub fn palm_target(s: &Setup) -> [f64; 3] {
 
 /// The cylinder's collision shape.
 pub fn cylinder() -> ObjectShape {
-    ObjectShape::new(&mesh::primitives::cylinder(R, H, 48), "cylinder").unwrap()
+    ObjectShape::new(
+        &mesh::primitives::cylinder(R, H, 48),
+        "cylinder",
+        SimConfig::default().hull_vertices,
+    )
+    .unwrap()
 }
