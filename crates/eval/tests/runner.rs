@@ -392,7 +392,8 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
         assert!(r.memory[2].name.contains("candidates"), "{:?}", r.memory[2]);
         assert!(r.markdown().contains("Peak resident memory"));
     }
-    assert_eq!(r.checks.len(), 5 + 1 + usize::from(!r.memory.is_empty()));
+    // Five timing targets, two lift throughputs (exact and reduced hulls), memory.
+    assert_eq!(r.checks.len(), 5 + 2 + usize::from(!r.memory.is_empty()));
     let why = r.checks.iter().find(|c| c.met.is_none()).unwrap();
     assert!(
         why.measured.contains("grid-SDF lookup forward + backward"),

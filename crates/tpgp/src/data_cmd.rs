@@ -101,6 +101,10 @@ pub enum DataCmd {
         /// `open` or a hand-model .h5 file (must be the one the benchmark was made with).
         #[arg(long, default_value = "open")]
         model: String,
+        /// With --evaluate: judge with this config instead of the one the benchmark
+        /// records (e.g. another `sim.hull_vertices`).
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
 }
 
@@ -530,11 +534,15 @@ pub fn run(cmd: DataCmd) -> anyhow::Result<()> {
             file,
             evaluate,
             model,
+            config,
         } => {
             let b = benchmark::Benchmark::load(&file)?;
             summary(&b, &file);
             if evaluate {
-                let cfg = tpgp_config::Config::from_toml_str(&b.config, &file)?;
+                let cfg = match &config {
+                    Some(p) => tpgp_config::Config::from_file(p)?,
+                    None => tpgp_config::Config::from_toml_str(&b.config, &file)?,
+                };
                 let hand = mano::load_model(&model)
                     .with_context(|| format!("loading hand model `{model}`"))?;
                 let syn = grasp_synth::Synthesiser::new(&hand, &cfg, None)?;

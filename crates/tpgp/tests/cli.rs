@@ -394,6 +394,26 @@ fn data_synth_writes_a_benchmark_from_a_mesh_folder_that_info_reads() {
         .unwrap_or_else(|| panic!("no per-family row for the ball: {info}"));
     let cells: Vec<&str> = row.split_whitespace().collect();
     assert_eq!(cells[2], "100.0", "{row}");
+    // Judged with a config given instead of the recorded one; a missing one is named.
+    let (ok, again) = tpgp(&[
+        "data",
+        "info",
+        out.to_str().unwrap(),
+        "--evaluate",
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    assert!(ok && again.contains("per family"), "{again}");
+    let missing = d.path().join("nope.toml");
+    let (ok, text) = tpgp(&[
+        "data",
+        "info",
+        out.to_str().unwrap(),
+        "--evaluate",
+        "--config",
+        missing.to_str().unwrap(),
+    ]);
+    assert!(!ok && text.contains("nope.toml"), "{text}");
     // --families names procedural families only.
     let (ok, text) = tpgp(&[
         "data",
