@@ -67,6 +67,25 @@ fn bench(c: &mut Criterion) {
             v.backward();
         })
     });
+    // A batch of 16 such iterations' lookups, one row each (the tensor path's copies and
+    // elementwise passes weigh more here).
+    let rows: Vec<&GridData> = vec![&grid; 16];
+    let t16 = GridSdf::new(&rows, Device::Cpu, Kind::Float).unwrap();
+    let flat16: Vec<f32> = (0..16).flat_map(|_| flat.iter().copied()).collect();
+    let q16 = Tensor::from_slice(&flat16)
+        .reshape([16, -1, 3])
+        .set_requires_grad(true);
+    g.throughput(Throughput::Elements(16 * pts.len() as u64));
+    g.bench_function(
+        "grid 2 mm lookup + backward, tch, 16 × 53 300 points",
+        |b| {
+            b.iter(|| {
+                let v = t16.lookup(&q16).unwrap().sum(Kind::Float);
+                v.backward();
+            })
+        },
+    );
+    g.throughput(Throughput::Elements(pts.len() as u64));
     g.bench_function(
         "grid 2 mm value and gradient, Rust loop, 53 300 points",
         |b| {
