@@ -645,9 +645,10 @@ impl GridSdf {
         const PARALLEL_FROM: usize = 1 << 17;
         let prepared: Vec<Prepared<'_>> = self.grids.iter().map(Prepared::new).collect();
         let (prepared, rows) = (&prepared, &self.rows);
+        let per_row = n.max(1);
         // Points `first..first + v.len()`, all of one row (a chunk never straddles two).
         let work = |first: usize, v: &mut [T], g: &mut [T]| {
-            let grid = &prepared[rows[first / n.max(1)]];
+            let grid = &prepared[rows[first / per_row]];
             let q = &pts[3 * first..3 * (first + v.len())];
             for ((vj, gj), qj) in v
                 .iter_mut()
@@ -662,7 +663,6 @@ impl GridSdf {
             }
         };
         // Chunks of at most CHUNK points within each row of n.
-        let per_row = n.max(1);
         let row_chunks = |r: usize, v: &mut [T], g: &mut [T], parallel: bool| {
             let first = r * per_row;
             if parallel {

@@ -103,7 +103,7 @@ pub enum DataCmd {
         model: String,
         /// With --evaluate: judge with this config instead of the one the benchmark
         /// records (e.g. another `sim.hull_vertices`).
-        #[arg(long)]
+        #[arg(long, requires = "evaluate")]
         config: Option<PathBuf>,
     },
 }

@@ -394,26 +394,24 @@ fn data_synth_writes_a_benchmark_from_a_mesh_folder_that_info_reads() {
         .unwrap_or_else(|| panic!("no per-family row for the ball: {info}"));
     let cells: Vec<&str> = row.split_whitespace().collect();
     assert_eq!(cells[2], "100.0", "{row}");
-    // Judged with a config given instead of the recorded one; a missing one is named.
-    let (ok, again) = tpgp(&[
-        "data",
-        "info",
-        out.to_str().unwrap(),
-        "--evaluate",
-        "--config",
-        cfg.to_str().unwrap(),
-    ]);
-    assert!(ok && again.contains("per family"), "{again}");
+    // Judged with a config given instead of the recorded one (its C_dir angle is
+    // printed); a missing one is named; without --evaluate it is refused, not ignored.
+    assert!(info.contains("more than 30°"), "{info}");
+    let other = d.path().join("other.toml");
+    std::fs::write(&other, "[planner]\npalm_max_angle_deg = 33.0\n").unwrap();
     let missing = d.path().join("nope.toml");
-    let (ok, text) = tpgp(&[
-        "data",
-        "info",
-        out.to_str().unwrap(),
-        "--evaluate",
-        "--config",
-        missing.to_str().unwrap(),
-    ]);
+    let info_with = |c: &std::path::Path, evaluate: bool| {
+        let mut a = vec!["data", "info", out.to_str().unwrap()];
+        a.extend(evaluate.then_some("--evaluate"));
+        a.extend(["--config", c.to_str().unwrap()]);
+        tpgp(&a)
+    };
+    let (ok, again) = info_with(&other, true);
+    assert!(ok && again.contains("more than 33°"), "{again}");
+    let (ok, text) = info_with(&missing, true);
     assert!(!ok && text.contains("nope.toml"), "{text}");
+    let (ok, text) = info_with(&other, false);
+    assert!(!ok && text.contains("--evaluate"), "{text}");
     // --families names procedural families only.
     let (ok, text) = tpgp(&[
         "data",
