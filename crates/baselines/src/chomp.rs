@@ -174,9 +174,13 @@ impl TrajectoryPlanner for Chomp<'_> {
                 &[start.unsqueeze(1), xi.shallow_clone(), target.unsqueeze(1)],
                 1,
             );
-            let (ptr, dir) = self.tpgp.frame_costs(field, &full)?;
+            let mut pending = Vec::new();
+            let (ptr, dir) = self
+                .tpgp
+                .frame_costs_deferred(field, &full, Some(&mut pending))?;
             let obs = costs::frame_means(&ptr, &dir, p.gamma, 1, n);
             obs.sum(kind).backward();
+            self.tpgp.finish_backward(pending)?;
             let g_obs = xi.grad();
             let d = second_differences(&full.detach());
             let smooth = d.square().sum_dim_intlist(&[1i64, 2][..], false, kind) * (0.5 * lambda);

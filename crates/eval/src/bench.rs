@@ -203,13 +203,16 @@ fn matmul_rate(device: Device, budget_s: f64) -> Result<f64, EvalError> {
 impl Estimate {
     /// Counts multiply-adds of the matmuls (2 FLOP each); elementwise work and the
     /// kinematic chain (16 joints) are small beside them and left out. Backward through
-    /// frozen weights costs about one forward (the input gradient only).
-    fn new(frames: i64, vertices: i64, hidden: i64, dim_z: i64) -> Self {
+    /// frozen weights costs about one forward (the input gradient only). The pose blend
+    /// (135 → 3V) counts only for a model that has one (`pose_blend`; the open hand has
+    /// none, real MANO has).
+    fn new(frames: i64, vertices: i64, hidden: i64, dim_z: i64, pose_blend: bool) -> Self {
         let v = vertices as f64;
         let h = hidden as f64;
         let dec = 2.0 * (dim_z as f64 * h + h * h + h * 90.0) / 1e6;
-        // pose blend (135 → 3V), skinning weights on 3×3 and translations, apply.
-        let hand = 2.0 * (135.0 * 3.0 * v + v * 16.0 * 9.0 + v * 16.0 * 3.0 + v * 9.0) / 1e6;
+        // pose blend, skinning weights on 3×3 and translations, apply.
+        let blend = if pose_blend { 135.0 * 3.0 * v } else { 0.0 };
+        let hand = 2.0 * (blend + v * 16.0 * 9.0 + v * 16.0 * 3.0 + v * 9.0) / 1e6;
         // trilinear: 8 corners, ~4 FLOP each, + clamping and the outside term.
         let lookup = 40.0 * v / 1e6;
         let per_pose = dec + hand + lookup;
@@ -228,7 +231,8 @@ impl Estimate {
             lookup_mflop_per_pose: lookup,
             mflop_per_iteration: per_iter,
             mbytes_per_iteration: bytes,
-            formula: "per pose: decoder 2(dz·H + H² + 90H), hand 2(135·3V + 144V + 48V + 9V), lookup 40V; \
+            formula: "per pose: decoder 2(dz·H + H² + 90H), hand 2(135·3V + 144V + 48V + 9V) \
+                      (the 135·3V pose blend only for a model with one), lookup 40V; \
                       per iteration and sample: 2 × (T+1) poses (forward + backward) + 2 poses (JTO)"
                 .into(),
         }
@@ -392,7 +396,13 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         device: format!("{dev:?}"),
         matmul_gflops: matmul_rate(dev, spec.budget_s)?,
     };
-    let estimate = Estimate::new(frames, nv, spec.prior.hidden, spec.prior.dim_z);
+    let estimate = Estimate::new(
+        frames,
+        nv,
+        spec.prior.hidden,
+        spec.prior.dim_z,
+        spec.model.posedirs.is_some(),
+    );
     let mut rec = Recorder {
         budget_s: spec.budget_s,
         entries: Vec::new(),
@@ -458,9 +468,14 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         )?;
         let hp_leaf = hp.detach().set_requires_grad(true);
         let weights = Tensor::ones([b, frames, nv, 3], (Kind::Float, dev));
+        let fused = layer.fused().filter(|_| dev == Device::Cpu);
         rec.add(
             &grp,
-            "hand layer forward + backward",
+            if fused.is_some() {
+                "hand layer forward + backward, libtorch"
+            } else {
+                "hand layer forward + backward"
+            },
             poses,
             None,
             g(2.0 * e.hand_mflop_per_pose),
@@ -468,6 +483,44 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
             || {
                 let v = tpgp.hand(&hp_leaf)?.vertices;
                 (v * &weights).sum(Kind::Float).backward();
+                let _ = hp_leaf.grad().zero_();
+                Ok(())
+            },
+        )?;
+        // What the planner runs where the hand has it (mano::fused): the pass written
+        // out on the CPU, its backward after the costs'.
+        if let Some(fused) = fused {
+            rec.add(
+                &grp,
+                "hand layer forward + backward",
+                poses,
+                None,
+                g(2.0 * e.hand_mflop_per_pose),
+                "the CPU pass (mano::fused), backward to the 51 pose values",
+                || {
+                    let (v, _, deferred) = fused.pose(&hp_leaf, Kind::Float)?;
+                    (v * &weights).sum(Kind::Float).backward();
+                    deferred.backward(fused)?;
+                    let _ = hp_leaf.grad().zero_();
+                    Ok(())
+                },
+            )?;
+        }
+        // What the planner's iteration runs on the CPU: the hand pass with the lookup
+        // inside it (or, where the hand or field has no such pass, the two apart).
+        let dist_weights = Tensor::ones([b, frames, nv], (Kind::Float, dev));
+        rec.add(
+            &grp,
+            "hand layer + grid-SDF lookup, as the planner runs them, forward + backward",
+            poses,
+            None,
+            g(2.0 * (e.hand_mflop_per_pose + e.lookup_mflop_per_pose)),
+            "backward to the 51 pose values",
+            || {
+                let mut pending = Vec::new();
+                let (d, _, _) = tpgp.posed_distances(&field, &hp_leaf, Some(&mut pending))?;
+                (d * &dist_weights).sum(Kind::Float).backward();
+                tpgp.finish_backward(pending)?;
                 let _ = hp_leaf.grad().zero_();
                 Ok(())
             },
@@ -533,7 +586,11 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         )?;
         // What the planner runs in its first N iterations: C_traj and C_grasp in one pass.
         let r = t.detach().set_requires_grad(true);
-        let pass = || tpgp.joint_costs(&field, &s, &r, &t, &a, &l, true, None, None);
+        // As the planner runs it: the hand pass's backward, where deferred, after the
+        // costs'.
+        let pass = |pending: &mut Vec<mano::fused::Deferred>| {
+            tpgp.joint_costs(&field, &s, &r, &t, &a, &l, true, None, None, Some(pending))
+        };
         let fwd = rec.add(
             &grp,
             "forward, all stages",
@@ -542,7 +599,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
             None,
             "C_traj + C_grasp",
             || {
-                let _ = pass()?;
+                let _ = pass(&mut Vec::new())?;
                 Ok(())
             },
         )?;
@@ -554,9 +611,11 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
             Some(e.mflop_per_iteration * b as f64 / 1e3),
             "the whole iteration; FLOPs: its estimate",
             || {
-                let (c, g) = pass()?;
+                let mut pending = Vec::new();
+                let (c, g) = pass(&mut pending)?;
                 let g = g.ok_or_else(|| EvalError::Input("no grasp cost".into()))?;
                 (c + g).sum(Kind::Float).backward();
+                tpgp.finish_backward(pending)?;
                 let _ = al.grad().zero_();
                 let _ = r.grad().zero_();
                 Ok(())
@@ -985,12 +1044,10 @@ fn checks(
             let parts = [
                 ("HPoser decode", stage("HPoser decode Z → θp")),
                 (
-                    "hand layer forward + backward",
-                    stage("hand layer forward + backward"),
-                ),
-                (
-                    "grid-SDF lookup forward + backward",
-                    stage("grid-SDF lookup forward + backward"),
+                    "hand layer + grid-SDF lookup as the planner runs them",
+                    stage(
+                        "hand layer + grid-SDF lookup, as the planner runs them, forward + backward",
+                    ),
                 ),
             ];
             let text: Vec<String> = parts

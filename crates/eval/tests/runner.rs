@@ -325,6 +325,8 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
         "HPoser decode Z → θp",
         "hand layer forward",
         "hand layer forward + backward",
+        "hand layer forward + backward, libtorch",
+        "hand layer + grid-SDF lookup, as the planner runs them, forward + backward",
         "grid-SDF lookup (all vertices)",
         "backward (difference)",
         "JTO as a separate step (as CHOMP + JTO runs it)",
@@ -346,6 +348,14 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
         assert!(e.median_s.is_finite() && e.median_s >= 0.0, "{e:?}");
         assert!(e.min_s <= e.median_s + 1e-12, "{e:?}");
     }
+    // The open hand has no pose blend shapes: its FLOPs per pose are the skinning's
+    // alone, 2 × 201 per vertex (a pose blend would add 2 × 405 per vertex).
+    let v = mano::open_hand().num_vertices() as f64;
+    assert!(
+        (r.estimate.hand_mflop_per_pose - 2.0 * 201.0 * v / 1e6).abs() < 1e-12,
+        "{:?}",
+        r.estimate
+    );
     // The batched TPGP entry counts the FLOPs of the iterations its samples ran.
     let tpgp = r.entries.iter().find(|e| e.name == "tpgp, B = 3").unwrap();
     let it = tpgp.gflop.unwrap() * 1e3 / r.estimate.mflop_per_iteration;
@@ -396,7 +406,8 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
     assert_eq!(r.checks.len(), 5 + 2 + usize::from(!r.memory.is_empty()));
     let why = r.checks.iter().find(|c| c.met.is_none()).unwrap();
     assert!(
-        why.measured.contains("grid-SDF lookup forward + backward"),
+        why.measured
+            .contains("hand layer + grid-SDF lookup as the planner runs them"),
         "{why:?}"
     );
     let md = r.markdown();

@@ -3,7 +3,7 @@
 
 use tch::{Device, Kind, Tensor};
 
-use crate::{HandLayer, ManoError};
+use crate::{HandLayer, ManoError, fused::FusedHand};
 
 /// A hand posed by the planners' [`DiffHand::pose`].
 pub struct Posed {
@@ -40,6 +40,11 @@ pub trait DiffHand {
     fn pose_limits(&self) -> Option<(Tensor, Tensor)> {
         None
     }
+    /// The same pass written out on the CPU, with its backward deferred
+    /// ([`crate::fused`]), where this hand has one.
+    fn fused(&self) -> Option<&FusedHand> {
+        None
+    }
 }
 
 impl DiffHand for HandLayer {
@@ -70,5 +75,8 @@ impl DiffHand for HandLayer {
     }
     fn vertex_normals(&self, vertices: &Tensor) -> Result<Tensor, ManoError> {
         Ok(HandLayer::vertex_normals(self, vertices))
+    }
+    fn fused(&self) -> Option<&FusedHand> {
+        HandLayer::fused(self)
     }
 }

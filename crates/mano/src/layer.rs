@@ -2,6 +2,7 @@
 
 use tch::{Device, Kind, Tensor};
 
+use crate::fused::FusedHand;
 use crate::{HAND_POSE_DIM, HandModel, KEYPOINT_ORDER, ManoError, NUM_JOINTS, PARENTS};
 
 /// Inputs of one forward pass. All tensors share leading dims `[...]` (e.g. `[B, T]`).
@@ -62,6 +63,9 @@ pub struct HandLayer {
     parent_idx: Tensor,          // [16] each joint's parent (the wrist its own)
     /// +1 when the faces wind outward (the rest mesh's signed volume positive), else −1.
     outward: f64,
+    /// The same pass written out on the CPU, where the model allows it
+    /// ([`crate::fused`]).
+    fused: Option<FusedHand>,
 }
 
 fn tensor_f64(data: &[f64], shape: &[i64], device: Device, kind: Kind) -> Tensor {
@@ -165,7 +169,17 @@ impl HandLayer {
             } else {
                 1.0
             },
+            fused: match device {
+                Device::Cpu => FusedHand::new(model, flat_hand_mean)?,
+                _ => None,
+            },
         })
+    }
+
+    /// The pass written out on the CPU ([`crate::fused`]): on a CPU layer of a model
+    /// without pose blend shapes, else `None`.
+    pub fn fused(&self) -> Option<&FusedHand> {
+        self.fused.as_ref()
     }
 
     pub fn device(&self) -> Device {
@@ -302,9 +316,11 @@ impl HandLayer {
         };
 
         // Pose: [N, 16, 3] axis-angles → rotations [N, 16, 3, 3].
+        // Out of place: on a view of a leaf that requires grad (a pose the caller
+        // differentiates by) autograd refuses an in-place add.
         let mut hand_pose = p.hand_pose.reshape([n, 45]).to_kind(k);
         if !self.flat_hand_mean {
-            hand_pose += &self.hands_mean;
+            hand_pose = hand_pose + &self.hands_mean;
         }
         let full = Tensor::cat(&[p.global_orient.reshape([n, 3]).to_kind(k), hand_pose], 1);
         let rot = rodrigues(&full.reshape([n * 16, 3])).reshape([n, 16, 3, 3]);

@@ -22,6 +22,7 @@
 
 pub mod diff;
 pub mod file;
+pub mod fused;
 pub mod layer;
 pub mod limits;
 mod model;

@@ -502,6 +502,11 @@ impl GridSdf {
         self.rows.len() as i64
     }
 
+    /// The precision the lookup answers in.
+    pub fn kind(&self) -> Kind {
+        self.kind
+    }
+
     pub fn backend(&self) -> Backend {
         self.backend
     }
@@ -605,6 +610,45 @@ impl GridSdf {
             Some(pad) => Ok(lookup_tensor(pad, &p)),
             None => self.lookup_native(&p),
         }
+    }
+
+    /// What the native lookup computes, on flat points instead of a tensor: the values
+    /// (`[B·n]`) and gradients (`[B·n·3]`) of points `[B·n·3]`, row b's `n` points
+    /// answered by grid b — for a caller that composes the lookup into its own pass.
+    /// `Ok(None)` on the [`Backend::Tensor`] path.
+    pub fn evaluate_f32(
+        &self,
+        pts: &[f32],
+        n: usize,
+    ) -> Result<Option<(Vec<f32>, Vec<f32>)>, SdfError> {
+        self.check_flat(pts.len(), n)?;
+        Ok(self
+            .padded
+            .is_none()
+            .then(|| self.native(pts, n, f64::from, |a| a as f32)))
+    }
+
+    /// [`Self::evaluate_f32`] in double precision.
+    pub fn evaluate_f64(
+        &self,
+        pts: &[f64],
+        n: usize,
+    ) -> Result<Option<(Vec<f64>, Vec<f64>)>, SdfError> {
+        self.check_flat(pts.len(), n)?;
+        Ok(self
+            .padded
+            .is_none()
+            .then(|| self.native(pts, n, |a| a, |a| a)))
+    }
+
+    fn check_flat(&self, len: usize, n: usize) -> Result<(), SdfError> {
+        if len != 3 * n * self.rows.len() {
+            return Err(SdfError::Grid(format!(
+                "{len} coordinates are not {} rows of {n} points",
+                self.rows.len()
+            )));
+        }
+        Ok(())
     }
 
     fn lookup_native(&self, p: &Tensor) -> Result<Tensor, SdfError> {

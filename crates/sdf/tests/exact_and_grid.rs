@@ -345,6 +345,22 @@ fn batched_grids_of_different_sizes_answer_their_own_points_on_both_backends() {
         assert_eq!(v[k], want, "point {k} {p:?}");
         assert_eq!(g[3 * k..3 * k + 3], grad, "point {k} {p:?}");
     }
+    // The same on flat points (what the hand's CPU pass composes): bit for bit, in f64
+    // and, for an f32 field, as the f32 lookup answers; none on the tensor path.
+    let (fv, fg) = native.evaluate_f64(&flat, big).unwrap().unwrap();
+    assert!(fv == v && fg == g);
+    assert!(native.evaluate_f64(&flat, big + 1).is_err());
+    assert!(torch.evaluate_f64(&flat, big).unwrap().is_none());
+    let single = GridSdf::new(&rows, Device::Cpu, Kind::Float).unwrap();
+    let flat32: Vec<f32> = flat.iter().map(|&x| x as f32).collect();
+    let (sv, sg) = single.evaluate_f32(&flat32, big).unwrap().unwrap();
+    let x32 = Tensor::from_slice(&flat32)
+        .reshape([4, big as i64, 3])
+        .set_requires_grad(true);
+    let v32 = single.lookup(&x32).unwrap();
+    v32.sum(Kind::Float).backward();
+    assert_eq!(sv, Vec::<f32>::try_from(v32.flatten(0, -1)).unwrap());
+    assert_eq!(sg, Vec::<f32>::try_from(x32.grad().flatten(0, -1)).unwrap());
     assert!(
         native
             .lookup(&Tensor::zeros([2, 1, 3], (Kind::Double, Device::Cpu)))

@@ -9,9 +9,10 @@
 
 use std::time::Instant;
 
-use tch::{Kind, Tensor};
+use tch::{Device, Kind, Tensor};
 
 use crate::{Tracker, costs, mapping};
+use mano::fused::Deferred;
 use mano::{DiffHand, Finger, HandModel};
 use sdf::GridSdf;
 use tensors::Adam;
@@ -416,6 +417,35 @@ impl Planner<'_> {
         Ok(self.layer.pose(f)?)
     }
 
+    /// [`Self::hand`], through the hand's CPU pass with its backward deferred to
+    /// `pending` where the hand has one and `pending` is given ([`mano::fused`]): then
+    /// [`Self::finish_backward`] must follow the costs' backward.
+    fn hand_with(
+        &self,
+        f: &Tensor,
+        pending: Option<&mut Vec<Deferred>>,
+    ) -> Result<mano::Posed, PlanError> {
+        match (pending, self.layer.fused()) {
+            (Some(list), Some(fused)) if f.device() == Device::Cpu => {
+                let (vertices, joints, deferred) = fused.pose(f, self.layer.kind())?;
+                list.push(deferred);
+                Ok(mano::Posed { vertices, joints })
+            }
+            _ => self.hand(f),
+        }
+    }
+
+    /// Carries the gradients that the costs' backward left on the outputs of
+    /// [`Self::joint_costs`]' deferred hand passes on to what made their poses.
+    pub fn finish_backward(&self, pending: Vec<Deferred>) -> Result<(), PlanError> {
+        if let Some(fused) = self.layer.fused() {
+            for d in pending {
+                d.backward(fused)?;
+            }
+        }
+        Ok(())
+    }
+
     /// Signed distances of all vertices of `[B, F, dim]` frames → `[B, F, V]`, joints
     /// and the vertices `[B, F, V, 3]`.
     fn distances(
@@ -423,9 +453,36 @@ impl Planner<'_> {
         field: &GridSdf,
         f: &Tensor,
         residual: Option<&Tensor>,
+        pending: Option<&mut Vec<Deferred>>,
     ) -> Result<(Tensor, Tensor, Tensor), PlanError> {
-        let out = self.hand(&self.hand_params(f, residual))?;
-        let (b, fr) = (f.size()[0], f.size()[1]);
+        self.posed_distances(field, &self.hand_params(f, residual), pending)
+    }
+
+    /// Signed distances `[B, F, V]`, joints `[B, F, J, 3]` and vertices `[B, F, V, 3]` of
+    /// hand poses `[B, F, P]`; where `pending` is given, through the hand's CPU pass with
+    /// the lookup inside it where both allow it, its backward left to
+    /// [`Self::finish_backward`].
+    pub fn posed_distances(
+        &self,
+        field: &GridSdf,
+        pose: &Tensor,
+        pending: Option<&mut Vec<Deferred>>,
+    ) -> Result<(Tensor, Tensor, Tensor), PlanError> {
+        let (b, fr) = (pose.size()[0], pose.size()[1]);
+        // The hand's CPU pass with the field evaluated inside it, where both allow it.
+        if pending.is_some()
+            && let Some(fused) = self.layer.fused()
+            && pose.device() == Device::Cpu
+            && field.kind() == self.layer.kind()
+            && let Some((posed, deferred)) =
+                fused.pose_in(pose, self.layer.kind(), &Field(field))?
+        {
+            if let Some(list) = pending {
+                list.push(deferred);
+            }
+            return Ok((posed.values, posed.joints, posed.vertices));
+        }
+        let out = self.hand_with(pose, pending)?;
         let d = field
             .lookup(&out.vertices.reshape([b, -1, 3]))?
             .reshape([b, fr, -1]);
@@ -523,7 +580,7 @@ impl Planner<'_> {
     ) -> Result<Tensor, PlanError> {
         let x = mapping::times(self.config.frames, a.kind(), a.device());
         let f = self.path(start, target, a, l, &x);
-        let (_, ptr, dir, joints, _) = self.frame_terms(field, &f, None)?;
+        let (_, ptr, dir, joints, _) = self.frame_terms(field, &f, None, None)?;
         let c = costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
         Ok(if self.config.smoothness > 0.0 {
             c + costs::smoothness(&joints) * self.config.smoothness
@@ -536,7 +593,18 @@ impl Planner<'_> {
     /// space, C_dir against the last frame's palm normal (held constant) — the costs
     /// every planner here is judged by.
     pub fn frame_costs(&self, field: &GridSdf, f: &Tensor) -> Result<(Tensor, Tensor), PlanError> {
-        let (_, ptr, dir, _, _) = self.frame_terms(field, f, None)?;
+        self.frame_costs_deferred(field, f, None)
+    }
+
+    /// [`Self::frame_costs`] with the hand pass's backward deferred to `pending` where
+    /// given ([`Self::finish_backward`] after the costs' backward).
+    pub fn frame_costs_deferred(
+        &self,
+        field: &GridSdf,
+        f: &Tensor,
+        pending: Option<&mut Vec<Deferred>>,
+    ) -> Result<(Tensor, Tensor), PlanError> {
+        let (_, ptr, dir, _, _) = self.frame_terms(field, f, None, pending)?;
         Ok((ptr, dir))
     }
 
@@ -548,8 +616,9 @@ impl Planner<'_> {
         field: &GridSdf,
         f: &Tensor,
         residual: Option<&Tensor>,
+        pending: Option<&mut Vec<Deferred>>,
     ) -> Result<(Tensor, Tensor, Tensor, Tensor, Tensor), PlanError> {
-        let (d, joints, vertices) = self.distances(field, f, residual)?;
+        let (d, joints, vertices) = self.distances(field, f, residual, pending)?;
         let ptr = if self.config.clearance > 0.0 {
             let x = mapping::times((f.size()[1] - 1) as usize, d.kind(), d.device());
             let m = costs::clearance_margin(&x, self.config.clearance, self.config.clearance_ramp);
@@ -577,7 +646,20 @@ impl Planner<'_> {
         original: &Tensor,
         points: Option<&Tensor>,
     ) -> Result<Tensor, PlanError> {
-        let (d, _, vertices) = self.distances(field, &refined.unsqueeze(1), None)?;
+        self.grasp_cost_deferred(field, refined, original, points, None)
+    }
+
+    /// [`Self::grasp_cost`] with the hand pass's backward deferred to `pending` where
+    /// given ([`Self::finish_backward`] after the cost's backward).
+    pub fn grasp_cost_deferred(
+        &self,
+        field: &GridSdf,
+        refined: &Tensor,
+        original: &Tensor,
+        points: Option<&Tensor>,
+        pending: Option<&mut Vec<Deferred>>,
+    ) -> Result<Tensor, PlanError> {
+        let (d, _, vertices) = self.distances(field, &refined.unsqueeze(1), None, pending)?;
         let d = d.squeeze_dim(1);
         let att = d.index_select(1, &self.attraction);
         let g = costs::grasp_cost(
@@ -620,6 +702,8 @@ impl Planner<'_> {
     /// the cost of one. `ends`: [`Self::ends`] of these problems (`None`: Eq. 5's
     /// decoded ends); `original`: the input target as the stay term measures it
     /// ([`Self::stay_reference`]); `points`: C_obj's ([`Self::object_points`]).
+    /// `pending`: where given, the hand pass runs on the CPU where it can and its
+    /// backward waits there for [`Self::finish_backward`] (what the planner does).
     #[allow(clippy::too_many_arguments)]
     pub fn joint_costs(
         &self,
@@ -632,13 +716,15 @@ impl Planner<'_> {
         refine: bool,
         ends: Option<&Ends>,
         points: Option<&Tensor>,
+        pending: Option<&mut Vec<Deferred>>,
     ) -> Result<(Tensor, Option<Tensor>), PlanError> {
         let t = self.config.frames as i64;
         let x = mapping::times(self.config.frames, a.kind(), a.device());
         let f = self.path(start, &refined.detach(), a, l, &x);
         let f = Tensor::cat(&[f.narrow(1, 0, t), refined.unsqueeze(1)], 1);
         let residual = ends.map(|e| e.along(&x));
-        let (d, ptr, dir, joints, vertices) = self.frame_terms(field, &f, residual.as_ref())?;
+        let (d, ptr, dir, joints, vertices) =
+            self.frame_terms(field, &f, residual.as_ref(), pending)?;
         let mut traj =
             costs::trajectory_cost(&ptr, &dir, &costs::regulariser(a, l), self.config.gamma);
         if self.config.smoothness > 0.0 {
@@ -757,6 +843,7 @@ impl Planner<'_> {
             let p = pick(&al).detach().set_requires_grad(true);
             let r = pick(refiner.refined()).detach().set_requires_grad(refine);
             let (a, l) = (p.narrow(1, 0, dim), p.narrow(1, dim, dim));
+            let mut pending = Vec::new();
             let (c, g) = self.joint_costs(
                 f_now,
                 &pick(&start),
@@ -767,12 +854,14 @@ impl Planner<'_> {
                 refine,
                 ends_now,
                 points.as_ref().map(pick).as_ref(),
+                Some(&mut pending),
             )?;
             let total = match &g {
                 Some(g) => &c + g,
                 None => c.shallow_clone(),
             };
             total.sum(kind).backward();
+            self.finish_backward(pending)?;
             let costs: Vec<f64> = Vec::try_from(c.detach().to_kind(Kind::Double))?;
             let grasp: Option<Vec<f64>> = match &g {
                 Some(g) => Some(Vec::try_from(g.detach().to_kind(Kind::Double))?),
@@ -876,6 +965,18 @@ impl Planner<'_> {
     }
 }
 
+/// A grid SDF as the hand's CPU pass evaluates it ([`mano::fused::PointField`]).
+struct Field<'a>(&'a GridSdf);
+
+impl mano::fused::PointField for Field<'_> {
+    fn eval_f32(&self, pts: &[f32], n: usize) -> Result<Option<(Vec<f32>, Vec<f32>)>, String> {
+        self.0.evaluate_f32(pts, n).map_err(|e| e.to_string())
+    }
+    fn eval_f64(&self, pts: &[f64], n: usize) -> Result<Option<(Vec<f64>, Vec<f64>)>, String> {
+        self.0.evaluate_f64(pts, n).map_err(|e| e.to_string())
+    }
+}
+
 /// JTO's attraction vertices (C_att, Eq. 7) as vertex ids for [`Planner::attraction`]:
 /// of the thumb, index and middle finger, their palmar side
 /// ([`HandModel::palmar_vertices`]), every vertex ([`HandModel::finger_vertices`]), their
@@ -964,8 +1065,10 @@ impl TargetRefiner {
     ) -> Result<(), PlanError> {
         let kind = self.refined.kind();
         let r = self.refined.detach().set_requires_grad(true);
-        let g = planner.grasp_cost(field, &r, stay, points)?;
+        let mut pending = Vec::new();
+        let g = planner.grasp_cost_deferred(field, &r, stay, points, Some(&mut pending))?;
         g.sum(kind).backward();
+        planner.finish_backward(pending)?;
         let grad = r.grad();
         let bad: Vec<bool> = Vec::try_from(grad.isfinite().logical_not().any_dim(1, false))?;
         let gv: Vec<f64> = Vec::try_from(g.detach().to_kind(Kind::Double))?;

@@ -178,13 +178,27 @@ fn one_joint_pass_gives_the_trajectory_and_grasp_costs_of_two_separate_ones() {
             1,
         );
     let al0 = Tensor::linspace(-1.5, 0.5, 102, (Kind::Double, Device::Cpu)).view([1, 102]);
+    // The joint pass as the planner runs it (the open hand's CPU pass, its backward
+    // deferred), the separate ones through libtorch's layer.
     let grads = |joint: bool| {
         let al = al0.detach().set_requires_grad(true);
         let r = r0.detach().set_requires_grad(true);
         let (a, l) = (al.narrow(1, 0, 51), al.narrow(1, 51, 51));
+        let mut pending = Vec::new();
         let (traj, grasp) = if joint {
             let (c1, g) = planner
-                .joint_costs(&field, &s, &r, &t, &a, &l, true, None, None)
+                .joint_costs(
+                    &field,
+                    &s,
+                    &r,
+                    &t,
+                    &a,
+                    &l,
+                    true,
+                    None,
+                    None,
+                    Some(&mut pending),
+                )
                 .unwrap();
             (c1, g.unwrap())
         } else {
@@ -196,6 +210,8 @@ fn one_joint_pass_gives_the_trajectory_and_grasp_costs_of_two_separate_ones() {
             )
         };
         (&traj + &grasp).sum(Kind::Double).backward();
+        assert_eq!(pending.len(), usize::from(joint));
+        planner.finish_backward(pending).unwrap();
         let v = |x: &Tensor| f64::try_from(x.sum(Kind::Double)).unwrap();
         (v(&traj), v(&grasp), al.grad(), r.grad())
     };
@@ -984,7 +1000,18 @@ fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input
     let a = Tensor::full([1, 11], -4.0, (Kind::Double, Device::Cpu));
     let grasp = |r: &Tensor| {
         let (_, g) = pl
-            .joint_costs(&field, &zs, r, &stay, &a, &a, true, ends.as_ref(), None)
+            .joint_costs(
+                &field,
+                &zs,
+                r,
+                &stay,
+                &a,
+                &a,
+                true,
+                ends.as_ref(),
+                None,
+                None,
+            )
             .unwrap();
         g.unwrap()
     };
@@ -1025,7 +1052,18 @@ fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input
         }
     };
     let (_, g) = pp
-        .joint_costs(&field, &zs, &moved, &zt, &a, &a, true, ends.as_ref(), None)
+        .joint_costs(
+            &field,
+            &zs,
+            &moved,
+            &zt,
+            &a,
+            &a,
+            true,
+            ends.as_ref(),
+            None,
+            None,
+        )
         .unwrap();
     let latent = f64::try_from(g.unwrap().sum(Kind::Double)).unwrap();
     let dz_len = (0.01f64.powi(2) + 0.02f64.powi(2) + 5.0 * 0.09).sqrt();

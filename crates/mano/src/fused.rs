@@ -1,0 +1,564 @@
+//! The hand layer's forward pass and its backward written out per pose on the CPU, for
+//! hands without pose or shape blend shapes at the mean shape (the open hand): Rodrigues,
+//! the kinematic chain and linear blend skinning over each vertex's few non-zero
+//! weights, in f64, rayon-parallel over poses.
+//!
+//! libtorch runs the same pass as some forty small operations forward and as many
+//! backward, each over the whole `[poses, V, 3]` block; here each pose's work stays in
+//! cache and the skinning touches only the weights that are not zero (a vertex of the
+//! open hand has at most four). tch has no custom autograd functions, so the pass joins
+//! the graph in two steps ([`Deferred`]): the outputs are leaves the costs are built on;
+//! after the costs' backward, [`Deferred::backward`] turns the leaves' gradients into the
+//! pose's and sends them on with a second backward, `Σ pose · ∂L/∂pose`.
+
+use rayon::prelude::*;
+use tch::{Device, Kind, Tensor};
+
+use crate::{HAND_POSE_DIM, HandModel, ManoError, NUM_JOINTS, PARENTS};
+
+/// Values per pose: translation (3), global orient (3), θp (45).
+const POSE: usize = 6 + HAND_POSE_DIM;
+/// Below this many posed vertices one thread is faster than waking rayon's (libtorch's
+/// OpenMP workers still spin on the cores after each of its operations).
+const PARALLEL_FROM: usize = 1 << 17;
+
+type M3 = [[f64; 3]; 3];
+type V3 = [f64; 3];
+
+/// The element types the pass reads and writes (it computes in f64 either way).
+pub trait Real: Copy + Default + Send + Sync + tch::kind::Element {
+    fn from_f64(x: f64) -> Self;
+    fn to_f64(self) -> f64;
+}
+
+impl Real for f32 {
+    fn from_f64(x: f64) -> Self {
+        x as f32
+    }
+    fn to_f64(self) -> f64 {
+        f64::from(self)
+    }
+}
+
+impl Real for f64 {
+    fn from_f64(x: f64) -> Self {
+        x
+    }
+    fn to_f64(self) -> f64 {
+        self
+    }
+}
+
+/// The forward and backward of [`crate::HandLayer`]'s pass for one hand model, written
+/// out; see the module docs.
+#[derive(Debug, Clone)]
+pub struct FusedHand {
+    /// Vertex `v`'s influences are `start[v]..start[v + 1]` of `joint` / `weight`.
+    start: Vec<usize>,
+    joint: Vec<usize>,
+    weight: Vec<f64>,
+    rest: Vec<V3>,
+    j_rest: [V3; NUM_JOINTS],
+    /// Added to θp before posing (a layer that is not flat).
+    mean: Option<[f64; HAND_POSE_DIM]>,
+}
+
+/// A scalar field of points with its gradient (an object's signed distance), which
+/// [`FusedHand::pose_in`] evaluates at the posed vertices inside its own pass: `n`
+/// points per row, row b answering the poses `pose[b, ...]`. Values `[rows·n]` and
+/// gradients `[rows·n·3]`; `Ok(None)` where the field cannot (its tensor path).
+pub trait PointField {
+    #[allow(clippy::type_complexity)]
+    fn eval_f32(&self, pts: &[f32], n: usize) -> Result<Option<(Vec<f32>, Vec<f32>)>, String>;
+    #[allow(clippy::type_complexity)]
+    fn eval_f64(&self, pts: &[f64], n: usize) -> Result<Option<(Vec<f64>, Vec<f64>)>, String>;
+}
+
+/// Values in the pass's output type.
+#[derive(Debug)]
+enum Buf {
+    F32(Vec<f32>),
+    F64(Vec<f64>),
+}
+
+/// The posed hand as [`FusedHand::pose_in`] gives it: leaves that require grad when the
+/// pose does.
+pub struct FieldPosed {
+    /// `[..., V, 3]`
+    pub vertices: Tensor,
+    /// `[..., 16, 3]`
+    pub joints: Tensor,
+    /// `[..., V]`: the field at each vertex.
+    pub values: Tensor,
+}
+
+/// One pose's kinematic chain: each joint's local rotation, world rotation and world
+/// position.
+struct Chain {
+    local: [M3; NUM_JOINTS],
+    world: [M3; NUM_JOINTS],
+    t: [V3; NUM_JOINTS],
+}
+
+impl FusedHand {
+    /// The fused pass of `model` at its mean shape, or `None` where the model has pose
+    /// blend shapes (real MANO: its pose-dependent offsets are a dense matrix product,
+    /// which libtorch's layer keeps). `flat_hand_mean` as [`crate::HandLayer::new`].
+    pub fn new(model: &HandModel, flat_hand_mean: bool) -> Result<Option<Self>, ManoError> {
+        model.validate()?;
+        if model.posedirs.is_some() {
+            return Ok(None);
+        }
+        let v = model.num_vertices();
+        let mut start = Vec::with_capacity(v + 1);
+        let (mut joint, mut weight) = (Vec::new(), Vec::new());
+        start.push(0);
+        for row in model.weights.chunks_exact(NUM_JOINTS) {
+            for (j, &w) in row.iter().enumerate() {
+                if w != 0.0 {
+                    joint.push(j);
+                    weight.push(w);
+                }
+            }
+            start.push(joint.len());
+        }
+        let mut j_rest = [[0.0; 3]; NUM_JOINTS];
+        for (j, r) in j_rest.iter_mut().enumerate() {
+            let row = &model.j_regressor[j * v..(j + 1) * v];
+            for (w, p) in row.iter().zip(&model.v_template) {
+                for k in 0..3 {
+                    r[k] += w * p[k];
+                }
+            }
+        }
+        Ok(Some(Self {
+            start,
+            joint,
+            weight,
+            rest: model.v_template.clone(),
+            j_rest,
+            mean: (!flat_hand_mean).then_some(model.hands_mean),
+        }))
+    }
+
+    pub fn num_vertices(&self) -> usize {
+        self.rest.len()
+    }
+
+    fn chain(&self, pose: &[f64]) -> Chain {
+        let mut local = [[[0.0; 3]; 3]; NUM_JOINTS];
+        for (j, r) in local.iter_mut().enumerate() {
+            *r = rodrigues(self.axis_angle(pose, j));
+        }
+        let mut world = local;
+        let mut t = [[0.0; 3]; NUM_JOINTS];
+        t[0] = self.j_rest[0];
+        for j in 1..NUM_JOINTS {
+            let p = PARENTS[j] as usize;
+            world[j] = mul(&world[p], &local[j]);
+            let d = sub(self.j_rest[j], self.j_rest[p]);
+            t[j] = add(apply(&world[p], d), t[p]);
+        }
+        Chain { local, world, t }
+    }
+
+    fn axis_angle(&self, pose: &[f64], j: usize) -> V3 {
+        let mut a = [pose[3 + 3 * j], pose[4 + 3 * j], pose[5 + 3 * j]];
+        if j > 0
+            && let Some(m) = &self.mean
+        {
+            for k in 0..3 {
+                a[k] += m[3 * (j - 1) + k];
+            }
+        }
+        a
+    }
+
+    /// Posed vertices (`V × 3`) and joints (`16 × 3`) of one 51-value pose.
+    fn forward_one<T: Real>(&self, pose: &[f64], verts: &mut [T], joints: &mut [T]) {
+        let c = self.chain(pose);
+        let tr = [pose[0], pose[1], pose[2]];
+        // Each joint's skinning transform x ↦ G·x + a, a = t − G·J_rest.
+        let a: [V3; NUM_JOINTS] =
+            std::array::from_fn(|j| sub(c.t[j], apply(&c.world[j], self.j_rest[j])));
+        for (v, out) in verts.chunks_exact_mut(3).enumerate() {
+            let r = self.rest[v];
+            let mut x = [0.0; 3];
+            for i in self.start[v]..self.start[v + 1] {
+                let (j, w) = (self.joint[i], self.weight[i]);
+                let y = add(apply(&c.world[j], r), a[j]);
+                for k in 0..3 {
+                    x[k] += w * y[k];
+                }
+            }
+            for k in 0..3 {
+                out[k] = T::from_f64(x[k] + tr[k]);
+            }
+        }
+        for (j, out) in joints.chunks_exact_mut(3).enumerate() {
+            for k in 0..3 {
+                out[k] = T::from_f64(c.t[j][k] + tr[k]);
+            }
+        }
+    }
+
+    /// ∂L/∂pose (51 values) of one pose from ∂L/∂vertices (`V × 3`) and ∂L/∂joints.
+    fn backward_one<T: Real>(&self, pose: &[f64], gv: &[T], gj: &[T], out: &mut [f64]) {
+        let c = self.chain(pose);
+        let mut g_world = [[[0.0; 3]; 3]; NUM_JOINTS];
+        let mut g_a = [[0.0; 3]; NUM_JOINTS];
+        let mut g_tr = [0.0; 3];
+        for (v, g) in gv.chunks_exact(3).enumerate() {
+            let r = self.rest[v];
+            let g = [g[0].to_f64(), g[1].to_f64(), g[2].to_f64()];
+            for k in 0..3 {
+                g_tr[k] += g[k];
+            }
+            for i in self.start[v]..self.start[v + 1] {
+                let (j, w) = (self.joint[i], self.weight[i]);
+                for k in 0..3 {
+                    let wg = w * g[k];
+                    g_a[j][k] += wg;
+                    for m in 0..3 {
+                        g_world[j][k][m] += wg * r[m];
+                    }
+                }
+            }
+        }
+        // a = t − G·J_rest; joints = t + transl.
+        let mut g_t = [[0.0; 3]; NUM_JOINTS];
+        for j in 0..NUM_JOINTS {
+            for k in 0..3 {
+                let gj = gj[3 * j + k].to_f64();
+                g_tr[k] += gj;
+                g_t[j][k] = g_a[j][k] + gj;
+                for m in 0..3 {
+                    g_world[j][k][m] -= g_a[j][k] * self.j_rest[j][m];
+                }
+            }
+        }
+        // The chain, leaves first: G_j = G_p·R_j, t_j = G_p·(J_j − J_p) + t_p.
+        let mut g_local = [[[0.0; 3]; 3]; NUM_JOINTS];
+        for j in (1..NUM_JOINTS).rev() {
+            let p = PARENTS[j] as usize;
+            let d = sub(self.j_rest[j], self.j_rest[p]);
+            g_local[j] = mul_tn(&c.world[p], &g_world[j]);
+            let back = mul_nt(&g_world[j], &c.local[j]);
+            for k in 0..3 {
+                for m in 0..3 {
+                    g_world[p][k][m] += back[k][m] + g_t[j][k] * d[m];
+                }
+                g_t[p][k] += g_t[j][k];
+            }
+        }
+        g_local[0] = g_world[0];
+        out[..3].copy_from_slice(&g_tr);
+        for j in 0..NUM_JOINTS {
+            let g = rodrigues_backward(self.axis_angle(pose, j), &g_local[j]);
+            out[3 + 3 * j..6 + 3 * j].copy_from_slice(&g);
+        }
+    }
+
+    /// Posed vertices (`n × V × 3`) and joints (`n × 16 × 3`) of `n` poses (`n × 51`).
+    pub fn forward<T: Real>(&self, poses: &[f64]) -> (Vec<T>, Vec<T>) {
+        let (n, v) = (poses.len() / POSE, self.num_vertices());
+        let mut verts = vec![T::default(); n * v * 3];
+        let mut joints = vec![T::default(); n * NUM_JOINTS * 3];
+        let work = |((p, x), j): ((&[f64], &mut [T]), &mut [T])| self.forward_one(p, x, j);
+        if n * v < PARALLEL_FROM {
+            poses
+                .chunks_exact(POSE)
+                .zip(verts.chunks_exact_mut(3 * v))
+                .zip(joints.chunks_exact_mut(3 * NUM_JOINTS))
+                .for_each(work);
+        } else {
+            poses
+                .par_chunks_exact(POSE)
+                .zip(verts.par_chunks_exact_mut(3 * v))
+                .zip(joints.par_chunks_exact_mut(3 * NUM_JOINTS))
+                .for_each(work);
+        }
+        (verts, joints)
+    }
+
+    /// ∂L/∂poses (`n × 51`) from ∂L/∂vertices (`n × V × 3`) and ∂L/∂joints
+    /// (`n × 16 × 3`) at `poses`.
+    pub fn backward<T: Real>(&self, poses: &[f64], gv: &[T], gj: &[T]) -> Vec<f64> {
+        let (n, v) = (poses.len() / POSE, self.num_vertices());
+        let mut out = vec![0.0; n * POSE];
+        let work =
+            |(((p, g), h), o): (((&[f64], &[T]), &[T]), &mut [f64])| self.backward_one(p, g, h, o);
+        if n * v < PARALLEL_FROM {
+            poses
+                .chunks_exact(POSE)
+                .zip(gv.chunks_exact(3 * v))
+                .zip(gj.chunks_exact(3 * NUM_JOINTS))
+                .zip(out.chunks_exact_mut(POSE))
+                .for_each(work);
+        } else {
+            poses
+                .par_chunks_exact(POSE)
+                .zip(gv.par_chunks_exact(3 * v))
+                .zip(gj.par_chunks_exact(3 * NUM_JOINTS))
+                .zip(out.par_chunks_exact_mut(POSE))
+                .for_each(work);
+        }
+        out
+    }
+
+    /// The pass on poses `[..., 51]` (any CPU tensor; outputs in `kind`): vertices
+    /// `[..., V, 3]` and joints `[..., 16, 3]` as leaves that require grad when `pose`
+    /// does, and what [`Deferred::backward`] needs to carry their gradients on to `pose`.
+    pub fn pose(&self, pose: &Tensor, kind: Kind) -> Result<(Tensor, Tensor, Deferred), ManoError> {
+        let s = pose.size();
+        if s.last() != Some(&(POSE as i64)) || pose.device() != Device::Cpu {
+            return Err(ManoError::Shape {
+                what: "pose on the CPU (transl, global_orient, hand_pose)",
+                expected: format!("[..., {POSE}]"),
+                got: s,
+            });
+        }
+        let lead = &s[..s.len() - 1];
+        let values: Vec<f64> = read(pose, "pose")?;
+        let nv = self.num_vertices() as i64;
+        let grad = pose.requires_grad();
+        let shape = |tail: [i64; 2]| [lead, &tail[..]].concat();
+        // Written in the output's own type: no conversion pass over the vertices.
+        let (vertices, joints) = if kind == Kind::Float {
+            let (v, j) = self.forward::<f32>(&values);
+            (Tensor::from_slice(&v), Tensor::from_slice(&j))
+        } else {
+            let (v, j) = self.forward::<f64>(&values);
+            (Tensor::from_slice(&v), Tensor::from_slice(&j))
+        };
+        let vertices = vertices
+            .to_kind(kind)
+            .view(shape([nv, 3]).as_slice())
+            .set_requires_grad(grad);
+        let joints = joints
+            .to_kind(kind)
+            .view(shape([NUM_JOINTS as i64, 3]).as_slice())
+            .set_requires_grad(grad);
+        let deferred = Deferred {
+            pose: pose.shallow_clone(),
+            values,
+            vertices: vertices.shallow_clone(),
+            joints: joints.shallow_clone(),
+            field: None,
+        };
+        Ok((vertices, joints, deferred))
+    }
+
+    /// [`Self::pose`] with `field` evaluated at the posed vertices in the same pass (no
+    /// tensor round trip, no autograd nodes for it): the field's values are a third
+    /// leaf, and [`Deferred::backward`] adds their gradient times the field's to the
+    /// vertices'. `None` where the field cannot evaluate here (then use [`Self::pose`]
+    /// and the field's own lookup).
+    pub fn pose_in(
+        &self,
+        pose: &Tensor,
+        kind: Kind,
+        field: &dyn PointField,
+    ) -> Result<Option<(FieldPosed, Deferred)>, ManoError> {
+        let s = pose.size();
+        if s.len() < 2 || s.last() != Some(&(POSE as i64)) || pose.device() != Device::Cpu {
+            return Err(ManoError::Shape {
+                what: "pose on the CPU (rows, ..., transl + global_orient + hand_pose)",
+                expected: format!("[B, ..., {POSE}]"),
+                got: s,
+            });
+        }
+        let lead = &s[..s.len() - 1];
+        let rows = s[0].max(1) as usize;
+        let values: Vec<f64> = read(pose, "pose")?;
+        let nv = self.num_vertices();
+        let per_row = values.len() / POSE / rows * nv;
+        let err = |message: String| ManoError::InvalidInput {
+            what: "the field at the posed vertices".into(),
+            message,
+        };
+        let (verts, joints, dist, grad) = if kind == Kind::Float {
+            let (v, j) = self.forward::<f32>(&values);
+            let Some((d, g)) = field.eval_f32(&v, per_row).map_err(err)? else {
+                return Ok(None);
+            };
+            let t = |x: &[f32]| Tensor::from_slice(x);
+            (t(&v), t(&j), t(&d), Buf::F32(g))
+        } else {
+            let (v, j) = self.forward::<f64>(&values);
+            let Some((d, g)) = field.eval_f64(&v, per_row).map_err(err)? else {
+                return Ok(None);
+            };
+            let t = |x: &[f64]| Tensor::from_slice(x);
+            (t(&v), t(&j), t(&d), Buf::F64(g))
+        };
+        let grad_on = pose.requires_grad();
+        let leaf = |t: Tensor, tail: &[i64]| {
+            t.to_kind(kind)
+                .view([lead, tail].concat().as_slice())
+                .set_requires_grad(grad_on)
+        };
+        let posed = FieldPosed {
+            vertices: leaf(verts, &[nv as i64, 3]),
+            joints: leaf(joints, &[NUM_JOINTS as i64, 3]),
+            values: leaf(dist, &[nv as i64]),
+        };
+        let deferred = Deferred {
+            pose: pose.shallow_clone(),
+            values,
+            vertices: posed.vertices.shallow_clone(),
+            joints: posed.joints.shallow_clone(),
+            field: Some((posed.values.shallow_clone(), grad)),
+        };
+        Ok(Some((posed, deferred)))
+    }
+}
+
+/// The part of [`FusedHand::pose`]'s pass the costs' backward cannot reach: run
+/// [`Self::backward`] after it.
+pub struct Deferred {
+    pose: Tensor,
+    values: Vec<f64>,
+    vertices: Tensor,
+    joints: Tensor,
+    /// [`FusedHand::pose_in`]'s field values (a leaf) and the field's gradient there.
+    field: Option<(Tensor, Buf)>,
+}
+
+impl Deferred {
+    /// Turns the gradients the output leaves have gathered into the pose's and
+    /// backpropagates them through whatever made the pose. Leaves no output used
+    /// contribute nothing; a pose without grad is left alone.
+    pub fn backward(self, hand: &FusedHand) -> Result<(), ManoError> {
+        if !self.pose.requires_grad() {
+            return Ok(());
+        }
+        let g = match &self.field {
+            Some((_, Buf::F32(j))) => self.gradient::<f32>(hand, Some(j))?,
+            Some((_, Buf::F64(j))) => self.gradient::<f64>(hand, Some(j))?,
+            None if self.vertices.kind() == Kind::Float => self.gradient::<f32>(hand, None)?,
+            None => self.gradient::<f64>(hand, None)?,
+        };
+        let g = Tensor::from_slice(&g)
+            .to_kind(self.pose.kind())
+            .view(self.pose.size().as_slice());
+        (&self.pose * g).sum(self.pose.kind()).backward();
+        Ok(())
+    }
+
+    /// ∂L/∂pose from the leaves' gradients, read in their own type; `jac`: the field's
+    /// gradient at each vertex, where its values are a leaf too.
+    fn gradient<T: Real>(
+        &self,
+        hand: &FusedHand,
+        jac: Option<&[T]>,
+    ) -> Result<Vec<f64>, ManoError> {
+        let grad_of = |t: &Tensor, what: &str| -> Result<Option<Vec<T>>, ManoError> {
+            let g = t.grad();
+            if g.defined() {
+                read(&g, what).map(Some)
+            } else {
+                Ok(None)
+            }
+        };
+        let mut gv = grad_of(&self.vertices, "the vertices' gradient")?
+            .unwrap_or_else(|| vec![T::default(); self.vertices.numel()]);
+        if let (Some((values, _)), Some(jac)) = (&self.field, jac)
+            && let Some(gd) = grad_of(values, "the field values' gradient")?
+        {
+            for ((g, j), d) in gv.chunks_exact_mut(3).zip(jac.chunks_exact(3)).zip(&gd) {
+                let d = d.to_f64();
+                for k in 0..3 {
+                    g[k] = T::from_f64(g[k].to_f64() + d * j[k].to_f64());
+                }
+            }
+        }
+        let gj = grad_of(&self.joints, "the joints' gradient")?
+            .unwrap_or_else(|| vec![T::default(); self.joints.numel()]);
+        Ok(hand.backward(&self.values, &gv, &gj))
+    }
+}
+
+fn read<T: Real>(t: &Tensor, what: &str) -> Result<Vec<T>, ManoError> {
+    let flat = t.detach().to_kind(T::KIND).contiguous().view([-1]);
+    Vec::try_from(&flat).map_err(|e| ManoError::InvalidInput {
+        what: what.into(),
+        message: format!("reading the tensor: {e}"),
+    })
+}
+
+fn add(a: V3, b: V3) -> V3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+
+fn sub(a: V3, b: V3) -> V3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn apply(m: &M3, x: V3) -> V3 {
+    std::array::from_fn(|r| m[r][0] * x[0] + m[r][1] * x[1] + m[r][2] * x[2])
+}
+
+fn mul(a: &M3, b: &M3) -> M3 {
+    std::array::from_fn(|r| std::array::from_fn(|c| (0..3).map(|k| a[r][k] * b[k][c]).sum()))
+}
+
+/// aᵀ·b.
+fn mul_tn(a: &M3, b: &M3) -> M3 {
+    std::array::from_fn(|r| std::array::from_fn(|c| (0..3).map(|k| a[k][r] * b[k][c]).sum()))
+}
+
+/// a·bᵀ.
+fn mul_nt(a: &M3, b: &M3) -> M3 {
+    std::array::from_fn(|r| std::array::from_fn(|c| (0..3).map(|k| a[r][k] * b[c][k]).sum()))
+}
+
+fn skew(d: V3) -> M3 {
+    [[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]]
+}
+
+/// smplx's `batch_rodrigues` (the angle is ‖θ + 1e-8‖, the axis θ over it).
+fn rodrigues(aa: V3) -> M3 {
+    let u = aa.map(|x| x + 1e-8);
+    let angle = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+    let k = skew(aa.map(|x| x / angle));
+    let k2 = mul(&k, &k);
+    let (s, c) = angle.sin_cos();
+    std::array::from_fn(|r| {
+        std::array::from_fn(|col| {
+            f64::from(u8::from(r == col)) + s * k[r][col] + (1.0 - c) * k2[r][col]
+        })
+    })
+}
+
+/// ∂L/∂θ of [`rodrigues`] from ∂L/∂R.
+fn rodrigues_backward(aa: V3, g: &M3) -> V3 {
+    let u = aa.map(|x| x + 1e-8);
+    let angle = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+    let d = aa.map(|x| x / angle);
+    let k = skew(d);
+    let k2 = mul(&k, &k);
+    let (s, c) = angle.sin_cos();
+    let dot = |a: &M3, b: &M3| {
+        (0..3)
+            .flat_map(|r| (0..3).map(move |q| a[r][q] * b[r][q]))
+            .sum::<f64>()
+    };
+    // R = I + s·K + (1 − c)·K²: through the angle, and through K (d(K²) = dK·K + K·dK).
+    let g_angle = c * dot(g, &k) + s * dot(g, &k2);
+    let gkt = mul_nt(g, &k);
+    let ktg = mul_tn(&k, g);
+    let gk: M3 = std::array::from_fn(|r| {
+        std::array::from_fn(|q| s * g[r][q] + (1.0 - c) * (gkt[r][q] + ktg[r][q]))
+    });
+    let g_d = [
+        gk[2][1] - gk[1][2],
+        gk[0][2] - gk[2][0],
+        gk[1][0] - gk[0][1],
+    ];
+    // d = θ / angle, angle = ‖θ + ε‖.
+    let gd_theta = g_d[0] * aa[0] + g_d[1] * aa[1] + g_d[2] * aa[2];
+    std::array::from_fn(|i| {
+        g_d[i] / angle - gd_theta * u[i] / (angle * angle * angle) + g_angle * u[i] / angle
+    })
+}
