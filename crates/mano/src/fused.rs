@@ -68,11 +68,12 @@ pub struct FusedHand {
 /// points per row, row b answering the poses `pose[b, ...]`. Values `[rows·n]` and
 /// gradients `[rows·n·3]`; `Ok(None)` where the field cannot (its tensor path).
 pub trait PointField {
-    #[allow(clippy::type_complexity)]
-    fn eval_f32(&self, pts: &[f32], n: usize) -> Result<Option<(Vec<f32>, Vec<f32>)>, String>;
-    #[allow(clippy::type_complexity)]
-    fn eval_f64(&self, pts: &[f64], n: usize) -> Result<Option<(Vec<f64>, Vec<f64>)>, String>;
+    fn eval_f32(&self, pts: &[f32], n: usize) -> Result<FieldValues<f32>, String>;
+    fn eval_f64(&self, pts: &[f64], n: usize) -> Result<FieldValues<f64>, String>;
 }
+
+/// A [`PointField`]'s values and gradients, or `None` where it cannot evaluate here.
+pub type FieldValues<T> = Option<(Vec<T>, Vec<T>)>;
 
 /// Values in the pass's output type.
 #[derive(Debug)]
@@ -286,22 +287,15 @@ impl FusedHand {
     pub fn backward<T: Real>(&self, poses: &[f64], gv: &[T], gj: &[T]) -> Vec<f64> {
         let (n, v) = (poses.len() / POSE, self.num_vertices());
         let mut out = vec![0.0; n * POSE];
-        let work =
-            |(((p, g), h), o): (((&[f64], &[T]), &[T]), &mut [f64])| self.backward_one(p, g, h, o);
+        let (pv, pj) = (3 * v, 3 * NUM_JOINTS);
+        let work = |(i, o): (usize, &mut [f64])| {
+            let p = &poses[i * POSE..(i + 1) * POSE];
+            self.backward_one(p, &gv[i * pv..(i + 1) * pv], &gj[i * pj..(i + 1) * pj], o);
+        };
         if n * v < PARALLEL_FROM {
-            poses
-                .chunks_exact(POSE)
-                .zip(gv.chunks_exact(3 * v))
-                .zip(gj.chunks_exact(3 * NUM_JOINTS))
-                .zip(out.chunks_exact_mut(POSE))
-                .for_each(work);
+            out.chunks_exact_mut(POSE).enumerate().for_each(work);
         } else {
-            poses
-                .par_chunks_exact(POSE)
-                .zip(gv.par_chunks_exact(3 * v))
-                .zip(gj.par_chunks_exact(3 * NUM_JOINTS))
-                .zip(out.par_chunks_exact_mut(POSE))
-                .for_each(work);
+            out.par_chunks_exact_mut(POSE).enumerate().for_each(work);
         }
         out
     }

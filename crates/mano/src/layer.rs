@@ -318,10 +318,12 @@ impl HandLayer {
         // Pose: [N, 16, 3] axis-angles → rotations [N, 16, 3, 3].
         // Out of place: on a view of a leaf that requires grad (a pose the caller
         // differentiates by) autograd refuses an in-place add.
-        let mut hand_pose = p.hand_pose.reshape([n, 45]).to_kind(k);
-        if !self.flat_hand_mean {
-            hand_pose = hand_pose + &self.hands_mean;
-        }
+        let hand_pose = p.hand_pose.reshape([n, 45]).to_kind(k);
+        let hand_pose = if self.flat_hand_mean {
+            hand_pose
+        } else {
+            hand_pose + &self.hands_mean
+        };
         let full = Tensor::cat(&[p.global_orient.reshape([n, 3]).to_kind(k), hand_pose], 1);
         let rot = rodrigues(&full.reshape([n * 16, 3])).reshape([n, 16, 3, 3]);
 

@@ -244,13 +244,13 @@ impl Analytic {
 }
 
 impl mano::fused::PointField for Analytic {
-    fn eval_f32(&self, pts: &[f32], n: usize) -> Result<Option<(Vec<f32>, Vec<f32>)>, String> {
+    fn eval_f32(&self, pts: &[f32], n: usize) -> Result<mano::fused::FieldValues<f32>, String> {
         let up: Vec<f64> = pts.iter().map(|&x| f64::from(x)).collect();
         let (v, g) = self.eval_f64(&up, n)?.ok_or("no f64 path")?;
         let down = |x: Vec<f64>| x.into_iter().map(|y| y as f32).collect();
         Ok(Some((down(v), down(g))))
     }
-    fn eval_f64(&self, pts: &[f64], n: usize) -> Result<Option<(Vec<f64>, Vec<f64>)>, String> {
+    fn eval_f64(&self, pts: &[f64], n: usize) -> Result<mano::fused::FieldValues<f64>, String> {
         let (mut v, mut g) = (Vec::new(), Vec::new());
         for (i, p) in pts.chunks_exact(3).enumerate() {
             let (a, b) = Analytic::at(p, i / n);

@@ -398,6 +398,10 @@ pub fn cached(
     ))
 }
 
+/// Values and gradients of flat points ([`GridSdf::evaluate_f32`]), or `None` where the
+/// field evaluates through libtorch instead.
+pub type Evaluated<T> = Option<(Vec<T>, Vec<T>)>;
+
 /// How [`GridSdf::lookup`] evaluates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Backend {
@@ -616,11 +620,7 @@ impl GridSdf {
     /// (`[B·n]`) and gradients (`[B·n·3]`) of points `[B·n·3]`, row b's `n` points
     /// answered by grid b — for a caller that composes the lookup into its own pass.
     /// `Ok(None)` on the [`Backend::Tensor`] path.
-    pub fn evaluate_f32(
-        &self,
-        pts: &[f32],
-        n: usize,
-    ) -> Result<Option<(Vec<f32>, Vec<f32>)>, SdfError> {
+    pub fn evaluate_f32(&self, pts: &[f32], n: usize) -> Result<Evaluated<f32>, SdfError> {
         self.check_flat(pts.len(), n)?;
         Ok(self
             .padded
@@ -629,11 +629,7 @@ impl GridSdf {
     }
 
     /// [`Self::evaluate_f32`] in double precision.
-    pub fn evaluate_f64(
-        &self,
-        pts: &[f64],
-        n: usize,
-    ) -> Result<Option<(Vec<f64>, Vec<f64>)>, SdfError> {
+    pub fn evaluate_f64(&self, pts: &[f64], n: usize) -> Result<Evaluated<f64>, SdfError> {
         self.check_flat(pts.len(), n)?;
         Ok(self
             .padded

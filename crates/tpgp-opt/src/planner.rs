@@ -12,7 +12,7 @@ use std::time::Instant;
 use tch::{Device, Kind, Tensor};
 
 use crate::{Tracker, costs, mapping};
-use mano::fused::Deferred;
+use mano::fused::{Deferred, FieldValues};
 use mano::{DiffHand, Finger, HandModel};
 use sdf::GridSdf;
 use tensors::Adam;
@@ -969,10 +969,10 @@ impl Planner<'_> {
 struct Field<'a>(&'a GridSdf);
 
 impl mano::fused::PointField for Field<'_> {
-    fn eval_f32(&self, pts: &[f32], n: usize) -> Result<Option<(Vec<f32>, Vec<f32>)>, String> {
+    fn eval_f32(&self, pts: &[f32], n: usize) -> Result<FieldValues<f32>, String> {
         self.0.evaluate_f32(pts, n).map_err(|e| e.to_string())
     }
-    fn eval_f64(&self, pts: &[f64], n: usize) -> Result<Option<(Vec<f64>, Vec<f64>)>, String> {
+    fn eval_f64(&self, pts: &[f64], n: usize) -> Result<FieldValues<f64>, String> {
         self.0.evaluate_f64(pts, n).map_err(|e| e.to_string())
     }
 }
