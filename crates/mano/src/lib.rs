@@ -1,12 +1,15 @@
 //! MANO-topology hand models and a batched, differentiable forward pass.
 //!
 //! - [`HandModel`]: the data of any hand with MANO's 16-joint tree — the licensed MANO
-//!   model imported from its `.pkl`, or [`open_hand`], our own procedurally built right
+//!   model imported from its `.pkl`, or [`open_hand()`], our own procedurally built right
 //!   hand that needs no licence.
 //! - [`HandLayer`]: MANO's forward pass on tch tensors (shape blend → joints → pose blend
 //!   → kinematic chain → skinning → translation), batched over any leading dims, on CPU
 //!   or CUDA, differentiable with respect to every input.
-//! - [`file`]: the project's HDF5 model-file schema (readable with h5py).
+//! - [`fused`]: the same pass and its backward written out per pose on the CPU for a
+//!   model without pose blend shapes, optionally with a scalar field of points (the
+//!   planners' signed distance) evaluated at the posed vertices inside it.
+//! - [`mod@file`]: the project's HDF5 model-file schema (readable with h5py).
 //!
 //! Conventions (those of manopth / smplx, in metres):
 //! - joints: 0 wrist; 1–3 index; 4–6 middle; 7–9 little; 10–12 ring; 13–15 thumb, with

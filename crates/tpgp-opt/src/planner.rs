@@ -685,8 +685,8 @@ impl Planner<'_> {
             .squeeze_dim(1)
     }
 
-    /// The input target as [`Self::stay_point`] measures it: `original` (planning space)
-    /// or, in pose space, `target` itself (`[B, 51]`).
+    /// The input target as the stay term measures a refined one: `original` (planning
+    /// space) or, in pose space, `target` itself (`[B, 51]`).
     pub fn stay_reference(&self, original: &Tensor, target: &Tensor) -> Tensor {
         if self.prior.is_none() || self.jto.stay_space == StaySpace::Planning {
             original.shallow_clone()
