@@ -89,7 +89,7 @@ pub struct FieldPosed {
     pub vertices: Tensor,
     /// `[..., 16, 3]`
     pub joints: Tensor,
-    /// `[..., V]`: the field at each vertex.
+    /// `[..., V]`: the field at each vertex (empty from [`FusedHand::pose`]).
     pub values: Tensor,
 }
 
@@ -304,84 +304,74 @@ impl FusedHand {
     /// `[..., V, 3]` and joints `[..., 16, 3]` as leaves that require grad when `pose`
     /// does, and what [`Deferred::backward`] needs to carry their gradients on to `pose`.
     pub fn pose(&self, pose: &Tensor, kind: Kind) -> Result<(Tensor, Tensor, Deferred), ManoError> {
-        let s = pose.size();
-        if s.last() != Some(&(POSE as i64)) || pose.device() != Device::Cpu {
-            return Err(ManoError::Shape {
-                what: "pose on the CPU (transl, global_orient, hand_pose)",
-                expected: format!("[..., {POSE}]"),
-                got: s,
-            });
-        }
-        let lead = &s[..s.len() - 1];
-        let values: Vec<f64> = read(pose, "pose")?;
-        let nv = self.num_vertices() as i64;
-        let grad = pose.requires_grad();
-        let shape = |tail: [i64; 2]| [lead, &tail[..]].concat();
-        // Written in the output's own type: no conversion pass over the vertices.
-        let (vertices, joints) = if kind == Kind::Float {
-            let (v, j) = self.forward::<f32>(&values);
-            (Tensor::from_slice(&v), Tensor::from_slice(&j))
-        } else {
-            let (v, j) = self.forward::<f64>(&values);
-            (Tensor::from_slice(&v), Tensor::from_slice(&j))
-        };
-        let vertices = vertices
-            .to_kind(kind)
-            .view(shape([nv, 3]).as_slice())
-            .set_requires_grad(grad);
-        let joints = joints
-            .to_kind(kind)
-            .view(shape([NUM_JOINTS as i64, 3]).as_slice())
-            .set_requires_grad(grad);
-        let deferred = Deferred {
-            pose: pose.shallow_clone(),
-            values,
-            vertices: vertices.shallow_clone(),
-            joints: joints.shallow_clone(),
-            field: None,
-        };
-        Ok((vertices, joints, deferred))
+        let (posed, deferred) =
+            self.pass(pose, kind, None)?
+                .ok_or_else(|| ManoError::InvalidInput {
+                    what: "the hand pass".into(),
+                    message: "no field was asked for, yet none could be evaluated".into(),
+                })?;
+        Ok((posed.vertices, posed.joints, deferred))
     }
 
     /// [`Self::pose`] with `field` evaluated at the posed vertices in the same pass (no
     /// tensor round trip, no autograd nodes for it): the field's values are a third
     /// leaf, and [`Deferred::backward`] adds their gradient times the field's to the
-    /// vertices'. `None` where the field cannot evaluate here (then use [`Self::pose`]
-    /// and the field's own lookup).
+    /// vertices'. Row b of the field answers the poses `pose[b, ...]`. `None` where the
+    /// field cannot evaluate here (then use [`Self::pose`] and the field's own lookup).
     pub fn pose_in(
         &self,
         pose: &Tensor,
         kind: Kind,
         field: &dyn PointField,
     ) -> Result<Option<(FieldPosed, Deferred)>, ManoError> {
+        self.pass(pose, kind, Some(field))
+    }
+
+    /// [`Self::pose`] and [`Self::pose_in`]: the outputs written in their own type (no
+    /// conversion pass over the vertices); `values` is empty without a field.
+    fn pass(
+        &self,
+        pose: &Tensor,
+        kind: Kind,
+        field: Option<&dyn PointField>,
+    ) -> Result<Option<(FieldPosed, Deferred)>, ManoError> {
         let s = pose.size();
-        if s.len() < 2 || s.last() != Some(&(POSE as i64)) || pose.device() != Device::Cpu {
+        let rows_ok = field.is_none() || s.len() >= 2;
+        if !rows_ok || s.last() != Some(&(POSE as i64)) || pose.device() != Device::Cpu {
             return Err(ManoError::Shape {
-                what: "pose on the CPU (rows, ..., transl + global_orient + hand_pose)",
-                expected: format!("[B, ..., {POSE}]"),
+                what: "pose on the CPU (transl, global_orient, hand_pose; rows first with a field)",
+                expected: format!("[..., {POSE}]"),
                 got: s,
             });
         }
         let lead = &s[..s.len() - 1];
-        let rows = s[0].max(1) as usize;
-        let values: Vec<f64> = read(pose, "pose")?;
+        let pose_values: Vec<f64> = read(pose, "pose")?;
         let nv = self.num_vertices();
-        let per_row = values.len() / POSE / rows * nv;
+        let rows = s.first().map_or(1, |&r| r.max(1) as usize);
+        let per_row = pose_values.len() / POSE / rows * nv;
         let err = |message: String| ManoError::InvalidInput {
             what: "the field at the posed vertices".into(),
             message,
         };
         let (verts, joints, dist, grad) = if kind == Kind::Float {
-            let (v, j) = self.forward::<f32>(&values);
-            let Some((d, g)) = field.eval_f32(&v, per_row).map_err(err)? else {
-                return Ok(None);
+            let (v, j) = self.forward::<f32>(&pose_values);
+            let (d, g) = match field {
+                Some(f) => match f.eval_f32(&v, per_row).map_err(err)? {
+                    Some(dg) => dg,
+                    None => return Ok(None),
+                },
+                None => (Vec::new(), Vec::new()),
             };
             let t = |x: &[f32]| Tensor::from_slice(x);
             (t(&v), t(&j), t(&d), Buf::F32(g))
         } else {
-            let (v, j) = self.forward::<f64>(&values);
-            let Some((d, g)) = field.eval_f64(&v, per_row).map_err(err)? else {
-                return Ok(None);
+            let (v, j) = self.forward::<f64>(&pose_values);
+            let (d, g) = match field {
+                Some(f) => match f.eval_f64(&v, per_row).map_err(err)? {
+                    Some(dg) => dg,
+                    None => return Ok(None),
+                },
+                None => (Vec::new(), Vec::new()),
             };
             let t = |x: &[f64]| Tensor::from_slice(x);
             (t(&v), t(&j), t(&d), Buf::F64(g))
@@ -392,17 +382,21 @@ impl FusedHand {
                 .view([lead, tail].concat().as_slice())
                 .set_requires_grad(grad_on)
         };
+        let values = match field {
+            Some(_) => leaf(dist, &[nv as i64]),
+            None => dist.to_kind(kind),
+        };
         let posed = FieldPosed {
             vertices: leaf(verts, &[nv as i64, 3]),
             joints: leaf(joints, &[NUM_JOINTS as i64, 3]),
-            values: leaf(dist, &[nv as i64]),
+            values,
         };
         let deferred = Deferred {
             pose: pose.shallow_clone(),
-            values,
+            pose_values,
             vertices: posed.vertices.shallow_clone(),
             joints: posed.joints.shallow_clone(),
-            field: Some((posed.values.shallow_clone(), grad)),
+            field: field.map(|_| (posed.values.shallow_clone(), grad)),
         };
         Ok(Some((posed, deferred)))
     }
@@ -412,7 +406,8 @@ impl FusedHand {
 /// [`Self::backward`] after it.
 pub struct Deferred {
     pose: Tensor,
-    values: Vec<f64>,
+    /// The pose's values, read once in the forward.
+    pose_values: Vec<f64>,
     vertices: Tensor,
     joints: Tensor,
     /// [`FusedHand::pose_in`]'s field values (a leaf) and the field's gradient there.
@@ -469,7 +464,7 @@ impl Deferred {
         }
         let gj = grad_of(&self.joints, "the joints' gradient")?
             .unwrap_or_else(|| vec![T::default(); self.joints.numel()]);
-        Ok(hand.backward(&self.values, &gv, &gj))
+        Ok(hand.backward(&self.pose_values, &gv, &gj))
     }
 }
 

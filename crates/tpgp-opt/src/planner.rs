@@ -417,24 +417,6 @@ impl Planner<'_> {
         Ok(self.layer.pose(f)?)
     }
 
-    /// [`Self::hand`], through the hand's CPU pass with its backward deferred to
-    /// `pending` where the hand has one and `pending` is given ([`mano::fused`]): then
-    /// [`Self::finish_backward`] must follow the costs' backward.
-    fn hand_with(
-        &self,
-        f: &Tensor,
-        pending: Option<&mut Vec<Deferred>>,
-    ) -> Result<mano::Posed, PlanError> {
-        match (pending, self.layer.fused()) {
-            (Some(list), Some(fused)) if f.device() == Device::Cpu => {
-                let (vertices, joints, deferred) = fused.pose(f, self.layer.kind())?;
-                list.push(deferred);
-                Ok(mano::Posed { vertices, joints })
-            }
-            _ => self.hand(f),
-        }
-    }
-
     /// Carries the gradients that the costs' backward left on the outputs of
     /// [`Self::joint_costs`]' deferred hand passes on to what made their poses.
     pub fn finish_backward(&self, pending: Vec<Deferred>) -> Result<(), PlanError> {
@@ -482,7 +464,8 @@ impl Planner<'_> {
             }
             return Ok((posed.values, posed.joints, posed.vertices));
         }
-        let out = self.hand_with(pose, pending)?;
+        // Elsewhere (CUDA, a hand or field without the CPU pass) libtorch's, whole.
+        let out = self.hand(pose)?;
         let d = field
             .lookup(&out.vertices.reshape([b, -1, 3]))?
             .reshape([b, fr, -1]);
