@@ -14,6 +14,7 @@
 //!
 //! **Invariant:** `sim` judges grasps and trajectories; it never plans.
 
+pub mod hull;
 pub mod lift;
 pub mod rig;
 pub mod shapes;
@@ -82,7 +83,7 @@ pub(crate) fn insert_object(
     cfg: &SimConfig,
 ) -> (RigidBodyHandle, ColliderHandle) {
     let body = w.insert_body(RigidBodyBuilder::dynamic().ccd_enabled(cfg.object_ccd));
-    let c = ColliderBuilder::new(object.shape.clone())
+    let c = ColliderBuilder::new(object.collider().clone())
         .mass(mass as f32)
         .friction(cfg.friction as f32)
         .restitution(cfg.restitution as f32);

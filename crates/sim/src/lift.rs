@@ -443,13 +443,11 @@ fn insert_hand(w: &mut PhysicsWorld, rig: &HandRig, first: &[Pose], cfg: &SimCon
     );
     let hulls: Vec<Vec<ColliderBuilder>> = (0..n)
         .map(|j| {
-            rig.pieces
+            rig.pieces()
                 .iter()
-                .filter(|(k, _)| *k == j)
-                .filter_map(|(_, pts)| {
-                    let pts: Vec<Vector> = pts.iter().map(|p| vec3(*p)).collect();
-                    ColliderBuilder::convex_hull(&pts)
-                })
+                .zip(rig.hulls())
+                .filter(|((k, _), _)| *k == j)
+                .filter_map(|(_, h)| h.clone().map(ColliderBuilder::new))
                 .collect()
         })
         .collect();

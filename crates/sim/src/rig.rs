@@ -103,7 +103,10 @@ pub struct RigLink {
 #[derive(Debug, Clone)]
 pub struct HandRig {
     /// Convex pieces: (link, points); a link may have several or none.
-    pub pieces: Vec<(usize, Vec<[f64; 3]>)>,
+    pieces: Vec<(usize, Vec<[f64; 3]>)>,
+    /// Each piece's hull, made once from `pieces` (the same for every episode; `None`
+    /// for a flat or degenerate piece, which collides with nothing).
+    hulls: Vec<Option<rapier3d::prelude::SharedShape>>,
     /// Root first, parents before children.
     pub links: Vec<RigLink>,
 }
@@ -129,10 +132,37 @@ impl HandRig {
             let cols = [f.flexion_axis, f.abduction_axis, f.bone];
             links[k + 1].frame = [0, 1, 2].map(|r| [0, 1, 2].map(|c| cols[c][r]));
         }
+        Self::from_parts(crate::shapes::link_points(model, &model.v_template), links)
+    }
+
+    /// A rig from its convex pieces (link, rest-frame points) and links; each piece's
+    /// hull is made here, once.
+    fn from_parts(pieces: Vec<(usize, Vec<[f64; 3]>)>, links: Vec<RigLink>) -> Self {
+        let hulls = pieces
+            .iter()
+            .map(|(_, pts)| {
+                let pts: Vec<rapier3d::prelude::Vector> = pts
+                    .iter()
+                    .map(|p| rapier3d::prelude::Vector::new(p[0] as f32, p[1] as f32, p[2] as f32))
+                    .collect();
+                rapier3d::prelude::SharedShape::convex_hull(&pts).map(|h| crate::hull::fast(&h))
+            })
+            .collect();
         Self {
-            pieces: crate::shapes::link_points(model, &model.v_template),
+            pieces,
+            hulls,
             links,
         }
+    }
+
+    /// The convex pieces: (link, rest-frame points); a link may have several or none.
+    pub fn pieces(&self) -> &[(usize, Vec<[f64; 3]>)] {
+        &self.pieces
+    }
+
+    /// The pieces' hulls, in the order of [`HandRig::pieces`] (`None`: degenerate).
+    pub fn hulls(&self) -> &[Option<rapier3d::prelude::SharedShape>] {
+        &self.hulls
     }
 
     pub fn num_links(&self) -> usize {
@@ -309,7 +339,7 @@ impl RobotRig {
             .map(|&i| inverse(&(rest[i].r, rest[i].t)))
             .collect();
         Ok(Self {
-            rig: HandRig { pieces, links },
+            rig: HandRig::from_parts(pieces, links),
             hand: hand.clone(),
             solids,
             source,

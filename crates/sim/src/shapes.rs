@@ -9,7 +9,11 @@ use mesh::TriMesh;
 /// An object's collision shape (a compound of convex parts, or one hull when convex).
 #[derive(Clone)]
 pub struct ObjectShape {
+    /// The decomposition: a compound of convex polyhedra, or one.
     pub shape: SharedShape,
+    /// What the physics collides: `shape` with its hulls' support search sped up
+    /// ([`crate::hull::fast`], the same answers), made once here.
+    collider: SharedShape,
     /// Number of convex parts.
     pub parts: usize,
     /// The mesh's enclosed volume, m³ (the lift test's mass is density × this).
@@ -42,8 +46,10 @@ impl ObjectShape {
             .bounds()
             .map_or([[0.0; 3]; 8], |(lo, hi)| mesh::vec3::box_corners(lo, hi));
         if volume >= 0.99 * hull_volume {
+            let shape = reduce_hull(&hull, max_vertices);
             return Ok(Self {
-                shape: reduce_hull(&hull, max_vertices),
+                collider: crate::hull::fast(&shape),
+                shape,
                 parts: 1,
                 volume,
                 corners,
@@ -60,11 +66,25 @@ impl ObjectShape {
         let parts = shape.as_compound().map_or(1, |c| c.shapes().len());
         let shape = reduce_hull(&shape, max_vertices);
         Ok(Self {
+            collider: crate::hull::fast(&shape),
             shape,
             parts,
             volume,
             corners,
         })
+    }
+
+    /// The collision shape the physics inserts: [`ObjectShape::shape`] with each hull
+    /// wrapped in a [`crate::hull::FastHull`].
+    pub fn collider(&self) -> &SharedShape {
+        &self.collider
+    }
+
+    /// The same object colliding through rapier's own hulls: for checking that the
+    /// faster support search changes nothing (it should step bit for bit the same).
+    pub fn with_rapier_hulls(mut self) -> Self {
+        self.collider = self.shape.clone();
+        self
     }
 }
 

@@ -42,7 +42,7 @@ impl Scene {
         let rig = RobotRig::new(h).unwrap();
         let palm: Vec<[f64; 3]> = rig
             .rig
-            .pieces
+            .pieces()
             .iter()
             .filter(|(k, _)| *k == 0)
             .flat_map(|(_, p)| p.iter().copied())
@@ -133,7 +133,7 @@ impl Scene {
                 let f = self.frame(shift, &p);
                 self.rig
                     .rig
-                    .pieces
+                    .pieces()
                     .iter()
                     .filter(|(k, _)| finger.contains(k))
                     .flat_map(|(k, pts)| pts.iter().map(|x| apply(&f[*k], *x)))
@@ -375,7 +375,7 @@ fn revolute_motors_follow_the_plan_in_free_space_and_stop_on_the_object() {
         let depth = |poses: &dyn Fn(usize) -> sim::LinkPose| {
             s.rig
                 .rig
-                .pieces
+                .pieces()
                 .iter()
                 .filter(|(k, _)| *k > 0)
                 .flat_map(|(k, pts)| {

@@ -150,6 +150,18 @@ pub fn episode_recorded(
     cfg: &SimConfig,
     record: bool,
 ) -> sim::LiftResult {
+    episode_on(s, palm, hp, cfg, record, &cylinder())
+}
+
+/// The power-grasp episode of [`episode`] on `obj` (placed as the cylinder is).
+pub fn episode_on(
+    s: &Setup,
+    palm: [f64; 3],
+    hp: &[f64; 45],
+    cfg: &SimConfig,
+    record: bool,
+    obj: &ObjectShape,
+) -> sim::LiftResult {
     let frames = 30;
     let start = [palm[0] + 0.10, palm[1], palm[2]];
     // Reach with an open hand in 20 frames, then close the fingers in 10.
@@ -162,11 +174,10 @@ pub fn episode_recorded(
             forward(s, p, &q).1
         })
         .collect();
-    let obj = cylinder();
     lift_test(
         &HandRig::new(open_hand()),
         &approach,
-        &obj,
+        obj,
         30.0,
         cfg,
         record,
