@@ -7,7 +7,8 @@
 //! cost (profiled: a quarter of an evaluation's time). [`FastHull`] wraps the same
 //! [`ConvexPolyhedron`] and answers the support query from the points laid out per
 //! coordinate, in blocks the compiler vectorises, skipping blocks whose bounding sphere
-//! cannot reach the best point found so far. The answer is the same vertex as rapier's:
+//! cannot reach the best point found so far (a hull of fewer than 512 vertices, such as
+//! a hand link's, in one vectorised pass: there the scan was cheap already). The answer is the same vertex as rapier's:
 //! each dot product is computed with rapier's operations in rapier's order (so rounded
 //! identically), and among equal maxima the one with the lowest index wins, as in its
 //! strict-greater scan. Its world bounding box (asked for every moving collider every
@@ -32,8 +33,9 @@ const LANES: usize = 8;
 /// Hulls of fewer points are scanned whole, in one flat pass: blocks pay off above.
 const BLOCKED: usize = 512;
 
-/// A [`ConvexPolyhedron`] whose support point is searched block by block (see the
-/// module's docs); every other query is the polyhedron's.
+/// A [`ConvexPolyhedron`] whose support point and world bounding box are computed
+/// faster with the same results (see the module's docs); every other query is the
+/// polyhedron's.
 #[derive(Clone, Debug)]
 pub struct FastHull {
     inner: ConvexPolyhedron,
@@ -46,9 +48,9 @@ pub struct FastHull {
     /// Each slot's vertex index in the polyhedron (empty for a hull kept flat: then the
     /// slots are the vertices in order, padded with vertex 0).
     ids: Vec<i32>,
-    /// Per block (one entry each; none for a hull kept flat): its points' centroid and the largest distance from
-    /// it, inflated so that `c·d + r·|d|` bounds every rounded dot product in the block
-    /// from above.
+    /// Per block (one entry each; none for a hull kept flat): its points' centroid and
+    /// the largest distance from it, inflated so that `c·d + r·|d|` bounds every rounded
+    /// dot product in the block from above.
     cx: Vec<f32>,
     cy: Vec<f32>,
     cz: Vec<f32>,
