@@ -45,7 +45,7 @@ fn bench(c: &mut Criterion) {
         0.0015,
     );
     let ball = sim::ObjectShape::new(&ball, "ball", 0).unwrap();
-    let poly = ball.shape.as_convex_polyhedron().unwrap().clone();
+    let poly = ball.shape().as_convex_polyhedron().unwrap().clone();
     let fast = sim::hull::FastHull::new(poly.clone());
     // 256 directions of a Fibonacci lattice.
     let dirs: Vec<Vector> = (0..256)

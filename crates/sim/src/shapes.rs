@@ -10,7 +10,7 @@ use mesh::TriMesh;
 #[derive(Clone)]
 pub struct ObjectShape {
     /// The decomposition: a compound of convex polyhedra, or one.
-    pub shape: SharedShape,
+    shape: SharedShape,
     /// What the physics collides: `shape` with its hulls' support search sped up
     /// ([`crate::hull::fast`], the same answers), made once here.
     collider: SharedShape,
@@ -72,6 +72,12 @@ impl ObjectShape {
             volume,
             corners,
         })
+    }
+
+    /// The decomposition: a compound of convex polyhedra, or one (each piece exact or
+    /// reduced as asked).
+    pub fn shape(&self) -> &SharedShape {
+        &self.shape
     }
 
     /// The collision shape the physics inserts: [`ObjectShape::shape`] with each hull

@@ -94,9 +94,9 @@ fn the_support_vertex_is_rapiers_for_every_direction() {
         [r, r, 2.0 * r],
     );
     let ball = ObjectShape::new(&ball, "ball", 0).unwrap();
-    let mut polys = hulls(&ball.shape);
-    polys.extend(hulls(&cyl.shape));
-    polys.extend(hulls(&cup.shape));
+    let mut polys = hulls(ball.shape());
+    polys.extend(hulls(cyl.shape()));
+    polys.extend(hulls(cup.shape()));
     // A box (fewer points than a block) and a cloud's hull (random order in space).
     let b = mesh::primitives::cuboid([-0.02, -0.01, 0.0], [0.02, 0.01, 0.05]);
     let pts: Vec<Vector> = b
@@ -158,8 +158,8 @@ fn the_bounding_box_is_rapiers_to_the_bit_at_any_pose() {
         [-r, -r, 0.0],
         [r, r, 2.0 * r],
     );
-    let mut polys = hulls(&ObjectShape::new(&ball, "ball", 0).unwrap().shape);
-    polys.extend(hulls(&ObjectShape::new(&cup(), "cup", 0).unwrap().shape));
+    let mut polys = hulls(ObjectShape::new(&ball, "ball", 0).unwrap().shape());
+    polys.extend(hulls(ObjectShape::new(&cup(), "cup", 0).unwrap().shape()));
     let rig = sim::HandRig::new(mano::open_hand());
     polys.extend(
         rig.hulls()

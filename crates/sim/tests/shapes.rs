@@ -14,7 +14,7 @@ fn ball(r: f64) -> mesh::TriMesh {
 }
 
 fn points(s: &ObjectShape) -> Vec<Vector> {
-    s.shape
+    s.shape()
         .as_convex_polyhedron()
         .expect("a convex object is one hull")
         .points()
@@ -61,7 +61,7 @@ fn a_smooth_hull_keeps_its_own_vertices_within_a_fraction_of_a_millimetre() {
         "the exact hull keeps the mesh's vertices: {}",
         pe.len()
     );
-    let ve = volume(&exact.shape);
+    let ve = volume(exact.shape());
     let sphere = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
     assert!(
         (ve / sphere - 1.0).abs() < 0.01,
@@ -81,7 +81,7 @@ fn a_smooth_hull_keeps_its_own_vertices_within_a_fraction_of_a_millimetre() {
         for p in &ps {
             assert!(pe.contains(p), "{p:?} is not a vertex of the exact hull");
         }
-        let h = hull_mesh(&small.shape);
+        let h = hull_mesh(small.shape());
         let worst = pe
             .iter()
             .map(|p| outside(&h, [p.x, p.y, p.z].map(f64::from)))
@@ -90,7 +90,7 @@ fn a_smooth_hull_keeps_its_own_vertices_within_a_fraction_of_a_millimetre() {
             worst < depth,
             "{max}: the simplified hull is {worst} m inside the exact one"
         );
-        let vs = volume(&small.shape);
+        let vs = volume(small.shape());
         assert!(
             vs < ve && vs > (1.0 - loss) * ve,
             "{max}: {vs} m³ against {ve}"
@@ -120,7 +120,7 @@ fn each_part_of_a_decomposed_object_is_limited_and_none_is_lost() {
     assert!(exact.parts > 1, "the cup is concave");
     assert_eq!(exact.parts, small.parts);
     let parts = |s: &ObjectShape| -> Vec<(usize, f64)> {
-        s.shape
+        s.shape()
             .as_compound()
             .unwrap()
             .shapes()
