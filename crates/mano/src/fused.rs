@@ -353,28 +353,13 @@ impl FusedHand {
             what: "the field at the posed vertices".into(),
             message,
         };
-        let (verts, joints, dist, grad) = if kind == Kind::Float {
-            let (v, j) = self.forward::<f32>(&pose_values);
-            let (d, g) = match field {
-                Some(f) => match f.eval_f32(&v, per_row).map_err(err)? {
-                    Some(dg) => dg,
-                    None => return Ok(None),
-                },
-                None => (Vec::new(), Vec::new()),
-            };
-            let t = |x: &[f32]| Tensor::from_slice(x);
-            (t(&v), t(&j), t(&d), Buf::F32(g))
+        let out = if kind == Kind::Float {
+            self.outputs::<f32>(&pose_values, field, per_row)
         } else {
-            let (v, j) = self.forward::<f64>(&pose_values);
-            let (d, g) = match field {
-                Some(f) => match f.eval_f64(&v, per_row).map_err(err)? {
-                    Some(dg) => dg,
-                    None => return Ok(None),
-                },
-                None => (Vec::new(), Vec::new()),
-            };
-            let t = |x: &[f64]| Tensor::from_slice(x);
-            (t(&v), t(&j), t(&d), Buf::F64(g))
+            self.outputs::<f64>(&pose_values, field, per_row)
+        };
+        let Some((verts, joints, dist, grad)) = out.map_err(err)? else {
+            return Ok(None);
         };
         let grad_on = pose.requires_grad();
         let leaf = |t: Tensor, tail: &[i64]| {
@@ -399,6 +384,51 @@ impl FusedHand {
             field: field.map(|_| (posed.values.shallow_clone(), grad)),
         };
         Ok(Some((posed, deferred)))
+    }
+
+    /// The forward in `T` and, with a field, its values and gradients there, as tensors
+    /// (the gradients kept for the backward); `None` where the field cannot evaluate.
+    fn outputs<T: Output>(
+        &self,
+        pose_values: &[f64],
+        field: Option<&dyn PointField>,
+        per_row: usize,
+    ) -> Result<Option<(Tensor, Tensor, Tensor, Buf)>, String> {
+        let (v, j) = self.forward::<T>(pose_values);
+        let (d, g) = match field {
+            Some(f) => match T::eval(f, &v, per_row)? {
+                Some(dg) => dg,
+                None => return Ok(None),
+            },
+            None => (Vec::new(), Vec::new()),
+        };
+        let t = |x: &[T]| Tensor::from_slice(x);
+        Ok(Some((t(&v), t(&j), t(&d), T::buf(g))))
+    }
+}
+
+/// What the pass needs of its output type beyond arithmetic: the field's evaluation in
+/// it, and a home for the field's gradient until the backward.
+trait Output: Real {
+    fn eval(field: &dyn PointField, pts: &[Self], n: usize) -> Result<FieldValues<Self>, String>;
+    fn buf(g: Vec<Self>) -> Buf;
+}
+
+impl Output for f32 {
+    fn eval(field: &dyn PointField, pts: &[f32], n: usize) -> Result<FieldValues<f32>, String> {
+        field.eval_f32(pts, n)
+    }
+    fn buf(g: Vec<f32>) -> Buf {
+        Buf::F32(g)
+    }
+}
+
+impl Output for f64 {
+    fn eval(field: &dyn PointField, pts: &[f64], n: usize) -> Result<FieldValues<f64>, String> {
+        field.eval_f64(pts, n)
+    }
+    fn buf(g: Vec<f64>) -> Buf {
+        Buf::F64(g)
     }
 }
 

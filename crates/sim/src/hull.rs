@@ -163,11 +163,6 @@ impl FastHull {
         }
     }
 
-    /// The world-space bounding box at `pos`: [`Shape::compute_aabb`].
-    pub fn bounding_box(&self, pos: &Pose) -> Aabb {
-        self.aabb(pos)
-    }
-
     /// The wrapped polyhedron.
     pub fn polyhedron(&self) -> &ConvexPolyhedron {
         &self.inner
@@ -192,7 +187,7 @@ impl FastHull {
         let norm = (f64::from(dir.x).powi(2) + f64::from(dir.y).powi(2) + f64::from(dir.z).powi(2))
             .sqrt() as f32;
         // Bounds are trusted only where no product can overflow or vanish.
-        if blocks < 3 || !(1e-20..1e15).contains(&norm) {
+        if !(1e-20..1e15).contains(&norm) {
             for b in 0..blocks {
                 best = self.scan(b, dir, best);
             }

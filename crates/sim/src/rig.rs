@@ -141,10 +141,7 @@ impl HandRig {
         let hulls = pieces
             .iter()
             .map(|(_, pts)| {
-                let pts: Vec<rapier3d::prelude::Vector> = pts
-                    .iter()
-                    .map(|p| rapier3d::prelude::Vector::new(p[0] as f32, p[1] as f32, p[2] as f32))
-                    .collect();
+                let pts: Vec<_> = pts.iter().map(|p| crate::v(*p)).collect();
                 rapier3d::prelude::SharedShape::convex_hull(&pts).map(|h| crate::hull::fast(&h))
             })
             .collect();

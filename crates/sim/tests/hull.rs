@@ -183,7 +183,7 @@ fn the_bounding_box_is_rapiers_to_the_bit_at_any_pose() {
     for p in &polys {
         let fast = FastHull::new(p.clone());
         for pos in &poses {
-            let (a, b) = (fast.bounding_box(pos), p.aabb(pos));
+            let (a, b) = (fast.compute_aabb(pos), p.aabb(pos));
             let bits = |v: Vector| [v.x, v.y, v.z].map(f32::to_bits);
             assert_eq!(
                 (bits(a.mins), bits(a.maxs)),

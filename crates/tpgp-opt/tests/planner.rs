@@ -998,13 +998,14 @@ fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input
     let stay = pl.stay_reference(&zt, &t);
     assert_eq!(stay.size(), [1, 51]);
     let a = Tensor::full([1, 11], -4.0, (Kind::Double, Device::Cpu));
-    let grasp = |r: &Tensor| {
+    // The grasp cost (here the stay term alone) of target `r` staying near `stay`.
+    let stay_cost = |pl: &Planner, r: &Tensor, stay: &Tensor| {
         let (_, g) = pl
             .joint_costs(
                 &field,
                 &zs,
                 r,
-                &stay,
+                stay,
                 &a,
                 &a,
                 true,
@@ -1013,9 +1014,9 @@ fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input
                 None,
             )
             .unwrap();
-        g.unwrap()
+        f64::try_from(g.unwrap().sum(Kind::Double)).unwrap()
     };
-    let at_input = f64::try_from(grasp(&zt).sum(Kind::Double)).unwrap();
+    let at_input = stay_cost(&pl, &zt, &stay);
     assert!(at_input < 1e-5, "stay term at the input target: {at_input}");
     // Move the latent code and the translation: the term is the distance of the hand
     // parameters, computed here independently through the decoder.
@@ -1037,7 +1038,7 @@ fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input
         1,
     )
     .norm();
-    let got = f64::try_from(grasp(&moved).sum(Kind::Double)).unwrap();
+    let got = stay_cost(&pl, &moved, &stay);
     let want = f64::try_from(want).unwrap();
     assert!((got - want).abs() < 1e-9 * want.max(1.0), "{got} vs {want}");
     // In the planning space the same move costs its latent length instead.
@@ -1051,21 +1052,7 @@ fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input
             ..planner(&c, &planning)
         }
     };
-    let (_, g) = pp
-        .joint_costs(
-            &field,
-            &zs,
-            &moved,
-            &zt,
-            &a,
-            &a,
-            true,
-            ends.as_ref(),
-            None,
-            None,
-        )
-        .unwrap();
-    let latent = f64::try_from(g.unwrap().sum(Kind::Double)).unwrap();
+    let latent = stay_cost(&pp, &moved, &zt);
     let dz_len = (0.01f64.powi(2) + 0.02f64.powi(2) + 5.0 * 0.09).sqrt();
     assert!((latent - dz_len).abs() < 1e-9, "{latent} vs {dz_len}");
     assert!((latent - got).abs() > 1e-3, "the two spaces should differ");
