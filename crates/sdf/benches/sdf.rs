@@ -111,6 +111,15 @@ fn bench(c: &mut Criterion) {
             })
         },
     );
+    // What the planner's hand pass calls: the flat native lookup, values and gradients.
+    let native = GridSdf::new(&[&grid], Device::Cpu, Kind::Float).unwrap();
+    for (name, set) in [("in the box", &pts), ("in 1 cm", &near)] {
+        let flat: Vec<f32> = set.iter().flatten().map(|&x| x as f32).collect();
+        g.bench_function(
+            format!("grid 2 mm evaluate_f32, 53 300 points {name}"),
+            |b| b.iter(|| native.evaluate_f32(&flat, flat.len() / 3).unwrap()),
+        );
+    }
     g.finish();
 }
 

@@ -347,6 +347,207 @@ impl<'a> Prepared<'a> {
     }
 }
 
+/// Points per step of [`Prepared::eval_lanes`]: AVX-512's eight doubles.
+const LANES: usize = 8;
+
+/// Coordinates of [`LANES`] points, one array per axis.
+type Lanes = [[f64; LANES]; 3];
+
+impl Prepared<'_> {
+    /// [`Self::eval`] of [`LANES`] points at once: lane by lane the same floating-point
+    /// operations in the same order (so the same bits), laid out so that the compiler
+    /// keeps the lanes in vector registers; the corners are gathered one by one. `None`
+    /// when a point is not finite or a cell's corners fall outside the values: then
+    /// [`Self::eval`] per point says what they are.
+    #[inline(always)]
+    fn eval_lanes(&self, p: &Lanes) -> Option<([f64; LANES], Lanes)> {
+        let finite =
+            (0..LANES).all(|l| p[0][l].is_finite() & p[1][l].is_finite() & p[2][l].is_finite());
+        if !finite {
+            return None;
+        }
+        let inv_h = self.inv_h;
+        let mut d = [[0.0; LANES]; 3];
+        let mut t = [[0.0; LANES]; 3];
+        let mut base = [0usize; LANES];
+        let stride = self.stride;
+        for k in 0..3 {
+            let (lo, hi, last) = (self.g.lo[k], self.hi[k], self.last[k] as i32);
+            for l in 0..LANES {
+                let x = p[k][l];
+                // f64::clamp's two comparisons, written out so that they vectorise.
+                let c = if x < lo { lo } else { x };
+                let c = if c > hi { hi } else { c };
+                d[k][l] = x - c;
+                let f = (c - lo) * inv_h;
+                // 0 ≤ f < 2³¹ (a grid has at most 64 million values), so the i32
+                // truncation is `eval`'s usize one.
+                let i = (f as i32).min(last);
+                t[k][l] = f - f64::from(i);
+                base[l] += stride[k] * i as usize;
+            }
+        }
+        let [sx, sy, sz] = stride;
+        let values = &self.g.values;
+        if base.iter().any(|&b| b + sz + sy + sx >= values.len()) {
+            return None;
+        }
+        // The eight corners c_xyz of each lane's cell.
+        let corner = |o: usize| -> [f64; LANES] {
+            let mut c = [0.0; LANES];
+            for l in 0..LANES {
+                c[l] = f64::from(values[base[l] + o]);
+            }
+            c
+        };
+        let (c000, c100) = (corner(0), corner(sx));
+        let (c010, c110) = (corner(sy), corner(sy + sx));
+        let (c001, c101) = (corner(sz), corner(sz + sx));
+        let (c011, c111) = (corner(sz + sy), corner(sz + sy + sx));
+        let mut v = [0.0; LANES];
+        let mut g = [[0.0; LANES]; 3];
+        for l in 0..LANES {
+            let lerp = |a: f64, b: f64, w: f64| a + (b - a) * w;
+            let (tx, ty, tz) = (t[0][l], t[1][l], t[2][l]);
+            let c00 = lerp(c000[l], c100[l], tx);
+            let c10 = lerp(c010[l], c110[l], tx);
+            let c01 = lerp(c001[l], c101[l], tx);
+            let c11 = lerp(c011[l], c111[l], tx);
+            let c0 = lerp(c00, c10, ty);
+            let c1 = lerp(c01, c11, ty);
+            let val = lerp(c0, c1, tz);
+            let gx = lerp(
+                lerp(c100[l] - c000[l], c110[l] - c010[l], ty),
+                lerp(c101[l] - c001[l], c111[l] - c011[l], ty),
+                tz,
+            );
+            let gy = lerp(c10 - c00, c11 - c01, tz);
+            let gz = c1 - c0;
+            let (dx, dy, dz) = (d[0][l], d[1][l], d[2][l]);
+            // Both of `eval`'s branches, the one it takes selected.
+            let inside = (dx == 0.0) & (dy == 0.0) & (dz == 0.0);
+            let r = (dx * dx + dy * dy + dz * dz + OUTSIDE_EPS * OUTSIDE_EPS).sqrt();
+            let axis = |gk: f64, dk: f64| {
+                let interp = if dk == 0.0 { gk * inv_h } else { 0.0 };
+                interp + dk / r
+            };
+            v[l] = if inside { val } else { val + r - OUTSIDE_EPS };
+            let (ix, iy, iz) = (gx * inv_h, gy * inv_h, gz * inv_h);
+            g[0][l] = if inside { ix } else { axis(gx, dx) };
+            g[1][l] = if inside { iy } else { axis(gy, dy) };
+            g[2][l] = if inside { iz } else { axis(gz, dz) };
+        }
+        Some((v, g))
+    }
+
+    /// Values `v` and gradients `g` (`3 × v.len()`) of the flat points `q`, read and
+    /// written through `up` and `down`: [`LANES`] points a step, the rest one by one.
+    #[inline(always)]
+    fn eval_into<T: Copy>(
+        &self,
+        q: &[T],
+        v: &mut [T],
+        g: &mut [T],
+        up: &impl Fn(T) -> f64,
+        down: &impl Fn(f64) -> T,
+    ) {
+        let one = |q: &[T], v: &mut T, g: &mut [T]| {
+            let (val, grad) = self.eval([up(q[0]), up(q[1]), up(q[2])]);
+            *v = down(val);
+            for k in 0..3 {
+                g[k] = down(grad[k]);
+            }
+        };
+        let (qb, qr) = q.as_chunks::<{ 3 * LANES }>();
+        let (vb, vr) = v.as_chunks_mut::<LANES>();
+        let (gb, gr) = g.as_chunks_mut::<{ 3 * LANES }>();
+        for ((qb, vb), gb) in qb.iter().zip(vb.iter_mut()).zip(gb.iter_mut()) {
+            let mut p: Lanes = [[0.0; LANES]; 3];
+            for l in 0..LANES {
+                for k in 0..3 {
+                    p[k][l] = up(qb[3 * l + k]);
+                }
+            }
+            match self.eval_lanes(&p) {
+                Some((val, grad)) => {
+                    for l in 0..LANES {
+                        vb[l] = down(val[l]);
+                        for k in 0..3 {
+                            gb[3 * l + k] = down(grad[k][l]);
+                        }
+                    }
+                }
+                None => {
+                    for ((q, v), g) in qb
+                        .chunks_exact(3)
+                        .zip(vb.iter_mut())
+                        .zip(gb.chunks_exact_mut(3))
+                    {
+                        one(q, v, g);
+                    }
+                }
+            }
+        }
+        for ((q, v), g) in qr
+            .chunks_exact(3)
+            .zip(vr.iter_mut())
+            .zip(gr.chunks_exact_mut(3))
+        {
+            one(q, v, g);
+        }
+    }
+
+    /// [`Self::eval_into`] compiled for the widest vector unit the CPU has (the same
+    /// operations without fused multiply-adds, so the same bits on every path).
+    fn eval_many<T: Copy>(
+        &self,
+        q: &[T],
+        v: &mut [T],
+        g: &mut [T],
+        up: &impl Fn(T) -> f64,
+        down: &impl Fn(f64) -> T,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F, checked just above.
+                return unsafe { self.eval_avx512(q, v, g, up, down) };
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2, checked just above.
+                return unsafe { self.eval_avx2(q, v, g, up, down) };
+            }
+        }
+        self.eval_into(q, v, g, up, down)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn eval_avx512<T: Copy>(
+        &self,
+        q: &[T],
+        v: &mut [T],
+        g: &mut [T],
+        up: &impl Fn(T) -> f64,
+        down: &impl Fn(f64) -> T,
+    ) {
+        self.eval_into(q, v, g, up, down)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn eval_avx2<T: Copy>(
+        &self,
+        q: &[T],
+        v: &mut [T],
+        g: &mut [T],
+        up: &impl Fn(T) -> f64,
+        down: &impl Fn(f64) -> T,
+    ) {
+        self.eval_into(q, v, g, up, down)
+    }
+}
+
 /// Where a grid came from.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum CacheOutcome {
@@ -690,17 +891,7 @@ impl GridSdf {
         let work = |first: usize, v: &mut [T], g: &mut [T]| {
             let grid = &prepared[rows[first / per_row]];
             let q = &pts[3 * first..3 * (first + v.len())];
-            for ((vj, gj), qj) in v
-                .iter_mut()
-                .zip(g.chunks_exact_mut(3))
-                .zip(q.chunks_exact(3))
-            {
-                let (val, grad) = grid.eval([up(qj[0]), up(qj[1]), up(qj[2])]);
-                *vj = down(val);
-                gj[0] = down(grad[0]);
-                gj[1] = down(grad[1]);
-                gj[2] = down(grad[2]);
-            }
+            grid.eval_many(q, v, g, &up, &down);
         };
         // Chunks of at most CHUNK points within each row of n.
         let row_chunks = |r: usize, v: &mut [T], g: &mut [T], parallel: bool| {
@@ -783,4 +974,134 @@ fn lookup_tensor(pad: &Padded, p: &Tensor) -> Tensor {
     // interpolation 0 = bilinear (trilinear in 3-D), padding 1 = border, align_corners.
     let v = pad.data.grid_sampler(&g, 0, 1, true).reshape([s[0], s[1]]);
     v + outside
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A lattice of 9 × 7 × 11 values that no smooth field would give (so each corner
+    /// matters), with its box corner off the origin.
+    fn lattice() -> GridData {
+        let dims = [9, 7, 11];
+        let mut rng = SplitMix(7);
+        let values = (0..dims.iter().product::<usize>())
+            .map(|_| rng.uniform() as f32 - 0.5)
+            .collect();
+        GridData {
+            lo: [-0.031, 0.017, -0.052],
+            h: 0.004,
+            dims,
+            values,
+        }
+    }
+
+    /// Points in and around the box: random, on lattice nodes and the upper faces
+    /// exactly, outside along one, two and three axes, and not finite.
+    fn points(g: &GridData) -> Vec<[f64; 3]> {
+        let (lo, hi) = (g.lo, g.hi());
+        let mut rng = SplitMix(11);
+        let mut pts: Vec<[f64; 3]> = (0..3000)
+            .map(|_| rng.in_box(lo.map(|x| x - 0.01), hi.map(|x| x + 0.01)))
+            .collect();
+        for i in 0..200 {
+            let node = [0, 1, 2].map(|k| lo[k] + (i * (k + 3) % g.dims[k]) as f64 * g.h);
+            pts.push(node);
+            pts.push([hi[0], node[1], node[2]]);
+            pts.push([node[0], hi[1], hi[2]]);
+        }
+        let odd = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300, -1e300];
+        for (i, &x) in odd.iter().enumerate() {
+            let at = 8 * i + 3;
+            pts[at][i % 3] = x;
+        }
+        pts.push([0.0; 3]);
+        pts
+    }
+
+    fn same(a: f64, b: f64) -> bool {
+        a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
+    }
+
+    /// Every compiled form of the blocked lookup (portable, and on x86-64 the AVX2 and
+    /// AVX-512 ones the CPU has) gives `eval`'s bits at every point, in f64 and through
+    /// f32, including the tail that is not a whole block and the blocks with a point
+    /// that is not finite.
+    #[test]
+    fn blocked_lookup_gives_the_scalar_bits_on_every_path() {
+        let g = lattice();
+        let prep = Prepared::new(&g);
+        let pts = points(&g);
+        let flat: Vec<f64> = pts.iter().flatten().copied().collect();
+        let flat32: Vec<f32> = flat.iter().map(|&x| x as f32).collect();
+        type Path = fn(&Prepared<'_>, &[f64], &mut [f64], &mut [f64]);
+        type Path32 = fn(&Prepared<'_>, &[f32], &mut [f32], &mut [f32]);
+        let mut paths: Vec<(&str, Path, Path32)> = vec![
+            (
+                "portable",
+                |p, q, v, g| p.eval_into(q, v, g, &|a| a, &|a| a),
+                |p, q, v, g| p.eval_into(q, v, g, &f64::from, &|a| a as f32),
+            ),
+            (
+                "dispatched",
+                |p, q, v, g| p.eval_many(q, v, g, &|a| a, &|a| a),
+                |p, q, v, g| p.eval_many(q, v, g, &f64::from, &|a| a as f32),
+            ),
+        ];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                paths.push((
+                    "avx2",
+                    // SAFETY: the CPU has AVX2, checked above.
+                    |p, q, v, g| unsafe { p.eval_avx2(q, v, g, &|a| a, &|a| a) },
+                    |p, q, v, g| unsafe { p.eval_avx2(q, v, g, &f64::from, &|a| a as f32) },
+                ));
+            }
+            if std::is_x86_feature_detected!("avx512f") {
+                paths.push((
+                    "avx512",
+                    // SAFETY: the CPU has AVX-512F, checked above.
+                    |p, q, v, g| unsafe { p.eval_avx512(q, v, g, &|a| a, &|a| a) },
+                    |p, q, v, g| unsafe { p.eval_avx512(q, v, g, &f64::from, &|a| a as f32) },
+                ));
+            }
+        }
+        assert!(!pts.len().is_multiple_of(LANES), "the test needs a partial block");
+        for (name, path, path32) in paths {
+            let n = pts.len();
+            let (mut v, mut gr) = (vec![0.0; n], vec![0.0; 3 * n]);
+            path(&prep, &flat, &mut v, &mut gr);
+            let (mut v32, mut g32) = (vec![0.0f32; n], vec![0.0f32; 3 * n]);
+            path32(&prep, &flat32, &mut v32, &mut g32);
+            for i in 0..n {
+                let (want, grad) = prep.eval(pts[i]);
+                assert!(
+                    same(v[i], want),
+                    "{name}: value at {:?}: {} vs {want}",
+                    pts[i],
+                    v[i]
+                );
+                for k in 0..3 {
+                    assert!(
+                        same(gr[3 * i + k], grad[k]),
+                        "{name}: gradient {k} at {:?}",
+                        pts[i]
+                    );
+                }
+                let p32 = [0, 1, 2].map(|k| f64::from(flat32[3 * i + k]));
+                let (want, grad) = prep.eval(p32);
+                let want32 = [want as f32, grad[0] as f32, grad[1] as f32, grad[2] as f32];
+                let got32 = [v32[i], g32[3 * i], g32[3 * i + 1], g32[3 * i + 2]];
+                for (a, b) in got32.iter().zip(want32) {
+                    assert!(
+                        a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                        "{name}, f32: at {p32:?}: {got32:?} vs {want32:?}"
+                    );
+                }
+            }
+            // Some points must have taken each of eval's branches.
+            assert!(v.iter().any(|x| x.is_nan()));
+        }
+    }
 }
