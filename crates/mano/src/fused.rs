@@ -58,9 +58,69 @@ pub struct FusedHand {
     joint: Vec<usize>,
     weight: Vec<f64>,
     rest: Vec<V3>,
+    /// The vertices again, grouped by the joints that move them, for the forward.
+    groups: Vec<Group>,
     j_rest: [V3; NUM_JOINTS],
     /// Added to θp before posing (a layer that is not flat).
     mean: Option<[f64; HAND_POSE_DIM]>,
+}
+
+/// Vertices per step of the grouped forward: AVX-512's eight doubles.
+const LANES: usize = 8;
+
+/// The vertices that one set of joints moves, [`LANES`] at a time: each block's vertex
+/// indices (`usize::MAX` pads the last), rest positions per axis and, per joint of the
+/// set, weights. Within a group every lane reads the same joints' transforms, so the
+/// skinning sum runs lane-parallel without gathering them.
+#[derive(Debug, Clone)]
+struct Group {
+    /// The joints, ascending: the order each vertex's terms are summed in.
+    joints: Vec<usize>,
+    ids: Vec<[usize; LANES]>,
+    rest: Vec<[[f64; LANES]; 3]>,
+    /// `weights[block · joints.len() + s]`: the weights of joint `joints[s]`.
+    weights: Vec<[f64; LANES]>,
+}
+
+/// [`Group`]s of the influences `start` / `joint` / `weight` of the vertices `rest`, in
+/// order of their joint sets.
+fn groups(start: &[usize], joint: &[usize], weight: &[f64], rest: &[V3]) -> Vec<Group> {
+    let mut by_set: std::collections::BTreeMap<&[usize], Vec<usize>> = Default::default();
+    for v in 0..rest.len() {
+        by_set
+            .entry(&joint[start[v]..start[v + 1]])
+            .or_default()
+            .push(v);
+    }
+    by_set
+        .into_iter()
+        .map(|(joints, verts)| {
+            let mut g = Group {
+                joints: joints.to_vec(),
+                ids: Vec::new(),
+                rest: Vec::new(),
+                weights: Vec::new(),
+            };
+            for block in verts.chunks(LANES) {
+                let mut ids = [usize::MAX; LANES];
+                let mut r = [[0.0; LANES]; 3];
+                let mut w = vec![[0.0; LANES]; joints.len()];
+                for (l, &v) in block.iter().enumerate() {
+                    ids[l] = v;
+                    for k in 0..3 {
+                        r[k][l] = rest[v][k];
+                    }
+                    for (s, ws) in w.iter_mut().enumerate() {
+                        ws[l] = weight[start[v] + s];
+                    }
+                }
+                g.ids.push(ids);
+                g.rest.push(r);
+                g.weights.extend(w);
+            }
+            g
+        })
+        .collect()
 }
 
 /// A scalar field of points with its gradient (an object's signed distance), which
@@ -132,11 +192,13 @@ impl FusedHand {
                 }
             }
         }
+        let groups = groups(&start, &joint, &weight, &model.v_template);
         Ok(Some(Self {
             start,
             joint,
             weight,
             rest: model.v_template.clone(),
+            groups,
             j_rest,
             mean: (!flat_hand_mean).then_some(model.hands_mean),
         }))
@@ -182,23 +244,92 @@ impl FusedHand {
         // Each joint's skinning transform x ↦ G·x + a, a = t − G·J_rest.
         let a: [V3; NUM_JOINTS] =
             std::array::from_fn(|j| sub(c.t[j], apply(&c.world[j], self.j_rest[j])));
-        for (v, out) in verts.chunks_exact_mut(3).enumerate() {
-            let r = self.rest[v];
-            let mut x = [0.0; 3];
-            for i in self.start[v]..self.start[v + 1] {
-                let (j, w) = (self.joint[i], self.weight[i]);
-                let y = add(apply(&c.world[j], r), a[j]);
-                for k in 0..3 {
-                    x[k] += w * y[k];
-                }
-            }
-            for k in 0..3 {
-                out[k] = T::from_f64(x[k] + tr[k]);
-            }
-        }
+        self.skin(&c.world, &a, tr, verts);
         for (j, out) in joints.chunks_exact_mut(3).enumerate() {
             for k in 0..3 {
                 out[k] = T::from_f64(c.t[j][k] + tr[k]);
+            }
+        }
+    }
+
+    /// The posed vertices `verts` (`V × 3`): Σ_j w_j·(G_j·r + a_j) + transl per vertex,
+    /// its terms summed in ascending joint order from zero — per lane the arithmetic of
+    /// the per-vertex loop this replaced, so the same bits — compiled for the widest
+    /// vector unit the CPU has (no fused multiply-adds on any path).
+    fn skin<T: Real>(
+        &self,
+        world: &[M3; NUM_JOINTS],
+        a: &[V3; NUM_JOINTS],
+        tr: V3,
+        verts: &mut [T],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F, checked just above.
+                return unsafe { self.skin_avx512(world, a, tr, verts) };
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2, checked just above.
+                return unsafe { self.skin_avx2(world, a, tr, verts) };
+            }
+        }
+        self.skin_lanes(world, a, tr, verts)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn skin_avx512<T: Real>(
+        &self,
+        world: &[M3; NUM_JOINTS],
+        a: &[V3; NUM_JOINTS],
+        tr: V3,
+        verts: &mut [T],
+    ) {
+        self.skin_lanes(world, a, tr, verts)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn skin_avx2<T: Real>(
+        &self,
+        world: &[M3; NUM_JOINTS],
+        a: &[V3; NUM_JOINTS],
+        tr: V3,
+        verts: &mut [T],
+    ) {
+        self.skin_lanes(world, a, tr, verts)
+    }
+
+    #[inline(always)]
+    fn skin_lanes<T: Real>(
+        &self,
+        world: &[M3; NUM_JOINTS],
+        a: &[V3; NUM_JOINTS],
+        tr: V3,
+        verts: &mut [T],
+    ) {
+        for g in &self.groups {
+            let n = g.joints.len();
+            for (b, (ids, r)) in g.ids.iter().zip(&g.rest).enumerate() {
+                let mut x = [[0.0; LANES]; 3];
+                for (s, &j) in g.joints.iter().enumerate() {
+                    let (m, aj, w) = (&world[j], a[j], &g.weights[b * n + s]);
+                    for k in 0..3 {
+                        for l in 0..LANES {
+                            let y = m[k][0] * r[0][l] + m[k][1] * r[1][l] + m[k][2] * r[2][l];
+                            x[k][l] += w[l] * (y + aj[k]);
+                        }
+                    }
+                }
+                for (l, &v) in ids.iter().enumerate() {
+                    if v == usize::MAX {
+                        break;
+                    }
+                    for k in 0..3 {
+                        verts[3 * v + k] = T::from_f64(x[k][l] + tr[k]);
+                    }
+                }
             }
         }
     }
@@ -580,4 +711,126 @@ fn rodrigues_backward(aa: V3, g: &M3) -> V3 {
     std::array::from_fn(|i| {
         g_d[i] / angle - gd_theta * u[i] / (angle * angle * angle) + g_angle * u[i] / angle
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The per-vertex skinning loop the grouped forward replaced, kept as its reference.
+    fn skin_per_vertex(
+        h: &FusedHand,
+        world: &[M3; NUM_JOINTS],
+        a: &[V3; NUM_JOINTS],
+        tr: V3,
+    ) -> Vec<f64> {
+        let mut out = Vec::with_capacity(3 * h.rest.len());
+        for (v, &r) in h.rest.iter().enumerate() {
+            let mut x = [0.0; 3];
+            for i in h.start[v]..h.start[v + 1] {
+                let (j, w) = (h.joint[i], h.weight[i]);
+                let y = add(apply(&world[j], r), a[j]);
+                for k in 0..3 {
+                    x[k] += w * y[k];
+                }
+            }
+            out.extend((0..3).map(|k| x[k] + tr[k]));
+        }
+        out
+    }
+
+    /// Every compiled form of the grouped skinning (portable; on x86-64 the AVX2 and
+    /// AVX-512 ones the CPU has) writes the per-vertex loop's bits, in f64 and f32, for
+    /// poses of every size and a zero joint; and every vertex once.
+    #[test]
+    fn grouped_skinning_gives_the_per_vertex_bits_on_every_path() {
+        let h = FusedHand::new(crate::open_hand(), true)
+            .expect("a valid model")
+            .expect("no pose blend shapes");
+        let blocks: usize = h.groups.iter().map(|g| g.ids.len()).sum();
+        assert!(blocks * LANES >= h.rest.len() && h.groups.len() > 1);
+        let mut rng = util_rng(3);
+        type Path = fn(&FusedHand, &[M3; NUM_JOINTS], &[V3; NUM_JOINTS], V3, &mut [f64]);
+        type Path32 = fn(&FusedHand, &[M3; NUM_JOINTS], &[V3; NUM_JOINTS], V3, &mut [f32]);
+        let mut paths: Vec<(&str, Path, Path32)> = vec![
+            (
+                "portable",
+                |h, w, a, t, v| h.skin_lanes(w, a, t, v),
+                |h, w, a, t, v| h.skin_lanes(w, a, t, v),
+            ),
+            (
+                "dispatched",
+                |h, w, a, t, v| h.skin(w, a, t, v),
+                |h, w, a, t, v| h.skin(w, a, t, v),
+            ),
+        ];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                paths.push((
+                    "avx2",
+                    // SAFETY: the CPU has AVX2, checked above.
+                    |h, w, a, t, v| unsafe { h.skin_avx2(w, a, t, v) },
+                    |h, w, a, t, v| unsafe { h.skin_avx2(w, a, t, v) },
+                ));
+            }
+            if std::is_x86_feature_detected!("avx512f") {
+                paths.push((
+                    "avx512",
+                    // SAFETY: the CPU has AVX-512F, checked above.
+                    |h, w, a, t, v| unsafe { h.skin_avx512(w, a, t, v) },
+                    |h, w, a, t, v| unsafe { h.skin_avx512(w, a, t, v) },
+                ));
+            }
+        }
+        for trial in 0..20 {
+            let mut pose = [0.0; POSE];
+            for (i, p) in pose.iter_mut().enumerate() {
+                let scale = if i < 3 {
+                    0.1
+                } else if i < 6 {
+                    2.0
+                } else {
+                    1.0
+                };
+                *p = scale * (2.0 * rng() - 1.0);
+            }
+            if trial == 0 {
+                pose[6..9].fill(0.0);
+            }
+            let c = h.chain(&pose);
+            let a: [V3; NUM_JOINTS] =
+                std::array::from_fn(|j| sub(c.t[j], apply(&c.world[j], h.j_rest[j])));
+            let tr = [pose[0], pose[1], pose[2]];
+            let want = skin_per_vertex(&h, &c.world, &a, tr);
+            for (name, path, path32) in &paths {
+                let mut got = vec![f64::NAN; want.len()];
+                path(&h, &c.world, &a, tr, &mut got);
+                let mut got32 = vec![f32::NAN; want.len()];
+                path32(&h, &c.world, &a, tr, &mut got32);
+                for i in 0..want.len() {
+                    assert_eq!(
+                        got[i].to_bits(),
+                        want[i].to_bits(),
+                        "{name}: coordinate {i}"
+                    );
+                    assert_eq!(
+                        got32[i].to_bits(),
+                        (want[i] as f32).to_bits(),
+                        "{name}, f32: {i}"
+                    );
+                }
+            }
+        }
+    }
+
+    fn util_rng(seed: u64) -> impl FnMut() -> f64 {
+        let mut s = seed;
+        move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
 }
