@@ -423,19 +423,29 @@ impl Prepared<'_> {
             );
             let gy = lerp(c10 - c00, c11 - c01, tz);
             let gz = c1 - c0;
-            let (dx, dy, dz) = (d[0][l], d[1][l], d[2][l]);
-            // Both of `eval`'s branches, the one it takes selected.
-            let inside = (dx == 0.0) & (dy == 0.0) & (dz == 0.0);
-            let r = (dx * dx + dy * dy + dz * dz + OUTSIDE_EPS * OUTSIDE_EPS).sqrt();
-            let axis = |gk: f64, dk: f64| {
-                let interp = if dk == 0.0 { gk * inv_h } else { 0.0 };
-                interp + dk / r
-            };
-            v[l] = if inside { val } else { val + r - OUTSIDE_EPS };
-            let (ix, iy, iz) = (gx * inv_h, gy * inv_h, gz * inv_h);
-            g[0][l] = if inside { ix } else { axis(gx, dx) };
-            g[1][l] = if inside { iy } else { axis(gy, dy) };
-            g[2][l] = if inside { iz } else { axis(gz, dz) };
+            v[l] = val;
+            (g[0][l], g[1][l], g[2][l]) = (gx * inv_h, gy * inv_h, gz * inv_h);
+        }
+        // Outside the box, `eval`'s other branch, on the lanes that take it; a block
+        // wholly inside (most, near the object) skips its square root and divisions.
+        let inside: [bool; LANES] =
+            std::array::from_fn(|l| (d[0][l] == 0.0) & (d[1][l] == 0.0) & (d[2][l] == 0.0));
+        if inside.contains(&false) {
+            for l in 0..LANES {
+                let (dx, dy, dz) = (d[0][l], d[1][l], d[2][l]);
+                let r = (dx * dx + dy * dy + dz * dz + OUTSIDE_EPS * OUTSIDE_EPS).sqrt();
+                // `eval`'s (dk == 0 ? gk·(1/h) : 0) + dk / r, gk·(1/h) being g's lane.
+                let axis = |gk: f64, dk: f64| (if dk == 0.0 { gk } else { 0.0 }) + dk / r;
+                let out = (
+                    v[l] + r - OUTSIDE_EPS,
+                    axis(g[0][l], dx),
+                    axis(g[1][l], dy),
+                    axis(g[2][l], dz),
+                );
+                if !inside[l] {
+                    (v[l], g[0][l], g[1][l], g[2][l]) = out;
+                }
+            }
         }
         Some((v, g))
     }
@@ -1067,7 +1077,10 @@ mod tests {
                 ));
             }
         }
-        assert!(!pts.len().is_multiple_of(LANES), "the test needs a partial block");
+        assert!(
+            !pts.len().is_multiple_of(LANES),
+            "the test needs a partial block"
+        );
         for (name, path, path32) in paths {
             let n = pts.len();
             let (mut v, mut gr) = (vec![0.0; n], vec![0.0; 3 * n]);
