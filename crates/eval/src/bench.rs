@@ -56,8 +56,12 @@ pub struct Machine {
     pub rayon_threads: usize,
     pub libtorch: String,
     pub device: String,
-    /// Measured single-precision matmul rate (1024³, median), the FLOP bound's divisor.
+    /// Single-precision matmul rate (1024³, median), the FLOP bound's divisor: the
+    /// best of the measurements at the run's start and end (`matmul_gflops_runs`), so
+    /// that a slow moment of a shared machine cannot make the bound easier to meet.
     pub matmul_gflops: f64,
+    /// Each measurement of the rate, in order.
+    pub matmul_gflops_runs: Vec<f64>,
 }
 
 /// One measured item.
@@ -387,14 +391,15 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     kit.trained = spec.trained;
     let nv = spec.model.num_vertices() as i64;
     let frames = cfg.planner.frames as i64 + 1;
-    let machine = Machine {
+    let mut machine = Machine {
         cpu: cpu_name(),
         logical_cores: std::thread::available_parallelism().map_or(1, usize::from),
         torch_threads: tch::get_num_threads(),
         rayon_threads: rayon::current_num_threads(),
         libtorch: libtorch_version(),
         device: format!("{dev:?}"),
-        matmul_gflops: matmul_rate(dev, spec.budget_s)?,
+        matmul_gflops: 0.0,
+        matmul_gflops_runs: vec![matmul_rate(dev, spec.budget_s)?],
     };
     let estimate = Estimate::new(
         frames,
@@ -938,6 +943,12 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     }
     memory.extend([one, many, synth].into_iter().flatten());
 
+    machine.matmul_gflops_runs.push(matmul_rate(dev, spec.budget_s)?);
+    machine.matmul_gflops = machine
+        .matmul_gflops_runs
+        .iter()
+        .copied()
+        .fold(0.0, f64::max);
     let mut checks = checks(
         &per_traj,
         &fixed_name,
@@ -1077,14 +1088,19 @@ impl Report {
         let m = &self.machine;
         let mut s = String::from("# tpgp bench\n\n");
         s += &format!(
-            "Machine: {} ({} logical cores), libtorch {}, device {}, {} torch threads, {} rayon threads; measured matmul rate {:.0} GFLOP/s (f32, 1024³).\n\n",
+            "Machine: {} ({} logical cores), libtorch {}, device {}, {} torch threads, {} rayon threads; matmul rate {:.0} GFLOP/s (f32, 1024³; the best of {} measured at the run's start and end, the FLOP bounds' divisor).\n\n",
             m.cpu,
             m.logical_cores,
             m.libtorch,
             m.device,
             m.torch_threads,
             m.rayon_threads,
-            m.matmul_gflops
+            m.matmul_gflops,
+            m.matmul_gflops_runs
+                .iter()
+                .map(|r| format!("{r:.0}"))
+                .collect::<Vec<_>>()
+                .join(" and ")
         );
         let mut group = "";
         for e in &self.entries {

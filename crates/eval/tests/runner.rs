@@ -365,6 +365,10 @@ fn the_performance_report_times_every_stage_and_states_each_target() {
     );
     assert!((it - it.round()).abs() < 1e-6);
     assert!(r.machine.matmul_gflops > 0.1 && r.machine.logical_cores >= 1);
+    // The bound's divisor is the best of the run's two measurements.
+    let runs = &r.machine.matmul_gflops_runs;
+    assert_eq!(runs.len(), 2);
+    assert_eq!(r.machine.matmul_gflops, runs[0].max(runs[1]));
     // Lift episodes in parallel: one per plan of the batch.
     let lifts = r
         .entries
