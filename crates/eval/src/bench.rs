@@ -943,7 +943,9 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     }
     memory.extend([one, many, synth].into_iter().flatten());
 
-    machine.matmul_gflops_runs.push(matmul_rate(dev, spec.budget_s)?);
+    machine
+        .matmul_gflops_runs
+        .push(matmul_rate(dev, spec.budget_s)?);
     machine.matmul_gflops = machine
         .matmul_gflops_runs
         .iter()
