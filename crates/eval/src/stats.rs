@@ -89,8 +89,8 @@ fn clusters<'a>(episodes: &[Episode<'a>]) -> Vec<Vec<Vec<f64>>> {
 /// `replicates` draws `O` objects with replacement from the `O` there are, and for each
 /// drawn object as many of its samples with replacement as it has; every drawn sample
 /// contributes all its episodes. Draws come from `util::SplitMix(seed)`, objects first
-/// then their samples, in the order of [`clusters`]: the same records and seed give the
-/// same interval.
+/// then their samples, in the order of the private `clusters`: the same records and
+/// seed give the same interval.
 pub fn cluster_bootstrap(episodes: &[Episode<'_>], replicates: usize, seed: u64) -> Estimate {
     if episodes.is_empty() {
         return Estimate::empty();
