@@ -6,8 +6,8 @@
 //!   the lift test; V-HACD, made on first use);
 //! - [`Judge`]: one hand model's side — the exact f64 hand layer, the physics rig, the
 //!   config — with [`Judge::pose`] (trajectories → [`Posed`] vertices, keypoints, link
-//!   frames) and the scorers: [`Judge::score`] for everything a record holds,
-//!   [`Judge::grasp`] for a grasp checked along its approach (the synthesiser's
+//!   frames) and the scorers: [`Scorer::score`] for everything a record holds,
+//!   [`Scorer::grasps`] for a grasp checked along its approach (the synthesiser's
 //!   acceptance), and the single terms for the performance report;
 //! - [`RobotScorer`]: the same [`Scores`] for a URDF robot hand's trajectory (its link
 //!   solids, joint positions and PD rig; [`robot`] says what differs).

@@ -2,9 +2,9 @@
 //!
 //! - [`TriMesh`]: vertices (metres) and counter-clockwise triangles (outward normals).
 //! - [`topology`]: is the surface closed, manifold and consistently oriented?
-//! - [`read`]: OBJ, PLY (ascii / binary) and STL readers that merge duplicate vertices.
+//! - [`mod@read`]: OBJ, PLY (ascii / binary) and STL readers that merge duplicate vertices.
 //! - [`validate`]: is it a closed, outward, sensibly scaled solid? (errors vs warnings).
-//! - [`write`]: OBJ and binary PLY writers (atomic: temp file, then rename).
+//! - [`mod@write`]: OBJ and binary PLY writers (atomic: temp file, then rename).
 //! - [`implicit`]: surfaces from implicit functions (surface nets) and simplification.
 //! - [`voxel`]: solid voxelisation on a shared grid (scanline parity) and overlap volume.
 //!

@@ -1024,7 +1024,7 @@ impl ContactOpt<'_> {
 }
 
 impl GraspRefiner for ContactOpt<'_> {
-    /// Each chunk holds as many samples as fit [`crate::CHUNK_ROWS`] rows with their
+    /// Each chunk holds as many samples as fit `CHUNK_ROWS` rows with their
     /// restarts.
     fn refine(&self, field: &GridSdf, target: &Tensor) -> Result<Refined, PlanError> {
         crate::refine_in_chunks(

@@ -56,7 +56,7 @@ pub fn pseudo_cmap(d: &Tensor) -> Tensor {
 }
 
 /// `n` surface points of each row's object, `[B, n, 3]` in `kind`: the grid's zero level
-/// set ([`GridSdf::surface_points`], thinned to [`SURFACE_SPACING`]) sampled at evenly
+/// set ([`GridSdf::surface_points`], thinned to `SURFACE_SPACING`) sampled at evenly
 /// spaced indices (repeated in order when the surface has fewer). Deterministic.
 pub fn object_points(field: &GridSdf, n: usize, kind: Kind) -> Result<Tensor, RefinerError> {
     let far = ([-1e3; 3], [1e3; 3]);

@@ -14,7 +14,7 @@
 //! LEAP and Allegro files are mostly open shells, are not read: penetration, volumes,
 //! contact and physics all need solids.
 //!
-//! **Forward kinematics** ([`RobotHand::forward`]): a pose is the wrist's translation and
+//! **Forward kinematics** ([`RobotLayer::forward`]): a pose is the wrist's translation and
 //! axis-angle orientation (as MANO's `transl` and `global_orient`) followed by the joint
 //! angles, `[B, 6 + dof]`; out come every link's world rotation and translation and
 //! every solid's vertices, on tch, so gradients flow to the pose.

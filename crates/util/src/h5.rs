@@ -3,7 +3,7 @@
 //! file write. Every failure is a [`FileError`] naming the file and the dataset or
 //! attribute.
 //!
-//! **Checked files.** Every file [`write`] makes starts with a 512-byte HDF5 user block
+//! **Checked files.** Every file [`write()`] makes starts with a 512-byte HDF5 user block
 //! (libhdf5 and h5py skip it; the superblock follows) holding the length and a 64-bit
 //! checksum of everything after it. [`Reader::open`] verifies both before libhdf5 sees a
 //! byte, so a damaged file is an error naming it — never a crash inside libhdf5 or a
@@ -67,7 +67,7 @@ fn seal(path: &Path) -> std::io::Result<()> {
     f.write_all(&block(sum, len))
 }
 
-/// Rewrites the checksum block of a file [`write`] made so that it vouches for the
+/// Rewrites the checksum block of a file [`write()`] made so that it vouches for the
 /// file's current contents, whatever they are. For fuzzing and tests that need a file
 /// whose contents changed while its checksum still holds (what a faulty writer would
 /// leave); never for users' files.
@@ -457,7 +457,7 @@ pub struct Reader {
 }
 
 impl Reader {
-    /// Opens a file this project wrote ([`write`]), after verifying its checksum; a file
+    /// Opens a file this project wrote ([`write()`]), after verifying its checksum; a file
     /// without one is refused.
     pub fn open(path: &Path) -> Result<Self, FileError> {
         Self::open_as(path, false)

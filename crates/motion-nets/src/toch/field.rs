@@ -12,7 +12,7 @@
 //! distance at three points along the ray instead of a second ray cast on the mesh.
 //!
 //! The ray cast walks a uniform grid of the posed hand's triangles (cells of
-//! [`CELL`]), so a frame costs about the points near the hand times a few triangle
+//! `CELL`), so a frame costs about the points near the hand times a few triangle
 //! tests, not points × triangles.
 
 use mano::HandLayer;
