@@ -391,16 +391,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     kit.trained = spec.trained;
     let nv = spec.model.num_vertices() as i64;
     let frames = cfg.planner.frames as i64 + 1;
-    let mut machine = Machine {
-        cpu: cpu_name(),
-        logical_cores: std::thread::available_parallelism().map_or(1, usize::from),
-        torch_threads: tch::get_num_threads(),
-        rayon_threads: rayon::current_num_threads(),
-        libtorch: libtorch_version(),
-        device: format!("{dev:?}"),
-        matmul_gflops: 0.0,
-        matmul_gflops_runs: vec![matmul_rate(dev, spec.budget_s)?],
-    };
+    let first_rate = matmul_rate(dev, spec.budget_s)?;
     let estimate = Estimate::new(
         frames,
         nv,
@@ -943,14 +934,17 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
     }
     memory.extend([one, many, synth].into_iter().flatten());
 
-    machine
-        .matmul_gflops_runs
-        .push(matmul_rate(dev, spec.budget_s)?);
-    machine.matmul_gflops = machine
-        .matmul_gflops_runs
-        .iter()
-        .copied()
-        .fold(0.0, f64::max);
+    let rates = vec![first_rate, matmul_rate(dev, spec.budget_s)?];
+    let machine = Machine {
+        cpu: cpu_name(),
+        logical_cores: std::thread::available_parallelism().map_or(1, usize::from),
+        torch_threads: tch::get_num_threads(),
+        rayon_threads: rayon::current_num_threads(),
+        libtorch: libtorch_version(),
+        device: format!("{dev:?}"),
+        matmul_gflops: rates.iter().copied().fold(0.0, f64::max),
+        matmul_gflops_runs: rates,
+    };
     let mut checks = checks(
         &per_traj,
         &fixed_name,

@@ -23,15 +23,10 @@ fn poses(n: usize) -> Vec<f64> {
 }
 
 fn bench(c: &mut Criterion) {
-    // The allocator as the `tpgp` binary sets it (`tensors::tune_allocator`): without
-    // it every output above glibc's 32 MB mmap limit (B = 64's vertices, 41 MB) is
-    // page-faulted afresh on each call, which measured 2.4× the forward's time.
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only changes allocator parameters, before any large allocation.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
-    }
+    // The allocator as the `tpgp` binary sets it: without it every output above
+    // glibc's 32 MB mmap limit (B = 64's vertices, 41 MB) is page-faulted afresh on
+    // each call, which measured 2.4× the forward's time.
+    tensors::tune_allocator();
     let hand = FusedHand::new(mano::open_hand(), true)
         .expect("a valid model")
         .expect("the open hand has no pose blend shapes");

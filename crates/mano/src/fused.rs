@@ -749,7 +749,7 @@ mod tests {
             .expect("no pose blend shapes");
         let blocks: usize = h.groups.iter().map(|g| g.ids.len()).sum();
         assert!(blocks * LANES >= h.rest.len() && h.groups.len() > 1);
-        let mut rng = util_rng(3);
+        let mut rng = util::SplitMix(3);
         type Path = fn(&FusedHand, &[M3; NUM_JOINTS], &[V3; NUM_JOINTS], V3, &mut [f64]);
         type Path32 = fn(&FusedHand, &[M3; NUM_JOINTS], &[V3; NUM_JOINTS], V3, &mut [f32]);
         let mut paths: Vec<(&str, Path, Path32)> = vec![
@@ -793,7 +793,7 @@ mod tests {
                 } else {
                     1.0
                 };
-                *p = scale * (2.0 * rng() - 1.0);
+                *p = scale * (2.0 * rng.uniform() - 1.0);
             }
             if trial == 0 {
                 pose[6..9].fill(0.0);
@@ -821,16 +821,6 @@ mod tests {
                     );
                 }
             }
-        }
-    }
-
-    fn util_rng(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
         }
     }
 }
