@@ -131,6 +131,28 @@ pub struct PlannerConfig {
     /// The fraction of the approach (in normalised time) over which the clearance
     /// margin shrinks to 0 at the target.
     pub clearance_ramp: f64,
+    /// Weight of the skeleton's penetration in C_ptr (ours, not in the paper; 0: off):
+    /// points along every bone of the fingers and palm (from the wrist through each
+    /// finger's joints to its tip) count their depth inside the object less
+    /// `skeleton_margin`, added to the vertices' C_ptr in every frame and in JTO's
+    /// C_grasp. A finger can cross a wall thinner than itself with no vertex deeper than
+    /// half the wall (a bowl's, a mug's); its bones cannot.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub skeleton: f64,
+    /// How far a bone point may be from the surface before it counts (metres): positive
+    /// counts a bone within this distance of the surface, i.e. the finger's flesh that
+    /// deep inside it.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub skeleton_margin: f64,
+    /// When the wrist arrives (ours; 1, the default: with everything else): the wrist's
+    /// translation and rotation follow their own F at normalised time x / this, so the
+    /// hand stands at the target from then on while the fingers finish closing.
+    pub wrist_arrival: f64,
+    /// After JTO (ours; 0: off): each finger of the refined target opened by the least
+    /// angle that leaves none of its vertices deeper than this inside the object
+    /// (metres), the change ramped into the trajectory.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub back_off: f64,
     /// Weight of a smoothness term in C_traj (ours, not in the paper; 0: off): the mean
     /// third difference of the joints, in metres per (approach duration)³.
     #[serde(skip_serializing_if = "is_zero")]
@@ -936,6 +958,10 @@ impl Default for PlannerConfig {
             exact_ends: true,
             clearance: 0.02,
             clearance_ramp: 0.2,
+            skeleton: 0.0,
+            skeleton_margin: 0.0,
+            wrist_arrival: 1.0,
+            back_off: 0.0,
             smoothness: 0.0,
             preshape_open_deg: 20.0,
             preshape_knots: [0.5, 0.8],
@@ -1300,6 +1326,14 @@ impl Config {
         }
         c.range_closed("planner.clearance", p.clearance, 0.0, 0.05);
         c.non_negative("planner.smoothness", p.smoothness);
+        c.non_negative("planner.skeleton", p.skeleton);
+        c.non_negative("planner.skeleton_margin", p.skeleton_margin);
+        c.non_negative("planner.back_off", p.back_off);
+        c.check(
+            "planner.wrist_arrival",
+            p.wrist_arrival > 0.0 && p.wrist_arrival <= 1.0,
+            || format!("must be in (0, 1], got {}", p.wrist_arrival),
+        );
         // As data.preshape_open_deg: more than 60° opens fingers backwards.
         c.range_closed("planner.preshape_open_deg", p.preshape_open_deg, 0.0, 60.0);
         c.range_closed("planner.approach_bend", p.approach_bend, 0.0, 2.0);

@@ -68,6 +68,14 @@ pub struct Record {
     pub touch_part: String,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub moved_at: Option<f64>,
+    /// How far the plan's last frame puts the palm centre from the input target's and
+    /// from the ground-truth grasp's, cm: what the target's refinement moved (JTO, a
+    /// learned refiner) and where it ended. Absent for robot hands and in records
+    /// written before they were kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_moved_cm: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from_gt_cm: Option<f64>,
 }
 
 /// What a record says about a plan besides its scores.
@@ -81,6 +89,9 @@ pub struct Planned {
     pub seconds: f64,
     pub batch: usize,
     pub status: String,
+    /// [`Record::target_moved_cm`] and [`Record::from_gt_cm`].
+    pub target_moved_cm: Option<f64>,
+    pub from_gt_cm: Option<f64>,
 }
 
 impl Record {
@@ -112,6 +123,8 @@ impl Record {
             touch_at: sc.first_touch.map(|t| t.0),
             touch_part,
             moved_at: sc.moved_at,
+            target_moved_cm: p.target_moved_cm,
+            from_gt_cm: p.from_gt_cm,
         }
     }
 }
@@ -341,6 +354,8 @@ mod tests {
             touch_at: None,
             touch_part: String::new(),
             moved_at: None,
+            target_moved_cm: None,
+            from_gt_cm: None,
         }
     }
 

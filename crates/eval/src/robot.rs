@@ -410,6 +410,8 @@ pub fn run_object(
                 seconds,
                 batch: todo.len(),
                 status: st,
+                target_moved_cm: None,
+                from_gt_cm: None,
             };
             records.push(crate::Record::of(planned, &sc, part));
         }

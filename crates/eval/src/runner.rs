@@ -214,6 +214,33 @@ pub fn run(
                 Method::Linear => vec!["-".to_owned(); todo.len()],
                 _ => plan.status.iter().map(status_name).collect(),
             };
+            // Palm centres of the last frame, the input target and the ground truth.
+            let last: Vec<f64> = Vec::try_from(
+                plan.frames
+                    .select(1, plan.frames.size()[1] - 1)
+                    .to_kind(Kind::Double)
+                    .flatten(0, -1),
+            )?;
+            let rest = spec.model.rest_joints();
+            let (palm, wrist) = (mano::HandModel::palm_of(&rest).0, rest[0]);
+            let centre = |p: &[f64]| -> [f64; 3] {
+                let mut q = [0.0; 51];
+                q.copy_from_slice(p);
+                benchmark::motion::palm_centre(&q, palm, wrist)
+            };
+            let moved: Vec<(f64, f64)> = todo
+                .iter()
+                .enumerate()
+                .map(|(j, &i)| {
+                    let end = centre(&last[51 * j..51 * (j + 1)]);
+                    let dist =
+                        |p: &[f64]| mesh::vec3::norm(mesh::vec3::sub(end, centre(p))) * 100.0;
+                    (
+                        dist(&targets[51 * j..51 * (j + 1)]),
+                        dist(&bench.samples[i].gt),
+                    )
+                })
+                .collect();
             let posed = judge.pose(&plan.frames).map_err(|e| {
                 EvalError::Input(format!("method {} on object {}: {e}", m.name(), obj.name))
             })?;
@@ -222,7 +249,8 @@ pub fn run(
                 .into_iter()
                 .zip(&todo)
                 .zip(&status)
-                .map(|((sc, &i), st)| {
+                .zip(&moved)
+                .map(|(((sc, &i), st), &(target_moved, from_gt))| {
                     let part = sc
                         .first_touch
                         .and_then(|t| mano::Part::of_joint(t.1))
@@ -237,6 +265,8 @@ pub fn run(
                         seconds,
                         batch: todo.len(),
                         status: st.clone(),
+                        target_moved_cm: Some(target_moved),
+                        from_gt_cm: Some(from_gt),
                     };
                     Record::of(planned, &sc, part)
                 })

@@ -855,6 +855,8 @@ mod tests {
             touch_at: None,
             touch_part: String::new(),
             moved_at: None,
+            target_moved_cm: None,
+            from_gt_cm: None,
         }
     }
 

@@ -533,6 +533,31 @@ fn seeds_redraw_the_targets_and_resume_per_seed() {
     assert!(spread < 0.1, "noise of the configured size: {spread} m");
     assert_eq!(b.target_for_seed(0, 7, &cfg.data), fresh, "deterministic");
     assert_ne!(by_seed(b.seed).gpv_cm3, by_seed(7).gpv_cm3);
+    // The straight line ends on the input target; its palm centre's distance to the
+    // ground truth's, from the posed joints here, is the record's.
+    let layer =
+        mano::HandLayer::new(mano::open_hand(), Device::Cpu, tch::Kind::Double, true).unwrap();
+    let palm = |p: &[f64; 51]| {
+        let j = layer
+            .forward_pose(&tch::Tensor::from_slice(p).view([1, 51]))
+            .unwrap()
+            .joints;
+        let v: Vec<f64> = Vec::try_from(j.flatten(0, -1)).unwrap();
+        let joints: [[f64; 3]; 16] =
+            std::array::from_fn(|k| [v[3 * k], v[3 * k + 1], v[3 * k + 2]]);
+        mano::HandModel::palm_of(&joints).0
+    };
+    for (k, target) in [(b.seed, own), (7, fresh)] {
+        let r = by_seed(k);
+        let want = mesh::vec3::norm(mesh::vec3::sub(palm(&target), palm(&b.samples[0].gt))) * 100.0;
+        let moved = r.target_moved_cm.unwrap();
+        let from_gt = r.from_gt_cm.unwrap();
+        assert!(moved < 1e-4, "seed {k}: the line's end moved {moved} cm");
+        assert!(
+            want > 0.1 && (from_gt - want).abs() < 1e-4,
+            "seed {k}: {from_gt} cm against {want}"
+        );
+    }
     // Adding a seed runs only the new one.
     let mut new = 0;
     let more = eval::run(&spec(vec![b.seed, 7, 8]), |r, _, _| {

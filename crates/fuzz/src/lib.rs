@@ -373,6 +373,8 @@ pub fn targets(shared: Option<&Path>) -> anyhow::Result<Vec<Target>> {
         touch_at: Some(0.78),
         touch_part: "thumb".into(),
         moved_at: None,
+        target_moved_cm: None,
+        from_gt_cm: None,
     };
     let mut other = record.clone();
     other.method = "linear".into();

@@ -45,6 +45,12 @@ pub trait DiffHand {
     fn fused(&self) -> Option<&FusedHand> {
         None
     }
+    /// Points inside the hand along its bones, `[..., N, 3]`, of posed joints
+    /// `[..., J, 3]` and vertices `[..., V, 3]` ([`HandLayer::skeleton`]),
+    /// differentiable; `None` for a hand without one.
+    fn skeleton(&self, _joints: &Tensor, _vertices: &Tensor) -> Option<Tensor> {
+        None
+    }
 }
 
 impl DiffHand for HandLayer {
@@ -78,5 +84,8 @@ impl DiffHand for HandLayer {
     }
     fn fused(&self) -> Option<&FusedHand> {
         HandLayer::fused(self)
+    }
+    fn skeleton(&self, joints: &Tensor, vertices: &Tensor) -> Option<Tensor> {
+        Some(HandLayer::skeleton(self, joints, vertices))
     }
 }

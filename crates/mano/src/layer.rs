@@ -66,6 +66,39 @@ pub struct HandLayer {
     /// The same pass written out on the CPU, where the model allows it
     /// ([`crate::fused`]).
     fused: Option<FusedHand>,
+    /// `[N, 21]`: each skeleton point ([`HandLayer::skeleton`]) as weights of the 16
+    /// joints and the 5 fingertip vertices.
+    skeleton: Tensor,
+}
+
+/// Where on each bone [`HandLayer::skeleton`] puts its points (fractions from the
+/// proximal end; the wrist itself is one more point). The segment to a fingertip
+/// vertex, which lies on the surface, stops short of it.
+const BONE_POINTS: [f64; 4] = [0.25, 0.5, 0.75, 1.0];
+const TIP_POINTS: [f64; 3] = [0.25, 0.5, 0.75];
+
+/// The skeleton's weights `[N, 21]` over (16 joints, 5 tips): the wrist, then per finger
+/// (thumb first) its three bones from the wrist and the last one towards its tip.
+fn skeleton_weights(device: Device, kind: Kind) -> Tensor {
+    let mut rows: Vec<[f64; 21]> = Vec::new();
+    let mut wrist = [0.0; 21];
+    wrist[0] = 1.0;
+    rows.push(wrist);
+    for (f, finger) in crate::Finger::ALL.iter().enumerate() {
+        let [a, b, c] = finger.joints();
+        let chain = [0, a, b, c, 16 + f];
+        for (s, pair) in chain.windows(2).enumerate() {
+            let fractions: &[f64] = if s == 3 { &TIP_POINTS } else { &BONE_POINTS };
+            for &t in fractions {
+                let mut r = [0.0; 21];
+                r[pair[0]] += 1.0 - t;
+                r[pair[1]] += t;
+                rows.push(r);
+            }
+        }
+    }
+    let flat: Vec<f64> = rows.iter().flatten().copied().collect();
+    tensor_f64(&flat, &[rows.len() as i64, 21], device, kind)
 }
 
 fn tensor_f64(data: &[f64], shape: &[i64], device: Device, kind: Kind) -> Tensor {
@@ -173,6 +206,7 @@ impl HandLayer {
                 Device::Cpu => FusedHand::new(model, flat_hand_mean)?,
                 _ => None,
             },
+            skeleton: skeleton_weights(device, kind),
         })
     }
 
@@ -210,6 +244,17 @@ impl HandLayer {
         }
         let len = (acc.square().sum_dim_intlist(&[-1i64][..], true, acc.kind()) + 1e-24).sqrt();
         (acc / len).reshape(size.as_slice())
+    }
+
+    /// Points along the hand's bones, `[..., N, 3]` (N = 76), of posed joints
+    /// `[..., 16, 3]` and vertices `[..., V, 3]`: the wrist, and for each finger (thumb
+    /// first) four points on each of its bones from the wrist to its last joint and
+    /// three towards its fingertip vertex — inside the flesh, where a thin wall the
+    /// hand's surface vertices straddle still shows. Differentiable.
+    pub fn skeleton(&self, joints: &Tensor, vertices: &Tensor) -> Tensor {
+        let tips = vertices.index_select(-2, &self.tip_ids);
+        let ends = Tensor::cat(&[joints, &tips.to_kind(joints.kind())], -2);
+        self.skeleton.to_kind(ends.kind()).matmul(&ends)
     }
 
     /// `[16, 3]` rest joints of the mean shape.

@@ -115,6 +115,8 @@ pub struct Preshape {
     axes: [[f64; 3]; 15],
     angle: f64,
     knots: [f64; 2],
+    /// Each finger's vertex ids (thumb first), for `planner.back_off`.
+    fingers: Vec<Vec<i64>>,
 }
 
 impl Preshape {
@@ -124,7 +126,31 @@ impl Preshape {
             axes: model.rest_frames().map(|f| f.flexion_axis),
             angle: config.preshape_open_deg.to_radians(),
             knots: config.preshape_knots,
+            fingers: Finger::ALL
+                .iter()
+                .map(|f| {
+                    model
+                        .finger_vertices(&[*f])
+                        .into_iter()
+                        .map(i64::from)
+                        .collect()
+                })
+                .collect(),
         })
+    }
+
+    /// θp (`[45]` values) with finger `f`'s three joints (thumb first) opened by
+    /// `angle` about their rest flexion axes.
+    fn open_finger(&self, theta: &[f64], f: usize, angle: f64) -> [f64; 45] {
+        let joints = Finger::ALL[f].joints();
+        let axes: [[f64; 3]; 15] = std::array::from_fn(|j| {
+            if joints.contains(&(j + 1)) {
+                self.axes[j]
+            } else {
+                [0.0; 3]
+            }
+        });
+        mano::open_fingers(theta, &axes, angle)
     }
 
     /// θp of `poses` (`[B, 51]`) opened, minus θp: `[B, 45]`.
@@ -382,7 +408,19 @@ impl Planner<'_> {
             TimeBase::MinJerk => min_jerk(x),
             TimeBase::EaseOut => 1.0 - (-x + 1.0).square(),
         };
-        let m = mapping::mapping(&times, a, l, self.config.into());
+        let mut m = mapping::mapping(&times, a, l, self.config.into());
+        let arrive = self.config.wrist_arrival;
+        if arrive < 1.0 {
+            // The wrist's six values run on their own clock, done at x = arrive.
+            let early = (&times / arrive).clamp(0.0, 1.0);
+            let w = mapping::mapping(
+                &early,
+                &a.narrow(-1, 0, 6),
+                &l.narrow(-1, 0, 6),
+                self.config.into(),
+            );
+            m = Tensor::cat(&[w, m.narrow(-1, 6, m.size()[2] - 6)], -1);
+        }
         let mut f = (&t - &s).unsqueeze(1) * &m + s.unsqueeze(1);
         let beta = self.config.approach_bend;
         if beta > 0.0 {
@@ -534,6 +572,31 @@ impl Planner<'_> {
         ))
     }
 
+    /// Per-frame C_ptr `ptr` (`[B, F]`) plus `planner.skeleton` × the depth of the hand's
+    /// bone points ([`DiffHand::skeleton`] of `joints` `[B, F, J, 3]` and `vertices`
+    /// `[B, F, V, 3]`) inside the object less `planner.skeleton_margin`; `ptr` itself when
+    /// the weight is 0 or the hand has no skeleton.
+    fn with_skeleton(
+        &self,
+        field: &GridSdf,
+        ptr: Tensor,
+        joints: &Tensor,
+        vertices: &Tensor,
+    ) -> Result<Tensor, PlanError> {
+        if self.config.skeleton == 0.0 {
+            return Ok(ptr);
+        }
+        let Some(points) = self.layer.skeleton(joints, vertices) else {
+            return Ok(ptr);
+        };
+        let (b, f) = (ptr.size()[0], ptr.size()[1]);
+        let d = field
+            .lookup(&points.reshape([b, -1, 3]).to_kind(field.kind()))?
+            .reshape([b, f, -1])
+            .to_kind(ptr.kind());
+        Ok(ptr + costs::penetration(&(d - self.config.skeleton_margin)) * self.config.skeleton)
+    }
+
     /// C_grasp `g` plus ω_obj·C_obj of the posed target vertices `[B, V, 3]` against
     /// `points` where given, differentiable through the vertices and their normals.
     fn with_object_term(
@@ -609,6 +672,7 @@ impl Planner<'_> {
         } else {
             costs::penetration(&d)
         };
+        let ptr = self.with_skeleton(field, ptr, &joints, &vertices)?;
         let (_, normals) = self.layer.palm(&joints);
         let last = f.size()[1] - 1;
         let dir = costs::direction(
@@ -642,11 +706,12 @@ impl Planner<'_> {
         points: Option<&Tensor>,
         pending: Option<&mut Vec<Deferred>>,
     ) -> Result<Tensor, PlanError> {
-        let (d, _, vertices) = self.distances(field, &refined.unsqueeze(1), None, pending)?;
+        let (d, joints, vertices) = self.distances(field, &refined.unsqueeze(1), None, pending)?;
+        let ptr = self.with_skeleton(field, costs::penetration(&d), &joints, &vertices)?;
         let d = d.squeeze_dim(1);
         let att = d.index_select(1, &self.attraction);
         let g = costs::grasp_cost(
-            &costs::penetration(&d),
+            &ptr.squeeze_dim(1),
             &costs::attraction(&att),
             &self.stay_point(refined, None),
             original,
@@ -911,12 +976,109 @@ impl Planner<'_> {
                     .squeeze_dim(1),
             )
         });
+        let (frames, target) = match (
+            &self.preshape,
+            self.jto.enabled && self.config.back_off > 0.0,
+        ) {
+            (Some(p), true) => self.back_off(p, field, &frames, &target)?,
+            _ => (frames, target),
+        };
         Ok(Plan {
             frames: frames.detach(),
             target: target.detach(),
             history: tr.history,
             status: tr.status,
             seconds: clock.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// `planner.back_off` (ours): each finger of the refined target `[B, 51]` opened
+    /// about its joints' flexion axes by the least angle (bisected in
+    /// [0, `preshape_open_deg`]) that leaves none of its vertices deeper than
+    /// `back_off` inside the object, the change added to the trajectory `[B, T + 1, 51]`
+    /// along the ramp i / T (which adds no third difference): the hand arrives touching
+    /// where JTO pressed in, and the lift test's squeeze makes the grip.
+    fn back_off(
+        &self,
+        p: &Preshape,
+        field: &GridSdf,
+        frames: &Tensor,
+        target: &Tensor,
+    ) -> Result<(Tensor, Tensor), PlanError> {
+        tch::no_grad(|| {
+            let kind = self.layer.kind();
+            let dev = target.device();
+            let b = target.size()[0] as usize;
+            let t: Vec<f64> = Vec::try_from(target.to_kind(Kind::Double).flatten(0, -1))?;
+            let depth = self.config.back_off;
+            // Per (sample, finger) the bracket [lo, hi] of opening angles.
+            let mut lo = vec![[0.0f64; 5]; b];
+            let mut hi = vec![[p.angle; 5]; b];
+            let deepest = |angles: &[[f64; 5]]| -> Result<Vec<[f64; 5]>, PlanError> {
+                // Every (sample, finger) pose with that finger opened, in one pass.
+                let mut poses = Vec::with_capacity(b * 5 * 51);
+                for (i, a) in angles.iter().enumerate() {
+                    let row = &t[i * 51..(i + 1) * 51];
+                    for (f, &ang) in a.iter().enumerate() {
+                        poses.extend_from_slice(&row[..6]);
+                        poses.extend_from_slice(&p.open_finger(&row[6..], f, ang));
+                    }
+                }
+                let poses = Tensor::from_slice(&poses)
+                    .view([b as i64, 5, 51])
+                    .to_kind(kind)
+                    .to_device(dev);
+                let v = self.hand(&poses)?.vertices;
+                let d = field
+                    .lookup(&v.reshape([b as i64, -1, 3]))?
+                    .reshape([b as i64, 5, -1]);
+                let mut out = vec![[0.0; 5]; b];
+                for (f, ids) in p.fingers.iter().enumerate() {
+                    let df = d
+                        .select(1, f as i64)
+                        .index_select(1, &Tensor::from_slice(ids).to_device(dev));
+                    let m: Vec<f64> =
+                        Vec::try_from((-df).amax(&[1i64][..], false).to_kind(Kind::Double))?;
+                    for (i, x) in m.into_iter().enumerate() {
+                        out[i][f] = x;
+                    }
+                }
+                Ok(out)
+            };
+            let at_zero = deepest(&lo)?;
+            for _ in 0..8 {
+                let mid: Vec<[f64; 5]> = (0..b)
+                    .map(|i| std::array::from_fn(|f| 0.5 * (lo[i][f] + hi[i][f])))
+                    .collect();
+                let m = deepest(&mid)?;
+                for i in 0..b {
+                    for f in 0..5 {
+                        if m[i][f] <= depth {
+                            hi[i][f] = mid[i][f];
+                        } else {
+                            lo[i][f] = mid[i][f];
+                        }
+                    }
+                }
+            }
+            let mut out = t.clone();
+            for i in 0..b {
+                for f in 0..5 {
+                    if at_zero[i][f] > depth {
+                        let row = &out[i * 51..(i + 1) * 51];
+                        let opened = p.open_finger(&row[6..], f, hi[i][f]);
+                        out[i * 51 + 6..(i + 1) * 51].copy_from_slice(&opened);
+                    }
+                }
+            }
+            let new = Tensor::from_slice(&out)
+                .view([b as i64, 51])
+                .to_kind(target.kind())
+                .to_device(dev);
+            let n = frames.size()[1];
+            let ramp = Tensor::arange(n, (frames.kind(), dev)) / (n - 1) as f64;
+            let frames = frames + (&new - target).unsqueeze(1) * ramp.view([1, -1, 1]);
+            Ok((frames, new))
         })
     }
 
@@ -930,9 +1092,12 @@ impl Planner<'_> {
     ) -> Result<Vec<f64>, PlanError> {
         tch::no_grad(|| {
             let (b, f) = (frames.size()[0], frames.size()[1]);
-            let v = self.hand(&frames.to_kind(self.layer.kind()))?.vertices;
+            let posed = self.hand(&frames.to_kind(self.layer.kind()))?;
+            let v = posed.vertices;
             let d = field.lookup(&v.reshape([b, -1, 3]))?.reshape([b, f, -1]);
-            let ptr = costs::penetration(&d).narrow(1, 0, f - 1);
+            let ptr = self
+                .with_skeleton(field, costs::penetration(&d), &posed.joints, &v)?
+                .narrow(1, 0, f - 1);
             Ok(Vec::try_from(ptr.mean_dim(
                 &[1i64][..],
                 false,

@@ -160,9 +160,23 @@ fn a_sample_plans_the_same_alone_and_inside_a_batch_of_32_with_other_objects() {
 
 #[test]
 fn one_joint_pass_gives_the_trajectory_and_grasp_costs_of_two_separate_ones() {
+    let plain = joint_pass_against_separate(&Config::default());
+    // With the skeleton's term, whose gradient reaches the pose through the joints too.
+    let mut cfg = Config::default();
+    cfg.planner.skeleton = 10.0;
+    cfg.planner.skeleton_margin = 0.01;
+    let boned = joint_pass_against_separate(&cfg);
+    assert!(
+        boned.0 > plain.0 + 1e-3 && boned.1 > plain.1 + 1e-3,
+        "the skeleton should add to both costs: {plain:?} → {boned:?}"
+    );
+}
+
+/// The joint pass's C_traj and C_grasp and their gradients against the separate
+/// passes' under `cfg`; returns the joint pass's (C_traj, C_grasp).
+fn joint_pass_against_separate(cfg: &Config) -> (f64, f64) {
     let c = case();
-    let cfg = Config::default();
-    let mut planner = planner(&c, &cfg);
+    let mut planner = planner(&c, cfg);
     let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
     planner.layer = &layer;
     let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
@@ -237,6 +251,7 @@ fn one_joint_pass_gives_the_trajectory_and_grasp_costs_of_two_separate_ones() {
             "{what}: differ by {d} (scale {m})"
         );
     }
+    (t1, g1)
 }
 
 #[test]
@@ -1423,4 +1438,257 @@ fn plan_then_close_appends_a_closing_onto_the_refined_pre_grasp() {
     };
     let (g0, g1) = (c.closest(&pose(&pre)), c.closest(&pose(&last)));
     assert!(g0 > 0.01 && g1 < 0.5 * g0, "gap {g0} → {g1}");
+}
+
+/// The open hand's posed vertices and skeleton points (`planner.skeleton`'s) for `pose`.
+fn skeleton_of(layer: &HandLayer, pose: &[f64; 51]) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+    let out = layer
+        .forward_pose(&Tensor::from_slice(pose).view([1, 51]))
+        .unwrap();
+    let pts = |x: &Tensor| -> Vec<[f64; 3]> {
+        Vec::<f64>::try_from(x.to_kind(Kind::Double).flatten(0, -1))
+            .unwrap()
+            .chunks(3)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect()
+    };
+    let skeleton = layer.skeleton(&out.joints, &out.vertices);
+    (pts(&out.vertices), pts(&skeleton))
+}
+
+#[test]
+fn the_skeleton_lies_inside_the_hand_and_counts_a_wall_its_vertices_straddle() {
+    let h = open_hand();
+    let layer = HandLayer::new(h, Device::Cpu, Kind::Double, true).unwrap();
+    // Inside the closed hand (winding number, independent of the skeleton's weights)
+    // at rest and in eight poses with every joint flexed by up to 46°.
+    let mut rng = util::SplitMix(7);
+    let mut outside = 0;
+    for k in 0..9 {
+        let flex: [f64; 15] = std::array::from_fn(|_| rng.uniform() * 0.8 * f64::from(k.min(1)));
+        let mut pose = [0.0; 51];
+        pose[6..].copy_from_slice(&h.anatomical_pose(&flex, &[0.0; 15]));
+        let (verts, skel) = skeleton_of(&layer, &pose);
+        assert_eq!(skel.len(), 76);
+        let hand = metrics::closed_hand(h, &verts);
+        for (i, p) in skel.iter().enumerate() {
+            let w = sdf::winding::winding_number(&hand, *p);
+            if w > 0.5 {
+                continue;
+            }
+            // Skinning loses volume at a flexed joint (the thumb's base at 45° leaves
+            // one point 1 mm outside): allowed within 1.5 mm, never at rest.
+            let d = sdf::ExactSdf::new(&hand, "hand").unwrap().distance(*p);
+            assert!(
+                k > 0 && d < 1.5e-3,
+                "pose {k}: skeleton point {i} outside the hand (winding {w}, {d} m out)"
+            );
+            outside += 1;
+        }
+    }
+    assert!(
+        outside <= 2,
+        "{outside} of 684 skeleton points outside the hand"
+    );
+    // A 6 mm wall across the index finger's middle phalanx (the rest hand's fingers run
+    // along +x): the term is planner.skeleton × Σ max(margin − d, 0) over the points,
+    // d the wall's exact distance, however few vertices lie inside it.
+    let (verts, skel) = skeleton_of(&layer, &[0.0; 51]);
+    let j = h.rest_joints();
+    let x0 = 0.5 * (j[2][0] + j[3][0]);
+    let (y0, z0) = (j[2][1], j[2][2]);
+    let (lo, hi) = (
+        [x0 - 0.003, y0 - 0.04, z0 - 0.04],
+        [x0 + 0.003, y0 + 0.04, z0 + 0.04],
+    );
+    let wall = mesh::primitives::cuboid(lo, hi);
+    let exact = sdf::ExactSdf::new(&wall, "wall").unwrap();
+    let grid = GridData::sample(&exact, 0.001, 0.02, None).unwrap();
+    let field = GridSdf::new(&[&grid], Device::Cpu, Kind::Double).unwrap();
+    let margin = 0.003;
+    let distance = |p: &[f64; 3]| {
+        // Inside the slab: minus the depth; outside: the distance to the box.
+        let out: Vec<f64> = (0..3).map(|k| (lo[k] - p[k]).max(p[k] - hi[k])).collect();
+        let outside = out.iter().map(|d| d.max(0.0).powi(2)).sum::<f64>().sqrt();
+        if outside > 0.0 {
+            outside
+        } else {
+            out.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+        }
+    };
+    let truth: f64 = skel.iter().map(|p| (margin - distance(p)).max(0.0)).sum();
+    let vertex_depth: f64 = verts.iter().map(|p| (-distance(p)).max(0.0)).sum();
+    assert!(
+        truth > 0.01,
+        "the wall should reach the index finger's bone ({truth})"
+    );
+    let ptr = |weight: f64| {
+        let mut cfg = Config::default();
+        cfg.planner.clearance = 0.0;
+        cfg.planner.skeleton = weight;
+        cfg.planner.skeleton_margin = margin;
+        let c = case();
+        let mut pl = planner(&c, &cfg);
+        pl.layer = &layer;
+        let (ptr, _) = pl
+            .frame_costs(
+                &field,
+                &Tensor::zeros([1, 1, 51], (Kind::Double, Device::Cpu)),
+            )
+            .unwrap();
+        f64::try_from(ptr.sum(Kind::Double)).unwrap()
+    };
+    let (without, with) = (ptr(0.0), ptr(10.0));
+    assert!(
+        (without - vertex_depth).abs() < 2e-4 * vertex_depth.max(1e-3),
+        "vertex C_ptr {without} against the wall's exact depth {vertex_depth}"
+    );
+    assert!(
+        ((with - without) - 10.0 * truth).abs() < 1e-3 * truth * 10.0,
+        "skeleton term {} against {}",
+        with - without,
+        10.0 * truth
+    );
+    assert!(
+        10.0 * truth > 3.0 * vertex_depth,
+        "the wall should count far more through the bones ({truth}) than the vertices ({vertex_depth})"
+    );
+}
+
+#[test]
+fn backing_off_opens_each_pressing_finger_to_the_surface_along_a_ramp() {
+    let c = case();
+    let h = open_hand();
+    // A target 2.5 cm down into the ball with the fingers half closed, and JTO's
+    // attraction far above its penetration weight: it leaves fingers pressed in.
+    let mut target = c.target.clone();
+    target[2] -= 0.025;
+    target[6..].copy_from_slice(&mano::pose::fist(h).map(|x| 0.5 * x));
+    let plan_with = |back_off: f64| {
+        let mut cfg = Config::default();
+        cfg.planner.max_iters = 40;
+        cfg.planner.back_off = back_off;
+        cfg.jto.omega = [2.0, 20.0, 0.2];
+        let mut pl = planner(&c, &cfg);
+        pl.preshape = tpgp_opt::Preshape::new(h, &cfg.planner);
+        let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Float).unwrap();
+        pl.plan(&field, &row(&c.start), &row(&target)).unwrap()
+    };
+    let (plain, backed) = (plan_with(0.0), plan_with(0.001));
+    // Each finger's deepest vertex in the exact SDF of the ball, metres.
+    let exact = sdf::ExactSdf::new(&c.ball, "ball").unwrap();
+    let layer = HandLayer::new(h, Device::Cpu, Kind::Double, true).unwrap();
+    let deepest = |pose: &Tensor| -> Vec<f64> {
+        let v = layer
+            .forward_pose(&pose.to_kind(Kind::Double).view([1, 51]))
+            .unwrap()
+            .vertices;
+        let v: Vec<f64> = Vec::try_from(v.flatten(0, -1)).unwrap();
+        mano::Finger::ALL
+            .iter()
+            .map(|f| {
+                h.finger_vertices(&[*f])
+                    .iter()
+                    .map(|&i| {
+                        let k = 3 * i as usize;
+                        -exact.distance([v[k], v[k + 1], v[k + 2]])
+                    })
+                    .fold(f64::NEG_INFINITY, f64::max)
+            })
+            .collect()
+    };
+    let (before, after) = (deepest(&plain.target), deepest(&backed.target));
+    println!("deepest vertex per finger (m): {before:?} → {after:?}");
+    assert!(
+        before.iter().filter(|&&d| d > 0.002).count() >= 2,
+        "the refined target should press at least two fingers in: {before:?}"
+    );
+    let theta = |p: &Tensor| -> Vec<f64> {
+        Vec::try_from(p.to_kind(Kind::Double).flatten(0, -1)).unwrap()[6..].to_vec()
+    };
+    let fully_open = |f: usize| {
+        // The finger opened the whole pre-shaping angle, computed here from the rest
+        // frames.
+        let joints = mano::Finger::ALL[f].joints();
+        let axes: [[f64; 3]; 15] = std::array::from_fn(|j| {
+            if joints.contains(&(j + 1)) {
+                h.rest_frames()[j].flexion_axis
+            } else {
+                [0.0; 3]
+            }
+        });
+        let open = mano::open_fingers(&theta(&plain.target), &axes, 20f64.to_radians());
+        let got = theta(&backed.target);
+        joints
+            .iter()
+            .flat_map(|&j| 3 * (j - 1)..3 * j)
+            .all(|k| (open[k] - got[k]).abs() < 1e-5)
+    };
+    for (f, (b, a)) in before.iter().zip(&after).enumerate() {
+        if *b > 0.001 {
+            // Within the bisection's resolution and the grid's interpolation error, or
+            // as far as the whole opening takes it.
+            assert!(
+                *a < 0.0015 || (fully_open(f) && a < b),
+                "finger {f}: {b} → {a}"
+            );
+        } else {
+            assert!(
+                (a - b).abs() < 1e-6,
+                "finger {f} did not press in and moved: {b} → {a}"
+            );
+        }
+    }
+    // The wrist untouched; θp changed by the ramp i / T of the target's change, so the
+    // start stays and no third difference is added.
+    let t = plain.frames.size()[1] - 1;
+    let change = &backed.target - &plain.target;
+    let diff = &backed.frames - &plain.frames;
+    assert!(
+        max_diff(
+            &change.narrow(1, 0, 6),
+            &change.narrow(1, 0, 6).zeros_like()
+        ) == 0.0
+    );
+    for i in 0..=t {
+        let want = &change * (i as f64 / t as f64);
+        assert!(
+            max_diff(&diff.select(1, i), &want) < 1e-6,
+            "frame {i} moved by other than the ramp"
+        );
+    }
+}
+
+#[test]
+fn an_early_wrist_arrival_runs_the_wrist_on_its_own_clock_and_leaves_the_fingers() {
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.planner.rotation_centre = RotationCentre::Wrist;
+    cfg.planner.approach_bend = 0.0;
+    let x = tpgp_opt::mapping::times(cfg.planner.frames, Kind::Double, Device::Cpu);
+    let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
+    let mut target = c.target.clone();
+    target[6..].copy_from_slice(&mano::pose::fist(open_hand()).map(|x| 0.5 * x));
+    let (s, t) = (row64(&c.start), row64(&target));
+    // S(a) = S(l) ≈ 0: F(x) = x, so each value is at its clock's time.
+    let a = Tensor::full([1, 51], -30.0, (Kind::Double, Device::Cpu));
+    let n = cfg.planner.frames;
+    let plain = planner(&c, &cfg).path(&s, &t, &a, &a, &x).get(0);
+    cfg.planner.wrist_arrival = 0.8;
+    let early = planner(&c, &cfg).path(&s, &t, &a, &a, &x).get(0);
+    for i in 0..=n {
+        let xi = i as f64 / n as f64;
+        let w = (xi / 0.8).min(1.0);
+        let want_wrist = &s.get(0).narrow(0, 0, 6) * (1.0 - w) + &t.get(0).narrow(0, 0, 6) * w;
+        let got = early.get(i as i64);
+        assert!(
+            max_diff(&got.narrow(0, 0, 6), &want_wrist) < 1e-9,
+            "frame {i}: the wrist is not at min(x / 0.8, 1)"
+        );
+        assert_eq!(
+            max_diff(&got.narrow(0, 6, 45), &plain.get(i as i64).narrow(0, 6, 45)),
+            0.0,
+            "frame {i}: the fingers moved"
+        );
+    }
 }
