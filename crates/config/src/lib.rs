@@ -303,8 +303,10 @@ pub struct JtoConfig {
     /// thumb, index and middle finger).
     pub attraction: AttractionSet,
     /// Adam's step on the target's translation θt as a fraction of the shared
-    /// `planner.lr` (1: the paper's one learning rate for everything, which on a
-    /// translation in metres is up to 2 cm a step; README, JTO).
+    /// `planner.lr` (ours, 0.1 by default: up to 2 mm a step; 1 is the paper's one
+    /// learning rate for everything, which on a translation in metres is up to 2 cm a
+    /// step and moved the refined palm a median 3.1 cm from a target 1.6 cm off the
+    /// ground truth; chosen on the validation split, docs/results.md).
     pub translation_step: f64,
     /// Ours: the same for the target's global orientation θg (1 = the paper's); with a
     /// small value JTO leaves the wrist's orientation where the input had it.
@@ -990,7 +992,7 @@ impl Default for JtoConfig {
             omega: [100.0, 20.0, 0.2],
             iters: 50,
             attraction: AttractionSet::Palmar,
-            translation_step: 1.0,
+            translation_step: 0.1,
             orient_step: 1.0,
             stay_space: StaySpace::Planning,
             object_penetration: 0.0,

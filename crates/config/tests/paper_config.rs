@@ -17,8 +17,8 @@ fn paper_toml_states_the_papers_values() {
     assert_eq!(cfg.jto.omega, [100.0, 20.0, 0.2]);
     assert_eq!(cfg.jto.iters, 50);
     assert_eq!(cfg.jto.attraction, AttractionSet::Palmar);
-    assert_eq!(cfg.jto.translation_step, 1.0);
-    assert_eq!(cfg.jto.steps(), [1.0, 1.0]);
+    assert_eq!(cfg.jto.translation_step, 0.1);
+    assert_eq!(cfg.jto.steps(), [0.1, 1.0]);
     assert_eq!(cfg.planner.lr, 2e-2);
     assert_eq!(cfg.planner.max_iters, 200);
     assert_eq!(cfg.planner.early_stop, 1e-3);
