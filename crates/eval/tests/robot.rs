@@ -98,6 +98,9 @@ fn chomp_and_cem_plan_robot_reaches_within_the_joint_limits() {
     // Fewer iterations and a smaller population than the defaults keep the test short.
     cfg.chomp.iterations = 60;
     cfg.jto.iters = 30;
+    // The paper's step on the wrist: in 30 iterations a tenth of it (the default) takes
+    // Allegro's target only a third of the way out of the cylinder.
+    cfg.jto.translation_step = 1.0;
     cfg.cem.population = 12;
     cfg.cem.iterations = 6;
     let grid = sdf::grid::planner_grid(&cyl, "cylinder", &cfg.grid, None).unwrap();

@@ -14,6 +14,15 @@ fn row(v: &[f64]) -> Tensor {
     Tensor::from_slice(v).view([1, 51]).to_kind(Kind::Float)
 }
 
+/// The case's target lowered by `depth` metres into the ball, its fingers closed to
+/// `closing` of the fist.
+fn sunk_target(c: &Case, depth: f64, closing: f64) -> Vec<f64> {
+    let mut target = c.target.clone();
+    target[2] -= depth;
+    target[6..].copy_from_slice(&mano::pose::fist(open_hand()).map(|x| closing * x));
+    target
+}
+
 fn planner<'a>(c: &'a Case, cfg: &'a Config) -> Planner<'a> {
     Planner {
         layer: &c.layer,
@@ -257,11 +266,8 @@ fn joint_pass_against_separate(cfg: &Config) -> (f64, f64) {
 #[test]
 fn jto_reduces_the_targets_penetration_and_nan_samples_fail_alone() {
     let c = case();
-    let h = open_hand();
-    // A target pushed 1.5 cm down into the ball, fingers half closed.
-    let mut target = c.target.clone();
-    target[2] -= 0.035;
-    target[6..].copy_from_slice(&mano::pose::fist(h).map(|x| 0.3 * x));
+    // A target pushed 3.5 cm down into the ball, fingers a third closed.
+    let target = sunk_target(&c, 0.035, 0.3);
     let mut cfg = Config::default();
     cfg.planner.max_iters = 60;
     let planner = planner(&c, &cfg);
@@ -1106,12 +1112,9 @@ fn the_plan_returned_is_the_one_its_last_recorded_cost_was_evaluated_at() {
 #[test]
 fn c_obj_points_lie_on_the_object_near_the_target_and_jto_pushes_them_out_of_the_hand() {
     let c = case();
-    let h = open_hand();
     // The JTO test's target, 3.5 cm down into the ball; a second one 20 cm above it,
     // whose hand is nowhere near the ball.
-    let mut target = c.target.clone();
-    target[2] -= 0.035;
-    target[6..].copy_from_slice(&mano::pose::fist(h).map(|x| 0.3 * x));
+    let target = sunk_target(&c, 0.035, 0.3);
     let mut far = target.clone();
     far[2] += 0.2;
     let t = Tensor::from_slice(&[target.clone(), far].concat())
@@ -1561,9 +1564,7 @@ fn backing_off_opens_each_pressing_finger_to_the_surface_along_a_ramp() {
     let h = open_hand();
     // A target 2.5 cm down into the ball with the fingers half closed, and JTO's
     // attraction far above its penetration weight: it leaves fingers pressed in.
-    let mut target = c.target.clone();
-    target[2] -= 0.025;
-    target[6..].copy_from_slice(&mano::pose::fist(h).map(|x| 0.5 * x));
+    let target = sunk_target(&c, 0.025, 0.5);
     let plan_with = |back_off: f64| {
         let mut cfg = Config::default();
         cfg.planner.max_iters = 40;
