@@ -954,17 +954,28 @@ fn a_bent_approach_arrives_along_the_targets_palm_normal_and_keeps_both_ends() {
     );
 }
 
-#[test]
-fn each_time_base_moves_the_first_and_last_steps_by_its_own_share() {
-    let c = case();
+/// A config under which every value runs on its own F with the translation on a
+/// straight line, the frames' times x, and logits a = l = −30 (S ≈ 0: F(x) = x at the
+/// uniform time base).
+fn straight_paths() -> (Config, Tensor, Tensor) {
     let mut cfg = Config::default();
-    // Every value on its own F, the translation on a straight line.
     cfg.planner.rotation_centre = RotationCentre::Wrist;
     cfg.planner.approach_bend = 0.0;
     let x = tpgp_opt::mapping::times(cfg.planner.frames, Kind::Double, Device::Cpu);
-    let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
-    let (s, t) = (row64(&c.start), row64(&c.target));
     let a = Tensor::full([1, 51], -30.0, (Kind::Double, Device::Cpu));
+    (cfg, x, a)
+}
+
+/// A `[1, 51]` f64 pose.
+fn row64(v: &[f64]) -> Tensor {
+    Tensor::from_slice(v).view([1, 51])
+}
+
+#[test]
+fn each_time_base_moves_the_first_and_last_steps_by_its_own_share() {
+    let c = case();
+    let (mut cfg, x, a) = straight_paths();
+    let (s, t) = (row64(&c.start), row64(&c.target));
     let n = cfg.planner.frames as i64;
     let total = max_diff(&t, &s);
     for base in [TimeBase::Uniform, TimeBase::MinJerk, TimeBase::EaseOut] {
@@ -1663,16 +1674,10 @@ fn backing_off_opens_each_pressing_finger_to_the_surface_along_a_ramp() {
 #[test]
 fn an_early_wrist_arrival_runs_the_wrist_on_its_own_clock_and_leaves_the_fingers() {
     let c = case();
-    let mut cfg = Config::default();
-    cfg.planner.rotation_centre = RotationCentre::Wrist;
-    cfg.planner.approach_bend = 0.0;
-    let x = tpgp_opt::mapping::times(cfg.planner.frames, Kind::Double, Device::Cpu);
-    let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
-    let mut target = c.target.clone();
-    target[6..].copy_from_slice(&mano::pose::fist(open_hand()).map(|x| 0.5 * x));
+    // F(x) = x: each value is at its clock's time.
+    let (mut cfg, x, a) = straight_paths();
+    let target = sunk_target(&c, 0.0, 0.5);
     let (s, t) = (row64(&c.start), row64(&target));
-    // S(a) = S(l) ≈ 0: F(x) = x, so each value is at its clock's time.
-    let a = Tensor::full([1, 51], -30.0, (Kind::Double, Device::Cpu));
     let n = cfg.planner.frames;
     let plain = planner(&c, &cfg).path(&s, &t, &a, &a, &x).get(0);
     cfg.planner.wrist_arrival = 0.8;
