@@ -693,27 +693,36 @@ impl Planner<'_> {
         original: &Tensor,
         points: Option<&Tensor>,
     ) -> Result<Tensor, PlanError> {
-        self.grasp_cost_deferred(field, refined, original, points, None)
+        self.grasp_cost_deferred(field, refined, original, points, None, None)
     }
 
-    /// [`Self::grasp_cost`] with the hand pass's backward deferred to `pending` where
-    /// given ([`Self::finish_backward`] after the cost's backward).
+    /// [`Self::grasp_cost`] of the hands `residual` (`[B, 45]`, added to the decoded θp
+    /// as [`Self::hand_params`] adds it; with HPoser the input's round-trip error) makes,
+    /// with the hand pass's backward deferred to `pending` where given
+    /// ([`Self::finish_backward`] after the cost's backward).
     pub fn grasp_cost_deferred(
         &self,
         field: &GridSdf,
         refined: &Tensor,
         original: &Tensor,
         points: Option<&Tensor>,
+        residual: Option<&Tensor>,
         pending: Option<&mut Vec<Deferred>>,
     ) -> Result<Tensor, PlanError> {
-        let (d, joints, vertices) = self.distances(field, &refined.unsqueeze(1), None, pending)?;
+        let frame_residual = residual.map(|r| r.unsqueeze(1));
+        let (d, joints, vertices) = self.distances(
+            field,
+            &refined.unsqueeze(1),
+            frame_residual.as_ref(),
+            pending,
+        )?;
         let ptr = self.with_skeleton(field, costs::penetration(&d), &joints, &vertices)?;
         let d = d.squeeze_dim(1);
         let att = d.index_select(1, &self.attraction);
         let g = costs::grasp_cost(
             &ptr.squeeze_dim(1),
             &costs::attraction(&att),
-            &self.stay_point(refined, None),
+            &self.stay_point(refined, residual),
             original,
             self.jto.omega,
         );
@@ -722,13 +731,13 @@ impl Planner<'_> {
 
     /// What C_grasp's stay term measures of a refined target (`[B, dim]`): itself (the
     /// planning space), or with `jto.stay_space = "pose"` and HPoser its hand parameters
-    /// `[B, 51]` — θp decoded, plus the target's residual of `ends` — to be compared with
-    /// the input target's ([`Self::stay_reference`]).
-    fn stay_point(&self, refined: &Tensor, ends: Option<&Ends>) -> Tensor {
+    /// `[B, 51]` — θp decoded, plus the target's `residual` (`[B, 45]`: that of
+    /// [`Ends`]) — to be compared with the input target's ([`Self::stay_reference`]).
+    fn stay_point(&self, refined: &Tensor, residual: Option<&Tensor>) -> Tensor {
         if self.prior.is_none() || self.jto.stay_space == StaySpace::Planning {
             return refined.shallow_clone();
         }
-        let residual = ends.map(|e| e.target.unsqueeze(1));
+        let residual = residual.map(|r| r.unsqueeze(1));
         self.hand_params(&refined.unsqueeze(1), residual.as_ref())
             .squeeze_dim(1)
     }
@@ -788,7 +797,7 @@ impl Planner<'_> {
             let g = costs::grasp_cost(
                 &ptr.select(1, t),
                 &costs::attraction(&last.index_select(1, &self.attraction)),
-                &self.stay_point(refined, ends),
+                &self.stay_point(refined, ends.map(|e| &e.target)),
                 original,
                 self.jto.omega,
             );
@@ -1154,6 +1163,9 @@ pub struct TargetRefiner {
     step: Option<Tensor>,
     /// `[1, dim]` bounds every step is projected into ([`Self::within`]).
     bounds: Option<(Tensor, Tensor)>,
+    /// `[B, 45]` added to the decoded θp of every refined target C_grasp sees
+    /// ([`Self::with_residual`]).
+    residual: Option<Tensor>,
 }
 
 impl TargetRefiner {
@@ -1178,7 +1190,16 @@ impl TargetRefiner {
             original,
             step,
             bounds: None,
+            residual: None,
         }
+    }
+
+    /// C_grasp taken of the hands with `residual` (`[B, 45]`) added to the decoded θp
+    /// ([`Planner::hand_params`]): with HPoser, the input's round-trip error, so that
+    /// the cost is that of the grasp the refined code and the residual make together.
+    pub fn with_residual(mut self, residual: Tensor) -> Self {
+        self.residual = Some(residual.detach());
+        self
     }
 
     pub fn refined(&self) -> &Tensor {
@@ -1214,7 +1235,14 @@ impl TargetRefiner {
         let kind = self.refined.kind();
         let r = self.refined.detach().set_requires_grad(true);
         let mut pending = Vec::new();
-        let g = planner.grasp_cost_deferred(field, &r, stay, points, Some(&mut pending))?;
+        let g = planner.grasp_cost_deferred(
+            field,
+            &r,
+            stay,
+            points,
+            self.residual.as_ref(),
+            Some(&mut pending),
+        )?;
         g.sum(kind).backward();
         planner.finish_backward(pending)?;
         let grad = r.grad();

@@ -62,7 +62,8 @@ pub fn keep_failed(input: &Tensor, refined: &Tensor, status: &mut [Status]) -> T
 
 /// JTO alone (Eq. 7 without a trajectory): `jto.iters` Adam steps on C_grasp from the
 /// input target, in the planner's space (θ, or HPoser's latent with the prior's
-/// round-trip error of the input added back to θp).
+/// round-trip error of the input added back to θp — in the cost of every step as in the
+/// grasp returned, so that what is optimised is what comes back).
 impl GraspRefiner for Planner<'_> {
     fn refine(&self, field: &GridSdf, target: &Tensor) -> Result<Refined, PlanError> {
         let b = check_targets(field, target)? as usize;
@@ -72,7 +73,15 @@ impl GraspRefiner for Planner<'_> {
         let original = tch::no_grad(|| self.encode(&target)).detach();
         let stay = self.stay_reference(&original, &target);
         let points = self.object_points(field, &target)?;
+        // The prior's reconstruction error of the input, kept (`exact_ends`' idea).
+        let miss = self.prior.map(|_| {
+            let n = self.theta_dim();
+            tch::no_grad(|| target.narrow(1, 6, n) - self.decode(&original).narrow(1, 6, n))
+        });
         let mut refiner = TargetRefiner::new(&original, self.config.lr, self.jto.steps());
+        if let Some(m) = &miss {
+            refiner = refiner.with_residual(m.shallow_clone());
+        }
         // JTO runs its fixed number of steps; no early stop.
         let mut tracker = Tracker::new(b, f64::NEG_INFINITY);
         for it in 0..self.jto.iters {
@@ -82,18 +91,9 @@ impl GraspRefiner for Planner<'_> {
             refiner.step_against(self, field, &stay, points.as_ref(), &mut tracker, it)?;
         }
         let refined = tch::no_grad(|| {
-            let p = self
-                .hand_params(&refiner.refined().unsqueeze(1), None)
-                .squeeze_dim(1);
-            match self.prior {
-                // The prior's reconstruction error of the input, kept (`exact_ends`' idea).
-                Some(_) => {
-                    let n = self.theta_dim();
-                    let miss = target.narrow(1, 6, n) - self.decode(&original).narrow(1, 6, n);
-                    Tensor::cat(&[p.narrow(1, 0, 6), p.narrow(1, 6, n) + miss], 1)
-                }
-                None => p,
-            }
+            let residual = miss.as_ref().map(|m| m.unsqueeze(1));
+            self.hand_params(&refiner.refined().unsqueeze(1), residual.as_ref())
+                .squeeze_dim(1)
         });
         let mut status: Vec<Status> = tracker
             .status

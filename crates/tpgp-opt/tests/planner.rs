@@ -1091,6 +1091,70 @@ fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input
 }
 
 #[test]
+fn jto_alone_with_a_prior_optimises_the_grasp_it_returns() {
+    // As a grasp refiner in HPoser's latent space, JTO adds the input's round-trip error
+    // back to the decoded θp of what it returns; each step's cost must be that grasp's
+    // too. One step is Adam's first (lr times the step factor against the gradient's
+    // sign), so it is recomputed here through libtorch's hand layer in θ: the gradient
+    // of C_grasp at θ(z) = clamp(D(z) + miss), the stay term off.
+    use tpgp_opt::GraspRefiner;
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.jto.iters = 1;
+    cfg.jto.omega = [100.0, 20.0, 0.0];
+    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    let hp = prior(Kind::Double);
+    let pl = Planner {
+        layer: &layer,
+        prior: Some(&hp),
+        ..planner(&c, &cfg)
+    };
+    let theta_space = Planner {
+        layer: &layer,
+        ..planner(&c, &cfg)
+    };
+    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
+    let t = row64(&sunk_target(&c, 0.01, 0.5));
+    let got = pl.refine(&field, &t).unwrap().target;
+
+    let z0 = pl.encode(&t).detach();
+    let miss = (t.narrow(1, 6, 45) - pl.decode(&z0).narrow(1, 6, 45)).unsqueeze(1);
+    assert!(
+        f64::try_from(miss.abs().max()).unwrap() > 0.1,
+        "the untrained prior must miss the target for the test to mean anything"
+    );
+    let theta = |z: &Tensor, r: Option<&Tensor>| pl.hand_params(&z.unsqueeze(1), r).squeeze_dim(1);
+    // ∂C_grasp(θ(z))/∂z at z0, with or without the residual.
+    let gradient = |r: Option<&Tensor>| {
+        let z = z0.copy().set_requires_grad(true);
+        let th = theta(&z, r);
+        let cost = theta_space
+            .grasp_cost(&field, &th, &th.detach(), None)
+            .unwrap();
+        cost.sum(Kind::Double).backward();
+        z.grad()
+    };
+    let g = gradient(Some(&miss));
+    let mut w = vec![1.0; 11];
+    w[..3].fill(cfg.jto.translation_step);
+    let w = Tensor::from_slice(&w).view([1, 11]);
+    let z1 = &z0 - (&g / (g.abs() + 1e-8)) * w * cfg.planner.lr;
+    let want = tch::no_grad(|| theta(&z1, Some(&miss)));
+    let d = max_diff(&got, &want);
+    assert!(
+        d < 1e-9,
+        "refined grasp differs from the step on its own cost by {d}"
+    );
+    // And it is not the step on the prior's reconstruction alone.
+    let g_old = gradient(None);
+    let flips = f64::try_from(g.sign().ne_tensor(&g_old.sign()).sum(Kind::Double)).unwrap();
+    assert!(
+        flips > 0.0,
+        "the residual must change the step for the test to mean anything"
+    );
+}
+
+#[test]
 fn the_plan_returned_is_the_one_its_last_recorded_cost_was_evaluated_at() {
     // Without JTO, HPoser and pre-shaping the frames are the planning space itself, so
     // the trajectory cost of the returned frames can be recomputed from them (C_reg is
