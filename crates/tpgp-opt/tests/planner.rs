@@ -186,9 +186,8 @@ fn one_joint_pass_gives_the_trajectory_and_grasp_costs_of_two_separate_ones() {
 fn joint_pass_against_separate(cfg: &Config) -> (f64, f64) {
     let c = case();
     let mut planner = planner(&c, cfg);
-    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    let (layer, field) = in_f64(&c);
     planner.layer = &layer;
-    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
     let row = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
     let (s, t) = (row(&c.start), row(&c.target));
     // A refined target a little lower and with the fingers bent, (a, l) off zero.
@@ -335,6 +334,28 @@ fn half_fist_target(c: &Case) -> Vec<f64> {
     target
 }
 
+/// The open hand's layer and the case's grid, both in f64.
+fn in_f64(c: &Case) -> (HandLayer, GridSdf) {
+    (
+        HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap(),
+        GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap(),
+    )
+}
+
+/// [`planner`] on `layer` with the prior `hp`.
+fn in_latent<'a>(
+    c: &'a Case,
+    cfg: &'a Config,
+    layer: &'a HandLayer,
+    hp: &'a hposer::Hposer,
+) -> Planner<'a> {
+    Planner {
+        layer,
+        prior: Some(hp),
+        ..planner(c, cfg)
+    }
+}
+
 fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
     f64::try_from((a - b).abs().max()).unwrap()
 }
@@ -426,14 +447,9 @@ fn latent_gradient(centre: RotationCentre) {
     let c = case();
     let mut cfg = Config::default();
     cfg.planner.rotation_centre = centre;
-    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    let (layer, field) = in_f64(&c);
     let hp = prior(Kind::Double);
-    let pl = Planner {
-        layer: &layer,
-        prior: Some(&hp),
-        ..planner(&c, &cfg)
-    };
-    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
+    let pl = in_latent(&c, &cfg, &layer, &hp);
     // Both ends 3 cm lower than in `case`: the palm passes through the ball, so the
     // penetration term has a gradient.
     let row64 = |v: &[f64]| {
@@ -661,7 +677,6 @@ fn the_clearance_margin_is_the_object_grown_by_it_before_the_ramp() {
         *v -= margin as f32;
     }
     let grown = GridSdf::new(&[&grown], Device::Cpu, Kind::Double).unwrap();
-    let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
     let (s, t) = (row64(&c.start), row64(&c.target));
     let a = Tensor::full([1, 51], -3.0, (Kind::Double, Device::Cpu));
     let l = Tensor::full([1, 51], -1.0, (Kind::Double, Device::Cpu));
@@ -840,7 +855,6 @@ fn turning_about_the_palm_moves_the_palm_centre_on_the_line_and_keeps_both_ends(
     cfg.planner.approach_bend = 0.0;
     let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
     let x = tpgp_opt::mapping::times(cfg.planner.frames, Kind::Double, Device::Cpu);
-    let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
     // The target turned 60° about a tilted axis from the start's orientation.
     let mut target = c.target.to_vec();
     let axis = [0.6f64, -0.48, 0.64];
@@ -919,7 +933,6 @@ fn a_bent_approach_arrives_along_the_targets_palm_normal_and_keeps_both_ends() {
     let mut cfg = Config::default();
     cfg.planner.rotation_centre = RotationCentre::Palm;
     let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
-    let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
     let (s, t) = (row64(&c.start), row64(&c.target));
     let a = Tensor::full([1, 51], -4.0, (Kind::Double, Device::Cpu));
     let n = cfg.planner.frames as i64;
@@ -1015,15 +1028,9 @@ fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input
     cfg.jto.stay_space = tpgp_config::StaySpace::Pose;
     // Only the stay term: no penetration or attraction weight.
     cfg.jto.omega = [0.0, 0.0, 1.0];
-    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    let (layer, field) = in_f64(&c);
     let hp = prior(Kind::Double);
-    let pl = Planner {
-        layer: &layer,
-        prior: Some(&hp),
-        ..planner(&c, &cfg)
-    };
-    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
-    let row64 = |v: &[f64]| Tensor::from_slice(v).view([1, 51]);
+    let pl = in_latent(&c, &cfg, &layer, &hp);
     let (s, t) = (row64(&c.start), row64(&half_fist_target(&c)));
     let ends = pl.ends(&s, &t).unwrap();
     let (zs, zt) = (pl.encode(&s), pl.encode(&t));
@@ -1102,18 +1109,13 @@ fn jto_alone_with_a_prior_optimises_the_grasp_it_returns() {
     let mut cfg = Config::default();
     cfg.jto.iters = 1;
     cfg.jto.omega = [100.0, 20.0, 0.0];
-    let layer = HandLayer::new(open_hand(), Device::Cpu, Kind::Double, true).unwrap();
+    let (layer, field) = in_f64(&c);
     let hp = prior(Kind::Double);
-    let pl = Planner {
-        layer: &layer,
-        prior: Some(&hp),
-        ..planner(&c, &cfg)
-    };
+    let pl = in_latent(&c, &cfg, &layer, &hp);
     let theta_space = Planner {
         layer: &layer,
         ..planner(&c, &cfg)
     };
-    let field = GridSdf::new(&[&c.grid], Device::Cpu, Kind::Double).unwrap();
     let t = row64(&sunk_target(&c, 0.01, 0.5));
     let got = pl.refine(&field, &t).unwrap().target;
 
