@@ -319,6 +319,15 @@ pub struct JtoConfig {
     /// test that sees thin walls (bowls, mugs, plates), which C_ptr on the hand's
     /// vertices alone lets fingers cross. 0: the paper's C_grasp.
     pub object_penetration: f64,
+    /// Ours (0: off, the paper's C_att): only the attraction vertices within this
+    /// distance of the object's surface at the input target are pulled onto it
+    /// (metres) — the contacts the input grasp itself makes — so that JTO refines a
+    /// fingertip grasp's contacts instead of pressing all of each finger's palmar side
+    /// onto the object. TPGP's own JTO only (not JTO alone or CHOMP's). Measured on
+    /// the validation split and not chosen: the grip this PD hand gets comes from the
+    /// vertices pressed in (docs/results.md).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub attraction_within: f64,
 }
 
 /// Where JTO's stay-close term ‖P − P̂‖ (Eq. 7) measures the refined target's distance
@@ -996,6 +1005,7 @@ impl Default for JtoConfig {
             orient_step: 1.0,
             stay_space: StaySpace::Planning,
             object_penetration: 0.0,
+            attraction_within: 0.0,
         }
     }
 }
@@ -1378,6 +1388,7 @@ impl Config {
             c.non_negative(&format!("jto.omega[{i}]"), *w);
         }
         c.non_negative("jto.object_penetration", j.object_penetration);
+        c.non_negative("jto.attraction_within", j.attraction_within);
         c.check(
             "jto.translation_step",
             j.translation_step > 0.0 && j.translation_step <= 10.0,

@@ -585,7 +585,19 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
         // As the planner runs it: the hand pass's backward, where deferred, after the
         // costs'.
         let pass = |pending: &mut Vec<mano::fused::Deferred>| {
-            tpgp.joint_costs(&field, &s, &r, &t, &a, &l, true, None, None, Some(pending))
+            tpgp.joint_costs(
+                &field,
+                &s,
+                &r,
+                &t,
+                &a,
+                &l,
+                true,
+                None,
+                None,
+                None,
+                Some(pending),
+            )
         };
         let fwd = rec.add(
             &grp,

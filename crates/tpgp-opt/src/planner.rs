@@ -599,6 +599,26 @@ impl Planner<'_> {
 
     /// C_grasp `g` plus ω_obj·C_obj of the posed target vertices `[B, V, 3]` against
     /// `points` where given, differentiable through the vertices and their normals.
+    /// `[B, K]`: 1 for the attraction vertices within `jto.attraction_within` of the
+    /// surface at the input `target` (`[B, P]` hand parameters), 0 for the rest; `None`
+    /// where every one is pulled (the key at 0, or JTO off).
+    pub fn attraction_mask(
+        &self,
+        field: &GridSdf,
+        target: &Tensor,
+    ) -> Result<Option<Tensor>, PlanError> {
+        let within = self.jto.attraction_within;
+        if !self.jto.enabled || within == 0.0 {
+            return Ok(None);
+        }
+        let kind = self.layer.kind();
+        let d =
+            tch::no_grad(|| self.posed_distances(field, &target.to_kind(kind).unsqueeze(1), None))?
+                .0;
+        let att = d.select(1, 0).index_select(1, &self.attraction);
+        Ok(Some(att.abs().lt(within).to_kind(kind).detach()))
+    }
+
     fn with_object_term(
         &self,
         g: Tensor,
@@ -773,6 +793,7 @@ impl Planner<'_> {
         refine: bool,
         ends: Option<&Ends>,
         points: Option<&Tensor>,
+        att_mask: Option<&Tensor>,
         pending: Option<&mut Vec<Deferred>>,
     ) -> Result<(Tensor, Option<Tensor>), PlanError> {
         let t = self.config.frames as i64;
@@ -794,9 +815,14 @@ impl Planner<'_> {
         }
         let grasp = if refine {
             let last = d.select(1, t);
+            let att = last.index_select(1, &self.attraction);
+            let att = match att_mask {
+                Some(m) => att * m,
+                None => att,
+            };
             let g = costs::grasp_cost(
                 &ptr.select(1, t),
-                &costs::attraction(&last.index_select(1, &self.attraction)),
+                &costs::attraction(&att),
                 &self.stay_point(refined, ends.map(|e| &e.target)),
                 original,
                 self.jto.omega,
@@ -858,6 +884,7 @@ impl Planner<'_> {
         });
         let stay = self.stay_reference(&original, target);
         let points = self.object_points(field, target)?;
+        let att_mask = self.attraction_mask(field, target)?;
         let mut al = Tensor::from_slice(&self.config.initial_logits(dim as usize))
             .to_kind(kind)
             .to_device(dev)
@@ -911,6 +938,7 @@ impl Planner<'_> {
                 refine,
                 ends_now,
                 points.as_ref().map(pick).as_ref(),
+                att_mask.as_ref().map(pick).as_ref(),
                 Some(&mut pending),
             )?;
             let total = match &g {

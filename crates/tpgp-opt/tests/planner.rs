@@ -219,6 +219,7 @@ fn joint_pass_against_separate(cfg: &Config) -> (f64, f64) {
                     true,
                     None,
                     None,
+                    None,
                     Some(&mut pending),
                 )
                 .unwrap();
@@ -1051,6 +1052,7 @@ fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input
                 ends.as_ref(),
                 None,
                 None,
+                None,
             )
             .unwrap();
         f64::try_from(g.unwrap().sum(Kind::Double)).unwrap()
@@ -1419,6 +1421,87 @@ fn multi_start_keeps_per_sample_the_plan_whose_approach_penetrates_least() {
 /// JTO alone as a grasp refiner: a palm-down pose sunk 1 cm into the ball comes out
 /// with less than half its depth, one raised 1.5 cm above it with less than half the
 /// gap; a NaN target fails alone and keeps its input.
+#[test]
+fn attraction_within_pulls_only_the_vertices_near_the_surface_at_the_input() {
+    // `jto.attraction_within`: JTO's C_att counts only the attraction vertices within the
+    // key's distance of the surface at the input target. The mask is checked against the
+    // ball's exact distance at the vertices libtorch's layer poses (the grid errs by a
+    // fraction of its 3 mm cell: vertices within 1 mm of the threshold are not compared),
+    // and C_att of the joint pass against the masked sum of the grid's own values there.
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.jto.attraction_within = 0.01;
+    cfg.jto.omega = [0.0, 1.0, 0.0];
+    let (layer, field) = in_f64(&c);
+    let pl = Planner {
+        layer: &layer,
+        ..planner(&c, &cfg)
+    };
+    let t = row64(&sunk_target(&c, 0.01, 0.5));
+    let mask = pl
+        .attraction_mask(&field, &t)
+        .unwrap()
+        .expect("the key is on");
+    let mask: Vec<f64> = Vec::try_from(mask.view([-1])).unwrap();
+    let ids: Vec<i64> = Vec::try_from(&pl.attraction).unwrap();
+    assert_eq!(mask.len(), ids.len());
+    let v = layer.forward_pose(&t).unwrap().vertices;
+    let v: Vec<f64> = Vec::try_from(v.view([-1])).unwrap();
+    let at = |i: i64| [0, 1, 2].map(|k| v[3 * i as usize + k]);
+    let exact = sdf::ExactSdf::new(&c.ball, "ball").unwrap();
+    let (mut near, mut compared) = (0, 0);
+    for (&i, &m) in ids.iter().zip(&mask) {
+        let d = exact.distance(at(i)).abs();
+        near += usize::from(m == 1.0);
+        if (d - 0.01).abs() > 0.001 {
+            compared += 1;
+            assert_eq!(m, f64::from(u8::from(d < 0.01)), "vertex {i} at {d} m");
+        }
+    }
+    assert!(
+        near > 0 && near < ids.len() && compared > ids.len() / 2,
+        "{near} of {} near, {compared} compared",
+        ids.len()
+    );
+    // C_att with the mask: the grid's |value| summed over the masked vertices.
+    let a = Tensor::full([1, 51], -4.0, (Kind::Double, Device::Cpu));
+    let grasp = |m: Option<&Tensor>| {
+        let (_, g) = pl
+            .joint_costs(
+                &field,
+                &row64(&c.start),
+                &t,
+                &t,
+                &a,
+                &a,
+                true,
+                None,
+                None,
+                m,
+                None,
+            )
+            .unwrap();
+        f64::try_from(g.unwrap().sum(Kind::Double)).unwrap()
+    };
+    let m = Tensor::from_slice(&mask).view([1, -1]);
+    let want: f64 = ids
+        .iter()
+        .zip(&mask)
+        .map(|(&i, &w)| w * c.grid.value_at(at(i)).abs())
+        .sum();
+    let got = grasp(Some(&m));
+    assert!((got - want).abs() < 1e-9 * want.max(1.0), "{got} vs {want}");
+    assert_eq!(grasp(Some(&m.ones_like())), grasp(None));
+    // Off (0, the default) or without JTO there is no mask.
+    cfg.jto.attraction_within = 0.0;
+    assert!(
+        planner(&c, &cfg)
+            .attraction_mask(&field, &t)
+            .unwrap()
+            .is_none()
+    );
+}
+
 #[test]
 fn jto_alone_lifts_a_sunk_grasp_lowers_a_raised_one_and_fails_a_nan_one_alone() {
     use tpgp_opt::GraspRefiner;
