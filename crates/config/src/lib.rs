@@ -328,6 +328,13 @@ pub struct JtoConfig {
     /// vertices pressed in (docs/results.md).
     #[serde(skip_serializing_if = "is_zero")]
     pub attraction_within: f64,
+    /// Ours (false: the paper's P̂ in the planning space): with HPoser and exact ends,
+    /// JTO also refines the target's round-trip residual θp − D(E(θp)) — the fingers in
+    /// θp, each joint, where the latent code moves them only along the decoder's
+    /// directions — its change counted in the stay term with the latent code's.
+    /// Measured on the validation split and not chosen (docs/results.md).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub refine_residual: bool,
 }
 
 /// Where JTO's stay-close term ‖P − P̂‖ (Eq. 7) measures the refined target's distance
@@ -1006,6 +1013,7 @@ impl Default for JtoConfig {
             stay_space: StaySpace::Planning,
             object_penetration: 0.0,
             attraction_within: 0.0,
+            refine_residual: false,
         }
     }
 }

@@ -93,6 +93,15 @@ impl Ends {
         }
     }
 
+    /// These ends with the target's residual replaced by `target` (`[B, 45]`).
+    pub fn with_target(&self, target: Tensor) -> Ends {
+        Ends {
+            start: self.start.shallow_clone(),
+            target,
+            open: self.open.as_ref().map(|(o, k)| (o.shallow_clone(), *k)),
+        }
+    }
+
     fn rows(&self, idx: &Tensor) -> Ends {
         Ends {
             start: self.start.index_select(0, idx),
@@ -796,11 +805,46 @@ impl Planner<'_> {
         att_mask: Option<&Tensor>,
         pending: Option<&mut Vec<Deferred>>,
     ) -> Result<(Tensor, Option<Tensor>), PlanError> {
+        self.joint_costs_with(
+            field, start, refined, original, a, l, refine, ends, None, points, att_mask, pending,
+        )
+    }
+
+    /// [`Self::joint_costs`] with the target frame's residual `live` (`[B, 45]`, JTO's
+    /// refined residual, `jto.refine_residual`) in place of `ends`' (which the frames
+    /// before it follow, held constant); the stay term then measures the pair (refined,
+    /// live) against `original`, which holds the input's code and residual side by side.
+    #[allow(clippy::too_many_arguments)]
+    pub fn joint_costs_with(
+        &self,
+        field: &GridSdf,
+        start: &Tensor,
+        refined: &Tensor,
+        original: &Tensor,
+        a: &Tensor,
+        l: &Tensor,
+        refine: bool,
+        ends: Option<&Ends>,
+        live: Option<&Tensor>,
+        points: Option<&Tensor>,
+        att_mask: Option<&Tensor>,
+        pending: Option<&mut Vec<Deferred>>,
+    ) -> Result<(Tensor, Option<Tensor>), PlanError> {
         let t = self.config.frames as i64;
         let x = mapping::times(self.config.frames, a.kind(), a.device());
         let f = self.path(start, &refined.detach(), a, l, &x);
         let f = Tensor::cat(&[f.narrow(1, 0, t), refined.unsqueeze(1)], 1);
-        let residual = ends.map(|e| e.along(&x));
+        let residual = ends.map(|e| {
+            let r = e.along(&x);
+            match live {
+                // The target frame's residual is JTO's variable; the path keeps its value.
+                Some(v) => {
+                    let end = r.narrow(1, t, 1) - e.target.unsqueeze(1) + v.unsqueeze(1);
+                    Tensor::cat(&[r.narrow(1, 0, t), end], 1)
+                }
+                None => r,
+            }
+        });
         let (d, ptr, dir, joints, vertices) =
             self.frame_terms(field, &f, residual.as_ref(), pending)?;
         let mut traj =
@@ -820,10 +864,17 @@ impl Planner<'_> {
                 Some(m) => att * m,
                 None => att,
             };
+            let stay = match live {
+                Some(v) if self.jto.stay_space == StaySpace::Planning => {
+                    Tensor::cat(&[refined, v], 1)
+                }
+                Some(v) => self.stay_point(refined, Some(v)),
+                None => self.stay_point(refined, ends.map(|e| &e.target)),
+            };
             let g = costs::grasp_cost(
                 &ptr.select(1, t),
                 &costs::attraction(&att),
-                &self.stay_point(refined, ends.map(|e| &e.target)),
+                &stay,
                 original,
                 self.jto.omega,
             );
@@ -882,7 +933,20 @@ impl Planner<'_> {
                 self.encode(&target.to_kind(kind)).detach(),
             )
         });
+        // `jto.refine_residual`: JTO's second variable, the target's residual.
+        let mut residual = match &ends {
+            Some(e) if self.jto.enabled && self.jto.refine_residual && self.prior.is_some() => {
+                Some(TargetRefiner::new(&e.target, self.config.lr, [1.0; 2]))
+            }
+            _ => None,
+        };
         let stay = self.stay_reference(&original, target);
+        let stay = match (&residual, &ends) {
+            (Some(_), Some(e)) if self.jto.stay_space == StaySpace::Planning => {
+                Tensor::cat(&[&stay, &e.target], 1)
+            }
+            _ => stay,
+        };
         let points = self.object_points(field, target)?;
         let att_mask = self.attraction_mask(field, target)?;
         let mut al = Tensor::from_slice(&self.config.initial_logits(dim as usize))
@@ -926,9 +990,18 @@ impl Planner<'_> {
             let refine = self.jto.enabled && it < self.jto.iters;
             let p = pick(&al).detach().set_requires_grad(true);
             let r = pick(refiner.refined()).detach().set_requires_grad(refine);
+            let live = residual
+                .as_ref()
+                .map(|v| pick(v.refined()).detach().set_requires_grad(refine));
+            // The frames before the target follow the refined residual, held constant.
+            let ends_iter = match (&live, ends_now) {
+                (Some(v), Some(e)) => Some(e.with_target(v.detach())),
+                _ => None,
+            };
+            let ends_now = ends_iter.as_ref().or(ends_now);
             let (a, l) = (p.narrow(1, 0, dim), p.narrow(1, dim, dim));
             let mut pending = Vec::new();
-            let (c, g) = self.joint_costs(
+            let (c, g) = self.joint_costs_with(
                 f_now,
                 &pick(&start),
                 &r,
@@ -937,6 +1010,7 @@ impl Planner<'_> {
                 &l,
                 refine,
                 ends_now,
+                live.as_ref(),
                 points.as_ref().map(pick).as_ref(),
                 att_mask.as_ref().map(pick).as_ref(),
                 Some(&mut pending),
@@ -955,6 +1029,9 @@ impl Planner<'_> {
             let mut grads = vec![p.grad()];
             if refine {
                 grads.push(r.grad());
+                if let Some(v) = &live {
+                    grads.push(v.grad());
+                }
             }
             let bad: Vec<bool> = Vec::try_from(
                 Tensor::cat(&grads, 1)
@@ -993,8 +1070,17 @@ impl Planner<'_> {
             );
             if refine {
                 refiner.apply(&scatter(&grads[1].nan_to_num(0.0, 0.0, 0.0), dim), &mask);
+                if let Some(v) = residual.as_mut() {
+                    let n = self.theta_dim() as i64;
+                    v.apply(&scatter(&grads[2].nan_to_num(0.0, 0.0, 0.0), n), &mask);
+                }
             }
         }
+        // The ends the returned frames follow: the refined residual at the target.
+        let ends = match (&residual, &ends) {
+            (Some(v), Some(e)) => Some(e.with_target(v.refined().detach())),
+            _ => ends,
+        };
         let x = mapping::times(self.config.frames, kind, dev);
         let refined = refiner.refined();
         let (frames, target) = tch::no_grad(|| {

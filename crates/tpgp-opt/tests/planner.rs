@@ -1422,6 +1422,103 @@ fn multi_start_keeps_per_sample_the_plan_whose_approach_penetrates_least() {
 /// with less than half its depth, one raised 1.5 cm above it with less than half the
 /// gap; a NaN target fails alone and keeps its input.
 #[test]
+fn refine_residual_moves_each_finger_joint_by_the_grasp_cost_of_theta() {
+    // `jto.refine_residual`: with HPoser JTO also refines the target's round-trip
+    // residual, so that its fingers move in θp. Its gradient through the joint pass
+    // (the hand's CPU pass, deferred) must be ∂C_grasp/∂θp of the same hand computed in
+    // θ through libtorch's layer (θp = D(z) + residual; the stay term off); a plan with it
+    // ends exactly at its refined target, whose fingers differ from the latent-only
+    // refinement's and penetrate less than the input's.
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.jto.omega = [100.0, 20.0, 0.0];
+    let (layer, field) = in_f64(&c);
+    let hp = prior(Kind::Double);
+    let pl = in_latent(&c, &cfg, &layer, &hp);
+    let theta_space = Planner {
+        layer: &layer,
+        ..planner(&c, &cfg)
+    };
+    let (s, t) = (row64(&c.start), row64(&sunk_target(&c, 0.01, 0.5)));
+    let ends = pl.ends(&s, &t).unwrap().expect("exact ends with a prior");
+    // As the planner takes them: codes without the encoder's graph.
+    let (zs, zt) = (pl.encode(&s).detach(), pl.encode(&t).detach());
+    let live = ends.target.copy().set_requires_grad(true);
+    let original = Tensor::cat(&[&zt, &ends.target], 1);
+    let a = Tensor::full([1, 11], -4.0, (Kind::Double, Device::Cpu));
+    let mut pending = Vec::new();
+    let (_, g) = pl
+        .joint_costs_with(
+            &field,
+            &zs,
+            &zt,
+            &original,
+            &a,
+            &a,
+            true,
+            Some(&ends),
+            Some(&live),
+            None,
+            None,
+            Some(&mut pending),
+        )
+        .unwrap();
+    g.unwrap().sum(Kind::Double).backward();
+    pl.finish_backward(pending).unwrap();
+    let got = live.grad();
+    let th = pl
+        .hand_params(&zt.unsqueeze(1), Some(&ends.target.unsqueeze(1)))
+        .squeeze_dim(1)
+        .detach()
+        .set_requires_grad(true);
+    assert!(max_diff(&th, &t) < 1e-9, "exact ends: the target itself");
+    let cost = theta_space
+        .grasp_cost(&field, &th, &th.detach(), None)
+        .unwrap();
+    cost.sum(Kind::Double).backward();
+    let want = th.grad().narrow(1, 6, 45);
+    let scale = f64::try_from(want.abs().max()).unwrap();
+    assert!(
+        scale > 1e-3,
+        "the fingers must feel the cost for the test to mean anything"
+    );
+    let d = max_diff(&got, &want);
+    assert!(
+        d < 1e-8 * scale,
+        "∂C/∂residual differs from ∂C/∂θp by {d} (scale {scale})"
+    );
+
+    // Whole plans, the stay term back on.
+    let mut on = Config::default();
+    on.jto.refine_residual = true;
+    let base = Config::default();
+    let plan = |cfg: &Config| {
+        in_latent(&c, cfg, &layer, &hp)
+            .plan(&field, &s, &t)
+            .unwrap()
+    };
+    let (with, without) = (plan(&on), plan(&base));
+    let last = with.frames.select(1, with.frames.size()[1] - 1);
+    assert!(
+        max_diff(&last, &with.target) < 1e-9,
+        "the plan ends at its target"
+    );
+    let fingers = |p: &tpgp_opt::Plan| p.target.narrow(1, 6, 45);
+    assert!(max_diff(&fingers(&with), &fingers(&without)) > 1e-3);
+    let depth = |p: &Tensor| {
+        let (d, _, _) = theta_space
+            .posed_distances(&field, &p.unsqueeze(1), None)
+            .unwrap();
+        f64::try_from((-d).relu().sum(Kind::Double)).unwrap()
+    };
+    let (before, after) = (depth(&t), depth(&with.target));
+    assert!(
+        after < 0.5 * before,
+        "summed penetration {before} → {after}"
+    );
+}
+
+#[test]
 fn attraction_within_pulls_only_the_vertices_near_the_surface_at_the_input() {
     // `jto.attraction_within`: JTO's C_att counts only the attraction vertices within the
     // key's distance of the surface at the input target. The mask is checked against the
