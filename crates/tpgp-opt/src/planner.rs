@@ -1071,7 +1071,7 @@ impl Planner<'_> {
             if refine {
                 refiner.apply(&scatter(&grads[1].nan_to_num(0.0, 0.0, 0.0), dim), &mask);
                 if let Some(v) = residual.as_mut() {
-                    let n = self.theta_dim() as i64;
+                    let n = self.theta_dim();
                     v.apply(&scatter(&grads[2].nan_to_num(0.0, 0.0, 0.0), n), &mask);
                 }
             }
