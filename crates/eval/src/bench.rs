@@ -594,8 +594,7 @@ pub fn run(spec: &BenchSpec<'_>, progress: &mut dyn FnMut(&Entry)) -> Result<Rep
                 &l,
                 true,
                 None,
-                None,
-                None,
+                tpgp_opt::GraspTerms::default(),
                 Some(pending),
             )
         };

@@ -17,8 +17,9 @@ pub mod refine;
 pub mod tracker;
 
 pub use planner::{
-    MultiStart, Plan, PlanError, Planner, Preshape, Status, TargetRefiner, TrajectoryPlanner,
-    attraction_vertices, check_problem, check_problem_dim, finger_path_fit, preshape_weight,
+    GraspTerms, MultiStart, Plan, PlanError, Planner, Preshape, Status, TargetRefiner,
+    TrajectoryPlanner, attraction_vertices, check_problem, check_problem_dim, finger_path_fit,
+    preshape_weight,
 };
 pub use refine::{GraspRefiner, PlanThenClose, RefineThenPlan, Refined, closing_segment};
 pub use tracker::Tracker;

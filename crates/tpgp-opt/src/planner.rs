@@ -114,6 +114,20 @@ impl Ends {
     }
 }
 
+/// C_grasp's optional per-problem terms in [`Planner::joint_costs`], rows as its
+/// problems'; the default has none (the paper's C_grasp).
+#[derive(Debug, Default, Clone, Copy)]
+pub struct GraspTerms<'t> {
+    /// C_obj's object points `[B, K, 3]` ([`Planner::object_points`]).
+    pub points: Option<&'t Tensor>,
+    /// C_att's vertex mask `[B, K]` ([`Planner::attraction_mask`]).
+    pub att_mask: Option<&'t Tensor>,
+    /// The target frame's residual `[B, 45]` in place of the ends' (JTO's variable with
+    /// `jto.refine_residual`; the frames before it follow `ends`, held constant); the
+    /// stay term then measures the pair (refined, live).
+    pub live: Option<&'t Tensor>,
+}
+
 /// The pre-shaping of [`PlannerConfig::preshape_open_deg`] (ours, not in the paper):
 /// every finger joint of the target turned back about its rest flexion axis, the
 /// difference added to θp along the way in with [`preshape_weight`] — by default 0 until
@@ -606,8 +620,6 @@ impl Planner<'_> {
         Ok(ptr + costs::penetration(&(d - self.config.skeleton_margin)) * self.config.skeleton)
     }
 
-    /// C_grasp `g` plus ω_obj·C_obj of the posed target vertices `[B, V, 3]` against
-    /// `points` where given, differentiable through the vertices and their normals.
     /// `[B, K]`: 1 for the attraction vertices within `jto.attraction_within` of the
     /// surface at the input `target` (`[B, P]` hand parameters), 0 for the rest; `None`
     /// where every one is pulled (the key at 0, or JTO off).
@@ -628,6 +640,8 @@ impl Planner<'_> {
         Ok(Some(att.abs().lt(within).to_kind(kind).detach()))
     }
 
+    /// C_grasp `g` plus ω_obj·C_obj of the posed target vertices `[B, V, 3]` against
+    /// `points` where given, differentiable through the vertices and their normals.
     fn with_object_term(
         &self,
         g: Tensor,
@@ -787,7 +801,8 @@ impl Planner<'_> {
     /// unchanged and JTO sees only C_grasp, exactly as two separate passes would, at
     /// the cost of one. `ends`: [`Self::ends`] of these problems (`None`: Eq. 5's
     /// decoded ends); `original`: the input target as the stay term measures it
-    /// ([`Self::stay_reference`]); `points`: C_obj's ([`Self::object_points`]).
+    /// ([`Self::stay_reference`]; with `terms.live`, the input's code and residual side
+    /// by side); `terms`: C_grasp's optional per-problem terms ([`GraspTerms`]).
     /// `pending`: where given, the hand pass runs on the CPU where it can and its
     /// backward waits there for [`Self::finish_backward`] (what the planner does).
     #[allow(clippy::too_many_arguments)]
@@ -801,39 +816,14 @@ impl Planner<'_> {
         l: &Tensor,
         refine: bool,
         ends: Option<&Ends>,
-        points: Option<&Tensor>,
-        att_mask: Option<&Tensor>,
-        pending: Option<&mut Vec<Deferred>>,
-    ) -> Result<(Tensor, Option<Tensor>), PlanError> {
-        self.joint_costs_with(
-            field, start, refined, original, a, l, refine, ends, None, points, att_mask, pending,
-        )
-    }
-
-    /// [`Self::joint_costs`] with the target frame's residual `live` (`[B, 45]`, JTO's
-    /// refined residual, `jto.refine_residual`) in place of `ends`' (which the frames
-    /// before it follow, held constant); the stay term then measures the pair (refined,
-    /// live) against `original`, which holds the input's code and residual side by side.
-    #[allow(clippy::too_many_arguments)]
-    pub fn joint_costs_with(
-        &self,
-        field: &GridSdf,
-        start: &Tensor,
-        refined: &Tensor,
-        original: &Tensor,
-        a: &Tensor,
-        l: &Tensor,
-        refine: bool,
-        ends: Option<&Ends>,
-        live: Option<&Tensor>,
-        points: Option<&Tensor>,
-        att_mask: Option<&Tensor>,
+        terms: GraspTerms<'_>,
         pending: Option<&mut Vec<Deferred>>,
     ) -> Result<(Tensor, Option<Tensor>), PlanError> {
         let t = self.config.frames as i64;
         let x = mapping::times(self.config.frames, a.kind(), a.device());
         let f = self.path(start, &refined.detach(), a, l, &x);
         let f = Tensor::cat(&[f.narrow(1, 0, t), refined.unsqueeze(1)], 1);
+        let live = terms.live;
         let residual = ends.map(|e| {
             let r = e.along(&x);
             match live {
@@ -860,7 +850,7 @@ impl Planner<'_> {
         let grasp = if refine {
             let last = d.select(1, t);
             let att = last.index_select(1, &self.attraction);
-            let att = match att_mask {
+            let att = match terms.att_mask {
                 Some(m) => att * m,
                 None => att,
             };
@@ -878,7 +868,7 @@ impl Planner<'_> {
                 original,
                 self.jto.omega,
             );
-            Some(self.with_object_term(g, &vertices.select(1, t), points)?)
+            Some(self.with_object_term(g, &vertices.select(1, t), terms.points)?)
         } else {
             None
         };
@@ -1001,7 +991,13 @@ impl Planner<'_> {
             let ends_now = ends_iter.as_ref().or(ends_now);
             let (a, l) = (p.narrow(1, 0, dim), p.narrow(1, dim, dim));
             let mut pending = Vec::new();
-            let (c, g) = self.joint_costs_with(
+            let (pts, mask) = (points.as_ref().map(pick), att_mask.as_ref().map(pick));
+            let terms = GraspTerms {
+                points: pts.as_ref(),
+                att_mask: mask.as_ref(),
+                live: live.as_ref(),
+            };
+            let (c, g) = self.joint_costs(
                 f_now,
                 &pick(&start),
                 &r,
@@ -1010,9 +1006,7 @@ impl Planner<'_> {
                 &l,
                 refine,
                 ends_now,
-                live.as_ref(),
-                points.as_ref().map(pick).as_ref(),
-                att_mask.as_ref().map(pick).as_ref(),
+                terms,
                 Some(&mut pending),
             )?;
             let total = match &g {

@@ -6,7 +6,7 @@ use sdf::GridSdf;
 use sdf::grid::GridData;
 use tch::{Device, Kind, Tensor};
 use tpgp_config::{Config, RotationCentre, TimeBase};
-use tpgp_opt::{Planner, Status};
+use tpgp_opt::{GraspTerms, Planner, Status};
 
 use test_fixtures::{Case, case};
 
@@ -218,8 +218,7 @@ fn joint_pass_against_separate(cfg: &Config) -> (f64, f64) {
                     &l,
                     true,
                     None,
-                    None,
-                    None,
+                    GraspTerms::default(),
                     Some(&mut pending),
                 )
                 .unwrap();
@@ -1050,8 +1049,7 @@ fn the_stay_term_in_pose_space_measures_decoded_radians_and_is_zero_at_the_input
                 &a,
                 true,
                 ends.as_ref(),
-                None,
-                None,
+                GraspTerms::default(),
                 None,
             )
             .unwrap();
@@ -1448,7 +1446,7 @@ fn refine_residual_moves_each_finger_joint_by_the_grasp_cost_of_theta() {
     let a = Tensor::full([1, 11], -4.0, (Kind::Double, Device::Cpu));
     let mut pending = Vec::new();
     let (_, g) = pl
-        .joint_costs_with(
+        .joint_costs(
             &field,
             &zs,
             &zt,
@@ -1457,9 +1455,10 @@ fn refine_residual_moves_each_finger_joint_by_the_grasp_cost_of_theta() {
             &a,
             true,
             Some(&ends),
-            Some(&live),
-            None,
-            None,
+            GraspTerms {
+                live: Some(&live),
+                ..GraspTerms::default()
+            },
             Some(&mut pending),
         )
         .unwrap();
@@ -1573,8 +1572,10 @@ fn attraction_within_pulls_only_the_vertices_near_the_surface_at_the_input() {
                 &a,
                 true,
                 None,
-                None,
-                m,
+                GraspTerms {
+                    att_mask: m,
+                    ..GraspTerms::default()
+                },
                 None,
             )
             .unwrap();
