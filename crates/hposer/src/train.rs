@@ -8,7 +8,8 @@
 //! weights, so a kill between the two writes loses nothing. Every
 //! random draw of epoch e comes from the seed and e alone, so an interrupted run resumed
 //! from its checkpoint ends with the same weights as an uninterrupted one. libtorch's
-//! generator is global to the process: train one model at a time per process.
+//! generator is global to the process: while a training runs nothing else in the
+//! process may draw from it — another training, or creating a network.
 
 use std::path::{Path, PathBuf};
 

@@ -173,6 +173,9 @@ fn brute_first_hit(v: &[[f64; 3]], faces: &[[usize; 3]], p: [f64; 3], d: [f64; 3
 /// the reach — the frames with pins end within a fifth of their distance from it.
 #[test]
 fn the_fitting_recovers_a_known_motion_from_its_exact_field() {
+    // Creating the network draws its initial weights from libtorch's global generator,
+    // which a training in another test seeds and draws from.
+    let _one = common::one_training();
     let b = Ball::default();
     let layer = b.layer();
     let geom = HandGeometry::new(layer, 1.0).unwrap();

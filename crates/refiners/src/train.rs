@@ -17,7 +17,9 @@
 //! losses) and `<name>.json`, both written atomically after every epoch, the weights
 //! first. Every random draw of epoch e — the order, the perturbations, dropout — comes
 //! from the seed and e, so a resumed run ends with the same weights as an uninterrupted
-//! one. libtorch's generator is global: one training per process.
+//! one. libtorch's generator is global: while a training runs nothing else in the
+//! process may draw from it — another training, or creating a network (its initial
+//! weights).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -326,7 +326,9 @@ fn a_trained_deepcontact_gives_a_target_the_optimisation_approaches() {
 fn towards_the_true_contact_the_optimisation_lifts_a_sunk_grasp_and_lowers_a_raised_one() {
     // The optimisation alone, its target the touching grasps' own contact (what a
     // perfect DeepContact predicts): an untrained network only supplies the PCA basis,
-    // here the identity's first 15 rows of the finger pose.
+    // here the identity's first 15 rows of the finger pose. Creating it draws from
+    // libtorch's global generator, which a training in another test seeds and draws from.
+    let _one = common::one_training();
     let b = Ball::default();
     let cfg = ContactoptConfig {
         points: 256,
