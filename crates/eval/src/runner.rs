@@ -40,6 +40,11 @@ pub struct RunSpec<'a> {
     /// `{out}/motions/{sample:05}_{method}.glb` (the straight line beside the plan; see
     /// [`crate::motion`]), for the first seed.
     pub gltf: usize,
+    /// Write the planned frames of the first this many samples of `samples` for every
+    /// method and seed as HDF5, `{out}/trajectories/{sample:05}_s{seed}_{method}.h5`
+    /// ([`mano::pose::write_trajectory`]: `frames` `[T + 1, 51]`, the `start` and the
+    /// input `target`), for analysing the motions themselves (h5py reads them).
+    pub trajectories: usize,
     /// Evaluation seeds ([`benchmark::Benchmark::target_for_seed`]); empty = the
     /// benchmark's own seed only (its stored targets).
     pub seeds: Vec<u64>,
@@ -111,6 +116,33 @@ fn write_motion(
     )?);
     let path = dir.join(format!("{sample:05}_{}.glb", m.name()));
     crate::motion::write(&path, spec.model, object, motions, spec.cfg.data.fps)
+}
+
+/// `{out}/trajectories/{sample:05}_s{seed}_{method}.h5`: row `j` of the plan's `frames`
+/// (`[B, T + 1, 51]`), `start` and `target` (`[B, 51]`).
+fn write_frames(
+    spec: &RunSpec<'_>,
+    (m, sample, seed): (Method, usize, u64),
+    frames: &Tensor,
+    start: &Tensor,
+    target: &Tensor,
+    j: usize,
+) -> Result<(), EvalError> {
+    let dir = spec.out.join("trajectories");
+    std::fs::create_dir_all(&dir).map_err(|e| EvalError::File {
+        path: dir.clone(),
+        message: e.to_string(),
+    })?;
+    let row = |t: &Tensor| -> Result<Vec<f64>, EvalError> {
+        let r = t.get(j as i64).to_kind(Kind::Double).to_device(Device::Cpu);
+        Ok(Vec::try_from(r.flatten(0, -1))?)
+    };
+    let pose = |v: &[f64]| -> [f64; 51] { std::array::from_fn(|k| v[k]) };
+    let f = row(frames)?;
+    let f: Vec<[f64; 51]> = f.chunks_exact(51).map(pose).collect();
+    let path = dir.join(format!("{sample:05}_s{seed}_{}.h5", m.name()));
+    mano::pose::write_trajectory(&path, &f, &pose(&row(start)?), &pose(&row(target)?))?;
+    Ok(())
 }
 
 /// Runs every pending (method, sample) of `spec`, calling `progress` after each record;
@@ -279,7 +311,16 @@ pub fn run(
                 }
             };
             let (shown, animated) = (first(spec.renders), first(spec.gltf));
+            let dumped: Vec<usize> = spec
+                .samples
+                .iter()
+                .copied()
+                .take(spec.trajectories)
+                .collect();
             for (j, (p, &i)) in posed.iter().zip(&todo).enumerate() {
+                if dumped.contains(&i) {
+                    write_frames(spec, (m, i, seed), &plan.frames, &start, &target, j)?;
+                }
                 if animated.contains(&i) {
                     write_motion(spec, &judge, &ctx, &obj.mesh, m, i, p, &start, &target, j)?;
                 }

@@ -120,6 +120,7 @@ fn runs_resume_without_redoing_or_losing_work() {
             device: Device::Cpu,
             renders: 1,
             gltf: 1,
+            trajectories: 1,
             seeds: Vec::new(),
         }
     }
@@ -170,6 +171,37 @@ fn runs_resume_without_redoing_or_losing_work() {
                 .iter()
                 .all(|s| s.frames.len() == cfg.planner.frames + 1)
         );
+    }
+    // The planned frames of the first sample, one file per method: T + 1 poses from the
+    // sample's start; the straight line's last is the benchmark's stored target.
+    let s0 = &b.samples[samples[0]];
+    let flat = |p: &mano::pose::Pose| -> Vec<f64> {
+        [&p.transl[..], &p.global_orient[..], &p.hand_pose[..]].concat()
+    };
+    let close = |x: &[f64], y: &[f64]| x.iter().zip(y).all(|(a, b)| (a - b).abs() < 1e-6);
+    let dumped: Vec<_> = std::fs::read_dir(full.join("trajectories"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(dumped.len(), methods.len(), "{dumped:?}");
+    for m in &methods {
+        let suffix = format!("_{}.h5", m.name());
+        let prefix = format!("{:05}_s", samples[0]);
+        let file = dumped
+            .iter()
+            .find(|p| {
+                let n = p.file_name().unwrap().to_string_lossy();
+                n.starts_with(&prefix) && n.ends_with(&suffix)
+            })
+            .unwrap_or_else(|| panic!("no trajectory of {}: {dumped:?}", m.name()));
+        let frames = mano::pose::read_trajectory(file).unwrap();
+        assert_eq!(frames.len(), cfg.planner.frames + 1, "{}", file.display());
+        assert!(close(&flat(&frames[0]), &s0.start), "{}", file.display());
+        if *m == Method::Linear {
+            let last = flat(frames.last().unwrap());
+            assert!(close(&last, &s0.target), "{}", file.display());
+            assert!(!close(&flat(&frames[1]), &s0.start));
+        }
     }
     report_opens_in_a_browser(&full, &store.records);
     // The linear baseline ends exactly on the noisy target: its GPV is the target's.
@@ -515,6 +547,7 @@ fn seeds_redraw_the_targets_and_resume_per_seed() {
         device: Device::Cpu,
         renders: 0,
         gltf: 0,
+        trajectories: 0,
         seeds,
     };
     let store = eval::run(&spec(vec![b.seed, 7]), |_, _, total| assert_eq!(total, 2)).unwrap();

@@ -262,6 +262,10 @@ pub struct EvalArgs {
     /// plays them.
     #[arg(long, default_value_t = 2)]
     gltf: usize,
+    /// Write the planned frames of the first N samples for every method and seed as HDF5
+    /// (`frames` [T + 1, 51], `start`, `target`) into OUT/trajectories/ (the human hand).
+    #[arg(long, default_value_t = 0)]
+    trajectories: usize,
     /// Evaluation seeds, comma-separated (e.g. 0,1,2): each draws the input targets' noise
     /// afresh (the benchmark's own seed keeps its stored targets) and seeds CEM; the
     /// tables pool every (sample, seed). Default: the benchmark's seed.
@@ -637,6 +641,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         device,
         renders: a.renders,
         gltf: a.gltf,
+        trajectories: a.trajectories,
         seeds: seeds.clone(),
     };
     let bar = ProgressBar::new((spec.methods.len() * spec.samples.len() * spec.seeds.len()) as u64);
@@ -731,6 +736,7 @@ fn robot_eval(a: &EvalArgs, urdf: &Path) -> anyhow::Result<()> {
         (a.seeds.is_some(), "--seeds"),
         (a.shard.is_some(), "--shard"),
         (a.prepare_only, "--prepare-only"),
+        (a.trajectories > 0, "--trajectories"),
     ];
     if let Some((_, flag)) = human_only.iter().find(|(given, _)| *given) {
         bail!("{flag} is for the human hand's benchmark, not for --hand (a robot hand)");
