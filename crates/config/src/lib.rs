@@ -173,6 +173,9 @@ pub struct PlannerConfig {
     /// keeps both ends, removing the decoder's curvature along the latent path (≥ 2).
     /// 5 by default, chosen on the validation split (SE a third lower, GSR unchanged).
     pub finger_path_degree: usize,
+    /// When the decoded fingers close along the way with HPoser ([`FingerTiming`]).
+    #[serde(default, skip_serializing_if = "FingerTiming::is_decoded")]
+    pub finger_timing: FingerTiming,
     /// What the wrist rotation turns about along the way ([`RotationCentre`]); the
     /// ends are the same either way. The palm by default, chosen on the validation
     /// split with `approach_bend`.
@@ -272,6 +275,27 @@ pub enum BendChoice {
 impl BendChoice {
     fn is_planned(&self) -> bool {
         *self == BendChoice::Planned
+    }
+}
+
+/// How far the fingers have closed at each frame of a trajectory planned through HPoser
+/// (ours).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FingerTiming {
+    /// As decoded: the decoder's image of the latent path, whose fingers close ahead of
+    /// the latent code's own progress (the paper's).
+    #[default]
+    Decoded,
+    /// Each frame's decoded θp moved along the chord between the path's two ends until
+    /// its progress along that chord equals the latent code's progress along its own:
+    /// the decoder keeps the shape of the finger path, the latent clocks its timing.
+    Latent,
+}
+
+impl FingerTiming {
+    fn is_decoded(&self) -> bool {
+        *self == FingerTiming::Decoded
     }
 }
 
@@ -984,6 +1008,7 @@ impl Default for PlannerConfig {
             preshape_open_deg: 20.0,
             preshape_knots: [0.5, 0.8],
             finger_path_degree: 5,
+            finger_timing: FingerTiming::Decoded,
             rotation_centre: RotationCentre::Palm,
             approach_bend: 0.5,
             extra_bends: Vec::new(),

@@ -16,7 +16,9 @@ use mano::fused::{Deferred, FieldValues};
 use mano::{DiffHand, Finger, HandModel};
 use sdf::GridSdf;
 use tensors::Adam;
-use tpgp_config::{AttractionSet, JtoConfig, PlannerConfig, RotationCentre, StaySpace, TimeBase};
+use tpgp_config::{
+    AttractionSet, FingerTiming, JtoConfig, PlannerConfig, RotationCentre, StaySpace, TimeBase,
+};
 
 /// Hand parameters per pose: translation, global orient, θp.
 pub const DIM: i64 = 51;
@@ -364,7 +366,7 @@ impl Planner<'_> {
     /// bounded values (a robot's joint limits) planning through a prior is clamped into
     /// them: the decoder's poses lie within them, a residual added to them need not.
     pub fn hand_params(&self, f: &Tensor, residual: Option<&Tensor>) -> Tensor {
-        let p = self.fit_fingers(self.decode(f));
+        let p = self.time_fingers(f, self.fit_fingers(self.decode(f)));
         let n = self.theta_dim();
         let p = match residual {
             None => p,
@@ -401,6 +403,37 @@ impl Planner<'_> {
         let smooth = fit.matmul(&held);
         let smooth = Tensor::cat(&[smooth.narrow(1, 0, t), theta.narrow(1, t, 1)], 1);
         Tensor::cat(&[p.narrow(-1, 0, 6), smooth], -1)
+    }
+
+    /// With HPoser and [`FingerTiming::Latent`], a whole trajectory's decoded θp `p`
+    /// (`[B, T + 1, 51]`, from the planning-space frames `f`) shifted per frame along the
+    /// chord Δ between its first and last θp, by (q − c)·Δ: c the frame's progress along
+    /// Δ, q the latent code's progress along its own chord. The ends do not move (q = c
+    /// = 0 and 1 there); as in [`Self::fit_fingers`] the target frame enters the other
+    /// frames' shifts held constant.
+    fn time_fingers(&self, f: &Tensor, p: Tensor) -> Tensor {
+        let n = p.size()[1];
+        if self.prior.is_none()
+            || self.config.finger_timing == FingerTiming::Decoded
+            || p.dim() != 3
+            || n != self.config.frames as i64 + 1
+        {
+            return p;
+        }
+        let progress = |v: &Tensor| {
+            let first = v.narrow(1, 0, 1);
+            let chord = v.narrow(1, n - 1, 1).detach() - &first;
+            let along = ((v - &first) * &chord).sum_dim_intlist(&[-1i64][..], true, v.kind());
+            let len2 = chord.square().sum_dim_intlist(&[-1i64][..], true, v.kind());
+            (along / (len2 + 1e-12), chord)
+        };
+        let theta = p.narrow(-1, 6, self.theta_dim());
+        let (c, chord) = progress(&theta);
+        let (q, _) = progress(&f.narrow(-1, 6, f.size()[2] - 6));
+        let shifted = &theta + (q - c) * chord;
+        // The last frame exactly as decoded (its shift is zero up to rounding).
+        let shifted = Tensor::cat(&[shifted.narrow(1, 0, n - 1), theta.narrow(1, n - 1, 1)], 1);
+        Tensor::cat(&[p.narrow(-1, 0, 6), shifted], -1)
     }
 
     /// TPGP's frames in the planning space (`[B, T + 1, dim]`) from `start` to `target`

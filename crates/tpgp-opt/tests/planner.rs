@@ -5,7 +5,7 @@ use mano::{HandLayer, open_hand};
 use sdf::GridSdf;
 use sdf::grid::GridData;
 use tch::{Device, Kind, Tensor};
-use tpgp_config::{Config, RotationCentre, TimeBase};
+use tpgp_config::{Config, FingerTiming, RotationCentre, TimeBase};
 use tpgp_opt::{GraspTerms, Planner, Status};
 
 use test_fixtures::{Case, case};
@@ -846,6 +846,99 @@ fn with_the_finger_path_degree_the_planned_fingers_follow_a_polynomial_in_time()
         "the untrained decoder's path must be curved: {plain}"
     );
     assert!(fitted < 1e-5, "{fitted}");
+}
+
+#[test]
+fn with_latent_finger_timing_the_fingers_progress_along_their_chord_as_the_code_does() {
+    let c = case();
+    let mut cfg = Config::default();
+    cfg.planner.finger_path_degree = 0;
+    let hp = prior(Kind::Double);
+    let (s, t) = (row64(&c.start), row64(&half_fist_target(&c)));
+    let frames = cfg.planner.frames;
+    // A latent path on five clocks: code k at x^(k + 1) / (its share of the way).
+    let x: Vec<f64> = (0..=frames).map(|i| i as f64 / frames as f64).collect();
+    let path = |pl: &Planner| {
+        let (z0, z1) = (pl.encode(&s), pl.encode(&t));
+        let rows: Vec<Tensor> = x
+            .iter()
+            .map(|&xi| {
+                let w: Vec<f64> = (0..11)
+                    .map(|k| if k < 6 { xi } else { xi.powi(k as i32 - 4) })
+                    .collect();
+                let w = Tensor::from_slice(&w).view([1, 11]);
+                &z0 + (&z1 - &z0) * w
+            })
+            .collect();
+        Tensor::stack(&rows, 1)
+    };
+    // Per frame: θp's progress along its chord and the part of it off the chord, and
+    // the code's progress along its own chord, in f64 from the values.
+    let measure = |f: &Tensor, p: &Tensor| {
+        let v = |t: &Tensor| -> Vec<Vec<f64>> {
+            let t = t.squeeze_dim(0);
+            (0..t.size()[0])
+                .map(|i| Vec::try_from(t.get(i)).unwrap())
+                .collect()
+        };
+        let (th, z) = (v(&p.narrow(-1, 6, 45)), v(&f.narrow(-1, 6, 5)));
+        let along = |r: &[Vec<f64>], i: usize| {
+            let (a, b) = (&r[0], &r[r.len() - 1]);
+            let d: Vec<f64> = b.iter().zip(a).map(|(b, a)| b - a).collect();
+            let num: f64 = r[i]
+                .iter()
+                .zip(a)
+                .zip(&d)
+                .map(|((x, a), d)| (x - a) * d)
+                .sum();
+            let c = num / d.iter().map(|d| d * d).sum::<f64>();
+            let off: Vec<f64> = (0..r[i].len()).map(|k| r[i][k] - a[k] - c * d[k]).collect();
+            (c, off)
+        };
+        (0..th.len())
+            .map(|i| (along(&th, i).0, along(&z, i).0, along(&th, i).1))
+            .collect::<Vec<_>>()
+    };
+    let run = |cfg: &Config| {
+        let mut pl = planner(&c, cfg);
+        pl.prior = Some(&hp);
+        let f = path(&pl);
+        let p = pl.hand_params(&f, None);
+        (f, p)
+    };
+    let (f, decoded) = run(&cfg);
+    cfg.planner.finger_timing = FingerTiming::Latent;
+    let (_, timed) = run(&cfg);
+    let (before, after) = (measure(&f, &decoded), measure(&f, &timed));
+    let lag = before
+        .iter()
+        .map(|(c, q, _)| (c - q).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        lag > 0.05,
+        "the decoded fingers must run off the code's clock: {lag}"
+    );
+    for (i, ((_, _, off0), (c1, q, off1))) in before.iter().zip(&after).enumerate() {
+        assert!(
+            (c1 - q).abs() < 1e-9,
+            "frame {i}: progress {c1} against the code's {q}"
+        );
+        let moved = off0
+            .iter()
+            .zip(off1)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            moved < 1e-9,
+            "frame {i}: the path's shape off the chord moved {moved}"
+        );
+    }
+    // Both ends and the wrist as decoded.
+    let last = frames as i64;
+    for i in [0, last] {
+        assert!(max_diff(&timed.get(0).get(i), &decoded.get(0).get(i)) < 1e-12);
+    }
+    assert!(max_diff(&timed.narrow(-1, 0, 6), &decoded.narrow(-1, 0, 6)) < 1e-12);
 }
 
 #[test]
