@@ -864,7 +864,7 @@ fn with_latent_finger_timing_the_fingers_progress_along_their_chord_as_the_code_
             .iter()
             .map(|&xi| {
                 let w: Vec<f64> = (0..11)
-                    .map(|k| if k < 6 { xi } else { xi.powi(k as i32 - 4) })
+                    .map(|k| if k < 6 { xi } else { xi.powi(k - 4) })
                     .collect();
                 let w = Tensor::from_slice(&w).view([1, 11]);
                 &z0 + (&z1 - &z0) * w
