@@ -72,6 +72,16 @@ pub(crate) fn status_name(s: &Status) -> String {
     }
 }
 
+/// `{out}/{name}`, made when missing.
+fn sub_dir(spec: &RunSpec<'_>, name: &str) -> Result<std::path::PathBuf, EvalError> {
+    let dir = spec.out.join(name);
+    std::fs::create_dir_all(&dir).map_err(|e| EvalError::File {
+        path: dir.clone(),
+        message: e.to_string(),
+    })?;
+    Ok(dir)
+}
+
 /// `{out}/motions/{sample:05}_{method}.glb`: the straight line from the same start to the
 /// same input target (row `j` of `start` / `target`) beside the method's plan.
 #[allow(clippy::too_many_arguments)]
@@ -87,11 +97,7 @@ fn write_motion(
     target: &Tensor,
     j: usize,
 ) -> Result<(), EvalError> {
-    let dir = spec.out.join("motions");
-    std::fs::create_dir_all(&dir).map_err(|e| EvalError::File {
-        path: dir.clone(),
-        message: e.to_string(),
-    })?;
+    let dir = sub_dir(spec, "motions")?;
     let mut motions = Vec::new();
     if m != Method::Linear {
         let row = |t: &Tensor| t.get(j as i64).unsqueeze(0).to_device(tch::Device::Cpu);
@@ -128,11 +134,7 @@ fn write_frames(
     target: &Tensor,
     j: usize,
 ) -> Result<(), EvalError> {
-    let dir = spec.out.join("trajectories");
-    std::fs::create_dir_all(&dir).map_err(|e| EvalError::File {
-        path: dir.clone(),
-        message: e.to_string(),
-    })?;
+    let dir = sub_dir(spec, "trajectories")?;
     let row = |t: &Tensor| -> Result<Vec<f64>, EvalError> {
         let r = t.get(j as i64).to_kind(Kind::Double).to_device(Device::Cpu);
         Ok(Vec::try_from(r.flatten(0, -1))?)
@@ -325,11 +327,7 @@ pub fn run(
                     write_motion(spec, &judge, &ctx, &obj.mesh, m, i, p, &start, &target, j)?;
                 }
                 if shown.contains(&i) {
-                    let dir = spec.out.join("renders");
-                    std::fs::create_dir_all(&dir).map_err(|e| EvalError::File {
-                        path: dir.clone(),
-                        message: e.to_string(),
-                    })?;
+                    let dir = sub_dir(spec, "renders")?;
                     let panel =
                         crate::render::panel(spec.model, &obj.mesh, &ctx.exact, &p.vertices);
                     let png = dir.join(format!("{i:05}_{}.png", m.name()));
